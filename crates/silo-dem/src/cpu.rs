@@ -1,0 +1,511 @@
+//! The reference CPU backend: per-field arrays, the two passes of a step with rayon over
+//! fixed chunks of grains, each grain gathering its own contacts (no atomics), so trajectories
+//! are bitwise identical at any thread count. No allocation in the step loop except at the
+//! (rare) neighbour-list rebuilds' first use.
+
+use crate::backend::Backend;
+use crate::contact::{grain_contact, wall_contact, ContactForce, Wall};
+use crate::error::{DemError, Result};
+use crate::integrator::{correct, predict};
+use crate::measure::{ContactFrame, Observation, ObserveRequest};
+use crate::neighbor::{NeighborList, CHUNK, SLOTS};
+use crate::params::Model;
+use crate::state::{BaseMotion, ContactHistory, GrainState, Snapshot};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// The CPU backend for one silo.
+pub struct CpuBackend {
+    model: Model,
+    pool: Arc<rayon::ThreadPool>,
+    threads: usize,
+    step: u64,
+    base: BaseMotion,
+    /// Centres (x, z) [cm].
+    pos: Vec<[f64; 2]>,
+    theta: Vec<f64>,
+    /// (v_x, v_z, ω) at the current time.
+    vel: Vec<[f64; 3]>,
+    /// (a_x, a_z, α) at the current time.
+    acc: Vec<[f64; 3]>,
+    /// Predicted velocities v_p of the step in progress (eq. 8).
+    vpred: Vec<[f64; 3]>,
+    radius: Vec<f64>,
+    mass: Vec<f64>,
+    inertia: Vec<f64>,
+    inv_mass: Vec<f64>,
+    inv_inertia: Vec<f64>,
+    nl: NeighborList,
+    /// ζ of each grain's contact with (left, right, base) [cm].
+    wall_zeta: Vec<[f64; 3]>,
+    /// Contact forces of the last recorded evaluation.
+    slot_force: Vec<[f64; 2]>,
+    wall_force: Vec<[ContactForce; 3]>,
+    /// Whether `slot_force`/`wall_force` describe the current state.
+    recorded: bool,
+}
+
+/// Read-only inputs of the force pass.
+struct ForceInputs<'a> {
+    model: &'a Model,
+    pos: &'a [[f64; 2]],
+    vel: &'a [[f64; 3]],
+    radius: &'a [f64],
+    ids: &'a [u32],
+    len: &'a [u32],
+    base_z: f64,
+    base_v: f64,
+    /// Time increment for the history (dt when stepping, 0 for a record-only evaluation).
+    dt_hist: f64,
+}
+
+impl ForceInputs<'_> {
+    /// Total force and torque on grain `i` (F_x, F_z, τ): its grain contacts in slot order,
+    /// then left wall, right wall, base. Mirrors `grain_forces` in the CUDA kernels.
+    #[inline(always)]
+    fn grain<const STEP: bool, const RECORD: bool>(
+        &self,
+        i: usize,
+        zeta: &mut [f64],
+        wall_zeta: &mut [f64; 3],
+        slot_force: &mut [[f64; 2]],
+        wall_force: &mut [ContactForce; 3],
+    ) -> [f64; 3] {
+        let m = self.model;
+        let law = &m.law;
+        let p = self.pos[i];
+        let v = self.vel[i];
+        let ri = self.radius[i];
+        let (mut fx, mut fz, mut tq) = (0.0, 0.0, 0.0);
+        let l = self.len[i] as usize;
+        let ids = &self.ids[i * SLOTS..i * SLOTS + l];
+        for (s, &j) in ids.iter().enumerate() {
+            let j = j as usize;
+            let q = self.pos[j];
+            let u = self.vel[j];
+            let mut z = zeta[s];
+            let hit = grain_contact(
+                law,
+                m.mu,
+                self.dt_hist,
+                q[0] - p[0],
+                q[1] - p[1],
+                v[0] - u[0],
+                v[1] - u[1],
+                v[2],
+                u[2],
+                ri,
+                self.radius[j],
+                &mut z,
+            );
+            match hit {
+                Some((c, nx, nz)) => {
+                    // F = −f_n n + f_s t, t = (−n_z, n_x)
+                    let cfx = -c.f_n * nx - c.f_s * nz;
+                    let cfz = -c.f_n * nz + c.f_s * nx;
+                    fx += cfx;
+                    fz += cfz;
+                    tq += ri * c.f_s;
+                    if RECORD {
+                        slot_force[s] = [cfx, cfz];
+                    }
+                }
+                None => {
+                    z = 0.0; // the contact opened: its history is forgotten
+                    if RECORD {
+                        slot_force[s] = [0.0, 0.0];
+                    }
+                }
+            }
+            if STEP {
+                zeta[s] = z;
+            }
+        }
+        // Walls: (gap, v·n − v_wall·n, v·t − v_wall·t) with n the outward normal.
+        let walls = [
+            (Wall::Left, p[0], -v[0], -v[1]),
+            (Wall::Right, m.width - p[0], v[0], v[1]),
+            (Wall::Base, p[1] - self.base_z, -(v[1] - self.base_v), v[0]),
+        ];
+        for (w, gap, vn, vt) in walls {
+            let k = w as usize;
+            let mut z = wall_zeta[k];
+            let c = match wall_contact(law, m.mu_w, self.dt_hist, gap, vn, vt, v[2], ri, &mut z) {
+                Some(c) => {
+                    let (wx, wz) = crate::contact::wall_force_vector(w, c);
+                    fx += wx;
+                    fz += wz;
+                    tq += ri * c.f_s;
+                    c
+                }
+                None => {
+                    z = 0.0;
+                    ContactForce::default()
+                }
+            };
+            if STEP {
+                wall_zeta[k] = z;
+            }
+            if RECORD {
+                wall_force[k] = c;
+            }
+        }
+        [fx, fz, tq]
+    }
+}
+
+impl CpuBackend {
+    /// A backend holding `snapshot`, stepping with `threads` threads (0: all cores).
+    pub fn new(model: Model, snapshot: &Snapshot, threads: usize) -> Result<CpuBackend> {
+        let threads = if threads == 0 {
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+        } else {
+            threads
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("silo-cpu-{i}"))
+            .build()
+            .map_err(|e| DemError::Backend { backend: "cpu", message: format!("cannot start threads: {e}") })?;
+        let mut b = CpuBackend {
+            model,
+            pool: Arc::new(pool),
+            threads,
+            step: 0,
+            base: snapshot.base,
+            pos: Vec::new(),
+            theta: Vec::new(),
+            vel: Vec::new(),
+            acc: Vec::new(),
+            vpred: Vec::new(),
+            radius: Vec::new(),
+            mass: Vec::new(),
+            inertia: Vec::new(),
+            inv_mass: Vec::new(),
+            inv_inertia: Vec::new(),
+            nl: NeighborList::new(0),
+            wall_zeta: Vec::new(),
+            slot_force: Vec::new(),
+            wall_force: Vec::new(),
+            recorded: false,
+        };
+        b.upload(snapshot)?;
+        Ok(b)
+    }
+
+    /// The model constants in use.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Number of neighbour-list builds so far.
+    pub fn neighbor_builds(&self) -> u64 {
+        self.nl.builds
+    }
+
+    fn base_now(&self) -> f64 {
+        self.base.height(self.step, self.model.dt)
+    }
+
+    /// One step of eq. 8: predictor pass, list rebuild if needed, force + corrector pass.
+    fn step_once(&mut self, record: bool) -> Result<()> {
+        let dt = self.model.dt;
+        let half_skin2 = 0.25 * self.model.skin * self.model.skin;
+        let next = self.step + 1;
+        // Pass 1: predictor (eq. 8, first two lines), displacement since the last build.
+        let (vel, acc, ref_pos) = (&self.vel, &self.acc, &self.nl.ref_pos);
+        let (max_d2, bad) = self
+            .pos
+            .par_chunks_mut(CHUNK)
+            .zip(self.theta.par_chunks_mut(CHUNK))
+            .zip(self.vpred.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, ((pos, theta), vpred))| {
+                let mut max_d2 = 0.0f64;
+                let mut bad = usize::MAX;
+                for k in 0..pos.len() {
+                    let i = c * CHUNK + k;
+                    let (v, a) = (vel[i], acc[i]);
+                    let (x, vx) = predict(pos[k][0], v[0], a[0], dt);
+                    let (z, vz) = predict(pos[k][1], v[1], a[1], dt);
+                    let (th, w) = predict(theta[k], v[2], a[2], dt);
+                    pos[k] = [x, z];
+                    theta[k] = th;
+                    vpred[k] = [vx, vz, w];
+                    let (dx, dz) = (x - ref_pos[i][0], z - ref_pos[i][1]);
+                    let d2 = dx * dx + dz * dz;
+                    if d2.is_finite() {
+                        max_d2 = max_d2.max(d2);
+                    } else if bad == usize::MAX {
+                        bad = i;
+                    }
+                }
+                (max_d2, bad)
+            })
+            .reduce(|| (0.0, usize::MAX), |a, b| (a.0.max(b.0), a.1.min(b.1)));
+        if bad != usize::MAX {
+            self.step = next;
+            return Err(DemError::NonFinite { step: next, grain: bad, what: "a non-finite position".into() });
+        }
+        let base_z = self.base.height(next, dt);
+        if max_d2 > half_skin2 {
+            self.nl.build(&self.pos, &self.radius, self.model.width, base_z, self.model.radius_max, self.model.skin, next)?;
+        }
+        // Pass 2: forces at (r(t+dt), v_p), a(t+dt), corrector (eq. 8, last two lines).
+        let bad = self.force_pass::<true>(record, base_z, self.base.velocity);
+        self.step = next;
+        if bad != usize::MAX {
+            return Err(DemError::NonFinite { step: next, grain: bad, what: "a non-finite force".into() });
+        }
+        self.recorded = record;
+        Ok(())
+    }
+
+    /// The force pass. With `STEP`, integrates (corrector) and updates the history; without,
+    /// only records the contact forces of the current state. Returns the first grain whose
+    /// acceleration is not finite, or `usize::MAX`.
+    fn force_pass<const STEP: bool>(&mut self, record: bool, base_z: f64, base_v: f64) -> usize {
+        if record {
+            self.force_pass_inner::<STEP, true>(base_z, base_v)
+        } else {
+            self.force_pass_inner::<STEP, false>(base_z, base_v)
+        }
+    }
+
+    fn force_pass_inner<const STEP: bool, const RECORD: bool>(&mut self, base_z: f64, base_v: f64) -> usize {
+        let dt = self.model.dt;
+        let g = self.model.gravity;
+        if !STEP {
+            // A record-only evaluation uses the current velocities.
+            self.vpred.copy_from_slice(&self.vel);
+        }
+        let inputs = ForceInputs {
+            model: &self.model,
+            pos: &self.pos,
+            vel: &self.vpred,
+            radius: &self.radius,
+            ids: &self.nl.ids,
+            len: &self.nl.len,
+            base_z,
+            base_v,
+            dt_hist: if STEP { dt } else { 0.0 },
+        };
+        let (inv_mass, inv_inertia) = (&self.inv_mass, &self.inv_inertia);
+        let vel = &mut self.vel;
+        let acc = &mut self.acc;
+        vel.par_chunks_mut(CHUNK)
+            .zip(acc.par_chunks_mut(CHUNK))
+            .zip(self.nl.zeta.par_chunks_mut(CHUNK * SLOTS))
+            .zip(self.wall_zeta.par_chunks_mut(CHUNK))
+            .zip(self.slot_force.par_chunks_mut(CHUNK * SLOTS))
+            .zip(self.wall_force.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (((((vel, acc), zeta), wall_zeta), slot_force), wall_force))| {
+                let mut bad = usize::MAX;
+                for k in 0..vel.len() {
+                    let i = c * CHUNK + k;
+                    let mut zeta_scratch = [0.0; SLOTS];
+                    let zeta_k: &mut [f64] = if STEP {
+                        &mut zeta[k * SLOTS..(k + 1) * SLOTS]
+                    } else {
+                        zeta_scratch.copy_from_slice(&zeta[k * SLOTS..(k + 1) * SLOTS]);
+                        &mut zeta_scratch
+                    };
+                    let f = inputs.grain::<STEP, RECORD>(
+                        i,
+                        zeta_k,
+                        &mut wall_zeta[k],
+                        &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
+                        &mut wall_force[k],
+                    );
+                    if STEP {
+                        let a_new = [f[0] * inv_mass[i], f[1] * inv_mass[i] - g, f[2] * inv_inertia[i]];
+                        if !(a_new[0].is_finite() && a_new[1].is_finite() && a_new[2].is_finite()) && bad == usize::MAX {
+                            bad = i;
+                        }
+                        let (v, a) = (&mut vel[k], &mut acc[k]);
+                        for d in 0..3 {
+                            v[d] = correct(v[d], a[d], a_new[d], dt);
+                        }
+                        *a = a_new;
+                    }
+                }
+                bad
+            })
+            .min()
+            .unwrap_or(usize::MAX)
+    }
+
+    fn kinetic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for i in 0..self.vel.len() {
+            let v = self.vel[i];
+            e += 0.5 * self.mass[i] * (v[0] * v[0] + v[1] * v[1]) + 0.5 * self.inertia[i] * v[2] * v[2];
+        }
+        e
+    }
+}
+
+impl Backend for CpuBackend {
+    fn name(&self) -> &'static str {
+        "cpu"
+    }
+
+    fn device(&self) -> String {
+        let model = std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+            .unwrap_or_else(|| "unknown CPU".into());
+        format!("{model}, {} thread{}", self.threads, if self.threads == 1 { "" } else { "s" })
+    }
+
+    fn grains(&self) -> usize {
+        self.pos.len()
+    }
+
+    fn step(&self) -> u64 {
+        self.step
+    }
+
+    fn time(&self) -> f64 {
+        self.step as f64 * self.model.dt
+    }
+
+    fn base(&self) -> BaseMotion {
+        self.base
+    }
+
+    fn set_base_velocity(&mut self, velocity: f64) {
+        self.base = BaseMotion { z0: self.base_now(), velocity, step0: self.step };
+    }
+
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        let pool = Arc::clone(&self.pool);
+        pool.install(|| {
+            for k in 0..steps {
+                self.step_once(k + 1 == steps)?;
+            }
+            Ok(())
+        })
+    }
+
+    fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
+        if !self.recorded {
+            let pool = Arc::clone(&self.pool);
+            let (z, v) = (self.base_now(), self.base.velocity);
+            pool.install(|| self.force_pass::<false>(true, z, v));
+            self.recorded = true;
+        }
+        let frame = ContactFrame {
+            width: self.model.width,
+            base_z: self.base_now(),
+            pos: &self.pos,
+            radius: &self.radius,
+            ids: &self.nl.ids,
+            len: &self.nl.len,
+            slot_force: &self.slot_force,
+            wall_force: &self.wall_force,
+        };
+        Ok(Observation::compute(&frame, req, self.step, self.time(), self.kinetic_energy()))
+    }
+
+    fn download(&self) -> Result<Snapshot> {
+        let n = self.pos.len();
+        let mut g = GrainState::default();
+        for i in 0..n {
+            g.x.push(self.pos[i][0]);
+            g.z.push(self.pos[i][1]);
+            g.theta.push(self.theta[i]);
+            g.vx.push(self.vel[i][0]);
+            g.vz.push(self.vel[i][1]);
+            g.omega.push(self.vel[i][2]);
+            g.ax.push(self.acc[i][0]);
+            g.az.push(self.acc[i][1]);
+            g.alpha.push(self.acc[i][2]);
+        }
+        g.radius = self.radius.clone();
+        g.mass = self.mass.clone();
+        g.inertia = self.inertia.clone();
+        let mut h = ContactHistory::default();
+        for i in 0..n {
+            for s in 0..self.nl.len[i] as usize {
+                let j = self.nl.ids[i * SLOTS + s];
+                let z = self.nl.zeta[i * SLOTS + s];
+                if (i as u32) < j && z != 0.0 {
+                    h.pairs.push((i as u32, j, z));
+                }
+            }
+            for (k, &z) in self.wall_zeta[i].iter().enumerate() {
+                if z != 0.0 {
+                    h.walls.push((i as u32, k as u8, z));
+                }
+            }
+        }
+        Ok(Snapshot { step: self.step, time: self.time(), base: self.base, grains: g, history: h })
+    }
+
+    fn upload(&mut self, snap: &Snapshot) -> Result<()> {
+        let g = &snap.grains;
+        g.validate().map_err(DemError::StateMismatch)?;
+        let n = g.len();
+        for i in 0..n {
+            if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
+                return Err(DemError::StateMismatch(format!("grain {i} has a non-positive radius, mass or inertia")));
+            }
+            if !(g.radius[i] <= self.model.radius_max * (1.0 + 1e-12)) {
+                return Err(DemError::StateMismatch(format!(
+                    "grain {i} has radius {} cm, above the model's maximum {} cm",
+                    g.radius[i], self.model.radius_max
+                )));
+            }
+        }
+        self.step = snap.step;
+        self.base = snap.base;
+        self.pos = (0..n).map(|i| [g.x[i], g.z[i]]).collect();
+        self.theta = g.theta.clone();
+        self.vel = (0..n).map(|i| [g.vx[i], g.vz[i], g.omega[i]]).collect();
+        self.acc = (0..n).map(|i| [g.ax[i], g.az[i], g.alpha[i]]).collect();
+        self.vpred = vec![[0.0; 3]; n];
+        self.radius = g.radius.clone();
+        self.mass = g.mass.clone();
+        self.inertia = g.inertia.clone();
+        self.inv_mass = g.mass.iter().map(|m| 1.0 / m).collect();
+        self.inv_inertia = g.inertia.iter().map(|i| 1.0 / i).collect();
+        self.wall_zeta = vec![[0.0; 3]; n];
+        self.slot_force = vec![[0.0; 2]; n * SLOTS];
+        self.wall_force = vec![[ContactForce::default(); 3]; n];
+        self.nl = NeighborList::new(n);
+        let pool = Arc::clone(&self.pool);
+        let base_z = self.base_now();
+        let m = self.model;
+        pool.install(|| self.nl.build(&self.pos, &self.radius, m.width, base_z, m.radius_max, m.skin, snap.step))?;
+        for &(i, j, z) in &snap.history.pairs {
+            let (i, j) = (i as usize, j as usize);
+            let ok = i < n && j < n && self.set_pair_history(i, j, z) && self.set_pair_history(j, i, z);
+            if !ok {
+                return Err(DemError::StateMismatch(format!("contact history names the pair ({i}, {j}), which is not in contact")));
+            }
+        }
+        for &(i, w, z) in &snap.history.walls {
+            if i as usize >= n || w > 2 {
+                return Err(DemError::StateMismatch(format!("wall history names grain {i}, wall {w}")));
+            }
+            self.wall_zeta[i as usize][w as usize] = z;
+        }
+        self.recorded = false;
+        Ok(())
+    }
+}
+
+impl CpuBackend {
+    fn set_pair_history(&mut self, i: usize, j: usize, z: f64) -> bool {
+        let l = self.nl.len[i] as usize;
+        match self.nl.ids[i * SLOTS..i * SLOTS + l].iter().position(|&o| o as usize == j) {
+            Some(s) => {
+                self.nl.zeta[i * SLOTS + s] = z;
+                true
+            }
+            None => false,
+        }
+    }
+}

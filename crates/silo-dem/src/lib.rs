@@ -1,0 +1,30 @@
+//! `silo-dem`: the discrete-element engine for two-dimensional granular silos.
+//!
+//! The model is that of Blanco-Rodríguez & Pérez-Ángel, Phys. Rev. E 97, 012903 (2018):
+//! polydisperse disks with a repulsive spring–dashpot normal force, a Cundall–Strack tangential
+//! spring with Coulomb cap, rigid side walls and a movable base obeying the same law, and the
+//! velocity-Verlet integrator with a velocity predictor (eq. 8). All arithmetic is float64 in
+//! CGS units (cm, g, s; forces in dyn, energies in erg). See `docs/model.md`.
+//!
+//! The pieces: [`contact`] (the law as pure functions), [`integrator`] (eq. 8), [`neighbor`]
+//! (cell grid + Verlet list with history), [`init`] (the hexagonal fill), [`measure`]
+//! (forces, stresses, ψ6), [`backend`] (the seam) and [`cpu`] (the reference backend).
+#![forbid(unsafe_code)]
+
+pub mod backend;
+pub mod contact;
+pub mod cpu;
+pub mod error;
+pub mod init;
+pub mod integrator;
+pub mod measure;
+pub mod neighbor;
+pub mod params;
+pub mod state;
+
+pub use backend::Backend;
+pub use cpu::CpuBackend;
+pub use error::{DemError, Result};
+pub use measure::{Observation, ObserveRequest};
+pub use params::{ContactLaw, Model};
+pub use state::{BaseMotion, ContactHistory, GrainState, Snapshot};

@@ -1,0 +1,200 @@
+//! The plan: the typed, checked description of one silo experiment that the engine consumes.
+//!
+//! This crate is the contract between the language (`silo-lang`) and the engine (`silo-dem`)
+//! and depends on no other silo crate. Every value is plain data in one internal unit system,
+//! **CGS**: lengths in cm, masses in g, times in s, forces in dyn (g·cm/s²), energies in erg,
+//! areal densities in g/cm² (the model is two-dimensional), stiffnesses in g/s² (dyn/cm),
+//! damping coefficients in g/s. Angles are radians.
+//!
+//! The physics follows Blanco-Rodríguez & Pérez-Ángel, Phys. Rev. E 97, 012903 (2018),
+//! "the paper" below; equation numbers refer to it.
+#![forbid(unsafe_code)]
+
+use serde::{Deserialize, Serialize};
+
+mod stage;
+pub use stage::*;
+
+/// Standard gravity used by the paper, g = 981 cm/s².
+pub const STANDARD_GRAVITY: f64 = 981.0;
+
+/// One fully specified experiment (one point of a sweep).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// Experiment name, used for output folders.
+    pub name: String,
+    /// Seed of the portable generator (ChaCha8) that draws radii and initial velocities.
+    pub seed: u64,
+    /// Container geometry and wall friction.
+    pub silo: Silo,
+    /// Grain population.
+    pub grains: Grains,
+    /// Contact law constants.
+    pub contact: Contact,
+    /// Time integration.
+    pub integrator: Integrator,
+    /// Neighbour search tuning (no effect on the physics).
+    #[serde(default)]
+    pub neighbor: Neighbor,
+    /// Gravitational acceleration along −z [cm/s²]; default 981 (paper §II).
+    pub gravity: f64,
+    /// Stages, run in order.
+    pub stages: Vec<Stage>,
+}
+
+/// The container: a rectangle of width L, open at the top, with rigid walls at x = 0 and
+/// x = L and a flat base that may move vertically.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Silo {
+    /// Width L [cm]; paper: 20, 40, 60, 80.
+    pub width: f64,
+    /// Grain–wall friction coefficient μ_w [-] (walls and base); paper: μ_w = μ.
+    pub wall_friction: f64,
+    /// Initial height of the base z_b [cm]; default 0.
+    pub base_height: f64,
+}
+
+/// A polydisperse population of disks, R = R_ave + a·ΔR with a ~ U(−1, 1) (paper §II).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Grains {
+    /// Number of grains N.
+    pub count: usize,
+    /// Mean radius R_ave [cm]; paper: 0.5.
+    pub radius_mean: f64,
+    /// Half-width of the uniform radius distribution ΔR [cm]; paper: 0.1 (0.1…0.3).
+    pub radius_half_width: f64,
+    /// Areal density ρ [g/cm²]; mass m = ρπR², inertia I = ½mR². Paper: 4.0.
+    pub density: f64,
+    /// Grain–grain friction coefficient μ [-]; paper: 0.1…0.8.
+    pub friction: f64,
+}
+
+impl Grains {
+    /// Largest possible radius R_ave + ΔR [cm].
+    pub fn radius_max(&self) -> f64 {
+        self.radius_mean + self.radius_half_width
+    }
+    /// Largest possible diameter 2(R_ave + ΔR) [cm].
+    pub fn max_diameter(&self) -> f64 {
+        2.0 * self.radius_max()
+    }
+    /// Mass of a grain of mean radius, m_ave = ρπR_ave² [g].
+    pub fn mass_ave(&self) -> f64 {
+        self.density * std::f64::consts::PI * self.radius_mean * self.radius_mean
+    }
+}
+
+/// Contact-law constants. k_n, k_s, γ_n, γ_s default from (t_coll, e_n) through the paper's
+/// eqs. 6–7; each may be overridden.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Contact {
+    /// Nominal collision time t_coll [s]; paper: 1e−4.
+    pub t_coll: f64,
+    /// Nominal normal restitution e_n [-], in (0, 1]; paper: 0.5.
+    pub restitution: f64,
+    /// Normal stiffness k_n [g/s²]; default (m_ave/2)(π²/t_coll² + γ_n²/m_ave²) (eq. 7).
+    pub k_n: Option<f64>,
+    /// Tangential stiffness k_s [g/s²]; default k_s = k_n (eq. 7).
+    pub k_s: Option<f64>,
+    /// Normal damping γ_n [g/s]; default −m_ave ln(e_n)/t_coll (eq. 6).
+    pub gamma_n: Option<f64>,
+    /// Tangential damping γ_s [g/s]; default 5γ_n (eq. 6).
+    pub gamma_s: Option<f64>,
+}
+
+/// Integration settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Integrator {
+    /// Time step dt [s]; paper: t_coll/150 = 6.667e−7.
+    pub dt: f64,
+}
+
+/// Neighbour-search tuning. It changes speed, never the trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Neighbor {
+    /// Verlet skin as a fraction of R_ave [-]; default 0.2. The list is rebuilt when a grain
+    /// has moved more than half the skin since the last build.
+    pub skin_factor: f64,
+}
+
+impl Default for Neighbor {
+    fn default() -> Self {
+        Neighbor { skin_factor: 0.2 }
+    }
+}
+
+/// The paper's reference material and protocol (§II–III), as a starting point: L = 20 cm,
+/// R = 0.5 ± 0.1 cm, ρ = 4 g/cm², μ = μ_w = 0.6, t_coll = 1e−4 s, e_n = 0.5, dt = t_coll/150.
+/// Stages: hexagonal fill at 1.05 × max diameter with v0 = 1 cm/s, then settle.
+impl Plan {
+    /// The paper's parameters for `count` grains, with a fill and a settle stage.
+    pub fn paper(count: usize, seed: u64) -> Plan {
+        let t_coll = 1e-4;
+        Plan {
+            name: "paper2018".into(),
+            seed,
+            silo: Silo {
+                width: 20.0,
+                wall_friction: 0.6,
+                base_height: 0.0,
+            },
+            grains: Grains {
+                count,
+                radius_mean: 0.5,
+                radius_half_width: 0.1,
+                density: 4.0,
+                friction: 0.6,
+            },
+            contact: Contact {
+                t_coll,
+                restitution: 0.5,
+                k_n: None,
+                k_s: None,
+                gamma_n: None,
+                gamma_s: None,
+            },
+            integrator: Integrator { dt: t_coll / 150.0 },
+            neighbor: Neighbor::default(),
+            gravity: STANDARD_GRAVITY,
+            stages: vec![
+                Stage {
+                    name: "fill".into(),
+                    kind: StageKind::Fill(Fill {
+                        lattice: Lattice::Hex,
+                        spacing_factor: 1.05,
+                        speed: 1.0,
+                    }),
+                    probes: vec![],
+                },
+                Stage {
+                    name: "settle".into(),
+                    kind: StageKind::Settle(Settle {
+                        kinetic_energy_below: Some(1e-5),
+                        max_time: 3.0,
+                    }),
+                    probes: vec![],
+                },
+            ],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_round_trips_through_json() {
+        let plan = Plan::paper(2000, 7);
+        let text = serde_json::to_string(&plan).unwrap();
+        let back: Plan = serde_json::from_str(&text).unwrap();
+        assert_eq!(plan, back);
+    }
+
+    #[test]
+    fn paper_grains_derive_mass_and_diameter() {
+        let g = Plan::paper(10, 1).grains;
+        assert!((g.mass_ave() - std::f64::consts::PI).abs() < 1e-12);
+        assert!((g.max_diameter() - 1.2).abs() < 1e-12);
+    }
+}

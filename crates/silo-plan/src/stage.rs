@@ -1,0 +1,126 @@
+//! Stages (fill, settle, lower the base, custom) and the probes attached to them.
+
+use serde::{Deserialize, Serialize};
+
+/// One stage of the protocol. Stages run in the order of `Plan::stages`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stage {
+    /// Unique stage name (used by probes, hooks and output tables).
+    pub name: String,
+    /// What the stage does.
+    pub kind: StageKind,
+    /// Measurements taken while this stage runs.
+    pub probes: Vec<Probe>,
+}
+
+/// What a stage does.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum StageKind {
+    /// Place the grains on a lattice above the base (takes no simulated time).
+    Fill(Fill),
+    /// Let the grains fall and come to rest on the static base.
+    Settle(Settle),
+    /// Move the base at constant velocity.
+    Lower(Lower),
+    /// Run for a fixed time with the base under hook control.
+    Custom(Custom),
+}
+
+/// Initial lattice kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Lattice {
+    /// Hexagonal (triangular) lattice, rows filling upward from the base (paper §III).
+    Hex,
+}
+
+/// Fill stage: lattice placement and initial velocities.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fill {
+    /// Lattice kind.
+    pub lattice: Lattice,
+    /// Centre spacing as a multiple of the maximum diameter 2(R_ave+ΔR) [-]; must be ≥ 1
+    /// (paper: "a little more than one maximum diameter").
+    pub spacing_factor: f64,
+    /// Initial speed v0, in uniformly random directions [cm/s]; paper: 1.
+    pub speed: f64,
+}
+
+/// Settle stage: run with the base at rest until a condition holds or a time limit passes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Settle {
+    /// End when the total kinetic energy falls below this value [erg]; `None`: time only.
+    pub kinetic_energy_below: Option<f64>,
+    /// Longest simulated time the stage may run [s].
+    pub max_time: f64,
+}
+
+/// Lower (or raise) the base at a constant velocity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Lower {
+    /// Base velocity v_b along z [cm/s]; negative lowers. Paper: −0.001·√(4 g R_ave).
+    pub base_velocity: f64,
+    /// How long the base moves [s].
+    pub duration: f64,
+}
+
+/// A stage of fixed duration whose base motion is left to hooks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Custom {
+    /// Duration [s].
+    pub duration: f64,
+    /// Base velocity at the start of the stage [cm/s].
+    pub base_velocity: f64,
+}
+
+/// A measurement sampled every `every` steps while its stage runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Probe {
+    /// What is measured.
+    pub kind: ProbeKind,
+    /// Sampling cadence in steps (≥ 1).
+    pub every: u64,
+}
+
+/// Available measurements (paper §II, §IV).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ProbeKind {
+    /// Normal and tangential force sums on both walls and the base, kinetic energy, base
+    /// position and column height (paper fig. 2).
+    WallForces,
+    /// Normal and tangential wall stress vs height in bins of `bin` cm (figs. 7, 12).
+    WallProfile {
+        /// Bin height [cm].
+        bin: f64,
+    },
+    /// Coarse-grained stress tensor on square cells, `cells_across` across the width (eq. 9).
+    StressField {
+        /// Number of cells across the width; paper: 20.
+        cells_across: usize,
+        /// How a contact's F⊗b is assigned to cells.
+        #[serde(default)]
+        assignment: StressAssignment,
+    },
+    /// Per-contact wall forces for P(F/⟨F⟩) (fig. 10).
+    WallForceDistribution,
+    /// Six-fold bond-orientational order ψ6 of contact directions.
+    Psi6,
+    /// Grain snapshot (LAMMPS dump format).
+    Snapshot,
+}
+
+/// How a contact's dyad F⊗b enters the cells of the stress field.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StressAssignment {
+    /// Split the dyad along the branch vector b in proportion to the length of b inside each
+    /// cell. Smooth at the grain scale; a wall contact's mirror half lies outside the silo
+    /// and is not counted, so cells next to a wall are not inflated. Default.
+    #[default]
+    Branch,
+    /// The whole dyad goes to the cell holding the contact point (eq. 9 read literally).
+    /// Aliases at the grain scale when cells are about one grain across.
+    ContactPoint,
+}
