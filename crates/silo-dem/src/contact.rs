@@ -47,13 +47,8 @@ pub fn tangential_force(
     *zeta = z;
     let spring = (law.k_s * z + law.gamma_s * zeta_dot).abs();
     let mag = if spring < coulomb { spring } else { coulomb };
-    if z > 0.0 {
-        -mag
-    } else if z < 0.0 {
-        mag
-    } else {
-        0.0
-    }
+    // −mag·sgn(ζ), with sgn(0) = 0.
+    if z == 0.0 { 0.0 } else { -mag.copysign(z) }
 }
 
 /// Result of one contact evaluation: normal magnitude and tangential component [dyn].
@@ -95,8 +90,9 @@ pub fn grain_contact(
     if xi <= 0.0 || d == 0.0 {
         return None;
     }
-    let nx = dx / d;
-    let nz = dz / d;
+    let inv_d = 1.0 / d;
+    let nx = dx * inv_d;
+    let nz = dz * inv_d;
     let xi_dot = dvx * nx + dvz * nz;
     // t = (−n_z, n_x); the spin term is grouped so both members add it in the same order.
     let v_s = (dvz * nx - dvx * nz) + (w_a * r_a + w_b * r_b);

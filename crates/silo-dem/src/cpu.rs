@@ -28,8 +28,15 @@ pub struct CpuBackend {
     vel: Vec<[f64; 3]>,
     /// (a_x, a_z, α) at the current time.
     acc: Vec<[f64; 3]>,
-    /// Predicted velocities v_p of the step in progress (eq. 8).
-    vpred: Vec<[f64; 3]>,
+    /// The predictor of the next step (eq. 8), packed per grain for the neighbour gather:
+    /// (x, z, v_px, v_pz, ω_p, R) at t+dt.
+    pred: Vec<[f64; 6]>,
+    /// Write buffer for the predictor of the step after (scratch between steps).
+    pred_next: Vec<[f64; 6]>,
+    /// Scratch centres for list builds.
+    build_pos: Vec<[f64; 2]>,
+    /// The neighbour list must be rebuilt before the next step.
+    rebuild_pending: bool,
     radius: Vec<f64>,
     mass: Vec<f64>,
     inertia: Vec<f64>,
@@ -48,9 +55,8 @@ pub struct CpuBackend {
 /// Read-only inputs of the force pass.
 struct ForceInputs<'a> {
     model: &'a Model,
-    pos: &'a [[f64; 2]],
-    vel: &'a [[f64; 3]],
-    radius: &'a [f64],
+    /// Per grain (x, z, v_x, v_z, ω, R) at the evaluation time.
+    pred: &'a [[f64; 6]],
     ids: &'a [u32],
     len: &'a [u32],
     base_z: f64,
@@ -73,16 +79,15 @@ impl ForceInputs<'_> {
     ) -> [f64; 3] {
         let m = self.model;
         let law = &m.law;
-        let p = self.pos[i];
-        let v = self.vel[i];
-        let ri = self.radius[i];
+        let p = self.pred[i];
+        let v = [p[2], p[3], p[4]];
+        let ri = p[5];
         let (mut fx, mut fz, mut tq) = (0.0, 0.0, 0.0);
         let l = self.len[i] as usize;
         let ids = &self.ids[i * SLOTS..i * SLOTS + l];
         for (s, &j) in ids.iter().enumerate() {
             let j = j as usize;
-            let q = self.pos[j];
-            let u = self.vel[j];
+            let q = self.pred[j];
             let mut z = zeta[s];
             let hit = grain_contact(
                 law,
@@ -90,12 +95,12 @@ impl ForceInputs<'_> {
                 self.dt_hist,
                 q[0] - p[0],
                 q[1] - p[1],
-                v[0] - u[0],
-                v[1] - u[1],
+                v[0] - q[2],
+                v[1] - q[3],
                 v[2],
-                u[2],
+                q[4],
                 ri,
-                self.radius[j],
+                q[5],
                 &mut z,
             );
             match hit {
@@ -177,7 +182,10 @@ impl CpuBackend {
             theta: Vec::new(),
             vel: Vec::new(),
             acc: Vec::new(),
-            vpred: Vec::new(),
+            pred: Vec::new(),
+            pred_next: Vec::new(),
+            build_pos: Vec::new(),
+            rebuild_pending: false,
             radius: Vec::new(),
             mass: Vec::new(),
             inertia: Vec::new(),
@@ -198,6 +206,11 @@ impl CpuBackend {
         &self.model
     }
 
+    /// Mean number of listed neighbours per grain (diagnostics).
+    pub fn mean_list_len(&self) -> f64 {
+        self.nl.len.iter().map(|&l| l as f64).sum::<f64>() / self.nl.len.len().max(1) as f64
+    }
+
     /// Number of neighbour-list builds so far.
     pub fn neighbor_builds(&self) -> u64 {
         self.nl.builds
@@ -207,34 +220,91 @@ impl CpuBackend {
         self.base.height(self.step, self.model.dt)
     }
 
-    /// One step of eq. 8: predictor pass, list rebuild if needed, force + corrector pass.
+    /// One step of eq. 8 as a single fused pass over the grains. On entry `pred` holds the
+    /// predictor of this step, r(t+dt) and v_p(t+dt). For each grain the pass
+    /// gathers its forces at (r(t+dt), v_p), applies the corrector, and immediately predicts
+    /// the following step into the other buffers (others still read this step's values).
     fn step_once(&mut self, record: bool) -> Result<()> {
-        let dt = self.model.dt;
-        let half_skin2 = 0.25 * self.model.skin * self.model.skin;
+        let m = self.model;
         let next = self.step + 1;
-        // Pass 1: predictor (eq. 8, first two lines), displacement since the last build.
-        let (vel, acc, ref_pos) = (&self.vel, &self.acc, &self.nl.ref_pos);
-        let (max_d2, bad) = self
-            .pos
+        let base_z = self.base.height(next, m.dt);
+        if self.rebuild_pending {
+            self.rebuild(base_z, next)?;
+            self.rebuild_pending = false;
+        }
+        let (max_d2, bad) = if record {
+            self.fused_pass::<true>(base_z, self.base.velocity)
+        } else {
+            self.fused_pass::<false>(base_z, self.base.velocity)
+        };
+        std::mem::swap(&mut self.pred, &mut self.pred_next);
+        self.step = next;
+        self.recorded = record;
+        if bad != usize::MAX {
+            return Err(DemError::NonFinite { step: next, grain: bad, what: "a non-finite force or position".into() });
+        }
+        // The list is rebuilt at the start of the next step, so that the recorded forces of
+        // this one still match its slots.
+        self.rebuild_pending = max_d2 > 0.25 * m.skin * m.skin;
+        Ok(())
+    }
+
+    /// The fused force + corrector + predictor pass. Returns the largest squared displacement
+    /// of the new predicted positions since the last list build, and the first grain with a
+    /// non-finite acceleration or position (`usize::MAX` if none).
+    fn fused_pass<const RECORD: bool>(&mut self, base_z: f64, base_v: f64) -> (f64, usize) {
+        let dt = self.model.dt;
+        let g = self.model.gravity;
+        let inputs = ForceInputs {
+            model: &self.model,
+            pred: &self.pred,
+            ids: &self.nl.ids,
+            len: &self.nl.len,
+            base_z,
+            base_v,
+            dt_hist: dt,
+        };
+        let (inv_mass, inv_inertia, ref_pos) = (&self.inv_mass, &self.inv_inertia, &self.nl.ref_pos);
+        self.vel
             .par_chunks_mut(CHUNK)
+            .zip(self.acc.par_chunks_mut(CHUNK))
             .zip(self.theta.par_chunks_mut(CHUNK))
-            .zip(self.vpred.par_chunks_mut(CHUNK))
+            .zip(self.pos.par_chunks_mut(CHUNK))
+            .zip(self.pred_next.par_chunks_mut(CHUNK))
+            .zip(self.nl.zeta.par_chunks_mut(CHUNK * SLOTS))
+            .zip(self.wall_zeta.par_chunks_mut(CHUNK))
+            .zip(self.slot_force.par_chunks_mut(CHUNK * SLOTS))
+            .zip(self.wall_force.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(c, ((pos, theta), vpred))| {
-                let mut max_d2 = 0.0f64;
+            .map(|(c, ((((((((vel, acc), theta), pos), pred_out), zeta), wall_zeta), slot_force), wall_force))| {
                 let mut bad = usize::MAX;
-                for k in 0..pos.len() {
+                let mut max_d2 = 0.0f64;
+                for k in 0..vel.len() {
                     let i = c * CHUNK + k;
-                    let (v, a) = (vel[i], acc[i]);
-                    let (x, vx) = predict(pos[k][0], v[0], a[0], dt);
-                    let (z, vz) = predict(pos[k][1], v[1], a[1], dt);
-                    let (th, w) = predict(theta[k], v[2], a[2], dt);
-                    pos[k] = [x, z];
-                    theta[k] = th;
-                    vpred[k] = [vx, vz, w];
+                    let f = inputs.grain::<true, RECORD>(
+                        i,
+                        &mut zeta[k * SLOTS..(k + 1) * SLOTS],
+                        &mut wall_zeta[k],
+                        &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
+                        &mut wall_force[k],
+                    );
+                    let a_new = [f[0] * inv_mass[i], f[1] * inv_mass[i] - g, f[2] * inv_inertia[i]];
+                    let (v, a) = (&mut vel[k], &mut acc[k]);
+                    // Rotation angle: θ(t+dt) from ω(t), α(t) (eq. 8, first line).
+                    theta[k] = predict(theta[k], v[2], a[2], dt).0;
+                    for d in 0..3 {
+                        v[d] = correct(v[d], a[d], a_new[d], dt); // eq. 8, last line
+                    }
+                    *a = a_new;
+                    // Predictor of the next step (eq. 8, first two lines).
+                    let r = inputs.pred[i];
+                    pos[k] = [r[0], r[1]]; // r(t+dt) becomes the current centre
+                    let (x, vx) = predict(r[0], v[0], a[0], dt);
+                    let (z, vz) = predict(r[1], v[1], a[1], dt);
+                    pred_out[k] = [x, z, vx, vz, v[2] + a[2] * dt, r[5]];
                     let (dx, dz) = (x - ref_pos[i][0], z - ref_pos[i][1]);
                     let d2 = dx * dx + dz * dz;
-                    if d2.is_finite() {
+                    if d2.is_finite() && a_new[2].is_finite() && vz.is_finite() {
                         max_d2 = max_d2.max(d2);
                     } else if bad == usize::MAX {
                         bad = i;
@@ -242,98 +312,65 @@ impl CpuBackend {
                 }
                 (max_d2, bad)
             })
-            .reduce(|| (0.0, usize::MAX), |a, b| (a.0.max(b.0), a.1.min(b.1)));
-        if bad != usize::MAX {
-            self.step = next;
-            return Err(DemError::NonFinite { step: next, grain: bad, what: "a non-finite position".into() });
-        }
-        let base_z = self.base.height(next, dt);
-        if max_d2 > half_skin2 {
-            self.nl.build(&self.pos, &self.radius, self.model.width, base_z, self.model.radius_max, self.model.skin, next)?;
-        }
-        // Pass 2: forces at (r(t+dt), v_p), a(t+dt), corrector (eq. 8, last two lines).
-        let bad = self.force_pass::<true>(record, base_z, self.base.velocity);
-        self.step = next;
-        if bad != usize::MAX {
-            return Err(DemError::NonFinite { step: next, grain: bad, what: "a non-finite force".into() });
-        }
-        self.recorded = record;
-        Ok(())
+            .reduce(|| (0.0, usize::MAX), |a, b| (a.0.max(b.0), a.1.min(b.1)))
     }
 
-    /// The force pass. With `STEP`, integrates (corrector) and updates the history; without,
-    /// only records the contact forces of the current state. Returns the first grain whose
-    /// acceleration is not finite, or `usize::MAX`.
-    fn force_pass<const STEP: bool>(&mut self, record: bool, base_z: f64, base_v: f64) -> usize {
-        if record {
-            self.force_pass_inner::<STEP, true>(base_z, base_v)
-        } else {
-            self.force_pass_inner::<STEP, false>(base_z, base_v)
-        }
-    }
-
-    fn force_pass_inner<const STEP: bool, const RECORD: bool>(&mut self, base_z: f64, base_v: f64) -> usize {
-        let dt = self.model.dt;
-        let g = self.model.gravity;
-        if !STEP {
-            // A record-only evaluation uses the current velocities.
-            self.vpred.copy_from_slice(&self.vel);
+    /// Records the contact forces of the current state (r(t), v(t)) without changing it.
+    fn record_pass(&mut self) {
+        // `pred_next` is scratch between steps: fill it with the current state.
+        for i in 0..self.pos.len() {
+            let (r, v) = (self.pos[i], self.vel[i]);
+            self.pred_next[i] = [r[0], r[1], v[0], v[1], v[2], self.radius[i]];
         }
         let inputs = ForceInputs {
             model: &self.model,
-            pos: &self.pos,
-            vel: &self.vpred,
-            radius: &self.radius,
+            pred: &self.pred_next,
             ids: &self.nl.ids,
             len: &self.nl.len,
-            base_z,
-            base_v,
-            dt_hist: if STEP { dt } else { 0.0 },
+            base_z: self.base.height(self.step, self.model.dt),
+            base_v: self.base.velocity,
+            dt_hist: 0.0,
         };
-        let (inv_mass, inv_inertia) = (&self.inv_mass, &self.inv_inertia);
-        let vel = &mut self.vel;
-        let acc = &mut self.acc;
-        vel.par_chunks_mut(CHUNK)
-            .zip(acc.par_chunks_mut(CHUNK))
-            .zip(self.nl.zeta.par_chunks_mut(CHUNK * SLOTS))
-            .zip(self.wall_zeta.par_chunks_mut(CHUNK))
-            .zip(self.slot_force.par_chunks_mut(CHUNK * SLOTS))
+        let (zeta, wall_zeta) = (&self.nl.zeta, &self.wall_zeta);
+        self.slot_force
+            .par_chunks_mut(CHUNK * SLOTS)
             .zip(self.wall_force.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(c, (((((vel, acc), zeta), wall_zeta), slot_force), wall_force))| {
-                let mut bad = usize::MAX;
-                for k in 0..vel.len() {
+            .for_each(|(c, (slot_force, wall_force))| {
+                for k in 0..wall_force.len() {
                     let i = c * CHUNK + k;
-                    let mut zeta_scratch = [0.0; SLOTS];
-                    let zeta_k: &mut [f64] = if STEP {
-                        &mut zeta[k * SLOTS..(k + 1) * SLOTS]
-                    } else {
-                        zeta_scratch.copy_from_slice(&zeta[k * SLOTS..(k + 1) * SLOTS]);
-                        &mut zeta_scratch
-                    };
-                    let f = inputs.grain::<STEP, RECORD>(
+                    let mut z = [0.0; SLOTS];
+                    z.copy_from_slice(&zeta[i * SLOTS..(i + 1) * SLOTS]);
+                    let mut wz = wall_zeta[i];
+                    inputs.grain::<false, true>(
                         i,
-                        zeta_k,
-                        &mut wall_zeta[k],
+                        &mut z,
+                        &mut wz,
                         &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
                         &mut wall_force[k],
                     );
-                    if STEP {
-                        let a_new = [f[0] * inv_mass[i], f[1] * inv_mass[i] - g, f[2] * inv_inertia[i]];
-                        if !(a_new[0].is_finite() && a_new[1].is_finite() && a_new[2].is_finite()) && bad == usize::MAX {
-                            bad = i;
-                        }
-                        let (v, a) = (&mut vel[k], &mut acc[k]);
-                        for d in 0..3 {
-                            v[d] = correct(v[d], a[d], a_new[d], dt);
-                        }
-                        *a = a_new;
-                    }
                 }
-                bad
-            })
-            .min()
-            .unwrap_or(usize::MAX)
+            });
+    }
+
+    /// Predicts r(t+dt), v_p(t+dt) of every grain from the current state (eq. 8).
+    fn predict_all(&mut self) {
+        let dt = self.model.dt;
+        for i in 0..self.pos.len() {
+            let (r, v, a) = (self.pos[i], self.vel[i], self.acc[i]);
+            let (x, vx) = predict(r[0], v[0], a[0], dt);
+            let (z, vz) = predict(r[1], v[1], a[1], dt);
+            self.pred[i] = [x, z, vx, vz, v[2] + a[2] * dt, self.radius[i]];
+        }
+    }
+
+    /// Rebuilds the neighbour list at the predicted centres of the next step.
+    fn rebuild(&mut self, base_z: f64, step: u64) -> Result<()> {
+        let m = self.model;
+        for (b, p) in self.build_pos.iter_mut().zip(&self.pred) {
+            *b = [p[0], p[1]];
+        }
+        self.nl.build(&self.build_pos, &self.radius, m.width, base_z, m.radius_max, m.skin, step)
     }
 
     fn kinetic_energy(&self) -> f64 {
@@ -392,8 +429,7 @@ impl Backend for CpuBackend {
     fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
         if !self.recorded {
             let pool = Arc::clone(&self.pool);
-            let (z, v) = (self.base_now(), self.base.velocity);
-            pool.install(|| self.force_pass::<false>(true, z, v));
+            pool.install(|| self.record_pass());
             self.recorded = true;
         }
         let frame = ContactFrame {
@@ -465,7 +501,10 @@ impl Backend for CpuBackend {
         self.theta = g.theta.clone();
         self.vel = (0..n).map(|i| [g.vx[i], g.vz[i], g.omega[i]]).collect();
         self.acc = (0..n).map(|i| [g.ax[i], g.az[i], g.alpha[i]]).collect();
-        self.vpred = vec![[0.0; 3]; n];
+        self.pred = vec![[0.0; 6]; n];
+        self.pred_next = vec![[0.0; 6]; n];
+        self.build_pos = vec![[0.0; 2]; n];
+        self.rebuild_pending = false;
         self.radius = g.radius.clone();
         self.mass = g.mass.clone();
         self.inertia = g.inertia.clone();
@@ -475,10 +514,10 @@ impl Backend for CpuBackend {
         self.slot_force = vec![[0.0; 2]; n * SLOTS];
         self.wall_force = vec![[ContactForce::default(); 3]; n];
         self.nl = NeighborList::new(n);
+        self.predict_all();
         let pool = Arc::clone(&self.pool);
         let base_z = self.base_now();
-        let m = self.model;
-        pool.install(|| self.nl.build(&self.pos, &self.radius, m.width, base_z, m.radius_max, m.skin, snap.step))?;
+        pool.install(|| self.rebuild(base_z, snap.step))?;
         for &(i, j, z) in &snap.history.pairs {
             let (i, j) = (i as usize, j as usize);
             let ok = i < n && j < n && self.set_pair_history(i, j, z) && self.set_pair_history(j, i, z);

@@ -12,8 +12,8 @@ use crate::error::{DemError, Result};
 use rayon::prelude::*;
 
 /// Neighbour slots per grain. In 2D a disk touches at most ~7 others even with ΔR/R_ave = 0.2;
-/// sixteen leaves room for the skin shell and strong polydispersity.
-pub const SLOTS: usize = 16;
+/// twelve leaves room for the skin shell and strong polydispersity.
+pub const SLOTS: usize = 12;
 
 /// Grains processed per parallel task. Fixed, so that per-chunk reductions do not depend on
 /// the thread count.

@@ -1,0 +1,59 @@
+//! Shared helpers for silo's test suite: backend selection (one test body on every backend)
+//! and small experiment builders.
+
+use silo_dem::{Backend, CpuBackend, Model, Result, Snapshot};
+use silo_plan::Plan;
+
+/// Backends a physics test body runs on. GPU backends join this list where a device exists;
+/// where none does they are skipped, not failed.
+pub fn backend_kinds() -> Vec<&'static str> {
+    vec!["cpu"]
+}
+
+/// Creates a backend of `kind` holding `snapshot`.
+pub fn make_backend(kind: &str, model: Model, snapshot: &Snapshot, threads: usize) -> Result<Box<dyn Backend>> {
+    match kind {
+        "cpu" => Ok(Box::new(CpuBackend::new(model, snapshot, threads)?)),
+        other => panic!("unknown backend kind {other}"),
+    }
+}
+
+/// Runs `f` once per available backend kind, labelling failures with the kind.
+pub fn for_each_backend(mut f: impl FnMut(&'static str)) {
+    for kind in backend_kinds() {
+        eprintln!("-- backend {kind}");
+        f(kind);
+    }
+}
+
+/// The paper's material in a silo of width `width` with friction `mu` (grains and walls),
+/// `count` grains, a compact lattice (spacing 1.02 max diameters) and v0 = 1 cm/s.
+pub fn column_plan(count: usize, width: f64, mu: f64, seed: u64) -> Plan {
+    let mut p = Plan::paper(count, seed);
+    p.silo.width = width;
+    p.silo.wall_friction = mu;
+    p.grains.friction = mu;
+    if let silo_plan::StageKind::Fill(f) = &mut p.stages[0].kind {
+        f.spacing_factor = 1.02;
+    }
+    p
+}
+
+/// Total weight of a state's grains under gravity `g` [dyn].
+pub fn weight(snapshot: &Snapshot, g: f64) -> f64 {
+    snapshot.grains.total_mass() * g
+}
+
+/// Advances in batches of `batch` steps until the kinetic energy falls below `ke_below` or
+/// `max_steps` have passed; returns the last kinetic energy.
+pub fn settle(b: &mut dyn Backend, ke_below: f64, max_steps: u64, batch: u64) -> Result<f64> {
+    let mut done = 0;
+    loop {
+        b.advance(batch)?;
+        done += batch;
+        let ke = b.observe(&Default::default())?.kinetic_energy;
+        if ke < ke_below || done >= max_steps {
+            return Ok(ke);
+        }
+    }
+}
