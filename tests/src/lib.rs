@@ -11,7 +11,12 @@ pub fn backend_kinds() -> Vec<&'static str> {
 }
 
 /// Creates a backend of `kind` holding `snapshot`.
-pub fn make_backend(kind: &str, model: Model, snapshot: &Snapshot, threads: usize) -> Result<Box<dyn Backend>> {
+pub fn make_backend(
+    kind: &str,
+    model: Model,
+    snapshot: &Snapshot,
+    threads: usize,
+) -> Result<Box<dyn Backend>> {
     match kind {
         "cpu" => Ok(Box::new(CpuBackend::new(model, snapshot, threads)?)),
         other => panic!("unknown backend kind {other}"),

@@ -8,7 +8,7 @@
 //! Prints human-readable lines to stderr and, last, one JSON line to stdout.
 
 use clap::Parser;
-use silo_dem::{init, Backend, CpuBackend, Model, Snapshot};
+use silo_dem::{Backend, CpuBackend, Model, Snapshot, init};
 use silo_plan::Plan;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -40,19 +40,30 @@ struct Args {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a = Args::parse();
-    let width = a.width.unwrap_or(if a.grains <= 4000 { 20.0 } else { 20.0 * (a.grains as f64 / 4000.0).sqrt() });
+    let width = a.width.unwrap_or(if a.grains <= 4000 {
+        20.0
+    } else {
+        20.0 * (a.grains as f64 / 4000.0).sqrt()
+    });
     let mut plan = Plan::paper(a.grains, a.seed);
     plan.silo.width = width;
     let model = Model::from_plan(&plan)?;
-    let cache = PathBuf::from(std::env::var("CARGO_TARGET_DIR").unwrap_or_else(|_| "target".into()))
-        .join("silo-bench-cache")
-        .join(format!("settled-n{}-w{}-s{}-t{}.json", a.grains, width, a.seed, a.settle));
+    let cache =
+        PathBuf::from(std::env::var("CARGO_TARGET_DIR").unwrap_or_else(|_| "target".into()))
+            .join("silo-bench-cache")
+            .join(format!(
+                "settled-n{}-w{}-s{}-t{}.json",
+                a.grains, width, a.seed, a.settle
+            ));
     let settled: Snapshot = match std::fs::read(&cache).ok().filter(|_| !a.no_cache) {
         Some(bytes) => serde_json::from_slice(&bytes)?,
         None => {
             let mut b = CpuBackend::new(model, &init::initial_snapshot(&plan)?, 0)?;
             let steps = (a.settle / model.dt).round() as u64;
-            eprintln!("settling {} grains in a {width} cm silo for {} s ({steps} steps)...", a.grains, a.settle);
+            eprintln!(
+                "settling {} grains in a {width} cm silo for {} s ({steps} steps)...",
+                a.grains, a.settle
+            );
             let t = Instant::now();
             let chunk = 50_000;
             let mut done = 0;
@@ -84,7 +95,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seconds = t.elapsed().as_secs_f64();
     let o = b.observe(&Default::default())?;
     let contacts = b.download()?.history.pairs.len();
-    eprintln!("mean list length {:.2}, sliding-history pairs {contacts}", b.mean_list_len());
+    eprintln!(
+        "mean list length {:.2}, sliding-history pairs {contacts}",
+        b.mean_list_len()
+    );
     let rate = a.grains as f64 * a.steps as f64 / seconds;
     eprintln!(
         "{} grains, L = {width} cm, {} on {}: {} steps in {seconds:.3} s = {rate:.3e} particle-steps/s (KE {:.2e} erg, {} list builds)",

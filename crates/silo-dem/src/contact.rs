@@ -202,11 +202,33 @@ mod tests {
         let (wa, wb, ra, rb) = (2.0, -3.0, 0.5, 0.45);
         let (mut z1, mut z2) = (1e-7, 1e-7);
         let (c1, nx1, nz1) = grain_contact(
-            &l, 0.6, 1e-6, xb - xa, zb - za, va.0 - vb.0, va.1 - vb.1, wa, wb, ra, rb, &mut z1,
+            &l,
+            0.6,
+            1e-6,
+            xb - xa,
+            zb - za,
+            va.0 - vb.0,
+            va.1 - vb.1,
+            wa,
+            wb,
+            ra,
+            rb,
+            &mut z1,
         )
         .unwrap();
         let (c2, nx2, nz2) = grain_contact(
-            &l, 0.6, 1e-6, xa - xb, za - zb, vb.0 - va.0, vb.1 - va.1, wb, wa, rb, ra, &mut z2,
+            &l,
+            0.6,
+            1e-6,
+            xa - xb,
+            za - zb,
+            vb.0 - va.0,
+            vb.1 - va.1,
+            wb,
+            wa,
+            rb,
+            ra,
+            &mut z2,
         )
         .unwrap();
         assert_eq!(c1, c2);

@@ -4,11 +4,11 @@
 //! (rare) neighbour-list rebuilds' first use.
 
 use crate::backend::Backend;
-use crate::contact::{grain_contact, wall_contact, ContactForce, Wall};
+use crate::contact::{ContactForce, Wall, grain_contact, wall_contact};
 use crate::error::{DemError, Result};
 use crate::integrator::{correct, predict};
 use crate::measure::{ContactFrame, Observation, ObserveRequest};
-use crate::neighbor::{NeighborList, CHUNK, SLOTS};
+use crate::neighbor::{CHUNK, NeighborList, SLOTS};
 use crate::params::Model;
 use crate::state::{BaseMotion, ContactHistory, GrainState, Snapshot};
 use rayon::prelude::*;
@@ -163,7 +163,9 @@ impl CpuBackend {
     /// A backend holding `snapshot`, stepping with `threads` threads (0: all cores).
     pub fn new(model: Model, snapshot: &Snapshot, threads: usize) -> Result<CpuBackend> {
         let threads = if threads == 0 {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
         } else {
             threads
         };
@@ -171,7 +173,10 @@ impl CpuBackend {
             .num_threads(threads)
             .thread_name(|i| format!("silo-cpu-{i}"))
             .build()
-            .map_err(|e| DemError::Backend { backend: "cpu", message: format!("cannot start threads: {e}") })?;
+            .map_err(|e| DemError::Backend {
+                backend: "cpu",
+                message: format!("cannot start threads: {e}"),
+            })?;
         let mut b = CpuBackend {
             model,
             pool: Arc::new(pool),
@@ -241,7 +246,11 @@ impl CpuBackend {
         self.step = next;
         self.recorded = record;
         if bad != usize::MAX {
-            return Err(DemError::NonFinite { step: next, grain: bad, what: "a non-finite force or position".into() });
+            return Err(DemError::NonFinite {
+                step: next,
+                grain: bad,
+                what: "a non-finite force or position".into(),
+            });
         }
         // The list is rebuilt at the start of the next step, so that the recorded forces of
         // this one still match its slots.
@@ -264,7 +273,8 @@ impl CpuBackend {
             base_v,
             dt_hist: dt,
         };
-        let (inv_mass, inv_inertia, ref_pos) = (&self.inv_mass, &self.inv_inertia, &self.nl.ref_pos);
+        let (inv_mass, inv_inertia, ref_pos) =
+            (&self.inv_mass, &self.inv_inertia, &self.nl.ref_pos);
         self.vel
             .par_chunks_mut(CHUNK)
             .zip(self.acc.par_chunks_mut(CHUNK))
@@ -276,42 +286,54 @@ impl CpuBackend {
             .zip(self.slot_force.par_chunks_mut(CHUNK * SLOTS))
             .zip(self.wall_force.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(c, ((((((((vel, acc), theta), pos), pred_out), zeta), wall_zeta), slot_force), wall_force))| {
-                let mut bad = usize::MAX;
-                let mut max_d2 = 0.0f64;
-                for k in 0..vel.len() {
-                    let i = c * CHUNK + k;
-                    let f = inputs.grain::<true, RECORD>(
-                        i,
-                        &mut zeta[k * SLOTS..(k + 1) * SLOTS],
-                        &mut wall_zeta[k],
-                        &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
-                        &mut wall_force[k],
-                    );
-                    let a_new = [f[0] * inv_mass[i], f[1] * inv_mass[i] - g, f[2] * inv_inertia[i]];
-                    let (v, a) = (&mut vel[k], &mut acc[k]);
-                    // Rotation angle: θ(t+dt) from ω(t), α(t) (eq. 8, first line).
-                    theta[k] = predict(theta[k], v[2], a[2], dt).0;
-                    for d in 0..3 {
-                        v[d] = correct(v[d], a[d], a_new[d], dt); // eq. 8, last line
+            .map(
+                |(
+                    c,
+                    (
+                        (((((((vel, acc), theta), pos), pred_out), zeta), wall_zeta), slot_force),
+                        wall_force,
+                    ),
+                )| {
+                    let mut bad = usize::MAX;
+                    let mut max_d2 = 0.0f64;
+                    for k in 0..vel.len() {
+                        let i = c * CHUNK + k;
+                        let f = inputs.grain::<true, RECORD>(
+                            i,
+                            &mut zeta[k * SLOTS..(k + 1) * SLOTS],
+                            &mut wall_zeta[k],
+                            &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
+                            &mut wall_force[k],
+                        );
+                        let a_new = [
+                            f[0] * inv_mass[i],
+                            f[1] * inv_mass[i] - g,
+                            f[2] * inv_inertia[i],
+                        ];
+                        let (v, a) = (&mut vel[k], &mut acc[k]);
+                        // Rotation angle: θ(t+dt) from ω(t), α(t) (eq. 8, first line).
+                        theta[k] = predict(theta[k], v[2], a[2], dt).0;
+                        for d in 0..3 {
+                            v[d] = correct(v[d], a[d], a_new[d], dt); // eq. 8, last line
+                        }
+                        *a = a_new;
+                        // Predictor of the next step (eq. 8, first two lines).
+                        let r = inputs.pred[i];
+                        pos[k] = [r[0], r[1]]; // r(t+dt) becomes the current centre
+                        let (x, vx) = predict(r[0], v[0], a[0], dt);
+                        let (z, vz) = predict(r[1], v[1], a[1], dt);
+                        pred_out[k] = [x, z, vx, vz, v[2] + a[2] * dt, r[5]];
+                        let (dx, dz) = (x - ref_pos[i][0], z - ref_pos[i][1]);
+                        let d2 = dx * dx + dz * dz;
+                        if d2.is_finite() && a_new[2].is_finite() && vz.is_finite() {
+                            max_d2 = max_d2.max(d2);
+                        } else if bad == usize::MAX {
+                            bad = i;
+                        }
                     }
-                    *a = a_new;
-                    // Predictor of the next step (eq. 8, first two lines).
-                    let r = inputs.pred[i];
-                    pos[k] = [r[0], r[1]]; // r(t+dt) becomes the current centre
-                    let (x, vx) = predict(r[0], v[0], a[0], dt);
-                    let (z, vz) = predict(r[1], v[1], a[1], dt);
-                    pred_out[k] = [x, z, vx, vz, v[2] + a[2] * dt, r[5]];
-                    let (dx, dz) = (x - ref_pos[i][0], z - ref_pos[i][1]);
-                    let d2 = dx * dx + dz * dz;
-                    if d2.is_finite() && a_new[2].is_finite() && vz.is_finite() {
-                        max_d2 = max_d2.max(d2);
-                    } else if bad == usize::MAX {
-                        bad = i;
-                    }
-                }
-                (max_d2, bad)
-            })
+                    (max_d2, bad)
+                },
+            )
             .reduce(|| (0.0, usize::MAX), |a, b| (a.0.max(b.0), a.1.min(b.1)))
     }
 
@@ -370,14 +392,23 @@ impl CpuBackend {
         for (b, p) in self.build_pos.iter_mut().zip(&self.pred) {
             *b = [p[0], p[1]];
         }
-        self.nl.build(&self.build_pos, &self.radius, m.width, base_z, m.radius_max, m.skin, step)
+        self.nl.build(
+            &self.build_pos,
+            &self.radius,
+            m.width,
+            base_z,
+            m.radius_max,
+            m.skin,
+            step,
+        )
     }
 
     fn kinetic_energy(&self) -> f64 {
         let mut e = 0.0;
         for i in 0..self.vel.len() {
             let v = self.vel[i];
-            e += 0.5 * self.mass[i] * (v[0] * v[0] + v[1] * v[1]) + 0.5 * self.inertia[i] * v[2] * v[2];
+            e += 0.5 * self.mass[i] * (v[0] * v[0] + v[1] * v[1])
+                + 0.5 * self.inertia[i] * v[2] * v[2];
         }
         e
     }
@@ -391,9 +422,17 @@ impl Backend for CpuBackend {
     fn device(&self) -> String {
         let model = std::fs::read_to_string("/proc/cpuinfo")
             .ok()
-            .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("model name"))
+                    .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+            })
             .unwrap_or_else(|| "unknown CPU".into());
-        format!("{model}, {} thread{}", self.threads, if self.threads == 1 { "" } else { "s" })
+        format!(
+            "{model}, {} thread{}",
+            self.threads,
+            if self.threads == 1 { "" } else { "s" }
+        )
     }
 
     fn grains(&self) -> usize {
@@ -413,7 +452,11 @@ impl Backend for CpuBackend {
     }
 
     fn set_base_velocity(&mut self, velocity: f64) {
-        self.base = BaseMotion { z0: self.base_now(), velocity, step0: self.step };
+        self.base = BaseMotion {
+            z0: self.base_now(),
+            velocity,
+            step0: self.step,
+        };
     }
 
     fn advance(&mut self, steps: u64) -> Result<()> {
@@ -442,7 +485,13 @@ impl Backend for CpuBackend {
             slot_force: &self.slot_force,
             wall_force: &self.wall_force,
         };
-        Ok(Observation::compute(&frame, req, self.step, self.time(), self.kinetic_energy()))
+        Ok(Observation::compute(
+            &frame,
+            req,
+            self.step,
+            self.time(),
+            self.kinetic_energy(),
+        ))
     }
 
     fn download(&self) -> Result<Snapshot> {
@@ -477,7 +526,13 @@ impl Backend for CpuBackend {
                 }
             }
         }
-        Ok(Snapshot { step: self.step, time: self.time(), base: self.base, grains: g, history: h })
+        Ok(Snapshot {
+            step: self.step,
+            time: self.time(),
+            base: self.base,
+            grains: g,
+            history: h,
+        })
     }
 
     fn upload(&mut self, snap: &Snapshot) -> Result<()> {
@@ -486,9 +541,11 @@ impl Backend for CpuBackend {
         let n = g.len();
         for i in 0..n {
             if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
-                return Err(DemError::StateMismatch(format!("grain {i} has a non-positive radius, mass or inertia")));
+                return Err(DemError::StateMismatch(format!(
+                    "grain {i} has a non-positive radius, mass or inertia"
+                )));
             }
-            if !(g.radius[i] <= self.model.radius_max * (1.0 + 1e-12)) {
+            if g.radius[i].is_nan() || g.radius[i] > self.model.radius_max * (1.0 + 1e-12) {
                 return Err(DemError::StateMismatch(format!(
                     "grain {i} has radius {} cm, above the model's maximum {} cm",
                     g.radius[i], self.model.radius_max
@@ -520,14 +577,19 @@ impl Backend for CpuBackend {
         pool.install(|| self.rebuild(base_z, snap.step))?;
         for &(i, j, z) in &snap.history.pairs {
             let (i, j) = (i as usize, j as usize);
-            let ok = i < n && j < n && self.set_pair_history(i, j, z) && self.set_pair_history(j, i, z);
+            let ok =
+                i < n && j < n && self.set_pair_history(i, j, z) && self.set_pair_history(j, i, z);
             if !ok {
-                return Err(DemError::StateMismatch(format!("contact history names the pair ({i}, {j}), which is not in contact")));
+                return Err(DemError::StateMismatch(format!(
+                    "contact history names the pair ({i}, {j}), which is not in contact"
+                )));
             }
         }
         for &(i, w, z) in &snap.history.walls {
             if i as usize >= n || w > 2 {
-                return Err(DemError::StateMismatch(format!("wall history names grain {i}, wall {w}")));
+                return Err(DemError::StateMismatch(format!(
+                    "wall history names grain {i}, wall {w}"
+                )));
             }
             self.wall_zeta[i as usize][w as usize] = z;
         }
@@ -539,7 +601,10 @@ impl Backend for CpuBackend {
 impl CpuBackend {
     fn set_pair_history(&mut self, i: usize, j: usize, z: f64) -> bool {
         let l = self.nl.len[i] as usize;
-        match self.nl.ids[i * SLOTS..i * SLOTS + l].iter().position(|&o| o as usize == j) {
+        match self.nl.ids[i * SLOTS..i * SLOTS + l]
+            .iter()
+            .position(|&o| o as usize == j)
+        {
             Some(s) => {
                 self.nl.zeta[i * SLOTS + s] = z;
                 true

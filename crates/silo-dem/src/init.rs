@@ -15,7 +15,13 @@ use std::f64::consts::PI;
 ///
 /// Random numbers come from ChaCha8 seeded with `seed` and are drawn per grain in index order:
 /// first a, then φ. The same seed gives the same grains on every machine and backend.
-pub fn hex_lattice(grains: &Grains, fill: &Fill, width: f64, base_z: f64, seed: u64) -> Result<GrainState> {
+pub fn hex_lattice(
+    grains: &Grains,
+    fill: &Fill,
+    width: f64,
+    base_z: f64,
+    seed: u64,
+) -> Result<GrainState> {
     let Lattice::Hex = fill.lattice;
     let n = grains.count;
     let r_max = grains.radius_max();
@@ -59,8 +65,8 @@ pub fn hex_lattice(grains: &Grains, fill: &Fill, width: f64, base_z: f64, seed: 
     let mut st = GrainState::default();
     let mut row = 0usize;
     while st.len() < n {
-        let in_row = if row % 2 == 0 { n_even } else { n_odd };
-        let x0 = x_even + if row % 2 == 0 { 0.0 } else { 0.5 * s };
+        let in_row = if row.is_multiple_of(2) { n_even } else { n_odd };
+        let x0 = x_even + if row.is_multiple_of(2) { 0.0 } else { 0.5 * s };
         let z = base_z + 0.5 * s + row as f64 * row_dz;
         for k in 0..in_row {
             if st.len() == n {
@@ -96,7 +102,7 @@ pub fn initial_snapshot(plan: &Plan) -> Result<Snapshot> {
         _ => {
             return Err(DemError::Placement(
                 "the first stage must be a fill stage that places the grains".into(),
-            ))
+            ));
         }
     };
     let z0 = plan.silo.base_height;
@@ -118,10 +124,20 @@ mod tests {
     use super::*;
 
     fn grains(n: usize) -> Grains {
-        Grains { count: n, radius_mean: 0.5, radius_half_width: 0.1, density: 4.0, friction: 0.6 }
+        Grains {
+            count: n,
+            radius_mean: 0.5,
+            radius_half_width: 0.1,
+            density: 4.0,
+            friction: 0.6,
+        }
     }
     fn fill() -> Fill {
-        Fill { lattice: Lattice::Hex, spacing_factor: 1.05, speed: 1.0 }
+        Fill {
+            lattice: Lattice::Hex,
+            spacing_factor: 1.05,
+            speed: 1.0,
+        }
     }
 
     /// No two grains overlap, all lie inside the walls and above the base, radii lie in
@@ -155,6 +171,9 @@ mod tests {
     fn rejects_overlapping_spacing() {
         let mut f = fill();
         f.spacing_factor = 0.9;
-        assert!(matches!(hex_lattice(&grains(10), &f, 20.0, 0.0, 1), Err(DemError::Placement(_))));
+        assert!(matches!(
+            hex_lattice(&grains(10), &f, 20.0, 0.0, 1),
+            Err(DemError::Placement(_))
+        ));
     }
 }

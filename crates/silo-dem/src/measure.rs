@@ -81,7 +81,14 @@ impl ContactFrame<'_> {
                 let xi = ri + rj - d;
                 let reach = ri - 0.5 * xi; // centre of α to the middle of the overlap
                 let point = [p[0] - b[0] / d * reach, p[1] - b[1] / d * reach];
-                out.push(ContactRecord { grain: i as u32, partner: Partner::Grain(j), centre: p, point, force: f, branch: b });
+                out.push(ContactRecord {
+                    grain: i as u32,
+                    partner: Partner::Grain(j),
+                    centre: p,
+                    point,
+                    force: f,
+                    branch: b,
+                });
             }
             for w in Wall::ALL {
                 let c = self.wall_force[i][w as usize];
@@ -95,7 +102,14 @@ impl ContactFrame<'_> {
                 };
                 let (fx, fz) = crate::contact::wall_force_vector(w, c);
                 let branch = [2.0 * (p[0] - point[0]), 2.0 * (p[1] - point[1])];
-                out.push(ContactRecord { grain: i as u32, partner: Partner::Wall(w as u8), centre: p, point, force: [fx, fz], branch });
+                out.push(ContactRecord {
+                    grain: i as u32,
+                    partner: Partner::Wall(w as u8),
+                    centre: p,
+                    point,
+                    force: [fx, fz],
+                    branch,
+                });
             }
         }
         out
@@ -192,8 +206,16 @@ impl StressField {
         };
         let area = h * h;
         let mut cuts = Vec::new();
+        // Cells are half-open, except that the right wall (x = L) and the top belong to the
+        // last column and row.
         let cell_of = |x: f64, z: f64| -> Option<usize> {
-            let (cx, cz) = ((x / h).floor(), ((z - base_z) / h).floor());
+            let (mut cx, mut cz) = ((x / h).floor(), ((z - base_z) / h).floor());
+            if x == width {
+                cx = nc as f64 - 1.0;
+            }
+            if z - base_z == rows as f64 * h {
+                cz = rows as f64 - 1.0;
+            }
             if cx < 0.0 || cz < 0.0 || cx >= nc as f64 || cz >= rows as f64 {
                 None
             } else {
@@ -231,7 +253,12 @@ impl StressField {
     pub fn integral(&self) -> [f64; 4] {
         let a = self.cell * self.cell;
         let sum = |v: &[f64]| v.iter().sum::<f64>() * a;
-        [sum(&self.sxx), sum(&self.sxz), sum(&self.szx), sum(&self.szz)]
+        [
+            sum(&self.sxx),
+            sum(&self.sxz),
+            sum(&self.szx),
+            sum(&self.szz),
+        ]
     }
 }
 
@@ -326,7 +353,9 @@ impl WallProfile {
             right_tangential: vec![0.0; nb],
         };
         for c in contacts {
-            let Partner::Wall(w) = c.partner else { continue };
+            let Partner::Wall(w) = c.partner else {
+                continue;
+            };
             let k = ((c.point[1] - base_z) / bin).floor();
             if !(k >= 0.0 && k < nb as f64) {
                 continue;
@@ -353,9 +382,24 @@ pub fn wall_contacts(contacts: &[ContactRecord], base_z: f64) -> Vec<WallContact
     contacts
         .iter()
         .filter_map(|c| match c.partner {
-            Partner::Wall(0) => Some(WallContact { wall: 0, position: c.point[1] - base_z, normal: c.force[0], tangential: c.force[1] }),
-            Partner::Wall(1) => Some(WallContact { wall: 1, position: c.point[1] - base_z, normal: -c.force[0], tangential: c.force[1] }),
-            Partner::Wall(_) => Some(WallContact { wall: 2, position: c.point[0], normal: c.force[1], tangential: c.force[0] }),
+            Partner::Wall(0) => Some(WallContact {
+                wall: 0,
+                position: c.point[1] - base_z,
+                normal: c.force[0],
+                tangential: c.force[1],
+            }),
+            Partner::Wall(1) => Some(WallContact {
+                wall: 1,
+                position: c.point[1] - base_z,
+                normal: -c.force[0],
+                tangential: c.force[1],
+            }),
+            Partner::Wall(_) => Some(WallContact {
+                wall: 2,
+                position: c.point[0],
+                normal: c.force[1],
+                tangential: c.force[0],
+            }),
             Partner::Grain(_) => None,
         })
         .collect()
@@ -367,7 +411,9 @@ impl Psi6 {
         let (mut re, mut im, mut count) = (0.0, 0.0, 0usize);
         let mut per = vec![(0.0f64, 0.0f64, 0u32); grains];
         for c in contacts {
-            let Partner::Grain(j) = c.partner else { continue };
+            let Partner::Grain(j) = c.partner else {
+                continue;
+            };
             let th = 6.0 * c.branch[1].atan2(c.branch[0]);
             let (s, co) = th.sin_cos();
             re += co;
@@ -380,7 +426,11 @@ impl Psi6 {
                 per[g].2 += 1;
             }
         }
-        let global = if count > 0 { re.hypot(im) / count as f64 } else { 0.0 };
+        let global = if count > 0 {
+            re.hypot(im) / count as f64
+        } else {
+            0.0
+        };
         let (mut sum, mut n) = (0.0, 0usize);
         for (r, i, k) in per {
             if k >= 2 {
@@ -388,7 +438,11 @@ impl Psi6 {
                 n += 1;
             }
         }
-        Psi6 { global, local: if n > 0 { sum / n as f64 } else { 0.0 }, contacts: count }
+        Psi6 {
+            global,
+            local: if n > 0 { sum / n as f64 } else { 0.0 },
+            contacts: count,
+        }
     }
 }
 
@@ -449,10 +503,24 @@ pub struct Observation {
 
 impl Observation {
     /// Computes an observation from a frame; `kinetic_energy` comes from the backend.
-    pub fn compute(frame: &ContactFrame, req: &ObserveRequest, step: u64, time: f64, kinetic_energy: f64) -> Observation {
+    pub fn compute(
+        frame: &ContactFrame,
+        req: &ObserveRequest,
+        step: u64,
+        time: f64,
+        kinetic_energy: f64,
+    ) -> Observation {
         let column_height = frame.column_height();
-        let needs_contacts = req.stress.is_some() || req.wall_profile.is_some() || req.wall_contacts || req.psi6 || req.contacts;
-        let contacts = if needs_contacts { frame.contacts() } else { Vec::new() };
+        let needs_contacts = req.stress.is_some()
+            || req.wall_profile.is_some()
+            || req.wall_contacts
+            || req.psi6
+            || req.contacts;
+        let contacts = if needs_contacts {
+            frame.contacts()
+        } else {
+            Vec::new()
+        };
         Observation {
             step,
             time,
@@ -460,11 +528,15 @@ impl Observation {
             walls: frame.wall_forces(),
             kinetic_energy,
             column_height,
-            stress: req
-                .stress
-                .map(|(n, a)| StressField::compute(&contacts, frame.width, frame.base_z, column_height, n, a)),
-            wall_profile: req.wall_profile.map(|bin| WallProfile::compute(&contacts, frame.base_z, column_height, bin)),
-            wall_contacts: req.wall_contacts.then(|| wall_contacts(&contacts, frame.base_z)),
+            stress: req.stress.map(|(n, a)| {
+                StressField::compute(&contacts, frame.width, frame.base_z, column_height, n, a)
+            }),
+            wall_profile: req
+                .wall_profile
+                .map(|bin| WallProfile::compute(&contacts, frame.base_z, column_height, bin)),
+            wall_contacts: req
+                .wall_contacts
+                .then(|| wall_contacts(&contacts, frame.base_z)),
             psi6: req.psi6.then(|| Psi6::compute(&contacts, frame.pos.len())),
             contacts: req.contacts.then_some(contacts),
         }
@@ -481,11 +553,18 @@ mod tests {
         let mut cuts = Vec::new();
         let mut total = 0.0;
         let mut pieces = 0;
-        split_branch([0.95, 2.3], [-0.8, 0.6], 1.0, 0.0, &mut cuts, &mut |x, z, w| {
-            assert!(x > 0.95 && x < 1.75 && z > 1.7 && z < 2.3);
-            total += w;
-            pieces += 1;
-        });
+        split_branch(
+            [0.95, 2.3],
+            [-0.8, 0.6],
+            1.0,
+            0.0,
+            &mut cuts,
+            &mut |x, z, w| {
+                assert!(x > 0.95 && x < 1.75 && z > 1.7 && z < 2.3);
+                total += w;
+                pieces += 1;
+            },
+        );
         assert!((total - 1.0).abs() < 1e-15);
         assert_eq!(pieces, 3); // the branch to (1.75, 1.7) crosses x = 1 and z = 2
     }
@@ -501,7 +580,9 @@ mod tests {
             force: [1.0, 0.0],
             branch: [th.cos(), th.sin()],
         };
-        let hex: Vec<_> = (0..6).map(|k| rec(0, k + 1, 0.3 + k as f64 * std::f64::consts::PI / 3.0)).collect();
+        let hex: Vec<_> = (0..6)
+            .map(|k| rec(0, k + 1, 0.3 + k as f64 * std::f64::consts::PI / 3.0))
+            .collect();
         assert!((Psi6::compute(&hex, 7).global - 1.0).abs() < 1e-12);
         let cross = vec![rec(0, 1, 0.0), rec(0, 2, std::f64::consts::FRAC_PI_2)];
         assert!(Psi6::compute(&cross, 3).global < 1e-12);

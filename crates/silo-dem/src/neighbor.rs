@@ -108,7 +108,12 @@ impl NeighborList {
                 && p[0] <= width + r
                 && p[1] >= base_z - r;
             if !inside {
-                return Err(DemError::Escaped { step, grain: i, x: p[0], z: p[1] });
+                return Err(DemError::Escaped {
+                    step,
+                    grain: i,
+                    x: p[0],
+                    z: p[1],
+                });
             }
             z_lo = z_lo.min(p[1]);
             z_hi = z_hi.max(p[1]);
@@ -120,9 +125,20 @@ impl NeighborList {
         // allocate without bound (a 2D pile of n grains spans at most ~n cells).
         if nz > 4 * n + 64 {
             let grain = pos.iter().position(|p| p[1] == z_hi).unwrap_or(0);
-            return Err(DemError::Escaped { step, grain, x: pos[grain][0], z: z_hi });
+            return Err(DemError::Escaped {
+                step,
+                grain,
+                x: pos[grain][0],
+                z: z_hi,
+            });
         }
-        let grid = Grid { nx, nz, cw: width / nx as f64, ch: cell, z_lo };
+        let grid = Grid {
+            nx,
+            nz,
+            cw: width / nx as f64,
+            ch: cell,
+            z_lo,
+        };
 
         // Counting sort of grains into cells (stable: index order within a cell).
         let ncell = nx * nz;
@@ -167,7 +183,9 @@ impl NeighborList {
                     for qz in cz.saturating_sub(1)..=(cz + 1).min(grid.nz - 1) {
                         for qx in cx.saturating_sub(1)..=(cx + 1).min(grid.nx - 1) {
                             let c = qz * grid.nx + qx;
-                            for &j in &cell_items[cell_start[c] as usize..cell_start[c + 1] as usize] {
+                            for &j in
+                                &cell_items[cell_start[c] as usize..cell_start[c + 1] as usize]
+                            {
                                 if j as usize == i {
                                     continue;
                                 }
@@ -216,7 +234,10 @@ impl NeighborList {
     pub fn history(&self, i: usize, j: u32) -> Option<f64> {
         let base = i * SLOTS;
         let l = self.len[i] as usize;
-        self.ids[base..base + l].iter().position(|&o| o == j).map(|k| self.zeta[base + k])
+        self.ids[base..base + l]
+            .iter()
+            .position(|&o| o == j)
+            .map(|k| self.zeta[base + k])
     }
 }
 
@@ -232,7 +253,9 @@ mod tests {
         let mut radius = Vec::new();
         let mut s = 12345u64;
         let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         for _ in 0..600 {
@@ -267,7 +290,16 @@ mod tests {
     fn escaped_grain_is_reported() {
         let pos = vec![[5.0, 1.0], [5.0, -3.0]];
         let mut nl = NeighborList::new(2);
-        let err = nl.build(&pos, &[0.5, 0.5], 20.0, 0.0, 0.5, 0.1, 7).unwrap_err();
-        assert!(matches!(err, DemError::Escaped { step: 7, grain: 1, .. }));
+        let err = nl
+            .build(&pos, &[0.5, 0.5], 20.0, 0.0, 0.5, 0.1, 7)
+            .unwrap_err();
+        assert!(matches!(
+            err,
+            DemError::Escaped {
+                step: 7,
+                grain: 1,
+                ..
+            }
+        ));
     }
 }

@@ -165,7 +165,10 @@ mod tests {
         p.contact.restitution = 0.0;
         assert!(matches!(
             Model::from_plan(&p),
-            Err(DemError::InvalidParameter { name: "contact.restitution", .. })
+            Err(DemError::InvalidParameter {
+                name: "contact.restitution",
+                ..
+            })
         ));
         let mut p = Plan::paper(10, 1);
         p.grains.radius_half_width = 0.5;
