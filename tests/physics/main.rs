@@ -5,3 +5,4 @@
 mod collisions;
 mod columns;
 mod determinism;
+mod parity;

@@ -4,10 +4,26 @@
 use silo_dem::{Backend, CpuBackend, Model, Result, Snapshot};
 use silo_plan::Plan;
 
-/// Backends a physics test body runs on. GPU backends join this list where a device exists;
-/// where none does they are skipped, not failed.
+/// Backends a physics test body runs on: the CPU always, CUDA where a driver and device are
+/// present (elsewhere it is skipped, not failed; the reason is printed once).
+/// `SILO_TEST_BACKENDS=cuda` (comma-separated) restricts the list, e.g. on a GPU machine.
 pub fn backend_kinds() -> Vec<&'static str> {
-    vec!["cpu"]
+    let mut kinds = vec!["cpu"];
+    match cuda_device() {
+        Ok(_) => kinds.push("cuda"),
+        Err(why) => eprintln!("-- backend cuda skipped: {why}"),
+    }
+    if let Ok(only) = std::env::var("SILO_TEST_BACKENDS") {
+        kinds.retain(|k| only.split(',').any(|o| o.trim() == *k));
+    }
+    kinds
+}
+
+/// The GPU's name, or why there is none (probed once per process).
+pub fn cuda_device() -> std::result::Result<String, String> {
+    static PROBE: std::sync::OnceLock<std::result::Result<String, String>> =
+        std::sync::OnceLock::new();
+    PROBE.get_or_init(silo_cuda::device_available).clone()
 }
 
 /// Creates a backend of `kind` holding `snapshot`.
@@ -19,6 +35,7 @@ pub fn make_backend(
 ) -> Result<Box<dyn Backend>> {
     match kind {
         "cpu" => Ok(Box::new(CpuBackend::new(model, snapshot, threads)?)),
+        "cuda" => Ok(Box::new(silo_cuda::CudaBackend::new(model, snapshot)?)),
         other => panic!("unknown backend kind {other}"),
     }
 }

@@ -1,0 +1,131 @@
+//! Benchmark of the CUDA backend (and the CPU one, for comparison): particle-steps per second
+//! of a settled column, or of an ensemble of identical-size silos with different seeds.
+//!
+//!     gpu-bench --backend cuda --grains 64000 --width 80
+//!     gpu-bench --backend cuda --grains 4000 --ensemble 64
+//!
+//! The columns are filled with the paper's protocol and settled (on the same backend) for
+//! `--settle` simulated seconds, then timed over `--steps` steps after a warm-up, with a
+//! device synchronisation at both ends. Prints one JSON line last.
+
+use clap::Parser;
+use silo_dem::{Backend, CpuBackend, Model, init};
+use silo_plan::Plan;
+use std::time::Instant;
+
+#[derive(Parser)]
+struct Args {
+    /// cpu or cuda.
+    #[arg(long, default_value = "cuda")]
+    backend: String,
+    /// Grains per silo.
+    #[arg(long, default_value_t = 4000)]
+    grains: usize,
+    /// Silo width [cm]; default 20·√(N/4000), at least 20.
+    #[arg(long)]
+    width: Option<f64>,
+    /// Silos in the ensemble (cuda only).
+    #[arg(long, default_value_t = 1)]
+    ensemble: usize,
+    /// Simulated settling time before timing [s].
+    #[arg(long, default_value_t = 1.0)]
+    settle: f64,
+    /// Timed steps.
+    #[arg(long, default_value_t = 10_000)]
+    steps: u64,
+    /// CPU threads (cpu only; 0 = all).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let a = Args::parse();
+    let width = a
+        .width
+        .unwrap_or((20.0 * (a.grains as f64 / 4000.0).sqrt()).max(20.0));
+    let plans: Vec<Plan> = (0..a.ensemble)
+        .map(|k| {
+            let mut p = Plan::paper(a.grains, 1 + k as u64);
+            p.silo.width = width;
+            p
+        })
+        .collect();
+    let models: Vec<Model> = plans
+        .iter()
+        .map(Model::from_plan)
+        .collect::<Result<_, _>>()?;
+    let starts = plans
+        .iter()
+        .map(init::initial_snapshot)
+        .collect::<Result<Vec<_>, _>>()?;
+    let dt = models[0].dt;
+    let settle_steps = (a.settle / dt).round() as u64;
+    let total = a.grains * a.ensemble;
+    let t0 = Instant::now();
+    let (seconds, ke, device) = if a.backend == "cuda" {
+        let mut e = silo_cuda::CudaEnsemble::new(&models, &starts)?;
+        eprintln!(
+            "{}: {} silo(s) × {} grains, L = {width} cm, {} cells; settling {settle_steps} steps",
+            e.device(),
+            a.ensemble,
+            a.grains,
+            e.cells()
+        );
+        let chunk = 100_000;
+        let mut done = 0;
+        while done < settle_steps {
+            let k = chunk.min(settle_steps - done);
+            e.advance(k)?;
+            done += k;
+            let o = e.observe(0, &Default::default())?;
+            eprintln!(
+                "  t = {:.3} s  KE[0] = {:.3e} erg  base[0] = {:.4e} dyn  ({:.1} s)",
+                e.step() as f64 * dt,
+                o.kinetic_energy,
+                o.walls.base_normal,
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        e.advance(1000)?; // warm-up (the graph is captured on first use)
+        e.synchronize()?;
+        let t = Instant::now();
+        e.advance(a.steps)?;
+        e.synchronize()?;
+        let s = t.elapsed().as_secs_f64();
+        let mut ke = 0.0;
+        for k in 0..a.ensemble {
+            ke += e.observe(k, &Default::default())?.kinetic_energy;
+        }
+        (s, ke, e.device().to_string())
+    } else {
+        let mut b = CpuBackend::new(models[0], &starts[0], a.threads)?;
+        b.advance(settle_steps)?;
+        b.advance(200)?;
+        let t = Instant::now();
+        b.advance(a.steps)?;
+        let s = t.elapsed().as_secs_f64();
+        (
+            s,
+            b.observe(&Default::default())?.kinetic_energy,
+            b.device(),
+        )
+    };
+    let rate = total as f64 * a.steps as f64 / seconds;
+    eprintln!(
+        "{total} grains ({} × {}), {} steps in {seconds:.3} s: {rate:.3e} particle-steps/s, {:.2} µs/step, KE {ke:.3e} erg",
+        a.ensemble,
+        a.grains,
+        a.steps,
+        seconds / a.steps as f64 * 1e6
+    );
+    println!(
+        "{}",
+        serde_json::json!({
+            "backend": a.backend, "device": device, "grains": total, "grains_per_silo": a.grains,
+            "silos": a.ensemble, "width_cm": width, "steps": a.steps, "seconds": seconds,
+            "us_per_step": seconds / a.steps as f64 * 1e6, "particle_steps_per_second": rate,
+            "kinetic_energy_erg": ke, "settle_s": a.settle,
+        })
+    );
+    Ok(())
+}

@@ -1,0 +1,847 @@
+//! Many independent silos in one set of device arrays, stepped by one CUDA graph.
+
+use crate::kernels::compile_ptx;
+use cudarc::driver::{
+    CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, DeviceRepr, LaunchConfig,
+    PushKernelArg, sys,
+};
+use silo_dem::contact::ContactForce;
+use silo_dem::measure::{ContactFrame, Observation, ObserveRequest, WallForces};
+use silo_dem::neighbor::SLOTS;
+use silo_dem::{
+    Backend, BaseMotion, ContactHistory, DemError, GrainState, Model, Result, Snapshot,
+};
+use std::sync::Arc;
+
+/// Steps captured in one CUDA graph (even: the predictor buffers ping-pong).
+const GRAPH_STEPS: usize = 100;
+const BLOCK: u32 = 128;
+const NO_ERROR: i32 = i32::MAX;
+/// Cell capacity, as `CELL_CAP` in dem.cu.
+const CELL_CAP: usize = 8;
+
+/// Per-silo constants, laid out as `struct Silo` in dem.cu.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default)]
+struct SiloParams {
+    width: f64,
+    base_z0: f64,
+    base_v: f64,
+    gravity: f64,
+    k_n: f64,
+    k_s: f64,
+    gamma_n: f64,
+    gamma_s: f64,
+    mu: f64,
+    mu_w: f64,
+    cell_w: f64,
+    cell_h: f64,
+    z_lo: f64,
+    skin: f64,
+    half_skin2: f64,
+    base_step0: i64,
+    nx: i32,
+    nz: i32,
+    cell0: i32,
+    grain0: i32,
+    count: i32,
+    pad: i32,
+}
+
+// SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
+// dem.cu field for field (f64 ×15, i64, i32 ×6: 144 bytes, 8-byte aligned).
+unsafe impl DeviceRepr for SiloParams {}
+
+fn gpu_err(e: impl std::fmt::Debug) -> DemError {
+    DemError::Backend {
+        backend: "cuda",
+        message: format!("{e:?}"),
+    }
+}
+
+struct Kernels {
+    step: CudaFunction,
+    bin: CudaFunction,
+    build: CudaFunction,
+    counter: CudaFunction,
+    pack: CudaFunction,
+    record: CudaFunction,
+    reduce: CudaFunction,
+}
+
+/// Independent silos stepped together. Every silo's grains see only their own silo (own
+/// cell grid, walls, base and constants), so each silo's trajectory is bitwise the one it
+/// would have alone.
+pub struct CudaEnsemble {
+    ctx: Arc<CudaContext>,
+    stream: Arc<CudaStream>,
+    k: Kernels,
+    device: String,
+    n: usize,
+    dt: f64,
+    models: Vec<Model>,
+    bases: Vec<BaseMotion>,
+    params: Vec<SiloParams>,
+    d_params: CudaSlice<SiloParams>,
+    silo_of: CudaSlice<i32>,
+    pred: [CudaSlice<f64>; 2],
+    scratch: CudaSlice<f64>,
+    pos: CudaSlice<f64>,
+    vel: CudaSlice<f64>,
+    acc: CudaSlice<f64>,
+    theta: CudaSlice<f64>,
+    inv_mass: CudaSlice<f64>,
+    inv_inertia: CudaSlice<f64>,
+    radius: CudaSlice<f64>,
+    mass: CudaSlice<f64>,
+    inertia: CudaSlice<f64>,
+    ref_pos: CudaSlice<f64>,
+    ids: CudaSlice<u32>,
+    len: CudaSlice<u32>,
+    zeta: CudaSlice<f64>,
+    wall_zeta: CudaSlice<f64>,
+    cell_count: [CudaSlice<i32>; 2],
+    cell_items: [CudaSlice<i32>; 2],
+    total_cells: usize,
+    flags: [CudaSlice<i32>; 2],
+    errors: CudaSlice<i32>,
+    counter: CudaSlice<i64>,
+    slot_force: CudaSlice<f64>,
+    wall_force: CudaSlice<f64>,
+    sums: CudaSlice<f64>,
+    parity: usize,
+    step: u64,
+    recorded: bool,
+    graph: Option<CudaGraph>,
+}
+
+impl CudaEnsemble {
+    /// Uploads one snapshot per silo (all at the same step, with the same dt) to GPU 0.
+    pub fn new(models: &[Model], snapshots: &[Snapshot]) -> Result<CudaEnsemble> {
+        crate::device_available().map_err(|m| DemError::Backend {
+            backend: "cuda",
+            message: m,
+        })?;
+        if models.is_empty() || models.len() != snapshots.len() {
+            return Err(DemError::StateMismatch(
+                "an ensemble needs one model per snapshot".into(),
+            ));
+        }
+        let dt = models[0].dt;
+        let step = snapshots[0].step;
+        for (m, s) in models.iter().zip(snapshots) {
+            if m.dt != dt || s.step != step {
+                return Err(DemError::StateMismatch(
+                    "all silos of an ensemble must share dt and the step count".into(),
+                ));
+            }
+            s.grains.validate().map_err(DemError::StateMismatch)?;
+        }
+        let ctx = CudaContext::new(0).map_err(gpu_err)?;
+        // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
+        // needed; it must be off for stream capture (CRATES.md).
+        unsafe { ctx.disable_event_tracking() };
+        let stream = ctx.new_stream().map_err(gpu_err)?;
+        let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
+        let ptx =
+            compile_ptx("compute_90").or_else(|_| compile_ptx(&format!("compute_{major}{minor}")));
+        let ptx = ptx.map_err(|m| DemError::Backend {
+            backend: "cuda",
+            message: m,
+        })?;
+        let module = ctx
+            .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
+            .map_err(gpu_err)?;
+        let f = |name: &str| module.load_function(name).map_err(gpu_err);
+        let k = Kernels {
+            step: f("dem_step")?,
+            bin: f("dem_bin")?,
+            build: f("dem_build")?,
+            counter: f("dem_counter")?,
+            pack: f("dem_pack")?,
+            record: f("dem_record")?,
+            reduce: f("dem_reduce")?,
+        };
+        let device = format!("{} (sm_{major}{minor})", ctx.name().map_err(gpu_err)?);
+
+        // Host-side layout of all silos.
+        let n: usize = snapshots.iter().map(|s| s.grains.len()).sum();
+        let mut params = Vec::new();
+        let mut silo_of = Vec::with_capacity(n);
+        let mut cells = 0usize;
+        let mut grain0 = 0usize;
+        for (si, (m, s)) in models.iter().zip(snapshots).enumerate() {
+            let g = &s.grains;
+            let cell = 2.0 * m.radius_max + m.skin;
+            let nx = ((m.width / cell).floor() as usize).max(1);
+            let base_z = s.base.height(s.step, dt);
+            let z_min = g.z.iter().cloned().fold(base_z, f64::min);
+            let z_max = g.z.iter().cloned().fold(base_z, f64::max);
+            let z_lo = z_min - 4.0 * cell;
+            let nz = ((z_max - z_lo) / cell).ceil() as usize
+                + 8
+                + ((z_max - z_min) / cell * 0.1) as usize;
+            params.push(SiloParams {
+                width: m.width,
+                base_z0: s.base.z0,
+                base_v: s.base.velocity,
+                gravity: m.gravity,
+                k_n: m.law.k_n,
+                k_s: m.law.k_s,
+                gamma_n: m.law.gamma_n,
+                gamma_s: m.law.gamma_s,
+                mu: m.mu,
+                mu_w: m.mu_w,
+                cell_w: m.width / nx as f64,
+                cell_h: cell,
+                z_lo,
+                skin: m.skin,
+                half_skin2: 0.25 * m.skin * m.skin,
+                base_step0: s.base.step0 as i64,
+                nx: nx as i32,
+                nz: nz as i32,
+                cell0: cells as i32,
+                grain0: grain0 as i32,
+                count: g.len() as i32,
+                pad: 0,
+            });
+            cells += nx * nz;
+            silo_of.extend(std::iter::repeat_n(si as i32, g.len()));
+            grain0 += g.len();
+        }
+        let cat = |f: &dyn Fn(&GrainState) -> Vec<f64>| -> Vec<f64> {
+            snapshots.iter().flat_map(|s| f(&s.grains)).collect()
+        };
+        let pos = cat(&|g| g.x.iter().zip(&g.z).flat_map(|(x, z)| [*x, *z]).collect());
+        let vel = cat(&|g| {
+            (0..g.len())
+                .flat_map(|i| [g.vx[i], g.vz[i], g.omega[i]])
+                .collect()
+        });
+        let acc = cat(&|g| {
+            (0..g.len())
+                .flat_map(|i| [g.ax[i], g.az[i], g.alpha[i]])
+                .collect()
+        });
+        let radius = cat(&|g| g.radius.clone());
+        let mass = cat(&|g| g.mass.clone());
+        let inertia = cat(&|g| g.inertia.clone());
+        let theta = cat(&|g| g.theta.clone());
+        // The predictor of the first step (mirrors silo_dem::cpu::CpuBackend::predict_all).
+        let mut pred = vec![0.0; 6 * n];
+        for i in 0..n {
+            let (x, z) = (pos[2 * i], pos[2 * i + 1]);
+            let (v, a) = (&vel[3 * i..3 * i + 3], &acc[3 * i..3 * i + 3]);
+            pred[6 * i] = x + v[0] * dt + 0.5 * a[0] * dt * dt;
+            pred[6 * i + 1] = z + v[1] * dt + 0.5 * a[1] * dt * dt;
+            pred[6 * i + 2] = v[0] + a[0] * dt;
+            pred[6 * i + 3] = v[1] + a[1] * dt;
+            pred[6 * i + 4] = v[2] + a[2] * dt;
+            pred[6 * i + 5] = radius[i];
+        }
+        let st = &stream;
+        let up = |v: &[f64]| st.clone_htod(v).map_err(gpu_err);
+        let zeros_f = |len: usize| st.alloc_zeros::<f64>(len).map_err(gpu_err);
+        let zeros_i = |len: usize| st.alloc_zeros::<i32>(len).map_err(gpu_err);
+        let inv = |v: &[f64]| v.iter().map(|x| 1.0 / x).collect::<Vec<_>>();
+        let mut e = CudaEnsemble {
+            d_params: st.clone_htod(&params).map_err(gpu_err)?,
+            silo_of: st.clone_htod(&silo_of).map_err(gpu_err)?,
+            pred: [up(&pred)?, zeros_f(6 * n)?],
+            scratch: zeros_f(6 * n)?,
+            pos: up(&pos)?,
+            vel: up(&vel)?,
+            acc: up(&acc)?,
+            theta: up(&theta)?,
+            inv_mass: up(&inv(&mass))?,
+            inv_inertia: up(&inv(&inertia))?,
+            radius: up(&radius)?,
+            mass: up(&mass)?,
+            inertia: up(&inertia)?,
+            ref_pos: zeros_f(2 * n)?,
+            ids: st.alloc_zeros::<u32>(SLOTS * n).map_err(gpu_err)?,
+            len: st.alloc_zeros::<u32>(n).map_err(gpu_err)?,
+            zeta: zeros_f(SLOTS * n)?,
+            wall_zeta: zeros_f(3 * n)?,
+            cell_count: [zeros_i(cells)?, zeros_i(cells)?],
+            cell_items: [zeros_i(cells * CELL_CAP)?, zeros_i(cells * CELL_CAP)?],
+            total_cells: cells,
+            flags: [st.clone_htod(&[1i32]).map_err(gpu_err)?, zeros_i(1)?],
+            errors: st
+                .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0])
+                .map_err(gpu_err)?,
+            counter: st.clone_htod(&[step as i64]).map_err(gpu_err)?,
+            slot_force: zeros_f(2 * SLOTS * n)?,
+            wall_force: zeros_f(6 * n)?,
+            sums: zeros_f(8 * params.len())?,
+            ctx: ctx.clone(),
+            stream: stream.clone(),
+            k,
+            device,
+            n,
+            dt,
+            models: models.to_vec(),
+            bases: snapshots.iter().map(|s| s.base).collect(),
+            params,
+            parity: 0,
+            step,
+            recorded: false,
+            graph: None,
+        };
+        // Bin and build the lists at the predicted centres, then place the history.
+        e.launch_bin()?;
+        e.launch_build(-1)?;
+        e.check_errors()?;
+        e.load_history(snapshots)?;
+        Ok(e)
+    }
+
+    fn cfg(&self) -> LaunchConfig {
+        LaunchConfig {
+            grid_dim: ((self.n as u32).div_ceil(BLOCK).max(1), 1, 1),
+            block_dim: (BLOCK, 1, 1),
+            shared_mem_bytes: 0,
+        }
+    }
+
+    fn launch_bin(&mut self) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let mut b = self.stream.launch_builder(&self.k.bin);
+        b.arg(&n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.pred[p]);
+        b.arg(&self.cell_count[p])
+            .arg(&self.cell_items[p])
+            .arg(&self.errors);
+        // SAFETY: argument list matches dem_bin's signature; all buffers hold n grains.
+        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        Ok(())
+    }
+
+    /// Launches dem_build for the predictor buffer of the current parity.
+    fn launch_build(&mut self, k_in_batch: i32) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let cells = self.total_cells as i32;
+        let dt = self.dt;
+        let mut b = self.stream.launch_builder(&self.k.build);
+        b.arg(&n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&k_in_batch)
+            .arg(&dt);
+        b.arg(&self.pred[p])
+            .arg(&self.cell_count[p])
+            .arg(&self.cell_items[p])
+            .arg(&self.cell_count[q])
+            .arg(&cells);
+        b.arg(&self.flags[p])
+            .arg(&self.flags[q])
+            .arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.ref_pos);
+        b.arg(&self.errors);
+        // SAFETY: argument list matches dem_build's signature; sizes as allocated in `new`.
+        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        Ok(())
+    }
+
+    /// Launches one step (dem_step then dem_build) at offset `k` within a batch.
+    fn launch_step(&mut self, k_in_batch: i32, record: bool) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let dt = self.dt;
+        let rec = record as i32;
+        {
+            let mut b = self.stream.launch_builder(&self.k.step);
+            b.arg(&n)
+                .arg(&self.d_params)
+                .arg(&self.silo_of)
+                .arg(&self.counter)
+                .arg(&k_in_batch)
+                .arg(&dt);
+            b.arg(&self.pred[p])
+                .arg(&self.pred[q])
+                .arg(&self.pos)
+                .arg(&self.vel)
+                .arg(&self.acc)
+                .arg(&self.theta);
+            b.arg(&self.inv_mass)
+                .arg(&self.inv_inertia)
+                .arg(&self.ref_pos)
+                .arg(&self.ids)
+                .arg(&self.len);
+            b.arg(&self.zeta)
+                .arg(&self.wall_zeta)
+                .arg(&self.cell_count[q])
+                .arg(&self.cell_items[q]);
+            b.arg(&self.flags[q])
+                .arg(&self.errors)
+                .arg(&rec)
+                .arg(&self.slot_force)
+                .arg(&self.wall_force);
+            // SAFETY: argument list matches dem_step's signature; sizes as allocated in `new`.
+            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        }
+        self.parity = q;
+        self.launch_build(k_in_batch)
+    }
+
+    fn launch_counter(&mut self, add: i64) -> Result<()> {
+        let mut b = self.stream.launch_builder(&self.k.counter);
+        b.arg(&self.counter).arg(&add);
+        let cfg = LaunchConfig {
+            grid_dim: (1, 1, 1),
+            block_dim: (1, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: dem_counter(long long*, long long).
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        Ok(())
+    }
+
+    fn capture_graph(&mut self) -> Result<()> {
+        self.stream
+            .begin_capture(sys::CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_THREAD_LOCAL)
+            .map_err(gpu_err)?;
+        let mut res = Ok(());
+        for k in 0..GRAPH_STEPS {
+            res = res.and_then(|_| self.launch_step(k as i32, k + 1 == GRAPH_STEPS));
+        }
+        res = res.and_then(|_| self.launch_counter(GRAPH_STEPS as i64));
+        let graph = self
+            .stream
+            .end_capture(sys::CUgraphInstantiate_flags(0))
+            .map_err(gpu_err)?;
+        res?;
+        self.graph = Some(graph.ok_or_else(|| gpu_err("stream capture produced no graph"))?);
+        Ok(())
+    }
+
+    /// Number of silos.
+    pub fn silos(&self) -> usize {
+        self.params.len()
+    }
+
+    /// GPU name.
+    pub fn device(&self) -> &str {
+        &self.device
+    }
+
+    /// Steps taken.
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    /// Advances every silo by `steps` steps: whole batches replay the CUDA graph, the rest
+    /// is launched directly; the last step records contact forces for observation.
+    pub fn advance(&mut self, steps: u64) -> Result<()> {
+        let mut left = steps;
+        while left > 0 {
+            if self.parity == 0 && left >= GRAPH_STEPS as u64 {
+                if self.graph.is_none() {
+                    self.capture_graph()?;
+                }
+                self.graph
+                    .as_ref()
+                    .expect("captured")
+                    .launch()
+                    .map_err(gpu_err)?;
+                left -= GRAPH_STEPS as u64;
+                self.step += GRAPH_STEPS as u64;
+            } else {
+                self.launch_step(0, left == 1)?;
+                self.launch_counter(1)?;
+                left -= 1;
+                self.step += 1;
+            }
+        }
+        self.recorded = steps > 0 || self.recorded;
+        self.check_errors()
+    }
+
+    fn check_errors(&mut self) -> Result<()> {
+        let e = self.stream.clone_dtoh(&self.errors).map_err(gpu_err)?;
+        let step = e[4] as u64;
+        if e[0] != NO_ERROR {
+            return Err(DemError::NonFinite {
+                step,
+                grain: self.local(e[0]),
+                what: "a non-finite force or position".into(),
+            });
+        }
+        if e[3] != NO_ERROR {
+            let g = self.local(e[3]);
+            return Err(DemError::Escaped {
+                step,
+                grain: g,
+                x: f64::NAN,
+                z: f64::NAN,
+            });
+        }
+        if e[1] != NO_ERROR {
+            return Err(DemError::NeighborOverflow {
+                step,
+                grain: self.local(e[1]),
+                count: SLOTS + 1,
+                max: SLOTS,
+            });
+        }
+        if e[2] != NO_ERROR {
+            return Err(DemError::Backend {
+                backend: "cuda",
+                message: format!(
+                    "more than {CELL_CAP} grains in one neighbour cell near grain {} (grains overlap far too much)",
+                    self.local(e[2])
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Silo-local index of a global grain index.
+    fn local(&self, g: i32) -> usize {
+        let g = g as usize;
+        self.params
+            .iter()
+            .rev()
+            .find(|p| p.grain0 as usize <= g)
+            .map(|p| g - p.grain0 as usize)
+            .unwrap_or(g)
+    }
+
+    fn range(&self, silo: usize) -> std::ops::Range<usize> {
+        let p = &self.params[silo];
+        p.grain0 as usize..(p.grain0 + p.count) as usize
+    }
+
+    /// Sets a silo's base velocity from the current step on.
+    pub fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
+        let b = &mut self.bases[silo];
+        *b = BaseMotion {
+            z0: b.height(self.step, self.dt),
+            velocity,
+            step0: self.step,
+        };
+        let p = &mut self.params[silo];
+        p.base_z0 = b.z0;
+        p.base_v = velocity;
+        p.base_step0 = self.step as i64;
+        self.stream
+            .memcpy_htod(&self.params, &mut self.d_params)
+            .map_err(gpu_err)?;
+        self.recorded = false;
+        Ok(())
+    }
+
+    /// A silo's base motion.
+    pub fn base(&self, silo: usize) -> BaseMotion {
+        self.bases[silo]
+    }
+
+    fn load_history(&mut self, snapshots: &[Snapshot]) -> Result<()> {
+        let n = self.n;
+        let ids = self.stream.clone_dtoh(&self.ids).map_err(gpu_err)?;
+        let len = self.stream.clone_dtoh(&self.len).map_err(gpu_err)?;
+        let mut zeta = vec![0.0; SLOTS * n];
+        let mut wall = vec![0.0; 3 * n];
+        for (si, s) in snapshots.iter().enumerate() {
+            let g0 = self.params[si].grain0 as usize;
+            let count = s.grains.len();
+            let mut put = |i: usize, j: usize, z: f64| -> bool {
+                let (gi, gj) = (g0 + i, (g0 + j) as u32);
+                match (0..len[gi] as usize).find(|&k| ids[k * n + gi] == gj) {
+                    Some(k) => {
+                        zeta[k * n + gi] = z;
+                        true
+                    }
+                    None => false,
+                }
+            };
+            for &(i, j, z) in &s.history.pairs {
+                let (i, j) = (i as usize, j as usize);
+                if i >= count || j >= count || !put(i, j, z) || !put(j, i, z) {
+                    return Err(DemError::StateMismatch(format!(
+                        "contact history names the pair ({i}, {j}), which is not in contact"
+                    )));
+                }
+            }
+            for &(i, w, z) in &s.history.walls {
+                if i as usize >= count || w > 2 {
+                    return Err(DemError::StateMismatch(format!(
+                        "wall history names grain {i}, wall {w}"
+                    )));
+                }
+                wall[w as usize * n + g0 + i as usize] = z;
+            }
+        }
+        self.stream
+            .memcpy_htod(&zeta, &mut self.zeta)
+            .map_err(gpu_err)?;
+        self.stream
+            .memcpy_htod(&wall, &mut self.wall_zeta)
+            .map_err(gpu_err)?;
+        Ok(())
+    }
+
+    /// Downloads one silo's full state.
+    pub fn download(&self, silo: usize) -> Result<Snapshot> {
+        let st = &self.stream;
+        let d = |s: &CudaSlice<f64>| st.clone_dtoh(s).map_err(gpu_err);
+        let (pos, vel, acc, theta) = (d(&self.pos)?, d(&self.vel)?, d(&self.acc)?, d(&self.theta)?);
+        let (radius, mass, inertia) = (d(&self.radius)?, d(&self.mass)?, d(&self.inertia)?);
+        let (zeta, wall) = (d(&self.zeta)?, d(&self.wall_zeta)?);
+        let ids = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
+        let len = st.clone_dtoh(&self.len).map_err(gpu_err)?;
+        let n = self.n;
+        let r = self.range(silo);
+        let g0 = r.start;
+        let mut g = GrainState::default();
+        let mut h = ContactHistory::default();
+        for i in r.clone() {
+            g.x.push(pos[2 * i]);
+            g.z.push(pos[2 * i + 1]);
+            g.theta.push(theta[i]);
+            g.vx.push(vel[3 * i]);
+            g.vz.push(vel[3 * i + 1]);
+            g.omega.push(vel[3 * i + 2]);
+            g.ax.push(acc[3 * i]);
+            g.az.push(acc[3 * i + 1]);
+            g.alpha.push(acc[3 * i + 2]);
+            g.radius.push(radius[i]);
+            g.mass.push(mass[i]);
+            g.inertia.push(inertia[i]);
+            for k in 0..len[i] as usize {
+                let j = ids[k * n + i] as usize;
+                let z = zeta[k * n + i];
+                if i < j && z != 0.0 {
+                    h.pairs.push(((i - g0) as u32, (j - g0) as u32, z));
+                }
+            }
+            for w in 0..3 {
+                let z = wall[w * n + i];
+                if z != 0.0 {
+                    h.walls.push(((i - g0) as u32, w as u8, z));
+                }
+            }
+        }
+        Ok(Snapshot {
+            step: self.step,
+            time: self.step as f64 * self.dt,
+            base: self.bases[silo],
+            grains: g,
+            history: h,
+        })
+    }
+
+    /// Records the contact forces of the current state if the last step did not.
+    fn ensure_recorded(&mut self) -> Result<()> {
+        if self.recorded {
+            return Ok(());
+        }
+        let n = self.n as i32;
+        let dt = self.dt;
+        {
+            let mut b = self.stream.launch_builder(&self.k.pack);
+            b.arg(&n)
+                .arg(&self.pos)
+                .arg(&self.vel)
+                .arg(&self.radius)
+                .arg(&self.scratch);
+            // SAFETY: dem_pack(int, const double*, const double*, const double*, double*).
+            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        }
+        let mut b = self.stream.launch_builder(&self.k.record);
+        b.arg(&n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&dt)
+            .arg(&self.scratch);
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.wall_zeta)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        // SAFETY: argument list matches dem_record's signature.
+        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        self.recorded = true;
+        Ok(())
+    }
+
+    /// Observes one silo. Wall forces, kinetic energy and column height are reduced on the
+    /// GPU (fixed order per silo); contact-resolved measurements (stress field, profiles,
+    /// wall contacts, ψ6) copy that silo's contact records and use silo-dem's functions.
+    pub fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        self.ensure_recorded()?;
+        let base_z = self.bases[silo].height(self.step, self.dt);
+        let time = self.step as f64 * self.dt;
+        let needs_contacts = req.stress.is_some()
+            || req.wall_profile.is_some()
+            || req.wall_contacts
+            || req.psi6
+            || req.contacts;
+        let sums = self.reduce()?;
+        let s = &sums[8 * silo..8 * silo + 8];
+        let walls = WallForces {
+            left_normal: s[0],
+            left_tangential: s[1],
+            right_normal: s[2],
+            right_tangential: s[3],
+            base_normal: s[4],
+            base_tangential: s[5],
+        };
+        if !needs_contacts {
+            return Ok(Observation {
+                step: self.step,
+                time,
+                base_z,
+                walls,
+                kinetic_energy: s[6],
+                column_height: (s[7] - base_z).max(0.0),
+                stress: None,
+                wall_profile: None,
+                wall_contacts: None,
+                psi6: None,
+                contacts: None,
+            });
+        }
+        let st = &self.stream;
+        let n = self.n;
+        let r = self.range(silo);
+        let g0 = r.start;
+        let pos_all = st.clone_dtoh(&self.pos).map_err(gpu_err)?;
+        let radius_all = st.clone_dtoh(&self.radius).map_err(gpu_err)?;
+        let ids_all = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
+        let len_all = st.clone_dtoh(&self.len).map_err(gpu_err)?;
+        let sf_all = st.clone_dtoh(&self.slot_force).map_err(gpu_err)?;
+        let wf_all = st.clone_dtoh(&self.wall_force).map_err(gpu_err)?;
+        let m = r.len();
+        let mut pos = Vec::with_capacity(m);
+        let mut ids = vec![0u32; m * SLOTS];
+        let mut len = vec![0u32; m];
+        let mut sf = vec![[0.0; 2]; m * SLOTS];
+        let mut wf = vec![[ContactForce::default(); 3]; m];
+        for (li, i) in r.clone().enumerate() {
+            pos.push([pos_all[2 * i], pos_all[2 * i + 1]]);
+            len[li] = len_all[i];
+            for k in 0..len_all[i] as usize {
+                ids[li * SLOTS + k] = ids_all[k * n + i] - g0 as u32;
+                sf[li * SLOTS + k] = [sf_all[2 * (k * n + i)], sf_all[2 * (k * n + i) + 1]];
+            }
+            for w in 0..3 {
+                wf[li][w] = ContactForce {
+                    f_n: wf_all[2 * (w * n + i)],
+                    f_s: wf_all[2 * (w * n + i) + 1],
+                };
+            }
+        }
+        let frame = ContactFrame {
+            width: self.models[silo].width,
+            base_z,
+            pos: &pos,
+            radius: &radius_all[r],
+            ids: &ids,
+            len: &len,
+            slot_force: &sf,
+            wall_force: &wf,
+        };
+        Ok(Observation::compute(&frame, req, self.step, time, s[6]))
+    }
+
+    fn reduce(&mut self) -> Result<Vec<f64>> {
+        let ns = self.params.len() as i32;
+        let n = self.n as i32;
+        let mut b = self.stream.launch_builder(&self.k.reduce);
+        b.arg(&ns)
+            .arg(&self.d_params)
+            .arg(&n)
+            .arg(&self.wall_force)
+            .arg(&self.pos)
+            .arg(&self.vel);
+        b.arg(&self.radius)
+            .arg(&self.mass)
+            .arg(&self.inertia)
+            .arg(&self.sums);
+        let cfg = LaunchConfig {
+            grid_dim: (ns as u32, 1, 1),
+            block_dim: (256, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: argument list matches dem_reduce's signature; one block of 256 per silo.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        self.stream.clone_dtoh(&self.sums).map_err(gpu_err)
+    }
+
+    /// Waits for all queued work (for timing).
+    pub fn synchronize(&self) -> Result<()> {
+        self.stream.synchronize().map_err(gpu_err)
+    }
+
+    /// Number of cells in all grids (diagnostics).
+    pub fn cells(&self) -> usize {
+        let _ = &self.ctx;
+        self.total_cells
+    }
+}
+
+/// The CUDA backend for one silo: an ensemble of one.
+pub struct CudaBackend {
+    e: CudaEnsemble,
+    model: Model,
+}
+
+impl CudaBackend {
+    /// A backend holding `snapshot` on GPU 0. Fails cleanly without a driver or device.
+    pub fn new(model: Model, snapshot: &Snapshot) -> Result<CudaBackend> {
+        Ok(CudaBackend {
+            e: CudaEnsemble::new(&[model], std::slice::from_ref(snapshot))?,
+            model,
+        })
+    }
+}
+
+impl Backend for CudaBackend {
+    fn name(&self) -> &'static str {
+        "cuda"
+    }
+    fn device(&self) -> String {
+        self.e.device.clone()
+    }
+    fn grains(&self) -> usize {
+        self.e.n
+    }
+    fn step(&self) -> u64 {
+        self.e.step
+    }
+    fn time(&self) -> f64 {
+        self.e.step as f64 * self.model.dt
+    }
+    fn base(&self) -> BaseMotion {
+        self.e.bases[0]
+    }
+    fn set_base_velocity(&mut self, velocity: f64) {
+        // Only a device failure can fail here; it resurfaces at the next advance.
+        let _ = self.e.set_base_velocity(0, velocity);
+    }
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        self.e.advance(steps)
+    }
+    fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
+        self.e.observe(0, req)
+    }
+    fn download(&self) -> Result<Snapshot> {
+        self.e.download(0)
+    }
+    fn upload(&mut self, snapshot: &Snapshot) -> Result<()> {
+        self.e = CudaEnsemble::new(&[self.model], std::slice::from_ref(snapshot))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,79 @@
+//! The kernel source and its NVRTC compilation (cached per process).
+
+use cudarc::nvrtc::{CompileOptions, Ptx, compile_ptx_with_opts};
+use std::sync::Mutex;
+
+/// The CUDA C source of every kernel, embedded in the binary.
+pub const KERNEL_SOURCE: &str = include_str!("kernels/dem.cu");
+
+/// Whether libnvrtc can be loaded here (never panics).
+pub fn nvrtc_available() -> bool {
+    // SAFETY: only probes whether the NVRTC library can be loaded.
+    unsafe { cudarc::nvrtc::sys::is_culib_present() }
+}
+
+static CACHE: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
+
+/// Compiles [`KERNEL_SOURCE`] to PTX for `arch` (e.g. "compute_90"), with the options the
+/// backend uses, and caches the result per architecture. Errors carry NVRTC's log.
+pub fn compile_ptx(arch: &str) -> Result<String, String> {
+    if !nvrtc_available() {
+        return Err("libnvrtc is not available (install the CUDA toolkit or the nvidia-cuda-nvrtc wheel and put its lib folder on LD_LIBRARY_PATH)".into());
+    }
+    let mut cache = CACHE.lock().map_err(|_| "PTX cache poisoned".to_string())?;
+    if let Some((_, ptx)) = cache.iter().find(|(a, _)| a == arch) {
+        return Ok(ptx.clone());
+    }
+    let opts = CompileOptions {
+        fmad: Some(false),
+        prec_div: Some(true),
+        prec_sqrt: Some(true),
+        options: vec![format!("--gpu-architecture={arch}"), "--std=c++17".into()],
+        name: Some("dem.cu".into()),
+        ..Default::default()
+    };
+    let ptx: Ptx = compile_ptx_with_opts(KERNEL_SOURCE, opts)
+        .map_err(|e| format!("NVRTC failed for {arch}: {e:?}"))?;
+    let src = ptx.to_src();
+    cache.push((arch.to_string(), src.clone()));
+    Ok(src)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every kernel compiles to PTX for sm_90 through the backend's own code path. Skipped
+    /// where libnvrtc is absent, unless SILO_REQUIRE_NVRTC=1 (CI sets it, having installed
+    /// the nvidia-cuda-nvrtc wheel).
+    #[test]
+    fn kernels_compile_for_sm90() {
+        if !nvrtc_available() {
+            assert!(
+                std::env::var("SILO_REQUIRE_NVRTC").as_deref() != Ok("1"),
+                "SILO_REQUIRE_NVRTC=1 but libnvrtc is missing"
+            );
+            eprintln!("skipped: libnvrtc not available");
+            return;
+        }
+        let ptx = compile_ptx("compute_90").unwrap_or_else(|e| panic!("{e}"));
+        for k in [
+            "dem_step",
+            "dem_bin",
+            "dem_build",
+            "dem_counter",
+            "dem_pack",
+            "dem_record",
+            "dem_reduce",
+        ] {
+            assert!(
+                ptx.contains(&format!(".entry {k}")),
+                "kernel {k} missing from the PTX"
+            );
+        }
+        assert!(
+            !ptx.contains("fma.rn.f64"),
+            "a multiply-add was contracted: CPU parity would break"
+        );
+    }
+}

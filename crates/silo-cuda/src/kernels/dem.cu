@@ -1,0 +1,362 @@
+// silo-cuda kernels: the engine's physics on the GPU, in float64.
+//
+// Each device function mirrors a Rust function of silo-dem expression for expression (named
+// in its comment). Compiled by NVRTC with --fmad=false, so no multiply–add is contracted and
+// the arithmetic is the CPU backend's, operation for operation: trajectories agree bitwise.
+//
+// Layout (n grains of all silos in one set of arrays):
+//   pred      [6n]  per grain (x, z, v_px, v_pz, w_p, R) at t+dt (two buffers, ping-pong)
+//   pos [2n], vel [3n], acc [3n], theta [n], inv_mass [n], inv_inertia [n], ref_pos [2n]
+//   ids, zeta [SLOTS*n] slot-major (slot k of grain i at k*n + i); len [n]
+//   wall_zeta [3n] wall-major (left, right, base)
+//   cells: per silo a grid of nx*nz cells from cell0; cell_count [cells], cell_items [cells*CAP]
+//   records: slot_force [2*SLOTS*n] ((k*n+i)*2: F_x, F_z), wall_force [6n] ((w*n+i)*2: f_n, f_s)
+
+#define SLOTS 12
+#define CELL_CAP 8
+
+// Mirrors silo_cuda::SiloParams (#[repr(C)]).
+struct Silo {
+    double width, base_z0, base_v, gravity;
+    double k_n, k_s, gamma_n, gamma_s, mu, mu_w;
+    double cell_w, cell_h, z_lo, skin, half_skin2;
+    long long base_step0;
+    int nx, nz, cell0, grain0, count, pad;
+};
+
+// Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
+// [3] escaped grain; each INT_MAX when clear. [4] step of the first error (as int, low bits).
+#define NO_ERROR 0x7fffffff
+
+// mirrors silo_dem::contact::normal_force
+__device__ __forceinline__ double normal_force(double k_n, double gamma_n, double xi, double xi_dot) {
+    double f = k_n * xi + gamma_n * xi_dot;
+    return f > 0.0 ? f : 0.0;
+}
+
+// mirrors silo_dem::contact::tangential_force
+__device__ __forceinline__ double tangential_force(double k_s, double gamma_s, double mu, double f_n,
+                                                   double v_s, double* zeta, double dt) {
+    double z = *zeta;
+    double coulomb = mu * f_n;
+    bool below_cap = fabs(z) * k_s < coulomb;
+    double zeta_dot = (below_cap || z * v_s < 0.0) ? v_s : 0.0;
+    z = z + zeta_dot * dt;
+    *zeta = z;
+    double spring = fabs(k_s * z + gamma_s * zeta_dot);
+    double mag = spring < coulomb ? spring : coulomb;
+    return z == 0.0 ? 0.0 : -copysign(mag, z);
+}
+
+// mirrors silo_dem::contact::grain_contact
+__device__ __forceinline__ bool grain_contact(const Silo& s, double dt, double dx, double dz, double dvx,
+                                              double dvz, double w_a, double w_b, double r_a, double r_b,
+                                              double* zeta, double* f_n, double* f_s, double* nx, double* nz) {
+    double d2 = dx * dx + dz * dz;
+    double reach = r_a + r_b;
+    if (d2 >= reach * reach) return false;
+    double d = sqrt(d2);
+    double xi = reach - d;
+    if (xi <= 0.0 || d == 0.0) return false;
+    double inv_d = 1.0 / d;
+    *nx = dx * inv_d;
+    *nz = dz * inv_d;
+    double xi_dot = dvx * *nx + dvz * *nz;
+    double v_s = (dvz * *nx - dvx * *nz) + (w_a * r_a + w_b * r_b);
+    *f_n = normal_force(s.k_n, s.gamma_n, xi, xi_dot);
+    *f_s = tangential_force(s.k_s, s.gamma_s, s.mu, *f_n, v_s, zeta, dt);
+    return true;
+}
+
+// mirrors silo_dem::contact::wall_contact
+__device__ __forceinline__ bool wall_contact(const Silo& s, double dt, double gap, double vn, double vt,
+                                             double w, double r, double* zeta, double* f_n, double* f_s) {
+    double xi = r - gap;
+    if (xi <= 0.0) return false;
+    *f_n = normal_force(s.k_n, s.gamma_n, xi, vn);
+    *f_s = tangential_force(s.k_s, s.gamma_s, s.mu_w, *f_n, vt + w * r, zeta, dt);
+    return true;
+}
+
+// mirrors silo_dem::state::BaseMotion::height
+__device__ __forceinline__ double base_height(const Silo& s, long long step, double dt) {
+    return s.base_z0 + s.base_v * ((double)(step - s.base_step0) * dt);
+}
+
+// mirrors silo_dem::cpu::ForceInputs::grain: force and torque on grain i, grain contacts in slot
+// order, then left wall, right wall, base. `update` writes the history; `record` the forces.
+__device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const double* pred,
+                                             const unsigned* ids, const unsigned* len, double* zeta,
+                                             double* wall_zeta, double base_z, double dt_hist, bool update,
+                                             bool record, double* slot_force, double* wall_force,
+                                             double* out) {
+    const double* p = pred + 6 * (size_t)i;
+    double px = p[0], pz = p[1], vx = p[2], vz = p[3], w = p[4], ri = p[5];
+    double fx = 0.0, fz = 0.0, tq = 0.0;
+    unsigned l = len[i];
+    for (unsigned k = 0; k < l; ++k) {
+        size_t slot = (size_t)k * n + i;
+        const double* q = pred + 6 * (size_t)ids[slot];
+        double z = zeta[slot];
+        double f_n, f_s, nx, nz;
+        if (grain_contact(s, dt_hist, q[0] - px, q[1] - pz, vx - q[2], vz - q[3], w, q[4], ri, q[5], &z,
+                          &f_n, &f_s, &nx, &nz)) {
+            double cfx = -f_n * nx - f_s * nz;
+            double cfz = -f_n * nz + f_s * nx;
+            fx += cfx;
+            fz += cfz;
+            tq += ri * f_s;
+            if (record) { slot_force[2 * slot] = cfx; slot_force[2 * slot + 1] = cfz; }
+        } else {
+            z = 0.0;
+            if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
+        }
+        if (update) zeta[slot] = z;
+    }
+    // (gap, v·n − v_wall·n, v·t − v_wall·t) for left (n = −x), right (n = +x), base (n = −z)
+    double gaps[3] = {px, s.width - px, pz - base_z};
+    double vns[3] = {-vx, vx, -(vz - s.base_v)};
+    double vts[3] = {-vz, vz, vx};
+    for (int k = 0; k < 3; ++k) {
+        size_t slot = (size_t)k * n + i;
+        double z = wall_zeta[slot];
+        double f_n = 0.0, f_s = 0.0;
+        if (wall_contact(s, dt_hist, gaps[k], vns[k], vts[k], w, ri, &z, &f_n, &f_s)) {
+            // mirrors silo_dem::contact::wall_force_vector
+            double wx = k == 0 ? f_n : (k == 1 ? -f_n : f_s);
+            double wz = k == 0 ? -f_s : (k == 1 ? f_s : f_n);
+            fx += wx;
+            fz += wz;
+            tq += ri * f_s;
+        } else {
+            z = 0.0;
+        }
+        if (update) wall_zeta[slot] = z;
+        if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
+    }
+    out[0] = fx;
+    out[1] = fz;
+    out[2] = tq;
+}
+
+// Cell of a centre in its silo's grid, clamped to the grid (clamping only adds candidates).
+__device__ __forceinline__ int cell_of(const Silo& s, double x, double z, int* cx, int* cz) {
+    int ix = (int)floor(x / s.cell_w);
+    int iz = (int)floor((z - s.z_lo) / s.cell_h);
+    ix = ix < 0 ? 0 : (ix >= s.nx ? s.nx - 1 : ix);
+    iz = iz < 0 ? 0 : (iz >= s.nz ? s.nz - 1 : iz);
+    *cx = ix;
+    *cz = iz;
+    return s.cell0 + iz * s.nx + ix;
+}
+
+__device__ __forceinline__ void bin_grain(const Silo& s, int i, double x, double z, int* cell_count,
+                                          int* cell_items, int* errors) {
+    int cx, cz;
+    int c = cell_of(s, x, z, &cx, &cz);
+    int at = atomicAdd(&cell_count[c], 1);
+    if (at < CELL_CAP) cell_items[c * CELL_CAP + at] = i;
+    else atomicMin(&errors[2], i);
+}
+
+// One step of eq. 8 for every grain (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
+// (r(t+dt), v_p), corrector, then the predictor of the following step into pred_out, which is
+// also binned into the next cell grid. `step` = counter + k + 1 is the step being completed.
+extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                    int k_in_batch, double dt, const double* pred_in, double* pred_out,
+                                    double* pos, double* vel, double* acc, double* theta,
+                                    const double* inv_mass, const double* inv_inertia, const double* ref_pos,
+                                    const unsigned* ids, const unsigned* len, double* zeta, double* wall_zeta,
+                                    int* cell_count_out, int* cell_items_out, int* rebuild_flag, int* errors,
+                                    int record, double* slot_force, double* wall_force) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    long long step = *counter + k_in_batch + 1;
+    double base_z = base_height(s, step, dt);
+    double f[3];
+    grain_forces(s, n, i, pred_in, ids, len, zeta, wall_zeta, base_z, dt, true, record != 0, slot_force,
+                 wall_force, f);
+    double im = inv_mass[i];
+    double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * inv_inertia[i]};
+    double v[3] = {vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]};
+    double a[3] = {acc[3 * i], acc[3 * i + 1], acc[3 * i + 2]};
+    // mirrors silo_dem::integrator::predict (θ) and ::correct
+    theta[i] = theta[i] + v[2] * dt + 0.5 * a[2] * dt * dt;
+    for (int d = 0; d < 3; ++d) {
+        v[d] = v[d] + 0.5 * (a[d] + a_new[d]) * dt;
+        a[d] = a_new[d];
+        vel[3 * i + d] = v[d];
+        acc[3 * i + d] = a[d];
+    }
+    const double* r = pred_in + 6 * (size_t)i;
+    pos[2 * i] = r[0];
+    pos[2 * i + 1] = r[1];
+    double x = r[0] + v[0] * dt + 0.5 * a[0] * dt * dt;
+    double vx = v[0] + a[0] * dt;
+    double z = r[1] + v[1] * dt + 0.5 * a[1] * dt * dt;
+    double vz = v[1] + a[1] * dt;
+    double* o = pred_out + 6 * (size_t)i;
+    o[0] = x;
+    o[1] = z;
+    o[2] = vx;
+    o[3] = vz;
+    o[4] = v[2] + a[2] * dt;
+    o[5] = r[5];
+    double dx = x - ref_pos[2 * i], dz = z - ref_pos[2 * i + 1];
+    double d2 = dx * dx + dz * dz;
+    if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
+        if (d2 > s.half_skin2) *rebuild_flag = 1;
+        bin_grain(s, i, x, z, cell_count_out, cell_items_out, errors);
+    } else {
+        if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
+    }
+}
+
+// Bins the centres in `pred` (used after an upload).
+extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of, const double* pred,
+                                   int* cell_count, int* cell_items, int* errors) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    bin_grain(s, i, pred[6 * (size_t)i], pred[6 * (size_t)i + 1], cell_count, cell_items, errors);
+}
+
+// Rebuilds the Verlet lists from the cells of `pred`'s centres when `flag` is set (mirrors
+// silo_dem::neighbor::NeighborList::build: partners within R_i + R_j + skin, ascending, ζ
+// carried over), and clears the other cell grid and flag for the next step.
+extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                     int k_in_batch, double dt, const double* pred, const int* cell_count,
+                                     const int* cell_items, int* other_cell_count, int total_cells,
+                                     const int* flag, int* other_flag, unsigned* ids, unsigned* len,
+                                     double* zeta, double* ref_pos, int* errors) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
+    if (i == 0) *other_flag = 0;
+    if (*flag == 0 || i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    const double* p = pred + 6 * (size_t)i;
+    double px = p[0], pz = p[1], ri = p[5];
+    long long step = *counter + k_in_batch + 1;
+    double base_z = base_height(s, step, dt);
+    if (!(isfinite(px) && isfinite(pz)) || px < -ri || px > s.width + ri || pz < base_z - ri) {
+        if (atomicMin(&errors[3], i) == NO_ERROR) errors[4] = (int)step;
+        return;
+    }
+    unsigned old_ids[SLOTS];
+    double old_z[SLOTS];
+    unsigned ol = len[i];
+    for (unsigned k = 0; k < ol && k < SLOTS; ++k) {
+        old_ids[k] = ids[(size_t)k * n + i];
+        old_z[k] = zeta[(size_t)k * n + i];
+    }
+    unsigned found[SLOTS];
+    unsigned count = 0;
+    int cx, cz;
+    cell_of(s, px, pz, &cx, &cz);
+    for (int qz = cz - 1; qz <= cz + 1; ++qz) {
+        if (qz < 0 || qz >= s.nz) continue;
+        for (int qx = cx - 1; qx <= cx + 1; ++qx) {
+            if (qx < 0 || qx >= s.nx) continue;
+            int c = s.cell0 + qz * s.nx + qx;
+            int m = cell_count[c];
+            m = m < CELL_CAP ? m : CELL_CAP;
+            for (int t = 0; t < m; ++t) {
+                unsigned j = (unsigned)cell_items[c * CELL_CAP + t];
+                if (j == (unsigned)i) continue;
+                const double* q = pred + 6 * (size_t)j;
+                double dx = q[0] - px, dz = q[1] - pz;
+                double reach = ri + q[5] + s.skin;
+                if (dx * dx + dz * dz < reach * reach) {
+                    if (count < SLOTS) {
+                        unsigned at = count;  // insertion keeps the list ascending
+                        while (at > 0 && found[at - 1] > j) { found[at] = found[at - 1]; --at; }
+                        found[at] = j;
+                    }
+                    ++count;
+                }
+            }
+        }
+    }
+    if (count > SLOTS) {
+        if (atomicMin(&errors[1], i) == NO_ERROR) errors[4] = (int)step;
+        count = SLOTS;
+    }
+    for (unsigned k = 0; k < count; ++k) {
+        double z = 0.0;
+        for (unsigned o = 0; o < ol && o < SLOTS; ++o) if (old_ids[o] == found[k]) z = old_z[o];
+        ids[(size_t)k * n + i] = found[k];
+        zeta[(size_t)k * n + i] = z;
+    }
+    len[i] = count;
+    ref_pos[2 * i] = px;
+    ref_pos[2 * i + 1] = pz;
+}
+
+// Adds `add` to the step counter (the last node of a captured batch).
+extern "C" __global__ void dem_counter(long long* counter, long long add) {
+    if (blockIdx.x == 0 && threadIdx.x == 0) *counter += add;
+}
+
+// Packs the current state (pos, vel, radius) into pred layout, for a record-only evaluation.
+extern "C" __global__ void dem_pack(int n, const double* pos, const double* vel, const double* radius,
+                                    double* out) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) return;
+    double* o = out + 6 * (size_t)i;
+    o[0] = pos[2 * i];
+    o[1] = pos[2 * i + 1];
+    o[2] = vel[3 * i];
+    o[3] = vel[3 * i + 1];
+    o[4] = vel[3 * i + 2];
+    o[5] = radius[i];
+}
+
+// Records the contact forces of `state` (packed current state) without changing anything
+// (mirrors silo_dem::cpu::CpuBackend::record_pass).
+extern "C" __global__ void dem_record(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                      double dt, const double* state, const unsigned* ids, const unsigned* len,
+                                      double* zeta, double* wall_zeta, double* slot_force, double* wall_force) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    double base_z = base_height(s, *counter, dt);
+    double f[3];
+    grain_forces(s, n, i, state, ids, len, zeta, wall_zeta, base_z, 0.0, false, true, slot_force, wall_force, f);
+}
+
+// Per-silo sums in a fixed order (one block per silo, 256 threads): wall forces as in
+// silo_dem::measure::WallForces, kinetic energy, and the top of the column max(z + R).
+// out[8*s + ...] = left_n, left_t, right_n, right_t, base_n, base_t, ke, top.
+extern "C" __global__ void dem_reduce(int nsilo, const Silo* silos, int n, const double* wall_force,
+                                      const double* pos, const double* vel, const double* radius,
+                                      const double* mass, const double* inertia, double* out) {
+    __shared__ double sh[8][256];
+    int s = blockIdx.x;
+    if (s >= nsilo) return;
+    const Silo si = silos[s];
+    int t = threadIdx.x;
+    double acc[8] = {0, 0, 0, 0, 0, 0, 0, -1e300};
+    for (int g = si.grain0 + t; g < si.grain0 + si.count; g += 256) {
+        acc[0] += wall_force[2 * ((size_t)0 * n + g)];
+        acc[1] += -wall_force[2 * ((size_t)0 * n + g) + 1];
+        acc[2] += wall_force[2 * ((size_t)1 * n + g)];
+        acc[3] += wall_force[2 * ((size_t)1 * n + g) + 1];
+        acc[4] += wall_force[2 * ((size_t)2 * n + g)];
+        acc[5] += wall_force[2 * ((size_t)2 * n + g) + 1];
+        double vx = vel[3 * g], vz = vel[3 * g + 1], w = vel[3 * g + 2];
+        acc[6] += 0.5 * mass[g] * (vx * vx + vz * vz) + 0.5 * inertia[g] * w * w;
+        double top = pos[2 * g + 1] + radius[g];
+        acc[7] = top > acc[7] ? top : acc[7];
+    }
+    for (int k = 0; k < 8; ++k) sh[k][t] = acc[k];
+    __syncthreads();
+    for (int half = 128; half > 0; half >>= 1) {
+        if (t < half) {
+            for (int k = 0; k < 7; ++k) sh[k][t] += sh[k][t + half];
+            sh[7][t] = sh[7][t + half] > sh[7][t] ? sh[7][t + half] : sh[7][t];
+        }
+        __syncthreads();
+    }
+    if (t < 8) out[8 * s + t] = sh[t][0];
+}

@@ -1,0 +1,33 @@
+//! `silo-cuda`: the engine's physics on an NVIDIA GPU, through cudarc.
+//!
+//! Kernels live in `src/kernels/dem.cu`, embedded in the binary and compiled by NVRTC at start
+//! (`--gpu-architecture=compute_90`, falling back to the device's own; `--fmad=false`, so the
+//! arithmetic is the CPU backend's operation for operation). libcuda and libnvrtc are loaded
+//! at run time: the crate builds and its non-GPU tests run on machines without CUDA.
+//!
+//! [`CudaEnsemble`] runs many independent silos in one set of arrays and launches;
+//! [`CudaBackend`] is an ensemble of one and implements [`silo_dem::Backend`].
+//! This is the only crate of the workspace with `unsafe` code; each block says why it is sound.
+
+mod ensemble;
+mod kernels;
+
+pub use ensemble::{CudaBackend, CudaEnsemble};
+pub use kernels::{KERNEL_SOURCE, compile_ptx, nvrtc_available};
+
+/// Whether a CUDA driver and at least one device are present (never panics).
+pub fn device_available() -> Result<String, String> {
+    // SAFETY: only probes whether the driver library can be loaded.
+    if !unsafe { cudarc::driver::sys::is_culib_present() } {
+        return Err("no CUDA driver (libcuda) found on this machine".into());
+    }
+    match cudarc::driver::CudaContext::device_count() {
+        Ok(n) if n > 0 => {
+            let ctx = cudarc::driver::CudaContext::new(0)
+                .map_err(|e| format!("cannot open GPU 0: {e}"))?;
+            ctx.name().map_err(|e| format!("cannot query GPU 0: {e}"))
+        }
+        Ok(_) => Err("the CUDA driver reports no device".into()),
+        Err(e) => Err(format!("the CUDA driver reports no usable device: {e}")),
+    }
+}

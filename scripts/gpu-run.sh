@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [bench-small] [bench-full]
+# Writes logs and JSON lines to $OUT (or ./gpu-out).
+set -uo pipefail
+out=${OUT:-gpu-out}; mkdir -p "$out"
+nvidia-smi -L | tee "$out/device.txt"
+nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv >> "$out/device.txt"
+for what in "$@"; do
+  case $what in
+    tests)
+      SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee "$out/tests.log"
+      timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -5 | tee -a "$out/tests.log" ;;
+    bench-small)
+      timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 >> "$out/bench.json" 2>> "$out/bench.log"
+      tail -3 "$out/bench.log" ;;
+    bench-full)
+      timeout 150 ./.gpu/gpu-bench --grains 16000 --width 40 --settle 1.2 --steps 10000 >> "$out/bench.json" 2>> "$out/bench.log"
+      timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --steps 5000 >> "$out/bench.json" 2>> "$out/bench.log"
+      timeout 200 ./.gpu/gpu-bench --grains 4000 --ensemble 64 --settle 1.0 --steps 5000 >> "$out/bench.json" 2>> "$out/bench.log"
+      timeout 150 ./.gpu/gpu-bench --grains 1000000 --width 316 --settle 0.15 --steps 1000 >> "$out/bench.json" 2>> "$out/bench.log"
+      tail -40 "$out/bench.log" ;;
+  esac
+done
+cat "$out/bench.json" 2>/dev/null

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Builds here what scripts/gpu-run.sh runs on the GPU machine and copies it to .gpu/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+../shared/tools/stage-gpu -p silo-cuda --example gpu-bench
+cargo test -p silo-tests -p silo-cuda --no-run 2>&1 | tail -3
+for t in physics silo_cuda; do
+  f=$(ls -t target/debug/deps/$t-* | grep -v '\.d$' | head -1)
+  name=$t; [ $t = silo_cuda ] && name=silo_cuda-lib
+  cp "$f" .gpu/$name && strip .gpu/$name
+done
+ls -la .gpu

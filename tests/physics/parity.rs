@@ -1,0 +1,110 @@
+//! Backend parity (issue 5): the CUDA backend against the CPU reference, and an ensemble
+//! against its silos run alone. Skipped cleanly without a GPU.
+
+use silo_dem::{Backend, CpuBackend, Model, ObserveRequest, init};
+use silo_tests::{column_plan, cuda_device};
+
+/// Both backends do the same float64 operations in the same order (no contracted
+/// multiply–adds, IEEE sqrt and division, partners summed in index order), so after 1 000
+/// steps of a column settling under gravity positions agree to 1e−9 relative — in practice
+/// bitwise — and the base force agrees within 0.1 %.
+#[test]
+fn cuda_matches_cpu() {
+    if let Err(why) = cuda_device() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let mut plan = column_plan(2000, 20.0, 0.6, 21);
+    if let silo_plan::StageKind::Fill(f) = &mut plan.stages[0].kind {
+        f.speed = 50.0;
+    }
+    let model = Model::from_plan(&plan).unwrap();
+    let start = init::initial_snapshot(&plan).unwrap();
+    let mut cpu = CpuBackend::new(model, &start, 2).unwrap();
+    let mut gpu = silo_cuda::CudaBackend::new(model, &start).unwrap();
+    for _ in 0..30 {
+        cpu.advance(1000).unwrap();
+        gpu.advance(1000).unwrap();
+    }
+    let (a, b) = (cpu.download().unwrap(), gpu.download().unwrap());
+    let mut worst = 0.0f64;
+    for i in 0..a.grains.len() {
+        let d = (a.grains.x[i] - b.grains.x[i])
+            .abs()
+            .max((a.grains.z[i] - b.grains.z[i]).abs());
+        worst = worst.max(d / a.grains.z[i].abs().max(1.0));
+    }
+    let identical = a == b;
+    eprintln!(
+        "CPU vs CUDA after {} steps: worst relative position difference {worst:.3e}, bitwise identical: {identical}",
+        a.step
+    );
+    assert!(worst < 1e-9, "positions differ by {worst:e}");
+    let (oa, ob) = (
+        cpu.observe(&ObserveRequest::default()).unwrap(),
+        gpu.observe(&ObserveRequest::default()).unwrap(),
+    );
+    assert!(
+        (oa.walls.base_normal - ob.walls.base_normal).abs()
+            <= 1e-3 * oa.walls.base_normal.abs().max(1.0)
+    );
+    let (ca, cb) = (
+        cpu.observe(&ObserveRequest {
+            contacts: true,
+            ..Default::default()
+        })
+        .unwrap(),
+        gpu.observe(&ObserveRequest {
+            contacts: true,
+            ..Default::default()
+        })
+        .unwrap(),
+    );
+    assert_eq!(ca.contacts.unwrap().len(), cb.contacts.unwrap().len());
+}
+
+/// Silos stepped together in one ensemble end where each ends alone, bitwise.
+#[test]
+fn ensemble_point_equals_point_alone() {
+    if let Err(why) = cuda_device() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let plans: Vec<_> = [(300, 0.6, 1), (500, 0.3, 2), (400, 0.0, 3)]
+        .iter()
+        .map(|&(n, mu, seed)| {
+            let mut p = column_plan(n, 20.0, mu, seed);
+            if let silo_plan::StageKind::Fill(f) = &mut p.stages[0].kind {
+                f.speed = 30.0;
+            }
+            p
+        })
+        .collect();
+    let models: Vec<_> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+    let starts: Vec<_> = plans
+        .iter()
+        .map(|p| init::initial_snapshot(p).unwrap())
+        .collect();
+    let mut ens = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
+    ens.set_base_velocity(1, -2.0).unwrap();
+    ens.advance(5000).unwrap();
+    for s in 0..plans.len() {
+        let mut alone = silo_cuda::CudaBackend::new(models[s], &starts[s]).unwrap();
+        let mut cpu = CpuBackend::new(models[s], &starts[s], 1).unwrap();
+        if s == 1 {
+            alone.set_base_velocity(-2.0);
+            cpu.set_base_velocity(-2.0);
+        }
+        alone.advance(5000).unwrap();
+        cpu.advance(5000).unwrap();
+        let got = ens.download(s).unwrap();
+        assert!(
+            got == alone.download().unwrap(),
+            "silo {s} differs from its run alone"
+        );
+        eprintln!(
+            "silo {s}: ensemble = alone on the GPU; = CPU bitwise: {}",
+            got == cpu.download().unwrap()
+        );
+    }
+}
