@@ -15,11 +15,13 @@ for what in "$@"; do
       timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 >> "$out/bench.json" 2>> "$out/bench.log"
       tail -3 "$out/bench.log" ;;
     bench-full)
+      (which nsys ncu || true) >> "$out/device.txt"
       timeout 150 ./.gpu/gpu-bench --grains 16000 --width 40 --settle 1.2 --steps 10000 >> "$out/bench.json" 2>> "$out/bench.log"
       timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --steps 5000 >> "$out/bench.json" 2>> "$out/bench.log"
+      SILO_CUDA_BLOCK=256 timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --steps 5000 >> "$out/bench-block256.json" 2>> "$out/bench.log"
       timeout 200 ./.gpu/gpu-bench --grains 4000 --ensemble 64 --settle 1.0 --steps 5000 >> "$out/bench.json" 2>> "$out/bench.log"
-      timeout 150 ./.gpu/gpu-bench --grains 1000000 --width 316 --settle 0.15 --steps 1000 >> "$out/bench.json" 2>> "$out/bench.log"
-      tail -40 "$out/bench.log" ;;
+      timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --tile 16 --relax 20000 --steps 2000 >> "$out/bench.json" 2>> "$out/bench.log"
+      grep -E "particle-steps|tiled" "$out/bench.log" ;;
   esac
 done
 cat "$out/bench.json" 2>/dev/null

@@ -33,6 +33,14 @@ struct Args {
     /// Timed steps.
     #[arg(long, default_value_t = 10_000)]
     steps: u64,
+    /// After settling one silo, place this many copies side by side in one silo `tile` times
+    /// as wide (cuda only), relax it for `--relax` steps and time that: a settled very large
+    /// system without simulating its whole fall.
+    #[arg(long, default_value_t = 1)]
+    tile: usize,
+    /// Relaxation steps after tiling.
+    #[arg(long, default_value_t = 20_000)]
+    relax: u64,
     /// CPU threads (cpu only; 0 = all).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -60,7 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect::<Result<Vec<_>, _>>()?;
     let dt = models[0].dt;
     let settle_steps = (a.settle / dt).round() as u64;
-    let total = a.grains * a.ensemble;
+    let total = a.grains * a.ensemble * a.tile;
     let t0 = Instant::now();
     let (seconds, ke, device) = if a.backend == "cuda" {
         let mut e = silo_cuda::CudaEnsemble::new(&models, &starts)?;
@@ -84,6 +92,39 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 o.kinetic_energy,
                 o.walls.base_normal,
                 t0.elapsed().as_secs_f64()
+            );
+        }
+        if a.tile > 1 {
+            let one = e.download(0)?;
+            let mut tiled = one.clone();
+            tiled.history = Default::default();
+            let g = &mut tiled.grains;
+            for k in 1..a.tile {
+                let shift = k as f64 * width;
+                g.x.extend(one.grains.x.iter().map(|x| x + shift));
+                g.z.extend_from_slice(&one.grains.z);
+                g.theta.extend_from_slice(&one.grains.theta);
+                g.vx.extend_from_slice(&one.grains.vx);
+                g.vz.extend_from_slice(&one.grains.vz);
+                g.omega.extend_from_slice(&one.grains.omega);
+                g.ax.extend_from_slice(&one.grains.ax);
+                g.az.extend_from_slice(&one.grains.az);
+                g.alpha.extend_from_slice(&one.grains.alpha);
+                g.radius.extend_from_slice(&one.grains.radius);
+                g.mass.extend_from_slice(&one.grains.mass);
+                g.inertia.extend_from_slice(&one.grains.inertia);
+            }
+            let mut plan = plans[0].clone();
+            plan.silo.width = width * a.tile as f64;
+            plan.grains.count = tiled.grains.len();
+            let model = Model::from_plan(&plan)?;
+            drop(e);
+            e = silo_cuda::CudaEnsemble::new(&[model], &[tiled])?;
+            e.advance(a.relax)?;
+            let o = e.observe(0, &Default::default())?;
+            eprintln!(
+                "tiled {} copies: {} grains, L = {} cm; after {} relaxation steps KE = {:.3e} erg",
+                a.tile, plan.grains.count, plan.silo.width, a.relax, o.kinetic_energy
             );
         }
         e.advance(1000)?; // warm-up (the graph is captured on first use)
@@ -124,7 +165,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "backend": a.backend, "device": device, "grains": total, "grains_per_silo": a.grains,
             "silos": a.ensemble, "width_cm": width, "steps": a.steps, "seconds": seconds,
             "us_per_step": seconds / a.steps as f64 * 1e6, "particle_steps_per_second": rate,
-            "kinetic_energy_erg": ke, "settle_s": a.settle,
+            "kinetic_energy_erg": ke, "settle_s": a.settle, "tiled": a.tile,
         })
     );
     Ok(())

@@ -86,13 +86,11 @@ pub struct CudaEnsemble {
     silo_of: CudaSlice<i32>,
     pred: [CudaSlice<f64>; 2],
     scratch: CudaSlice<f64>,
-    pos: CudaSlice<f64>,
     vel: CudaSlice<f64>,
     acc: CudaSlice<f64>,
     theta: CudaSlice<f64>,
     inv_mass: CudaSlice<f64>,
     inv_inertia: CudaSlice<f64>,
-    radius: CudaSlice<f64>,
     mass: CudaSlice<f64>,
     inertia: CudaSlice<f64>,
     ref_pos: CudaSlice<f64>,
@@ -113,6 +111,8 @@ pub struct CudaEnsemble {
     step: u64,
     recorded: bool,
     graph: Option<CudaGraph>,
+    /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
+    block: u32,
 }
 
 impl CudaEnsemble {
@@ -229,7 +229,13 @@ impl CudaEnsemble {
         let theta = cat(&|g| g.theta.clone());
         // The predictor of the first step (mirrors silo_dem::cpu::CpuBackend::predict_all).
         let mut pred = vec![0.0; 6 * n];
+        // Between steps the current centres live in the predictor buffer the last step read:
+        // pred[1] at parity 0.
+        let mut cur = vec![0.0; 6 * n];
         for i in 0..n {
+            cur[6 * i] = pos[2 * i];
+            cur[6 * i + 1] = pos[2 * i + 1];
+            cur[6 * i + 5] = radius[i];
             let (x, z) = (pos[2 * i], pos[2 * i + 1]);
             let (v, a) = (&vel[3 * i..3 * i + 3], &acc[3 * i..3 * i + 3]);
             pred[6 * i] = x + v[0] * dt + 0.5 * a[0] * dt * dt;
@@ -247,15 +253,13 @@ impl CudaEnsemble {
         let mut e = CudaEnsemble {
             d_params: st.clone_htod(&params).map_err(gpu_err)?,
             silo_of: st.clone_htod(&silo_of).map_err(gpu_err)?,
-            pred: [up(&pred)?, zeros_f(6 * n)?],
+            pred: [up(&pred)?, up(&cur)?],
             scratch: zeros_f(6 * n)?,
-            pos: up(&pos)?,
             vel: up(&vel)?,
             acc: up(&acc)?,
             theta: up(&theta)?,
             inv_mass: up(&inv(&mass))?,
             inv_inertia: up(&inv(&inertia))?,
-            radius: up(&radius)?,
             mass: up(&mass)?,
             inertia: up(&inertia)?,
             ref_pos: zeros_f(2 * n)?,
@@ -268,7 +272,7 @@ impl CudaEnsemble {
             total_cells: cells,
             flags: [st.clone_htod(&[1i32]).map_err(gpu_err)?, zeros_i(1)?],
             errors: st
-                .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0])
+                .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR])
                 .map_err(gpu_err)?,
             counter: st.clone_htod(&[step as i64]).map_err(gpu_err)?,
             slot_force: zeros_f(2 * SLOTS * n)?,
@@ -287,6 +291,11 @@ impl CudaEnsemble {
             step,
             recorded: false,
             graph: None,
+            block: std::env::var("SILO_CUDA_BLOCK")
+                .ok()
+                .and_then(|b| b.parse().ok())
+                .filter(|b| [32, 64, 128, 256, 512].contains(b))
+                .unwrap_or(BLOCK),
         };
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
@@ -296,10 +305,15 @@ impl CudaEnsemble {
         Ok(e)
     }
 
+    /// The buffer holding the current centres and radii: the predictor the last step read.
+    fn current(&self) -> &CudaSlice<f64> {
+        &self.pred[1 - self.parity]
+    }
+
     fn cfg(&self) -> LaunchConfig {
         LaunchConfig {
-            grid_dim: ((self.n as u32).div_ceil(BLOCK).max(1), 1, 1),
-            block_dim: (BLOCK, 1, 1),
+            grid_dim: ((self.n as u32).div_ceil(self.block).max(1), 1, 1),
+            block_dim: (self.block, 1, 1),
             shared_mem_bytes: 0,
         }
     }
@@ -368,7 +382,6 @@ impl CudaEnsemble {
                 .arg(&dt);
             b.arg(&self.pred[p])
                 .arg(&self.pred[q])
-                .arg(&self.pos)
                 .arg(&self.vel)
                 .arg(&self.acc)
                 .arg(&self.theta);
@@ -493,6 +506,14 @@ impl CudaEnsemble {
                 max: SLOTS,
             });
         }
+        if e[5] != NO_ERROR {
+            let skin = self.models.first().map(|m| m.skin).unwrap_or(0.0);
+            return Err(DemError::TooFast {
+                step,
+                grain: self.local(e[5]),
+                skin,
+            });
+        }
         if e[2] != NO_ERROR {
             return Err(DemError::Backend {
                 backend: "cuda",
@@ -594,8 +615,9 @@ impl CudaEnsemble {
     pub fn download(&self, silo: usize) -> Result<Snapshot> {
         let st = &self.stream;
         let d = |s: &CudaSlice<f64>| st.clone_dtoh(s).map_err(gpu_err);
-        let (pos, vel, acc, theta) = (d(&self.pos)?, d(&self.vel)?, d(&self.acc)?, d(&self.theta)?);
-        let (radius, mass, inertia) = (d(&self.radius)?, d(&self.mass)?, d(&self.inertia)?);
+        let cur = d(self.current())?;
+        let (vel, acc, theta) = (d(&self.vel)?, d(&self.acc)?, d(&self.theta)?);
+        let (mass, inertia) = (d(&self.mass)?, d(&self.inertia)?);
         let (zeta, wall) = (d(&self.zeta)?, d(&self.wall_zeta)?);
         let ids = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
         let len = st.clone_dtoh(&self.len).map_err(gpu_err)?;
@@ -605,8 +627,8 @@ impl CudaEnsemble {
         let mut g = GrainState::default();
         let mut h = ContactHistory::default();
         for i in r.clone() {
-            g.x.push(pos[2 * i]);
-            g.z.push(pos[2 * i + 1]);
+            g.x.push(cur[6 * i]);
+            g.z.push(cur[6 * i + 1]);
             g.theta.push(theta[i]);
             g.vx.push(vel[3 * i]);
             g.vz.push(vel[3 * i + 1]);
@@ -614,7 +636,7 @@ impl CudaEnsemble {
             g.ax.push(acc[3 * i]);
             g.az.push(acc[3 * i + 1]);
             g.alpha.push(acc[3 * i + 2]);
-            g.radius.push(radius[i]);
+            g.radius.push(cur[6 * i + 5]);
             g.mass.push(mass[i]);
             g.inertia.push(inertia[i]);
             for k in 0..len[i] as usize {
@@ -650,11 +672,10 @@ impl CudaEnsemble {
         {
             let mut b = self.stream.launch_builder(&self.k.pack);
             b.arg(&n)
-                .arg(&self.pos)
+                .arg(self.current())
                 .arg(&self.vel)
-                .arg(&self.radius)
                 .arg(&self.scratch);
-            // SAFETY: dem_pack(int, const double*, const double*, const double*, double*).
+            // SAFETY: dem_pack(int, const double*, const double*, double*).
             unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
         }
         let mut b = self.stream.launch_builder(&self.k.record);
@@ -717,20 +738,21 @@ impl CudaEnsemble {
         let n = self.n;
         let r = self.range(silo);
         let g0 = r.start;
-        let pos_all = st.clone_dtoh(&self.pos).map_err(gpu_err)?;
-        let radius_all = st.clone_dtoh(&self.radius).map_err(gpu_err)?;
+        let cur = st.clone_dtoh(self.current()).map_err(gpu_err)?;
         let ids_all = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
         let len_all = st.clone_dtoh(&self.len).map_err(gpu_err)?;
         let sf_all = st.clone_dtoh(&self.slot_force).map_err(gpu_err)?;
         let wf_all = st.clone_dtoh(&self.wall_force).map_err(gpu_err)?;
         let m = r.len();
         let mut pos = Vec::with_capacity(m);
+        let mut radius = Vec::with_capacity(m);
         let mut ids = vec![0u32; m * SLOTS];
         let mut len = vec![0u32; m];
         let mut sf = vec![[0.0; 2]; m * SLOTS];
         let mut wf = vec![[ContactForce::default(); 3]; m];
         for (li, i) in r.clone().enumerate() {
-            pos.push([pos_all[2 * i], pos_all[2 * i + 1]]);
+            pos.push([cur[6 * i], cur[6 * i + 1]]);
+            radius.push(cur[6 * i + 5]);
             len[li] = len_all[i];
             for k in 0..len_all[i] as usize {
                 ids[li * SLOTS + k] = ids_all[k * n + i] - g0 as u32;
@@ -747,7 +769,7 @@ impl CudaEnsemble {
             width: self.models[silo].width,
             base_z,
             pos: &pos,
-            radius: &radius_all[r],
+            radius: &radius,
             ids: &ids,
             len: &len,
             slot_force: &sf,
@@ -764,12 +786,9 @@ impl CudaEnsemble {
             .arg(&self.d_params)
             .arg(&n)
             .arg(&self.wall_force)
-            .arg(&self.pos)
+            .arg(self.current())
             .arg(&self.vel);
-        b.arg(&self.radius)
-            .arg(&self.mass)
-            .arg(&self.inertia)
-            .arg(&self.sums);
+        b.arg(&self.mass).arg(&self.inertia).arg(&self.sums);
         let cfg = LaunchConfig {
             grid_dim: (ns as u32, 1, 1),
             block_dim: (256, 1, 1),

@@ -237,7 +237,7 @@ impl CpuBackend {
             self.rebuild(base_z, next)?;
             self.rebuild_pending = false;
         }
-        let (max_d2, bad) = if record {
+        let (max_d2, bad, fast) = if record {
             self.fused_pass::<true>(base_z, self.base.velocity)
         } else {
             self.fused_pass::<false>(base_z, self.base.velocity)
@@ -252,6 +252,13 @@ impl CpuBackend {
                 what: "a non-finite force or position".into(),
             });
         }
+        if fast != usize::MAX {
+            return Err(DemError::TooFast {
+                step: next,
+                grain: fast,
+                skin: m.skin,
+            });
+        }
         // The list is rebuilt at the start of the next step, so that the recorded forces of
         // this one still match its slots.
         self.rebuild_pending = max_d2 > 0.25 * m.skin * m.skin;
@@ -259,11 +266,13 @@ impl CpuBackend {
     }
 
     /// The fused force + corrector + predictor pass. Returns the largest squared displacement
-    /// of the new predicted positions since the last list build, and the first grain with a
-    /// non-finite acceleration or position (`usize::MAX` if none).
-    fn fused_pass<const RECORD: bool>(&mut self, base_z: f64, base_v: f64) -> (f64, usize) {
+    /// of the new predicted positions since the last list build, the first grain with a
+    /// non-finite acceleration or position, and the first grain that moved more than half
+    /// the skin in this one step (`usize::MAX` if none).
+    fn fused_pass<const RECORD: bool>(&mut self, base_z: f64, base_v: f64) -> (f64, usize, usize) {
         let dt = self.model.dt;
         let g = self.model.gravity;
+        let half_skin2 = 0.25 * self.model.skin * self.model.skin;
         let inputs = ForceInputs {
             model: &self.model,
             pred: &self.pred,
@@ -294,6 +303,7 @@ impl CpuBackend {
                         wall_force,
                     ),
                 )| {
+                    let mut fast = usize::MAX;
                     let mut bad = usize::MAX;
                     let mut max_d2 = 0.0f64;
                     for k in 0..vel.len() {
@@ -325,16 +335,23 @@ impl CpuBackend {
                         pred_out[k] = [x, z, vx, vz, v[2] + a[2] * dt, r[5]];
                         let (dx, dz) = (x - ref_pos[i][0], z - ref_pos[i][1]);
                         let d2 = dx * dx + dz * dz;
+                        let (sx, sz) = (x - r[0], z - r[1]);
                         if d2.is_finite() && a_new[2].is_finite() && vz.is_finite() {
                             max_d2 = max_d2.max(d2);
+                            if sx * sx + sz * sz > half_skin2 && fast == usize::MAX {
+                                fast = i;
+                            }
                         } else if bad == usize::MAX {
                             bad = i;
                         }
                     }
-                    (max_d2, bad)
+                    (max_d2, bad, fast)
                 },
             )
-            .reduce(|| (0.0, usize::MAX), |a, b| (a.0.max(b.0), a.1.min(b.1)))
+            .reduce(
+                || (0.0, usize::MAX, usize::MAX),
+                |a, b| (a.0.max(b.0), a.1.min(b.1), a.2.min(b.2)),
+            )
     }
 
     /// Records the contact forces of the current state (r(t), v(t)) without changing it.

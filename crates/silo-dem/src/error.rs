@@ -31,6 +31,20 @@ pub enum DemError {
         /// Which quantity.
         what: String,
     },
+    /// A grain moved more than half the Verlet skin in a single step: the neighbour list
+    /// could miss contacts, so the step is refused.
+    #[error(
+        "grain {grain} moved more than half the neighbour skin ({skin} cm) in one step at step \
+         {step}: the time step is too large for its speed (reduce dt, or raise neighbor.skin_factor)"
+    )]
+    TooFast {
+        /// Step of detection.
+        step: u64,
+        /// Grain index.
+        grain: usize,
+        /// The skin [cm].
+        skin: f64,
+    },
     /// A grain left the region the neighbour grid can cover (e.g. fell through the base).
     #[error("grain {grain} escaped the silo at step {step} (x = {x} cm, z = {z} cm)")]
     Escaped {

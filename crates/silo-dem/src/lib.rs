@@ -9,6 +9,20 @@
 //! The pieces: [`contact`] (the law as pure functions), [`integrator`] (eq. 8), [`neighbor`]
 //! (cell grid + Verlet list with history), [`init`] (the hexagonal fill), [`measure`]
 //! (forces, stresses, ψ6), [`backend`] (the seam) and [`cpu`] (the reference backend).
+//!
+//! ```
+//! use silo_dem::{init, Backend, CpuBackend, Model, ObserveRequest};
+//! use silo_plan::Plan;
+//!
+//! let plan = Plan::paper(2000, 7); // L = 20 cm, μ = 0.6, R = 0.5 ± 0.1 cm
+//! let model = Model::from_plan(&plan)?; // k_n, γ_n, … from t_coll and e_n (eqs. 6–7)
+//! let mut sim = CpuBackend::new(model, &init::initial_snapshot(&plan)?, 2)?;
+//! sim.advance(10_000)?; // 10 000 × dt = 6.7 ms of simulated time
+//! let o = sim.observe(&ObserveRequest::everything())?;
+//! println!("base force {} dyn, column {} cm", o.walls.base_normal, o.column_height);
+//! assert_eq!(sim.step(), 10_000);
+//! # Ok::<(), silo_dem::DemError>(())
+//! ```
 #![forbid(unsafe_code)]
 
 pub mod backend;

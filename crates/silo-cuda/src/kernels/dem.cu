@@ -6,7 +6,9 @@
 //
 // Layout (n grains of all silos in one set of arrays):
 //   pred      [6n]  per grain (x, z, v_px, v_pz, w_p, R) at t+dt (two buffers, ping-pong)
-//   pos [2n], vel [3n], acc [3n], theta [n], inv_mass [n], inv_inertia [n], ref_pos [2n]
+//   vel [3n], acc [3n], theta [n], inv_mass [n], inv_inertia [n], ref_pos [2n]
+//   Between steps the current centres r(t) are the (x, z) of the predictor buffer read by the
+//   last step (its pred_in), so no separate position array is kept.
 //   ids, zeta [SLOTS*n] slot-major (slot k of grain i at k*n + i); len [n]
 //   wall_zeta [3n] wall-major (left, right, base)
 //   cells: per silo a grid of nx*nz cells from cell0; cell_count [cells], cell_items [cells*CAP]
@@ -25,7 +27,8 @@ struct Silo {
 };
 
 // Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
-// [3] escaped grain; each INT_MAX when clear. [4] step of the first error (as int, low bits).
+// [3] escaped grain, [5] grain that moved more than half the skin in one step; each INT_MAX
+// when clear. [4] step of the first error.
 #define NO_ERROR 0x7fffffff
 
 // mirrors silo_dem::contact::normal_force
@@ -111,7 +114,7 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
             z = 0.0;
             if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
         }
-        if (update) zeta[slot] = z;
+        if (update && z != zeta[slot]) zeta[slot] = z;  // most open slots stay 0: skip the store
     }
     // (gap, v·n − v_wall·n, v·t − v_wall·t) for left (n = −x), right (n = +x), base (n = −z)
     double gaps[3] = {px, s.width - px, pz - base_z};
@@ -119,8 +122,16 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
     double vts[3] = {-vz, vz, vx};
     for (int k = 0; k < 3; ++k) {
         size_t slot = (size_t)k * n + i;
-        double z = wall_zeta[slot];
         double f_n = 0.0, f_s = 0.0;
+        // A grain more than a skin away from a wall touched it neither now nor at the previous
+        // step (no grain moves half a skin in one step: dem_step enforces it, as the CPU's
+        // fused_pass does), so its ζ is 0 and stays 0 — the CPU computes that same 0. Skipping
+        // the wall saves its memory traffic.
+        if (gaps[k] >= ri + s.skin) {
+            if (record) { wall_force[2 * slot] = 0.0; wall_force[2 * slot + 1] = 0.0; }
+            continue;
+        }
+        double z = wall_zeta[slot];
         if (wall_contact(s, dt_hist, gaps[k], vns[k], vts[k], w, ri, &z, &f_n, &f_s)) {
             // mirrors silo_dem::contact::wall_force_vector
             double wx = k == 0 ? f_n : (k == 1 ? -f_n : f_s);
@@ -131,7 +142,7 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
         } else {
             z = 0.0;
         }
-        if (update) wall_zeta[slot] = z;
+        if (update && z != wall_zeta[slot]) wall_zeta[slot] = z;
         if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
     }
     out[0] = fx;
@@ -164,7 +175,7 @@ __device__ __forceinline__ void bin_grain(const Silo& s, int i, double x, double
 // also binned into the next cell grid. `step` = counter + k + 1 is the step being completed.
 extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
                                     int k_in_batch, double dt, const double* pred_in, double* pred_out,
-                                    double* pos, double* vel, double* acc, double* theta,
+                                    double* vel, double* acc, double* theta,
                                     const double* inv_mass, const double* inv_inertia, const double* ref_pos,
                                     const unsigned* ids, const unsigned* len, double* zeta, double* wall_zeta,
                                     int* cell_count_out, int* cell_items_out, int* rebuild_flag, int* errors,
@@ -190,8 +201,6 @@ extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of
         acc[3 * i + d] = a[d];
     }
     const double* r = pred_in + 6 * (size_t)i;
-    pos[2 * i] = r[0];
-    pos[2 * i + 1] = r[1];
     double x = r[0] + v[0] * dt + 0.5 * a[0] * dt * dt;
     double vx = v[0] + a[0] * dt;
     double z = r[1] + v[1] * dt + 0.5 * a[1] * dt * dt;
@@ -207,6 +216,8 @@ extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of
     double d2 = dx * dx + dz * dz;
     if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
         if (d2 > s.half_skin2) *rebuild_flag = 1;
+        double sx = x - r[0], sz = z - r[1];
+        if (sx * sx + sz * sz > s.half_skin2 && atomicMin(&errors[5], i) == NO_ERROR) errors[4] = (int)step;
         bin_grain(s, i, x, z, cell_count_out, cell_items_out, errors);
     } else {
         if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
@@ -298,18 +309,18 @@ extern "C" __global__ void dem_counter(long long* counter, long long add) {
     if (blockIdx.x == 0 && threadIdx.x == 0) *counter += add;
 }
 
-// Packs the current state (pos, vel, radius) into pred layout, for a record-only evaluation.
-extern "C" __global__ void dem_pack(int n, const double* pos, const double* vel, const double* radius,
-                                    double* out) {
+// Packs the current state (centres and radii of `cur`, velocities) into pred layout, for a
+// record-only evaluation.
+extern "C" __global__ void dem_pack(int n, const double* cur, const double* vel, double* out) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     double* o = out + 6 * (size_t)i;
-    o[0] = pos[2 * i];
-    o[1] = pos[2 * i + 1];
+    o[0] = cur[6 * (size_t)i];
+    o[1] = cur[6 * (size_t)i + 1];
     o[2] = vel[3 * i];
     o[3] = vel[3 * i + 1];
     o[4] = vel[3 * i + 2];
-    o[5] = radius[i];
+    o[5] = cur[6 * (size_t)i + 5];
 }
 
 // Records the contact forces of `state` (packed current state) without changing anything
@@ -329,8 +340,8 @@ extern "C" __global__ void dem_record(int n, const Silo* silos, const int* silo_
 // silo_dem::measure::WallForces, kinetic energy, and the top of the column max(z + R).
 // out[8*s + ...] = left_n, left_t, right_n, right_t, base_n, base_t, ke, top.
 extern "C" __global__ void dem_reduce(int nsilo, const Silo* silos, int n, const double* wall_force,
-                                      const double* pos, const double* vel, const double* radius,
-                                      const double* mass, const double* inertia, double* out) {
+                                      const double* cur, const double* vel, const double* mass,
+                                      const double* inertia, double* out) {
     __shared__ double sh[8][256];
     int s = blockIdx.x;
     if (s >= nsilo) return;
@@ -346,7 +357,7 @@ extern "C" __global__ void dem_reduce(int nsilo, const Silo* silos, int n, const
         acc[5] += wall_force[2 * ((size_t)2 * n + g) + 1];
         double vx = vel[3 * g], vz = vel[3 * g + 1], w = vel[3 * g + 2];
         acc[6] += 0.5 * mass[g] * (vx * vx + vz * vz) + 0.5 * inertia[g] * w * w;
-        double top = pos[2 * g + 1] + radius[g];
+        double top = cur[6 * (size_t)g + 1] + cur[6 * (size_t)g + 5];
         acc[7] = top > acc[7] ? top : acc[7];
     }
     for (int k = 0; k < 8; ++k) sh[k][t] = acc[k];
