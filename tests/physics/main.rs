@@ -5,4 +5,5 @@
 mod collisions;
 mod columns;
 mod determinism;
+mod failures;
 mod parity;

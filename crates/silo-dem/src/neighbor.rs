@@ -102,11 +102,14 @@ impl NeighborList {
         let mut z_hi = f64::NEG_INFINITY;
         for (i, p) in pos.iter().enumerate() {
             let r = radius[i];
-            let inside = p[0].is_finite()
-                && p[1].is_finite()
-                && p[0] >= -r
-                && p[0] <= width + r
-                && p[1] >= base_z - r;
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                return Err(DemError::NonFinite {
+                    step,
+                    grain: i,
+                    what: "a non-finite position".into(),
+                });
+            }
+            let inside = p[0] >= -r && p[0] <= width + r && p[1] >= base_z - r;
             if !inside {
                 return Err(DemError::Escaped {
                     step,

@@ -250,7 +250,11 @@ extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_o
     double px = p[0], pz = p[1], ri = p[5];
     long long step = *counter + k_in_batch + 1;
     double base_z = base_height(s, step, dt);
-    if (!(isfinite(px) && isfinite(pz)) || px < -ri || px > s.width + ri || pz < base_z - ri) {
+    if (!(isfinite(px) && isfinite(pz))) {
+        if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
+        return;
+    }
+    if (px < -ri || px > s.width + ri || pz < base_z - ri) {
         if (atomicMin(&errors[3], i) == NO_ERROR) errors[4] = (int)step;
         return;
     }
