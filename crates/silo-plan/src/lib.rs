@@ -40,6 +40,12 @@ pub struct Plan {
     pub gravity: f64,
     /// Stages, run in order.
     pub stages: Vec<Stage>,
+    /// rhai hooks.
+    #[serde(default)]
+    pub hooks: Vec<Hook>,
+    /// The sweep coordinates of this point: (parameter, value in CGS), empty without a sweep.
+    #[serde(default)]
+    pub point: Vec<(String, f64)>,
 }
 
 /// The container: a rectangle of width L, open at the top, with rigid walls at x = 0 and
@@ -175,6 +181,8 @@ impl Plan {
                     probes: vec![],
                 },
             ],
+            hooks: vec![],
+            point: vec![],
         }
     }
 }

@@ -124,3 +124,30 @@ pub enum StressAssignment {
     /// Aliases at the grain scale when cells are about one grain across.
     ContactPoint,
 }
+
+/// Where a hook runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HookPoint {
+    /// When a stage starts.
+    StageStart,
+    /// When a stage ends.
+    StageEnd,
+    /// Every `every` steps while a stage runs.
+    Sample,
+}
+
+/// A rhai hook, compiled at check time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Hook {
+    /// Where it runs.
+    pub point: HookPoint,
+    /// Only in this stage (`None`: every stage).
+    pub stage: Option<String>,
+    /// Cadence in steps for `Sample`.
+    pub every: u64,
+    /// rhai source.
+    pub source: String,
+    /// `file:line` of the source's first line, for error messages.
+    pub origin: String,
+}

@@ -1,0 +1,188 @@
+//! The `silo` command line: `silo check` lints `.silo` files, `silo plan` prints the lowered
+//! plan. The only crate that prints.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use silo_lang::{Checked, FsLoader, Severity, check};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "silo",
+    version,
+    about = "Declarative 2D granular-silo experiments (DEM)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Check .silo files (or folders, recursively) and report every problem.
+    Check {
+        /// Files or folders.
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Human)]
+        format: Format,
+        /// Exit with 1 on warnings too.
+        #[arg(long)]
+        deny_warnings: bool,
+    },
+    /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
+    Plan {
+        /// The .silo file.
+        file: PathBuf,
+        /// Print JSON (the only format for now).
+        #[arg(long)]
+        json: bool,
+        /// Only this sweep point (0-based).
+        #[arg(long)]
+        point: Option<usize>,
+        /// Only this experiment (default: all).
+        #[arg(long)]
+        experiment: Option<String>,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum Format {
+    Human,
+    Json,
+    Github,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Check {
+            paths,
+            format,
+            deny_warnings,
+        } => run_check(&paths, format, deny_warnings),
+        Command::Plan {
+            file,
+            json: _,
+            point,
+            experiment,
+        } => run_plan(&file, point, experiment.as_deref()),
+    }
+}
+
+fn collect(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| format!("cannot read folder {}: {e}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .collect();
+            entries.sort();
+            let files: Vec<PathBuf> = entries
+                .iter()
+                .filter(|e| e.is_file() && e.extension().is_some_and(|x| x == "silo"))
+                .cloned()
+                .collect();
+            out.extend(files);
+            let dirs: Vec<PathBuf> = entries.into_iter().filter(|e| e.is_dir()).collect();
+            out.extend(collect(&dirs)?);
+        } else if p.exists() {
+            out.push(p.clone());
+        } else {
+            return Err(format!("no such file or folder: {}", p.display()));
+        }
+    }
+    Ok(out)
+}
+
+fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool) -> ExitCode {
+    let files = match collect(paths) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let (mut errors, mut warnings) = (0usize, 0usize);
+    let mut json = Vec::new();
+    for f in &files {
+        let out = check(&f.to_string_lossy(), &FsLoader);
+        for d in &out.diagnostics {
+            match d.severity {
+                Severity::Error => errors += 1,
+                Severity::Warning => warnings += 1,
+            }
+            match format {
+                Format::Human => eprint!("{}\n", out.sources.render_human(d)),
+                Format::Github => println!("{}", out.sources.render_github(d)),
+                Format::Json => json.push(out.sources.to_json(d)),
+            }
+        }
+    }
+    match format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&serde_json::json!({"files": files.len(), "errors": errors, "warnings": warnings, "diagnostics": json})).unwrap_or_default()),
+        _ => eprintln!("checked {} file{}: {errors} error{}, {warnings} warning{}", files.len(), if files.len() == 1 { "" } else { "s" }, if errors == 1 { "" } else { "s" }, if warnings == 1 { "" } else { "s" }),
+    }
+    if errors > 0 || (deny_warnings && warnings > 0) {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn run_plan(file: &Path, point: Option<usize>, experiment: Option<&str>) -> ExitCode {
+    let out: Checked = check(&file.to_string_lossy(), &FsLoader);
+    if out.has_errors() {
+        for d in &out.diagnostics {
+            eprint!("{}\n", out.sources.render_human(d));
+        }
+        eprintln!(
+            "error: {} has errors; run `silo check` for details",
+            file.display()
+        );
+        return ExitCode::from(1);
+    }
+    let mut exps = Vec::new();
+    for e in &out.experiments {
+        if experiment.is_some_and(|x| x != e.name) {
+            continue;
+        }
+        let plans: Vec<_> = match point {
+            Some(k) => match e.plans.get(k) {
+                Some(p) => vec![p.clone()],
+                None => {
+                    eprintln!(
+                        "error: experiment `{}` has {} sweep points; --point {k} is out of range",
+                        e.name,
+                        e.plans.len()
+                    );
+                    return ExitCode::from(2);
+                }
+            },
+            None => e.plans.clone(),
+        };
+        exps.push(
+            serde_json::json!({"experiment": e.name, "points": e.plans.len(), "plans": plans}),
+        );
+    }
+    if exps.is_empty() {
+        eprintln!(
+            "error: no experiment{} in {}",
+            experiment
+                .map(|x| format!(" named `{x}`"))
+                .unwrap_or_default(),
+            file.display()
+        );
+        return ExitCode::from(2);
+    }
+    println!(
+        "{}",
+        serde_json::to_string_pretty(
+            &serde_json::json!({"units": "CGS (cm, g, s; dyn, erg)", "experiments": exps})
+        )
+        .unwrap_or_default()
+    );
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,209 @@
+//! Diagnostics as values: severity, stable code, span, message, help — and their renderings.
+
+use serde::Serialize;
+
+/// A byte range in one source file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize)]
+pub struct Span {
+    /// Index of the file in the `Sources`.
+    pub file: usize,
+    /// Byte offset of the start.
+    pub start: usize,
+    /// Byte offset one past the end.
+    pub end: usize,
+}
+
+impl Span {
+    /// A span in `file`.
+    pub fn new(file: usize, start: usize, end: usize) -> Span {
+        Span { file, start, end }
+    }
+}
+
+/// Severity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Severity {
+    /// Should be looked at; fails only with `--deny-warnings`.
+    Warning,
+    /// The file cannot run.
+    Error,
+}
+
+/// One problem found in a source.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Diagnostic {
+    /// Severity.
+    pub severity: Severity,
+    /// Stable code, e.g. `E0201`.
+    pub code: &'static str,
+    /// Lint name, e.g. `dimension-mismatch`.
+    pub name: &'static str,
+    /// What is wrong.
+    pub message: String,
+    /// Where.
+    pub span: Span,
+    /// How to fix it.
+    pub help: Option<String>,
+}
+
+/// The source files of one check, by index.
+#[derive(Debug, Clone, Default)]
+pub struct Sources {
+    /// (display name, text) per file.
+    pub files: Vec<(String, String)>,
+}
+
+impl Sources {
+    /// Adds a file and returns its index.
+    pub fn add(&mut self, name: impl Into<String>, text: impl Into<String>) -> usize {
+        self.files.push((name.into(), text.into()));
+        self.files.len() - 1
+    }
+
+    /// 1-based (line, column) of a byte offset (column counted in characters).
+    pub fn line_col(&self, file: usize, offset: usize) -> (usize, usize) {
+        let text = &self.files[file].1;
+        let offset = offset.min(text.len());
+        let before = &text[..floor_char(text, offset)];
+        let line = before.matches('\n').count() + 1;
+        let col = before
+            .rsplit('\n')
+            .next()
+            .map(|l| l.chars().count())
+            .unwrap_or(0)
+            + 1;
+        (line, col)
+    }
+
+    /// Renders one diagnostic for a terminal: header, location, the source line, a caret line.
+    pub fn render_human(&self, d: &Diagnostic) -> String {
+        let (name, text) = &self.files[d.span.file];
+        let (line, col) = self.line_col(d.span.file, d.span.start);
+        let src = text.lines().nth(line - 1).unwrap_or("");
+        let sev = match d.severity {
+            Severity::Error => "error",
+            Severity::Warning => "warning",
+        };
+        let (_, end_col) = self.line_col(d.span.file, d.span.end.max(d.span.start));
+        let width = if self.line_col(d.span.file, d.span.end).0 == line {
+            end_col.saturating_sub(col).max(1)
+        } else {
+            src.chars().count().saturating_sub(col - 1).max(1)
+        };
+        let gutter = line.to_string().len();
+        let mut out = format!("{sev}[{}]: {} ({})\n", d.code, d.message, d.name);
+        out += &format!("{:gutter$}--> {name}:{line}:{col}\n", "");
+        out += &format!("{:gutter$} |\n", "");
+        out += &format!("{line} | {src}\n");
+        out += &format!(
+            "{:gutter$} | {}{}\n",
+            "",
+            " ".repeat(col - 1),
+            "^".repeat(width)
+        );
+        if let Some(h) = &d.help {
+            out += &format!("{:gutter$} = help: {h}\n", "");
+        }
+        out
+    }
+
+    /// GitHub Actions annotation: `::error file=…,line=…,col=…,title=…::message`.
+    pub fn render_github(&self, d: &Diagnostic) -> String {
+        let (name, _) = &self.files[d.span.file];
+        let (line, col) = self.line_col(d.span.file, d.span.start);
+        let sev = match d.severity {
+            Severity::Error => "error",
+            Severity::Warning => "warning",
+        };
+        let msg = match &d.help {
+            Some(h) => format!("{} (help: {h})", d.message),
+            None => d.message.clone(),
+        };
+        format!(
+            "::{sev} file={name},line={line},col={col},title={} {}::{}",
+            d.code,
+            d.name,
+            msg.replace('\n', " ")
+        )
+    }
+
+    /// Machine-readable form with file, line and column.
+    pub fn to_json(&self, d: &Diagnostic) -> JsonDiagnostic {
+        let (line, column) = self.line_col(d.span.file, d.span.start);
+        let (end_line, end_column) = self.line_col(d.span.file, d.span.end);
+        JsonDiagnostic {
+            severity: d.severity,
+            code: d.code,
+            name: d.name,
+            message: d.message.clone(),
+            help: d.help.clone(),
+            file: self.files[d.span.file].0.clone(),
+            line,
+            column,
+            end_line,
+            end_column,
+        }
+    }
+}
+
+fn floor_char(s: &str, mut i: usize) -> usize {
+    while i > 0 && !s.is_char_boundary(i) {
+        i -= 1;
+    }
+    i
+}
+
+/// A diagnostic as JSON (`silo check --format json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct JsonDiagnostic {
+    /// Severity.
+    pub severity: Severity,
+    /// Stable code.
+    pub code: &'static str,
+    /// Lint name.
+    pub name: &'static str,
+    /// Message.
+    pub message: String,
+    /// Help.
+    pub help: Option<String>,
+    /// File.
+    pub file: String,
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column (characters).
+    pub column: usize,
+    /// End line.
+    pub end_line: usize,
+    /// End column.
+    pub end_column: usize,
+}
+
+/// Levenshtein distance, for "did you mean".
+pub fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            cur[j + 1] = (prev[j] + (ca != *cb) as usize)
+                .min(prev[j + 1] + 1)
+                .min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// The closest candidate within a small edit distance, as "did you mean `x`?".
+pub fn did_you_mean<'a>(
+    word: &str,
+    candidates: impl IntoIterator<Item = &'a str>,
+) -> Option<String> {
+    candidates
+        .into_iter()
+        .map(|c| (edit_distance(word, c), c))
+        .filter(|(d, c)| *d <= 2.max(c.len() / 3) && *d > 0)
+        .min()
+        .map(|(_, c)| format!("did you mean `{c}`?"))
+}

@@ -1,0 +1,33 @@
+//! `silo-lang`: the `.silo` experiment language. Parses (pest) into an AST with spans, loads
+//! imports (the embedded `stdlib/`, files, or memory), checks names, units and physical ranges,
+//! and lowers each experiment to one [`silo_plan::Plan`] per sweep point. Knows no engine.
+//!
+//! ```
+//! use silo_lang::{check_source, MemLoader};
+//! let out = check_source("demo.silo", r#"
+//!     import "std/paper2018.silo"
+//!     experiment demo { grains { count = 300 } }
+//! "#, &MemLoader::default());
+//! assert!(!out.has_errors());
+//! assert_eq!(out.experiments[0].plans[0].grains.count, 300);
+//! ```
+#![forbid(unsafe_code)]
+
+pub mod ast;
+pub mod check;
+pub mod diag;
+pub mod lints;
+pub mod loader;
+pub mod parse;
+pub mod units;
+
+pub use check::{Checked, Lowered, check};
+pub use diag::{Diagnostic, Severity, Sources, Span};
+pub use loader::{FsLoader, Loader, MemLoader};
+
+/// Checks in-memory source `text` named `name` (imports resolve through `loader`).
+pub fn check_source(name: &str, text: &str, loader: &MemLoader) -> Checked {
+    let mut l = loader.clone();
+    l.files.insert(name.to_string(), text.to_string());
+    check(name, &l)
+}

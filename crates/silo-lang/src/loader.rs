@@ -1,0 +1,95 @@
+//! Where imported files come from: the embedded standard library (`std/…`), the file system
+//! (paths relative to the importing file), or memory (tests).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// The standard library, embedded in the binary: `import "std/paper2018.silo"` works with no
+/// files on disk.
+pub const STDLIB: &[(&str, &str)] = &[
+    (
+        "std/paper2018.silo",
+        include_str!("../../../stdlib/paper2018.silo"),
+    ),
+    (
+        "std/lower_in_steps.rhai",
+        include_str!("../../../stdlib/lower_in_steps.rhai"),
+    ),
+    (
+        "std/stop_at_avalanche.rhai",
+        include_str!("../../../stdlib/stop_at_avalanche.rhai"),
+    ),
+];
+
+/// Resolves and reads imports.
+pub trait Loader {
+    /// Resolves `path` as written in `from` (a resolved name, or `None` for the root) to a
+    /// canonical name and the file's text; `Err` says why it cannot be read.
+    fn load(&self, path: &str, from: Option<&str>) -> Result<(String, String), String>;
+}
+
+fn stdlib(path: &str) -> Option<(String, String)> {
+    STDLIB
+        .iter()
+        .find(|(p, _)| *p == path)
+        .map(|(p, t)| (p.to_string(), t.to_string()))
+}
+
+/// Files on disk plus the embedded standard library.
+#[derive(Debug, Default, Clone)]
+pub struct FsLoader;
+
+impl Loader for FsLoader {
+    fn load(&self, path: &str, from: Option<&str>) -> Result<(String, String), String> {
+        if path.starts_with("std/") {
+            return stdlib(path).ok_or_else(|| {
+                format!(
+                    "the standard library has no `{path}` (it has: {})",
+                    STDLIB
+                        .iter()
+                        .map(|(p, _)| *p)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            });
+        }
+        let full: PathBuf = match from.filter(|f| !f.starts_with("std/")) {
+            Some(f) => Path::new(f).parent().unwrap_or(Path::new("")).join(path),
+            None => PathBuf::from(path),
+        };
+        let text = std::fs::read_to_string(&full)
+            .map_err(|e| format!("cannot read `{}`: {e}", full.display()))?;
+        Ok((full.to_string_lossy().into_owned(), text))
+    }
+}
+
+/// In-memory files (for tests), plus the standard library.
+#[derive(Debug, Default, Clone)]
+pub struct MemLoader {
+    /// name → text.
+    pub files: HashMap<String, String>,
+}
+
+impl MemLoader {
+    /// A loader holding `files`.
+    pub fn new(files: &[(&str, &str)]) -> MemLoader {
+        MemLoader {
+            files: files
+                .iter()
+                .map(|(n, t)| (n.to_string(), t.to_string()))
+                .collect(),
+        }
+    }
+}
+
+impl Loader for MemLoader {
+    fn load(&self, path: &str, _from: Option<&str>) -> Result<(String, String), String> {
+        if let Some(f) = stdlib(path) {
+            return Ok(f);
+        }
+        self.files
+            .get(path)
+            .map(|t| (path.to_string(), t.clone()))
+            .ok_or_else(|| format!("no file `{path}`"))
+    }
+}

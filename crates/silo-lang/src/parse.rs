@@ -1,0 +1,490 @@
+//! Parsing: pest pairs → the AST, with spans. Syntax errors become diagnostics (E0001).
+
+use crate::ast::*;
+use crate::diag::{Diagnostic, Severity, Span};
+use crate::lints;
+use pest::Parser;
+use pest::iterators::Pair;
+
+#[allow(missing_docs)]
+mod grammar {
+    #[derive(pest_derive::Parser)]
+    #[grammar = "silo.pest"]
+    pub struct SiloParser;
+}
+use grammar::{Rule, SiloParser};
+
+/// Parses `text` (file index `file`). On a syntax error returns one diagnostic.
+pub fn parse(text: &str, file: usize) -> Result<File, Diagnostic> {
+    let pairs = SiloParser::parse(Rule::file, text).map_err(|e| syntax_error(e, file, text))?;
+    let mut out = File::default();
+    let b = Builder { file };
+    for pair in pairs
+        .into_iter()
+        .next()
+        .map(|p| p.into_inner())
+        .into_iter()
+        .flatten()
+    {
+        match pair.as_rule() {
+            Rule::import => {
+                let s = pair
+                    .into_inner()
+                    .find(|p| p.as_rule() == Rule::string)
+                    .expect("grammar: import has a string");
+                let inner = s
+                    .clone()
+                    .into_inner()
+                    .next()
+                    .map(|p| p.as_str().to_string())
+                    .unwrap_or_default();
+                out.imports.push(Import {
+                    path: inner,
+                    span: b.span(&s),
+                });
+            }
+            Rule::experiment => {
+                let mut it = pair.into_inner().filter(|p| {
+                    !matches!(
+                        p.as_rule(),
+                        Rule::lbrace | Rule::rbrace | Rule::k_experiment
+                    )
+                });
+                let name = it.next().expect("grammar: experiment has a name");
+                let members = it.filter_map(|p| b.member(p)).collect();
+                out.experiments.push(Experiment {
+                    name: name.as_str().to_string(),
+                    span: b.span(&name),
+                    members,
+                });
+            }
+            Rule::EOI => {}
+            _ => {
+                if let Some(m) = b.member(pair) {
+                    out.defaults.push(m);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn syntax_error(e: pest::error::Error<Rule>, file: usize, text: &str) -> Diagnostic {
+    use pest::error::{ErrorVariant, InputLocation};
+    let (start, end) = match e.location {
+        InputLocation::Pos(p) => (p, next_char(text, p)),
+        InputLocation::Span((s, e)) => (s, e),
+    };
+    let message = match &e.variant {
+        ErrorVariant::ParsingError { positives, .. } => {
+            let mut names: Vec<String> = positives.iter().map(|r| rule_name(*r)).collect();
+            names.sort();
+            names.dedup();
+            if names.is_empty() {
+                "unexpected input".to_string()
+            } else {
+                format!("expected {}", names.join(", "))
+            }
+        }
+        ErrorVariant::CustomError { message } => message.clone(),
+    };
+    let found = text[start.min(text.len())..]
+        .chars()
+        .next()
+        .map(|c| format!(", found `{c}`"))
+        .unwrap_or_else(|| ", found the end of the file".into());
+    lints::diag(
+        lints::SYNTAX,
+        Span::new(file, start, end),
+        format!("{message}{found}"),
+        Some("check the statement just before this point".into()),
+    )
+}
+
+fn next_char(text: &str, p: usize) -> usize {
+    text[p.min(text.len())..]
+        .chars()
+        .next()
+        .map(|c| p + c.len_utf8())
+        .unwrap_or(p)
+}
+
+fn rule_name(r: Rule) -> String {
+    match r {
+        Rule::semi => "`;`".into(),
+        Rule::lbrace => "`{`".into(),
+        Rule::rbrace => "`}`".into(),
+        Rule::eq => "`=`".into(),
+        Rule::expr
+        | Rule::term
+        | Rule::factor
+        | Rule::unary
+        | Rule::quantity
+        | Rule::number
+        | Rule::value => "a value".into(),
+        Rule::path | Rule::ident => "a name".into(),
+        Rule::string => "a string".into(),
+        Rule::unit | Rule::unit_name | Rule::unit_pow => "a unit".into(),
+        Rule::experiment | Rule::k_experiment => "`experiment`".into(),
+        Rule::import | Rule::k_import => "`import`".into(),
+        Rule::block | Rule::block_name => {
+            "a block (silo, grains, contact, integrator, neighbor)".into()
+        }
+        Rule::stage | Rule::k_stage => "`stage`".into(),
+        Rule::sweep | Rule::k_sweep => "`sweep`".into(),
+        Rule::hook | Rule::k_hook => "`hook`".into(),
+        Rule::probe | Rule::k_probe => "`probe`".into(),
+        Rule::let_stmt | Rule::k_let => "`let`".into(),
+        Rule::assign => "an assignment `name = value`".into(),
+        Rule::until | Rule::k_until => "`until`".into(),
+        Rule::cmp_op => "a comparison (<, <=, >, >=)".into(),
+        Rule::range | Rule::list => "a range `a..=b` or a list `[a, b]`".into(),
+        Rule::EOI => "the end of the file".into(),
+        other => format!("{other:?}"),
+    }
+}
+
+struct Builder {
+    file: usize,
+}
+
+impl Builder {
+    fn span(&self, p: &Pair<Rule>) -> Span {
+        let s = p.as_span();
+        Span::new(self.file, s.start(), s.end())
+    }
+
+    fn member(&self, p: Pair<Rule>) -> Option<Member> {
+        Some(match p.as_rule() {
+            Rule::block => {
+                let mut it = p.into_inner();
+                let name = it.next()?;
+                let assigns = it
+                    .filter(|q| q.as_rule() == Rule::assign)
+                    .map(|q| self.assign(q))
+                    .collect();
+                Member::Block(Block {
+                    name: name.as_str().to_string(),
+                    span: self.span(&name),
+                    assigns,
+                })
+            }
+            Rule::let_stmt => Member::Let(self.assign(p)),
+            Rule::assign => Member::Assign(self.assign(p)),
+            Rule::stage => Member::Stage(self.stage(p)),
+            Rule::sweep => Member::Sweep(self.sweep(p)),
+            Rule::hook => Member::Hook(self.hook(p)),
+            Rule::probe => Member::Probe(self.probe(p)),
+            _ => return None,
+        })
+    }
+
+    fn assign(&self, p: Pair<Rule>) -> Assign {
+        let mut key = None;
+        let mut value = None;
+        for q in p.into_inner() {
+            match q.as_rule() {
+                Rule::path | Rule::ident if key.is_none() => {
+                    key = Some((q.as_str().to_string(), self.span(&q)))
+                }
+                Rule::value => value = Some(self.value(q)),
+                _ => {}
+            }
+        }
+        let (key, key_span) = key.expect("grammar: assignment has a key");
+        Assign {
+            key,
+            key_span,
+            value: value.expect("grammar: assignment has a value"),
+        }
+    }
+
+    fn value(&self, p: Pair<Rule>) -> Value {
+        let span = self.span(&p);
+        let mut exprs = p.into_inner().filter(|q| q.as_rule() == Rule::expr);
+        let expr = self.expr(exprs.next().expect("grammar: value has an expression"));
+        let pm = exprs.next().map(|e| self.expr(e));
+        Value { expr, pm, span }
+    }
+
+    fn stage(&self, p: Pair<Rule>) -> Stage {
+        let mut it = p
+            .into_inner()
+            .filter(|q| !matches!(q.as_rule(), Rule::lbrace | Rule::rbrace | Rule::k_stage));
+        let name = it.next().expect("grammar: stage has a name");
+        let mut st = Stage {
+            name: name.as_str().to_string(),
+            span: self.span(&name),
+            kind: None,
+            assigns: vec![],
+            until: None,
+            probes: vec![],
+            hooks: vec![],
+        };
+        for q in it {
+            match q.as_rule() {
+                Rule::ident => st.kind = Some((q.as_str().to_string(), self.span(&q))),
+                Rule::assign => st.assigns.push(self.assign(q)),
+                Rule::until => {
+                    let c = q
+                        .into_inner()
+                        .find(|r| r.as_rule() == Rule::condition)
+                        .expect("grammar: until has a condition");
+                    st.until = Some(self.condition(c));
+                }
+                Rule::probe => st.probes.push(self.probe(q)),
+                Rule::hook => st.hooks.push(self.hook(q)),
+                _ => {}
+            }
+        }
+        st
+    }
+
+    fn condition(&self, p: Pair<Rule>) -> Condition {
+        let span = self.span(&p);
+        let mut c = Condition {
+            comparisons: vec![],
+            ops: vec![],
+            span,
+        };
+        for q in p.into_inner() {
+            match q.as_rule() {
+                Rule::comparison => {
+                    let mut it = q.into_inner();
+                    let path = it.next().expect("grammar");
+                    let op = it.next().expect("grammar").as_str().to_string();
+                    let value = self.expr(it.next().expect("grammar"));
+                    c.comparisons.push(Comparison {
+                        quantity: path.as_str().to_string(),
+                        span: self.span(&path),
+                        op,
+                        value,
+                    });
+                }
+                Rule::logic_op => c.ops.push(q.as_str().to_string()),
+                _ => {}
+            }
+        }
+        c
+    }
+
+    fn probe(&self, p: Pair<Rule>) -> Probe {
+        let mut it = p
+            .into_inner()
+            .filter(|q| !matches!(q.as_rule(), Rule::k_probe | Rule::semi));
+        let kind = it.next().expect("grammar: probe has a kind");
+        let mut pr = Probe {
+            kind: kind.as_str().to_string(),
+            span: self.span(&kind),
+            on: None,
+            args: vec![],
+            every: None,
+        };
+        let mut after_on = false;
+        for q in it {
+            match q.as_rule() {
+                Rule::k_on => after_on = true,
+                Rule::ident if after_on => {
+                    pr.on = Some((q.as_str().to_string(), self.span(&q)));
+                    after_on = false;
+                }
+                Rule::probe_arg => {
+                    let mut a = q.into_inner();
+                    let k = a.next().expect("grammar");
+                    let _eq = a.next();
+                    let v = self.value(a.next().expect("grammar"));
+                    pr.args.push(Assign {
+                        key: k.as_str().to_string(),
+                        key_span: self.span(&k),
+                        value: v,
+                    });
+                }
+                Rule::every => {
+                    pr.every = q
+                        .into_inner()
+                        .find(|r| r.as_rule() == Rule::expr)
+                        .map(|e| self.expr(e))
+                }
+                _ => {}
+            }
+        }
+        pr
+    }
+
+    fn sweep(&self, p: Pair<Rule>) -> Sweep {
+        let span = self.span(&p);
+        let mut sw = Sweep { span, axes: vec![] };
+        for q in p.into_inner().filter(|q| q.as_rule() == Rule::sweep_axis) {
+            let mut it = q
+                .into_inner()
+                .filter(|r| !matches!(r.as_rule(), Rule::eq | Rule::semi));
+            let key = it.next().expect("grammar");
+            let vals = it.next().expect("grammar");
+            let vspan = self.span(&vals);
+            let values = match vals.as_rule() {
+                Rule::range => {
+                    let mut e = vals
+                        .into_inner()
+                        .filter(|r| r.as_rule() == Rule::expr)
+                        .map(|r| self.expr(r));
+                    let a = e.next().expect("grammar");
+                    let b = e.next().expect("grammar");
+                    AxisValues::Range(a, b, e.next())
+                }
+                _ => AxisValues::List(
+                    vals.into_inner()
+                        .filter(|r| r.as_rule() == Rule::expr)
+                        .map(|r| self.expr(r))
+                        .collect(),
+                ),
+            };
+            sw.axes.push(SweepAxis {
+                key: key.as_str().to_string(),
+                key_span: self.span(&key),
+                values,
+                span: vspan,
+            });
+        }
+        sw
+    }
+
+    fn hook(&self, p: Pair<Rule>) -> Hook {
+        let mut it = p.into_inner().filter(|q| {
+            !matches!(
+                q.as_rule(),
+                Rule::k_hook | Rule::eq | Rule::k_rhai | Rule::semi
+            )
+        });
+        let point = it.next().expect("grammar: hook has a point");
+        let mut h = Hook {
+            point: point.as_str().to_string(),
+            span: self.span(&point),
+            every: None,
+            stage: None,
+            code: HookCode::Inline(String::new(), self.span(&point)),
+        };
+        let mut after_in = false;
+        for q in it {
+            match q.as_rule() {
+                Rule::every => {
+                    h.every = q
+                        .into_inner()
+                        .find(|r| r.as_rule() == Rule::expr)
+                        .map(|e| self.expr(e))
+                }
+                Rule::k_in => after_in = true,
+                Rule::ident if after_in => {
+                    h.stage = Some((q.as_str().to_string(), self.span(&q)));
+                    after_in = false;
+                }
+                Rule::rhai_block => {
+                    let body = q
+                        .into_inner()
+                        .find(|r| r.as_rule() == Rule::rhai_body)
+                        .expect("grammar");
+                    h.code = HookCode::Inline(body.as_str().to_string(), self.span(&body));
+                }
+                Rule::string => {
+                    let inner = q
+                        .clone()
+                        .into_inner()
+                        .next()
+                        .map(|r| r.as_str().to_string())
+                        .unwrap_or_default();
+                    h.code = HookCode::File(inner, self.span(&q));
+                }
+                _ => {}
+            }
+        }
+        h
+    }
+
+    fn expr(&self, p: Pair<Rule>) -> Expr {
+        let span = self.span(&p);
+        match p.as_rule() {
+            Rule::expr | Rule::term => {
+                let mut it = p.into_inner();
+                let mut acc = self.expr(it.next().expect("grammar: operand"));
+                while let Some(op) = it.next() {
+                    let rhs = self.expr(it.next().expect("grammar: operand"));
+                    let s = Span::new(self.file, acc.span().start, rhs.span().end);
+                    acc = Expr::Binary(
+                        op.as_str().chars().next().unwrap_or('+'),
+                        Box::new(acc),
+                        Box::new(rhs),
+                        s,
+                    );
+                }
+                acc
+            }
+            Rule::factor => {
+                let mut it = p.into_inner();
+                let base = self.expr(it.next().expect("grammar: base"));
+                match (it.next(), it.next()) {
+                    (Some(_pow), Some(exp)) => {
+                        Expr::Binary('^', Box::new(base), Box::new(self.expr(exp)), span)
+                    }
+                    _ => base,
+                }
+            }
+            Rule::unary => {
+                let inner: Vec<_> = p.into_inner().collect();
+                let negs = inner.iter().filter(|q| q.as_rule() == Rule::neg).count();
+                let atom = inner
+                    .into_iter()
+                    .find(|q| q.as_rule() != Rule::neg)
+                    .expect("grammar: atom");
+                let mut e = self.expr(atom);
+                for _ in 0..negs {
+                    e = Expr::Neg(Box::new(e), span);
+                }
+                e
+            }
+            Rule::paren => self.expr(p.into_inner().next().expect("grammar")),
+            Rule::call => {
+                let mut it = p.into_inner();
+                let name = it.next().expect("grammar").as_str().to_string();
+                Expr::Call(name, it.map(|q| self.expr(q)).collect(), span)
+            }
+            Rule::path => Expr::Path(p.as_str().to_string(), span),
+            Rule::quantity => {
+                let mut value = 0.0;
+                let mut unit = Vec::new();
+                for q in p.into_inner() {
+                    match q.as_rule() {
+                        Rule::number => value = q.as_str().parse().unwrap_or(f64::NAN),
+                        Rule::unit => {
+                            let mut sign = 1;
+                            for u in q.into_inner() {
+                                match u.as_rule() {
+                                    Rule::unit_op => sign = if u.as_str() == "/" { -1 } else { 1 },
+                                    Rule::unit_pow => {
+                                        let mut parts = u.into_inner();
+                                        let name = parts
+                                            .next()
+                                            .map(|n| n.as_str().to_string())
+                                            .unwrap_or_default();
+                                        let exp: i32 = parts
+                                            .next()
+                                            .and_then(|e| e.as_str().parse().ok())
+                                            .unwrap_or(1);
+                                        unit.push((name, sign * exp));
+                                    }
+                                    _ => {}
+                                }
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                Expr::Quantity { value, unit, span }
+            }
+            _ => Expr::Path(p.as_str().to_string(), span),
+        }
+    }
+}
+
+/// Severity helper for callers that only need to know whether parsing failed.
+pub fn is_error(d: &Diagnostic) -> bool {
+    d.severity == Severity::Error
+}
