@@ -115,7 +115,7 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool) -> ExitCode
                 Severity::Warning => warnings += 1,
             }
             match format {
-                Format::Human => eprint!("{}\n", out.sources.render_human(d)),
+                Format::Human => eprintln!("{}", out.sources.render_human(d)),
                 Format::Github => println!("{}", out.sources.render_github(d)),
                 Format::Json => json.push(out.sources.to_json(d)),
             }
@@ -136,7 +136,7 @@ fn run_plan(file: &Path, point: Option<usize>, experiment: Option<&str>) -> Exit
     let out: Checked = check(&file.to_string_lossy(), &FsLoader);
     if out.has_errors() {
         for d in &out.diagnostics {
-            eprint!("{}\n", out.sources.render_human(d));
+            eprintln!("{}", out.sources.render_human(d));
         }
         eprintln!(
             "error: {} has errors; run `silo check` for details",

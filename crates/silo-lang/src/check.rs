@@ -464,6 +464,15 @@ impl Eval<'_> {
             }
         };
         match e {
+            Expr::Quantity { value, span, .. } if !value.is_finite() => {
+                self.err(
+                    lints::ARITHMETIC,
+                    *span,
+                    "this number is too large for a float64",
+                    None,
+                );
+                None
+            }
             Expr::Quantity { value, unit, span } => match units::quantity(*value, unit) {
                 Some(q) => Some(q),
                 None => {
@@ -815,7 +824,7 @@ fn lower(
                                     base.err(lints::DIMENSION, ax.span, format!("range bounds and step must share a dimension ({}, {}, {})", a.dim, b.dim, s.dim), None);
                                     return None;
                                 }
-                                if !(s.value > 0.0) || b.value < a.value {
+                                if s.value.is_nan() || s.value <= 0.0 || b.value < a.value {
                                     base.err(lints::EMPTY_SWEEP, ax.span, format!("the range of `{}` is empty", ax.key), Some("write `a..=b step s` with a ≤ b and s > 0".into()));
                                     return None;
                                 }
@@ -854,7 +863,7 @@ fn lower(
         }
     }
     diags.extend(base.diags.take());
-    let total: usize = axes.iter().map(|a| a.1.len()).product();
+    let total: usize = axes.iter().fold(1usize, |n, a| n.saturating_mul(a.1.len()));
     if total > 1_000_000 {
         diags.push(lints::diag(
             lints::OUT_OF_RANGE,
@@ -1078,8 +1087,11 @@ fn lower_point(
         (Some(r), Some(dr)) => Some(2.0 * (r + dr)),
         _ => None,
     };
-    if let (Some(w), Some(d)) = (width, max_d) {
-        if w.value > 0.0 && w.value < 3.0 * d {
+    if let (Some(w), Some(d)) = (width, max_d)
+        && w.value > 0.0
+        && w.value < 3.0 * d
+    {
+        {
             ev.err(
                 lints::NARROW_SILO,
                 at("silo.width"),
@@ -1341,8 +1353,10 @@ fn lower_point(
                 })
             }
         };
-        if kind != "settle" {
-            if let Some(c) = &st.until {
+        if kind != "settle"
+            && let Some(c) = &st.until
+        {
+            {
                 ev.err(
                     lints::UNKNOWN_KEY,
                     c.span,
@@ -1599,7 +1613,7 @@ fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<plan::Probe
             let bin = arg("bin")
                 .map(|a| ev.expect(&a.value.expr, Dim::LENGTH, "the bin height"))
                 .unwrap_or(Some(1.0))?;
-            if !(bin > 0.0) {
+            if bin.is_nan() || bin <= 0.0 {
                 ev.err(
                     lints::OUT_OF_RANGE,
                     p.span,

@@ -14,8 +14,29 @@ mod grammar {
 }
 use grammar::{Rule, SiloParser};
 
+/// Deepest bracket nesting accepted.
+const MAX_NESTING: usize = 128;
+
 /// Parses `text` (file index `file`). On a syntax error returns one diagnostic.
 pub fn parse(text: &str, file: usize) -> Result<File, Diagnostic> {
+    // Refuse absurd nesting before the recursive-descent parser could exhaust the stack.
+    let mut depth = 0usize;
+    for (i, c) in text.char_indices() {
+        match c {
+            '(' | '[' | '{' => depth += 1,
+            ')' | ']' | '}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+        if depth > MAX_NESTING {
+            let span = Span::new(file, i, i + 1);
+            return Err(lints::diag(
+                lints::SYNTAX,
+                span,
+                format!("nesting deeper than {MAX_NESTING} levels"),
+                Some("simplify the expression".into()),
+            ));
+        }
+    }
     let pairs = SiloParser::parse(Rule::file, text).map_err(|e| syntax_error(e, file, text))?;
     let mut out = File::default();
     let b = Builder { file };

@@ -1,0 +1,98 @@
+//! The `silo` binary: exit codes and output formats of `check` and `plan`.
+
+use std::process::Command;
+
+fn silo(args: &[&str]) -> (i32, String, String) {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args(args)
+        .current_dir(root)
+        .output()
+        .expect("run silo");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn check_exit_codes() {
+    assert_eq!(silo(&["check", "examples", "stdlib"]).0, 0);
+    let (code, _, err) = silo(&["check", "tests/check/fixtures/units.silo"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("error[E0201]") && err.contains("units.silo:3:18"),
+        "{err}"
+    );
+    assert_eq!(silo(&["check", "tests/check/fixtures/timestep.silo"]).0, 1);
+    assert_eq!(silo(&["check", "no/such/file.silo"]).0, 2);
+    assert_eq!(silo(&["check", "--format", "yaml", "examples"]).0, 2);
+}
+
+#[test]
+fn deny_warnings_fails_on_warnings() {
+    let f = std::env::temp_dir().join(format!("silo-warn-{}.silo", std::process::id()));
+    std::fs::write(
+        &f,
+        "import \"std/paper2018.silo\"\nexperiment w { grains { count = 10 } let unused = 1 }\n",
+    )
+    .unwrap();
+    let p = f.to_string_lossy().into_owned();
+    assert_eq!(silo(&["check", &p]).0, 0);
+    assert_eq!(silo(&["check", "--deny-warnings", &p]).0, 1);
+    std::fs::remove_file(f).ok();
+}
+
+#[test]
+fn json_and_github_formats() {
+    let (_, out, _) = silo(&[
+        "check",
+        "--format",
+        "json",
+        "tests/check/fixtures/units.silo",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&out).expect("valid JSON");
+    assert_eq!(v["errors"], 4);
+    let d = &v["diagnostics"][0];
+    assert_eq!(
+        (d["code"].as_str(), d["line"].as_u64(), d["column"].as_u64()),
+        (Some("E0201"), Some(3), Some(18))
+    );
+    let (_, out, _) = silo(&[
+        "check",
+        "--format",
+        "github",
+        "tests/check/fixtures/units.silo",
+    ]);
+    assert!(
+        out.lines()
+            .next()
+            .unwrap()
+            .starts_with("::error file=tests/check/fixtures/units.silo,line=3,col=18,"),
+        "{out}"
+    );
+}
+
+#[test]
+fn plan_prints_cgs_json() {
+    let (code, out, err) = silo(&[
+        "plan",
+        "examples/table1_mu06.silo",
+        "--json",
+        "--point",
+        "17",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let e = &v["experiments"][0];
+    assert_eq!(e["points"], 320);
+    let p = &e["plans"][0];
+    assert_eq!(p["grains"]["count"], 400);
+    assert_eq!(p["seed"], 2);
+    assert_eq!(
+        silo(&["plan", "examples/table1_mu06.silo", "--point", "320"]).0,
+        2
+    );
+    assert_eq!(silo(&["plan", "tests/check/fixtures/units.silo"]).0, 1);
+}

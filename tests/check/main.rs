@@ -1,0 +1,159 @@
+//! `silo check` against annotated fixtures: each `//~ CODE [CODE…]` comment says which
+//! diagnostics must start on its line, and no others may appear. Files named `_*.silo` are
+//! only imported, never checked on their own. Every `examples/` and `stdlib/` file must be
+//! clean.
+
+use silo_lang::{FsLoader, check};
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn annotations(path: &Path) -> BTreeSet<(String, usize, String)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let name = path.to_string_lossy().into_owned();
+    let mut out = BTreeSet::new();
+    for (i, line) in text.lines().enumerate() {
+        if let Some((_, codes)) = line.split_once("//~") {
+            for c in codes.split_whitespace() {
+                out.insert((name.clone(), i + 1, c.to_string()));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn fixtures_report_exactly_their_annotated_diagnostics() {
+    let dir = root().join("tests/check/fixtures");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let mut failures = Vec::new();
+    for f in files
+        .iter()
+        .filter(|f| !f.file_name().unwrap().to_string_lossy().starts_with('_'))
+    {
+        let out = check(&f.to_string_lossy(), &FsLoader);
+        let got: BTreeSet<(String, usize, String)> = out
+            .diagnostics
+            .iter()
+            .map(|d| {
+                let (line, _) = out.sources.line_col(d.span.file, d.span.start);
+                (
+                    out.sources.files[d.span.file].0.clone(),
+                    line,
+                    d.code.to_string(),
+                )
+            })
+            .collect();
+        let mut want = annotations(f);
+        for (name, _) in &out.sources.files[1..] {
+            if Path::new(name)
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with('_'))
+            {
+                want.extend(annotations(Path::new(name)));
+            }
+        }
+        if got != want {
+            let rendered: String = out
+                .diagnostics
+                .iter()
+                .map(|d| out.sources.render_human(d))
+                .collect();
+            failures.push(format!(
+                "{}:\n  missing: {:?}\n  unexpected: {:?}\n{rendered}",
+                f.display(),
+                want.difference(&got).collect::<Vec<_>>(),
+                got.difference(&want).collect::<Vec<_>>()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn examples_and_stdlib_are_clean() {
+    for dir in ["examples", "stdlib"] {
+        for e in std::fs::read_dir(root().join(dir)).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "silo") {
+                let out = check(&p.to_string_lossy(), &FsLoader);
+                let rendered: String = out
+                    .diagnostics
+                    .iter()
+                    .map(|d| out.sources.render_human(d))
+                    .collect();
+                assert!(out.diagnostics.is_empty(), "{}:\n{rendered}", p.display());
+            }
+        }
+    }
+}
+
+/// The human rendering shows file:line:col, the source line and a caret under the span.
+#[test]
+fn human_rendering_points_at_the_span() {
+    let f = root().join("tests/check/fixtures/units.silo");
+    let out = check(&f.to_string_lossy(), &FsLoader);
+    let d = out.diagnostics.iter().find(|d| d.code == "E0201").unwrap();
+    let text = out.sources.render_human(d);
+    assert!(text.contains("units.silo:3:"), "{text}");
+    assert!(text.contains("silo { width = 20 s }"), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.trim_start_matches([' ', '|']).starts_with('^')),
+        "{text}"
+    );
+    let j = out.sources.to_json(d);
+    assert_eq!((j.line, j.column), (3, 18));
+}
+
+/// The quickstart lowers to the plan the engine expects.
+#[test]
+fn quickstart_lowers_to_the_paper_constants() {
+    let out = check(
+        &root().join("examples/quickstart.silo").to_string_lossy(),
+        &FsLoader,
+    );
+    let p = &out.experiments[0].plans[0];
+    assert_eq!(p.grains.count, 400);
+    assert!((p.integrator.dt - 1e-4 / 150.0).abs() < 1e-18);
+    assert!((p.silo.wall_friction - 0.6).abs() < 1e-15);
+    assert_eq!(
+        p.stages.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
+        ["fill", "settle", "lower"]
+    );
+    match &p.stages[2].kind {
+        silo_plan::StageKind::Lower(l) => {
+            assert!((l.base_velocity + 0.001 * (4.0f64 * 981.0 * 0.5).sqrt()).abs() < 1e-12)
+        }
+        k => panic!("{k:?}"),
+    }
+    let t1 = check(
+        &root().join("examples/table1_mu06.silo").to_string_lossy(),
+        &FsLoader,
+    );
+    assert_eq!(t1.experiments[0].plans.len(), 20 * 16);
+}
+
+/// docs/lints.md documents every lint of the registry, with its code, name and severity.
+#[test]
+fn lint_docs_match_the_registry() {
+    let doc = std::fs::read_to_string(root().join("docs/lints.md")).unwrap();
+    for l in silo_lang::lints::ALL {
+        let sev = match l.severity {
+            silo_lang::Severity::Error => "error",
+            silo_lang::Severity::Warning => "warning",
+        };
+        let row = format!("| {} | {} | {sev} |", l.code, l.name);
+        assert!(doc.contains(&row), "docs/lints.md lacks the row `{row}`");
+    }
+}
