@@ -6,6 +6,8 @@ use silo_lang::{Checked, FsLoader, Severity, check};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod run;
+
 #[derive(Parser)]
 #[command(
     name = "silo",
@@ -30,6 +32,29 @@ enum Command {
         /// Exit with 1 on warnings too.
         #[arg(long)]
         deny_warnings: bool,
+    },
+    /// Run every sweep point of a file (or one) and write Parquet tables.
+    Run {
+        /// The .silo file.
+        file: PathBuf,
+        /// Output folder (default: results/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// auto (CUDA when a GPU is present), cpu or cuda.
+        #[arg(long, default_value = "auto", value_parser = ["auto", "cpu", "cuda"])]
+        backend: String,
+        /// CPU threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Progress display: auto, always (bars), never (plain lines).
+        #[arg(long, default_value = "auto", value_parser = ["auto", "always", "never"])]
+        progress: String,
+        /// Only this sweep point (0-based).
+        #[arg(long)]
+        point: Option<usize>,
+        /// Only this experiment.
+        #[arg(long)]
+        experiment: Option<String>,
     },
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
@@ -68,6 +93,23 @@ fn main() -> ExitCode {
             point,
             experiment,
         } => run_plan(&file, point, experiment.as_deref()),
+        Command::Run {
+            file,
+            out,
+            backend,
+            threads,
+            progress,
+            point,
+            experiment,
+        } => run::run_file(run::RunArgs {
+            file,
+            out,
+            backend,
+            threads,
+            progress,
+            point,
+            experiment,
+        }),
     }
 }
 

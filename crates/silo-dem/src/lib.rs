@@ -34,6 +34,7 @@ pub mod integrator;
 pub mod measure;
 pub mod neighbor;
 pub mod params;
+pub mod run;
 pub mod state;
 
 pub use backend::Backend;

@@ -1,0 +1,282 @@
+//! `silo run`: every sweep point of a checked file, stage after stage, into Parquet.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use silo_dem::run::{Progress, Summary, run};
+use silo_dem::{Backend, CpuBackend, Model, init};
+use silo_io::{ParquetSink, write_sweep_summary};
+use silo_lang::{FsLoader, check};
+use silo_plan::Plan;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// Options of `silo run`.
+pub struct RunArgs {
+    pub file: PathBuf,
+    pub out: Option<PathBuf>,
+    pub backend: String,
+    pub threads: usize,
+    pub progress: String,
+    pub point: Option<usize>,
+    pub experiment: Option<String>,
+}
+
+struct Bars {
+    bar: Option<ProgressBar>,
+    plain: bool,
+    stage: String,
+    last: Instant,
+    started: Instant,
+    grains: usize,
+    stop: Arc<AtomicBool>,
+}
+
+impl Progress for Bars {
+    fn update(&mut self, stage: &str, done: u64, total: u64, time: f64) {
+        let rate =
+            self.grains as f64 * done as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        if stage != self.stage {
+            self.stage = stage.to_string();
+            self.started = Instant::now();
+            if let Some(b) = &self.bar {
+                b.finish_and_clear();
+            }
+            if !self.plain {
+                let b = ProgressBar::new(total.min(u64::MAX / 8));
+                b.set_style(
+                    ProgressStyle::with_template(
+                        "{prefix:>8} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
+                    )
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+                );
+                b.set_prefix(stage.to_string());
+                self.bar = Some(b);
+            }
+        }
+        if let Some(b) = &self.bar {
+            b.set_position(done);
+            b.set_message(format!("t = {time:.4} s  {rate:.2e} particle-steps/s"));
+        } else if self.plain && self.last.elapsed().as_secs_f64() > 10.0 {
+            self.last = Instant::now();
+            eprintln!(
+                "  {stage}: {done}/{total} steps, t = {time:.4} s, {rate:.2e} particle-steps/s"
+            );
+        }
+    }
+    fn log(&mut self, line: &str) {
+        match &self.bar {
+            Some(b) => b.suspend(|| eprintln!("  hook: {line}")),
+            None => eprintln!("  hook: {line}"),
+        }
+    }
+    fn interrupted(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+}
+
+fn make_backend(
+    kind: &str,
+    model: Model,
+    plan: &Plan,
+    threads: usize,
+) -> Result<Box<dyn Backend>, String> {
+    let start = init::initial_snapshot(plan).map_err(|e| e.to_string())?;
+    match kind {
+        "cpu" => Ok(Box::new(
+            CpuBackend::new(model, &start, threads).map_err(|e| e.to_string())?,
+        )),
+        "cuda" => Ok(Box::new(
+            silo_cuda::CudaBackend::new(model, &start)
+                .map_err(|e| format!("{e} (use --backend cpu to run without a GPU)"))?,
+        )),
+        _ => match silo_cuda::device_available() {
+            Ok(_) => make_backend("cuda", model, plan, threads),
+            Err(why) => {
+                eprintln!("note: running on the CPU ({why})");
+                make_backend("cpu", model, plan, threads)
+            }
+        },
+    }
+}
+
+fn now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+pub fn run_file(a: RunArgs) -> ExitCode {
+    let checked = check(&a.file.to_string_lossy(), &FsLoader);
+    if checked.has_errors() {
+        for d in &checked.diagnostics {
+            eprintln!("{}", checked.sources.render_human(d));
+        }
+        eprintln!("error: {} has errors; nothing was run", a.file.display());
+        return ExitCode::from(1);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let s = stop.clone();
+        let _ = ctrlc::set_handler(move || {
+            if s.swap(true, Ordering::Relaxed) {
+                std::process::exit(130);
+            }
+            eprintln!(
+                "\ninterrupted: stopping after the current batch and writing what was measured (Ctrl-C again to abort)"
+            );
+        });
+    }
+    let plain = match a.progress.as_str() {
+        "always" => false,
+        "never" => true,
+        _ => !std::io::stderr().is_terminal() || std::env::var_os("CI").is_some(),
+    };
+    let mut failed = false;
+    for e in &checked.experiments {
+        if a.experiment.as_deref().is_some_and(|x| x != e.name) {
+            continue;
+        }
+        let root = a
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results"))
+            .join(&e.name);
+        let points: Vec<usize> = match a.point {
+            Some(k) if k < e.plans.len() => vec![k],
+            Some(k) => {
+                eprintln!(
+                    "error: experiment `{}` has {} sweep points; --point {k} is out of range",
+                    e.name,
+                    e.plans.len()
+                );
+                return ExitCode::from(2);
+            }
+            None => (0..e.plans.len()).collect(),
+        };
+        let mut rows: Vec<(Plan, Summary)> = Vec::new();
+        for (n, &k) in points.iter().enumerate() {
+            let plan = &e.plans[k];
+            let dir = if e.plans.len() == 1 {
+                root.clone()
+            } else {
+                root.join(format!("point_{k:04}"))
+            };
+            eprintln!(
+                "{} point {}/{} ({}): {} grains, seed {} → {}",
+                e.name,
+                n + 1,
+                points.len(),
+                describe(plan),
+                plan.grains.count,
+                plan.seed,
+                dir.display()
+            );
+            match run_point(plan, &dir, &a, plain, stop.clone()) {
+                Ok(s) => {
+                    eprintln!(
+                        "  {}: σ_zz(base) = {:.4e} ± {:.1e} dyn/cm, height {:.2} cm, ρ_b = {:.3} g/cm², {}",
+                        dir.display(),
+                        s.base_stress,
+                        s.base_stress_stderr,
+                        s.column_height,
+                        s.bulk_density,
+                        s.status
+                    );
+                    failed |= s.status != "completed";
+                    rows.push((plan.clone(), s));
+                }
+                Err(msg) => {
+                    eprintln!("error: {msg}");
+                    failed = true;
+                }
+            }
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+        }
+        if e.plans.len() > 1 && !rows.is_empty() {
+            let p = root.join("summary.parquet");
+            if let Err(err) = write_sweep_summary(&p, &rows) {
+                eprintln!("error: {err}");
+                failed = true;
+            } else {
+                eprintln!("sweep summary: {}", p.display());
+            }
+        }
+        println!("results: {}", root.display());
+    }
+    if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn describe(p: &Plan) -> String {
+    if p.point.is_empty() {
+        "no sweep".into()
+    } else {
+        p.point
+            .iter()
+            .map(|(k, v)| format!("{k} = {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+fn run_point(
+    plan: &Plan,
+    dir: &Path,
+    a: &RunArgs,
+    plain: bool,
+    stop: Arc<AtomicBool>,
+) -> Result<Summary, String> {
+    let model = Model::from_plan(plan).map_err(|e| e.to_string())?;
+    let mut backend = make_backend(&a.backend, model, plan, a.threads)?;
+    let mut sink = ParquetSink::new(dir, plan).map_err(|e| e.to_string())?;
+    let mut hooks = silo_script::RhaiHooks::new(plan).map_err(|e| e.to_string())?;
+    let started = now();
+    let wall = Instant::now();
+    sink.manifest
+        .insert("backend".into(), backend.name().into());
+    sink.manifest
+        .insert("device".into(), backend.device().into());
+    sink.manifest.insert("start_unix_s".into(), started.into());
+    let mut bars = Bars {
+        bar: None,
+        plain,
+        stage: String::new(),
+        last: Instant::now(),
+        started: Instant::now(),
+        grains: plan.grains.count,
+        stop,
+    };
+    let step0 = backend.step();
+    let result = run(plan, backend.as_mut(), &mut sink, &mut hooks, &mut bars);
+    if let Some(b) = &bars.bar {
+        b.finish_and_clear();
+    }
+    let secs = wall.elapsed().as_secs_f64();
+    sink.manifest.insert("end_unix_s".into(), now().into());
+    sink.manifest.insert("wall_time_s".into(), secs.into());
+    sink.manifest.insert(
+        "particle_steps_per_second".into(),
+        (plan.grains.count as f64 * (backend.step() - step0) as f64 / secs.max(1e-9)).into(),
+    );
+    let status = match &result {
+        Ok(s) => s.status.clone(),
+        Err(e) => format!("failed: {e}"),
+    };
+    sink.flush(&status).map_err(|e| e.to_string())?;
+    result.map_err(|e| {
+        format!(
+            "{e} — everything measured up to this point is in {}",
+            dir.display()
+        )
+    })
+}

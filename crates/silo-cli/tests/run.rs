@@ -1,0 +1,329 @@
+//! `silo run` end to end on the CPU: physics read back from Parquet, the documented schema,
+//! hooks obeyed, hostile hooks stopped with everything measured so far kept.
+
+use arrow_array::{Array, Float64Array, RecordBatch, StringArray};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn silo(args: &[&str]) -> (i32, String) {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args(args)
+        .current_dir(root)
+        .env("CI", "1")
+        .output()
+        .expect("run silo");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("silo-run-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn read(path: &Path) -> RecordBatch {
+    let f = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let builder = ParquetRecordBatchReaderBuilder::try_new(f).unwrap();
+    let schema = builder.schema().clone();
+    let batches: Vec<RecordBatch> = builder
+        .with_batch_size(1 << 24)
+        .build()
+        .unwrap()
+        .map(|b| b.unwrap())
+        .collect();
+    match batches.len() {
+        0 => RecordBatch::new_empty(schema), // a table with no rows still has its schema
+        1 => batches[0].clone(),
+        n => panic!(
+            "{}: {n} batches; small tables are one batch",
+            path.display()
+        ),
+    }
+}
+
+fn col<'a>(b: &'a RecordBatch, name: &str) -> &'a Float64Array {
+    b.column_by_name(name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap()
+}
+
+/// Without friction a static column rests on its base: the mean base force over the last
+/// stage equals Σm·g within 0.5 % (read back from forces.parquet and summary.parquet).
+#[test]
+fn frictionless_column_weighs_on_the_base() {
+    let d = tmp("frictionless");
+    let f = d.join("f.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+experiment frictionless {
+  grains { count = 150; friction = 0 }
+  stage fill { lattice = hex; spacing = 1.02 * max_diameter; speed = 1 cm/s }
+  stage settle { until kinetic_energy < 1e-9 J or time > 1.5 s }
+  stage hold : custom { duration = 0.02 s; probe wall_forces every 1000 steps }
+}
+"#,
+    )
+    .unwrap();
+    let (code, err) = silo(&[
+        "run",
+        f.to_str().unwrap(),
+        "--out",
+        d.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let forces = read(&d.join("frictionless/forces.parquet"));
+    let base = col(&forces, "base_normal");
+    let mean = (0..base.len()).map(|i| base.value(i)).sum::<f64>() / base.len() as f64;
+    let summary = read(&d.join("frictionless/summary.parquet"));
+    let weight = col(&summary, "mass").value(0) * 981.0;
+    assert!(
+        (mean / weight - 1.0).abs() < 0.005,
+        "base {mean} dyn vs weight {weight} dyn"
+    );
+    let lt = col(&forces, "left_tangential");
+    assert!((0..lt.len()).all(|i| lt.value(i).abs() < 1e-3 * weight));
+}
+
+/// The quickstart writes every documented table with the documented columns and units.
+#[test]
+fn quickstart_tables_have_the_documented_schema() {
+    let d = tmp("quickstart");
+    let (code, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--out",
+        d.to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let dir = d.join("quickstart");
+    let expect: &[(&str, &[(&str, &str)])] = &[
+        (
+            "forces",
+            &[
+                ("step", ""),
+                ("time", "s"),
+                ("stage", ""),
+                ("base_normal", "dyn"),
+                ("base_tangential", "dyn"),
+                ("left_normal", "dyn"),
+                ("left_tangential", "dyn"),
+                ("right_normal", "dyn"),
+                ("right_tangential", "dyn"),
+                ("kinetic_energy", "erg"),
+                ("base_z", "cm"),
+                ("column_height", "cm"),
+            ],
+        ),
+        (
+            "stress_field",
+            &[
+                ("stage", ""),
+                ("i", ""),
+                ("j", ""),
+                ("x", "cm"),
+                ("z", "cm"),
+                ("sxx", "dyn/cm"),
+                ("sxz", "dyn/cm"),
+                ("szx", "dyn/cm"),
+                ("szz", "dyn/cm"),
+                ("samples", ""),
+            ],
+        ),
+        (
+            "wall_profile",
+            &[
+                ("stage", ""),
+                ("wall", ""),
+                ("bin", ""),
+                ("z_low", "cm"),
+                ("z_high", "cm"),
+                ("normal_stress", "dyn/cm"),
+                ("tangential_stress", "dyn/cm"),
+                ("samples", ""),
+            ],
+        ),
+        (
+            "wall_forces",
+            &[
+                ("step", ""),
+                ("stage", ""),
+                ("wall", ""),
+                ("position", "cm"),
+                ("normal", "dyn"),
+                ("tangential", "dyn"),
+            ],
+        ),
+        (
+            "order",
+            &[
+                ("step", ""),
+                ("stage", ""),
+                ("psi6_global", ""),
+                ("psi6_local", ""),
+                ("contacts", ""),
+            ],
+        ),
+        (
+            "events",
+            &[("step", ""), ("stage", ""), ("name", ""), ("value", "")],
+        ),
+        (
+            "summary",
+            &[
+                ("experiment", ""),
+                ("grains", ""),
+                ("base_stress", "dyn/cm"),
+                ("base_stress_stderr", "dyn/cm"),
+                ("column_height", "cm"),
+                ("bulk_density", "g/cm^2"),
+                ("psi6", ""),
+                ("mass", "g"),
+                ("status", ""),
+            ],
+        ),
+    ];
+    for (table, cols) in expect {
+        let b = read(&dir.join(format!("{table}.parquet")));
+        let schema = b.schema();
+        for (name, unit) in cols.iter() {
+            let f = schema
+                .field_with_name(name)
+                .unwrap_or_else(|_| panic!("{table} lacks {name}"));
+            assert_eq!(
+                f.metadata().get("unit").map(String::as_str).unwrap_or(""),
+                *unit,
+                "{table}.{name}"
+            );
+        }
+    }
+    assert!(read(&dir.join("forces.parquet")).num_rows() > 100);
+    assert!(read(&dir.join("stress_field.parquet")).num_rows() >= 20);
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["status"], "completed");
+    for k in [
+        "plan",
+        "seed",
+        "silo_version",
+        "backend",
+        "device",
+        "start_unix_s",
+        "end_unix_s",
+        "wall_time_s",
+        "particle_steps_per_second",
+        "summary",
+    ] {
+        assert!(m.get(k).is_some(), "manifest lacks {k}");
+    }
+}
+
+const HOOKED: &str = r#"import "std/paper2018.silo"
+experiment hooked {
+  grains { count = 60 }
+  stage settle { until time > 0.05 s }
+  stage push : custom {
+    duration = 0.02 s
+    probe wall_forces every 100 steps
+    hook on_stage_start = rhai { set_base_velocity(-1.0); record("pushed", 1.0); }
+  }
+  HOSTILE
+}
+"#;
+
+/// A hook that sets the base velocity is obeyed: during the stage the base sinks at 1 cm/s.
+#[test]
+fn hook_sets_the_base_velocity() {
+    let d = tmp("hook");
+    let f = d.join("h.silo");
+    std::fs::write(&f, HOOKED.replace("HOSTILE", "")).unwrap();
+    let (code, err) = silo(&[
+        "run",
+        f.to_str().unwrap(),
+        "--out",
+        d.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let forces = read(&d.join("hooked/forces.parquet"));
+    let (t, z) = (col(&forces, "time"), col(&forces, "base_z"));
+    let n = t.len();
+    let slope = (z.value(n - 1) - z.value(0)) / (t.value(n - 1) - t.value(0));
+    assert!((slope + 1.0).abs() < 1e-9, "base moved at {slope} cm/s");
+    let events = read(&d.join("hooked/events.parquet"));
+    let names = events
+        .column_by_name("name")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .unwrap();
+    assert_eq!(names.value(0), "pushed");
+}
+
+/// An endless loop and an unbounded string are stopped by the sandbox, the error names the
+/// hook's .silo line, and the tables written so far stay readable.
+#[test]
+fn hostile_hooks_are_stopped() {
+    for (name, code_text, expect) in [
+        (
+            "loop",
+            "hook on_sample every 200 steps in push = rhai { let i = 0; loop { i += 1; } }",
+            "operations",
+        ),
+        (
+            "string",
+            "hook on_sample every 200 steps in push = rhai { let s = \"xx\"; loop { s += s; } }",
+            "string",
+        ),
+    ] {
+        let d = tmp(name);
+        let f = d.join("h.silo");
+        std::fs::write(&f, HOOKED.replace("HOSTILE", code_text)).unwrap();
+        let (code, err) = silo(&[
+            "run",
+            f.to_str().unwrap(),
+            "--out",
+            d.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--threads",
+            "1",
+        ]);
+        assert_eq!(code, 1, "{name}: {err}");
+        assert!(err.to_lowercase().contains(expect), "{name}: {err}");
+        assert!(
+            err.contains("h.silo:10"),
+            "{name}: the error should name the hook's line: {err}"
+        );
+        let forces = read(&d.join("hooked/forces.parquet"));
+        assert!(
+            forces.num_rows() >= 1,
+            "{name}: measurements before the failure are kept"
+        );
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join("hooked/manifest.json")).unwrap())
+                .unwrap();
+        assert!(
+            m["status"].as_str().unwrap().starts_with("failed"),
+            "{name}: {}",
+            m["status"]
+        );
+    }
+}

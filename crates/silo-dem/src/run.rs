@@ -1,0 +1,420 @@
+//! The run driver: executes a plan's stages on a backend, samples its probes at their cadence,
+//! calls hooks at named points, and hands every measurement to a sink. Knows no file format and
+//! no scripting language: those live behind the [`Sink`] and [`Hooks`] traits.
+
+use crate::backend::Backend;
+use crate::error::{DemError, Result};
+use crate::measure::{Observation, ObserveRequest};
+use silo_plan::{HookPoint, Plan, ProbeKind, StageKind};
+
+/// Where measurements go (Parquet files, memory, …).
+pub trait Sink {
+    /// A stage begins at `step`.
+    fn stage_started(&mut self, _stage: &str, _step: u64) -> Result<()> {
+        Ok(())
+    }
+    /// A probe of `stage` sampled `obs`.
+    fn sample(
+        &mut self,
+        stage: &str,
+        probe: &ProbeKind,
+        obs: &Observation,
+        backend: &dyn Backend,
+    ) -> Result<()>;
+    /// A hook recorded an event or a value.
+    fn event(&mut self, _stage: &str, _step: u64, _name: &str, _value: f64) -> Result<()> {
+        Ok(())
+    }
+    /// The run ended (normally or not); flush everything.
+    fn finish(&mut self, _summary: &Summary, _backend: &dyn Backend) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// What a hook sees.
+#[derive(Debug, Clone)]
+pub struct HookView<'a> {
+    /// Current stage.
+    pub stage: &'a str,
+    /// Step count.
+    pub step: u64,
+    /// Simulated time [s].
+    pub time: f64,
+    /// The latest observation (forces, energy, base, height).
+    pub obs: &'a Observation,
+    /// Mean base normal force over the stage's samples so far [dyn].
+    pub base_normal_mean: f64,
+    /// Number of grains.
+    pub grains: usize,
+}
+
+/// What a hook asks for.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct HookActions {
+    /// New base velocity [cm/s].
+    pub base_velocity: Option<f64>,
+    /// End the current stage now.
+    pub end_stage: bool,
+    /// Named events or values to record: (name, value).
+    pub records: Vec<(String, f64)>,
+    /// Lines to log.
+    pub logs: Vec<String>,
+}
+
+/// Code run at named points. The default does nothing, so runs without hooks pay nothing.
+pub trait Hooks {
+    /// Runs the hooks registered for `point` (index into `plan.hooks` for `Sample`).
+    fn call(&mut self, _hook: usize, _view: &HookView) -> Result<HookActions> {
+        Ok(HookActions::default())
+    }
+}
+
+/// No hooks.
+impl Hooks for () {}
+
+/// One line per run: the headline numbers.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Summary {
+    /// Steps taken.
+    pub steps: u64,
+    /// Simulated time [s].
+    pub time: f64,
+    /// Base stress σ_zz = F_base / L averaged over the second half of the last stage's
+    /// wall-force samples [dyn/cm] (paper §IV: "after a transient").
+    pub base_stress: f64,
+    /// Standard error of that mean (samples treated as independent) [dyn/cm].
+    pub base_stress_stderr: f64,
+    /// Samples in that average.
+    pub base_stress_samples: usize,
+    /// Column height at the end [cm].
+    pub column_height: f64,
+    /// Bulk density ρ_b = Σm / (L × height) [g/cm²].
+    pub bulk_density: f64,
+    /// Global ψ6 at the end.
+    pub psi6: f64,
+    /// Kinetic energy at the end [erg].
+    pub kinetic_energy: f64,
+    /// Grains.
+    pub grains: usize,
+    /// Total grain mass Σm [g] (the weight is Σm·g).
+    pub mass: f64,
+    /// How the run ended: "completed", "interrupted", or the error.
+    pub status: String,
+}
+
+/// Progress reports for a UI (called after every batch).
+pub trait Progress {
+    /// `done` of `total` steps of `stage` (total is an upper bound for settle stages).
+    fn update(&mut self, _stage: &str, _done: u64, _total: u64, _time: f64) {}
+    /// A log line from a hook.
+    fn log(&mut self, _line: &str) {}
+    /// Whether the user asked to stop (Ctrl-C): the driver stops after the current batch.
+    fn interrupted(&self) -> bool {
+        false
+    }
+}
+
+impl Progress for () {}
+
+/// Longest batch of steps between checks (settle conditions, interruption) [steps].
+const MAX_BATCH: u64 = 2000;
+
+/// Runs every stage of `plan` after the first (the fill, which made the backend's state).
+/// Stops early, keeping everything measured, on a backend error or an interruption; the
+/// returned summary says how it ended.
+pub fn run(
+    plan: &Plan,
+    backend: &mut dyn Backend,
+    sink: &mut dyn Sink,
+    hooks: &mut dyn Hooks,
+    progress: &mut dyn Progress,
+) -> Result<Summary> {
+    let dt = plan.integrator.dt;
+    let mut base_samples: Vec<f64> = Vec::new();
+    let mut status = "completed".to_string();
+    let result = (|| -> Result<()> {
+        for stage in plan
+            .stages
+            .iter()
+            .skip_while(|s| matches!(s.kind, StageKind::Fill(_)))
+        {
+            if progress.interrupted() {
+                status = "interrupted".into();
+                return Ok(());
+            }
+            base_samples.clear();
+            let start = backend.step();
+            sink.stage_started(&stage.name, start)?;
+            let (limit, ke_below) = match &stage.kind {
+                StageKind::Settle(s) => {
+                    backend.set_base_velocity(0.0);
+                    (steps_for(s.max_time, dt), s.kinetic_energy_below)
+                }
+                StageKind::Lower(l) => {
+                    backend.set_base_velocity(l.base_velocity);
+                    (steps_for(l.duration, dt), None)
+                }
+                StageKind::Custom(c) => {
+                    backend.set_base_velocity(c.base_velocity);
+                    (steps_for(c.duration, dt), None)
+                }
+                StageKind::Fill(_) => (0, None),
+            };
+            let hooks_here: Vec<usize> = plan
+                .hooks
+                .iter()
+                .enumerate()
+                .filter(|(_, h)| h.stage.as_deref().is_none_or(|s| s == stage.name))
+                .map(|(i, _)| i)
+                .collect();
+            let call = |point: HookPoint,
+                        hooks: &mut dyn Hooks,
+                        backend: &mut dyn Backend,
+                        sink: &mut dyn Sink,
+                        progress: &mut dyn Progress,
+                        base_mean: f64,
+                        due: &dyn Fn(&silo_plan::Hook) -> bool|
+             -> Result<bool> {
+                let mut end = false;
+                let mut obs = None;
+                for &i in &hooks_here {
+                    let h = &plan.hooks[i];
+                    if h.point != point || !due(h) {
+                        continue;
+                    }
+                    if obs.is_none() {
+                        obs = Some(backend.observe(&ObserveRequest::default())?);
+                    }
+                    let o = obs.as_ref().expect("set above");
+                    let view = HookView {
+                        stage: &stage.name,
+                        step: backend.step(),
+                        time: backend.time(),
+                        obs: o,
+                        base_normal_mean: base_mean,
+                        grains: backend.grains(),
+                    };
+                    let a = hooks.call(i, &view)?;
+                    if let Some(v) = a.base_velocity {
+                        if !v.is_finite() {
+                            return Err(DemError::InvalidParameter {
+                                name: "hook base velocity",
+                                value: v,
+                                reason: format!("set by the hook at {}", h.origin),
+                            });
+                        }
+                        backend.set_base_velocity(v);
+                    }
+                    for (name, value) in &a.records {
+                        sink.event(&stage.name, backend.step(), name, *value)?;
+                    }
+                    for l in &a.logs {
+                        progress.log(l);
+                    }
+                    end |= a.end_stage;
+                }
+                Ok(end)
+            };
+            let mean = |v: &[f64]| {
+                if v.is_empty() {
+                    0.0
+                } else {
+                    v.iter().sum::<f64>() / v.len() as f64
+                }
+            };
+            if call(
+                HookPoint::StageStart,
+                hooks,
+                backend,
+                sink,
+                progress,
+                0.0,
+                &|_| true,
+            )? {
+                call(
+                    HookPoint::StageEnd,
+                    hooks,
+                    backend,
+                    sink,
+                    progress,
+                    0.0,
+                    &|_| true,
+                )?;
+                continue;
+            }
+            let mut done = 0u64;
+            while done < limit {
+                // Next event: a probe or hook sample, a settle check, the stage end.
+                let mut next = (limit - done).min(MAX_BATCH);
+                for p in &stage.probes {
+                    next = next.min(p.every - done % p.every);
+                }
+                for &i in &hooks_here {
+                    let h = &plan.hooks[i];
+                    if h.point == HookPoint::Sample {
+                        next = next.min(h.every - done % h.every);
+                    }
+                }
+                backend.advance(next)?;
+                done += next;
+                let mut obs_cache: Option<Observation> = None;
+                for p in stage.probes.iter().filter(|p| done.is_multiple_of(p.every)) {
+                    let req = request(&p.kind);
+                    let o = backend.observe(&req)?;
+                    if matches!(p.kind, ProbeKind::WallForces) {
+                        base_samples.push(o.walls.base_normal / plan.silo.width);
+                    }
+                    sink.sample(&stage.name, &p.kind, &o, backend)?;
+                    obs_cache = Some(o);
+                }
+                let base_mean = mean(&base_samples) * plan.silo.width;
+                let end = call(
+                    HookPoint::Sample,
+                    hooks,
+                    backend,
+                    sink,
+                    progress,
+                    base_mean,
+                    &|h| done.is_multiple_of(h.every),
+                )?;
+                progress.update(&stage.name, done, limit, backend.time());
+                if let Some(threshold) = ke_below {
+                    let ke = match &obs_cache {
+                        Some(o) => o.kinetic_energy,
+                        None => backend.observe(&ObserveRequest::default())?.kinetic_energy,
+                    };
+                    if ke < threshold {
+                        break;
+                    }
+                }
+                if end {
+                    break;
+                }
+                if progress.interrupted() {
+                    status = "interrupted".into();
+                    return Ok(());
+                }
+            }
+            call(
+                HookPoint::StageEnd,
+                hooks,
+                backend,
+                sink,
+                progress,
+                mean(&base_samples) * plan.silo.width,
+                &|_| true,
+            )?;
+        }
+        Ok(())
+    })();
+    if let Err(e) = &result {
+        status = format!("failed: {e}");
+    }
+    let o = backend.observe(&ObserveRequest {
+        psi6: true,
+        ..Default::default()
+    })?;
+    let tail = &base_samples[base_samples.len() / 2..];
+    let n = tail.len();
+    let m = if n > 0 {
+        tail.iter().sum::<f64>() / n as f64
+    } else {
+        o.walls.base_normal / plan.silo.width
+    };
+    let var = if n > 1 {
+        tail.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let mass = backend.download()?.grains.total_mass();
+    let summary = Summary {
+        steps: backend.step(),
+        time: backend.time(),
+        base_stress: m,
+        base_stress_stderr: if n > 1 { (var / n as f64).sqrt() } else { 0.0 },
+        base_stress_samples: n,
+        column_height: o.column_height,
+        bulk_density: if o.column_height > 0.0 {
+            mass / (plan.silo.width * o.column_height)
+        } else {
+            0.0
+        },
+        psi6: o.psi6.map(|p| p.global).unwrap_or(0.0),
+        kinetic_energy: o.kinetic_energy,
+        grains: backend.grains(),
+        mass,
+        status,
+    };
+    sink.finish(&summary, backend)?;
+    result.map(|_| summary)
+}
+
+fn steps_for(t: f64, dt: f64) -> u64 {
+    if t.is_finite() && t > 0.0 {
+        (t / dt).round() as u64
+    } else if t.is_infinite() {
+        u64::MAX / 4
+    } else {
+        0
+    }
+}
+
+/// What an observation must include for a probe.
+pub fn request(kind: &ProbeKind) -> ObserveRequest {
+    match kind {
+        ProbeKind::WallProfile { bin } => ObserveRequest {
+            wall_profile: Some(*bin),
+            ..Default::default()
+        },
+        ProbeKind::StressField {
+            cells_across,
+            assignment,
+        } => ObserveRequest {
+            stress: Some((*cells_across, *assignment)),
+            ..Default::default()
+        },
+        ProbeKind::WallForceDistribution => ObserveRequest {
+            wall_contacts: true,
+            ..Default::default()
+        },
+        ProbeKind::Psi6 => ObserveRequest {
+            psi6: true,
+            ..Default::default()
+        },
+        ProbeKind::WallForces | ProbeKind::Snapshot => ObserveRequest::default(),
+    }
+}
+
+/// A sink that keeps everything in memory (tests, small runs).
+#[derive(Debug, Default)]
+pub struct MemorySink {
+    /// (stage, probe, observation) in sampling order.
+    pub samples: Vec<(String, ProbeKind, Observation)>,
+    /// (stage, step, name, value) recorded by hooks.
+    pub events: Vec<(String, u64, String, f64)>,
+    /// The final summary.
+    pub summary: Option<Summary>,
+}
+
+impl Sink for MemorySink {
+    fn sample(
+        &mut self,
+        stage: &str,
+        probe: &ProbeKind,
+        obs: &Observation,
+        _b: &dyn Backend,
+    ) -> Result<()> {
+        self.samples
+            .push((stage.to_string(), probe.clone(), obs.clone()));
+        Ok(())
+    }
+    fn event(&mut self, stage: &str, step: u64, name: &str, value: f64) -> Result<()> {
+        self.events
+            .push((stage.to_string(), step, name.to_string(), value));
+        Ok(())
+    }
+    fn finish(&mut self, summary: &Summary, _b: &dyn Backend) -> Result<()> {
+        self.summary = Some(summary.clone());
+        Ok(())
+    }
+}

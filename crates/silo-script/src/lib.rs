@@ -1,0 +1,140 @@
+//! `silo-script`: rhai hooks for silo runs, sandboxed. [`RhaiHooks`] compiles each hook of a
+//! plan once and runs it at its point with a read-only view of the run; the script acts through
+//! `set_base_velocity(v)`, `end_stage()`, `mark(name)`, `record(name, value)` and `log(text)`.
+//!
+//! The sandbox: no module imports (the resolver is replaced), no file, network or process
+//! access (rhai has none built in), and limits on operations, call depth, string, array and map
+//! sizes. A script that loops forever or allocates without bound is stopped with an error that
+//! names the hook's `.silo` line; the run stops and keeps everything measured so far.
+
+use rhai::{AST, Dynamic, Engine, Scope};
+use silo_dem::run::{HookActions, HookView, Hooks};
+use silo_dem::{DemError, Result};
+use silo_plan::Plan;
+use std::sync::{Arc, Mutex};
+
+/// Limits of the sandbox.
+pub const MAX_OPERATIONS: u64 = 1_000_000;
+/// Deepest call nesting.
+pub const MAX_CALL_LEVELS: usize = 32;
+/// Longest string, in bytes.
+pub const MAX_STRING: usize = 10_000;
+/// Largest array or map.
+pub const MAX_COLLECTION: usize = 10_000;
+
+/// The compiled hooks of one plan.
+pub struct RhaiHooks {
+    engine: Engine,
+    asts: Vec<(AST, String)>,
+    actions: Arc<Mutex<HookActions>>,
+}
+
+fn hook_err(origin: &str, e: impl std::fmt::Display) -> DemError {
+    DemError::Backend {
+        backend: "rhai",
+        message: format!("hook at {origin}: {e}"),
+    }
+}
+
+impl RhaiHooks {
+    /// Compiles every hook of `plan`.
+    pub fn new(plan: &Plan) -> Result<RhaiHooks> {
+        let mut engine = Engine::new();
+        engine.set_module_resolver(rhai::module_resolvers::DummyModuleResolver::new());
+        engine.set_max_operations(MAX_OPERATIONS);
+        engine.set_max_call_levels(MAX_CALL_LEVELS);
+        engine.set_max_string_size(MAX_STRING);
+        engine.set_max_array_size(MAX_COLLECTION);
+        engine.set_max_map_size(MAX_COLLECTION);
+        engine.set_max_expr_depths(64, 32);
+        let actions = Arc::new(Mutex::new(HookActions::default()));
+        let a = actions.clone();
+        engine.register_fn("set_base_velocity", move |v: f64| {
+            a.lock()
+                .map(|mut x| x.base_velocity = Some(v))
+                .unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.register_fn("set_base_velocity", move |v: i64| {
+            a.lock()
+                .map(|mut x| x.base_velocity = Some(v as f64))
+                .unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.register_fn("end_stage", move || {
+            a.lock().map(|mut x| x.end_stage = true).unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.register_fn("mark", move |name: &str| {
+            a.lock()
+                .map(|mut x| x.records.push((name.to_string(), 1.0)))
+                .unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.register_fn("record", move |name: &str, v: f64| {
+            a.lock()
+                .map(|mut x| x.records.push((name.to_string(), v)))
+                .unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.register_fn("record", move |name: &str, v: i64| {
+            a.lock()
+                .map(|mut x| x.records.push((name.to_string(), v as f64)))
+                .unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.register_fn("log", move |s: &str| {
+            a.lock()
+                .map(|mut x| x.logs.push(s.to_string()))
+                .unwrap_or(())
+        });
+        let a = actions.clone();
+        engine.on_print(move |s| {
+            if let Ok(mut x) = a.lock() {
+                x.logs.push(s.to_string());
+            }
+        });
+        let mut asts = Vec::new();
+        for h in &plan.hooks {
+            let ast = engine
+                .compile(&h.source)
+                .map_err(|e| hook_err(&h.origin, e))?;
+            asts.push((ast, h.origin.clone()));
+        }
+        Ok(RhaiHooks {
+            engine,
+            asts,
+            actions,
+        })
+    }
+}
+
+impl Hooks for RhaiHooks {
+    fn call(&mut self, hook: usize, v: &HookView) -> Result<HookActions> {
+        let (ast, origin) = &self.asts[hook];
+        if let Ok(mut a) = self.actions.lock() {
+            *a = HookActions::default();
+        }
+        let mut scope = Scope::new();
+        let w = &v.obs.walls;
+        scope.push_constant("time", v.time);
+        scope.push_constant("step", v.step as i64);
+        scope.push_constant("stage", v.stage.to_string());
+        scope.push_constant("grains", v.grains as i64);
+        scope.push_constant("base_normal", w.base_normal);
+        scope.push_constant("base_tangential", w.base_tangential);
+        scope.push_constant("base_normal_mean", v.base_normal_mean);
+        scope.push_constant("left_normal", w.left_normal);
+        scope.push_constant("left_tangential", w.left_tangential);
+        scope.push_constant("right_normal", w.right_normal);
+        scope.push_constant("right_tangential", w.right_tangential);
+        scope.push_constant("kinetic_energy", v.obs.kinetic_energy);
+        scope.push_constant("base_z", v.obs.base_z);
+        scope.push_constant("column_height", v.obs.column_height);
+        self.engine
+            .run_ast_with_scope(&mut scope, ast)
+            .map_err(|e| hook_err(origin, e))?;
+        let _ = Dynamic::UNIT;
+        Ok(self.actions.lock().map(|a| a.clone()).unwrap_or_default())
+    }
+}
