@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [bench-small] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [bench-full]
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 set -uo pipefail
 out=${OUT:-gpu-out}; mkdir -p "$out"
@@ -11,6 +11,10 @@ for what in "$@"; do
     tests)
       SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee "$out/tests.log"
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -5 | tee -a "$out/tests.log" ;;
+    run)
+      CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"
+      CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"
+      rm -f "$out"/results*/quickstart/*.parquet.tmp* ;;
     bench-small)
       timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 >> "$out/bench.json" 2>> "$out/bench.log"
       tail -3 "$out/bench.log" ;;

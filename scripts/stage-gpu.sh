@@ -4,6 +4,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ../shared/tools/stage-gpu -p silo-cuda --example gpu-bench
 cp target/release/examples/gpu-bench .gpu/ && strip .gpu/gpu-bench  # also when built earlier
+cargo build --release -p silo-cli
+cp target/release/silo .gpu/ && strip .gpu/silo
 cargo test -p silo-tests -p silo-cuda --no-run 2>&1 | tail -3
 for t in physics silo_cuda; do
   f=$(ls -t target/debug/deps/$t-* | grep -v '\.d$' | head -1)

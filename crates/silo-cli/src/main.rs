@@ -55,6 +55,13 @@ enum Command {
         /// Only this experiment.
         #[arg(long)]
         experiment: Option<String>,
+        /// Continue from the checkpoints in the output folder: finished points are kept,
+        /// interrupted ones continue where their last checkpoint left them.
+        #[arg(long)]
+        resume: bool,
+        /// Steps between checkpoints (0: none). A checkpoint holds the full state.
+        #[arg(long, default_value_t = 200_000)]
+        checkpoint_every: u64,
     },
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
@@ -101,6 +108,8 @@ fn main() -> ExitCode {
             progress,
             point,
             experiment,
+            resume,
+            checkpoint_every,
         } => run::run_file(run::RunArgs {
             file,
             out,
@@ -109,6 +118,8 @@ fn main() -> ExitCode {
             progress,
             point,
             experiment,
+            resume,
+            checkpoint_every,
         }),
     }
 }

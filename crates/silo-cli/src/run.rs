@@ -1,9 +1,9 @@
 //! `silo run`: every sweep point of a checked file, stage after stage, into Parquet.
 
 use indicatif::{ProgressBar, ProgressStyle};
-use silo_dem::run::{Progress, Summary, run};
-use silo_dem::{Backend, CpuBackend, Model, init};
-use silo_io::{ParquetSink, write_sweep_summary};
+use silo_dem::run::{Checkpointer, Progress, RunState, Sink, Summary, run_from};
+use silo_dem::{Backend, CpuBackend, Model, Snapshot, init};
+use silo_io::{ParquetSink, write_atomic, write_sweep_summary};
 use silo_lang::{FsLoader, check};
 use silo_plan::Plan;
 use std::io::IsTerminal;
@@ -22,6 +22,45 @@ pub struct RunArgs {
     pub progress: String,
     pub point: Option<usize>,
     pub experiment: Option<String>,
+    pub resume: bool,
+    pub checkpoint_every: u64,
+}
+
+/// Writes `checkpoint.json` (plan, driver state, full backend snapshot, sink state) atomically.
+struct Ckpt {
+    path: PathBuf,
+    plan: serde_json::Value,
+    every: u64,
+    next: u64,
+}
+
+impl Checkpointer for Ckpt {
+    fn due(&mut self, step: u64) -> bool {
+        self.every > 0 && step >= self.next
+    }
+    fn save(
+        &mut self,
+        state: &RunState,
+        backend: &dyn Backend,
+        sink: &dyn Sink,
+    ) -> silo_dem::Result<()> {
+        let err = |e: String| silo_dem::DemError::Backend {
+            backend: "checkpoint",
+            message: e,
+        };
+        let j = serde_json::json!({
+            "version": 1,
+            "plan": self.plan,
+            "state": state,
+            "snapshot": backend.download()?,
+            "sink": sink.save_state()?,
+        });
+        let bytes = serde_json::to_vec(&j).map_err(|e| err(e.to_string()))?;
+        write_atomic(&self.path, &bytes)
+            .map_err(|e| err(format!("{}: {e}", self.path.display())))?;
+        self.next = backend.step() + self.every;
+        Ok(())
+    }
 }
 
 struct Bars {
@@ -81,23 +120,22 @@ impl Progress for Bars {
 fn make_backend(
     kind: &str,
     model: Model,
-    plan: &Plan,
+    start: &Snapshot,
     threads: usize,
 ) -> Result<Box<dyn Backend>, String> {
-    let start = init::initial_snapshot(plan).map_err(|e| e.to_string())?;
     match kind {
         "cpu" => Ok(Box::new(
-            CpuBackend::new(model, &start, threads).map_err(|e| e.to_string())?,
+            CpuBackend::new(model, start, threads).map_err(|e| e.to_string())?,
         )),
         "cuda" => Ok(Box::new(
-            silo_cuda::CudaBackend::new(model, &start)
+            silo_cuda::CudaBackend::new(model, start)
                 .map_err(|e| format!("{e} (use --backend cpu to run without a GPU)"))?,
         )),
         _ => match silo_cuda::device_available() {
-            Ok(_) => make_backend("cuda", model, plan, threads),
+            Ok(_) => make_backend("cuda", model, start, threads),
             Err(why) => {
                 eprintln!("note: running on the CPU ({why})");
-                make_backend("cpu", model, plan, threads)
+                make_backend("cpu", model, start, threads)
             }
         },
     }
@@ -237,8 +275,60 @@ fn run_point(
     stop: Arc<AtomicBool>,
 ) -> Result<Summary, String> {
     let model = Model::from_plan(plan).map_err(|e| e.to_string())?;
-    let mut backend = make_backend(&a.backend, model, plan, a.threads)?;
+    let plan_json = serde_json::to_value(plan).map_err(|e| e.to_string())?;
+    let ckpt_path = dir.join("checkpoint.json");
+    let mut resume: Option<(RunState, Snapshot, String)> = None;
+    if a.resume && ckpt_path.exists() {
+        let bytes =
+            std::fs::read(&ckpt_path).map_err(|e| format!("{}: {e}", ckpt_path.display()))?;
+        let j: serde_json::Value = serde_json::from_slice(&bytes)
+            .map_err(|e| format!("{} is not a valid checkpoint: {e}", ckpt_path.display()))?;
+        if j["plan"] != plan_json {
+            return Err(format!(
+                "{} was written for a different plan (the .silo file changed): run without --resume, or into another --out",
+                ckpt_path.display()
+            ));
+        }
+        let state: RunState = serde_json::from_value(j["state"].clone())
+            .map_err(|e| format!("checkpoint state: {e}"))?;
+        if state.stage >= plan.stages.len() {
+            let m: serde_json::Value = serde_json::from_slice(
+                &std::fs::read(dir.join("manifest.json")).unwrap_or_default(),
+            )
+            .unwrap_or_default();
+            eprintln!("  already completed: {}", dir.display());
+            return serde_json::from_value(m["summary"].clone())
+                .map_err(|e| format!("{}: no summary in manifest.json: {e}", dir.display()));
+        }
+        let snap: Snapshot = serde_json::from_value(j["snapshot"].clone())
+            .map_err(|e| format!("checkpoint snapshot: {e}"))?;
+        eprintln!(
+            "  resuming from step {} (stage `{}`)",
+            snap.step, plan.stages[state.stage].name
+        );
+        resume = Some((
+            state,
+            snap,
+            j["sink"].as_str().unwrap_or_default().to_string(),
+        ));
+    }
+    let start = match &resume {
+        Some((_, snap, _)) => snap.clone(),
+        None => init::initial_snapshot(plan).map_err(|e| e.to_string())?,
+    };
+    let mut backend = make_backend(&a.backend, model, &start, a.threads)?;
     let mut sink = ParquetSink::new(dir, plan).map_err(|e| e.to_string())?;
+    if let Some((_, _, sink_state)) = &resume {
+        sink.load_state(sink_state).map_err(|e| e.to_string())?;
+        sink.manifest
+            .insert("resumed_from_step".into(), start.step.into());
+    }
+    let mut ckpt = Ckpt {
+        path: ckpt_path,
+        plan: plan_json,
+        every: a.checkpoint_every,
+        next: backend.step() + a.checkpoint_every,
+    };
     let mut hooks = silo_script::RhaiHooks::new(plan).map_err(|e| e.to_string())?;
     let started = now();
     let wall = Instant::now();
@@ -257,7 +347,15 @@ fn run_point(
         stop,
     };
     let step0 = backend.step();
-    let result = run(plan, backend.as_mut(), &mut sink, &mut hooks, &mut bars);
+    let result = run_from(
+        plan,
+        backend.as_mut(),
+        &mut sink,
+        &mut hooks,
+        &mut bars,
+        &mut ckpt,
+        resume.map(|r| r.0),
+    );
     if let Some(b) = &bars.bar {
         b.finish_and_clear();
     }

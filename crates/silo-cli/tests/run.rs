@@ -327,3 +327,107 @@ fn hostile_hooks_are_stopped() {
         );
     }
 }
+
+/// A run killed with SIGKILL leaves only complete, readable files; `silo run --resume`
+/// continues from its last checkpoint and ends with bitwise the state, and the same force
+/// table, as a run that was never interrupted.
+#[test]
+fn killed_run_resumes_bitwise() {
+    let d = tmp("kill");
+    let f = d.join("k.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+experiment killme {
+  grains { count = 200 }
+  stage settle { until time > 0.1 s }
+  stage lower { base_velocity = -1 cm/s; duration = 0.05 s; probe wall_forces every 500 steps }
+}
+"#,
+    )
+    .unwrap();
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "run",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--threads",
+            "2",
+            "--checkpoint-every",
+            "15000",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let clean = d.join("clean");
+    let (code, err) = silo(&args(&clean).iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+
+    let killed = d.join("killed");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args(args(&killed))
+        .current_dir(root)
+        .env("CI", "1")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let ckpt = killed.join("killme/checkpoint.json");
+    let t0 = std::time::Instant::now();
+    while !ckpt.exists() {
+        assert!(t0.elapsed().as_secs() < 120, "no checkpoint appeared");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it could be killed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let ck: serde_json::Value = serde_json::from_slice(&std::fs::read(&ckpt).unwrap()).unwrap();
+    assert!(
+        ck["state"]["stage"].as_u64().unwrap() < 3,
+        "killed after it finished: the test proves nothing"
+    );
+    for e in std::fs::read_dir(killed.join("killme")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "parquet") {
+            read(&p); // every table left behind is complete
+        }
+        assert!(
+            !p.file_name().unwrap().to_string_lossy().contains(".tmp"),
+            "a temporary file was left"
+        );
+    }
+
+    let mut a = args(&killed);
+    a.push("--resume".into());
+    let (code, err) = silo(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("resuming from step"), "{err}");
+    let load = |dir: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.join("killme/checkpoint.json")).unwrap()).unwrap()
+    };
+    let (x, y) = (load(&clean), load(&killed));
+    assert_eq!(x["state"], y["state"]);
+    assert!(
+        x["snapshot"] == y["snapshot"],
+        "the resumed run ended in another state"
+    );
+    let (fx, fy) = (
+        read(&clean.join("killme/forces.parquet")),
+        read(&killed.join("killme/forces.parquet")),
+    );
+    assert_eq!(fx.num_rows(), fy.num_rows());
+    let (bx, by) = (col(&fx, "base_normal"), col(&fy, "base_normal"));
+    assert!((0..bx.len()).all(|i| bx.value(i) == by.value(i)));
+    // A finished point is not run again.
+    let (code, err) = silo(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("already completed"), "{err}");
+}

@@ -29,6 +29,10 @@ pub trait Sink {
     fn finish(&mut self, _summary: &Summary, _backend: &dyn Backend) -> Result<()> {
         Ok(())
     }
+    /// Everything the sink holds, for a checkpoint (JSON).
+    fn save_state(&self) -> Result<String> {
+        Ok(String::new())
+    }
 }
 
 /// What a hook sees.
@@ -119,6 +123,32 @@ impl Progress for () {}
 /// Longest batch of steps between checks (settle conditions, interruption) [steps].
 const MAX_BATCH: u64 = 2000;
 
+/// Where a run stands between two batches: with the backend's snapshot and the sink's state,
+/// enough to continue it exactly (see [`run_from`]).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunState {
+    /// Index into `plan.stages` of the stage in progress (`stages.len()` when finished).
+    pub stage: usize,
+    /// Steps of that stage already taken.
+    pub done: u64,
+    /// Base-stress samples of that stage so far [dyn/cm].
+    pub base_samples: Vec<f64>,
+}
+
+/// Saves checkpoints; the default never does.
+pub trait Checkpointer {
+    /// Whether a checkpoint is due at `step`.
+    fn due(&mut self, _step: u64) -> bool {
+        false
+    }
+    /// Saves one. Called only between batches, where continuing means advancing.
+    fn save(&mut self, _state: &RunState, _backend: &dyn Backend, _sink: &dyn Sink) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl Checkpointer for () {}
+
 /// Runs every stage of `plan` after the first (the fill, which made the backend's state).
 /// Stops early, keeping everything measured, on a backend error or an interruption; the
 /// returned summary says how it ended.
@@ -129,37 +159,50 @@ pub fn run(
     hooks: &mut dyn Hooks,
     progress: &mut dyn Progress,
 ) -> Result<Summary> {
+    run_from(plan, backend, sink, hooks, progress, &mut (), None)
+}
+
+/// [`run`], saving checkpoints through `ckpt`, and optionally continuing from `resume` (with the
+/// backend and sink restored from the same checkpoint): the continuation takes exactly the
+/// batches the uninterrupted run would have taken, so it ends bitwise identically.
+pub fn run_from(
+    plan: &Plan,
+    backend: &mut dyn Backend,
+    sink: &mut dyn Sink,
+    hooks: &mut dyn Hooks,
+    progress: &mut dyn Progress,
+    ckpt: &mut dyn Checkpointer,
+    resume: Option<RunState>,
+) -> Result<Summary> {
     let dt = plan.integrator.dt;
     let mut base_samples: Vec<f64> = Vec::new();
     let mut status = "completed".to_string();
     let result = (|| -> Result<()> {
-        for stage in plan
-            .stages
-            .iter()
-            .skip_while(|s| matches!(s.kind, StageKind::Fill(_)))
-        {
+        for (si, stage) in plan.stages.iter().enumerate() {
+            if matches!(stage.kind, StageKind::Fill(_))
+                || resume.as_ref().is_some_and(|r| si < r.stage)
+            {
+                continue;
+            }
+            let resumed = resume.as_ref().filter(|r| r.stage == si);
             if progress.interrupted() {
                 status = "interrupted".into();
                 return Ok(());
             }
-            base_samples.clear();
-            let start = backend.step();
-            sink.stage_started(&stage.name, start)?;
-            let (limit, ke_below) = match &stage.kind {
-                StageKind::Settle(s) => {
-                    backend.set_base_velocity(0.0);
-                    (steps_for(s.max_time, dt), s.kinetic_energy_below)
-                }
-                StageKind::Lower(l) => {
-                    backend.set_base_velocity(l.base_velocity);
-                    (steps_for(l.duration, dt), None)
-                }
-                StageKind::Custom(c) => {
-                    backend.set_base_velocity(c.base_velocity);
-                    (steps_for(c.duration, dt), None)
-                }
-                StageKind::Fill(_) => (0, None),
+            let (limit, ke_below, v_start) = match &stage.kind {
+                StageKind::Settle(s) => (steps_for(s.max_time, dt), s.kinetic_energy_below, 0.0),
+                StageKind::Lower(l) => (steps_for(l.duration, dt), None, l.base_velocity),
+                StageKind::Custom(c) => (steps_for(c.duration, dt), None, c.base_velocity),
+                StageKind::Fill(_) => (0, None, 0.0),
             };
+            match resumed {
+                Some(r) => base_samples = r.base_samples.clone(),
+                None => {
+                    base_samples.clear();
+                    sink.stage_started(&stage.name, backend.step())?;
+                    backend.set_base_velocity(v_start);
+                }
+            }
             let hooks_here: Vec<usize> = plan
                 .hooks
                 .iter()
@@ -222,15 +265,17 @@ pub fn run(
                     v.iter().sum::<f64>() / v.len() as f64
                 }
             };
-            if call(
-                HookPoint::StageStart,
-                hooks,
-                backend,
-                sink,
-                progress,
-                0.0,
-                &|_| true,
-            )? {
+            if resumed.is_none()
+                && call(
+                    HookPoint::StageStart,
+                    hooks,
+                    backend,
+                    sink,
+                    progress,
+                    0.0,
+                    &|_| true,
+                )?
+            {
                 call(
                     HookPoint::StageEnd,
                     hooks,
@@ -242,7 +287,7 @@ pub fn run(
                 )?;
                 continue;
             }
-            let mut done = 0u64;
+            let mut done = resumed.map(|r| r.done).unwrap_or(0);
             while done < limit {
                 // Next event: a probe or hook sample, a settle check, the stage end.
                 let mut next = (limit - done).min(MAX_BATCH);
@@ -293,6 +338,14 @@ pub fn run(
                 if progress.interrupted() {
                     status = "interrupted".into();
                     return Ok(());
+                }
+                if done < limit && ckpt.due(backend.step()) {
+                    let state = RunState {
+                        stage: si,
+                        done,
+                        base_samples: base_samples.clone(),
+                    };
+                    ckpt.save(&state, backend, sink)?;
                 }
             }
             call(
@@ -346,6 +399,14 @@ pub fn run(
         status,
     };
     sink.finish(&summary, backend)?;
+    if result.is_ok() && summary.status == "completed" {
+        let state = RunState {
+            stage: plan.stages.len(),
+            done: 0,
+            base_samples: vec![],
+        };
+        ckpt.save(&state, backend, sink)?;
+    }
     result.map(|_| summary)
 }
 

@@ -38,6 +38,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 /// A column under construction.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 enum Col {
     F64(Vec<f64>),
     U64(Vec<u64>),
@@ -149,7 +150,7 @@ type AccumKey = (String, u32, u32, u32);
 
 /// Running means per key, for averaged fields (wall profiles, stress cells): up to four
 /// summed components and the sample count.
-#[derive(Default)]
+#[derive(Default, Clone)]
 struct Accum {
     sums: BTreeMap<AccumKey, ([f64; 4], u64)>,
 }
@@ -370,7 +371,86 @@ impl ParquetSink {
     }
 }
 
+/// The checkpointed part of a [`ParquetSink`].
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SinkState {
+    tables: Vec<Vec<Col>>,
+    profile: Vec<(AccumKey, ([f64; 4], u64))>,
+    profile_bin: Vec<(String, f64)>,
+    stress: Vec<(AccumKey, ([f64; 4], u64))>,
+    stress_geom: Vec<(String, (f64, f64))>,
+    snapshots: u64,
+}
+
+impl ParquetSink {
+    /// Restores what [`Sink::save_state`] saved (for `silo run --resume`).
+    pub fn load_state(&mut self, json: &str) -> Result<()> {
+        let st: SinkState =
+            serde_json::from_str(json).map_err(|e| io_err("checkpoint (sink state)", e))?;
+        let tables = [
+            &mut self.forces,
+            &mut self.wall_contacts,
+            &mut self.order,
+            &mut self.events,
+        ];
+        if st.tables.len() != tables.len() {
+            return Err(io_err("checkpoint (sink state)", "wrong number of tables"));
+        }
+        for (t, cols) in tables.into_iter().zip(st.tables) {
+            if cols.len() != t.cols.len() {
+                return Err(io_err(
+                    "checkpoint (sink state)",
+                    format!("table {} has the wrong columns", t.name),
+                ));
+            }
+            for (c, data) in t.cols.iter_mut().zip(cols) {
+                c.2 = data;
+            }
+        }
+        self.profile.sums = st.profile.into_iter().collect();
+        self.profile_bin = st.profile_bin.into_iter().collect();
+        self.stress.sums = st.stress.into_iter().collect();
+        self.stress_geom = st.stress_geom.into_iter().collect();
+        self.snapshots = st.snapshots;
+        Ok(())
+    }
+}
+
 impl Sink for ParquetSink {
+    fn save_state(&self) -> Result<String> {
+        let tables = [&self.forces, &self.wall_contacts, &self.order, &self.events];
+        let st = SinkState {
+            tables: tables
+                .iter()
+                .map(|t| t.cols.iter().map(|c| c.2.clone()).collect())
+                .collect(),
+            profile: self
+                .profile
+                .sums
+                .iter()
+                .map(|(k, v)| (k.clone(), *v))
+                .collect(),
+            profile_bin: self
+                .profile_bin
+                .iter()
+                .map(|(k, v)| (k.clone(), *v))
+                .collect(),
+            stress: self
+                .stress
+                .sums
+                .iter()
+                .map(|(k, v)| (k.clone(), *v))
+                .collect(),
+            stress_geom: self
+                .stress_geom
+                .iter()
+                .map(|(k, v)| (k.clone(), *v))
+                .collect(),
+            snapshots: self.snapshots,
+        };
+        serde_json::to_string(&st).map_err(|e| io_err("checkpoint (sink state)", e))
+    }
+
     fn sample(
         &mut self,
         stage: &str,
