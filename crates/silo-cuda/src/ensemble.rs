@@ -136,6 +136,21 @@ impl CudaEnsemble {
                 ));
             }
             s.grains.validate().map_err(DemError::StateMismatch)?;
+            // The same checks as the CPU backend's upload.
+            let g = &s.grains;
+            for i in 0..g.len() {
+                if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
+                    return Err(DemError::StateMismatch(format!(
+                        "grain {i} has a non-positive radius, mass or inertia"
+                    )));
+                }
+                if g.radius[i].is_nan() || g.radius[i] > m.radius_max * (1.0 + 1e-12) {
+                    return Err(DemError::StateMismatch(format!(
+                        "grain {i} has radius {} cm, above the model's maximum {} cm",
+                        g.radius[i], m.radius_max
+                    )));
+                }
+            }
         }
         let ctx = CudaContext::new(0).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
