@@ -1,6 +1,6 @@
 //! `silo run`: every sweep point of a checked file, stage after stage, into Parquet.
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use silo_dem::run::{Checkpointer, Progress, RunState, Sink, Summary, run_from};
 use silo_dem::{Backend, CpuBackend, Model, Snapshot, init};
 use silo_io::{ParquetSink, write_atomic, write_sweep_summary};
@@ -64,6 +64,7 @@ impl Checkpointer for Ckpt {
 }
 
 struct Bars {
+    multi: Option<MultiProgress>,
     bar: Option<ProgressBar>,
     plain: bool,
     stage: String,
@@ -85,6 +86,10 @@ impl Progress for Bars {
             }
             if !self.plain {
                 let b = ProgressBar::new(total.min(u64::MAX / 8));
+                let b = match &self.multi {
+                    Some(m) => m.add(b),
+                    None => b,
+                };
                 b.set_style(
                     ProgressStyle::with_template(
                         "{prefix:>8} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
@@ -197,6 +202,17 @@ pub fn run_file(a: RunArgs) -> ExitCode {
             None => (0..e.plans.len()).collect(),
         };
         let mut rows: Vec<(Plan, Summary)> = Vec::new();
+        // With bars: one for the sweep above one per stage.
+        let multi = (!plain).then(MultiProgress::new);
+        let sweep_bar = multi.as_ref().filter(|_| points.len() > 1).map(|m| {
+            let b = m.add(ProgressBar::new(points.len() as u64));
+            b.set_style(
+                ProgressStyle::with_template("   sweep [{bar:30}] {pos}/{len} points  ETA {eta}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            b
+        });
         for (n, &k) in points.iter().enumerate() {
             let plan = &e.plans[k];
             let dir = if e.plans.len() == 1 {
@@ -204,7 +220,7 @@ pub fn run_file(a: RunArgs) -> ExitCode {
             } else {
                 root.join(format!("point_{k:04}"))
             };
-            eprintln!(
+            let line = format!(
                 "{} point {}/{} ({}): {} grains, seed {} → {}",
                 e.name,
                 n + 1,
@@ -214,7 +230,15 @@ pub fn run_file(a: RunArgs) -> ExitCode {
                 plan.seed,
                 dir.display()
             );
-            match run_point(plan, &dir, &a, plain, stop.clone()) {
+            match &multi {
+                Some(m) => m.suspend(|| eprintln!("{line}")),
+                None => eprintln!("{line}"),
+            }
+            let result = run_point(plan, &dir, &a, plain, stop.clone(), multi.clone());
+            if let Some(b) = &sweep_bar {
+                b.inc(1);
+            }
+            match result {
                 Ok(s) => {
                     eprintln!(
                         "  {}: σ_zz(base) = {:.4e} ± {:.1e} dyn/cm, height {:.2} cm, ρ_b = {:.3} g/cm², {}",
@@ -273,6 +297,7 @@ fn run_point(
     a: &RunArgs,
     plain: bool,
     stop: Arc<AtomicBool>,
+    multi: Option<MultiProgress>,
 ) -> Result<Summary, String> {
     let model = Model::from_plan(plan).map_err(|e| e.to_string())?;
     let plan_json = serde_json::to_value(plan).map_err(|e| e.to_string())?;
@@ -338,6 +363,7 @@ fn run_point(
         .insert("device".into(), backend.device().into());
     sink.manifest.insert("start_unix_s".into(), started.into());
     let mut bars = Bars {
+        multi,
         bar: None,
         plain,
         stage: String::new(),

@@ -236,9 +236,10 @@ const HOOKED: &str = r#"import "std/paper2018.silo"
 experiment hooked {
   grains { count = 60 }
   stage settle { until time > 0.05 s }
-  stage push : custom {
+  stage lower : custom {
     duration = 0.02 s
     probe wall_forces every 100 steps
+    probe snapshot every 10000 steps
     hook on_stage_start = rhai { set_base_velocity(-1.0); record("pushed", 1.0); }
   }
   HOSTILE
@@ -275,6 +276,24 @@ fn hook_sets_the_base_velocity() {
         .downcast_ref::<StringArray>()
         .unwrap();
     assert_eq!(names.value(0), "pushed");
+    // Snapshots in LAMMPS dump format, one line per grain.
+    let mut dumps: Vec<_> = std::fs::read_dir(d.join("hooked/snapshots"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    dumps.sort();
+    assert_eq!(dumps.len(), 3, "{dumps:?}");
+    let text = std::fs::read_to_string(&dumps[0]).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "ITEM: TIMESTEP");
+    assert_eq!(lines[3], "60");
+    assert_eq!(lines[8], "ITEM: ATOMS id radius x y z vx vy vz fx fy fz");
+    assert_eq!(lines.len(), 9 + 60);
+    assert!(
+        lines[9..]
+            .iter()
+            .all(|l| l.split_whitespace().count() == 11)
+    );
 }
 
 /// An endless loop and an unbounded string are stopped by the sandbox, the error names the
@@ -284,12 +303,12 @@ fn hostile_hooks_are_stopped() {
     for (name, code_text, expect) in [
         (
             "loop",
-            "hook on_sample every 200 steps in push = rhai { let i = 0; loop { i += 1; } }",
+            "hook on_sample every 200 steps in lower = rhai { let i = 0; loop { i += 1; } }",
             "operations",
         ),
         (
             "string",
-            "hook on_sample every 200 steps in push = rhai { let s = \"xx\"; loop { s += s; } }",
+            "hook on_sample every 200 steps in lower = rhai { let s = \"xx\"; loop { s += s; } }",
             "string",
         ),
     ] {
@@ -308,9 +327,10 @@ fn hostile_hooks_are_stopped() {
         ]);
         assert_eq!(code, 1, "{name}: {err}");
         assert!(err.to_lowercase().contains(expect), "{name}: {err}");
+        let line = HOOKED.lines().position(|l| l.contains("HOSTILE")).unwrap() + 1;
         assert!(
-            err.contains("h.silo:10"),
-            "{name}: the error should name the hook's line: {err}"
+            err.contains(&format!("h.silo:{line}")),
+            "{name}: the error should name the hook's line {line}: {err}"
         );
         let forces = read(&d.join("hooked/forces.parquet"));
         assert!(
@@ -340,7 +360,7 @@ fn killed_run_resumes_bitwise() {
         r#"import "std/paper2018.silo"
 experiment killme {
   grains { count = 200 }
-  stage settle { until time > 0.1 s }
+  stage settle { until time > 0.3 s }
   stage lower { base_velocity = -1 cm/s; duration = 0.05 s; probe wall_forces every 500 steps }
 }
 "#,
@@ -386,8 +406,7 @@ experiment killme {
         );
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    child.kill().unwrap(); // SIGKILL
+    child.kill().unwrap(); // SIGKILL, as soon as a first checkpoint exists
     child.wait().unwrap();
     let ck: serde_json::Value = serde_json::from_slice(&std::fs::read(&ckpt).unwrap()).unwrap();
     assert!(

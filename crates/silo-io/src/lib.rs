@@ -348,11 +348,13 @@ impl ParquetSink {
             "ITEM: BOX BOUNDS ff ff pp\n0 {}\n{} {}\n-0.5 0.5\n",
             self.width, obs.base_z, zmax
         );
-        out += "ITEM: ATOMS id radius x y z vx vy vz\n";
+        out += "ITEM: ATOMS id radius x y z vx vy vz fx fy fz\n";
         for i in 0..g.len() {
-            // OVITO's y is our z; the out-of-plane coordinate is 0.
+            // OVITO's y is our z; the out-of-plane coordinate is 0. The force is the net force
+            // on the grain, m·a (contacts and gravity) [dyn].
+            let (fx, fz) = (g.mass[i] * g.ax[i], g.mass[i] * g.az[i]);
             out += &format!(
-                "{} {} {} {} 0 {} {} 0\n",
+                "{} {} {} {} 0 {} {} 0 {fx} {fz} 0\n",
                 i + 1,
                 g.radius[i],
                 g.x[i],
