@@ -35,7 +35,7 @@ enum Command {
     },
     /// Run every sweep point of a file (or one) and write Parquet tables.
     Run {
-        /// The .silo file.
+        /// The .silo file (or, with --resume, a results folder to continue).
         file: PathBuf,
         /// Output folder (default: results/).
         #[arg(long)]

@@ -153,7 +153,63 @@ fn now() -> f64 {
         .unwrap_or(0.0)
 }
 
-pub fn run_file(a: RunArgs) -> ExitCode {
+/// `silo run --resume DIR`: DIR is a results folder (an experiment's, or one point's); its
+/// manifests name the `.silo` file and the output root they came from.
+fn resume_target(dir: &Path) -> Result<(PathBuf, PathBuf, Option<String>), String> {
+    let mut manifest = dir.join("manifest.json");
+    if !manifest.exists() {
+        let mut points: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| format!("{}: {e}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path().join("manifest.json")))
+            .filter(|p| p.exists())
+            .collect();
+        points.sort();
+        manifest = points.into_iter().next().ok_or_else(|| {
+            format!(
+                "{} holds no manifest.json: not a silo results folder",
+                dir.display()
+            )
+        })?;
+    }
+    let m: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&manifest).map_err(|e| format!("{}: {e}", manifest.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", manifest.display()))?;
+    let source = m["source"]
+        .as_str()
+        .ok_or_else(|| format!("{} does not name its .silo file", manifest.display()))?;
+    let out = m["out"]
+        .as_str()
+        .ok_or_else(|| format!("{} does not name its output folder", manifest.display()))?;
+    Ok((
+        PathBuf::from(source),
+        PathBuf::from(out),
+        m["plan"]["name"].as_str().map(String::from),
+    ))
+}
+
+pub fn run_file(mut a: RunArgs) -> ExitCode {
+    if a.file.is_dir() {
+        if !a.resume {
+            eprintln!(
+                "error: {} is a folder: give a .silo file, or `--resume` to continue the run in that folder",
+                a.file.display()
+            );
+            return ExitCode::from(2);
+        }
+        match resume_target(&a.file) {
+            Ok((file, out, experiment)) => {
+                eprintln!("resuming {} into {}", file.display(), out.display());
+                a.file = file;
+                a.out = Some(out);
+                a.experiment = a.experiment.or(experiment);
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     let checked = check(&a.file.to_string_lossy(), &FsLoader);
     if checked.has_errors() {
         for d in &checked.diagnostics {
@@ -362,6 +418,19 @@ fn run_point(
     sink.manifest
         .insert("device".into(), backend.device().into());
     sink.manifest.insert("start_unix_s".into(), started.into());
+    let abs = |p: &Path| {
+        std::fs::canonicalize(p)
+            .unwrap_or_else(|_| p.to_path_buf())
+            .to_string_lossy()
+            .into_owned()
+    };
+    sink.manifest.insert("source".into(), abs(&a.file).into());
+    sink.manifest.insert(
+        "out".into(),
+        abs(a.out.as_deref().unwrap_or(Path::new("results"))).into(),
+    );
+    // The manifest exists from the start, so even a run killed at once can be resumed by folder.
+    sink.flush("running").map_err(|e| e.to_string())?;
     let mut bars = Bars {
         multi,
         bar: None,

@@ -424,8 +424,22 @@ experiment killme {
         );
     }
 
-    let mut a = args(&killed);
-    a.push("--resume".into());
+    // `silo run --resume DIR` finds the .silo file and output root in DIR's manifest.
+    let dir = killed.join("killme").to_string_lossy().into_owned();
+    let a: Vec<String> = [
+        "run",
+        "--resume",
+        dir.as_str(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "2",
+        "--checkpoint-every",
+        "15000",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     let (code, err) = silo(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("resuming from step"), "{err}");
