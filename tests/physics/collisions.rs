@@ -1,9 +1,9 @@
 //! Binary collisions and a sliding disk: closed forms of the repulsive-only spring–dashpot law
 //! and of Coulomb sliding.
 
-use silo_dem::{Backend, BaseMotion, ContactHistory, GrainState, Model, Snapshot};
+use silo_dem::{Backend, Model, Snapshot};
 use silo_plan::Plan;
-use silo_tests::{for_each_backend, make_backend};
+use silo_tests::{disks, for_each_backend, make_backend};
 
 /// Closed form of the repulsive-only law for effective mass `m_eff`: the overlap obeys
 /// m_eff ξ̈ = −k_n ξ − γ_n ξ̇ while the force is positive, i.e. ξ = (v0/ω) e^{−βt} sin ωt with
@@ -31,33 +31,6 @@ fn paper_model(gravity: f64, mu: f64) -> (Plan, Model) {
     plan.silo.wall_friction = mu;
     let model = Model::from_plan(&plan).unwrap();
     (plan, model)
-}
-
-fn disks(plan: &Plan, xs: &[(f64, f64, f64, f64)]) -> Snapshot {
-    let r = plan.grains.radius_mean;
-    let m = plan.grains.mass_ave();
-    let mut g = GrainState::default();
-    for &(x, z, vx, vz) in xs {
-        g.x.push(x);
-        g.z.push(z);
-        g.theta.push(0.0);
-        g.vx.push(vx);
-        g.vz.push(vz);
-        g.omega.push(0.0);
-        g.ax.push(0.0);
-        g.az.push(-plan.gravity);
-        g.alpha.push(0.0);
-        g.radius.push(r);
-        g.mass.push(m);
-        g.inertia.push(0.5 * m * r * r);
-    }
-    Snapshot {
-        step: 0,
-        time: 0.0,
-        base: BaseMotion::at_rest(0.0, 0),
-        grains: g,
-        history: ContactHistory::default(),
-    }
 }
 
 /// Times at which a gap that changes linearly between steps crosses zero, interpolated

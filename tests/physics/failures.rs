@@ -1,38 +1,19 @@
 //! Bad input fails loudly and precisely: the engine reports what, where and when, never panics
 //! and never propagates NaN silently.
 
-use silo_dem::{BaseMotion, ContactHistory, DemError, GrainState, Model, Snapshot};
+use silo_dem::{DemError, Model, Snapshot};
 use silo_plan::Plan;
-use silo_tests::{for_each_backend, make_backend};
+use silo_tests::{disks, for_each_backend, make_backend};
 
 fn two_disks(plan: &Plan, gap: f64) -> Snapshot {
-    let (r, m) = (plan.grains.radius_mean, plan.grains.mass_ave());
-    let mut g = GrainState::default();
-    for x in [10.0 - r - gap / 2.0, 10.0 + r + gap / 2.0] {
-        g.x.push(x);
-        g.z.push(5.0);
-        for v in [
-            &mut g.theta,
-            &mut g.vx,
-            &mut g.vz,
-            &mut g.omega,
-            &mut g.ax,
-            &mut g.az,
-            &mut g.alpha,
-        ] {
-            v.push(0.0);
-        }
-        g.radius.push(r);
-        g.mass.push(m);
-        g.inertia.push(0.5 * m * r * r);
-    }
-    Snapshot {
-        step: 0,
-        time: 0.0,
-        base: BaseMotion::at_rest(0.0, 0),
-        grains: g,
-        history: ContactHistory::default(),
-    }
+    let r = plan.grains.radius_mean;
+    disks(
+        plan,
+        &[
+            (10.0 - r - gap / 2.0, 5.0, 0.0, 0.0),
+            (10.0 + r + gap / 2.0, 5.0, 0.0, 0.0),
+        ],
+    )
 }
 
 fn no_gravity_plan(dt_fraction: f64) -> (Plan, Model) {

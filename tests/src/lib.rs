@@ -1,7 +1,9 @@
 //! Shared helpers for silo's test suite: backend selection (one test body on every backend)
 //! and small experiment builders.
 
-use silo_dem::{Backend, CpuBackend, Model, Result, Snapshot};
+use silo_dem::{
+    Backend, BaseMotion, ContactHistory, CpuBackend, GrainState, Model, Result, Snapshot,
+};
 use silo_plan::Plan;
 
 /// Backends a physics test body runs on: the CPU always, CUDA where a driver and device are
@@ -77,5 +79,34 @@ pub fn settle(b: &mut dyn Backend, ke_below: f64, max_steps: u64, batch: u64) ->
         if ke < ke_below || done >= max_steps {
             return Ok(ke);
         }
+    }
+}
+
+/// Disks of the plan's mean radius at (x, z) with velocity (v_x, v_z), no spin, a(0) = −g ẑ,
+/// on a base at rest at z = 0.
+pub fn disks(plan: &Plan, xs: &[(f64, f64, f64, f64)]) -> Snapshot {
+    let r = plan.grains.radius_mean;
+    let m = plan.grains.mass_ave();
+    let mut g = GrainState::default();
+    for &(x, z, vx, vz) in xs {
+        g.x.push(x);
+        g.z.push(z);
+        g.theta.push(0.0);
+        g.vx.push(vx);
+        g.vz.push(vz);
+        g.omega.push(0.0);
+        g.ax.push(0.0);
+        g.az.push(-plan.gravity);
+        g.alpha.push(0.0);
+        g.radius.push(r);
+        g.mass.push(m);
+        g.inertia.push(0.5 * m * r * r);
+    }
+    Snapshot {
+        step: 0,
+        time: 0.0,
+        base: BaseMotion::at_rest(0.0, 0),
+        grains: g,
+        history: ContactHistory::default(),
     }
 }
