@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [bench-full]
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 set -uo pipefail
 out=${OUT:-gpu-out}; mkdir -p "$out"
@@ -16,8 +16,11 @@ for what in "$@"; do
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"
       rm -f "$out"/results*/quickstart/*.parquet.tmp* ;;
     bench-small)
-      timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 >> "$out/bench.json" 2>> "$out/bench.log"
+      timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 --observe >> "$out/bench.json" 2>> "$out/bench.log"
       tail -3 "$out/bench.log" ;;
+    observe)
+      timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --steps 1000 --observe >> "$out/bench.json" 2>> "$out/bench.log"
+      grep -E "observe|particle-steps" "$out/bench.log" ;;
     bench-full)
       (which nsys ncu || true) >> "$out/device.txt"
       timeout 150 ./.gpu/gpu-bench --grains 16000 --width 40 --settle 1.2 --steps 10000 >> "$out/bench.json" 2>> "$out/bench.log"

@@ -2,6 +2,7 @@
 //! against its silos run alone. Skipped cleanly without a GPU.
 
 use silo_dem::{Backend, CpuBackend, Model, ObserveRequest, init};
+use silo_plan::StressAssignment;
 use silo_tests::{column_plan, cuda_device};
 
 /// Both backends do the same float64 operations in the same order (no contracted
@@ -61,6 +62,67 @@ fn cuda_matches_cpu() {
         .unwrap(),
     );
     assert_eq!(ca.contacts.unwrap().len(), cb.contacts.unwrap().len());
+    measurements_agree(&mut cpu, &mut gpu, identical);
+}
+
+/// Every probe's request but the raw contact list, with the given stress rule.
+fn measurement_request(assignment: StressAssignment) -> ObserveRequest {
+    ObserveRequest {
+        stress: Some((20, assignment)),
+        wall_profile: Some(1.0),
+        wall_contacts: true,
+        psi6: true,
+        contacts: false,
+    }
+}
+
+/// The measurements reduced on the GPU (stress cells by both rules, wall profile, wall
+/// contacts, ψ6) equal silo-dem's functions applied to the GPU's own contact records bitwise —
+/// ψ6 to 1e−12, as CUDA's atan2/sincos are not glibc's — and the CPU backend's measurements
+/// bitwise when the two trajectories are bitwise equal (else to 1e−9).
+fn measurements_agree(cpu: &mut CpuBackend, gpu: &mut silo_cuda::CudaBackend, identical: bool) {
+    for assignment in [StressAssignment::Branch, StressAssignment::ContactPoint] {
+        let req = measurement_request(assignment);
+        let on_gpu = gpu.observe(&req).unwrap();
+        let reference = gpu.ensemble_mut().observe_host(0, &req).unwrap();
+        let on_cpu = cpu.observe(&req).unwrap();
+        let stress = on_gpu.stress.as_ref().unwrap();
+        assert!(stress.szz.iter().any(|&v| v > 0.0), "an empty stress field");
+        assert_eq!(
+            on_gpu.stress, reference.stress,
+            "{assignment:?} stress field"
+        );
+        assert_eq!(on_gpu.wall_profile, reference.wall_profile, "wall profile");
+        assert_eq!(
+            on_gpu.wall_contacts, reference.wall_contacts,
+            "wall contacts"
+        );
+        let (pg, pr) = (on_gpu.psi6.unwrap(), reference.psi6.unwrap());
+        assert_eq!(pg.contacts, pr.contacts);
+        assert!((pg.global - pr.global).abs() <= 1e-12, "{pg:?} vs {pr:?}");
+        assert!((pg.local - pr.local).abs() <= 1e-12, "{pg:?} vs {pr:?}");
+        let close = |a: &[f64], b: &[f64]| {
+            let scale = a.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-9 * scale)
+        };
+        let cs = on_cpu.stress.as_ref().unwrap();
+        if identical {
+            assert_eq!(on_gpu.stress, on_cpu.stress, "GPU vs CPU stress field");
+            assert_eq!(on_gpu.wall_contacts, on_cpu.wall_contacts);
+            assert_eq!(on_gpu.wall_profile, on_cpu.wall_profile);
+        } else {
+            assert!(close(&stress.szz, &cs.szz) && close(&stress.sxx, &cs.sxx));
+        }
+        let pc = on_cpu.psi6.unwrap();
+        assert!((pg.global - pc.global).abs() <= 1e-9 && pg.contacts.abs_diff(pc.contacts) <= 1);
+        eprintln!(
+            "{assignment:?}: {} stress cells, {} wall contacts, psi6 {:.6} ({} contacts): GPU = host reference",
+            stress.szz.len(),
+            on_gpu.wall_contacts.as_ref().map_or(0, |w| w.len()),
+            pg.global,
+            pg.contacts
+        );
+    }
 }
 
 /// Silos stepped together in one ensemble end where each ends alone, bitwise.
@@ -97,6 +159,12 @@ fn ensemble_point_equals_point_alone() {
         }
         alone.advance(5000).unwrap();
         cpu.advance(5000).unwrap();
+        let req = measurement_request(StressAssignment::Branch);
+        assert_eq!(
+            ens.observe(s, &req).unwrap(),
+            alone.observe(&req).unwrap(),
+            "silo {s}: measurements in the ensemble differ from alone"
+        );
         let got = ens.download(s).unwrap();
         assert!(
             got == alone.download().unwrap(),

@@ -41,6 +41,10 @@ struct Args {
     /// Relaxation steps after tiling.
     #[arg(long, default_value_t = 20_000)]
     relax: u64,
+    /// Also time one observation of every contact-resolved measurement (stress field, wall
+    /// profile, wall contacts, ψ6) on silo 0: reduced on the GPU vs assembled on the host.
+    #[arg(long)]
+    observe: bool,
     /// CPU threads (cpu only; 0 = all).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -133,6 +137,49 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         e.advance(a.steps)?;
         e.synchronize()?;
         let s = t.elapsed().as_secs_f64();
+        if a.observe {
+            let req = silo_dem::ObserveRequest {
+                stress: Some((20, silo_plan::StressAssignment::Branch)),
+                wall_profile: Some(1.0),
+                wall_contacts: true,
+                psi6: true,
+                contacts: false,
+            };
+            let time = |e: &mut silo_cuda::CudaEnsemble,
+                        host: bool|
+             -> Result<(f64, bool), silo_dem::DemError> {
+                let mut best = f64::INFINITY;
+                let mut last = None;
+                for _ in 0..5 {
+                    e.synchronize()?;
+                    let t = Instant::now();
+                    let o = if host {
+                        e.observe_host(0, &req)?
+                    } else {
+                        e.observe(0, &req)?
+                    };
+                    e.synchronize()?;
+                    best = best.min(t.elapsed().as_secs_f64());
+                    last = Some(o);
+                }
+                Ok((best, last.and_then(|o| o.stress).is_some()))
+            };
+            let (gpu_s, _) = time(&mut e, false)?;
+            let (host_s, _) = time(&mut e, true)?;
+            let (same_stress, same_profile) = {
+                let g = e.observe(0, &req)?;
+                let h = e.observe_host(0, &req)?;
+                (
+                    g.stress == h.stress,
+                    g.wall_profile == h.wall_profile && g.wall_contacts == h.wall_contacts,
+                )
+            };
+            eprintln!(
+                "observe (stress 20 across, wall profile, wall contacts, psi6) of silo 0: GPU {:.3} ms, host path {:.3} ms; stress bitwise equal: {same_stress}, profile/contacts: {same_profile}",
+                gpu_s * 1e3,
+                host_s * 1e3
+            );
+        }
         let mut ke = 0.0;
         for k in 0..a.ensemble {
             ke += e.observe(k, &Default::default())?.kinetic_energy;

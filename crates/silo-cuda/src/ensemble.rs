@@ -6,11 +6,15 @@ use cudarc::driver::{
     PushKernelArg, sys,
 };
 use silo_dem::contact::ContactForce;
-use silo_dem::measure::{ContactFrame, Observation, ObserveRequest, WallForces};
+use silo_dem::measure::{
+    ContactFrame, Observation, ObserveRequest, Psi6, StressField, WallContact, WallForces,
+    WallProfile,
+};
 use silo_dem::neighbor::SLOTS;
 use silo_dem::{
     Backend, BaseMotion, ContactHistory, DemError, GrainState, Model, Result, Snapshot,
 };
+use silo_plan::StressAssignment;
 use std::sync::Arc;
 
 /// Steps captured in one CUDA graph (even: the predictor buffers ping-pong).
@@ -19,6 +23,17 @@ const BLOCK: u32 = 128;
 const NO_ERROR: i32 = i32::MAX;
 /// Cell capacity, as `CELL_CAP` in dem.cu.
 const CELL_CAP: usize = 8;
+/// Branch cuts one contact may have in obs_stress, as `MAX_CUTS` in measure.cu.
+const MAX_CUTS: usize = 64;
+
+/// A silo's wall contacts on the GPU (obs_walls' output).
+struct WallList {
+    wall: CudaSlice<i32>,
+    pos: CudaSlice<f64>,
+    normal: CudaSlice<f64>,
+    tangential: CudaSlice<f64>,
+    count: CudaSlice<i32>,
+}
 
 /// Per-silo constants, laid out as `struct Silo` in dem.cu.
 #[repr(C)]
@@ -67,6 +82,11 @@ struct Kernels {
     pack: CudaFunction,
     record: CudaFunction,
     reduce: CudaFunction,
+    stress: CudaFunction,
+    walls: CudaFunction,
+    profile: CudaFunction,
+    psi6_grain: CudaFunction,
+    psi6_sum: CudaFunction,
 }
 
 /// Independent silos stepped together. Every silo's grains see only their own silo (own
@@ -176,6 +196,11 @@ impl CudaEnsemble {
             pack: f("dem_pack")?,
             record: f("dem_record")?,
             reduce: f("dem_reduce")?,
+            stress: f("obs_stress")?,
+            walls: f("obs_walls")?,
+            profile: f("obs_profile")?,
+            psi6_grain: f("obs_psi6_grain")?,
+            psi6_sum: f("obs_psi6_sum")?,
         };
         let device = format!("{} (sm_{major}{minor})", ctx.name().map_err(gpu_err)?);
 
@@ -712,43 +737,248 @@ impl CudaEnsemble {
         Ok(())
     }
 
-    /// Observes one silo. Wall forces, kinetic energy and column height are reduced on the
-    /// GPU (fixed order per silo); contact-resolved measurements (stress field, profiles,
-    /// wall contacts, ψ6) copy that silo's contact records and use silo-dem's functions.
+    /// Observes one silo. Everything is computed on the GPU from the recorded contact forces:
+    /// wall forces, kinetic energy and column height (`dem_reduce`), the stress field, the wall
+    /// contacts and profile, and ψ6 (`measure.cu`); the host copies only the results. The stress
+    /// field, wall profile and wall contacts are bitwise those of silo-dem's functions on the
+    /// same forces; ψ6 agrees to rounding (CUDA's atan2 and sincos are not glibc's). Only the
+    /// full contact list (`req.contacts`), and stress cells finer than R_max/15, are assembled
+    /// on the host from copied records ([`CudaEnsemble::observe_host`]).
     pub fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        let fine = req.stress.is_some_and(|(nc, _)| {
+            let h = self.models[silo].width / nc.max(1) as f64;
+            4.0 + 4.0 * self.models[silo].radius_max / h > (MAX_CUTS - 4) as f64
+        });
+        if req.contacts || fine {
+            return self.observe_host(silo, req);
+        }
+        let mut o = self.observe_scalars(silo)?;
+        let m = self.range(silo).len();
+        if m == 0 {
+            return self.observe_host(silo, req);
+        }
+        if let Some((nc, assignment)) = req.stress {
+            o.stress = Some(self.stress_on_gpu(silo, &o, nc.max(1), assignment)?);
+        }
+        if req.wall_profile.is_some() || req.wall_contacts {
+            let list = self.wall_list(silo, o.base_z)?;
+            if let Some(bin) = req.wall_profile {
+                o.wall_profile = Some(self.profile_on_gpu(&list, o.column_height, bin)?);
+            }
+            if req.wall_contacts {
+                o.wall_contacts = Some(self.download_wall_list(&list)?);
+            }
+        }
+        if req.psi6 {
+            o.psi6 = Some(self.psi6_on_gpu(silo)?);
+        }
+        Ok(o)
+    }
+
+    /// The scalars of an observation (forces, energy, height), reduced on the GPU.
+    fn observe_scalars(&mut self, silo: usize) -> Result<Observation> {
         self.ensure_recorded()?;
         let base_z = self.bases[silo].height(self.step, self.dt);
-        let time = self.step as f64 * self.dt;
-        let needs_contacts = req.stress.is_some()
-            || req.wall_profile.is_some()
-            || req.wall_contacts
-            || req.psi6
-            || req.contacts;
         let sums = self.reduce()?;
         let s = &sums[8 * silo..8 * silo + 8];
-        let walls = WallForces {
-            left_normal: s[0],
-            left_tangential: s[1],
-            right_normal: s[2],
-            right_tangential: s[3],
-            base_normal: s[4],
-            base_tangential: s[5],
+        Ok(Observation {
+            step: self.step,
+            time: self.step as f64 * self.dt,
+            base_z,
+            walls: WallForces {
+                left_normal: s[0],
+                left_tangential: s[1],
+                right_normal: s[2],
+                right_tangential: s[3],
+                base_normal: s[4],
+                base_tangential: s[5],
+            },
+            kinetic_energy: s[6],
+            column_height: (s[7] - base_z).max(0.0),
+            stress: None,
+            wall_profile: None,
+            wall_contacts: None,
+            psi6: None,
+            contacts: None,
+        })
+    }
+
+    fn stress_on_gpu(
+        &mut self,
+        silo: usize,
+        o: &Observation,
+        nc: usize,
+        assignment: StressAssignment,
+    ) -> Result<StressField> {
+        let width = self.models[silo].width;
+        let h = width / nc as f64;
+        let rows = ((o.column_height / h).ceil() as usize).max(1);
+        let cells = nc * rows;
+        let out = self.stream.alloc_zeros::<f64>(4 * cells).map_err(gpu_err)?;
+        let r = self.range(silo);
+        let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
+        let (nc_i, rows_i) = (nc as i32, rows as i32);
+        let branch = matches!(assignment, StressAssignment::Branch) as i32;
+        let reach = 2.0 * self.models[silo].radius_max;
+        let mut b = self.stream.launch_builder(&self.k.stress);
+        b.arg(&g0).arg(&m).arg(&n).arg(self.current());
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        b.arg(&width).arg(&o.base_z).arg(&h).arg(&nc_i).arg(&rows_i);
+        b.arg(&branch).arg(&reach).arg(&out);
+        let cfg = LaunchConfig {
+            grid_dim: (rows as u32, 1, 1),
+            block_dim: (256, 1, 1),
+            shared_mem_bytes: 0,
         };
-        if !needs_contacts {
-            return Ok(Observation {
-                step: self.step,
-                time,
-                base_z,
-                walls,
-                kinetic_energy: s[6],
-                column_height: (s[7] - base_z).max(0.0),
-                stress: None,
-                wall_profile: None,
-                wall_contacts: None,
-                psi6: None,
-                contacts: None,
-            });
+        // SAFETY: argument list matches obs_stress's signature; `out` holds 4 × cells, one
+        // block per row, 256 threads (a multiple of 32, ≤ the kernel's 1024-entry list).
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        Ok(StressField {
+            cells_across: nc,
+            rows,
+            cell: h,
+            base_z: o.base_z,
+            sxx: v[..cells].to_vec(),
+            sxz: v[cells..2 * cells].to_vec(),
+            szx: v[2 * cells..3 * cells].to_vec(),
+            szz: v[3 * cells..].to_vec(),
+        })
+    }
+
+    /// The silo's wall contacts, compacted on the GPU in (grain, wall) order.
+    fn wall_list(&mut self, silo: usize, base_z: f64) -> Result<WallList> {
+        let r = self.range(silo);
+        let cap = 3 * r.len();
+        let st = &self.stream;
+        let l = WallList {
+            wall: st.alloc_zeros::<i32>(cap).map_err(gpu_err)?,
+            pos: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
+            normal: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
+            tangential: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
+            count: st.alloc_zeros::<i32>(1).map_err(gpu_err)?,
+        };
+        let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
+        let mut b = self.stream.launch_builder(&self.k.walls);
+        b.arg(&g0).arg(&m).arg(&n).arg(self.current());
+        b.arg(&self.wall_force).arg(&base_z);
+        b.arg(&l.wall)
+            .arg(&l.pos)
+            .arg(&l.normal)
+            .arg(&l.tangential)
+            .arg(&l.count);
+        let cfg = LaunchConfig {
+            grid_dim: (1, 1, 1),
+            block_dim: (1024, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: argument list matches obs_walls's signature; the lists hold 3m entries.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        Ok(l)
+    }
+
+    fn download_wall_list(&self, l: &WallList) -> Result<Vec<WallContact>> {
+        let st = &self.stream;
+        let count = st.clone_dtoh(&l.count).map_err(gpu_err)?[0] as usize;
+        if count == 0 {
+            return Ok(Vec::new());
         }
+        let wall = st.clone_dtoh(&l.wall.slice(..count)).map_err(gpu_err)?;
+        let pos = st.clone_dtoh(&l.pos.slice(..count)).map_err(gpu_err)?;
+        let normal = st.clone_dtoh(&l.normal.slice(..count)).map_err(gpu_err)?;
+        let tangential = st
+            .clone_dtoh(&l.tangential.slice(..count))
+            .map_err(gpu_err)?;
+        Ok((0..count)
+            .map(|k| WallContact {
+                wall: wall[k] as u8,
+                position: pos[k],
+                normal: normal[k],
+                tangential: tangential[k],
+            })
+            .collect())
+    }
+
+    fn profile_on_gpu(&mut self, l: &WallList, height: f64, bin: f64) -> Result<WallProfile> {
+        let nb = ((height / bin).ceil() as usize).max(1);
+        let out = self.stream.alloc_zeros::<f64>(4 * nb).map_err(gpu_err)?;
+        let nb_i = nb as i32;
+        let mut b = self.stream.launch_builder(&self.k.profile);
+        b.arg(&l.count)
+            .arg(&l.wall)
+            .arg(&l.pos)
+            .arg(&l.normal)
+            .arg(&l.tangential);
+        b.arg(&bin).arg(&nb_i).arg(&out);
+        let cfg = LaunchConfig {
+            grid_dim: ((nb as u32).div_ceil(128), 1, 1),
+            block_dim: (128, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: argument list matches obs_profile's signature; `out` holds 4 × nb.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        Ok(WallProfile {
+            bin,
+            left_normal: v[..nb].to_vec(),
+            left_tangential: v[nb..2 * nb].to_vec(),
+            right_normal: v[2 * nb..3 * nb].to_vec(),
+            right_tangential: v[3 * nb..].to_vec(),
+        })
+    }
+
+    fn psi6_on_gpu(&mut self, silo: usize) -> Result<Psi6> {
+        let r = self.range(silo);
+        let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
+        let part = self
+            .stream
+            .alloc_zeros::<f64>(5 * r.len())
+            .map_err(gpu_err)?;
+        let out = self.stream.alloc_zeros::<f64>(5).map_err(gpu_err)?;
+        let mut b = self.stream.launch_builder(&self.k.psi6_grain);
+        b.arg(&g0).arg(&m).arg(&n).arg(self.current());
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.slot_force)
+            .arg(&part);
+        let cfg = LaunchConfig {
+            grid_dim: ((m as u32).div_ceil(128), 1, 1),
+            block_dim: (128, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: argument list matches obs_psi6_grain's signature; `part` holds 5m.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let mut b = self.stream.launch_builder(&self.k.psi6_sum);
+        b.arg(&m).arg(&part).arg(&out);
+        let cfg = LaunchConfig {
+            grid_dim: (1, 1, 1),
+            block_dim: (256, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: obs_psi6_sum(int, const double*, double*), one block of 256.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        let count = v[2] as usize;
+        Ok(Psi6 {
+            global: if count > 0 {
+                v[0].hypot(v[1]) / count as f64
+            } else {
+                0.0
+            },
+            local: if v[4] > 0.0 { v[3] / v[4] } else { 0.0 },
+            contacts: count,
+        })
+    }
+
+    /// Observes one silo from its contact records copied to the host and silo-dem's
+    /// functions (the reference the GPU reductions are tested against; also used for the full
+    /// contact list).
+    pub fn observe_host(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        let scalars = self.observe_scalars(silo)?;
+        let base_z = scalars.base_z;
         let st = &self.stream;
         let n = self.n;
         let r = self.range(silo);
@@ -790,7 +1020,16 @@ impl CudaEnsemble {
             slot_force: &sf,
             wall_force: &wf,
         };
-        Ok(Observation::compute(&frame, req, self.step, time, s[6]))
+        let mut o = Observation::compute(
+            &frame,
+            req,
+            scalars.step,
+            scalars.time,
+            scalars.kinetic_energy,
+        );
+        // The GPU's sums of the same forces (bitwise equal except for summation order).
+        o.walls = scalars.walls;
+        Ok(o)
     }
 
     fn reduce(&mut self) -> Result<Vec<f64>> {
@@ -839,6 +1078,11 @@ impl CudaBackend {
             e: CudaEnsemble::new(&[model], std::slice::from_ref(snapshot))?,
             model,
         })
+    }
+
+    /// The ensemble of one underneath (for its host-side reference measurements).
+    pub fn ensemble_mut(&mut self) -> &mut CudaEnsemble {
+        &mut self.e
     }
 }
 

@@ -3,8 +3,13 @@
 use cudarc::nvrtc::{CompileOptions, Ptx, compile_ptx_with_opts};
 use std::sync::Mutex;
 
-/// The CUDA C source of every kernel, embedded in the binary.
-pub const KERNEL_SOURCE: &str = include_str!("kernels/dem.cu");
+/// The CUDA C source of every kernel, embedded in the binary: the step (`dem.cu`) and the
+/// measurements (`measure.cu`), compiled as one module.
+pub const KERNEL_SOURCE: &str = concat!(
+    include_str!("kernels/dem.cu"),
+    "\n",
+    include_str!("kernels/measure.cu")
+);
 
 /// Whether libnvrtc can be loaded here (never panics).
 pub fn nvrtc_available() -> bool {
@@ -65,15 +70,25 @@ mod tests {
             "dem_pack",
             "dem_record",
             "dem_reduce",
+            "obs_stress",
+            "obs_walls",
+            "obs_profile",
+            "obs_psi6_grain",
+            "obs_psi6_sum",
         ] {
             assert!(
                 ptx.contains(&format!(".entry {k}")),
                 "kernel {k} missing from the PTX"
             );
         }
-        assert!(
-            !ptx.contains("fma.rn.f64"),
-            "a multiply-add was contracted: CPU parity would break"
-        );
+        // No multiply-add anywhere but in ψ6, whose atan2 and sincos come from CUDA's math
+        // library (which uses fma by design; ψ6 is compared with a tolerance, not bitwise).
+        for entry in ptx.split(".entry ").skip(1) {
+            let name = entry.split('(').next().unwrap_or("");
+            assert!(
+                name == "obs_psi6_grain" || !entry.contains("fma.rn.f64"),
+                "a multiply-add was contracted in {name}: CPU parity would break"
+            );
+        }
     }
 }

@@ -76,7 +76,7 @@ impl ContactFrame<'_> {
                 }
                 let q = self.pos[j as usize];
                 let b = [p[0] - q[0], p[1] - q[1]];
-                let d = b[0].hypot(b[1]);
+                let d = (b[0] * b[0] + b[1] * b[1]).sqrt(); // not hypot: the GPU must match it bitwise
                 let (ri, rj) = (self.radius[i], self.radius[j as usize]);
                 let xi = ri + rj - d;
                 let reach = ri - 0.5 * xi; // centre of α to the middle of the overlap
