@@ -12,4 +12,6 @@ for t in physics silo_cuda; do
   name=$t; [ $t = silo_cuda ] && name=silo_cuda-lib
   cp "$f" .gpu/$name && strip .gpu/$name
 done
+# Only what gpu-run.sh uses travels (stage-gpu copies every example it finds).
+find .gpu -type f ! -name gpu-bench ! -name silo ! -name physics ! -name silo_cuda-lib -delete
 ls -la .gpu

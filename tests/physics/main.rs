@@ -5,5 +5,6 @@
 mod collisions;
 mod columns;
 mod determinism;
+mod ensemble;
 mod failures;
 mod parity;

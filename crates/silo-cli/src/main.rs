@@ -62,6 +62,13 @@ enum Command {
         /// Steps between checkpoints (0: none). A checkpoint holds the full state.
         #[arg(long, default_value_t = 200_000)]
         checkpoint_every: u64,
+        /// Sweep points stepped together as one ensemble (silos side by side in one set of GPU
+        /// arrays and launches; each point keeps its own stages, probes, hooks and outputs, and
+        /// its results are bitwise those it has alone). 0: automatic — on CUDA, all points
+        /// that share a time step, up to 4 million grains a group; on the CPU, one at a time.
+        /// 1: one point at a time. Points resumed from a checkpoint run one at a time.
+        #[arg(long, default_value_t = 0)]
+        ensemble: usize,
     },
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
@@ -110,6 +117,7 @@ fn main() -> ExitCode {
             experiment,
             resume,
             checkpoint_every,
+            ensemble,
         } => run::run_file(run::RunArgs {
             file,
             out,
@@ -120,6 +128,7 @@ fn main() -> ExitCode {
             experiment,
             resume,
             checkpoint_every,
+            ensemble,
         }),
     }
 }

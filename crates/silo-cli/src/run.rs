@@ -2,7 +2,7 @@
 
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use silo_dem::run::{Checkpointer, Progress, RunState, Sink, Summary, run_from};
-use silo_dem::{Backend, CpuBackend, Model, Snapshot, init};
+use silo_dem::{Backend, CpuBackend, CpuGroup, Group, Lockstep, Model, Snapshot, init};
 use silo_io::{ParquetSink, write_atomic, write_sweep_summary};
 use silo_lang::{FsLoader, check};
 use silo_plan::Plan;
@@ -24,7 +24,11 @@ pub struct RunArgs {
     pub experiment: Option<String>,
     pub resume: bool,
     pub checkpoint_every: u64,
+    pub ensemble: usize,
 }
+
+/// Most grains in one ensemble group when `--ensemble 0` (automatic).
+const AUTO_GROUP_GRAINS: usize = 4_000_000;
 
 /// Writes `checkpoint.json` (plan, driver state, full backend snapshot, sink state) atomically.
 struct Ckpt {
@@ -72,10 +76,15 @@ struct Bars {
     started: Instant,
     grains: usize,
     stop: Arc<AtomicBool>,
+    /// Show nothing (the other points of an ensemble: the first one's bar stands for all).
+    quiet: bool,
 }
 
 impl Progress for Bars {
     fn update(&mut self, stage: &str, done: u64, total: u64, time: f64) {
+        if self.quiet {
+            return;
+        }
         let rate =
             self.grains as f64 * done as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
         if stage != self.stage {
@@ -269,13 +278,15 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             );
             b
         });
-        for (n, &k) in points.iter().enumerate() {
-            let plan = &e.plans[k];
-            let dir = if e.plans.len() == 1 {
+        let dir_of = |k: usize| {
+            if e.plans.len() == 1 {
                 root.clone()
             } else {
                 root.join(format!("point_{k:04}"))
-            };
+            }
+        };
+        let announce = |n: usize, k: usize| {
+            let plan = &e.plans[k];
             let line = format!(
                 "{} point {}/{} ({}): {} grains, seed {} → {}",
                 e.name,
@@ -284,13 +295,14 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 describe(plan),
                 plan.grains.count,
                 plan.seed,
-                dir.display()
+                dir_of(k).display()
             );
             match &multi {
                 Some(m) => m.suspend(|| eprintln!("{line}")),
                 None => eprintln!("{line}"),
             }
-            let result = run_point(plan, &dir, &a, plain, stop.clone(), multi.clone());
+        };
+        let mut report = |k: usize, result: Result<Summary, String>, failed: &mut bool| {
             if let Some(b) = &sweep_bar {
                 b.inc(1);
             }
@@ -298,19 +310,48 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 Ok(s) => {
                     eprintln!(
                         "  {}: σ_zz(base) = {:.4e} ± {:.1e} dyn/cm, height {:.2} cm, ρ_b = {:.3} g/cm², {}",
-                        dir.display(),
+                        dir_of(k).display(),
                         s.base_stress,
                         s.base_stress_stderr,
                         s.column_height,
                         s.bulk_density,
                         s.status
                     );
-                    failed |= s.status != "completed";
-                    rows.push((plan.clone(), s));
+                    *failed |= s.status != "completed";
+                    rows.push((e.plans[k].clone(), s));
                 }
                 Err(msg) => {
                     eprintln!("error: {msg}");
-                    failed = true;
+                    *failed = true;
+                }
+            }
+        };
+        let groups = ensemble_groups(&e.plans, &points, &a);
+        let mut n = 0;
+        for group in groups {
+            if group.len() == 1 {
+                let k = group[0];
+                announce(n, k);
+                n += 1;
+                let result = run_point(
+                    &e.plans[k],
+                    &dir_of(k),
+                    &a,
+                    plain,
+                    stop.clone(),
+                    multi.clone(),
+                );
+                report(k, result, &mut failed);
+            } else {
+                for &k in &group {
+                    announce(n, k);
+                    n += 1;
+                }
+                let dirs: Vec<PathBuf> = group.iter().map(|&k| dir_of(k)).collect();
+                let plans: Vec<&Plan> = group.iter().map(|&k| &e.plans[k]).collect();
+                let results = run_group(&plans, &dirs, &a, plain, stop.clone(), multi.clone());
+                for (&k, result) in group.iter().zip(results) {
+                    report(k, result, &mut failed);
                 }
             }
             if stop.load(Ordering::Relaxed) {
@@ -347,14 +388,52 @@ fn describe(p: &Plan) -> String {
     }
 }
 
-fn run_point(
-    plan: &Plan,
-    dir: &Path,
-    a: &RunArgs,
-    plain: bool,
-    stop: Arc<AtomicBool>,
-    multi: Option<MultiProgress>,
-) -> Result<Summary, String> {
+/// Which points run together: groups of points sharing a time step, in point order, when an
+/// ensemble applies (see `--ensemble`); otherwise one point a group.
+fn ensemble_groups(plans: &[Plan], points: &[usize], a: &RunArgs) -> Vec<Vec<usize>> {
+    let alone = || points.iter().map(|&k| vec![k]).collect();
+    let gpu = match a.backend.as_str() {
+        "cuda" => true,
+        "auto" => silo_cuda::device_available().is_ok(),
+        _ => false,
+    };
+    if a.resume || points.len() < 2 || a.ensemble == 1 || (a.ensemble == 0 && !gpu) {
+        return alone();
+    }
+    let mut groups: Vec<(f64, Vec<usize>, usize)> = Vec::new();
+    for &k in points {
+        let p = &plans[k];
+        let dt = p.integrator.dt;
+        let fits = |g: &(f64, Vec<usize>, usize)| {
+            g.0 == dt
+                && if a.ensemble == 0 {
+                    g.2 + p.grains.count <= AUTO_GROUP_GRAINS
+                } else {
+                    g.1.len() < a.ensemble
+                }
+        };
+        match groups.iter_mut().rev().find(|g| fits(g)) {
+            Some(g) => {
+                g.1.push(k);
+                g.2 += p.grains.count;
+            }
+            None => groups.push((dt, vec![k], p.grains.count)),
+        }
+    }
+    groups.into_iter().map(|g| g.1).collect()
+}
+
+/// A point ready to run: its model, where it starts, and what it resumes.
+struct Prepared {
+    model: Model,
+    plan_json: serde_json::Value,
+    ckpt_path: PathBuf,
+    resume: Option<(RunState, String)>,
+    start: Snapshot,
+}
+
+/// Reads a point's checkpoint when resuming. `Ok(Err(summary))`: the point had finished.
+fn prepare(plan: &Plan, dir: &Path, a: &RunArgs) -> Result<Result<Prepared, Summary>, String> {
     let model = Model::from_plan(plan).map_err(|e| e.to_string())?;
     let plan_json = serde_json::to_value(plan).map_err(|e| e.to_string())?;
     let ckpt_path = dir.join("checkpoint.json");
@@ -379,6 +458,7 @@ fn run_point(
             .unwrap_or_default();
             eprintln!("  already completed: {}", dir.display());
             return serde_json::from_value(m["summary"].clone())
+                .map(Err)
                 .map_err(|e| format!("{}: no summary in manifest.json: {e}", dir.display()));
         }
         let snap: Snapshot = serde_json::from_value(j["snapshot"].clone())
@@ -393,20 +473,153 @@ fn run_point(
             j["sink"].as_str().unwrap_or_default().to_string(),
         ));
     }
-    let start = match &resume {
-        Some((_, snap, _)) => snap.clone(),
-        None => init::initial_snapshot(plan).map_err(|e| e.to_string())?,
+    let (start, resume) = match resume {
+        Some((state, snap, sink)) => (snap, Some((state, sink))),
+        None => (
+            init::initial_snapshot(plan).map_err(|e| e.to_string())?,
+            None,
+        ),
     };
-    let mut backend = make_backend(&a.backend, model, &start, a.threads)?;
+    Ok(Ok(Prepared {
+        model,
+        plan_json,
+        ckpt_path,
+        resume,
+        start,
+    }))
+}
+
+fn run_point(
+    plan: &Plan,
+    dir: &Path,
+    a: &RunArgs,
+    plain: bool,
+    stop: Arc<AtomicBool>,
+    multi: Option<MultiProgress>,
+) -> Result<Summary, String> {
+    let prep = match prepare(plan, dir, a)? {
+        Ok(p) => p,
+        Err(done) => return Ok(done),
+    };
+    let mut backend = make_backend(&a.backend, prep.model, &prep.start, a.threads)?;
+    let bars = bars(plan, plain, stop, multi, false);
+    execute(plan, dir, a, prep, backend.as_mut(), bars, None)
+}
+
+/// Runs the points of one group together: one silo each in one ensemble, one thread each
+/// driving its own point. Results in the order of `plans`.
+fn run_group(
+    plans: &[&Plan],
+    dirs: &[PathBuf],
+    a: &RunArgs,
+    plain: bool,
+    stop: Arc<AtomicBool>,
+    multi: Option<MultiProgress>,
+) -> Vec<Result<Summary, String>> {
+    let mut preps = Vec::new();
+    for (plan, dir) in plans.iter().zip(dirs) {
+        match prepare(plan, dir, a) {
+            Ok(Ok(p)) => preps.push(p),
+            Ok(Err(_)) | Err(_) => {
+                // Not fresh (only fresh points are grouped) or not preparable: run them one
+                // at a time, which reports each one's own error.
+                return plans
+                    .iter()
+                    .zip(dirs)
+                    .map(|(p, d)| run_point(p, d, a, plain, stop.clone(), multi.clone()))
+                    .collect();
+            }
+        }
+    }
+    let models: Vec<Model> = preps.iter().map(|p| p.model).collect();
+    let starts: Vec<Snapshot> = preps.iter().map(|p| p.start.clone()).collect();
+    let on_cpu =
+        a.backend == "cpu" || (a.backend == "auto" && silo_cuda::device_available().is_err());
+    let group: Result<Box<dyn Group>, String> = if on_cpu {
+        CpuGroup::new(&models, &starts, a.threads)
+            .map(|g| Box::new(g) as Box<dyn Group>)
+            .map_err(|e| e.to_string())
+    } else {
+        silo_cuda::CudaEnsemble::new(&models, &starts)
+            .map(|g| Box::new(g) as Box<dyn Group>)
+            .map_err(|e| format!("{e} (use --backend cpu to run without a GPU)"))
+    };
+    let group = match group {
+        Ok(g) => g,
+        Err(e) => return plans.iter().map(|_| Err(e.clone())).collect(),
+    };
+    let size = plans.len();
+    eprintln!(
+        "  {size} points as one ensemble of {} grains on {} (the bar shows the first point)",
+        starts.iter().map(|s| s.grains.len()).sum::<usize>(),
+        group.device()
+    );
+    let members = Lockstep::members(group);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = members
+            .into_iter()
+            .zip(preps)
+            .enumerate()
+            .map(|(k, (mut member, prep))| {
+                let (plan, dir) = (plans[k], &dirs[k]);
+                let bars = bars(plan, plain, stop.clone(), multi.clone(), k > 0);
+                scope.spawn(move || {
+                    let r = execute(plan, dir, a, prep, &mut member, bars, Some((k, size)));
+                    member.leave();
+                    r
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("a point of the ensemble panicked".into()))
+            })
+            .collect()
+    })
+}
+
+fn bars(
+    plan: &Plan,
+    plain: bool,
+    stop: Arc<AtomicBool>,
+    multi: Option<MultiProgress>,
+    quiet: bool,
+) -> Bars {
+    Bars {
+        multi,
+        bar: None,
+        plain,
+        stage: String::new(),
+        last: Instant::now(),
+        started: Instant::now(),
+        grains: plan.grains.count,
+        stop,
+        quiet,
+    }
+}
+
+/// Runs one prepared point on `backend` into `dir`; `ensemble` = (index, size) of its group.
+fn execute(
+    plan: &Plan,
+    dir: &Path,
+    a: &RunArgs,
+    prep: Prepared,
+    backend: &mut dyn Backend,
+    mut bars: Bars,
+    ensemble: Option<(usize, usize)>,
+) -> Result<Summary, String> {
+    let start_step = prep.start.step;
     let mut sink = ParquetSink::new(dir, plan).map_err(|e| e.to_string())?;
-    if let Some((_, _, sink_state)) = &resume {
+    if let Some((_, sink_state)) = &prep.resume {
         sink.load_state(sink_state).map_err(|e| e.to_string())?;
         sink.manifest
-            .insert("resumed_from_step".into(), start.step.into());
+            .insert("resumed_from_step".into(), start_step.into());
     }
     let mut ckpt = Ckpt {
-        path: ckpt_path,
-        plan: plan_json,
+        path: prep.ckpt_path,
+        plan: prep.plan_json,
         every: a.checkpoint_every,
         next: backend.step() + a.checkpoint_every,
     };
@@ -417,6 +630,12 @@ fn run_point(
         .insert("backend".into(), backend.name().into());
     sink.manifest
         .insert("device".into(), backend.device().into());
+    if let Some((index, size)) = ensemble {
+        sink.manifest.insert(
+            "ensemble".into(),
+            serde_json::json!({ "silos": size, "index": index }),
+        );
+    }
     sink.manifest.insert("start_unix_s".into(), started.into());
     let abs = |p: &Path| {
         std::fs::canonicalize(p)
@@ -431,25 +650,15 @@ fn run_point(
     );
     // The manifest exists from the start, so even a run killed at once can be resumed by folder.
     sink.flush("running").map_err(|e| e.to_string())?;
-    let mut bars = Bars {
-        multi,
-        bar: None,
-        plain,
-        stage: String::new(),
-        last: Instant::now(),
-        started: Instant::now(),
-        grains: plan.grains.count,
-        stop,
-    };
     let step0 = backend.step();
     let result = run_from(
         plan,
-        backend.as_mut(),
+        backend,
         &mut sink,
         &mut hooks,
         &mut bars,
         &mut ckpt,
-        resume.map(|r| r.0),
+        prep.resume.map(|r| r.0),
     );
     if let Some(b) = &bars.bar {
         b.finish_and_clear();

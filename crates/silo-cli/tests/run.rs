@@ -464,3 +464,67 @@ experiment killme {
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("already completed"), "{err}");
 }
+
+const SWEPT: &str = r#"import "std/paper2018.silo"
+experiment swept {
+  grains { count = 40 }
+  stage settle { until time > 0.02 s }
+  stage lower : custom {
+    duration = 0.01 s
+    probe wall_forces every 100 steps
+    probe stress_field cells_across = 5 every 2000 steps
+    probe wall_profile bin = 1 cm every 2000 steps
+    hook on_stage_start = rhai { set_base_velocity(-0.5 * (grains / 40.0)); }
+  }
+  sweep { grains.count = [40, 60]; seed = [1, 2] }
+}
+"#;
+
+/// A sweep run as one ensemble (`--ensemble 4`: the four points step in lockstep, each with
+/// its own hook-driven base) writes the same tables, byte for byte, as the points run one at
+/// a time, and its manifests say they ran as an ensemble.
+#[test]
+fn ensemble_sweep_writes_the_same_tables() {
+    let d = tmp("ensemble");
+    let f = d.join("s.silo");
+    std::fs::write(&f, SWEPT).unwrap();
+    let mut outs = Vec::new();
+    for k in ["1", "4"] {
+        let out = d.join(format!("e{k}"));
+        let (code, err) = silo(&[
+            "run",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--threads",
+            "1",
+            "--ensemble",
+            k,
+        ]);
+        assert_eq!(code, 0, "{err}");
+        if k == "4" {
+            assert!(err.contains("4 points as one ensemble"), "{err}");
+        }
+        outs.push(out.join("swept"));
+    }
+    for p in 0..4 {
+        let point = format!("point_{p:04}");
+        for t in ["forces", "stress_field", "wall_profile", "summary"] {
+            let file = format!("{point}/{t}.parquet");
+            let (a, b) = (
+                std::fs::read(outs[0].join(&file)).unwrap(),
+                std::fs::read(outs[1].join(&file)).unwrap(),
+            );
+            assert!(a == b, "{file} differs between --ensemble 1 and 4");
+        }
+        let m: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(outs[1].join(format!("{point}/manifest.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(m["ensemble"]["silos"], 4, "{m}");
+    }
+    let forces = read(&outs[1].join("point_0003/forces.parquet"));
+    assert!(forces.num_rows() > 10);
+}

@@ -26,6 +26,17 @@ const CELL_CAP: usize = 8;
 /// Branch cuts one contact may have in obs_stress, as `MAX_CUTS` in measure.cu.
 const MAX_CUTS: usize = 64;
 
+/// The captured step graph, movable to another thread.
+struct SendGraph(CudaGraph);
+
+// SAFETY: CUDA graph objects may be used from any thread as long as calls on one graph are
+// serialized (CUDA driver API, "Graph object thread safety"). The graph lives inside its
+// CudaEnsemble and is only touched through `&mut CudaEnsemble` (launch) or its drop, so calls
+// are serialized by Rust's borrow rules; an ensemble shared by the points of a sweep sits
+// behind a Mutex (silo_dem::group::Lockstep). cudarc binds the context to the calling
+// thread before each launch.
+unsafe impl Send for SendGraph {}
+
 /// A silo's wall contacts on the GPU (obs_walls' output).
 struct WallList {
     wall: CudaSlice<i32>,
@@ -60,7 +71,8 @@ struct SiloParams {
     cell0: i32,
     grain0: i32,
     count: i32,
-    pad: i32,
+    /// 1 while the silo is stepped; 0 once it left its ensemble.
+    active: i32,
 }
 
 // SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
@@ -130,7 +142,7 @@ pub struct CudaEnsemble {
     parity: usize,
     step: u64,
     recorded: bool,
-    graph: Option<CudaGraph>,
+    graph: Option<SendGraph>,
     /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
     block: u32,
 }
@@ -243,7 +255,7 @@ impl CudaEnsemble {
                 cell0: cells as i32,
                 grain0: grain0 as i32,
                 count: g.len() as i32,
-                pad: 0,
+                active: 1,
             });
             cells += nx * nz;
             silo_of.extend(std::iter::repeat_n(si as i32, g.len()));
@@ -473,7 +485,10 @@ impl CudaEnsemble {
             .end_capture(sys::CUgraphInstantiate_flags(0))
             .map_err(gpu_err)?;
         res?;
-        self.graph = Some(graph.ok_or_else(|| gpu_err("stream capture produced no graph"))?);
+        self.graph =
+            Some(SendGraph(graph.ok_or_else(|| {
+                gpu_err("stream capture produced no graph")
+            })?));
         Ok(())
     }
 
@@ -495,6 +510,11 @@ impl CudaEnsemble {
     /// Advances every silo by `steps` steps: whole batches replay the CUDA graph, the rest
     /// is launched directly; the last step records contact forces for observation.
     pub fn advance(&mut self, steps: u64) -> Result<()> {
+        self.advance_steps(steps)?;
+        self.check_errors()
+    }
+
+    fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
             if self.parity == 0 && left >= GRAPH_STEPS as u64 {
@@ -504,6 +524,7 @@ impl CudaEnsemble {
                 self.graph
                     .as_ref()
                     .expect("captured")
+                    .0
                     .launch()
                     .map_err(gpu_err)?;
                 left -= GRAPH_STEPS as u64;
@@ -516,54 +537,117 @@ impl CudaEnsemble {
             }
         }
         self.recorded = steps > 0 || self.recorded;
-        self.check_errors()
+        Ok(())
     }
 
     fn check_errors(&mut self) -> Result<()> {
+        match self.take_error()? {
+            Some((_, e)) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Reads the error slots; the first error found (with its silo) is returned and the slots
+    /// are cleared, so that the other silos can go on.
+    fn take_error(&mut self) -> Result<Option<(usize, DemError)>> {
         let e = self.stream.clone_dtoh(&self.errors).map_err(gpu_err)?;
         let step = e[4] as u64;
+        let mut found = None;
         if e[0] != NO_ERROR {
-            return Err(DemError::NonFinite {
-                step,
-                grain: self.local(e[0]),
-                what: "a non-finite force or position".into(),
-            });
+            found = Some((
+                e[0],
+                DemError::NonFinite {
+                    step,
+                    grain: self.local(e[0]),
+                    what: "a non-finite force or position".into(),
+                },
+            ));
+        } else if e[3] != NO_ERROR {
+            found = Some((
+                e[3],
+                DemError::Escaped {
+                    step,
+                    grain: self.local(e[3]),
+                    x: f64::NAN,
+                    z: f64::NAN,
+                },
+            ));
+        } else if e[1] != NO_ERROR {
+            found = Some((
+                e[1],
+                DemError::NeighborOverflow {
+                    step,
+                    grain: self.local(e[1]),
+                    count: SLOTS + 1,
+                    max: SLOTS,
+                },
+            ));
+        } else if e[5] != NO_ERROR {
+            let silo = self.silo_of(e[5]);
+            found = Some((
+                e[5],
+                DemError::TooFast {
+                    step,
+                    grain: self.local(e[5]),
+                    skin: self.models[silo].skin,
+                },
+            ));
+        } else if e[2] != NO_ERROR {
+            found = Some((
+                e[2],
+                DemError::Backend {
+                    backend: "cuda",
+                    message: format!(
+                        "more than {CELL_CAP} grains in one neighbour cell near grain {} (grains overlap far too much)",
+                        self.local(e[2])
+                    ),
+                },
+            ));
         }
-        if e[3] != NO_ERROR {
-            let g = self.local(e[3]);
-            return Err(DemError::Escaped {
-                step,
-                grain: g,
-                x: f64::NAN,
-                z: f64::NAN,
-            });
+        let Some((g, err)) = found else {
+            return Ok(None);
+        };
+        self.stream
+            .memcpy_htod(
+                &[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR],
+                &mut self.errors,
+            )
+            .map_err(gpu_err)?;
+        Ok(Some((self.silo_of(g), err)))
+    }
+
+    /// The silo of a global grain index.
+    fn silo_of(&self, g: i32) -> usize {
+        let g = g.max(0) as usize;
+        self.params
+            .iter()
+            .rposition(|p| p.grain0 as usize <= g)
+            .unwrap_or(0)
+    }
+
+    /// Advances every active silo by `steps`; a silo whose grains failed is switched off and
+    /// returned with its error, the others go on.
+    pub fn advance_group(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
+        self.advance_steps(steps)?;
+        // One error slot per kind: a second silo failing in the same batch shows at its
+        // next step (its state stays non-finite, escaped or overlapping).
+        let mut failed = Vec::new();
+        if let Some((silo, e)) = self.take_error()? {
+            self.deactivate(silo)?;
+            failed.push((silo, e));
         }
-        if e[1] != NO_ERROR {
-            return Err(DemError::NeighborOverflow {
-                step,
-                grain: self.local(e[1]),
-                count: SLOTS + 1,
-                max: SLOTS,
-            });
+        Ok(failed)
+    }
+
+    /// Stops stepping a silo (it finished, or failed); it is never stepped again.
+    pub fn deactivate(&mut self, silo: usize) -> Result<()> {
+        if self.params[silo].active == 0 {
+            return Ok(());
         }
-        if e[5] != NO_ERROR {
-            let skin = self.models.first().map(|m| m.skin).unwrap_or(0.0);
-            return Err(DemError::TooFast {
-                step,
-                grain: self.local(e[5]),
-                skin,
-            });
-        }
-        if e[2] != NO_ERROR {
-            return Err(DemError::Backend {
-                backend: "cuda",
-                message: format!(
-                    "more than {CELL_CAP} grains in one neighbour cell near grain {} (grains overlap far too much)",
-                    self.local(e[2])
-                ),
-            });
-        }
-        Ok(())
+        self.params[silo].active = 0;
+        self.stream
+            .memcpy_htod(&self.params, &mut self.d_params)
+            .map_err(gpu_err)
     }
 
     /// Silo-local index of a global grain index.
@@ -1062,6 +1146,45 @@ impl CudaEnsemble {
     pub fn cells(&self) -> usize {
         let _ = &self.ctx;
         self.total_cells
+    }
+}
+
+impl silo_dem::Group for CudaEnsemble {
+    fn name(&self) -> &'static str {
+        "cuda"
+    }
+    fn device(&self) -> String {
+        self.device.clone()
+    }
+    fn silos(&self) -> usize {
+        self.params.len()
+    }
+    fn grains(&self, silo: usize) -> usize {
+        self.range(silo).len()
+    }
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+    fn step(&self) -> u64 {
+        self.step
+    }
+    fn advance(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
+        self.advance_group(steps)
+    }
+    fn deactivate(&mut self, silo: usize) -> Result<()> {
+        CudaEnsemble::deactivate(self, silo)
+    }
+    fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        CudaEnsemble::observe(self, silo, req)
+    }
+    fn download(&self, silo: usize) -> Result<Snapshot> {
+        CudaEnsemble::download(self, silo)
+    }
+    fn base(&self, silo: usize) -> BaseMotion {
+        self.bases[silo]
+    }
+    fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
+        CudaEnsemble::set_base_velocity(self, silo, velocity)
     }
 }
 

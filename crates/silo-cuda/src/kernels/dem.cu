@@ -23,7 +23,7 @@ struct Silo {
     double k_n, k_s, gamma_n, gamma_s, mu, mu_w;
     double cell_w, cell_h, z_lo, skin, half_skin2;
     long long base_step0;
-    int nx, nz, cell0, grain0, count, pad;
+    int nx, nz, cell0, grain0, count, active;  // active = 0: the silo is no longer stepped
 };
 
 // Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
@@ -183,6 +183,7 @@ extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
     long long step = *counter + k_in_batch + 1;
     double base_z = base_height(s, step, dt);
     double f[3];
@@ -246,6 +247,7 @@ extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_o
     if (i == 0) *other_flag = 0;
     if (*flag == 0 || i >= n) return;
     const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
     const double* p = pred + 6 * (size_t)i;
     double px = p[0], pz = p[1], ri = p[5];
     long long step = *counter + k_in_batch + 1;
@@ -335,6 +337,7 @@ extern "C" __global__ void dem_record(int n, const Silo* silos, const int* silo_
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
     double base_z = base_height(s, *counter, dt);
     double f[3];
     grain_forces(s, n, i, state, ids, len, zeta, wall_zeta, base_z, 0.0, false, true, slot_force, wall_force, f);

@@ -1,0 +1,352 @@
+//! Ensembles: the points of a sweep stepped together as independent silos of one engine (on
+//! the GPU one set of arrays and launches, so that many small silos fill the device), each
+//! point still driven by its own [`crate::run::run_from`] — its own stages, probes, hooks,
+//! sink and checkpoints — through a [`Member`], a [`Backend`] for one silo of the group.
+//!
+//! Lockstep: a member's `advance(n)` waits until every live member has asked to advance; the
+//! last to ask advances the whole group by the smallest request, and members whose request is
+//! met go on (to sample, run hooks, checkpoint) while the others wait. A member that finishes
+//! leaves (its silo is switched off). Every silo's trajectory depends only on its own steps,
+//! never on how they are batched, so each point ends bitwise where it ends alone.
+
+use crate::backend::Backend;
+use crate::error::{DemError, Result};
+use crate::measure::{Observation, ObserveRequest};
+use crate::state::{BaseMotion, Snapshot};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+
+/// An engine holding several independent silos that advance together.
+pub trait Group: Send {
+    /// Short backend name ("cpu", "cuda").
+    fn name(&self) -> &'static str;
+    /// Device description.
+    fn device(&self) -> String;
+    /// Number of silos.
+    fn silos(&self) -> usize;
+    /// Grains of one silo.
+    fn grains(&self, silo: usize) -> usize;
+    /// Time step [s] (shared by all silos).
+    fn dt(&self) -> f64;
+    /// Steps taken by the active silos (all active silos are at the same step).
+    fn step(&self) -> u64;
+    /// Advances every active silo by `steps`. Returns the silos that failed (each with its
+    /// error; the others advanced normally), or an error that loses the whole group (e.g. a
+    /// device failure).
+    fn advance(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>>;
+    /// Stops stepping a silo (finished or failed); it is never stepped again.
+    fn deactivate(&mut self, silo: usize) -> Result<()>;
+    /// Measures one silo.
+    fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation>;
+    /// Copies one silo's state.
+    fn download(&self, silo: usize) -> Result<Snapshot>;
+    /// One silo's base motion.
+    fn base(&self, silo: usize) -> BaseMotion;
+    /// Sets one silo's base velocity from the current step on [cm/s].
+    fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()>;
+}
+
+struct State {
+    group: Box<dyn Group>,
+    /// Steps each member still waits for (0: not waiting).
+    want: Vec<u64>,
+    /// Members still running.
+    live: Vec<bool>,
+    /// An error for a member, handed over at its next call.
+    failed: Vec<Option<DemError>>,
+}
+
+/// A group shared by its members.
+pub struct Lockstep {
+    state: Mutex<State>,
+    turn: Condvar,
+}
+
+impl Lockstep {
+    /// Wraps a group and makes one member per silo (in silo order).
+    pub fn members(group: Box<dyn Group>) -> Vec<Member> {
+        let n = group.silos();
+        let (name, device) = (group.name(), group.device());
+        let dt = group.dt();
+        let grains: Vec<usize> = (0..n).map(|s| group.grains(s)).collect();
+        let step = group.step();
+        let bases: Vec<BaseMotion> = (0..n).map(|s| group.base(s)).collect();
+        let shared = Arc::new(Lockstep {
+            state: Mutex::new(State {
+                group,
+                want: vec![0; n],
+                live: vec![true; n],
+                failed: (0..n).map(|_| None).collect(),
+            }),
+            turn: Condvar::new(),
+        });
+        (0..n)
+            .map(|silo| Member {
+                shared: shared.clone(),
+                silo,
+                name,
+                device: format!("{device}, silo {} of an ensemble of {n}", silo + 1),
+                grains: grains[silo],
+                dt,
+                step,
+                base: bases[silo],
+                left: false,
+            })
+            .collect()
+    }
+
+    fn lock(&self) -> Result<MutexGuard<'_, State>> {
+        self.state.lock().map_err(|_| DemError::Backend {
+            backend: "ensemble",
+            message: "a point of the ensemble panicked while holding it".into(),
+        })
+    }
+}
+
+/// One silo of a [`Lockstep`] group, as a [`Backend`]. Dropping it leaves the group.
+pub struct Member {
+    shared: Arc<Lockstep>,
+    silo: usize,
+    name: &'static str,
+    device: String,
+    grains: usize,
+    dt: f64,
+    step: u64,
+    base: BaseMotion,
+    left: bool,
+}
+
+impl Member {
+    /// Leaves the group: the silo is no longer stepped and the others stop waiting for it.
+    pub fn leave(&mut self) {
+        if self.left {
+            return;
+        }
+        self.left = true;
+        // A poisoned lock means another member panicked; its members fail on their own.
+        if let Ok(mut st) = self.shared.state.lock() {
+            st.live[self.silo] = false;
+            st.want[self.silo] = 0;
+            let _ = st.group.deactivate(self.silo);
+        }
+        self.shared.turn.notify_all();
+    }
+
+    /// This member's silo index in the group.
+    pub fn silo(&self) -> usize {
+        self.silo
+    }
+}
+
+impl Drop for Member {
+    fn drop(&mut self) {
+        self.leave();
+    }
+}
+
+impl Backend for Member {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn device(&self) -> String {
+        self.device.clone()
+    }
+    fn grains(&self) -> usize {
+        self.grains
+    }
+    fn step(&self) -> u64 {
+        self.step
+    }
+    fn time(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+    fn base(&self) -> BaseMotion {
+        self.base
+    }
+    fn set_base_velocity(&mut self, velocity: f64) {
+        if let Ok(mut st) = self.shared.lock() {
+            // Only a device failure fails here; it resurfaces at the next advance.
+            let _ = st.group.set_base_velocity(self.silo, velocity);
+            self.base = st.group.base(self.silo);
+        }
+    }
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        if self.left {
+            return Err(DemError::StateMismatch(
+                "this point has left its ensemble".into(),
+            ));
+        }
+        if steps == 0 {
+            return Ok(());
+        }
+        let me = self.silo;
+        let mut st = self.shared.lock()?;
+        st.want[me] = steps;
+        loop {
+            if let Some(e) = st.failed[me].take() {
+                st.want[me] = 0;
+                st.live[me] = false;
+                self.left = true;
+                self.step = st.group.step();
+                drop(st);
+                self.shared.turn.notify_all();
+                return Err(e);
+            }
+            if st.want[me] == 0 {
+                self.step = st.group.step();
+                return Ok(());
+            }
+            let everyone_waits = st.live.iter().zip(&st.want).all(|(&l, &w)| !l || w > 0);
+            if everyone_waits {
+                let m = st
+                    .live
+                    .iter()
+                    .zip(&st.want)
+                    .filter(|(l, _)| **l)
+                    .map(|(_, &w)| w)
+                    .min()
+                    .unwrap_or(steps);
+                let result = st.group.advance(m);
+                let n = st.want.len();
+                for k in 0..n {
+                    if st.live[k] {
+                        st.want[k] -= m;
+                    }
+                }
+                match result {
+                    Ok(failed) => {
+                        for (k, e) in failed {
+                            if k < n {
+                                let _ = st.group.deactivate(k);
+                                st.failed[k] = Some(e);
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        // The whole group is lost: every live member gets the error.
+                        let msg = e.to_string();
+                        for k in 0..n {
+                            if st.live[k] {
+                                st.failed[k] = Some(DemError::Backend {
+                                    backend: "ensemble",
+                                    message: msg.clone(),
+                                });
+                            }
+                        }
+                    }
+                }
+                self.shared.turn.notify_all();
+            } else {
+                st = self.shared.turn.wait(st).map_err(|_| DemError::Backend {
+                    backend: "ensemble",
+                    message: "a point of the ensemble panicked".into(),
+                })?;
+            }
+        }
+    }
+    fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
+        self.shared.lock()?.group.observe(self.silo, req)
+    }
+    fn download(&self) -> Result<Snapshot> {
+        self.shared.lock()?.group.download(self.silo)
+    }
+    fn upload(&mut self, _snapshot: &Snapshot) -> Result<()> {
+        Err(DemError::StateMismatch(
+            "a point of an ensemble cannot be replaced; run it alone to resume it".into(),
+        ))
+    }
+}
+
+/// A group of CPU backends stepped one after the other: the reference for the lockstep logic
+/// (and a way to run a sweep's points side by side on the CPU).
+pub struct CpuGroup {
+    silos: Vec<crate::CpuBackend>,
+    active: Vec<bool>,
+    step: u64,
+    dt: f64,
+}
+
+impl CpuGroup {
+    /// One backend per (model, snapshot); all must share dt and the starting step.
+    pub fn new(
+        models: &[crate::Model],
+        snapshots: &[Snapshot],
+        threads: usize,
+    ) -> Result<CpuGroup> {
+        if models.is_empty() || models.len() != snapshots.len() {
+            return Err(DemError::StateMismatch(
+                "a group needs one model per snapshot".into(),
+            ));
+        }
+        let (dt, step) = (models[0].dt, snapshots[0].step);
+        if models
+            .iter()
+            .zip(snapshots)
+            .any(|(m, s)| m.dt != dt || s.step != step)
+        {
+            return Err(DemError::StateMismatch(
+                "all silos of a group must share dt and the step count".into(),
+            ));
+        }
+        let silos = models
+            .iter()
+            .zip(snapshots)
+            .map(|(m, s)| crate::CpuBackend::new(*m, s, threads))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(CpuGroup {
+            active: vec![true; silos.len()],
+            silos,
+            step,
+            dt,
+        })
+    }
+}
+
+impl Group for CpuGroup {
+    fn name(&self) -> &'static str {
+        "cpu"
+    }
+    fn device(&self) -> String {
+        self.silos[0].device()
+    }
+    fn silos(&self) -> usize {
+        self.silos.len()
+    }
+    fn grains(&self, silo: usize) -> usize {
+        self.silos[silo].grains()
+    }
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+    fn step(&self) -> u64 {
+        self.step
+    }
+    fn advance(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
+        let mut failed = Vec::new();
+        for (k, b) in self.silos.iter_mut().enumerate() {
+            if self.active[k]
+                && let Err(e) = b.advance(steps)
+            {
+                failed.push((k, e));
+            }
+        }
+        self.step += steps;
+        Ok(failed)
+    }
+    fn deactivate(&mut self, silo: usize) -> Result<()> {
+        self.active[silo] = false;
+        Ok(())
+    }
+    fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        self.silos[silo].observe(req)
+    }
+    fn download(&self, silo: usize) -> Result<Snapshot> {
+        self.silos[silo].download()
+    }
+    fn base(&self, silo: usize) -> BaseMotion {
+        self.silos[silo].base()
+    }
+    fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
+        self.silos[silo].set_base_velocity(velocity);
+        Ok(())
+    }
+}

@@ -1,0 +1,116 @@
+//! Ensembles (issue 5): the points of a sweep driven each by its own run driver, stepped in
+//! lockstep as silos of one group, end exactly where each ends alone — samples, summary and
+//! final state bitwise — even when their stages end at different steps. Run on the CPU group
+//! always, and on the CUDA ensemble where a GPU is present.
+
+use silo_dem::run::{MemorySink, Summary, run};
+use silo_dem::{Backend, CpuBackend, CpuGroup, Group, Lockstep, Model, Snapshot, init};
+use silo_plan::{Plan, Probe, ProbeKind, Stage, StageKind, StressAssignment};
+use silo_tests::{backend_kinds, column_plan};
+
+/// Three small points whose settle stages end at different steps (one at its first check by
+/// a KE threshold, two at different maximum times; one has more grains), then lower their
+/// base, sampling forces, stresses and ψ6.
+fn points() -> Vec<Plan> {
+    [
+        (150, 1, Some(1e9), 0.05),
+        (200, 2, None, 0.08),
+        (150, 3, Some(1e-9), 0.06),
+    ]
+    .iter()
+    .map(|&(n, seed, ke, max_time)| {
+        let mut p = column_plan(n, 10.0, 0.5, seed);
+        if let StageKind::Fill(f) = &mut p.stages[0].kind {
+            f.speed = 20.0;
+        }
+        p.stages[1].kind = StageKind::Settle(silo_plan::Settle {
+            kinetic_energy_below: ke,
+            max_time,
+        });
+        p.stages[1].probes = vec![Probe {
+            kind: ProbeKind::WallForces,
+            every: 700,
+        }];
+        p.stages.push(Stage {
+            name: "lower".into(),
+            kind: StageKind::Lower(silo_plan::Lower {
+                base_velocity: -0.5,
+                duration: 0.02,
+            }),
+            probes: vec![
+                Probe {
+                    kind: ProbeKind::WallForces,
+                    every: 300,
+                },
+                Probe {
+                    kind: ProbeKind::StressField {
+                        cells_across: 5,
+                        assignment: StressAssignment::Branch,
+                    },
+                    every: 1000,
+                },
+                Probe {
+                    kind: ProbeKind::Psi6,
+                    every: 1000,
+                },
+            ],
+        });
+        p
+    })
+    .collect()
+}
+
+fn run_alone(plan: &Plan, b: &mut dyn Backend) -> (MemorySink, Summary, Snapshot) {
+    let mut sink = MemorySink::default();
+    let s = run(plan, b, &mut sink, &mut (), &mut ()).unwrap();
+    (sink, s, b.download().unwrap())
+}
+
+#[test]
+fn ensemble_points_end_as_they_end_alone() {
+    let plans = points();
+    let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+    let starts: Vec<Snapshot> = plans
+        .iter()
+        .map(|p| init::initial_snapshot(p).unwrap())
+        .collect();
+    for kind in backend_kinds() {
+        let group: Box<dyn Group> = match kind {
+            "cpu" => Box::new(CpuGroup::new(&models, &starts, 1).unwrap()),
+            _ => Box::new(silo_cuda::CudaEnsemble::new(&models, &starts).unwrap()),
+        };
+        let members = Lockstep::members(group);
+        let together: Vec<_> = std::thread::scope(|s| {
+            let handles: Vec<_> = members
+                .into_iter()
+                .zip(&plans)
+                .map(|(mut m, plan)| s.spawn(move || run_alone(plan, &mut m)))
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let mut steps = Vec::new();
+        for (k, plan) in plans.iter().enumerate() {
+            let mut alone: Box<dyn Backend> = match kind {
+                "cpu" => Box::new(CpuBackend::new(models[k], &starts[k], 1).unwrap()),
+                _ => Box::new(silo_cuda::CudaBackend::new(models[k], &starts[k]).unwrap()),
+            };
+            let (sink, summary, end) = run_alone(plan, alone.as_mut());
+            let (gs, gsum, gend) = &together[k];
+            assert_eq!(
+                &gs.samples, &sink.samples,
+                "{kind} point {k}: samples differ"
+            );
+            assert_eq!(gsum, &summary, "{kind} point {k}: summaries differ");
+            assert!(gend == &end, "{kind} point {k}: final states differ");
+            assert!(
+                sink.samples
+                    .iter()
+                    .any(|(_, p, _)| matches!(p, ProbeKind::StressField { .. }))
+            );
+            steps.push(summary.steps);
+        }
+        // The settle stages ended at different steps, so the lockstep had to split batches.
+        assert!(steps.windows(2).any(|w| w[0] != w[1]), "{kind}: {steps:?}");
+        eprintln!("{kind}: 3 points in lockstep = alone, bitwise; steps {steps:?}");
+    }
+}
