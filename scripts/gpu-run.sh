@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [sweep] [bench-full]
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 set -uo pipefail
 out=${OUT:-gpu-out}; mkdir -p "$out"
@@ -15,6 +15,16 @@ for what in "$@"; do
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"
       rm -f "$out"/results*/quickstart/*.parquet.tmp* ;;
+    sweep)
+      # 16 seeds × 1 000 grains: one point at a time vs one ensemble; the tables must be equal.
+      for k in 1 0; do
+        t0=$(date +%s.%N)
+        ./.gpu/silo run examples/seeds16.silo --backend cuda --ensemble $k --progress never --out "$out/sweep-e$k" > "$out/sweep-e$k.log" 2>&1
+        echo "ensemble=$k: rc $? in $(awk "BEGIN{print $(date +%s.%N) - $t0}") s" | tee -a "$out/sweep.log"
+        grep -E "one ensemble|error" "$out/sweep-e$k.log" | head -3 | tee -a "$out/sweep.log"
+      done
+      for f in "$out"/sweep-e1/seeds16/point_*/*.parquet; do g=${f/sweep-e1/sweep-e0}; cmp -s "$f" "$g" && echo same || echo differs; done | sort | uniq -c | tee -a "$out/sweep.log"
+      find "$out"/sweep-e* -name "checkpoint.json" -delete ;;
     bench-small)
       timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 --observe >> "$out/bench.json" 2>> "$out/bench.log"
       tail -3 "$out/bench.log" ;;

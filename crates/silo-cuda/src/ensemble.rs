@@ -142,6 +142,9 @@ pub struct CudaEnsemble {
     parity: usize,
     step: u64,
     recorded: bool,
+    /// `dem_reduce`'s per-silo sums of the current recorded forces (one reduction serves
+    /// every silo's observation of a batch); cleared whenever the state or the base changes.
+    sums_cache: Option<Vec<f64>>,
     graph: Option<SendGraph>,
     /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
     block: u32,
@@ -342,6 +345,7 @@ impl CudaEnsemble {
             parity: 0,
             step,
             recorded: false,
+            sums_cache: None,
             graph: None,
             block: std::env::var("SILO_CUDA_BLOCK")
                 .ok()
@@ -537,6 +541,9 @@ impl CudaEnsemble {
             }
         }
         self.recorded = steps > 0 || self.recorded;
+        if steps > 0 {
+            self.sums_cache = None;
+        }
         Ok(())
     }
 
@@ -682,6 +689,7 @@ impl CudaEnsemble {
             .memcpy_htod(&self.params, &mut self.d_params)
             .map_err(gpu_err)?;
         self.recorded = false;
+        self.sums_cache = None;
         Ok(())
     }
 
@@ -1117,6 +1125,9 @@ impl CudaEnsemble {
     }
 
     fn reduce(&mut self) -> Result<Vec<f64>> {
+        if let Some(s) = &self.sums_cache {
+            return Ok(s.clone());
+        }
         let ns = self.params.len() as i32;
         let n = self.n as i32;
         let mut b = self.stream.launch_builder(&self.k.reduce);
@@ -1134,7 +1145,9 @@ impl CudaEnsemble {
         };
         // SAFETY: argument list matches dem_reduce's signature; one block of 256 per silo.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        self.stream.clone_dtoh(&self.sums).map_err(gpu_err)
+        let sums = self.stream.clone_dtoh(&self.sums).map_err(gpu_err)?;
+        self.sums_cache = Some(sums.clone());
+        Ok(sums)
     }
 
     /// Waits for all queued work (for timing).
