@@ -205,14 +205,22 @@ fn stress_field_conserves_the_contact_dyads_and_matches_the_base() {
             (StressAssignment::ContactPoint, 1.0),
             (StressAssignment::Branch, 0.5),
         ] {
+            // Two observations of the same state: the stress field alone (reduced on the GPU
+            // by the CUDA backend) and the contact list.
             let req = ObserveRequest {
                 stress: Some((20, assignment)),
-                contacts: true,
+                wall_contacts: true,
                 ..Default::default()
             };
             let o = b.observe(&req).unwrap();
             let field = o.stress.unwrap();
-            let expected = dyad_sum(o.contacts.as_ref().unwrap(), wall_weight);
+            let listed = b
+                .observe(&ObserveRequest {
+                    contacts: true,
+                    ..Default::default()
+                })
+                .unwrap();
+            let expected = dyad_sum(listed.contacts.as_ref().unwrap(), wall_weight);
             let got = field.integral();
             let scale = expected[0].abs().max(expected[3].abs());
             for k in 0..4 {
@@ -231,6 +239,37 @@ fn stress_field_conserves_the_contact_dyads_and_matches_the_base() {
                     (row0 / base - 1.0).abs() < 0.05,
                     "{kind}: bottom-row σzz {row0} vs base {base} dyn/cm"
                 );
+                // Horizontal balance: ∫ σ_xx dz over a vertical line x is the horizontal force
+                // T(x) carried across it, and the grains left of the line are in equilibrium:
+                // T(x) = F_left + B(x), B(x) the base's x-forces on the grains with centre < x
+                // (inertia is negligible here). A column of cells averages T over its width:
+                // (1/h)∬σ_xx dA = F_left + Σ_k F_k · (part of the column right of x_k). To 0.2 %
+                // in every column, including the two at the walls.
+                let (nc, h) = (field.cells_across, field.cell);
+                let base: Vec<(f64, f64)> = o
+                    .wall_contacts
+                    .as_ref()
+                    .unwrap()
+                    .iter()
+                    .filter(|c| c.wall == 2)
+                    .map(|c| (c.position, c.tangential))
+                    .collect();
+                let mut worst = 0.0f64;
+                for i in 0..nc {
+                    let carried: f64 = (0..field.rows).map(|j| field.sxx[j * nc + i] * h).sum();
+                    let right = (i + 1) as f64 * h;
+                    let expected = o.walls.left_normal
+                        + base
+                            .iter()
+                            .map(|&(x, f)| f * ((right - x) / h).clamp(0.0, 1.0))
+                            .sum::<f64>();
+                    worst = worst.max((carried / expected - 1.0).abs());
+                    assert!(
+                        (carried - expected).abs() < 2e-3 * expected,
+                        "{kind}: column {i} carries {carried} dyn across, balance wants {expected} dyn"
+                    );
+                }
+                eprintln!("{kind}: horizontal balance of the stress columns to {worst:.2e}");
             }
         }
     });
