@@ -141,7 +141,9 @@ pub struct CudaEnsemble {
     sums: CudaSlice<f64>,
     parity: usize,
     step: u64,
-    recorded: bool,
+    /// Per silo: whether the recorded forces are not those of its current state (after an
+    /// upload or a base-velocity change, until its next step or observation).
+    stale: Vec<bool>,
     /// `dem_reduce`'s per-silo sums of the current recorded forces (one reduction serves
     /// every silo's observation of a batch); cleared whenever the state or the base changes.
     sums_cache: Option<Vec<f64>>,
@@ -344,7 +346,7 @@ impl CudaEnsemble {
             params,
             parity: 0,
             step,
-            recorded: false,
+            stale: vec![true; snapshots.len()],
             sums_cache: None,
             graph: None,
             block: std::env::var("SILO_CUDA_BLOCK")
@@ -540,8 +542,11 @@ impl CudaEnsemble {
                 self.step += 1;
             }
         }
-        self.recorded = steps > 0 || self.recorded;
         if steps > 0 {
+            // The last step recorded the forces of every active silo.
+            for (st, p) in self.stale.iter_mut().zip(&self.params) {
+                *st = p.active == 0;
+            }
             self.sums_cache = None;
         }
         Ok(())
@@ -688,7 +693,7 @@ impl CudaEnsemble {
         self.stream
             .memcpy_htod(&self.params, &mut self.d_params)
             .map_err(gpu_err)?;
-        self.recorded = false;
+        self.stale[silo] = true;
         self.sums_cache = None;
         Ok(())
     }
@@ -794,24 +799,36 @@ impl CudaEnsemble {
         })
     }
 
-    /// Records the contact forces of the current state if the last step did not.
-    fn ensure_recorded(&mut self) -> Result<()> {
-        if self.recorded {
+    /// Records the contact forces of a silo's current state if the last step did not (after
+    /// an upload, or a change of its base velocity). Only that silo's grains are re-evaluated:
+    /// the others keep the forces their last step recorded, as they would alone.
+    fn ensure_recorded(&mut self, silo: usize) -> Result<()> {
+        if !self.stale[silo] {
             return Ok(());
         }
-        let n = self.n as i32;
+        let r = self.range(silo);
+        let (n, g0, m) = (self.n as i32, r.start as i32, r.len() as i32);
         let dt = self.dt;
+        let cfg = LaunchConfig {
+            grid_dim: ((m as u32).div_ceil(self.block).max(1), 1, 1),
+            block_dim: (self.block, 1, 1),
+            shared_mem_bytes: 0,
+        };
         {
             let mut b = self.stream.launch_builder(&self.k.pack);
-            b.arg(&n)
+            b.arg(&g0)
+                .arg(&m)
                 .arg(self.current())
                 .arg(&self.vel)
                 .arg(&self.scratch);
-            // SAFETY: dem_pack(int, const double*, const double*, double*).
-            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+            // SAFETY: dem_pack(int, int, const double*, const double*, double*); grains
+            // g0 .. g0+m exist.
+            unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         }
         let mut b = self.stream.launch_builder(&self.k.record);
         b.arg(&n)
+            .arg(&g0)
+            .arg(&m)
             .arg(&self.d_params)
             .arg(&self.silo_of)
             .arg(&self.counter)
@@ -823,9 +840,11 @@ impl CudaEnsemble {
             .arg(&self.wall_zeta)
             .arg(&self.slot_force)
             .arg(&self.wall_force);
-        // SAFETY: argument list matches dem_record's signature.
-        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
-        self.recorded = true;
+        // SAFETY: argument list matches dem_record's signature; its partners are in the same
+        // silo, whose grains dem_pack just packed.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        self.stale[silo] = false;
+        self.sums_cache = None;
         Ok(())
     }
 
@@ -869,7 +888,7 @@ impl CudaEnsemble {
 
     /// The scalars of an observation (forces, energy, height), reduced on the GPU.
     fn observe_scalars(&mut self, silo: usize) -> Result<Observation> {
-        self.ensure_recorded()?;
+        self.ensure_recorded(silo)?;
         let base_z = self.bases[silo].height(self.step, self.dt);
         let sums = self.reduce()?;
         let s = &sums[8 * silo..8 * silo + 8];

@@ -315,11 +315,11 @@ extern "C" __global__ void dem_counter(long long* counter, long long add) {
     if (blockIdx.x == 0 && threadIdx.x == 0) *counter += add;
 }
 
-// Packs the current state (centres and radii of `cur`, velocities) into pred layout, for a
-// record-only evaluation.
-extern "C" __global__ void dem_pack(int n, const double* cur, const double* vel, double* out) {
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i >= n) return;
+// Packs the current state (centres and radii of `cur`, velocities) of grains g0 .. g0+m (one
+// silo) into pred layout, for a record-only evaluation.
+extern "C" __global__ void dem_pack(int g0, int m, const double* cur, const double* vel, double* out) {
+    int i = g0 + blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= g0 + m) return;
     double* o = out + 6 * (size_t)i;
     o[0] = cur[6 * (size_t)i];
     o[1] = cur[6 * (size_t)i + 1];
@@ -329,15 +329,15 @@ extern "C" __global__ void dem_pack(int n, const double* cur, const double* vel,
     o[5] = cur[6 * (size_t)i + 5];
 }
 
-// Records the contact forces of `state` (packed current state) without changing anything
-// (mirrors silo_dem::cpu::CpuBackend::record_pass).
-extern "C" __global__ void dem_record(int n, const Silo* silos, const int* silo_of, const long long* counter,
-                                      double dt, const double* state, const unsigned* ids, const unsigned* len,
-                                      double* zeta, double* wall_zeta, double* slot_force, double* wall_force) {
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i >= n) return;
+// Records the contact forces of `state` (packed current state) of grains g0 .. g0+m (one silo)
+// without changing anything (mirrors silo_dem::cpu::CpuBackend::record_pass).
+extern "C" __global__ void dem_record(int n, int g0, int m, const Silo* silos, const int* silo_of,
+                                      const long long* counter, double dt, const double* state,
+                                      const unsigned* ids, const unsigned* len, double* zeta, double* wall_zeta,
+                                      double* slot_force, double* wall_force) {
+    int i = g0 + blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= g0 + m) return;
     const Silo s = silos[silo_of[i]];
-    if (!s.active) return;
     double base_z = base_height(s, *counter, dt);
     double f[3];
     grain_forces(s, n, i, state, ids, len, zeta, wall_zeta, base_z, 0.0, false, true, slot_force, wall_force, f);
