@@ -114,3 +114,49 @@ fn ensemble_points_end_as_they_end_alone() {
         eprintln!("{kind}: 3 points in lockstep = alone, bitwise; steps {steps:?}");
     }
 }
+
+/// A point that blows up (its base driven up into the grains at 1e6 cm/s, 0.7 cm a step) fails alone: it gets
+/// its error, leaves the group, and the other points finish exactly as they do alone.
+#[test]
+fn a_failing_point_does_not_stop_the_others() {
+    let mut plans = points();
+    if let StageKind::Lower(l) = &mut plans[1].stages[2].kind {
+        l.base_velocity = 1e6;
+    }
+    let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+    let starts: Vec<Snapshot> = plans
+        .iter()
+        .map(|p| init::initial_snapshot(p).unwrap())
+        .collect();
+    for kind in backend_kinds() {
+        let group: Box<dyn Group> = match kind {
+            "cpu" => Box::new(CpuGroup::new(&models, &starts, 1).unwrap()),
+            _ => Box::new(silo_cuda::CudaEnsemble::new(&models, &starts).unwrap()),
+        };
+        let members = Lockstep::members(group);
+        let results: Vec<_> = std::thread::scope(|s| {
+            let handles: Vec<_> = members
+                .into_iter()
+                .zip(&plans)
+                .map(|(mut m, plan)| {
+                    s.spawn(move || {
+                        let mut sink = MemorySink::default();
+                        run(plan, &mut m, &mut sink, &mut (), &mut ()).map(|_| sink)
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let err = results[1].as_ref().expect_err("point 1 must fail");
+        eprintln!("{kind}: point 1 failed with: {err}");
+        for k in [0, 2] {
+            let mut alone: Box<dyn Backend> = match kind {
+                "cpu" => Box::new(CpuBackend::new(models[k], &starts[k], 1).unwrap()),
+                _ => Box::new(silo_cuda::CudaBackend::new(models[k], &starts[k]).unwrap()),
+            };
+            let (sink, _, _) = run_alone(&plans[k], alone.as_mut());
+            let got = results[k].as_ref().expect("the other points complete");
+            assert_eq!(got.samples, sink.samples, "{kind} point {k}");
+        }
+    }
+}
