@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [sweep] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [sweep] [resume] [bench-full]
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 set -uo pipefail
 out=${OUT:-gpu-out}; mkdir -p "$out"
@@ -15,6 +15,19 @@ for what in "$@"; do
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"
       rm -f "$out"/results*/quickstart/*.parquet.tmp* ;;
+    resume)
+      # A CUDA run killed (SIGKILL) mid-way and resumed from its checkpoint ends with the
+      # same tables as an uninterrupted one.
+      q=examples/quickstart.silo
+      ./.gpu/silo run $q --backend cuda --progress never --checkpoint-every 20000 --out "$out/full" > "$out/resume-full.log" 2>&1
+      timeout -s KILL 5 ./.gpu/silo run $q --backend cuda --progress never --checkpoint-every 20000 --out "$out/cut" > "$out/resume-cut.log" 2>&1
+      grep -o '"status":"[a-z]*"' "$out/cut/quickstart/manifest.json" | tee -a "$out/resume.log"
+      ./.gpu/silo run "$out/cut/quickstart" --resume --backend cuda --progress never > "$out/resume-resumed.log" 2>&1
+      grep -E "resuming|σ_zz" "$out/resume-resumed.log" "$out/resume-full.log" | tee -a "$out/resume.log"
+      for t in forces stress_field summary; do
+        cmp -s "$out/full/quickstart/$t.parquet" "$out/cut/quickstart/$t.parquet" && echo "resume: $t.parquet identical" || echo "resume: $t.parquet DIFFERS"
+      done | tee -a "$out/resume.log"
+      rm -rf "$out/full" "$out/cut" ;;
     sweep)
       # 16 seeds × 1 000 grains: one point at a time vs one ensemble; the tables must be equal.
       for k in 1 0; do
