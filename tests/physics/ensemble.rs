@@ -66,35 +66,64 @@ fn run_alone(plan: &Plan, b: &mut dyn Backend) -> (MemorySink, Summary, Snapshot
     (sink, s, b.download().unwrap())
 }
 
+/// Each plan's model and fill.
+fn models_and_starts(plans: &[Plan]) -> (Vec<Model>, Vec<Snapshot>) {
+    plans
+        .iter()
+        .map(|p| {
+            (
+                Model::from_plan(p).unwrap(),
+                init::initial_snapshot(p).unwrap(),
+            )
+        })
+        .unzip()
+}
+
+/// The group of `kind` holding one silo per (model, start).
+fn group(kind: &str, models: &[Model], starts: &[Snapshot]) -> Box<dyn Group> {
+    match kind {
+        "cpu" => Box::new(CpuGroup::new(models, starts, 1).unwrap()),
+        _ => Box::new(silo_cuda::CudaEnsemble::new(models, starts).unwrap()),
+    }
+}
+
+/// A backend of `kind` holding one point alone.
+fn alone(kind: &str, model: Model, start: &Snapshot) -> Box<dyn Backend> {
+    match kind {
+        "cpu" => Box::new(CpuBackend::new(model, start, 1).unwrap()),
+        _ => Box::new(silo_cuda::CudaBackend::new(model, start).unwrap()),
+    }
+}
+
+/// Runs `f` for every point at once, each on its own thread with its member of one group.
+fn in_lockstep<T: Send>(
+    group: Box<dyn Group>,
+    plans: &[Plan],
+    f: impl Fn(&Plan, &mut silo_dem::Member) -> T + Sync,
+) -> Vec<T> {
+    let members = Lockstep::members(group);
+    let f = &f;
+    std::thread::scope(|s| {
+        let handles: Vec<_> = members
+            .into_iter()
+            .zip(plans)
+            .map(|(mut m, plan)| s.spawn(move || f(plan, &mut m)))
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
 #[test]
 fn ensemble_points_end_as_they_end_alone() {
     let plans = points();
-    let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
-    let starts: Vec<Snapshot> = plans
-        .iter()
-        .map(|p| init::initial_snapshot(p).unwrap())
-        .collect();
+    let (models, starts) = models_and_starts(&plans);
     for kind in backend_kinds() {
-        let group: Box<dyn Group> = match kind {
-            "cpu" => Box::new(CpuGroup::new(&models, &starts, 1).unwrap()),
-            _ => Box::new(silo_cuda::CudaEnsemble::new(&models, &starts).unwrap()),
-        };
-        let members = Lockstep::members(group);
-        let together: Vec<_> = std::thread::scope(|s| {
-            let handles: Vec<_> = members
-                .into_iter()
-                .zip(&plans)
-                .map(|(mut m, plan)| s.spawn(move || run_alone(plan, &mut m)))
-                .collect();
-            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        let together = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
+            run_alone(plan, m)
         });
         let mut steps = Vec::new();
         for (k, plan) in plans.iter().enumerate() {
-            let mut alone: Box<dyn Backend> = match kind {
-                "cpu" => Box::new(CpuBackend::new(models[k], &starts[k], 1).unwrap()),
-                _ => Box::new(silo_cuda::CudaBackend::new(models[k], &starts[k]).unwrap()),
-            };
-            let (sink, summary, end) = run_alone(plan, alone.as_mut());
+            let (sink, summary, end) = run_alone(plan, alone(kind, models[k], &starts[k]).as_mut());
             let (gs, gsum, gend) = &together[k];
             assert_eq!(
                 &gs.samples, &sink.samples,
@@ -123,38 +152,16 @@ fn a_failing_point_does_not_stop_the_others() {
     if let StageKind::Lower(l) = &mut plans[1].stages[2].kind {
         l.base_velocity = 1e6;
     }
-    let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
-    let starts: Vec<Snapshot> = plans
-        .iter()
-        .map(|p| init::initial_snapshot(p).unwrap())
-        .collect();
+    let (models, starts) = models_and_starts(&plans);
     for kind in backend_kinds() {
-        let group: Box<dyn Group> = match kind {
-            "cpu" => Box::new(CpuGroup::new(&models, &starts, 1).unwrap()),
-            _ => Box::new(silo_cuda::CudaEnsemble::new(&models, &starts).unwrap()),
-        };
-        let members = Lockstep::members(group);
-        let results: Vec<_> = std::thread::scope(|s| {
-            let handles: Vec<_> = members
-                .into_iter()
-                .zip(&plans)
-                .map(|(mut m, plan)| {
-                    s.spawn(move || {
-                        let mut sink = MemorySink::default();
-                        run(plan, &mut m, &mut sink, &mut (), &mut ()).map(|_| sink)
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        let results = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
+            let mut sink = MemorySink::default();
+            run(plan, m, &mut sink, &mut (), &mut ()).map(|_| sink)
         });
         let err = results[1].as_ref().expect_err("point 1 must fail");
         eprintln!("{kind}: point 1 failed with: {err}");
         for k in [0, 2] {
-            let mut alone: Box<dyn Backend> = match kind {
-                "cpu" => Box::new(CpuBackend::new(models[k], &starts[k], 1).unwrap()),
-                _ => Box::new(silo_cuda::CudaBackend::new(models[k], &starts[k]).unwrap()),
-            };
-            let (sink, _, _) = run_alone(&plans[k], alone.as_mut());
+            let (sink, _, _) = run_alone(&plans[k], alone(kind, models[k], &starts[k]).as_mut());
             let got = results[k].as_ref().expect("the other points complete");
             assert_eq!(got.samples, sink.samples, "{kind} point {k}");
         }

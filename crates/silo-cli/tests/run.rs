@@ -20,6 +20,14 @@ fn silo(args: &[&str]) -> (i32, String) {
     )
 }
 
+/// `silo run FILE --out OUT --backend cpu --threads 1 EXTRA…`.
+fn run_on_cpu(file: &Path, out: &Path, extra: &[&str]) -> (i32, String) {
+    let (f, o) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["run", f, "--out", o, "--backend", "cpu", "--threads", "1"];
+    args.extend_from_slice(extra);
+    silo(&args)
+}
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("silo-run-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -73,16 +81,7 @@ experiment frictionless {
 "#,
     )
     .unwrap();
-    let (code, err) = silo(&[
-        "run",
-        f.to_str().unwrap(),
-        "--out",
-        d.to_str().unwrap(),
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-    ]);
+    let (code, err) = run_on_cpu(&f, &d, &[]);
     assert_eq!(code, 0, "{err}");
     let forces = read(&d.join("frictionless/forces.parquet"));
     let base = col(&forces, "base_normal");
@@ -252,16 +251,7 @@ fn hook_sets_the_base_velocity() {
     let d = tmp("hook");
     let f = d.join("h.silo");
     std::fs::write(&f, HOOKED.replace("HOSTILE", "")).unwrap();
-    let (code, err) = silo(&[
-        "run",
-        f.to_str().unwrap(),
-        "--out",
-        d.to_str().unwrap(),
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-    ]);
+    let (code, err) = run_on_cpu(&f, &d, &[]);
     assert_eq!(code, 0, "{err}");
     let forces = read(&d.join("hooked/forces.parquet"));
     let (t, z) = (col(&forces, "time"), col(&forces, "base_z"));
@@ -315,16 +305,7 @@ fn hostile_hooks_are_stopped() {
         let d = tmp(name);
         let f = d.join("h.silo");
         std::fs::write(&f, HOOKED.replace("HOSTILE", code_text)).unwrap();
-        let (code, err) = silo(&[
-            "run",
-            f.to_str().unwrap(),
-            "--out",
-            d.to_str().unwrap(),
-            "--backend",
-            "cpu",
-            "--threads",
-            "1",
-        ]);
+        let (code, err) = run_on_cpu(&f, &d, &[]);
         assert_eq!(code, 1, "{name}: {err}");
         assert!(err.to_lowercase().contains(expect), "{name}: {err}");
         let line = HOOKED.lines().position(|l| l.contains("HOSTILE")).unwrap() + 1;
@@ -491,18 +472,7 @@ fn ensemble_sweep_writes_the_same_tables() {
     let mut outs = Vec::new();
     for k in ["1", "4"] {
         let out = d.join(format!("e{k}"));
-        let (code, err) = silo(&[
-            "run",
-            f.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--backend",
-            "cpu",
-            "--threads",
-            "1",
-            "--ensemble",
-            k,
-        ]);
+        let (code, err) = run_on_cpu(&f, &out, &["--ensemble", k]);
         assert_eq!(code, 0, "{err}");
         if k == "4" {
             assert!(err.contains("4 points as one ensemble"), "{err}");
