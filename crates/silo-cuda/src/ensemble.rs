@@ -575,13 +575,22 @@ impl CudaEnsemble {
                 },
             ));
         } else if e[3] != NO_ERROR {
+            // Where the grain is now (it was caught at `step`, the batch went on).
+            let g = e[3].max(0) as usize;
+            let at = if g < self.n {
+                self.stream
+                    .clone_dtoh(&self.current().slice(6 * g..6 * g + 2))
+                    .unwrap_or_else(|_| vec![f64::NAN; 2])
+            } else {
+                vec![f64::NAN; 2]
+            };
             found = Some((
                 e[3],
                 DemError::Escaped {
                     step,
                     grain: self.local(e[3]),
-                    x: f64::NAN,
-                    z: f64::NAN,
+                    x: at[0],
+                    z: at[1],
                 },
             ));
         } else if e[1] != NO_ERROR {
