@@ -34,42 +34,7 @@ enum Command {
         deny_warnings: bool,
     },
     /// Run every sweep point of a file (or one) and write Parquet tables.
-    Run {
-        /// The .silo file (or, with --resume, a results folder to continue).
-        file: PathBuf,
-        /// Output folder (default: results/).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// auto (CUDA when a GPU is present), cpu or cuda.
-        #[arg(long, default_value = "auto", value_parser = ["auto", "cpu", "cuda"])]
-        backend: String,
-        /// CPU threads (0: all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Progress display: auto, always (bars), never (plain lines).
-        #[arg(long, default_value = "auto", value_parser = ["auto", "always", "never"])]
-        progress: String,
-        /// Only this sweep point (0-based).
-        #[arg(long)]
-        point: Option<usize>,
-        /// Only this experiment.
-        #[arg(long)]
-        experiment: Option<String>,
-        /// Continue from the checkpoints in the output folder: finished points are kept,
-        /// interrupted ones continue where their last checkpoint left them.
-        #[arg(long)]
-        resume: bool,
-        /// Steps between checkpoints (0: none). A checkpoint holds the full state.
-        #[arg(long, default_value_t = 200_000)]
-        checkpoint_every: u64,
-        /// Sweep points stepped together as one ensemble (silos side by side in one set of GPU
-        /// arrays and launches; each point keeps its own stages, probes, hooks and outputs, and
-        /// its results are bitwise those it has alone). 0: automatic — on CUDA, all points
-        /// that share a time step, up to 4 million grains a group; on the CPU, one at a time.
-        /// 1: one point at a time. Points resumed from a checkpoint run one at a time.
-        #[arg(long, default_value_t = 0)]
-        ensemble: usize,
-    },
+    Run(run::RunArgs),
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
         /// The .silo file.
@@ -107,29 +72,7 @@ fn main() -> ExitCode {
             point,
             experiment,
         } => run_plan(&file, point, experiment.as_deref()),
-        Command::Run {
-            file,
-            out,
-            backend,
-            threads,
-            progress,
-            point,
-            experiment,
-            resume,
-            checkpoint_every,
-            ensemble,
-        } => run::run_file(run::RunArgs {
-            file,
-            out,
-            backend,
-            threads,
-            progress,
-            point,
-            experiment,
-            resume,
-            checkpoint_every,
-            ensemble,
-        }),
+        Command::Run(args) => run::run_file(args),
     }
 }
 

@@ -14,16 +14,41 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 /// Options of `silo run`.
+#[derive(clap::Args)]
 pub struct RunArgs {
+    /// The .silo file (or, with --resume, a results folder to continue).
     pub file: PathBuf,
+    /// Output folder (default: results/).
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// auto (CUDA when a GPU is present), cpu or cuda.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "cpu", "cuda"])]
     pub backend: String,
+    /// CPU threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Progress display: auto, always (bars), never (plain lines).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "always", "never"])]
     pub progress: String,
+    /// Only this sweep point (0-based).
+    #[arg(long)]
     pub point: Option<usize>,
+    /// Only this experiment.
+    #[arg(long)]
     pub experiment: Option<String>,
+    /// Continue from the checkpoints in the output folder: finished points are kept,
+    /// interrupted ones continue where their last checkpoint left them.
+    #[arg(long)]
     pub resume: bool,
+    /// Steps between checkpoints (0: none). A checkpoint holds the full state.
+    #[arg(long, default_value_t = 200_000)]
     pub checkpoint_every: u64,
+    /// Sweep points stepped together as one ensemble (silos side by side in one set of GPU
+    /// arrays and launches; each point keeps its own stages, probes, hooks and outputs, and
+    /// its results are bitwise those it has alone). 0: automatic — on CUDA, all points
+    /// that share a time step, up to 4 million grains a group; on the CPU, one at a time.
+    /// 1: one point at a time. Points resumed from a checkpoint run one at a time.
+    #[arg(long, default_value_t = 0)]
     pub ensemble: usize,
 }
 
@@ -244,6 +269,11 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         "never" => true,
         _ => !std::io::stderr().is_terminal() || std::env::var_os("CI").is_some(),
     };
+    let gpu = match a.backend.as_str() {
+        "cuda" => true,
+        "auto" => silo_cuda::device_available().is_ok(),
+        _ => false,
+    };
     let mut failed = false;
     for e in &checked.experiments {
         if a.experiment.as_deref().is_some_and(|x| x != e.name) {
@@ -326,7 +356,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 }
             }
         };
-        let groups = ensemble_groups(&e.plans, &points, &a);
+        let groups = ensemble_groups(&e.plans, &points, &a, gpu);
         let mut n = 0;
         for group in groups {
             if group.len() == 1 {
@@ -349,7 +379,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 }
                 let dirs: Vec<PathBuf> = group.iter().map(|&k| dir_of(k)).collect();
                 let plans: Vec<&Plan> = group.iter().map(|&k| &e.plans[k]).collect();
-                let results = run_group(&plans, &dirs, &a, plain, stop.clone(), multi.clone());
+                let results = run_group(&plans, &dirs, &a, gpu, plain, stop.clone(), multi.clone());
                 for (&k, result) in group.iter().zip(results) {
                     report(k, result, &mut failed);
                 }
@@ -390,13 +420,9 @@ fn describe(p: &Plan) -> String {
 
 /// Which points run together: groups of points sharing a time step, in point order, when an
 /// ensemble applies (see `--ensemble`); otherwise one point a group.
-fn ensemble_groups(plans: &[Plan], points: &[usize], a: &RunArgs) -> Vec<Vec<usize>> {
+/// `gpu`: whether the run's points go to CUDA.
+fn ensemble_groups(plans: &[Plan], points: &[usize], a: &RunArgs, gpu: bool) -> Vec<Vec<usize>> {
     let alone = || points.iter().map(|&k| vec![k]).collect();
-    let gpu = match a.backend.as_str() {
-        "cuda" => true,
-        "auto" => silo_cuda::device_available().is_ok(),
-        _ => false,
-    };
     if a.resume || points.len() < 2 || a.ensemble == 1 || (a.ensemble == 0 && !gpu) {
         return alone();
     }
@@ -512,6 +538,7 @@ fn run_group(
     plans: &[&Plan],
     dirs: &[PathBuf],
     a: &RunArgs,
+    gpu: bool,
     plain: bool,
     stop: Arc<AtomicBool>,
     multi: Option<MultiProgress>,
@@ -533,9 +560,7 @@ fn run_group(
     }
     let models: Vec<Model> = preps.iter().map(|p| p.model).collect();
     let starts: Vec<Snapshot> = preps.iter().map(|p| p.start.clone()).collect();
-    let on_cpu =
-        a.backend == "cpu" || (a.backend == "auto" && silo_cuda::device_available().is_err());
-    let group: Result<Box<dyn Group>, String> = if on_cpu {
+    let group: Result<Box<dyn Group>, String> = if !gpu {
         CpuGroup::new(&models, &starts, a.threads)
             .map(|g| Box::new(g) as Box<dyn Group>)
             .map_err(|e| e.to_string())

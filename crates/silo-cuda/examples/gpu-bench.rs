@@ -145,27 +145,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 psi6: true,
                 contacts: false,
             };
-            let time = |e: &mut silo_cuda::CudaEnsemble,
-                        host: bool|
-             -> Result<(f64, bool), silo_dem::DemError> {
-                let mut best = f64::INFINITY;
-                let mut last = None;
-                for _ in 0..5 {
-                    e.synchronize()?;
-                    let t = Instant::now();
-                    let o = if host {
-                        e.observe_host(0, &req)?
-                    } else {
-                        e.observe(0, &req)?
-                    };
-                    e.synchronize()?;
-                    best = best.min(t.elapsed().as_secs_f64());
-                    last = Some(o);
-                }
-                Ok((best, last.and_then(|o| o.stress).is_some()))
-            };
-            let (gpu_s, _) = time(&mut e, false)?;
-            let (host_s, _) = time(&mut e, true)?;
+            let time =
+                |e: &mut silo_cuda::CudaEnsemble, host: bool| -> Result<f64, silo_dem::DemError> {
+                    let mut best = f64::INFINITY;
+                    for _ in 0..5 {
+                        e.synchronize()?;
+                        let t = Instant::now();
+                        if host {
+                            e.observe_host(0, &req)?;
+                        } else {
+                            e.observe(0, &req)?;
+                        }
+                        e.synchronize()?;
+                        best = best.min(t.elapsed().as_secs_f64());
+                    }
+                    Ok(best)
+                };
+            let gpu_s = time(&mut e, false)?;
+            let host_s = time(&mut e, true)?;
             let (same_stress, same_profile) = {
                 let g = e.observe(0, &req)?;
                 let h = e.observe_host(0, &req)?;

@@ -79,6 +79,15 @@ struct SiloParams {
 // dem.cu field for field (f64 ×15, i64, i32 ×6: 144 bytes, 8-byte aligned).
 unsafe impl DeviceRepr for SiloParams {}
 
+/// Enough blocks of `block` threads for `threads` threads (at least one block).
+fn grid(threads: usize, block: u32) -> LaunchConfig {
+    LaunchConfig {
+        grid_dim: ((threads as u32).div_ceil(block).max(1), 1, 1),
+        block_dim: (block, 1, 1),
+        shared_mem_bytes: 0,
+    }
+}
+
 fn gpu_err(e: impl std::fmt::Debug) -> DemError {
     DemError::Backend {
         backend: "cuda",
@@ -369,11 +378,7 @@ impl CudaEnsemble {
     }
 
     fn cfg(&self) -> LaunchConfig {
-        LaunchConfig {
-            grid_dim: ((self.n as u32).div_ceil(self.block).max(1), 1, 1),
-            block_dim: (self.block, 1, 1),
-            shared_mem_bytes: 0,
-        }
+        grid(self.n, self.block)
     }
 
     fn launch_bin(&mut self) -> Result<()> {
@@ -467,11 +472,7 @@ impl CudaEnsemble {
     fn launch_counter(&mut self, add: i64) -> Result<()> {
         let mut b = self.stream.launch_builder(&self.k.counter);
         b.arg(&self.counter).arg(&add);
-        let cfg = LaunchConfig {
-            grid_dim: (1, 1, 1),
-            block_dim: (1, 1, 1),
-            shared_mem_bytes: 0,
-        };
+        let cfg = grid(1, 1);
         // SAFETY: dem_counter(long long*, long long).
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         Ok(())
@@ -818,11 +819,7 @@ impl CudaEnsemble {
         let r = self.range(silo);
         let (n, g0, m) = (self.n as i32, r.start as i32, r.len() as i32);
         let dt = self.dt;
-        let cfg = LaunchConfig {
-            grid_dim: ((m as u32).div_ceil(self.block).max(1), 1, 1),
-            block_dim: (self.block, 1, 1),
-            shared_mem_bytes: 0,
-        };
+        let cfg = grid(m as usize, self.block);
         {
             let mut b = self.stream.launch_builder(&self.k.pack);
             b.arg(&g0)
@@ -869,14 +866,10 @@ impl CudaEnsemble {
             let h = self.models[silo].width / nc.max(1) as f64;
             4.0 + 4.0 * self.models[silo].radius_max / h > (MAX_CUTS - 4) as f64
         });
-        if req.contacts || fine {
+        if req.contacts || fine || self.range(silo).is_empty() {
             return self.observe_host(silo, req);
         }
         let mut o = self.observe_scalars(silo)?;
-        let m = self.range(silo).len();
-        if m == 0 {
-            return self.observe_host(silo, req);
-        }
         if let Some((nc, assignment)) = req.stress {
             o.stress = Some(self.stress_on_gpu(silo, &o, nc.max(1), assignment)?);
         }
@@ -990,11 +983,7 @@ impl CudaEnsemble {
             .arg(&l.normal)
             .arg(&l.tangential)
             .arg(&l.count);
-        let cfg = LaunchConfig {
-            grid_dim: (1, 1, 1),
-            block_dim: (1024, 1, 1),
-            shared_mem_bytes: 0,
-        };
+        let cfg = grid(1024, 1024);
         // SAFETY: argument list matches obs_walls's signature; the lists hold 3m entries.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         Ok(l)
@@ -1033,11 +1022,7 @@ impl CudaEnsemble {
             .arg(&l.normal)
             .arg(&l.tangential);
         b.arg(&bin).arg(&nb_i).arg(&out);
-        let cfg = LaunchConfig {
-            grid_dim: ((nb as u32).div_ceil(128), 1, 1),
-            block_dim: (128, 1, 1),
-            shared_mem_bytes: 0,
-        };
+        let cfg = grid(nb, 128);
         // SAFETY: argument list matches obs_profile's signature; `out` holds 4 × nb.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
@@ -1064,20 +1049,12 @@ impl CudaEnsemble {
             .arg(&self.len)
             .arg(&self.slot_force)
             .arg(&part);
-        let cfg = LaunchConfig {
-            grid_dim: ((m as u32).div_ceil(128), 1, 1),
-            block_dim: (128, 1, 1),
-            shared_mem_bytes: 0,
-        };
+        let cfg = grid(m as usize, 128);
         // SAFETY: argument list matches obs_psi6_grain's signature; `part` holds 5m.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         let mut b = self.stream.launch_builder(&self.k.psi6_sum);
         b.arg(&m).arg(&part).arg(&out);
-        let cfg = LaunchConfig {
-            grid_dim: (1, 1, 1),
-            block_dim: (256, 1, 1),
-            shared_mem_bytes: 0,
-        };
+        let cfg = grid(256, 256);
         // SAFETY: obs_psi6_sum(int, const double*, double*), one block of 256.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;

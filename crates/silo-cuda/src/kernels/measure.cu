@@ -45,6 +45,15 @@ __device__ __forceinline__ int stress_cell(double x, double z, double width, dou
 
 #define MAX_CUTS 64
 
+// Adds s · F ⊗ b to one cell (the `add` closure of StressField::compute).
+__device__ __forceinline__ void add_dyad(double* out, int cells, int cell, double s, double f0, double f1,
+                                         double b0, double b1) {
+    out[cell] += s * f0 * b0;
+    out[cells + cell] += s * f0 * b1;
+    out[2 * cells + cell] += s * f1 * b0;
+    out[3 * cells + cell] += s * f1 * b1;
+}
+
 // Adds one contact's dyad to `cell` (mirrors the `add` closure and split_branch of
 // StressField::compute). out: 4 arrays of cells (sxx, sxz, szx, szz) of stride `cells`.
 __device__ void stress_add(double* out, int cells, int cell, double width, double base_z, double h, int nc,
@@ -52,13 +61,8 @@ __device__ void stress_add(double* out, int cells, int cell, double width, doubl
                            double f1, double b0, double b1) {
     double area = h * h;
     if (!branch_rule) {
-        if (stress_cell(px, pz, width, base_z, h, nc, rows) == cell) {
-            double s = 1.0 / area;
-            out[cell] += s * f0 * b0;
-            out[cells + cell] += s * f0 * b1;
-            out[2 * cells + cell] += s * f1 * b0;
-            out[3 * cells + cell] += s * f1 * b1;
-        }
+        if (stress_cell(px, pz, width, base_z, h, nc, rows) == cell)
+            add_dyad(out, cells, cell, 1.0 / area, f0, f1, b0, b1);
         return;
     }
     // mirrors silo_dem::measure::split_branch
@@ -88,13 +92,8 @@ __device__ void stress_add(double* out, int cells, int cell, double width, doubl
         double t0 = cuts[a], t1 = cuts[a + 1];
         if (t1 > t0) {
             double tm = 0.5 * (t0 + t1);
-            if (stress_cell(centre[0] - tm * b[0], centre[1] - tm * b[1], width, base_z, h, nc, rows) == cell) {
-                double s = (t1 - t0) / area;
-                out[cell] += s * f0 * b0;
-                out[cells + cell] += s * f0 * b1;
-                out[2 * cells + cell] += s * f1 * b0;
-                out[3 * cells + cell] += s * f1 * b1;
-            }
+            if (stress_cell(centre[0] - tm * b[0], centre[1] - tm * b[1], width, base_z, h, nc, rows) == cell)
+                add_dyad(out, cells, cell, (t1 - t0) / area, f0, f1, b0, b1);
         }
     }
 }
