@@ -2,10 +2,11 @@
 //! plan. The only crate that prints.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use silo_lang::{Checked, FsLoader, Severity, check};
+use silo_lang::{Checked, FsLoader, Severity, check_with};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod fit;
 mod run;
 
 #[derive(Parser)]
@@ -32,9 +33,15 @@ enum Command {
         /// Exit with 1 on warnings too.
         #[arg(long)]
         deny_warnings: bool,
+        /// Override a key, `let`, stage setting or sweep axis (repeatable), e.g.
+        /// `--set seed=1..=4 --set grains.count=400 --set stage.lower.duration=1.5s`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
     },
     /// Run every sweep point of a file (or one) and write Parquet tables.
     Run(run::RunArgs),
+    /// Fit Janssen's law to a sweep's results (the paper's Table I), with errors and avalanches.
+    Fit(fit::FitArgs),
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
         /// The .silo file.
@@ -48,6 +55,9 @@ enum Command {
         /// Only this experiment (default: all).
         #[arg(long)]
         experiment: Option<String>,
+        /// Override a key, `let`, stage setting or sweep axis (repeatable), as in `silo run`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
     },
 }
 
@@ -65,14 +75,17 @@ fn main() -> ExitCode {
             paths,
             format,
             deny_warnings,
-        } => run_check(&paths, format, deny_warnings),
+            sets,
+        } => run_check(&paths, format, deny_warnings, &sets),
         Command::Plan {
             file,
             json: _,
             point,
             experiment,
-        } => run_plan(&file, point, experiment.as_deref()),
+            sets,
+        } => run_plan(&file, point, experiment.as_deref(), &sets),
         Command::Run(args) => run::run_file(args),
+        Command::Fit(args) => fit::fit_cmd(args),
     }
 }
 
@@ -102,7 +115,7 @@ fn collect(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
     Ok(out)
 }
 
-fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool) -> ExitCode {
+fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[String]) -> ExitCode {
     let files = match collect(paths) {
         Ok(f) => f,
         Err(e) => {
@@ -113,7 +126,7 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool) -> ExitCode
     let (mut errors, mut warnings) = (0usize, 0usize);
     let mut json = Vec::new();
     for f in &files {
-        let out = check(&f.to_string_lossy(), &FsLoader);
+        let out = check_with(&f.to_string_lossy(), &FsLoader, sets);
         for d in &out.diagnostics {
             match d.severity {
                 Severity::Error => errors += 1,
@@ -137,8 +150,13 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool) -> ExitCode
     }
 }
 
-fn run_plan(file: &Path, point: Option<usize>, experiment: Option<&str>) -> ExitCode {
-    let out: Checked = check(&file.to_string_lossy(), &FsLoader);
+fn run_plan(
+    file: &Path,
+    point: Option<usize>,
+    experiment: Option<&str>,
+    sets: &[String],
+) -> ExitCode {
+    let out: Checked = check_with(&file.to_string_lossy(), &FsLoader, sets);
     if out.has_errors() {
         for d in &out.diagnostics {
             eprintln!("{}", out.sources.render_human(d));

@@ -4,7 +4,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use silo_dem::run::{Checkpointer, Progress, RunState, Sink, Summary, run_from};
 use silo_dem::{Backend, CpuBackend, CpuGroup, Group, Lockstep, Model, Snapshot, init};
 use silo_io::{ParquetSink, write_atomic, write_sweep_summary};
-use silo_lang::{FsLoader, check};
+use silo_lang::{FsLoader, check_with};
 use silo_plan::Plan;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -50,6 +50,11 @@ pub struct RunArgs {
     /// 1: one point at a time. Points resumed from a checkpoint run one at a time.
     #[arg(long, default_value_t = 0)]
     pub ensemble: usize,
+    /// Override a key, `let`, stage setting or sweep axis (repeatable), e.g.
+    /// `--set seed=1..=4 --set grains.count=400 --set stage.lower.duration=1.5s`. Checked like
+    /// the file itself and recorded in each manifest (`overrides`); `--resume DIR` reapplies them.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
 }
 
 /// Most grains in one ensemble group when `--ensemble 0` (automatic).
@@ -189,7 +194,7 @@ fn now() -> f64 {
 
 /// `silo run --resume DIR`: DIR is a results folder (an experiment's, or one point's); its
 /// manifests name the `.silo` file and the output root they came from.
-fn resume_target(dir: &Path) -> Result<(PathBuf, PathBuf, Option<String>), String> {
+fn resume_target(dir: &Path) -> Result<(PathBuf, PathBuf, Option<String>, Vec<String>), String> {
     let mut manifest = dir.join("manifest.json");
     if !manifest.exists() {
         let mut points: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -215,10 +220,19 @@ fn resume_target(dir: &Path) -> Result<(PathBuf, PathBuf, Option<String>), Strin
     let out = m["out"]
         .as_str()
         .ok_or_else(|| format!("{} does not name its output folder", manifest.display()))?;
+    let sets = m["overrides"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
     Ok((
         PathBuf::from(source),
         PathBuf::from(out),
         m["plan"]["name"].as_str().map(String::from),
+        sets,
     ))
 }
 
@@ -232,8 +246,12 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             return ExitCode::from(2);
         }
         match resume_target(&a.file) {
-            Ok((file, out, experiment)) => {
+            Ok((file, out, experiment, sets)) => {
                 eprintln!("resuming {} into {}", file.display(), out.display());
+                if !sets.is_empty() && a.sets.is_empty() {
+                    eprintln!("  with the run's overrides: --set {}", sets.join(" --set "));
+                    a.sets = sets;
+                }
                 a.file = file;
                 a.out = Some(out);
                 a.experiment = a.experiment.or(experiment);
@@ -244,7 +262,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             }
         }
     }
-    let checked = check(&a.file.to_string_lossy(), &FsLoader);
+    let checked = check_with(&a.file.to_string_lossy(), &FsLoader, &a.sets);
     if checked.has_errors() {
         for d in &checked.diagnostics {
             eprintln!("{}", checked.sources.render_human(d));
@@ -669,6 +687,8 @@ fn execute(
             .into_owned()
     };
     sink.manifest.insert("source".into(), abs(&a.file).into());
+    sink.manifest
+        .insert("overrides".into(), serde_json::json!(a.sets));
     sink.manifest.insert(
         "out".into(),
         abs(a.out.as_deref().unwrap_or(Path::new("results"))).into(),

@@ -141,6 +141,33 @@ impl ContactFrame<'_> {
     }
 }
 
+/// Mean height of the column's upper envelope above the base `base_z` [cm].
+///
+/// The width `[0, L]` is cut into `n = max(1, ⌊L / 2R̄⌋)` equal columns, about one mean
+/// diameter 2R̄ wide (R̄ the mean radius of the grains). In each column that holds a grain
+/// centre, the envelope is the top of its highest grain, max(z + R); the result is the mean
+/// over those columns, minus `base_z`. Unlike max(z + R) over all grains it does not count the
+/// one grain that sticks out of the surface, so ρ_b = Σm / (L H) is the density of the packing
+/// (the paper's "area of the final granular column", §IV). 0 when there are no grains.
+pub fn envelope_height(grains: &crate::GrainState, width: f64, base_z: f64) -> f64 {
+    let n = grains.len();
+    if n == 0 || !(width > 0.0) {
+        return 0.0;
+    }
+    let r_mean = grains.radius.iter().sum::<f64>() / n as f64;
+    let cols = ((width / (2.0 * r_mean)).floor() as usize).clamp(1, 1_000_000);
+    let mut top = vec![f64::NEG_INFINITY; cols];
+    for i in 0..n {
+        let c = ((grains.x[i] / width * cols as f64).floor().max(0.0) as usize).min(cols - 1);
+        top[c] = top[c].max(grains.z[i] + grains.radius[i]);
+    }
+    let filled: Vec<f64> = top.into_iter().filter(|t| t.is_finite()).collect();
+    if filled.is_empty() {
+        return 0.0;
+    }
+    (filled.iter().sum::<f64>() / filled.len() as f64 - base_z).max(0.0)
+}
+
 /// Force sums on the walls (forces exerted by each wall on the grains) [dyn].
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct WallForces {
@@ -546,6 +573,32 @@ impl Observation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Three full rows of unit-diameter disks in a 10 cm silo, plus one disk on top: the
+    /// envelope is the mean of the column tops, (9·3 + 4)/10 = 3.1 cm above the base (the
+    /// highest top, max(z + R), would say 4 cm); a raised base lowers it by as much.
+    #[test]
+    fn envelope_height_is_the_mean_column_top() {
+        let mut g = crate::GrainState::default();
+        let mut add = |x: f64, z: f64| {
+            g.x.push(x);
+            g.z.push(z);
+            g.radius.push(0.5);
+        };
+        for row in 0..3 {
+            for c in 0..10 {
+                add(0.5 + c as f64, 0.5 + row as f64);
+            }
+        }
+        add(4.5, 3.5);
+        // The mean radius is 0.5, so 10 columns of 1 cm: each holds one disk per row.
+        assert!((envelope_height(&g, 10.0, 0.0) - 3.1).abs() < 1e-12);
+        assert!((envelope_height(&g, 10.0, -0.25) - 3.35).abs() < 1e-12);
+        assert_eq!(
+            envelope_height(&crate::GrainState::default(), 10.0, 0.0),
+            0.0
+        );
+    }
 
     /// A branch split at cell lines gives fractions that sum to one and pieces on the segment.
     #[test]

@@ -90,9 +90,13 @@ pub struct Summary {
     pub base_stress_stderr: f64,
     /// Samples in that average.
     pub base_stress_samples: usize,
-    /// Column height at the end [cm].
+    /// Column height at the end: the mean height of the column's upper envelope above the
+    /// base ([`crate::measure::envelope_height`]) [cm]. What ρ_b and Janssen fits use.
     pub column_height: f64,
-    /// Bulk density ρ_b = Σm / (L × height) [g/cm²].
+    /// Top of the highest grain above the base at the end, max(z + R) − z_b [cm].
+    #[serde(default)]
+    pub column_top: f64,
+    /// Bulk density ρ_b = Σm / (L × column_height) [g/cm²].
     pub bulk_density: f64,
     /// Global ψ6 at the end.
     pub psi6: f64,
@@ -379,16 +383,19 @@ pub fn run_from(
     } else {
         0.0
     };
-    let mass = backend.download()?.grains.total_mass();
+    let end = backend.download()?;
+    let mass = end.grains.total_mass();
+    let height = crate::measure::envelope_height(&end.grains, plan.silo.width, o.base_z);
     let summary = Summary {
         steps: backend.step(),
         time: backend.time(),
         base_stress: m,
         base_stress_stderr: if n > 1 { (var / n as f64).sqrt() } else { 0.0 },
         base_stress_samples: n,
-        column_height: o.column_height,
-        bulk_density: if o.column_height > 0.0 {
-            mass / (plan.silo.width * o.column_height)
+        column_height: height,
+        column_top: o.column_height,
+        bulk_density: if height > 0.0 {
+            mass / (plan.silo.width * height)
         } else {
             0.0
         },

@@ -608,6 +608,8 @@ fn summary_table(rows: &[(serde_json::Value, Summary)]) -> Table {
             ("kinetic_energy", "erg", 'f'),
             ("mass", "g", 'f'),
             ("status", "", 's'),
+            ("column_top", "cm", 'f'),
+            ("gravity", "cm/s^2", 'f'),
         ],
     );
     for (plan, s) in rows {
@@ -637,6 +639,8 @@ fn summary_table(rows: &[(serde_json::Value, Summary)]) -> Table {
         t.f(17, s.kinetic_energy);
         t.f(18, s.mass);
         t.s(19, &s.status);
+        t.f(20, s.column_top);
+        t.f(21, g(&["gravity"]));
     }
     t
 }

@@ -186,6 +186,12 @@ struct Scope {
 
 /// Checks the file `root` and everything it imports.
 pub fn check(root: &str, loader: &dyn Loader) -> Checked {
+    check_with(root, loader, &[])
+}
+
+/// Checks the file `root` with command-line overrides (`--set KEY=VALUE`, see
+/// [`crate::overrides`]) applied to every experiment after its own members.
+pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Checked {
     let mut out = Checked::default();
     let mut diags = Vec::new();
     let text = match loader.load(root, None) {
@@ -239,6 +245,7 @@ pub fn check(root: &str, loader: &dyn Loader) -> Checked {
         }
     }
     let library = root_ast.experiments.is_empty();
+    let sets = crate::overrides::parse(overrides, &mut out.sources, &mut diags);
     let experiments: Vec<(String, Vec<Member>, Span)> = if library {
         vec![(out.sources.files[0].0.clone(), vec![], Span::new(0, 0, 0))]
     } else {
@@ -265,6 +272,7 @@ pub fn check(root: &str, loader: &dyn Loader) -> Checked {
         for m in &members {
             add_member(&mut scope, m, true, true, &mut own_keys, &mut diags);
         }
+        apply_overrides(&mut scope, &sets, &mut diags);
         if let Some(l) = lower(
             &name,
             span,
@@ -283,6 +291,86 @@ pub fn check(root: &str, loader: &dyn Loader) -> Checked {
         out.experiments.clear();
     }
     out
+}
+
+/// Applies `--set` overrides to an experiment's scope: a key or `let` replaces its value (and
+/// a sweep axis over it), a stage setting replaces or adds that setting, an axis replaces or
+/// adds that axis.
+fn apply_overrides(
+    scope: &mut Scope,
+    sets: &[crate::overrides::Override],
+    diags: &mut Vec<Diagnostic>,
+) {
+    use crate::overrides::Target;
+    for o in sets {
+        match &o.what {
+            Target::Key(a) => {
+                let key = canonical(&a.key);
+                let is_let = spec(&key).is_none() && scope.lets.contains_key(&a.key);
+                let member = if is_let {
+                    Member::Let(a.clone())
+                } else {
+                    Member::Assign(a.clone())
+                };
+                add_member(scope, &member, true, false, &mut HashMap::new(), diags);
+                if let Some(sw) = &mut scope.sweep {
+                    sw.axes.retain(|ax| {
+                        let k = canonical(&ax.key);
+                        k != key && !(key == "grains.radius" && k.starts_with("grains.radius"))
+                    });
+                    if sw.axes.is_empty() {
+                        scope.sweep = None;
+                    }
+                }
+            }
+            Target::Stage(s) => {
+                let Some(t) = scope.stages.iter_mut().find(|t| t.name == s.name) else {
+                    diags.push(lints::diag(
+                        lints::BAD_OVERRIDE,
+                        s.span,
+                        format!(
+                            "`--set {}`: the experiment has no stage `{}`",
+                            o.text, s.name
+                        ),
+                        Some(format!(
+                            "its stages are: {}",
+                            scope
+                                .stages
+                                .iter()
+                                .map(|t| t.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )),
+                    ));
+                    continue;
+                };
+                for a in &s.assigns {
+                    match t.assigns.iter_mut().find(|b| b.key == a.key) {
+                        Some(b) => *b = a.clone(),
+                        None => t.assigns.push(a.clone()),
+                    }
+                }
+                if s.until.is_some() {
+                    t.until = s.until.clone();
+                }
+            }
+            Target::Axis(ax) => {
+                let key = canonical(&ax.key);
+                match &mut scope.sweep {
+                    Some(sw) => match sw.axes.iter_mut().find(|b| canonical(&b.key) == key) {
+                        Some(b) => *b = ax.clone(),
+                        None => sw.axes.push(ax.clone()),
+                    },
+                    None => {
+                        scope.sweep = Some(ast::Sweep {
+                            span: ax.span,
+                            axes: vec![ax.clone()],
+                        })
+                    }
+                }
+            }
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -18,10 +18,11 @@ pub mod check;
 pub mod diag;
 pub mod lints;
 pub mod loader;
+mod overrides;
 pub mod parse;
 pub mod units;
 
-pub use check::{Checked, Lowered, check};
+pub use check::{Checked, Lowered, check, check_with};
 pub use diag::{Diagnostic, Severity, Sources, Span};
 pub use loader::{FsLoader, Loader, MemLoader};
 

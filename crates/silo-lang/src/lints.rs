@@ -35,6 +35,7 @@ lints! {
     DUPLICATE = "E0104", "duplicate-name", Error, "The same key, binding, stage or experiment is defined twice.";
     UNKNOWN_KIND = "E0105", "unknown-kind", Error, "An unknown stage kind, probe, hook point, lattice or quantity.";
     FIRST_NOT_FILL = "E0106", "first-stage-not-fill", Error, "The first stage must place the grains (a fill stage).";
+    BAD_OVERRIDE = "E0107", "invalid-override", Error, "A `--set KEY=VALUE` override that is not of that form or names a stage the experiment lacks.";
     DIMENSION = "E0201", "dimension-mismatch", Error, "Quantities of different dimensions are combined, or a value has the wrong dimension.";
     ARITHMETIC = "E0202", "invalid-arithmetic", Error, "An expression has no finite value (division by zero, sqrt of a negative, a fractional power of a unit).";
     OUT_OF_RANGE = "E0301", "value-out-of-range", Error, "A value outside its physical range (R ≤ 0, ΔR ≥ R_ave, μ < 0, e_n ∉ (0, 1], ρ ≤ 0, …).";

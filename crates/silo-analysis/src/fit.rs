@@ -1,0 +1,606 @@
+//! The modified Janssen fit of the paper (§IV, Table I): per series, σ_zz at the base against the
+//! column height H, averaged over seeds, fitted to
+//!
+//! σ_zz(H) = α ρ_b g λ (1 − e^{−H/λ}),  λ = L / (2 μ_w K)
+//!
+//! with K and α free (and, as in fig. 6, with α = 1 fixed), by weighted least squares
+//! (Levenberg–Marquardt, weights 1/sem²). Parameter errors: the covariance (JᵀJ)⁻¹ scaled by
+//! χ²/dof, and a bootstrap over seeds. For μ_w = 0 the law is hydrostatic, σ_zz = α ρ_b g H,
+//! and only α is fitted.
+
+use crate::points::PointRow;
+use crate::{AnalysisError, Result};
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{DMatrix, DVector, Dyn, Owned};
+use rand::RngExt;
+use rand::SeedableRng;
+use std::collections::BTreeMap;
+
+/// Which bulk density enters the law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum RhoB {
+    /// The mean ρ_b of all runs of the series (the paper's choice).
+    Mean,
+    /// Each height's own mean ρ_b.
+    PerPoint,
+}
+
+/// How to fit.
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// The sweep axis that sets the height (default `grains.count`); points differing only in
+    /// it and in `seed` form one series.
+    pub axis: String,
+    /// Bulk density in the law.
+    pub rho_b: RhoB,
+    /// Bootstrap replicates (0: none).
+    pub bootstrap: usize,
+    /// Seed of the bootstrap's random draws (ChaCha8: the same everywhere).
+    pub bootstrap_seed: u64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            axis: "grains.count".into(),
+            rho_b: RhoB::Mean,
+            bootstrap: 1000,
+            bootstrap_seed: 2018,
+        }
+    }
+}
+
+/// One height of a series: the seed average of its runs.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct HeightPoint {
+    /// Value of the axis (e.g. the grain count).
+    pub axis_value: f64,
+    /// Runs (seeds) averaged.
+    pub runs: usize,
+    /// Mean column height H and its standard error [cm].
+    pub height: f64,
+    /// Standard error of H [cm].
+    pub height_sem: f64,
+    /// Mean σ_zz [dyn/cm].
+    pub stress: f64,
+    /// Standard error of σ_zz over seeds [dyn/cm].
+    pub stress_sem: f64,
+    /// Mean ρ_b [g/cm²].
+    pub rho_b: f64,
+    /// The free fit's σ_zz at this H [dyn/cm].
+    pub model: f64,
+    /// (σ − model)/sem.
+    pub residual: f64,
+    /// The α = 1 fit's σ_zz at this H [dyn/cm].
+    pub model_alpha1: f64,
+    /// The seeds.
+    pub seeds: Vec<u64>,
+    /// Per-run (seed, H, σ_zz, ρ_b).
+    #[serde(skip)]
+    pub samples: Vec<(u64, f64, f64, f64)>,
+}
+
+/// Fitted parameters with their errors.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Params {
+    /// Janssen's K (NaN when undetermined: μ_w = 0).
+    pub k: f64,
+    /// Its error from the covariance scaled by χ²/dof.
+    pub k_err: f64,
+    /// Its error from the bootstrap over seeds (NaN without bootstrap).
+    pub k_err_boot: f64,
+    /// α.
+    pub alpha: f64,
+    /// Its error (0 when fixed).
+    pub alpha_err: f64,
+    /// Its bootstrap error.
+    pub alpha_err_boot: f64,
+    /// χ² of the weighted residuals.
+    pub chi2: f64,
+    /// Degrees of freedom.
+    pub dof: usize,
+}
+
+impl Params {
+    /// χ²/dof.
+    pub fn chi2_dof(&self) -> f64 {
+        self.chi2 / self.dof as f64
+    }
+}
+
+/// The fit of one series.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SeriesFit {
+    /// Experiment.
+    pub experiment: String,
+    /// The sweep coordinates that define the series (all but the axis and `seed`).
+    pub key: Vec<(String, f64)>,
+    /// A label, e.g. `grains.friction = 0.6`.
+    pub label: String,
+    /// L [cm].
+    pub width: f64,
+    /// μ_w.
+    pub wall_friction: f64,
+    /// μ.
+    pub friction: f64,
+    /// R_ave [cm].
+    pub radius_mean: f64,
+    /// ΔR [cm].
+    pub radius_half_width: f64,
+    /// g [cm/s²].
+    pub gravity: f64,
+    /// ρ_b: mean over all runs of the series [g/cm²].
+    pub rho_b: f64,
+    /// Its standard error over runs.
+    pub rho_b_sem: f64,
+    /// Which ρ_b the law used.
+    pub rho_b_mode: RhoB,
+    /// Distinct seeds.
+    pub seeds: usize,
+    /// Runs.
+    pub runs: usize,
+    /// K and α free.
+    pub free: Params,
+    /// α = 1 fixed (fig. 6).
+    pub alpha1: Params,
+    /// The heights, with model values and residuals.
+    pub points: Vec<HeightPoint>,
+}
+
+/// σ_zz of the law at height `h` [dyn/cm]; `k` ≤ 0 or μ_w = 0 gives the hydrostatic α ρ g H.
+pub fn janssen(h: f64, k: f64, alpha: f64, rho: f64, g: f64, width: f64, mu_w: f64) -> f64 {
+    let x = 2.0 * mu_w * k * h / width; // H/λ
+    if !(x > 1e-12) {
+        return alpha * rho * g * h;
+    }
+    alpha * rho * g * h * (-(-x).exp_m1() / x)
+}
+
+/// The weighted least-squares problem; parameters (ln K, α) or (ln K) with α fixed, or (α)
+/// alone when hydrostatic.
+struct Problem<'a> {
+    h: &'a [f64],
+    y: &'a [f64],
+    s: &'a [f64],
+    rho: &'a [f64],
+    g: f64,
+    width: f64,
+    mu_w: f64,
+    /// Some(α) when α is fixed.
+    alpha_fixed: Option<f64>,
+    p: DVector<f64>,
+}
+
+impl Problem<'_> {
+    fn hydrostatic(&self) -> bool {
+        !(self.mu_w > 0.0)
+    }
+    /// (K, α) of the parameter vector.
+    fn ka(&self) -> (f64, f64) {
+        if self.hydrostatic() {
+            (0.0, self.p[0])
+        } else {
+            (
+                self.p[0].exp(),
+                self.alpha_fixed.unwrap_or_else(|| self.p[1]),
+            )
+        }
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.p.copy_from(x);
+    }
+    fn params(&self) -> DVector<f64> {
+        self.p.clone()
+    }
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let (k, a) = self.ka();
+        let r = DVector::from_iterator(
+            self.h.len(),
+            (0..self.h.len()).map(|i| {
+                (self.y[i] - janssen(self.h[i], k, a, self.rho[i], self.g, self.width, self.mu_w))
+                    / self.s[i]
+            }),
+        );
+        r.iter().all(|v| v.is_finite()).then_some(r)
+    }
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let (k, a) = self.ka();
+        let n = self.p.len();
+        let mut j = DMatrix::zeros(self.h.len(), n);
+        for i in 0..self.h.len() {
+            let (h, rho) = (self.h[i], self.rho[i]);
+            let base = janssen(h, k, 1.0, rho, self.g, self.width, self.mu_w); // σ/α
+            if self.hydrostatic() {
+                j[(i, 0)] = -base / self.s[i];
+                continue;
+            }
+            // ∂σ/∂ln K = K ∂σ/∂K = −α ρ g λ [(1 − e^{−x}) − x e^{−x}], x = H/λ.
+            let x = 2.0 * self.mu_w * k * h / self.width;
+            let lambda = self.width / (2.0 * self.mu_w * k);
+            let d_lnk = -a * rho * self.g * lambda * (-(-x).exp_m1() - x * (-x).exp());
+            j[(i, 0)] = -d_lnk / self.s[i];
+            if self.alpha_fixed.is_none() {
+                j[(i, 1)] = -base / self.s[i];
+            }
+        }
+        j.iter().all(|v| v.is_finite()).then_some(j)
+    }
+}
+
+/// Data of one fit: heights, stresses, weights, densities.
+struct Data {
+    h: Vec<f64>,
+    y: Vec<f64>,
+    s: Vec<f64>,
+    rho: Vec<f64>,
+}
+
+/// Minimises from a few starting K and returns (K, α, χ², J at the optimum).
+fn solve(
+    d: &Data,
+    g: f64,
+    width: f64,
+    mu_w: f64,
+    alpha_fixed: Option<f64>,
+) -> Option<(f64, f64, f64, DMatrix<f64>)> {
+    let starts: &[f64] = if mu_w > 0.0 {
+        &[0.05, 0.2, 0.5, 1.0, 3.0]
+    } else {
+        &[1.0]
+    };
+    let mut best: Option<(f64, f64, f64, DMatrix<f64>)> = None;
+    for &k0 in starts {
+        let p = if !(mu_w > 0.0) {
+            DVector::from_vec(vec![1.0])
+        } else if alpha_fixed.is_some() {
+            DVector::from_vec(vec![k0.ln()])
+        } else {
+            DVector::from_vec(vec![k0.ln(), 1.0])
+        };
+        let prob = Problem {
+            h: &d.h,
+            y: &d.y,
+            s: &d.s,
+            rho: &d.rho,
+            g,
+            width,
+            mu_w,
+            alpha_fixed,
+            p,
+        };
+        let (prob, report) = LevenbergMarquardt::new().minimize(prob);
+        if !report.termination.was_successful() {
+            continue;
+        }
+        let (Some(r), Some(j)) = (prob.residuals(), prob.jacobian()) else {
+            continue;
+        };
+        let chi2 = r.norm_squared();
+        let (k, a) = prob.ka();
+        if chi2.is_finite() && best.as_ref().is_none_or(|b| chi2 < b.2) {
+            best = Some((k, a, chi2, j));
+        }
+    }
+    best
+}
+
+/// Fits one set of heights; errors from the covariance scaled by χ²/dof.
+fn fit_once(
+    d: &Data,
+    g: f64,
+    width: f64,
+    mu_w: f64,
+    alpha_fixed: Option<f64>,
+    label: &str,
+) -> Result<Params> {
+    let (k, a, chi2, j) = solve(d, g, width, mu_w, alpha_fixed).ok_or_else(|| {
+        AnalysisError::Data(format!(
+            "series {label}: the Janssen fit did not converge (from K = 0.05…3): check the data in fit.json, or that σ_zz grows with H"
+        ))
+    })?;
+    let npar = j.ncols();
+    let dof = d.h.len().saturating_sub(npar);
+    if dof == 0 {
+        return Err(AnalysisError::Data(format!(
+            "series {label}: {} heights for {npar} parameters leave no degree of freedom: sweep at least {} values of the height axis",
+            d.h.len(),
+            npar + 1
+        )));
+    }
+    let cov = (j.transpose() * &j)
+        .try_inverse()
+        .ok_or_else(|| AnalysisError::Data(format!("series {label}: the fit's normal matrix is singular (K and α cannot be told apart with these heights: add taller columns)")))?
+        * (chi2 / dof as f64);
+    let hydro = !(mu_w > 0.0);
+    let (k_err, alpha_err) = if hydro {
+        (f64::NAN, cov[(0, 0)].sqrt())
+    } else if alpha_fixed.is_some() {
+        (k * cov[(0, 0)].sqrt(), 0.0)
+    } else {
+        (k * cov[(0, 0)].sqrt(), cov[(1, 1)].sqrt())
+    };
+    Ok(Params {
+        k: if hydro { f64::NAN } else { k },
+        k_err,
+        k_err_boot: f64::NAN,
+        alpha: a,
+        alpha_err,
+        alpha_err_boot: f64::NAN,
+        chi2,
+        dof,
+    })
+}
+
+fn mean_sem(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    if v.len() < 2 {
+        return (m, f64::NAN);
+    }
+    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0);
+    (m, (var / n).sqrt())
+}
+
+fn fmt_key(key: &[(String, f64)]) -> String {
+    if key.is_empty() {
+        return "all points".into();
+    }
+    key.iter()
+        .map(|(k, v)| format!("{k} = {}", crate::fit::num(*v)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// A number as a person writes it (0.6, 1000, 1.5e-6).
+pub fn num(v: f64) -> String {
+    if v == v.trunc() && v.abs() < 1e9 {
+        format!("{v:.0}")
+    } else if (1e-3..1e6).contains(&v.abs()) {
+        let s = format!("{v:.6}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// Data for the law from heights (ρ_b per point or the series mean).
+fn data_of(points: &[(f64, f64, f64, f64)], rho_mean: f64, mode: RhoB) -> Data {
+    Data {
+        h: points.iter().map(|p| p.0).collect(),
+        y: points.iter().map(|p| p.1).collect(),
+        s: points.iter().map(|p| p.2).collect(),
+        rho: points
+            .iter()
+            .map(|p| if mode == RhoB::Mean { rho_mean } else { p.3 })
+            .collect(),
+    }
+}
+
+/// Groups completed runs into series and fits each. Returns the fits and, per series that
+/// could not be fitted, the reason (the other series are still fitted).
+pub fn fit_all(rows: &[PointRow], opt: &FitOptions) -> (Vec<SeriesFit>, Vec<String>) {
+    let mut series: BTreeMap<(String, String), Vec<&PointRow>> = BTreeMap::new();
+    for r in rows {
+        let key = serde_json::to_string(&r.series_key(&opt.axis)).unwrap_or_default();
+        series
+            .entry((r.experiment.clone(), key))
+            .or_default()
+            .push(r);
+    }
+    let mut fits = Vec::new();
+    let mut errors = Vec::new();
+    for ((exp, _), runs) in series {
+        match fit_series(&exp, &runs, opt) {
+            Ok(f) => fits.push(f),
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    (fits, errors)
+}
+
+/// Fits one series (runs that share everything but the axis and the seed).
+pub fn fit_series(experiment: &str, runs: &[&PointRow], opt: &FitOptions) -> Result<SeriesFit> {
+    let first = runs
+        .first()
+        .ok_or_else(|| AnalysisError::Data("an empty series".into()))?;
+    let key = first.series_key(&opt.axis);
+    let label = format!("{experiment}: {}", fmt_key(&key));
+    for r in runs {
+        if r.width != first.width
+            || r.wall_friction != first.wall_friction
+            || r.gravity != first.gravity
+        {
+            return Err(AnalysisError::Data(format!(
+                "series {label}: its runs differ in L, μ_w or g although their sweep coordinates agree ({} vs {}): fit them separately",
+                first.source, r.source
+            )));
+        }
+    }
+    // Heights: group by the axis value (or by the whole point when the axis is not swept).
+    let mut by_height: BTreeMap<String, Vec<&PointRow>> = BTreeMap::new();
+    for r in runs {
+        let hk = serde_json::to_string(&r.point_key()).unwrap_or_default();
+        by_height.entry(hk).or_default().push(r);
+    }
+    let mut points = Vec::new();
+    let mut single = 0;
+    for group in by_height.values() {
+        if group.len() < 2 {
+            single += 1;
+            continue;
+        }
+        let hs: Vec<f64> = group.iter().map(|r| r.column_height).collect();
+        let ss: Vec<f64> = group.iter().map(|r| r.base_stress).collect();
+        let rs: Vec<f64> = group.iter().map(|r| r.bulk_density).collect();
+        let (h, h_sem) = mean_sem(&hs);
+        let (s, s_sem) = mean_sem(&ss);
+        let axis_value = group[0]
+            .coords
+            .iter()
+            .find(|(k, _)| *k == opt.axis)
+            .map(|c| c.1)
+            .unwrap_or(group[0].grains as f64);
+        points.push(HeightPoint {
+            axis_value,
+            runs: group.len(),
+            height: h,
+            height_sem: h_sem,
+            stress: s,
+            stress_sem: s_sem,
+            rho_b: rs.iter().sum::<f64>() / rs.len() as f64,
+            model: f64::NAN,
+            residual: f64::NAN,
+            model_alpha1: f64::NAN,
+            seeds: group.iter().map(|r| r.seed).collect(),
+            samples: group
+                .iter()
+                .map(|r| (r.seed, r.column_height, r.base_stress, r.bulk_density))
+                .collect(),
+        });
+    }
+    points.sort_by(|a, b| a.height.total_cmp(&b.height));
+    if points.is_empty() && single > 0 {
+        return Err(AnalysisError::Data(format!(
+            "series {label}: every height has a single seed, so σ_zz has no standard error to weight the fit: run several seeds per point (e.g. --set seed=1..=4)"
+        )));
+    }
+    if points.len() < 3 {
+        return Err(AnalysisError::Data(format!(
+            "series {label}: {} height{} with ≥ 2 seeds; the Janssen fit needs at least 3 (sweep `{}` over ≥ 3 values, e.g. --set '{}=[500, 1000, 2000, 4000]')",
+            points.len(),
+            if points.len() == 1 { "" } else { "s" },
+            opt.axis,
+            opt.axis
+        )));
+    }
+    if let Some(p) = points.iter().find(|p| !(p.stress_sem > 0.0)) {
+        return Err(AnalysisError::Data(format!(
+            "series {label}: the {} runs at H = {:.2} cm have identical σ_zz (standard error 0): are they the same seed?",
+            p.runs, p.height
+        )));
+    }
+    let all_rho: Vec<f64> = runs.iter().map(|r| r.bulk_density).collect();
+    let (rho_b, rho_b_sem) = mean_sem(&all_rho);
+    let (g, width, mu_w) = (first.gravity, first.width, first.wall_friction);
+    let tuples: Vec<(f64, f64, f64, f64)> = points
+        .iter()
+        .map(|p| (p.height, p.stress, p.stress_sem, p.rho_b))
+        .collect();
+    let d = data_of(&tuples, rho_b, opt.rho_b);
+    let mut free = fit_once(&d, g, width, mu_w, None, &label)?;
+    let mut alpha1 = if mu_w > 0.0 {
+        fit_once(&d, g, width, mu_w, Some(1.0), &label)?
+    } else {
+        Params {
+            alpha: 1.0,
+            alpha_err: 0.0,
+            k: f64::NAN,
+            k_err: f64::NAN,
+            k_err_boot: f64::NAN,
+            alpha_err_boot: f64::NAN,
+            chi2: f64::NAN,
+            dof: 0,
+        }
+    };
+    // Bootstrap over seeds: draw the series' seeds with replacement; each height averages the
+    // runs of the drawn seeds (weights fixed to the data's standard errors).
+    if opt.bootstrap > 0 {
+        let mut seeds: Vec<u64> = runs.iter().map(|r| r.seed).collect();
+        seeds.sort_unstable();
+        seeds.dedup();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opt.bootstrap_seed);
+        let (mut ks, mut als, mut k1s) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..opt.bootstrap {
+            let draw: Vec<u64> = (0..seeds.len())
+                .map(|_| seeds[rng.random_range(0..seeds.len())])
+                .collect();
+            let mut tup = Vec::new();
+            let mut rho_all = Vec::new();
+            for (p, t) in points.iter().zip(&tuples) {
+                let mut hs = Vec::new();
+                let mut ss = Vec::new();
+                let mut rs = Vec::new();
+                for sd in &draw {
+                    for smp in p.samples.iter().filter(|s| s.0 == *sd) {
+                        hs.push(smp.1);
+                        ss.push(smp.2);
+                        rs.push(smp.3);
+                    }
+                }
+                if hs.is_empty() {
+                    continue;
+                }
+                let n = hs.len() as f64;
+                rho_all.extend(&rs);
+                tup.push((
+                    hs.iter().sum::<f64>() / n,
+                    ss.iter().sum::<f64>() / n,
+                    t.2,
+                    rs.iter().sum::<f64>() / n,
+                ));
+            }
+            if tup.len() < 3 {
+                continue;
+            }
+            let rho_mean = rho_all.iter().sum::<f64>() / rho_all.len() as f64;
+            let bd = data_of(&tup, rho_mean, opt.rho_b);
+            if let Some((k, a, _, _)) = solve(&bd, g, width, mu_w, None) {
+                ks.push(k);
+                als.push(a);
+            }
+            if mu_w > 0.0
+                && let Some((k, _, _, _)) = solve(&bd, g, width, mu_w, Some(1.0))
+            {
+                k1s.push(k);
+            }
+        }
+        let sd = |v: &[f64]| {
+            if v.len() < 2 {
+                f64::NAN
+            } else {
+                mean_sem(v).1 * (v.len() as f64).sqrt()
+            }
+        };
+        if mu_w > 0.0 {
+            free.k_err_boot = sd(&ks);
+            alpha1.k_err_boot = sd(&k1s);
+        }
+        free.alpha_err_boot = sd(&als);
+    }
+    for (p, t) in points.iter_mut().zip(&tuples) {
+        let rho = if opt.rho_b == RhoB::Mean { rho_b } else { t.3 };
+        let kf = if free.k.is_nan() { 0.0 } else { free.k };
+        p.model = janssen(p.height, kf, free.alpha, rho, g, width, mu_w);
+        p.residual = (p.stress - p.model) / p.stress_sem;
+        let k1 = if alpha1.k.is_nan() { 0.0 } else { alpha1.k };
+        p.model_alpha1 = janssen(p.height, k1, 1.0, rho, g, width, mu_w);
+    }
+    let mut distinct: Vec<u64> = runs.iter().map(|r| r.seed).collect();
+    distinct.sort_unstable();
+    distinct.dedup();
+    Ok(SeriesFit {
+        experiment: experiment.to_string(),
+        key,
+        label,
+        width,
+        wall_friction: mu_w,
+        friction: first.friction,
+        radius_mean: first.radius_mean,
+        radius_half_width: first.radius_half_width,
+        gravity: g,
+        rho_b,
+        rho_b_sem,
+        rho_b_mode: opt.rho_b,
+        seeds: distinct.len(),
+        runs: runs.len(),
+        free,
+        alpha1,
+        points,
+    })
+}

@@ -1,0 +1,30 @@
+//! `silo-analysis`: reads the tables `silo run` writes and turns them into the paper's results —
+//! the modified-Janssen fit of σ_zz(H) with parameter errors ([`fit`]), internal-avalanche
+//! detection in the wall-force series ([`avalanche`]) — and the Parquet/JSON files that carry
+//! them. Knows no engine: it reads only the documented tables (docs/outputs.md).
+#![forbid(unsafe_code)]
+
+pub mod avalanche;
+pub mod fit;
+pub mod points;
+pub mod report;
+pub mod table;
+
+/// What can go wrong in an analysis; every message says what is missing and how to get it.
+#[derive(Debug, thiserror::Error)]
+pub enum AnalysisError {
+    /// A file that cannot be read or parsed.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: String,
+        /// Why.
+        message: String,
+    },
+    /// The data do not allow the analysis asked for.
+    #[error("{0}")]
+    Data(String),
+}
+
+/// Results of this crate.
+pub type Result<T> = std::result::Result<T, AnalysisError>;

@@ -1,0 +1,198 @@
+//! What `silo fit` prints and writes: a table like the paper's Table I, `fit.json` (everything,
+//! residuals included) and `fit.parquet` (one row per series) plus `fit_points.parquet` (one
+//! row per height).
+
+use crate::Result;
+use crate::avalanche::SizeStats;
+use crate::fit::{SeriesFit, num};
+use crate::table::{self, Column};
+use std::path::Path;
+
+/// `value ± err` with the error's two significant digits deciding the decimals.
+pub fn pm(v: f64, e: f64) -> String {
+    if !v.is_finite() {
+        return "—".into();
+    }
+    if !(e.is_finite() && e > 0.0) {
+        return format!("{v:.3}");
+    }
+    let d = (-(e.log10().floor()) + 1.0).clamp(0.0, 8.0) as usize;
+    format!("{v:.d$} ± {e:.d$}")
+}
+
+/// The human table: one row per series, like the paper's Table I.
+pub fn table_text(fits: &[SeriesFit]) -> String {
+    let mut rows = vec![[
+        "series".to_string(),
+        "K".into(),
+        "α".into(),
+        "K (boot)".into(),
+        "α (boot)".into(),
+        "K (α = 1)".into(),
+        "ρ_b [g/cm²]".into(),
+        "χ²/dof".into(),
+        "heights".into(),
+        "seeds".into(),
+    ]];
+    for f in fits {
+        rows.push([
+            f.label.clone(),
+            pm(f.free.k, f.free.k_err),
+            pm(f.free.alpha, f.free.alpha_err),
+            pm(f.free.k, f.free.k_err_boot),
+            pm(f.free.alpha, f.free.alpha_err_boot),
+            pm(f.alpha1.k, f.alpha1.k_err),
+            pm(f.rho_b, f.rho_b_sem),
+            format!("{:.2}", f.free.chi2_dof()),
+            f.points.len().to_string(),
+            f.seeds.to_string(),
+        ]);
+    }
+    let widths: Vec<usize> = (0..10)
+        .map(|c| rows.iter().map(|r| r[c].chars().count()).max().unwrap_or(0))
+        .collect();
+    let mut out = String::new();
+    for (i, r) in rows.iter().enumerate() {
+        let line: Vec<String> = r
+            .iter()
+            .zip(&widths)
+            .map(|(s, w)| format!("{s}{}", " ".repeat(w - s.chars().count())))
+            .collect();
+        out.push_str(line.join("  ").trim_end());
+        out.push('\n');
+        if i == 0 {
+            out.push_str(&"-".repeat(widths.iter().sum::<usize>() + 2 * 9));
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// Per-series avalanche statistics, for fit.json.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AvalancheSummary {
+    /// The series label.
+    pub label: String,
+    /// Runs with a wall-force series.
+    pub runs: usize,
+    /// Events in all runs.
+    pub events: usize,
+    /// Events per cm of base displacement (all runs together) [1/cm].
+    pub rate_per_cm: f64,
+    /// Events per second of lowering [1/s].
+    pub rate_per_s: f64,
+    /// Size (|ΔF_base|) statistics.
+    pub sizes: SizeStats,
+    /// Histogram of sizes: (bin low, bin high [dyn], count), logarithmic bins.
+    pub histogram: Vec<(f64, f64, usize)>,
+}
+
+/// Writes fit.json, fit.parquet and fit_points.parquet into `dir`.
+pub fn write(
+    dir: &Path,
+    fits: &[SeriesFit],
+    avalanches: &[AvalancheSummary],
+    notes: &[String],
+) -> Result<()> {
+    let json = serde_json::json!({
+        "model": "sigma_zz(H) = alpha * rho_b * g * lambda * (1 - exp(-H/lambda)), lambda = L / (2 mu_w K)",
+        "units": "CGS (cm, g, s; stress in dyn/cm)",
+        "series": fits,
+        "avalanches": avalanches,
+        "notes": notes,
+    });
+    let bytes = serde_json::to_vec_pretty(&json).unwrap_or_default();
+    silo_io::write_atomic(&dir.join("fit.json"), &bytes).map_err(|e| {
+        crate::AnalysisError::File {
+            path: dir.join("fit.json").display().to_string(),
+            message: e.to_string(),
+        }
+    })?;
+    let col = |n: &'static str, u: &'static str, f: &dyn Fn(&SeriesFit) -> f64| {
+        Column::F64(n, u, fits.iter().map(f).collect())
+    };
+    table::write(
+        &dir.join("fit.parquet"),
+        vec![
+            Column::Str(
+                "experiment",
+                fits.iter().map(|f| f.experiment.clone()).collect(),
+            ),
+            Column::Str("series", fits.iter().map(|f| f.label.clone()).collect()),
+            Column::Str(
+                "key",
+                fits.iter()
+                    .map(|f| serde_json::to_string(&f.key).unwrap_or_default())
+                    .collect(),
+            ),
+            col("width", "cm", &|f| f.width),
+            col("friction", "", &|f| f.friction),
+            col("wall_friction", "", &|f| f.wall_friction),
+            col("radius_mean", "cm", &|f| f.radius_mean),
+            col("radius_half_width", "cm", &|f| f.radius_half_width),
+            col("k", "", &|f| f.free.k),
+            col("k_err", "", &|f| f.free.k_err),
+            col("k_err_boot", "", &|f| f.free.k_err_boot),
+            col("alpha", "", &|f| f.free.alpha),
+            col("alpha_err", "", &|f| f.free.alpha_err),
+            col("alpha_err_boot", "", &|f| f.free.alpha_err_boot),
+            col("chi2_dof", "", &|f| f.free.chi2_dof()),
+            col("k_alpha1", "", &|f| f.alpha1.k),
+            col("k_alpha1_err", "", &|f| f.alpha1.k_err),
+            col("k_alpha1_err_boot", "", &|f| f.alpha1.k_err_boot),
+            col("chi2_dof_alpha1", "", &|f| f.alpha1.chi2_dof()),
+            col("rho_b", "g/cm^2", &|f| f.rho_b),
+            col("rho_b_sem", "g/cm^2", &|f| f.rho_b_sem),
+            col("heights", "", &|f| f.points.len() as f64),
+            col("seeds", "", &|f| f.seeds as f64),
+            col("runs", "", &|f| f.runs as f64),
+        ],
+    )?;
+    let pts: Vec<(&SeriesFit, &crate::fit::HeightPoint)> = fits
+        .iter()
+        .flat_map(|f| f.points.iter().map(move |p| (f, p)))
+        .collect();
+    let pc = |n: &'static str, u: &'static str, g: &dyn Fn(&crate::fit::HeightPoint) -> f64| {
+        Column::F64(n, u, pts.iter().map(|(_, p)| g(p)).collect())
+    };
+    table::write(
+        &dir.join("fit_points.parquet"),
+        vec![
+            Column::Str("series", pts.iter().map(|(f, _)| f.label.clone()).collect()),
+            pc("axis_value", "", &|p| p.axis_value),
+            pc("runs", "", &|p| p.runs as f64),
+            pc("height", "cm", &|p| p.height),
+            pc("height_sem", "cm", &|p| p.height_sem),
+            pc("stress", "dyn/cm", &|p| p.stress),
+            pc("stress_sem", "dyn/cm", &|p| p.stress_sem),
+            pc("rho_b", "g/cm^2", &|p| p.rho_b),
+            pc("model", "dyn/cm", &|p| p.model),
+            pc("residual", "", &|p| p.residual),
+            pc("model_alpha1", "dyn/cm", &|p| p.model_alpha1),
+        ],
+    )?;
+    Ok(())
+}
+
+/// A short line per series for the terminal after the table (K with α = 1, residuals).
+pub fn details(fits: &[SeriesFit]) -> String {
+    let mut s = String::new();
+    for f in fits {
+        let worst = f
+            .points
+            .iter()
+            .map(|p| p.residual.abs())
+            .fold(0.0f64, f64::max);
+        s.push_str(&format!(
+            "{}: L = {} cm, μ_w = {}, ΔR = {} cm; χ²/dof = {:.2} (α = 1: {:.2}); largest |residual| {:.1} σ\n",
+            f.label,
+            num(f.width),
+            num(f.wall_friction),
+            num(f.radius_half_width),
+            f.free.chi2_dof(),
+            f.alpha1.chi2_dof(),
+            worst
+        ));
+    }
+    s
+}

@@ -1,0 +1,187 @@
+//! `silo fit`: the paper's Table I from a sweep's results — Janssen K and α with errors per
+//! series, the α = 1 fit, and the avalanche statistics of the lowering stages.
+
+use silo_analysis::avalanche::{self, Detector};
+use silo_analysis::fit::{FitOptions, RhoB, fit_all};
+use silo_analysis::points;
+use silo_analysis::report::{self, AvalancheSummary};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Options of `silo fit`.
+#[derive(clap::Args)]
+pub struct FitArgs {
+    /// Results: an experiment's folder (as `silo run` printed it), a folder of experiments, or
+    /// `summary.parquet` files; several are merged.
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Where fit.json, fit.parquet and fit_points.parquet go (default: the first path's folder).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Output: a table like the paper's Table I, or JSON on stdout.
+    #[arg(long, default_value = "human", value_parser = ["human", "json"])]
+    pub format: String,
+    /// Bulk density in the law: the series' mean (the paper's) or each height's own.
+    #[arg(long, default_value = "mean", value_parser = ["mean", "per-point"])]
+    pub rho_b: String,
+    /// The sweep axis that sets the column height.
+    #[arg(long, default_value = "grains.count")]
+    pub axis: String,
+    /// Bootstrap replicates over seeds (0: none).
+    #[arg(long, default_value_t = 1000)]
+    pub bootstrap: usize,
+    /// Avalanche detector: window of the change [samples].
+    #[arg(long, default_value_t = Detector::default().window)]
+    pub window: usize,
+    /// Avalanche detector: base-force drop [robust σ of its windowed change].
+    #[arg(long, default_value_t = Detector::default().threshold)]
+    pub threshold: f64,
+    /// Avalanche detector: simultaneous wall tangential rise [robust σ].
+    #[arg(long, default_value_t = Detector::default().wall_threshold)]
+    pub wall_threshold: f64,
+    /// Skip avalanche detection.
+    #[arg(long)]
+    pub no_avalanches: bool,
+}
+
+pub fn fit_cmd(a: FitArgs) -> ExitCode {
+    let mut rows = Vec::new();
+    for p in &a.paths {
+        match points::load(p) {
+            Ok(r) => rows.extend(r),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let (rows, mut notes) = points::completed(rows);
+    for n in &notes {
+        eprintln!("note: {n}");
+    }
+    if rows.is_empty() {
+        eprintln!("error: no completed run to fit in {}", show(&a.paths));
+        return ExitCode::from(1);
+    }
+    let opt = FitOptions {
+        axis: a.axis.clone(),
+        rho_b: if a.rho_b == "mean" {
+            RhoB::Mean
+        } else {
+            RhoB::PerPoint
+        },
+        bootstrap: a.bootstrap,
+        ..FitOptions::default()
+    };
+    let (fits, errors) = fit_all(&rows, &opt);
+    for e in &errors {
+        eprintln!("error: {e}");
+    }
+    notes.extend(errors.iter().cloned());
+    // Avalanches, per series, from the points' forces.parquet.
+    let det = Detector {
+        window: a.window,
+        threshold: a.threshold,
+        wall_threshold: a.wall_threshold,
+    };
+    let mut aval = Vec::new();
+    if !a.no_avalanches {
+        for f in &fits {
+            let mut events = Vec::new();
+            let (mut runs, mut dur, mut disp) = (0, 0.0, 0.0);
+            for r in rows
+                .iter()
+                .filter(|r| r.experiment == f.experiment && r.series_key(&opt.axis) == f.key)
+            {
+                let Some(dir) = Path::new(&r.source)
+                    .parent()
+                    .filter(|_| r.source.ends_with("manifest.json"))
+                else {
+                    continue;
+                };
+                match avalanche::for_point(dir, &det) {
+                    Ok(Some(pe)) => {
+                        runs += 1;
+                        dur += pe.duration;
+                        disp += pe.displacement;
+                        events.extend(pe.events);
+                    }
+                    Ok(None) => {}
+                    Err(e) => eprintln!("note: avalanches of {}: {e}", dir.display()),
+                }
+            }
+            if runs > 0 {
+                let sizes: Vec<f64> = events.iter().map(|e| -e.d_base).collect();
+                aval.push(AvalancheSummary {
+                    label: f.label.clone(),
+                    runs,
+                    events: events.len(),
+                    rate_per_cm: events.len() as f64 / disp,
+                    rate_per_s: events.len() as f64 / dur,
+                    sizes: avalanche::size_stats(&sizes),
+                    histogram: avalanche::log_histogram(&sizes, 12),
+                });
+            }
+        }
+    }
+    let out = a.out.clone().unwrap_or_else(|| {
+        let p = &a.paths[0];
+        if p.is_file() {
+            p.parent().unwrap_or(Path::new(".")).to_path_buf()
+        } else {
+            p.clone()
+        }
+    });
+    if !fits.is_empty()
+        && let Err(e) = report::write(&out, &fits, &aval, &notes)
+    {
+        eprintln!("error: {e}");
+        return ExitCode::from(1);
+    }
+    if a.format == "json" {
+        let j = serde_json::json!({"series": fits, "avalanches": aval, "notes": notes});
+        println!("{}", serde_json::to_string_pretty(&j).unwrap_or_default());
+    } else if !fits.is_empty() {
+        println!(
+            "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × χ²/dof; boot: {} bootstrap draws over seeds)\n",
+            a.bootstrap
+        );
+        print!("{}", report::table_text(&fits));
+        println!();
+        print!("{}", report::details(&fits));
+        for s in &aval {
+            println!(
+                "avalanches {}: {} in {} runs, {:.2} per cm of base travel ({:.2}/s); mean |ΔF_base| {:.3e} dyn; size law: {} (log-likelihood exp {:.1} vs power {:.1}, τ = {:.2})",
+                s.label,
+                s.events,
+                s.runs,
+                s.rate_per_cm,
+                s.rate_per_s,
+                s.sizes.mean,
+                if s.sizes.count < 2 {
+                    "too few events"
+                } else if s.sizes.exp_loglik >= s.sizes.power_loglik {
+                    "exponential"
+                } else {
+                    "power law"
+                },
+                s.sizes.exp_loglik,
+                s.sizes.power_loglik,
+                s.sizes.power_tau
+            );
+        }
+        println!("\nwritten: {}", out.join("fit.json").display());
+    }
+    if fits.is_empty() || !errors.is_empty() {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn show(p: &[PathBuf]) -> String {
+    p.iter()
+        .map(|x| x.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}

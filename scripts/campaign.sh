@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# One slice of the reproduction campaign, on the GPU machine (binaries staged in .gpu/ by
+# ../shared/tools/stage-gpu; no Rust there). Usage:
+#   scripts/campaign.sh NAME SECONDS FILE [silo run options, e.g. --set ...]
+# Runs `silo run FILE` on CUDA into runs/NAME, stopped with SIGINT (silo's clean stop: the batch
+# finishes, every table and the manifest are written, status `interrupted`, resumable) after
+# SECONDS, then packs what the analysis needs — summaries, manifests, tables; no checkpoints,
+# no snapshots — into $OUT/NAME.tar.gz, plus the log and the card's name.
+set -uo pipefail
+name=$1 secs=$2 file=$3; shift 3
+out=${OUT:-gpu-out}; mkdir -p "$out" runs
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/$name.device.txt"
+export SILO_REQUIRE_CUDA=1 CI=1
+SECONDS=0
+timeout -s INT -k 30 "$secs" ./.gpu/silo run "$file" --backend cuda --progress never --out "runs/$name" "$@" > "$out/$name.log" 2>&1
+rc=$?
+echo "rc=$rc wall_s=$SECONDS" | tee -a "$out/$name.log"
+grep -E "ensemble|sweep summary|error" "$out/$name.log" | head -20
+tail -3 "$out/$name.log"
+tar czf "$out/$name.tar.gz" -C runs --exclude checkpoint.json --exclude snapshots --exclude '*.tmp*' "$name"
+ls -la "$out"
