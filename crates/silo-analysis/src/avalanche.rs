@@ -5,9 +5,10 @@
 //! Detector: with the change over a window of `window` samples, d_b(i) = F_b(i) − F_b(i − w)
 //! and d_w(i) = F_w(i) − F_w(i − w) (F_w = left + right tangential force), and their robust
 //! noise scales σ_b, σ_w (1.4826 × the median absolute deviation over the series), sample i is
-//! flagged when d_b(i) < −`threshold`·σ_b and d_w(i) > `wall_threshold`·σ_w. Flagged samples
-//! closer than `window` merge into one event, which spans from the window start of its first
-//! sample to its last sample.
+//! flagged when d_b(i) < −`threshold`·σ_b. Flagged samples closer than `window` merge into one
+//! candidate, which spans from the window start of its first sample to the lowest base force
+//! among its flagged samples; it is an avalanche when over that span the wall tangential force
+//! rose by more than `wall_threshold`·σ_w.
 
 /// Detector settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -25,7 +26,7 @@ impl Default for Detector {
         Detector {
             window: 5,
             threshold: 6.0,
-            wall_threshold: 2.0,
+            wall_threshold: 3.0,
         }
     }
 }
@@ -86,7 +87,7 @@ pub fn detect(
     let floor = 1e-12 * base.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
     let (sb, sw) = (sb.max(floor), sw.max(floor));
     let flagged: Vec<usize> = (0..db.len())
-        .filter(|&j| db[j] < -det.threshold * sb && dw[j] > det.wall_threshold * sw)
+        .filter(|&j| db[j] < -det.threshold * sb)
         .map(|j| j + w)
         .collect();
     let mut events: Vec<Event> = Vec::new();
@@ -100,13 +101,16 @@ pub fn detect(
         }
         k += 1;
         let start = first - w;
-        // The event ends where the base force stops falling (its minimum within the window).
-        let end = (last..(last + w).min(n - 1) + 1)
+        // The event ends where the base force is lowest among its flagged samples.
+        let end = (first..=last)
             .min_by(|&a, &b| base[a].total_cmp(&base[b]))
             .unwrap_or(last);
         let impulse = (start + 1..=end)
             .map(|i| (wall[i] - wall[start]) * (t[i] - t[i - 1]))
             .sum();
+        if !(wall[end] - wall[start] > det.wall_threshold * sw) {
+            continue; // the base lost load that the walls did not take: no avalanche
+        }
         let recurrence = events
             .last()
             .map(|e| t[start] - e.t_start)
@@ -240,7 +244,8 @@ mod tests {
         let quiet_w: Vec<f64> = noise_w.iter().map(|x| 500.0 + x).collect();
         assert!(detect(&t, &quiet_b, &quiet_w, None, &Detector::default()).is_empty());
         // A drop of the base alone (the walls do not take the load) is no avalanche.
-        assert!(detect(&t, &base, &quiet_w, None, &Detector::default()).is_empty());
+        let alone = detect(&t, &base, &quiet_w, None, &Detector::default());
+        assert!(alone.is_empty(), "{alone:?}");
     }
 
     /// Exponential sizes are told from a power law by the likelihoods, and the fitted scale is

@@ -348,9 +348,6 @@ fn mean_sem(v: &[f64]) -> (f64, f64) {
 }
 
 fn fmt_key(key: &[(String, f64)]) -> String {
-    if key.is_empty() {
-        return "all points".into();
-    }
     key.iter()
         .map(|(k, v)| format!("{k} = {}", crate::fit::num(*v)))
         .collect::<Vec<_>>()
@@ -410,7 +407,17 @@ pub fn fit_series(experiment: &str, runs: &[&PointRow], opt: &FitOptions) -> Res
         .first()
         .ok_or_else(|| AnalysisError::Data("an empty series".into()))?;
     let key = first.series_key(&opt.axis);
-    let label = format!("{experiment}: {}", fmt_key(&key));
+    let label = if key.is_empty() {
+        format!(
+            "{experiment}: L = {} cm, μ_w = {}, R = {} ± {} cm",
+            num(first.width),
+            num(first.wall_friction),
+            num(first.radius_mean),
+            num(first.radius_half_width)
+        )
+    } else {
+        format!("{experiment}: {}", fmt_key(&key))
+    };
     for r in runs {
         if r.width != first.width
             || r.wall_friction != first.wall_friction

@@ -5,7 +5,9 @@
 #![forbid(unsafe_code)]
 
 pub mod avalanche;
+pub mod chart;
 pub mod fit;
+pub mod plot;
 pub mod points;
 pub mod report;
 pub mod table;

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod fit;
+mod plot;
 mod run;
 
 #[derive(Parser)]
@@ -42,6 +43,8 @@ enum Command {
     Run(run::RunArgs),
     /// Fit Janssen's law to a sweep's results (the paper's Table I), with errors and avalanches.
     Fit(fit::FitArgs),
+    /// Draw the paper's figures (PNG or SVG) from a sweep's tables.
+    Plot(plot::PlotArgs),
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
         /// The .silo file.
@@ -86,6 +89,7 @@ fn main() -> ExitCode {
         } => run_plan(&file, point, experiment.as_deref(), &sets),
         Command::Run(args) => run::run_file(args),
         Command::Fit(args) => fit::fit_cmd(args),
+        Command::Plot(args) => plot::plot_cmd(args),
     }
 }
 

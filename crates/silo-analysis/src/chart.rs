@@ -1,0 +1,343 @@
+//! Drawing: line and point charts with error bars, legends, log axes and an inset; colour maps
+//! with a colour bar; disks with force lines. PNG (plotters' bitmap backend) or SVG, with an
+//! embedded font (DejaVu Sans) so no system font is needed.
+
+use crate::{AnalysisError, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Registers the embedded font as `sans-serif` (once).
+pub fn init_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Colours of successive series.
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+    RGBColor(140, 86, 75),
+    RGBColor(127, 127, 127),
+];
+
+/// How a series is drawn.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Style {
+    /// Markers, with vertical error bars where given.
+    Points,
+    /// A solid line.
+    Line,
+    /// A dashed line.
+    Dashed,
+}
+
+/// One series: (x, y, y error) points.
+#[derive(Clone)]
+pub struct Series {
+    /// Legend text ("" for none).
+    pub name: String,
+    /// Points (x, y, error of y; NaN error for none).
+    pub pts: Vec<(f64, f64, f64)>,
+    /// Style.
+    pub style: Style,
+    /// Colour index into [`PALETTE`] (or black when ≥ 8).
+    pub color: usize,
+}
+
+/// An x–y chart.
+#[derive(Clone, Default)]
+pub struct Xy {
+    /// Title.
+    pub title: String,
+    /// Axis labels, with units.
+    pub x_label: String,
+    /// Y axis label.
+    pub y_label: String,
+    /// The series.
+    pub series: Vec<Series>,
+    /// Logarithmic y.
+    pub log_y: bool,
+    /// x range (None: from the data).
+    pub x_range: Option<(f64, f64)>,
+}
+
+/// Output format.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// PNG.
+    Png,
+    /// SVG.
+    Svg,
+}
+
+/// Converts a drawing error to ours.
+pub fn de<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> AnalysisError + '_ {
+    move |e| AnalysisError::File {
+        path: path.display().to_string(),
+        message: format!("drawing failed: {e:?}"),
+    }
+}
+
+/// A compact tick label: 0.25, 1500, 2.5e5.
+pub fn tick(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        let s = format!("{v:.2e}");
+        let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
+        let m = if m.contains('.') { m.trim_end_matches('0').trim_end_matches('.') } else { m };
+        format!("{m}e{e}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+fn color(i: usize) -> RGBColor {
+    if i < PALETTE.len() { PALETTE[i] } else { BLACK }
+}
+
+fn range(v: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in v.filter(|x| x.is_finite() && (!log || *x > 0.0)) {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !lo.is_finite() {
+        return if log { (0.1, 10.0) } else { (0.0, 1.0) };
+    }
+    if log {
+        return (lo / 1.5, hi * 1.5);
+    }
+    if hi - lo < 1e-12 * hi.abs().max(1e-300) {
+        let d = lo.abs().max(1.0) * 0.1;
+        return (lo - d, hi + d);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Draws `xy` on `area`.
+pub fn draw_xy<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, xy: &Xy, font: u32) -> std::result::Result<(), String> {
+    let all = || xy.series.iter().flat_map(|s| s.pts.iter());
+    let (x0, x1) = xy.x_range.unwrap_or_else(|| range(all().map(|p| p.0), false));
+    let (y0, y1) = range(
+        all().flat_map(|p| {
+            let e = if p.2.is_finite() { p.2 } else { 0.0 };
+            [p.1 - e, p.1 + e]
+        }),
+        xy.log_y,
+    );
+    let mut b = ChartBuilder::on(area);
+    b.caption(&xy.title, ("sans-serif", font + 4))
+        .margin(12)
+        .x_label_area_size(font * 3)
+        .y_label_area_size(font * 4 + 10);
+    let e = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
+    macro_rules! body {
+        ($chart:expr) => {{
+            let mut chart = $chart;
+            chart
+                .configure_mesh()
+                .x_desc(&xy.x_label)
+                .y_desc(&xy.y_label)
+                .label_style(("sans-serif", font))
+                .axis_desc_style(("sans-serif", font + 2))
+                .light_line_style(WHITE.mix(0.0))
+                .x_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| tick(*v))
+                .draw()
+                .map_err(e)?;
+            let mut legend = false;
+            for s in &xy.series {
+                let c = color(s.color);
+                let pts: Vec<(f64, f64)> = s
+                    .pts
+                    .iter()
+                    .filter(|p| p.0.is_finite() && p.1.is_finite() && (!xy.log_y || p.1 > 0.0))
+                    .map(|p| (p.0, p.1))
+                    .collect();
+                let anno = match s.style {
+                    Style::Points => {
+                        chart
+                            .draw_series(s.pts.iter().filter(|p| p.2.is_finite() && p.2 > 0.0 && p.1.is_finite()).map(|p| {
+                                let lo = if xy.log_y { (p.1 - p.2).max(p.1 * 0.01) } else { p.1 - p.2 };
+                                ErrorBar::new_vertical(p.0, lo, p.1, p.1 + p.2, c.stroke_width(1), 6)
+                            }))
+                            .map_err(e)?;
+                        chart
+                            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                            .map_err(e)?
+                    }
+                    Style::Line => chart
+                        .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                        .map_err(e)?,
+                    Style::Dashed => chart
+                        .draw_series(DashedLineSeries::new(pts.clone(), 8, 5, c.stroke_width(2)))
+                        .map_err(e)?,
+                };
+                if !s.name.is_empty() {
+                    legend = true;
+                    let st = s.style;
+                    anno.label(&s.name).legend(move |(x, y)| -> DynElement<'static, DB, (i32, i32)> {
+                        if st == Style::Points {
+                            Circle::new((x + 10, y), 3, c.filled()).into_dyn()
+                        } else {
+                            PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)).into_dyn()
+                        }
+                    });
+                }
+            }
+            if legend {
+                chart
+                    .configure_series_labels()
+                    .label_font(("sans-serif", font))
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK.mix(0.5))
+                    .position(SeriesLabelPosition::UpperLeft)
+                    .draw()
+                    .map_err(e)?;
+            }
+        }};
+    }
+    if xy.log_y {
+        body!(b.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(e)?)
+    } else {
+        body!(b.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?)
+    }
+    Ok(())
+}
+
+/// Renders with `f` to `path` (PNG or SVG) of `size` pixels.
+pub fn render(
+    path: &Path,
+    size: (u32, u32),
+    fmt: Format,
+    f: &dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> std::result::Result<(), String>,
+    g: &dyn Fn(&DrawingArea<SVGBackend, Shift>) -> std::result::Result<(), String>,
+) -> Result<()> {
+    init_font();
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(|e| AnalysisError::File { path: d.display().to_string(), message: e.to_string() })?;
+    }
+    let fail = |m: String| AnalysisError::File { path: path.display().to_string(), message: format!("drawing failed: {m}") };
+    match fmt {
+        Format::Png => {
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| fail(format!("{e:?}")))?;
+            f(&root).map_err(fail)?;
+            root.present().map_err(|e| fail(format!("{e:?}")))?;
+        }
+        Format::Svg => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| fail(format!("{e:?}")))?;
+            g(&root).map_err(fail)?;
+            root.present().map_err(|e| fail(format!("{e:?}")))?;
+        }
+    }
+    Ok(())
+}
+
+/// A perceptual colour map (viridis, 5 anchors, linear in between) at t ∈ [0, 1].
+pub fn viridis(t: f64) -> RGBColor {
+    const A: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * 4.0;
+    let k = (t.floor() as usize).min(3);
+    let f = t - k as f64;
+    let (a, b) = (A[k], A[k + 1]);
+    let m = |x: f64, y: f64| (x + (y - x) * f).round() as u8;
+    RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
+}
+
+/// A diverging colour map (blue–white–red) at t ∈ [−1, 1].
+pub fn diverging(t: f64) -> RGBColor {
+    let t = if t.is_finite() { t.clamp(-1.0, 1.0) } else { 0.0 };
+    let w = |c: f64, x: f64| (255.0 + (c - 255.0) * x).round() as u8;
+    if t >= 0.0 {
+        RGBColor(w(178.0, t), w(24.0, t), w(43.0, t))
+    } else {
+        RGBColor(w(33.0, -t), w(102.0, -t), w(172.0, -t))
+    }
+}
+
+/// A cell map: `cells` (x0, x1, z0, z1, value) coloured by `cmap(value)`, with a colour bar.
+pub struct CellMap {
+    /// Title.
+    pub title: String,
+    /// Cells.
+    pub cells: Vec<(f64, f64, f64, f64, f64)>,
+    /// Value range of the colour bar.
+    pub range: (f64, f64),
+    /// Diverging (symmetric around 0) instead of viridis.
+    pub diverging: bool,
+    /// Colour-bar label.
+    pub bar_label: String,
+}
+
+/// Draws a [`CellMap`] on `area`.
+pub fn draw_cells<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, m: &CellMap, font: u32) -> std::result::Result<(), String> {
+    let e = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
+    let (w, _) = area.dim_in_pixel();
+    let (main, bar) = area.split_horizontally(w.saturating_sub(font * 7 + 20));
+    let (x0, x1) = range(m.cells.iter().flat_map(|c| [c.0, c.1]), false);
+    let (z0, z1) = range(m.cells.iter().flat_map(|c| [c.2, c.3]), false);
+    let mut chart = ChartBuilder::on(&main)
+        .caption(&m.title, ("sans-serif", font + 2))
+        .margin(8)
+        .x_label_area_size(font * 3)
+        .y_label_area_size(font * 4)
+        .build_cartesian_2d(x0..x1, z0..z1)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("x [cm]")
+        .y_desc("z [cm]")
+        .label_style(("sans-serif", font))
+        .disable_mesh()
+        .draw()
+        .map_err(e)?;
+    let (lo, hi) = m.range;
+    let to_t = |v: f64| if m.diverging { v / hi.abs().max(lo.abs()).max(1e-300) } else { (v - lo) / (hi - lo).max(1e-300) };
+    let cmap = |v: f64| if m.diverging { diverging(to_t(v)) } else { viridis(to_t(v)) };
+    chart
+        .draw_series(m.cells.iter().map(|c| Rectangle::new([(c.0, c.2), (c.1, c.3)], cmap(c.4).filled())))
+        .map_err(e)?;
+    let mut cb = ChartBuilder::on(&bar)
+        .margin_top(font * 3)
+        .margin_bottom(font * 3)
+        .margin_right(4)
+        .y_label_area_size(font * 4)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(e)?;
+    cb.configure_mesh()
+        .disable_x_axis()
+        .disable_mesh()
+        .y_desc(&m.bar_label)
+        .label_style(("sans-serif", font - 2))
+        .draw()
+        .map_err(e)?;
+    let n = 100;
+    cb.draw_series((0..n).map(|k| {
+        let a = lo + (hi - lo) * k as f64 / n as f64;
+        let b = lo + (hi - lo) * (k + 1) as f64 / n as f64;
+        Rectangle::new([(0.0, a), (1.0, b)], cmap(0.5 * (a + b)).filled())
+    }))
+    .map_err(e)?;
+    Ok(())
+}

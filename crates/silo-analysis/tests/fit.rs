@@ -1,0 +1,139 @@
+//! The Janssen fit against synthetic data of known K and α: recovered within the reported
+//! errors, errors that are honest (≈ 68 % of draws cover the truth at 1σ), the hydrostatic
+//! limit, and clear messages for data that cannot be fitted.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use silo_analysis::fit::{FitOptions, fit_all, janssen};
+use silo_analysis::points::PointRow;
+
+const RHO: f64 = 3.23;
+const G: f64 = 981.0;
+const L: f64 = 20.0;
+
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    let (u, v): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+/// A synthetic series: `counts` heights (H = N / 20 cm), `seeds` runs each, σ_zz from the law
+/// with K, α and relative noise `noise` per run; H and ρ_b with small noise too.
+fn series(k: f64, alpha: f64, mu: f64, seeds: u64, noise: f64, rng: &mut ChaCha8Rng) -> Vec<PointRow> {
+    series_step(k, alpha, mu, seeds, noise, 400, rng)
+}
+
+fn series_step(
+    k: f64,
+    alpha: f64,
+    mu: f64,
+    seeds: u64,
+    noise: f64,
+    step: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<PointRow> {
+    let mut rows = Vec::new();
+    for n in (200..=4000).step_by(step) {
+        for seed in 1..=seeds {
+            let h = n as f64 / 20.0 * (1.0 + 0.002 * gauss(rng));
+            let s = janssen(h, k, alpha, RHO, G, L, mu) * (1.0 + noise * gauss(rng));
+            rows.push(PointRow {
+                experiment: "synthetic".into(),
+                coords: vec![("grains.count".into(), n as f64), ("seed".into(), seed as f64)],
+                seed,
+                grains: n,
+                width: L,
+                friction: mu,
+                wall_friction: mu,
+                radius_mean: 0.5,
+                radius_half_width: 0.1,
+                gravity: G,
+                base_stress: s,
+                column_height: h,
+                bulk_density: RHO * (1.0 + 0.001 * gauss(rng)),
+                mass: 0.0,
+                status: "completed".into(),
+                source: format!("synthetic N={n} seed={seed}"),
+            });
+        }
+    }
+    rows
+}
+
+/// K = 0.46, α = 0.91 (the paper's μ = 0.6 row), 16 seeds with 3 % noise per run: both
+/// recovered within 3 reported σ, and the bootstrap error agrees with the covariance error
+/// within a factor 2.
+#[test]
+fn recovers_known_k_and_alpha() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let rows = series(0.46, 0.91, 0.6, 16, 0.03, &mut rng);
+    let (fits, errs) = fit_all(&rows, &FitOptions { bootstrap: 200, ..Default::default() });
+    assert!(errs.is_empty(), "{errs:?}");
+    let f = &fits[0].free;
+    assert!((f.k - 0.46).abs() < 3.0 * f.k_err, "{f:?}");
+    assert!((f.alpha - 0.91).abs() < 3.0 * f.alpha_err, "{f:?}");
+    assert!(f.k_err < 0.05 && f.alpha_err < 0.05, "{f:?}");
+    assert!(f.k_err_boot / f.k_err > 0.5 && f.k_err_boot / f.k_err < 2.0, "{f:?}");
+    assert!(f.alpha_err_boot / f.alpha_err > 0.5 && f.alpha_err_boot / f.alpha_err < 2.0, "{f:?}");
+    assert_eq!(fits[0].points.len(), 10);
+    assert_eq!(fits[0].seeds, 16);
+    // The α = 1 fit of data with α = 0.91 is worse.
+    assert!(fits[0].alpha1.chi2_dof() > f.chi2_dof());
+}
+
+/// The paper's design (20 heights, 16 seeds, here 5 % noise per run): over 200 synthetic draws
+/// the 1σ intervals cover the true K and α in 68 % ± 8 % of the draws (binomial 2σ for n = 200
+/// is ±6.6 %; with the variance scaled by χ²/dof the interval is Student's t with 18 dof, which
+/// covers 67 %). With fewer seeds and heights the coverage drops (8 seeds × 10 heights: ~57 %),
+/// because the weights themselves are estimated: docs/analysis.md says so.
+#[test]
+fn errors_are_honest() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut ck, mut ca, n) = (0, 0, 200);
+    for _ in 0..n {
+        let rows = series_step(0.46, 0.91, 0.6, 16, 0.05, 200, &mut rng);
+        let (fits, errs) = fit_all(&rows, &FitOptions { bootstrap: 0, ..Default::default() });
+        assert!(errs.is_empty(), "{errs:?}");
+        let f = &fits[0].free;
+        ck += usize::from((f.k - 0.46).abs() <= f.k_err);
+        ca += usize::from((f.alpha - 0.91).abs() <= f.alpha_err);
+    }
+    let (fk, fa) = (ck as f64 / n as f64, ca as f64 / n as f64);
+    assert!((fk - 0.68).abs() < 0.08, "K covered in {fk}");
+    assert!((fa - 0.68).abs() < 0.08, "α covered in {fa}");
+}
+
+/// μ_w = 0: σ_zz = ρ_b g H (Pascal); the fit gives α = 1 within its error and leaves K
+/// undetermined (NaN), and the α = 1 curve is the hydrostatic line.
+#[test]
+fn frictionless_column_is_hydrostatic() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let rows = series(0.5, 1.0, 0.0, 8, 0.02, &mut rng);
+    let (fits, errs) = fit_all(&rows, &FitOptions::default());
+    assert!(errs.is_empty(), "{errs:?}");
+    let f = &fits[0];
+    assert!((f.free.alpha - 1.0).abs() < 3.0 * f.free.alpha_err && f.free.alpha_err < 0.01, "{f:?}");
+    assert!(f.free.k.is_nan());
+    for p in &f.points {
+        assert!((p.model_alpha1 - f.rho_b * G * p.height).abs() < 1e-9 * p.model_alpha1);
+    }
+}
+
+/// Too few heights, a single seed, identical runs: each gives a message that says what is
+/// missing — never a panic or NaN parameters.
+#[test]
+fn unfittable_data_say_what_is_missing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let all = series(0.46, 0.91, 0.6, 4, 0.03, &mut rng);
+    let two: Vec<PointRow> = all.iter().filter(|r| r.grains <= 600).cloned().collect();
+    let (fits, errs) = fit_all(&two, &FitOptions::default());
+    assert!(fits.is_empty() && errs[0].contains("needs at least 3"), "{errs:?}");
+    let one_seed: Vec<PointRow> = all.iter().filter(|r| r.seed == 1).cloned().collect();
+    let (fits, errs) = fit_all(&one_seed, &FitOptions::default());
+    assert!(fits.is_empty() && errs[0].contains("single seed"), "{errs:?}");
+    let mut same = all.clone();
+    for r in &mut same {
+        r.base_stress = 1000.0 * r.grains as f64;
+    }
+    let (fits, errs) = fit_all(&same, &FitOptions::default());
+    assert!(fits.is_empty() && errs[0].contains("identical"), "{errs:?}");
+}
