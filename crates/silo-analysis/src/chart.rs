@@ -95,7 +95,11 @@ pub fn tick(v: f64) -> String {
     } else if !(1e-3..1e5).contains(&a) {
         let s = format!("{v:.2e}");
         let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
-        let m = if m.contains('.') { m.trim_end_matches('0').trim_end_matches('.') } else { m };
+        let m = if m.contains('.') {
+            m.trim_end_matches('0').trim_end_matches('.')
+        } else {
+            m
+        };
         format!("{m}e{e}")
     } else {
         let s = format!("{v:.4}");
@@ -128,9 +132,15 @@ fn range(v: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
 }
 
 /// Draws `xy` on `area`.
-pub fn draw_xy<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, xy: &Xy, font: u32) -> std::result::Result<(), String> {
+pub fn draw_xy<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    xy: &Xy,
+    font: u32,
+) -> std::result::Result<(), String> {
     let all = || xy.series.iter().flat_map(|s| s.pts.iter());
-    let (x0, x1) = xy.x_range.unwrap_or_else(|| range(all().map(|p| p.0), false));
+    let (x0, x1) = xy
+        .x_range
+        .unwrap_or_else(|| range(all().map(|p| p.0), false));
     let (y0, y1) = range(
         all().flat_map(|p| {
             let e = if p.2.is_finite() { p.2 } else { 0.0 };
@@ -170,10 +180,26 @@ pub fn draw_xy<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, xy: &Xy, font:
                 let anno = match s.style {
                     Style::Points => {
                         chart
-                            .draw_series(s.pts.iter().filter(|p| p.2.is_finite() && p.2 > 0.0 && p.1.is_finite()).map(|p| {
-                                let lo = if xy.log_y { (p.1 - p.2).max(p.1 * 0.01) } else { p.1 - p.2 };
-                                ErrorBar::new_vertical(p.0, lo, p.1, p.1 + p.2, c.stroke_width(1), 6)
-                            }))
+                            .draw_series(
+                                s.pts
+                                    .iter()
+                                    .filter(|p| p.2.is_finite() && p.2 > 0.0 && p.1.is_finite())
+                                    .map(|p| {
+                                        let lo = if xy.log_y {
+                                            (p.1 - p.2).max(p.1 * 0.01)
+                                        } else {
+                                            p.1 - p.2
+                                        };
+                                        ErrorBar::new_vertical(
+                                            p.0,
+                                            lo,
+                                            p.1,
+                                            p.1 + p.2,
+                                            c.stroke_width(1),
+                                            6,
+                                        )
+                                    }),
+                            )
                             .map_err(e)?;
                         chart
                             .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
@@ -189,13 +215,16 @@ pub fn draw_xy<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, xy: &Xy, font:
                 if !s.name.is_empty() {
                     legend = true;
                     let st = s.style;
-                    anno.label(&s.name).legend(move |(x, y)| -> DynElement<'static, DB, (i32, i32)> {
-                        if st == Style::Points {
-                            Circle::new((x + 10, y), 3, c.filled()).into_dyn()
-                        } else {
-                            PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)).into_dyn()
-                        }
-                    });
+                    anno.label(&s.name).legend(
+                        move |(x, y)| -> DynElement<'static, DB, (i32, i32)> {
+                            if st == Style::Points {
+                                Circle::new((x + 10, y), 3, c.filled()).into_dyn()
+                            } else {
+                                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                                    .into_dyn()
+                            }
+                        },
+                    );
                 }
             }
             if legend {
@@ -211,7 +240,10 @@ pub fn draw_xy<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, xy: &Xy, font:
         }};
     }
     if xy.log_y {
-        body!(b.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(e)?)
+        body!(
+            b.build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+                .map_err(e)?
+        )
     } else {
         body!(b.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?)
     }
@@ -228,9 +260,15 @@ pub fn render(
 ) -> Result<()> {
     init_font();
     if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d).map_err(|e| AnalysisError::File { path: d.display().to_string(), message: e.to_string() })?;
+        std::fs::create_dir_all(d).map_err(|e| AnalysisError::File {
+            path: d.display().to_string(),
+            message: e.to_string(),
+        })?;
     }
-    let fail = |m: String| AnalysisError::File { path: path.display().to_string(), message: format!("drawing failed: {m}") };
+    let fail = |m: String| AnalysisError::File {
+        path: path.display().to_string(),
+        message: format!("drawing failed: {m}"),
+    };
     match fmt {
         Format::Png => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
@@ -257,7 +295,11 @@ pub fn viridis(t: f64) -> RGBColor {
         (94.0, 201.0, 98.0),
         (253.0, 231.0, 37.0),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * 4.0;
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * 4.0;
     let k = (t.floor() as usize).min(3);
     let f = t - k as f64;
     let (a, b) = (A[k], A[k + 1]);
@@ -267,7 +309,11 @@ pub fn viridis(t: f64) -> RGBColor {
 
 /// A diverging colour map (blue–white–red) at t ∈ [−1, 1].
 pub fn diverging(t: f64) -> RGBColor {
-    let t = if t.is_finite() { t.clamp(-1.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
     let w = |c: f64, x: f64| (255.0 + (c - 255.0) * x).round() as u8;
     if t >= 0.0 {
         RGBColor(w(178.0, t), w(24.0, t), w(43.0, t))
@@ -291,7 +337,11 @@ pub struct CellMap {
 }
 
 /// Draws a [`CellMap`] on `area`.
-pub fn draw_cells<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, m: &CellMap, font: u32) -> std::result::Result<(), String> {
+pub fn draw_cells<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    m: &CellMap,
+    font: u32,
+) -> std::result::Result<(), String> {
     let e = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
     let (w, _) = area.dim_in_pixel();
     let (main, bar) = area.split_horizontally(w.saturating_sub(font * 7 + 20));
@@ -313,10 +363,26 @@ pub fn draw_cells<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, m: &CellMap
         .draw()
         .map_err(e)?;
     let (lo, hi) = m.range;
-    let to_t = |v: f64| if m.diverging { v / hi.abs().max(lo.abs()).max(1e-300) } else { (v - lo) / (hi - lo).max(1e-300) };
-    let cmap = |v: f64| if m.diverging { diverging(to_t(v)) } else { viridis(to_t(v)) };
+    let to_t = |v: f64| {
+        if m.diverging {
+            v / hi.abs().max(lo.abs()).max(1e-300)
+        } else {
+            (v - lo) / (hi - lo).max(1e-300)
+        }
+    };
+    let cmap = |v: f64| {
+        if m.diverging {
+            diverging(to_t(v))
+        } else {
+            viridis(to_t(v))
+        }
+    };
     chart
-        .draw_series(m.cells.iter().map(|c| Rectangle::new([(c.0, c.2), (c.1, c.3)], cmap(c.4).filled())))
+        .draw_series(
+            m.cells
+                .iter()
+                .map(|c| Rectangle::new([(c.0, c.2), (c.1, c.3)], cmap(c.4).filled())),
+        )
         .map_err(e)?;
     let mut cb = ChartBuilder::on(&bar)
         .margin_top(font * 3)

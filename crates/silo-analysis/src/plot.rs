@@ -13,13 +13,31 @@ use std::path::{Path, PathBuf};
 /// Figures `silo plot` draws (the paper's numbers).
 pub const FIGURES: &[(u32, &str)] = &[
     (1, "force chains of a snapshot (probe snapshot)"),
-    (2, "base and wall forces vs time during lowering, zoom on the largest avalanche (probe wall_forces)"),
-    (3, "σ_zz at the base vs column height per series, with the Janssen fits (μ series; also figs. 4, 11)"),
+    (
+        2,
+        "base and wall forces vs time during lowering, zoom on the largest avalanche (probe wall_forces)",
+    ),
+    (
+        3,
+        "σ_zz at the base vs column height per series, with the Janssen fits (μ series; also figs. 4, 11)",
+    ),
     (5, "σ_zz/L vs z/L per series (width series)"),
-    (7, "wall normal and tangential stress vs height (probe wall_profile; also fig. 12)"),
-    (8, "internal normal and tangential stress maps (probe stress_field)"),
-    (9, "internal stress across the width per height quintile (probe stress_field)"),
-    (10, "P(F/⟨F⟩) of wall contact forces (probe wall_force_distribution)"),
+    (
+        7,
+        "wall normal and tangential stress vs height (probe wall_profile; also fig. 12)",
+    ),
+    (
+        8,
+        "internal normal and tangential stress maps (probe stress_field)",
+    ),
+    (
+        9,
+        "internal stress across the width per height quintile (probe stress_field)",
+    ),
+    (
+        10,
+        "P(F/⟨F⟩) of wall contact forces (probe wall_force_distribution)",
+    ),
 ];
 
 /// What to draw and where.
@@ -51,7 +69,10 @@ fn point_dirs(dir: &Path) -> Result<Vec<(PathBuf, PointRow)>> {
     let mut out = Vec::new();
     for r in rows {
         if r.source.ends_with("manifest.json") {
-            let d = Path::new(&r.source).parent().unwrap_or(Path::new(".")).to_path_buf();
+            let d = Path::new(&r.source)
+                .parent()
+                .unwrap_or(Path::new("."))
+                .to_path_buf();
             out.push((d, r));
         }
     }
@@ -68,16 +89,28 @@ fn point_dirs(dir: &Path) -> Result<Vec<(PathBuf, PointRow)>> {
 fn pick_groups(pts: &[(PathBuf, PointRow)], k: usize) -> Vec<(String, Vec<(PathBuf, PointRow)>)> {
     let mut g: BTreeMap<(usize, String), Vec<(PathBuf, PointRow)>> = BTreeMap::new();
     for (d, r) in pts {
-        let key: Vec<String> = r.point_key().iter().map(|(k, v)| format!("{k} = {}", num(*v))).collect();
-        let label = if key.is_empty() { format!("N = {}", r.grains) } else { key.join(", ") };
-        g.entry((r.grains, label)).or_default().push((d.clone(), r.clone()));
+        let key: Vec<String> = r
+            .point_key()
+            .iter()
+            .map(|(k, v)| format!("{k} = {}", num(*v)))
+            .collect();
+        let label = if key.is_empty() {
+            format!("N = {}", r.grains)
+        } else {
+            key.join(", ")
+        };
+        g.entry((r.grains, label))
+            .or_default()
+            .push((d.clone(), r.clone()));
     }
     let all: Vec<_> = g.into_iter().map(|((_, l), v)| (l, v)).collect();
     if all.len() <= k {
         return all;
     }
     let n = all.len();
-    (0..k).map(|i| all[(i * (n - 1)) / (k - 1).max(1)].clone()).collect()
+    (0..k)
+        .map(|i| all[(i * (n - 1)) / (k - 1).max(1)].clone())
+        .collect()
 }
 
 fn save_xy(path: &Path, o: &PlotOptions, xy: &Xy) -> Result<()> {
@@ -94,14 +127,36 @@ fn save_xy(path: &Path, o: &PlotOptions, xy: &Xy) -> Result<()> {
 /// `normalise`: fig. 5, σ_zz/L vs H/L.
 pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<PathBuf> {
     let (rows, _) = points::completed(points::load(dir)?);
-    let (fits, errs) = fit_all(&rows, &FitOptions { axis: o.axis.clone(), bootstrap: 0, ..Default::default() });
+    let (fits, errs) = fit_all(
+        &rows,
+        &FitOptions {
+            axis: o.axis.clone(),
+            bootstrap: 0,
+            ..Default::default()
+        },
+    );
     if fits.is_empty() {
-        return Err(AnalysisError::Data(format!("nothing to plot: {}", errs.join("; "))));
+        return Err(AnalysisError::Data(format!(
+            "nothing to plot: {}",
+            errs.join("; ")
+        )));
     }
     let mut xy = Xy {
-        title: if normalise { "σ_zz/L at the base vs aspect ratio H/L".into() } else { "σ_zz at the base vs column height".into() },
-        x_label: if normalise { "H/L".into() } else { "column height H [cm]".into() },
-        y_label: if normalise { "σ_zz/L [dyn/cm²]".into() } else { "σ_zz [dyn/cm]".into() },
+        title: if normalise {
+            "σ_zz/L at the base vs aspect ratio H/L".into()
+        } else {
+            "σ_zz at the base vs column height".into()
+        },
+        x_label: if normalise {
+            "H/L".into()
+        } else {
+            "column height H [cm]".into()
+        },
+        y_label: if normalise {
+            "σ_zz/L [dyn/cm²]".into()
+        } else {
+            "σ_zz [dyn/cm]".into()
+        },
         ..Default::default()
     };
     for (i, f) in fits.iter().enumerate() {
@@ -109,7 +164,11 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
         let name = f.label.split(": ").nth(1).unwrap_or(&f.label).to_string();
         xy.series.push(Series {
             name: format!("{name}: K = {:.2}, α = {:.2}", f.free.k, f.free.alpha),
-            pts: f.points.iter().map(|p| (p.height / l, p.stress / l, p.stress_sem / l)).collect(),
+            pts: f
+                .points
+                .iter()
+                .map(|p| (p.height / l, p.stress / l, p.stress_sem / l))
+                .collect(),
             style: Style::Points,
             color: i,
         });
@@ -120,14 +179,30 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
             pts: (0..=100)
                 .map(|j| {
                     let h = hmax * j as f64 / 100.0;
-                    (h / l, janssen(h, k, f.free.alpha, f.rho_b, f.gravity, f.width, f.wall_friction) / l, f64::NAN)
+                    (
+                        h / l,
+                        janssen(
+                            h,
+                            k,
+                            f.free.alpha,
+                            f.rho_b,
+                            f.gravity,
+                            f.width,
+                            f.wall_friction,
+                        ) / l,
+                        f64::NAN,
+                    )
                 })
                 .collect(),
             style: Style::Line,
             color: i,
         });
     }
-    let path = o.out.join(format!("fig{}.{}", if normalise { 5 } else { 3 }, ext(o.format)));
+    let path = o.out.join(format!(
+        "fig{}.{}",
+        if normalise { 5 } else { 3 },
+        ext(o.format)
+    ));
     save_xy(&path, o, &xy)?;
     Ok(path)
 }
@@ -142,38 +217,71 @@ pub fn forces_vs_time(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
         .ok_or_else(|| AnalysisError::Data("no points".into()))?;
     let path = d.join("forces.parquet");
     if !path.is_file() {
-        return Err(missing("forces.parquet", "probe wall_forces every 100 steps", d));
+        return Err(missing(
+            "forces.parquet",
+            "probe wall_forces every 100 steps",
+            d,
+        ));
     }
     let t = table::read(&path)?;
     let (time, bz) = (t.f("time", &path)?, t.f("base_z", &path)?);
     let rows: Vec<usize> = (1..t.rows).filter(|&i| bz[i] != bz[i - 1]).collect();
     if rows.len() < 3 {
-        return Err(missing("wall-force samples while the base moves", "probe wall_forces every 100 steps (in the lower stage)", d));
+        return Err(missing(
+            "wall-force samples while the base moves",
+            "probe wall_forces every 100 steps (in the lower stage)",
+            d,
+        ));
     }
     let t0 = time[rows[0]];
     let col = |n: &str| -> Result<Vec<(f64, f64, f64)>> {
         let v = t.f(n, &path)?;
-        Ok(rows.iter().map(|&i| (time[i] - t0, v[i], f64::NAN)).collect())
+        Ok(rows
+            .iter()
+            .map(|&i| (time[i] - t0, v[i], f64::NAN))
+            .collect())
     };
-    let (bn, lt, rt) = (col("base_normal")?, col("left_tangential")?, col("right_tangential")?);
-    let series = |pts: &[(f64, f64, f64)], name: &str, c: usize| Series { name: name.into(), pts: pts.to_vec(), style: Style::Line, color: c };
+    let (bn, lt, rt) = (
+        col("base_normal")?,
+        col("left_tangential")?,
+        col("right_tangential")?,
+    );
+    let series = |pts: &[(f64, f64, f64)], name: &str, c: usize| Series {
+        name: name.into(),
+        pts: pts.to_vec(),
+        style: Style::Line,
+        color: c,
+    };
     let full = Xy {
-        title: format!("Forces during lowering ({})", d.file_name().and_then(|n| n.to_str()).unwrap_or("")),
+        title: format!(
+            "Forces during lowering ({})",
+            d.file_name().and_then(|n| n.to_str()).unwrap_or("")
+        ),
         x_label: "time since the base started moving [s]".into(),
         y_label: "force [dyn]".into(),
-        series: vec![series(&bn, "base normal", 0), series(&lt, "left wall tangential", 1), series(&rt, "right wall tangential", 2)],
+        series: vec![
+            series(&bn, "base normal", 0),
+            series(&lt, "left wall tangential", 1),
+            series(&rt, "right wall tangential", 2),
+        ],
         ..Default::default()
     };
     // The largest avalanche: largest drop of the base force over 5 samples.
     let w = 5.min(bn.len() - 1);
-    let j = (w..bn.len()).min_by(|&a, &b| (bn[a].1 - bn[a - w].1).total_cmp(&(bn[b].1 - bn[b - w].1))).unwrap_or(w);
+    let j = (w..bn.len())
+        .min_by(|&a, &b| (bn[a].1 - bn[a - w].1).total_cmp(&(bn[b].1 - bn[b - w].1)))
+        .unwrap_or(w);
     let (lo, hi) = (j.saturating_sub(60), (j + 60).min(bn.len() - 1));
     let zoom = |v: &[(f64, f64, f64)]| v[lo..=hi].to_vec();
     let inset = Xy {
         title: "largest avalanche".into(),
         x_label: "t [s]".into(),
         y_label: "dyn".into(),
-        series: vec![series(&zoom(&bn), "", 0), series(&zoom(&lt), "", 1), series(&zoom(&rt), "", 2)],
+        series: vec![
+            series(&zoom(&bn), "", 0),
+            series(&zoom(&lt), "", 1),
+            series(&zoom(&rt), "", 2),
+        ],
         ..Default::default()
     };
     let out = o.out.join(format!("fig2.{}", ext(o.format)));
@@ -183,7 +291,8 @@ pub fn forces_vs_time(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
             &|a| {
                 chart::draw_xy(a, &full, 16)?;
                 let ins = a.margin(40, hpx as i32 / 2, wpx as i32 / 2, 30);
-                ins.fill(&plotters::style::RGBColor(248, 248, 248)).map_err(|e| format!("{e:?}"))?;
+                ins.fill(&plotters::style::RGBColor(248, 248, 248))
+                    .map_err(|e| format!("{e:?}"))?;
                 chart::draw_xy(&ins, &inset, 12)
             }
         };
@@ -222,7 +331,10 @@ fn seed_mean(
                         .unwrap_or_default()
                 })
                 .collect();
-            let v: Vec<f64> = vals.iter().map(|c| t.num.get(*c).map(|x| x[i]).unwrap_or(f64::NAN)).collect();
+            let v: Vec<f64> = vals
+                .iter()
+                .map(|c| t.num.get(*c).map(|x| x[i]).unwrap_or(f64::NAN))
+                .collect();
             acc.entry(key.clone()).or_default().push(v);
             *nk.entry(key).or_insert(0usize) += 1;
         }
@@ -231,13 +343,16 @@ fn seed_mean(
         .into_iter()
         .map(|(k, rows)| {
             let n = rows.len() as f64;
-            let m: Vec<f64> = (0..vals.len()).map(|c| rows.iter().map(|r| r[c]).sum::<f64>() / n).collect();
+            let m: Vec<f64> = (0..vals.len())
+                .map(|c| rows.iter().map(|r| r[c]).sum::<f64>() / n)
+                .collect();
             let s: Vec<f64> = (0..vals.len())
                 .map(|c| {
                     if rows.len() < 2 {
                         f64::NAN
                     } else {
-                        (rows.iter().map(|r| (r[c] - m[c]).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+                        (rows.iter().map(|r| (r[c] - m[c]).powi(2)).sum::<f64>() / (n - 1.0) / n)
+                            .sqrt()
                     }
                 })
                 .collect();
@@ -252,7 +367,12 @@ pub fn smooth(pts: &[(f64, f64, f64)], bw: f64) -> Vec<(f64, f64, f64)> {
         .map(|&(x, _, _)| {
             let (mut sw, mut sy) = (0.0, 0.0);
             for &(xj, yj, ej) in pts {
-                let w = (-0.5 * ((x - xj) / bw).powi(2)).exp() / if ej.is_finite() && ej > 0.0 { ej * ej } else { 1.0 };
+                let w = (-0.5 * ((x - xj) / bw).powi(2)).exp()
+                    / if ej.is_finite() && ej > 0.0 {
+                        ej * ej
+                    } else {
+                        1.0
+                    };
                 sw += w;
                 sy += w * yj;
             }
@@ -267,40 +387,92 @@ pub fn smooth(pts: &[(f64, f64, f64)], bw: f64) -> Vec<(f64, f64, f64)> {
 pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     let pts = point_dirs(dir)?;
     let groups = pick_groups(&pts, 4);
-    let mut normal = Xy { title: "Wall normal stress".into(), x_label: "height above the base z [cm]".into(), y_label: "σ_n [dyn/cm]".into(), ..Default::default() };
-    let mut tang = Xy { title: "Wall tangential stress".into(), x_label: "height above the base z [cm]".into(), y_label: "σ_t [dyn/cm]".into(), ..Default::default() };
+    let mut normal = Xy {
+        title: "Wall normal stress".into(),
+        x_label: "height above the base z [cm]".into(),
+        y_label: "σ_n [dyn/cm]".into(),
+        ..Default::default()
+    };
+    let mut tang = Xy {
+        title: "Wall tangential stress".into(),
+        x_label: "height above the base z [cm]".into(),
+        y_label: "σ_t [dyn/cm]".into(),
+        ..Default::default()
+    };
     let mut any = false;
     for (c, (label, g)) in groups.iter().enumerate() {
         let last_stage = g[0].1.clone();
         let _ = last_stage;
-        let m = seed_mean(g, "wall_profile.parquet", &["bin"], &["z_low", "z_high", "normal_stress", "tangential_stress"], &|t, i| {
-            t.text.get("stage").map(|s| s[i] == "lower").unwrap_or(true)
-        })?;
+        let m = seed_mean(
+            g,
+            "wall_profile.parquet",
+            &["bin"],
+            &["z_low", "z_high", "normal_stress", "tangential_stress"],
+            &|t, i| t.text.get("stage").map(|s| s[i] == "lower").unwrap_or(true),
+        )?;
         if m.is_empty() {
             continue;
         }
         any = true;
-        let mut n_pts: Vec<(f64, f64, f64)> = m.values().map(|(v, s, _)| (0.5 * (v[0] + v[1]), v[2], s[2])).collect();
-        let mut t_pts: Vec<(f64, f64, f64)> = m.values().map(|(v, s, _)| (0.5 * (v[0] + v[1]), v[3], s[3])).collect();
+        let mut n_pts: Vec<(f64, f64, f64)> = m
+            .values()
+            .map(|(v, s, _)| (0.5 * (v[0] + v[1]), v[2], s[2]))
+            .collect();
+        let mut t_pts: Vec<(f64, f64, f64)> = m
+            .values()
+            .map(|(v, s, _)| (0.5 * (v[0] + v[1]), v[3], s[3]))
+            .collect();
         n_pts.sort_by(|a, b| a.0.total_cmp(&b.0));
         t_pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let bw = 2.0 * m.values().next().map(|(v, _, _)| v[1] - v[0]).unwrap_or(1.0);
-        normal.series.push(Series { name: label.clone(), pts: n_pts.clone(), style: Style::Points, color: c });
-        normal.series.push(Series { name: String::new(), pts: smooth(&n_pts, bw), style: Style::Line, color: c });
-        tang.series.push(Series { name: label.clone(), pts: t_pts.clone(), style: Style::Points, color: c });
-        tang.series.push(Series { name: String::new(), pts: smooth(&t_pts, bw), style: Style::Line, color: c });
+        let bw = 2.0
+            * m.values()
+                .next()
+                .map(|(v, _, _)| v[1] - v[0])
+                .unwrap_or(1.0);
+        normal.series.push(Series {
+            name: label.clone(),
+            pts: n_pts.clone(),
+            style: Style::Points,
+            color: c,
+        });
+        normal.series.push(Series {
+            name: String::new(),
+            pts: smooth(&n_pts, bw),
+            style: Style::Line,
+            color: c,
+        });
+        tang.series.push(Series {
+            name: label.clone(),
+            pts: t_pts.clone(),
+            style: Style::Points,
+            color: c,
+        });
+        tang.series.push(Series {
+            name: String::new(),
+            pts: smooth(&t_pts, bw),
+            style: Style::Line,
+            color: c,
+        });
         let h = g.iter().map(|p| p.1.column_height).sum::<f64>() / g.len() as f64;
         let rho = g.iter().map(|p| p.1.bulk_density).sum::<f64>() / g.len() as f64;
         let gr = g[0].1.gravity;
         normal.series.push(Series {
-            name: if c == 0 { "hydrostatic ρ_b g (H − z)".into() } else { String::new() },
+            name: if c == 0 {
+                "hydrostatic ρ_b g (H − z)".into()
+            } else {
+                String::new()
+            },
             pts: vec![(0.0, rho * gr * h, f64::NAN), (h, 0.0, f64::NAN)],
             style: Style::Dashed,
             color: 99,
         });
     }
     if !any {
-        return Err(missing("wall_profile.parquet", "probe wall_profile bin = 1 cm every 10000 steps", dir));
+        return Err(missing(
+            "wall_profile.parquet",
+            "probe wall_profile bin = 1 cm every 10000 steps",
+            dir,
+        ));
     }
     let a = o.out.join(format!("fig7a.{}", ext(o.format)));
     let b = o.out.join(format!("fig7b.{}", ext(o.format)));
@@ -313,16 +485,34 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
 fn stress_cells(dir: &Path) -> Result<(String, f64, f64, Vec<(f64, f64, [f64; 4])>)> {
     let pts = point_dirs(dir)?;
     let groups = pick_groups(&pts, 1000);
-    let (label, g) = groups.last().cloned().ok_or_else(|| AnalysisError::Data("no points".into()))?;
-    let m = seed_mean(&g, "stress_field.parquet", &["i", "j"], &["x", "z", "sxx", "sxz", "szx", "szz"], &|t, i| {
-        t.text.get("stage").map(|s| s[i] == "lower").unwrap_or(true)
-    })?;
+    let (label, g) = groups
+        .last()
+        .cloned()
+        .ok_or_else(|| AnalysisError::Data("no points".into()))?;
+    let m = seed_mean(
+        &g,
+        "stress_field.parquet",
+        &["i", "j"],
+        &["x", "z", "sxx", "sxz", "szx", "szz"],
+        &|t, i| t.text.get("stage").map(|s| s[i] == "lower").unwrap_or(true),
+    )?;
     if m.is_empty() {
-        return Err(missing("stress_field.parquet", "probe stress_field cells_across = 20 every 10000 steps", dir));
+        return Err(missing(
+            "stress_field.parquet",
+            "probe stress_field cells_across = 20 every 10000 steps",
+            dir,
+        ));
     }
     let h = g.iter().map(|p| p.1.column_height).sum::<f64>() / g.len() as f64;
     let width = g[0].1.width;
-    Ok((label, h, width, m.values().map(|(v, _, _)| (v[0], v[1], [v[2], v[3], v[4], v[5]])).collect()))
+    Ok((
+        label,
+        h,
+        width,
+        m.values()
+            .map(|(v, _, _)| (v[0], v[1], [v[2], v[3], v[4], v[5]]))
+            .collect(),
+    ))
 }
 
 /// Fig. 8: maps of (σ_xx + σ_zz)/2 and (σ_xz + σ_zx)/2, normalised by their maximum |value|.
@@ -344,22 +534,42 @@ pub fn stress_maps(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     let dz = if zs.len() > 1 { zs[1] - zs[0] } else { dx };
     let mut out = Vec::new();
     for (name, f, div) in [
-        ("a", (|s: [f64; 4]| 0.5 * (s[0] + s[3])) as fn([f64; 4]) -> f64, false),
-        ("b", (|s: [f64; 4]| 0.5 * (s[1] + s[2])) as fn([f64; 4]) -> f64, true),
+        (
+            "a",
+            (|s: [f64; 4]| 0.5 * (s[0] + s[3])) as fn([f64; 4]) -> f64,
+            false,
+        ),
+        (
+            "b",
+            (|s: [f64; 4]| 0.5 * (s[1] + s[2])) as fn([f64; 4]) -> f64,
+            true,
+        ),
     ] {
         let vals: Vec<f64> = cells.iter().map(|c| f(c.2)).collect();
         let max = vals.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
         let map = CellMap {
             title: format!(
                 "{} stress / max ({label}; max {:.3e} dyn/cm)",
-                if div { "(σ_xz + σ_zx)/2 tangential" } else { "(σ_xx + σ_zz)/2 normal" },
+                if div {
+                    "(σ_xz + σ_zx)/2 tangential"
+                } else {
+                    "(σ_xx + σ_zz)/2 normal"
+                },
                 max
             ),
             cells: cells
                 .iter()
                 .zip(&vals)
                 .filter(|(c, _)| c.1 <= h + dz)
-                .map(|(c, v)| (c.0 - dx / 2.0, c.0 + dx / 2.0, c.1 - dz / 2.0, c.1 + dz / 2.0, v / max))
+                .map(|(c, v)| {
+                    (
+                        c.0 - dx / 2.0,
+                        c.0 + dx / 2.0,
+                        c.1 - dz / 2.0,
+                        c.1 + dz / 2.0,
+                        v / max,
+                    )
+                })
                 .collect(),
             range: if div { (-1.0, 1.0) } else { (0.0, 1.0) },
             diverging: div,
@@ -369,7 +579,13 @@ pub fn stress_maps(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
         let aspect = ((h / width).clamp(0.5, 4.0) * 0.8) as f32;
         let size = ((o.size.1 as f32 / aspect) as u32 + 140, o.size.1);
         let path = o.out.join(format!("fig8{name}.{}", ext(o.format)));
-        chart::render(&path, size, o.format, &|a| chart::draw_cells(a, &map, 14), &|a| chart::draw_cells(a, &map, 14))?;
+        chart::render(
+            &path,
+            size,
+            o.format,
+            &|a| chart::draw_cells(a, &map, 14),
+            &|a| chart::draw_cells(a, &map, 14),
+        )?;
         out.push(path);
     }
     Ok(out)
@@ -381,20 +597,39 @@ pub fn stress_quintiles(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     let (label, h, _, cells) = stress_cells(dir)?;
     let mut out = Vec::new();
     for (name, f, what) in [
-        ("a", (|s: [f64; 4]| 0.5 * (s[0] + s[3])) as fn([f64; 4]) -> f64, "(σ_xx + σ_zz)/2 [dyn/cm]"),
-        ("b", (|s: [f64; 4]| 0.5 * (s[1] + s[2])) as fn([f64; 4]) -> f64, "(σ_xz + σ_zx)/2 [dyn/cm]"),
+        (
+            "a",
+            (|s: [f64; 4]| 0.5 * (s[0] + s[3])) as fn([f64; 4]) -> f64,
+            "(σ_xx + σ_zz)/2 [dyn/cm]",
+        ),
+        (
+            "b",
+            (|s: [f64; 4]| 0.5 * (s[1] + s[2])) as fn([f64; 4]) -> f64,
+            "(σ_xz + σ_zx)/2 [dyn/cm]",
+        ),
     ] {
-        let mut xy = Xy { title: format!("Stress across the width per height quintile ({label})"), x_label: "x [cm]".into(), y_label: what.into(), ..Default::default() };
+        let mut xy = Xy {
+            title: format!("Stress across the width per height quintile ({label})"),
+            x_label: "x [cm]".into(),
+            y_label: what.into(),
+            ..Default::default()
+        };
         for q in 0..5 {
             let mut by_x: BTreeMap<i64, (f64, f64, usize)> = BTreeMap::new();
-            for c in cells.iter().filter(|c| c.1 >= h * q as f64 / 5.0 && c.1 < h * (q + 1) as f64 / 5.0) {
+            for c in cells
+                .iter()
+                .filter(|c| c.1 >= h * q as f64 / 5.0 && c.1 < h * (q + 1) as f64 / 5.0)
+            {
                 let e = by_x.entry((c.0 * 1e6) as i64).or_insert((c.0, 0.0, 0));
                 e.1 += f(c.2);
                 e.2 += 1;
             }
             xy.series.push(Series {
                 name: format!("quintile {}", q + 1),
-                pts: by_x.values().map(|(x, s, n)| (*x, s / *n as f64, f64::NAN)).collect(),
+                pts: by_x
+                    .values()
+                    .map(|(x, s, n)| (*x, s / *n as f64, f64::NAN))
+                    .collect(),
                 style: Style::Line,
                 color: q,
             });
@@ -411,8 +646,17 @@ pub fn force_distribution(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     let pts = point_dirs(dir)?;
     let groups = pick_groups(&pts, 4);
     let mut out = Vec::new();
-    for (name, col, what) in [("a", "normal", "F_n/⟨F_n⟩"), ("b", "tangential", "F_t/⟨|F_t|⟩")] {
-        let mut xy = Xy { title: format!("Distribution of wall contact forces ({col})"), x_label: what.into(), y_label: "P".into(), log_y: true, ..Default::default() };
+    for (name, col, what) in [
+        ("a", "normal", "F_n/⟨F_n⟩"),
+        ("b", "tangential", "F_t/⟨|F_t|⟩"),
+    ] {
+        let mut xy = Xy {
+            title: format!("Distribution of wall contact forces ({col})"),
+            x_label: what.into(),
+            y_label: "P".into(),
+            log_y: true,
+            ..Default::default()
+        };
         let mut any = false;
         for (c, (label, g)) in groups.iter().enumerate() {
             let mut v = Vec::new();
@@ -434,7 +678,10 @@ pub fn force_distribution(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
             any = true;
             let mean = v.iter().map(|x| x.abs()).sum::<f64>() / v.len() as f64;
             let x: Vec<f64> = v.iter().map(|f| f / mean.max(1e-300)).collect();
-            let (lo, hi) = (x.iter().copied().fold(f64::INFINITY, f64::min), x.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+            let (lo, hi) = (
+                x.iter().copied().fold(f64::INFINITY, f64::min),
+                x.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            );
             let bins = 40;
             let wdt = ((hi - lo) / bins as f64).max(1e-12);
             let mut cnt = vec![0usize; bins];
@@ -447,14 +694,24 @@ pub fn force_distribution(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
                     .iter()
                     .enumerate()
                     .filter(|(_, n)| **n > 0)
-                    .map(|(k, n)| (lo + (k as f64 + 0.5) * wdt, *n as f64 / (x.len() as f64 * wdt), f64::NAN))
+                    .map(|(k, n)| {
+                        (
+                            lo + (k as f64 + 0.5) * wdt,
+                            *n as f64 / (x.len() as f64 * wdt),
+                            f64::NAN,
+                        )
+                    })
                     .collect(),
                 style: Style::Points,
                 color: c,
             });
         }
         if !any {
-            return Err(missing("wall_forces.parquet", "probe wall_force_distribution every 100000 steps", dir));
+            return Err(missing(
+                "wall_forces.parquet",
+                "probe wall_force_distribution every 100000 steps",
+                dir,
+            ));
         }
         let path = o.out.join(format!("fig10{name}.{}", ext(o.format)));
         save_xy(&path, o, &xy)?;
@@ -474,13 +731,24 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
         .ok_or_else(|| AnalysisError::Data("no points".into()))?;
     let snaps = d.join("snapshots");
     let mut files: Vec<PathBuf> = std::fs::read_dir(&snaps)
-        .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "dump")).collect())
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "dump"))
+                .collect()
+        })
         .unwrap_or_default();
     files.sort();
     let Some(file) = files.last() else {
-        return Err(missing("snapshots/*.dump", "probe snapshot every 1000000 steps", d));
+        return Err(missing(
+            "snapshots/*.dump",
+            "probe snapshot every 1000000 steps",
+            d,
+        ));
     };
-    let text = std::fs::read_to_string(file).map_err(|e| AnalysisError::File { path: file.display().to_string(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(file).map_err(|e| AnalysisError::File {
+        path: file.display().to_string(),
+        message: e.to_string(),
+    })?;
     let mut disks: Vec<(f64, f64, f64)> = Vec::new();
     let mut in_atoms = false;
     for line in text.lines() {
@@ -492,7 +760,10 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
             in_atoms = false;
         }
         if in_atoms {
-            let v: Vec<f64> = line.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+            let v: Vec<f64> = line
+                .split_whitespace()
+                .filter_map(|x| x.parse().ok())
+                .collect();
             if v.len() >= 4 {
                 disks.push((v[2], v[3], v[1]));
             }
@@ -503,14 +774,20 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     let cell = 2.0 * rmax;
     let mut grid: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
     for (i, dk) in disks.iter().enumerate() {
-        grid.entry(((dk.0 / cell).floor() as i64, (dk.1 / cell).floor() as i64)).or_default().push(i);
+        grid.entry(((dk.0 / cell).floor() as i64, (dk.1 / cell).floor() as i64))
+            .or_default()
+            .push(i);
     }
     let mut bonds = Vec::new();
     for (i, a) in disks.iter().enumerate() {
         let (cx, cz) = ((a.0 / cell).floor() as i64, (a.1 / cell).floor() as i64);
         for dx in -1..=1 {
             for dz in -1..=1 {
-                for &j in grid.get(&(cx + dx, cz + dz)).map(|v| v.as_slice()).unwrap_or(&[]) {
+                for &j in grid
+                    .get(&(cx + dx, cz + dz))
+                    .map(|v| v.as_slice())
+                    .unwrap_or(&[])
+                {
                     if j <= i {
                         continue;
                     }
@@ -527,11 +804,19 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     let fmax = bonds.iter().map(|b| b.2).fold(0.0, f64::max).max(1e-300);
     let width = r.width;
     let top = disks.iter().map(|d| d.1 + d.2).fold(0.0, f64::max);
-    let bottom = disks.iter().map(|d| d.1 - d.2).fold(f64::INFINITY, f64::min).min(top);
+    let bottom = disks
+        .iter()
+        .map(|d| d.1 - d.2)
+        .fold(f64::INFINITY, f64::min)
+        .min(top);
     let hpx = o.size.1.max(400);
     let scale = (hpx as f64 - 80.0) / (top - bottom).max(1e-9);
     let wpx = ((width * scale) as u32 + 100).max(240);
-    let title = format!("Force chains, {} grains ({})", disks.len(), file.file_name().and_then(|n| n.to_str()).unwrap_or(""));
+    let title = format!(
+        "Force chains, {} grains ({})",
+        disks.len(),
+        file.file_name().and_then(|n| n.to_str()).unwrap_or("")
+    );
     let path = o.out.join(format!("fig1.{}", ext(o.format)));
     macro_rules! draw {
         () => {
@@ -545,13 +830,24 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
                     .y_label_area_size(40)
                     .build_cartesian_2d(0.0..width, bottom..top)
                     .map_err(e)?;
-                ch.configure_mesh().disable_mesh().x_desc("x [cm]").y_desc("z [cm]").label_style(("sans-serif", 11)).draw().map_err(e)?;
-                let px = |rr: f64| ((rr * scale) as i32).max(1);
-                ch.draw_series(disks.iter().map(|d| Circle::new((d.0, d.1), px(d.2), RGBColor(200, 200, 200).stroke_width(1))))
+                ch.configure_mesh()
+                    .disable_mesh()
+                    .x_desc("x [cm]")
+                    .y_desc("z [cm]")
+                    .label_style(("sans-serif", 11))
+                    .draw()
                     .map_err(e)?;
+                let px = |rr: f64| ((rr * scale) as i32).max(1);
+                ch.draw_series(disks.iter().map(|d| {
+                    Circle::new((d.0, d.1), px(d.2), RGBColor(200, 200, 200).stroke_width(1))
+                }))
+                .map_err(e)?;
                 ch.draw_series(bonds.iter().map(|&(i, j, f)| {
                     let w = (1.0 + 5.0 * f / fmax) as u32;
-                    PathElement::new(vec![(disks[i].0, disks[i].1), (disks[j].0, disks[j].1)], RGBColor(20, 20, 20).stroke_width(w))
+                    PathElement::new(
+                        vec![(disks[i].0, disks[i].1), (disks[j].0, disks[j].1)],
+                        RGBColor(20, 20, 20).stroke_width(w),
+                    )
                 }))
                 .map_err(e)?;
                 Ok(())
@@ -585,7 +881,11 @@ pub fn plot(dir: &Path, figure: Option<u32>, o: &PlotOptions) -> (Vec<PathBuf>, 
             10 => force_distribution(dir, o),
             _ => Err(AnalysisError::Data(format!(
                 "no figure {f}: silo plot draws {}",
-                FIGURES.iter().map(|f| f.0.to_string()).collect::<Vec<_>>().join(", ")
+                FIGURES
+                    .iter()
+                    .map(|f| f.0.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ))),
         };
         match r {

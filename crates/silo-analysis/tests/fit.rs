@@ -18,7 +18,14 @@ fn gauss(rng: &mut ChaCha8Rng) -> f64 {
 
 /// A synthetic series: `counts` heights (H = N / 20 cm), `seeds` runs each, σ_zz from the law
 /// with K, α and relative noise `noise` per run; H and ρ_b with small noise too.
-fn series(k: f64, alpha: f64, mu: f64, seeds: u64, noise: f64, rng: &mut ChaCha8Rng) -> Vec<PointRow> {
+fn series(
+    k: f64,
+    alpha: f64,
+    mu: f64,
+    seeds: u64,
+    noise: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<PointRow> {
     series_step(k, alpha, mu, seeds, noise, 400, rng)
 }
 
@@ -38,7 +45,10 @@ fn series_step(
             let s = janssen(h, k, alpha, RHO, G, L, mu) * (1.0 + noise * gauss(rng));
             rows.push(PointRow {
                 experiment: "synthetic".into(),
-                coords: vec![("grains.count".into(), n as f64), ("seed".into(), seed as f64)],
+                coords: vec![
+                    ("grains.count".into(), n as f64),
+                    ("seed".into(), seed as f64),
+                ],
                 seed,
                 grains: n,
                 width: L,
@@ -66,14 +76,26 @@ fn series_step(
 fn recovers_known_k_and_alpha() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let rows = series(0.46, 0.91, 0.6, 16, 0.03, &mut rng);
-    let (fits, errs) = fit_all(&rows, &FitOptions { bootstrap: 200, ..Default::default() });
+    let (fits, errs) = fit_all(
+        &rows,
+        &FitOptions {
+            bootstrap: 200,
+            ..Default::default()
+        },
+    );
     assert!(errs.is_empty(), "{errs:?}");
     let f = &fits[0].free;
     assert!((f.k - 0.46).abs() < 3.0 * f.k_err, "{f:?}");
     assert!((f.alpha - 0.91).abs() < 3.0 * f.alpha_err, "{f:?}");
     assert!(f.k_err < 0.05 && f.alpha_err < 0.05, "{f:?}");
-    assert!(f.k_err_boot / f.k_err > 0.5 && f.k_err_boot / f.k_err < 2.0, "{f:?}");
-    assert!(f.alpha_err_boot / f.alpha_err > 0.5 && f.alpha_err_boot / f.alpha_err < 2.0, "{f:?}");
+    assert!(
+        f.k_err_boot / f.k_err > 0.5 && f.k_err_boot / f.k_err < 2.0,
+        "{f:?}"
+    );
+    assert!(
+        f.alpha_err_boot / f.alpha_err > 0.5 && f.alpha_err_boot / f.alpha_err < 2.0,
+        "{f:?}"
+    );
     assert_eq!(fits[0].points.len(), 10);
     assert_eq!(fits[0].seeds, 16);
     // The α = 1 fit of data with α = 0.91 is worse.
@@ -91,7 +113,13 @@ fn errors_are_honest() {
     let (mut ck, mut ca, n) = (0, 0, 200);
     for _ in 0..n {
         let rows = series_step(0.46, 0.91, 0.6, 16, 0.05, 200, &mut rng);
-        let (fits, errs) = fit_all(&rows, &FitOptions { bootstrap: 0, ..Default::default() });
+        let (fits, errs) = fit_all(
+            &rows,
+            &FitOptions {
+                bootstrap: 0,
+                ..Default::default()
+            },
+        );
         assert!(errs.is_empty(), "{errs:?}");
         let f = &fits[0].free;
         ck += usize::from((f.k - 0.46).abs() <= f.k_err);
@@ -111,7 +139,10 @@ fn frictionless_column_is_hydrostatic() {
     let (fits, errs) = fit_all(&rows, &FitOptions::default());
     assert!(errs.is_empty(), "{errs:?}");
     let f = &fits[0];
-    assert!((f.free.alpha - 1.0).abs() < 3.0 * f.free.alpha_err && f.free.alpha_err < 0.01, "{f:?}");
+    assert!(
+        (f.free.alpha - 1.0).abs() < 3.0 * f.free.alpha_err && f.free.alpha_err < 0.01,
+        "{f:?}"
+    );
     assert!(f.free.k.is_nan());
     for p in &f.points {
         assert!((p.model_alpha1 - f.rho_b * G * p.height).abs() < 1e-9 * p.model_alpha1);
@@ -126,10 +157,16 @@ fn unfittable_data_say_what_is_missing() {
     let all = series(0.46, 0.91, 0.6, 4, 0.03, &mut rng);
     let two: Vec<PointRow> = all.iter().filter(|r| r.grains <= 600).cloned().collect();
     let (fits, errs) = fit_all(&two, &FitOptions::default());
-    assert!(fits.is_empty() && errs[0].contains("needs at least 3"), "{errs:?}");
+    assert!(
+        fits.is_empty() && errs[0].contains("needs at least 3"),
+        "{errs:?}"
+    );
     let one_seed: Vec<PointRow> = all.iter().filter(|r| r.seed == 1).cloned().collect();
     let (fits, errs) = fit_all(&one_seed, &FitOptions::default());
-    assert!(fits.is_empty() && errs[0].contains("single seed"), "{errs:?}");
+    assert!(
+        fits.is_empty() && errs[0].contains("single seed"),
+        "{errs:?}"
+    );
     let mut same = all.clone();
     for r in &mut same {
         r.base_stress = 1000.0 * r.grains as f64;

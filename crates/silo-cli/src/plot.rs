@@ -51,12 +51,23 @@ pub fn plot_cmd(a: PlotArgs) -> ExitCode {
         println!("{}", f.display());
     }
     for e in &errs {
-        eprintln!("{}: {e}", if a.figure.is_some() { "error" } else { "skipped" });
+        eprintln!(
+            "{}: {e}",
+            if a.figure.is_some() {
+                "error"
+            } else {
+                "skipped"
+            }
+        );
     }
     if files.is_empty() {
         eprintln!(
             "error: no figure drawn. Figures: {}",
-            FIGURES.iter().map(|(n, w)| format!("{n}: {w}")).collect::<Vec<_>>().join("; ")
+            FIGURES
+                .iter()
+                .map(|(n, w)| format!("{n}: {w}"))
+                .collect::<Vec<_>>()
+                .join("; ")
         );
         return ExitCode::from(1);
     }

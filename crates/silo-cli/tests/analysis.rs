@@ -1,0 +1,231 @@
+//! `--set`, `silo fit` and `silo plot` end to end on the CPU: `examples/table1_mu06.silo`
+//! reduced from the command line to a narrow silo (L = 6 cm) with four heights and three seeds,
+//! run, fitted and plotted; the overrides recorded in the manifest; bad input refused with a
+//! message that says what is missing.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn silo(args: &[&str]) -> (i32, String, String) {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args(args)
+        .current_dir(root)
+        .env("CI", "1")
+        .output()
+        .expect("run silo");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("silo-analysis-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const REDUCED: &[&str] = &[
+    "--set",
+    "silo.width=6 cm",
+    "--set",
+    "grains.count=[30, 60, 90, 120]",
+    "--set",
+    "seed=1..=3",
+    "--set",
+    "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.4 s",
+    "--set",
+    "stage.lower.duration=0.06 s",
+];
+
+/// Pixel variance of a PNG's bytes after the header, as a cheap "not blank" check: a blank
+/// image compresses to a few hundred bytes of near-constant data.
+fn not_blank(p: &Path) {
+    let b = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert_eq!(&b[1..4], b"PNG", "{} is no PNG", p.display());
+    let (w, h) = (
+        u32::from_be_bytes([b[16], b[17], b[18], b[19]]),
+        u32::from_be_bytes([b[20], b[21], b[22], b[23]]),
+    );
+    assert!(w >= 300 && h >= 300, "{}: {w}×{h}", p.display());
+    assert!(
+        b.len() > 8_000,
+        "{} is nearly blank ({} bytes)",
+        p.display(),
+        b.len()
+    );
+}
+
+#[test]
+fn reduced_sweep_is_fitted_and_plotted() {
+    let out = tmp("sweep");
+    let o = out.to_str().unwrap();
+    let mut args = vec![
+        "run",
+        "examples/table1_mu06.silo",
+        "--out",
+        o,
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+    ];
+    args.extend_from_slice(REDUCED);
+    let (code, _, err) = silo(&args);
+    assert_eq!(code, 0, "{err}");
+    let dir = out.join("table1_mu06");
+    // The overrides are in every manifest.
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("point_0000/manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        m["overrides"].as_array().unwrap().len(),
+        5,
+        "{}",
+        m["overrides"]
+    );
+    assert_eq!(m["plan"]["silo"]["width"], 6.0);
+    let s = &m["summary"];
+    assert!(s["column_height"].as_f64().unwrap() < s["column_top"].as_f64().unwrap());
+    // silo fit: one series, 4 heights, 3 seeds; K and α finite with errors; files written.
+    let d = dir.to_str().unwrap();
+    let (code, stdout, err) = silo(&["fit", d, "--bootstrap", "100"]);
+    assert_eq!(code, 0, "{stdout}\n{err}");
+    assert!(
+        stdout.contains("K (α = 1)") && stdout.contains("avalanches"),
+        "{stdout}"
+    );
+    for f in ["fit.json", "fit.parquet", "fit_points.parquet"] {
+        assert!(dir.join(f).is_file(), "{f}");
+    }
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("fit.json")).unwrap()).unwrap();
+    let series = &j["series"][0];
+    assert_eq!(series["points"].as_array().unwrap().len(), 4);
+    assert_eq!(series["seeds"], 3);
+    let k = series["free"]["k"].as_f64().unwrap();
+    let a = series["free"]["alpha"].as_f64().unwrap();
+    assert!(k > 0.0 && k < 5.0 && a > 0.3 && a < 1.5, "K = {k}, α = {a}");
+    assert!(series["free"]["k_err"].as_f64().unwrap() > 0.0);
+    for p in 0..12 {
+        assert!(
+            dir.join(format!("point_{p:04}/avalanches.parquet"))
+                .is_file()
+        );
+    }
+    // JSON on stdout too.
+    let (code, stdout, _) = silo(&["fit", d, "--format", "json", "--bootstrap", "0"]);
+    assert_eq!(code, 0);
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert!(j["series"][0]["free"]["k"].as_f64().unwrap() > 0.0);
+    // silo plot: every figure whose tables exist; the missing ones say which probe to add.
+    let figs = out.join("figs");
+    let (code, stdout, err) = silo(&["plot", d, "--out", figs.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    for f in [
+        "fig2", "fig3", "fig5", "fig7a", "fig7b", "fig8a", "fig8b", "fig9a", "fig9b",
+    ] {
+        not_blank(&figs.join(format!("{f}.png")));
+        assert!(stdout.contains(f), "{stdout}");
+    }
+    assert!(err.contains("probe snapshot"), "{err}");
+    let (code, _, err) = silo(&["plot", d, "--figure", "1"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("add `probe snapshot"), "{err}");
+    let (code, _, err) = silo(&[
+        "plot",
+        d,
+        "--figure",
+        "3",
+        "--svg",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        std::fs::read_to_string(figs.join("fig3.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A single run cannot be fitted: the message says what to sweep.
+#[test]
+fn fit_of_a_single_point_says_what_is_missing() {
+    let out = tmp("single");
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+        "--set",
+        "grains.count=60",
+        "--set",
+        "silo.width=6 cm",
+        "--set",
+        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.2 s",
+        "--set",
+        "stage.lower.duration=0.01 s",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = silo(&["fit", out.join("quickstart").to_str().unwrap()]);
+    assert_eq!(code, 1);
+    assert!(err.contains("single seed"), "{err}");
+    let (code, _, err) = silo(&["fit", out.join("nothing-here").to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(err.contains("no such file"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `--set` errors point into the override with the usual diagnostics; a stage that does not
+/// exist is named with the ones that do.
+#[test]
+fn bad_overrides_are_diagnosed() {
+    let f = "examples/table1_mu06.silo";
+    let (code, _, err) = silo(&["check", f, "--set", "grains.cout=400"]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("E0101") && err.contains("did you mean `grains.count`"),
+        "{err}"
+    );
+    let (code, _, err) = silo(&["check", f, "--set", "grains.count=400 cm"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("E0201"), "{err}");
+    let (code, _, err) = silo(&["plan", f, "--set", "stage.lowr.duration=1 s"]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("E0107") && err.contains("fill, settle, lower"),
+        "{err}"
+    );
+    let (code, _, err) = silo(&["check", f, "--set", "seed"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("has no `=`"), "{err}");
+    let (code, _, err) = silo(&["check", f, "--set", "seed=1; grains.count=3"]);
+    assert_eq!(code, 1, "{err}");
+    // A sweep axis replaced, a scalar that removes an axis, a stage setting, a let.
+    let (code, out, err) = silo(&[
+        "plan",
+        f,
+        "--set",
+        "grains.count=400",
+        "--set",
+        "seed=[3, 5]",
+        "--set",
+        "stage.lower.duration=0.5 s",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let e = &j["experiments"][0];
+    assert_eq!(e["points"], 2);
+    assert_eq!(e["plans"][1]["seed"], 5);
+    assert_eq!(e["plans"][0]["grains"]["count"], 400);
+    assert_eq!(e["plans"][0]["stages"][2]["kind"]["duration"], 0.5);
+}
