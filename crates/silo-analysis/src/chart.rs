@@ -250,14 +250,15 @@ pub fn draw_xy<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Draws on a PNG canvas.
+pub type PngDraw<'a> =
+    dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> std::result::Result<(), String> + 'a;
+/// Draws on an SVG canvas.
+pub type SvgDraw<'a> =
+    dyn Fn(&DrawingArea<SVGBackend, Shift>) -> std::result::Result<(), String> + 'a;
+
 /// Renders with `f` to `path` (PNG or SVG) of `size` pixels.
-pub fn render(
-    path: &Path,
-    size: (u32, u32),
-    fmt: Format,
-    f: &dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> std::result::Result<(), String>,
-    g: &dyn Fn(&DrawingArea<SVGBackend, Shift>) -> std::result::Result<(), String>,
-) -> Result<()> {
+pub fn render(path: &Path, size: (u32, u32), fmt: Format, f: &PngDraw, g: &SvgDraw) -> Result<()> {
     init_font();
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d).map_err(|e| AnalysisError::File {

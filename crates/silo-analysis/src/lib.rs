@@ -3,6 +3,8 @@
 //! detection in the wall-force series ([`avalanche`]) — and the Parquet/JSON files that carry
 //! them. Knows no engine: it reads only the documented tables (docs/outputs.md).
 #![forbid(unsafe_code)]
+// `!(x > 0.0)` is meant: it is true for NaN too, which is how bad data are refused here.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod avalanche;
 pub mod chart;

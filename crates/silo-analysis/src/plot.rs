@@ -301,6 +301,13 @@ pub fn forces_vs_time(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     Ok(out)
 }
 
+/// Seed means: key column values → (means, standard errors, runs) of the value columns.
+type SeedMeans = BTreeMap<Vec<String>, (Vec<f64>, Vec<f64>, usize)>;
+
+/// A seed-averaged stress field: (label, column height [cm], width [cm], cells
+/// (x, z, [σ_xx, σ_xz, σ_zx, σ_zz])).
+type Cells = (String, f64, f64, Vec<(f64, f64, [f64; 4])>);
+
 /// Averages a per-point table over the seeds of a group: key columns → mean and sem of values.
 fn seed_mean(
     group: &[(PathBuf, PointRow)],
@@ -308,7 +315,7 @@ fn seed_mean(
     keys: &[&str],
     vals: &[&str],
     filter: &dyn Fn(&table::Frame, usize) -> bool,
-) -> Result<BTreeMap<Vec<String>, (Vec<f64>, Vec<f64>, usize)>> {
+) -> Result<SeedMeans> {
     let mut acc: BTreeMap<Vec<String>, Vec<Vec<f64>>> = BTreeMap::new();
     let mut nk = BTreeMap::new();
     for (d, _) in group {
@@ -482,7 +489,7 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
 }
 
 /// Stress cells of the tallest point, seed-averaged: (i, j) → (x, z, sxx, sxz, szx, szz).
-fn stress_cells(dir: &Path) -> Result<(String, f64, f64, Vec<(f64, f64, [f64; 4])>)> {
+fn stress_cells(dir: &Path) -> Result<Cells> {
     let pts = point_dirs(dir)?;
     let groups = pick_groups(&pts, 1000);
     let (label, g) = groups

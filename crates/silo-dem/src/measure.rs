@@ -151,7 +151,7 @@ impl ContactFrame<'_> {
 /// (the paper's "area of the final granular column", §IV). 0 when there are no grains.
 pub fn envelope_height(grains: &crate::GrainState, width: f64, base_z: f64) -> f64 {
     let n = grains.len();
-    if n == 0 || !(width > 0.0) {
+    if n == 0 || width.is_nan() || width <= 0.0 {
         return 0.0;
     }
     let r_mean = grains.radius.iter().sum::<f64>() / n as f64;
