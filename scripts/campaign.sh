@@ -5,17 +5,22 @@
 # Runs `silo run FILE` on CUDA into runs/NAME, stopped with SIGINT (silo's clean stop: the batch
 # finishes, every table and the manifest are written, status `interrupted`, resumable) after
 # SECONDS, then packs what the analysis needs — summaries, manifests, tables; no checkpoints,
-# no snapshots — into $OUT/NAME.tar.gz, plus the log and the card's name.
+# no snapshots, nor the tables named in $EXCLUDE (space-separated file names) — into
+# $OUT/NAME.part.aa, .ab, … (15 MB pieces: the device tool returns files of at most 16 MiB;
+# `cat NAME.part.* | tar xz` joins them), and the log with the card's name into $OUT/NAME.log.
 set -uo pipefail
 name=$1 secs=$2 file=$3; shift 3
 out=${OUT:-gpu-out}; mkdir -p "$out" runs
-nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$out/$name.device.txt"
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$out/$name.card"
 export SILO_REQUIRE_CUDA=1 CI=1
 SECONDS=0
-timeout -s INT -k 30 "$secs" ./.gpu/silo run "$file" --backend cuda --progress never --out "runs/$name" "$@" > "$out/$name.log" 2>&1
+{ cat "$out/$name.card"; timeout -s INT -k 30 "$secs" ./.gpu/silo run "$file" --backend cuda --progress never --out "runs/$name" "$@"; } > "$out/$name.log" 2>&1
 rc=$?
+rm -f "$out/$name.card"
 echo "rc=$rc wall_s=$SECONDS" | tee -a "$out/$name.log"
 grep -E "ensemble|sweep summary|error" "$out/$name.log" | head -20
 tail -3 "$out/$name.log"
-tar czf "$out/$name.tar.gz" -C runs --exclude checkpoint.json --exclude snapshots --exclude '*.tmp*' "$name"
+ex=(--exclude checkpoint.json --exclude snapshots --exclude '*.tmp*')
+for f in ${EXCLUDE:-}; do ex+=(--exclude "$f"); done
+tar czf - -C runs "${ex[@]}" "$name" | split -b 15000000 - "$out/$name.part."
 ls -la "$out"

@@ -3,7 +3,8 @@
 //! forces (the walls take the weight the base loses).
 //!
 //! Detector: with the change over a window of `window` samples, d_b(i) = F_b(i) − F_b(i − w)
-//! and d_w(i) = F_w(i) − F_w(i − w) (F_w = left + right tangential force), and their robust
+//! and d_w(i) = F_w(i) − F_w(i − w) (F_w = left + right tangential force), each less its running
+//! median over ±50 samples (so that a slow drift is not an event), and their robust
 //! noise scales σ_b, σ_w (1.4826 × the median absolute deviation over the series), sample i is
 //! flagged when d_b(i) < −`threshold`·σ_b. Flagged samples closer than `window` merge into one
 //! candidate, which spans from the window start of its first sample to the lowest base force
@@ -54,6 +55,22 @@ pub struct Event {
     pub base_z: f64,
 }
 
+/// Half-width of the running median that removes drifts from the windowed changes [samples].
+const TREND: usize = 50;
+
+/// `v` less its running median over ±`half` samples.
+fn detrend(v: &[f64], half: usize) -> Vec<f64> {
+    let mut buf = Vec::with_capacity(2 * half + 1);
+    (0..v.len())
+        .map(|i| {
+            buf.clear();
+            buf.extend_from_slice(&v[i.saturating_sub(half)..(i + half + 1).min(v.len())]);
+            buf.sort_by(f64::total_cmp);
+            v[i] - buf[buf.len() / 2]
+        })
+        .collect()
+}
+
 fn robust_sigma(v: &[f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -80,8 +97,16 @@ pub fn detect(
     if n <= w + 1 {
         return vec![];
     }
-    let db: Vec<f64> = (w..n).map(|i| base[i] - base[i - w]).collect();
-    let dw: Vec<f64> = (w..n).map(|i| wall[i] - wall[i - w]).collect();
+    // Windowed changes, less their running median (a slow drift — the base force relaxing as
+    // the base starts to move — is no avalanche).
+    let db = detrend(
+        &(w..n).map(|i| base[i] - base[i - w]).collect::<Vec<f64>>(),
+        TREND,
+    );
+    let dw = detrend(
+        &(w..n).map(|i| wall[i] - wall[i - w]).collect::<Vec<f64>>(),
+        TREND,
+    );
     let (sb, sw) = (robust_sigma(&db), robust_sigma(&dw));
     // A flat series (no noise at all) still has events if it drops: use a tiny floor.
     let floor = 1e-12 * base.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
@@ -243,6 +268,18 @@ mod tests {
         let quiet_b: Vec<f64> = noise_b.iter().map(|x| 1000.0 + x).collect();
         let quiet_w: Vec<f64> = noise_w.iter().map(|x| 500.0 + x).collect();
         assert!(detect(&t, &quiet_b, &quiet_w, None, &Detector::default()).is_empty());
+        // A steady decline of the base (the walls taking load steadily) is no avalanche.
+        let ramp_b: Vec<f64> = quiet_b
+            .iter()
+            .enumerate()
+            .map(|(i, x)| x - 0.05 * i as f64)
+            .collect();
+        let ramp_w: Vec<f64> = quiet_w
+            .iter()
+            .enumerate()
+            .map(|(i, x)| x + 0.05 * i as f64)
+            .collect();
+        assert!(detect(&t, &ramp_b, &ramp_w, None, &Detector::default()).is_empty());
         // A drop of the base alone (the walls do not take the load) is no avalanche.
         let alone = detect(&t, &base, &quiet_w, None, &Detector::default());
         assert!(alone.is_empty(), "{alone:?}");

@@ -382,22 +382,35 @@ fn data_of(points: &[(f64, f64, f64, f64)], rho_mean: f64, mode: RhoB) -> Data {
 /// Groups completed runs into series and fits each. Returns the fits and, per series that
 /// could not be fitted, the reason (the other series are still fitted).
 pub fn fit_all(rows: &[PointRow], opt: &FitOptions) -> (Vec<SeriesFit>, Vec<String>) {
-    let mut series: BTreeMap<(String, String), Vec<&PointRow>> = BTreeMap::new();
+    let mut series: BTreeMap<(String, String, String), Vec<&PointRow>> = BTreeMap::new();
     for r in rows {
         let key = serde_json::to_string(&r.series_key(&opt.axis)).unwrap_or_default();
         series
-            .entry((r.experiment.clone(), key))
+            .entry((r.dataset.clone(), r.experiment.clone(), key))
             .or_default()
             .push(r);
     }
     let mut fits = Vec::new();
     let mut errors = Vec::new();
-    for ((exp, _), runs) in series {
-        match fit_series(&exp, &runs, opt) {
+    for ((dataset, exp, _), runs) in series {
+        let name = if dataset.is_empty() {
+            exp
+        } else {
+            format!("{dataset}/{exp}")
+        };
+        match fit_series(&name, &runs, opt) {
             Ok(f) => fits.push(f),
             Err(e) => errors.push(e.to_string()),
         }
     }
+    // In the order of the series' coordinates (numerically).
+    fits.sort_by(|a, b| {
+        a.experiment.cmp(&b.experiment).then_with(|| {
+            let x: Vec<f64> = a.key.iter().map(|k| k.1).collect();
+            let y: Vec<f64> = b.key.iter().map(|k| k.1).collect();
+            x.partial_cmp(&y).unwrap_or(std::cmp::Ordering::Equal)
+        })
+    });
     (fits, errors)
 }
 

@@ -85,31 +85,49 @@ fn point_dirs(dir: &Path) -> Result<Vec<(PathBuf, PointRow)>> {
     Ok(out)
 }
 
-/// Up to `k` groups of points (seeds together), evenly chosen by grain count.
+/// Up to `k` groups of points (seeds together), evenly chosen by grain count, labelled by the
+/// coordinates that differ between groups.
 fn pick_groups(pts: &[(PathBuf, PointRow)], k: usize) -> Vec<(String, Vec<(PathBuf, PointRow)>)> {
     let mut g: BTreeMap<(usize, String), Vec<(PathBuf, PointRow)>> = BTreeMap::new();
     for (d, r) in pts {
-        let key: Vec<String> = r
-            .point_key()
-            .iter()
-            .map(|(k, v)| format!("{k} = {}", num(*v)))
-            .collect();
-        let label = if key.is_empty() {
-            format!("N = {}", r.grains)
-        } else {
-            key.join(", ")
-        };
-        g.entry((r.grains, label))
+        let key = serde_json::to_string(&r.point_key()).unwrap_or_default();
+        g.entry((r.grains, key))
             .or_default()
             .push((d.clone(), r.clone()));
     }
-    let all: Vec<_> = g.into_iter().map(|((_, l), v)| (l, v)).collect();
-    if all.len() <= k {
-        return all;
-    }
-    let n = all.len();
-    (0..k)
-        .map(|i| all[(i * (n - 1)) / (k - 1).max(1)].clone())
+    let all: Vec<Vec<(PathBuf, PointRow)>> = g.into_values().collect();
+    let chosen: Vec<Vec<(PathBuf, PointRow)>> = if all.len() <= k {
+        all
+    } else {
+        let n = all.len();
+        (0..k)
+            .map(|i| all[(i * (n - 1)) / (k - 1).max(1)].clone())
+            .collect()
+    };
+    let keys: Vec<Vec<(String, f64)>> = chosen.iter().map(|v| v[0].1.point_key()).collect();
+    let varies = |name: &str| {
+        let vals: Vec<f64> = keys
+            .iter()
+            .filter_map(|k| k.iter().find(|c| c.0 == name).map(|c| c.1))
+            .collect();
+        vals.windows(2).any(|w| w[0] != w[1])
+    };
+    chosen
+        .into_iter()
+        .zip(&keys)
+        .map(|(v, key)| {
+            let parts: Vec<String> = key
+                .iter()
+                .filter(|c| varies(&c.0))
+                .map(|(k, x)| format!("{k} = {}", num(*x)))
+                .collect();
+            let label = if parts.is_empty() {
+                format!("N = {}", v[0].1.grains)
+            } else {
+                parts.join(", ")
+            };
+            (label, v)
+        })
         .collect()
 }
 
@@ -266,11 +284,25 @@ pub fn forces_vs_time(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
         ],
         ..Default::default()
     };
-    // The largest avalanche: largest drop of the base force over 5 samples.
+    // The largest avalanche found by the detector (crate::avalanche), else the largest drop of
+    // the base force over 5 samples.
+    let times: Vec<f64> = bn.iter().map(|p| p.0).collect();
+    let base: Vec<f64> = bn.iter().map(|p| p.1).collect();
+    let wall: Vec<f64> = lt.iter().zip(&rt).map(|(a, b)| a.1 + b.1).collect();
+    let events = crate::avalanche::detect(
+        &times,
+        &base,
+        &wall,
+        None,
+        &crate::avalanche::Detector::default(),
+    );
     let w = 5.min(bn.len() - 1);
-    let j = (w..bn.len())
-        .min_by(|&a, &b| (bn[a].1 - bn[a - w].1).total_cmp(&(bn[b].1 - bn[b - w].1)))
-        .unwrap_or(w);
+    let j = match events.iter().min_by(|a, b| a.d_base.total_cmp(&b.d_base)) {
+        Some(e) => e.end,
+        None => (w..bn.len())
+            .min_by(|&a, &b| (bn[a].1 - bn[a - w].1).total_cmp(&(bn[b].1 - bn[b - w].1)))
+            .unwrap_or(w),
+    };
     let (lo, hi) = (j.saturating_sub(60), (j + 60).min(bn.len() - 1));
     let zoom = |v: &[(f64, f64, f64)]| v[lo..=hi].to_vec();
     let inset = Xy {
@@ -368,18 +400,22 @@ fn seed_mean(
         .collect())
 }
 
-/// Weighted Gaussian smoother (bandwidth `bw` in x units), weights 1/sem² (1 where unknown).
+/// Weighted Gaussian smoother (bandwidth `bw` in x units), weights 1/(sem² + s̃²) with s̃ the
+/// median sem (so that a bin whose error happens to be tiny does not dominate; 1 where unknown).
 pub fn smooth(pts: &[(f64, f64, f64)], bw: f64) -> Vec<(f64, f64, f64)> {
+    let mut e: Vec<f64> = pts.iter().map(|p| p.2).filter(|e| e.is_finite()).collect();
+    e.sort_by(f64::total_cmp);
+    let med = e.get(e.len() / 2).copied().unwrap_or(0.0);
     pts.iter()
         .map(|&(x, _, _)| {
             let (mut sw, mut sy) = (0.0, 0.0);
             for &(xj, yj, ej) in pts {
-                let w = (-0.5 * ((x - xj) / bw).powi(2)).exp()
-                    / if ej.is_finite() && ej > 0.0 {
-                        ej * ej
-                    } else {
-                        1.0
-                    };
+                let var = if ej.is_finite() {
+                    ej * ej + med * med
+                } else {
+                    0.0
+                };
+                let w = (-0.5 * ((x - xj) / bw).powi(2)).exp() / if var > 0.0 { var } else { 1.0 };
                 sw += w;
                 sy += w * yj;
             }
@@ -818,7 +854,7 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
         .min(top);
     let hpx = o.size.1.max(400);
     let scale = (hpx as f64 - 80.0) / (top - bottom).max(1e-9);
-    let wpx = ((width * scale) as u32 + 100).max(240);
+    let wpx = ((width * scale) as u32 + 100).max(420);
     let title = format!(
         "Force chains, {} grains ({})",
         disks.len(),

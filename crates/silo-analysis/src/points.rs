@@ -43,6 +43,10 @@ pub struct PointRow {
     pub status: String,
     /// Where the row came from (a manifest or a table).
     pub source: String,
+    /// The data set it was loaded as (a name per path given to `silo fit`; "" for one path):
+    /// runs of different data sets never share a series, since their protocols may differ.
+    #[serde(default)]
+    pub dataset: String,
 }
 
 impl PointRow {
@@ -114,6 +118,7 @@ pub fn from_manifest(path: &Path) -> Result<PointRow> {
             .unwrap_or("unknown")
             .to_string(),
         source: path.display().to_string(),
+        dataset: String::new(),
     })
 }
 
@@ -164,6 +169,7 @@ pub fn from_summary(path: &Path) -> Result<Vec<PointRow>> {
             mass: mass[i],
             status: status[i].clone(),
             source: format!("{} row {i}", path.display()),
+            dataset: String::new(),
         });
     }
     Ok(out)

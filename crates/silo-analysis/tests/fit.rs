@@ -63,6 +63,7 @@ fn series_step(
                 mass: 0.0,
                 status: "completed".into(),
                 source: format!("synthetic N={n} seed={seed}"),
+                dataset: String::new(),
             });
         }
     }

@@ -48,7 +48,18 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
     let mut rows = Vec::new();
     for p in &a.paths {
         match points::load(p) {
-            Ok(r) => rows.extend(r),
+            Ok(mut r) => {
+                if a.paths.len() > 1 {
+                    let name = p
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    for row in &mut r {
+                        row.dataset = name.clone();
+                    }
+                }
+                rows.extend(r)
+            }
             Err(e) => {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);
@@ -89,10 +100,14 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
         for f in &fits {
             let mut events = Vec::new();
             let (mut runs, mut dur, mut disp) = (0, 0.0, 0.0);
-            for r in rows
-                .iter()
-                .filter(|r| r.experiment == f.experiment && r.series_key(&opt.axis) == f.key)
-            {
+            for r in rows.iter().filter(|r| {
+                let name = if r.dataset.is_empty() {
+                    r.experiment.clone()
+                } else {
+                    format!("{}/{}", r.dataset, r.experiment)
+                };
+                name == f.experiment && r.series_key(&opt.axis) == f.key
+            }) {
                 let Some(dir) = Path::new(&r.source)
                     .parent()
                     .filter(|_| r.source.ends_with("manifest.json"))

@@ -154,6 +154,36 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
     }
 }
 
+/// Upper bounds of the steps (all points) and particle-steps of `plans`: a settle stage is
+/// counted at its time limit, a lower or custom stage at its duration.
+fn cost(plans: &[silo_plan::Plan]) -> (u64, f64) {
+    use silo_plan::StageKind;
+    let (mut steps, mut psteps) = (0u64, 0.0f64);
+    for p in plans {
+        let dt = p.integrator.dt;
+        let n: u64 = p
+            .stages
+            .iter()
+            .map(|s| {
+                let t = match &s.kind {
+                    StageKind::Fill(_) => 0.0,
+                    StageKind::Settle(x) => x.max_time,
+                    StageKind::Lower(x) => x.duration,
+                    StageKind::Custom(x) => x.duration,
+                };
+                if t.is_finite() && t > 0.0 && dt > 0.0 {
+                    (t / dt).round() as u64
+                } else {
+                    0
+                }
+            })
+            .sum();
+        steps = steps.saturating_add(n);
+        psteps += n as f64 * p.grains.count as f64;
+    }
+    (steps, psteps)
+}
+
 fn run_plan(
     file: &Path,
     point: Option<usize>,
@@ -190,9 +220,21 @@ fn run_plan(
             },
             None => e.plans.clone(),
         };
-        exps.push(
-            serde_json::json!({"experiment": e.name, "points": e.plans.len(), "plans": plans}),
+        let (steps, psteps) = cost(&plans);
+        eprintln!(
+            "{}: {} point{}, at most {:.3e} steps and {:.3e} particle-steps (settle stages at their time limit)",
+            e.name,
+            plans.len(),
+            if plans.len() == 1 { "" } else { "s" },
+            steps as f64,
+            psteps
         );
+        exps.push(serde_json::json!({
+            "experiment": e.name,
+            "points": e.plans.len(),
+            "cost": {"steps_max": steps, "particle_steps_max": psteps},
+            "plans": plans,
+        }));
     }
     if exps.is_empty() {
         eprintln!(

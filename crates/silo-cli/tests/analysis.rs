@@ -229,3 +229,45 @@ fn bad_overrides_are_diagnosed() {
     assert_eq!(e["plans"][0]["grains"]["count"], 400);
     assert_eq!(e["plans"][0]["stages"][2]["kind"]["duration"], 0.5);
 }
+
+/// docs/reproduction.md's Table I is regenerated from the committed data alone, on the CPU:
+/// `silo fit` on `docs/reproduction/data/` prints exactly `docs/reproduction/table1.txt`
+/// (the bootstrap's draws are seeded, so the whole output is reproducible).
+#[test]
+fn reproduction_table_is_regenerated_from_committed_data() {
+    let out = tmp("repro");
+    let (code, stdout, err) = silo(&[
+        "fit",
+        "docs/reproduction/data/gpu_mu.parquet",
+        "docs/reproduction/data/gpu_dr.parquet",
+        "docs/reproduction/data/cpu_mu06",
+        "--out",
+        out.to_str().unwrap(),
+        "--no-avalanches",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let got: String = stdout
+        .lines()
+        .filter(|l| !l.starts_with("written:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let want = std::fs::read_to_string(format!("{root}/docs/reproduction/table1.txt")).unwrap();
+    assert_eq!(
+        got, want,
+        "the committed table differs from what the committed data give"
+    );
+    // And the figures that need only committed data render.
+    let figs = out.join("figs");
+    let (code, _, err) = silo(&[
+        "plot",
+        "docs/reproduction/data/gpu_mu06_n4000",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    for f in ["fig7a", "fig8a", "fig9a", "fig10a"] {
+        not_blank(&figs.join(format!("{f}.png")));
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
