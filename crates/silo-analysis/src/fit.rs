@@ -163,8 +163,9 @@ struct Problem<'a> {
     y: &'a [f64],
     s: &'a [f64],
     rho: &'a [f64],
+    /// Silo width per point [cm].
+    w: &'a [f64],
     g: f64,
-    width: f64,
     mu_w: f64,
     /// Some(α) when α is fixed.
     alpha_fixed: Option<f64>,
@@ -203,7 +204,7 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         let r = DVector::from_iterator(
             self.h.len(),
             (0..self.h.len()).map(|i| {
-                (self.y[i] - janssen(self.h[i], k, a, self.rho[i], self.g, self.width, self.mu_w))
+                (self.y[i] - janssen(self.h[i], k, a, self.rho[i], self.g, self.w[i], self.mu_w))
                     / self.s[i]
             }),
         );
@@ -215,14 +216,15 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         let mut j = DMatrix::zeros(self.h.len(), n);
         for i in 0..self.h.len() {
             let (h, rho) = (self.h[i], self.rho[i]);
-            let base = janssen(h, k, 1.0, rho, self.g, self.width, self.mu_w); // σ/α
+            let width = self.w[i];
+            let base = janssen(h, k, 1.0, rho, self.g, width, self.mu_w); // σ/α
             if self.hydrostatic() {
                 j[(i, 0)] = -base / self.s[i];
                 continue;
             }
             // ∂σ/∂ln K = K ∂σ/∂K = −α ρ g λ [(1 − e^{−x}) − x e^{−x}], x = H/λ.
-            let x = 2.0 * self.mu_w * k * h / self.width;
-            let lambda = self.width / (2.0 * self.mu_w * k);
+            let x = 2.0 * self.mu_w * k * h / width;
+            let lambda = width / (2.0 * self.mu_w * k);
             let d_lnk = -a * rho * self.g * lambda * (-(-x).exp_m1() - x * (-x).exp());
             j[(i, 0)] = -d_lnk / self.s[i];
             if self.alpha_fixed.is_none() {
@@ -239,6 +241,8 @@ struct Data {
     y: Vec<f64>,
     s: Vec<f64>,
     rho: Vec<f64>,
+    /// Width per point when the points differ in it (fig. 6); else the series' width.
+    w: Option<Vec<f64>>,
 }
 
 /// Minimises from a few starting K and returns (K, α, χ², J at the optimum).
@@ -255,6 +259,7 @@ fn solve(
         &[1.0]
     };
     let mut best: Option<(f64, f64, f64, DMatrix<f64>)> = None;
+    let wv: Vec<f64> = d.w.clone().unwrap_or_else(|| vec![width; d.h.len()]);
     for &k0 in starts {
         let p = if !(mu_w > 0.0) {
             DVector::from_vec(vec![1.0])
@@ -268,8 +273,8 @@ fn solve(
             y: &d.y,
             s: &d.s,
             rho: &d.rho,
+            w: &wv,
             g,
-            width,
             mu_w,
             alpha_fixed,
             p,
@@ -376,7 +381,80 @@ fn data_of(points: &[(f64, f64, f64, f64)], rho_mean: f64, mode: RhoB) -> Data {
             .iter()
             .map(|p| if mode == RhoB::Mean { rho_mean } else { p.3 })
             .collect(),
+        w: None,
     }
+}
+
+/// One width of a fixed-weight-per-width series (fig. 6): seed means at that L.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct WidthPoint {
+    /// L [cm].
+    pub width: f64,
+    /// Runs.
+    pub runs: usize,
+    /// Mean H and its standard error [cm].
+    pub height: f64,
+    /// Standard error of H [cm].
+    pub height_sem: f64,
+    /// Mean σ_zz and its standard error [dyn/cm].
+    pub stress: f64,
+    /// Standard error of σ_zz [dyn/cm].
+    pub stress_sem: f64,
+}
+
+/// The fig. 6 fit: σ_zz against L for columns of about the same height, Janssen's law with
+/// α = 1 at each L's own mean height H (the paper used the mean over all, 98.7 cm) and the series'
+/// mean ρ_b; K free. Returns the points (sorted by L), K and its error, χ²/dof.
+pub fn fit_over_width(rows: &[PointRow]) -> Result<(Vec<WidthPoint>, Params, f64)> {
+    let mut by_w: BTreeMap<String, Vec<&PointRow>> = BTreeMap::new();
+    for r in rows {
+        by_w.entry(format!("{:020.6}", r.width))
+            .or_default()
+            .push(r);
+    }
+    let mut pts = Vec::new();
+    for g in by_w.values().filter(|g| g.len() >= 2) {
+        let (h, hs) = mean_sem(&g.iter().map(|r| r.column_height).collect::<Vec<_>>());
+        let (s, ss) = mean_sem(&g.iter().map(|r| r.base_stress).collect::<Vec<_>>());
+        pts.push(WidthPoint {
+            width: g[0].width,
+            runs: g.len(),
+            height: h,
+            height_sem: hs,
+            stress: s,
+            stress_sem: ss,
+        });
+    }
+    if pts.len() < 2 {
+        return Err(AnalysisError::Data(format!(
+            "the fixed-weight fit needs at least 2 widths with ≥ 2 seeds each, found {}: sweep `silo.width` (examples/paper/fixed_wl.silo)",
+            pts.len()
+        )));
+    }
+    if let Some(p) = pts.iter().find(|p| !(p.stress_sem > 0.0)) {
+        return Err(AnalysisError::Data(format!(
+            "the runs at L = {} cm have identical σ_zz: are they the same seed?",
+            num(p.width)
+        )));
+    }
+    let first = rows[0].clone();
+    let rho = rows.iter().map(|r| r.bulk_density).sum::<f64>() / rows.len() as f64;
+    let d = Data {
+        h: pts.iter().map(|p| p.height).collect(),
+        y: pts.iter().map(|p| p.stress).collect(),
+        s: pts.iter().map(|p| p.stress_sem).collect(),
+        rho: vec![rho; pts.len()],
+        w: Some(pts.iter().map(|p| p.width).collect()),
+    };
+    let p = fit_once(
+        &d,
+        first.gravity,
+        first.width,
+        first.wall_friction,
+        Some(1.0),
+        "fixed weight per width",
+    )?;
+    Ok((pts, p, rho))
 }
 
 /// Groups completed runs into series and fits each. Returns the fits and, per series that

@@ -23,6 +23,10 @@ pub const FIGURES: &[(u32, &str)] = &[
     ),
     (5, "σ_zz/L vs z/L per series (width series)"),
     (
+        6,
+        "σ_zz vs L at fixed weight per width, the α = 1 fit, column heights inset (fixed_wl.silo)",
+    ),
+    (
         7,
         "wall normal and tangential stress vs height (probe wall_profile; also fig. 12)",
     ),
@@ -223,6 +227,81 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
     ));
     save_xy(&path, o, &xy)?;
     Ok(path)
+}
+
+/// Fig. 6: σ_zz at the base vs the width L for columns holding the same weight per width, with
+/// Janssen's law at α = 1 (K fitted, each L at its own mean height), and an inset of the column
+/// height vs L.
+pub fn stress_vs_width(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
+    let (rows, _) = points::completed(points::load(dir)?);
+    let (pts, p, rho) = crate::fit::fit_over_width(&rows)?;
+    let (g, mu) = (rows[0].gravity, rows[0].wall_friction);
+    let curve: Vec<(f64, f64, f64)> = {
+        let (l0, l1) = (pts[0].width, pts[pts.len() - 1].width);
+        let hbar = pts.iter().map(|q| q.height).sum::<f64>() / pts.len() as f64;
+        (0..=60)
+            .map(|j| {
+                let l = l0 + (l1 - l0) * j as f64 / 60.0;
+                (l, janssen(hbar, p.k, 1.0, rho, g, l, mu), f64::NAN)
+            })
+            .collect()
+    };
+    let main = Xy {
+        title: "σ_zz at the base vs width, fixed weight per width".into(),
+        x_label: "silo width L [cm]".into(),
+        y_label: "σ_zz [dyn/cm]".into(),
+        series: vec![
+            Series {
+                name: "seed means".into(),
+                pts: pts
+                    .iter()
+                    .map(|q| (q.width, q.stress, q.stress_sem))
+                    .collect(),
+                style: Style::Points,
+                color: 0,
+            },
+            Series {
+                name: format!(
+                    "Janssen, α = 1: K = {:.3} ± {:.3} (at the mean H)",
+                    p.k, p.k_err
+                ),
+                pts: curve,
+                style: Style::Line,
+                color: 1,
+            },
+        ],
+        ..Default::default()
+    };
+    let inset = Xy {
+        title: "column height".into(),
+        x_label: "L [cm]".into(),
+        y_label: "H [cm]".into(),
+        series: vec![Series {
+            name: String::new(),
+            pts: pts
+                .iter()
+                .map(|q| (q.width, q.height, q.height_sem))
+                .collect(),
+            style: Style::Points,
+            color: 2,
+        }],
+        ..Default::default()
+    };
+    let out = o.out.join(format!("fig6.{}", ext(o.format)));
+    let (wpx, hpx) = o.size;
+    macro_rules! draw {
+        () => {
+            &|a| {
+                chart::draw_xy(a, &main, 16)?;
+                let ins = a.margin(hpx as i32 * 3 / 5, 70, wpx as i32 * 3 / 5, 30);
+                ins.fill(&plotters::style::RGBColor(248, 248, 248))
+                    .map_err(|e| format!("{e:?}"))?;
+                chart::draw_xy(&ins, &inset, 12)
+            }
+        };
+    }
+    chart::render(&out, o.size, o.format, draw!(), draw!())?;
+    Ok(out)
 }
 
 /// Fig. 2: base normal force and wall tangential forces vs time in the lowering stage of one
@@ -918,6 +997,7 @@ pub fn plot(dir: &Path, figure: Option<u32>, o: &PlotOptions) -> (Vec<PathBuf>, 
             2 => forces_vs_time(dir, o).map(|p| vec![p]),
             3 => stress_vs_height(dir, o, false).map(|p| vec![p]),
             5 => stress_vs_height(dir, o, true).map(|p| vec![p]),
+            6 => stress_vs_width(dir, o).map(|p| vec![p]),
             7 => wall_stress(dir, o),
             8 => stress_maps(dir, o),
             9 => stress_quintiles(dir, o),

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 pub struct PlotArgs {
     /// Results: an experiment's folder (as `silo run` printed it) or one point's.
     pub dir: PathBuf,
-    /// Only this figure (the paper's number: 1, 2, 3 (also 4, 11), 5, 7 (also 12), 8, 9, 10);
+    /// Only this figure (the paper's number: 1, 2, 3 (also 4, 11), 5, 6, 7 (also 12), 8, 9, 10);
     /// default: every figure whose tables exist.
     #[arg(long)]
     pub figure: Option<u32>,

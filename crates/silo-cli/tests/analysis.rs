@@ -241,6 +241,7 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         "docs/reproduction/data/gpu_mu.parquet",
         "docs/reproduction/data/gpu_dr.parquet",
         "docs/reproduction/data/cpu_mu06",
+        "docs/reproduction/data/cpu_mu0204",
         "--out",
         out.to_str().unwrap(),
         "--no-avalanches",
@@ -269,5 +270,46 @@ fn reproduction_table_is_regenerated_from_committed_data() {
     for f in ["fig7a", "fig8a", "fig9a", "fig10a"] {
         not_blank(&figs.join(format!("{f}.png")));
     }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Fig. 6 from a fixed-weight-per-width sweep (`examples/paper/fixed_wl.silo` reduced to three
+/// narrow widths, two seeds): the α = 1 fit over L gives a positive K with an error.
+#[test]
+fn fixed_weight_sweep_gives_fig6() {
+    let out = tmp("fwl");
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/paper/fixed_wl.silo",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+        "--set",
+        "silo.width=[4 cm, 6 cm, 8 cm]",
+        "--set",
+        "grains.count=10 * silo.width / 1 cm",
+        "--set",
+        "seed=1..=2",
+        "--set",
+        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.3 s",
+        "--set",
+        "stage.lower.duration=0.03 s",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let figs = out.join("figs");
+    let (code, stdout, err) = silo(&[
+        "plot",
+        out.join("paper_fixed_wl").to_str().unwrap(),
+        "--figure",
+        "6",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("fig6.png"));
+    not_blank(&figs.join("fig6.png"));
     let _ = std::fs::remove_dir_all(&out);
 }
