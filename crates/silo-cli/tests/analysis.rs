@@ -110,12 +110,37 @@ fn reduced_sweep_is_fitted_and_plotted() {
     let a = series["free"]["alpha"].as_f64().unwrap();
     assert!(k > 0.0 && k < 5.0 && a > 0.3 && a < 1.5, "K = {k}, α = {a}");
     assert!(series["free"]["k_err"].as_f64().unwrap() > 0.0);
+    // Each detected avalanche is a drop of the base force and a rise of the walls' tangential
+    // force in the raw series, inside the lowering stage.
+    let mut events = 0;
     for p in 0..12 {
-        assert!(
-            dir.join(format!("point_{p:04}/avalanches.parquet"))
-                .is_file()
-        );
+        let d = dir.join(format!("point_{p:04}"));
+        let av = silo_analysis::table::read(&d.join("avalanches.parquet")).unwrap();
+        let f = silo_analysis::table::read(&d.join("forces.parquet")).unwrap();
+        let (t, bn) = (&f.num["time"], &f.num["base_normal"]);
+        let wall: Vec<f64> = f.num["left_tangential"]
+            .iter()
+            .zip(&f.num["right_tangential"])
+            .map(|(a, b)| a + b)
+            .collect();
+        let at = |x: f64| {
+            t.iter()
+                .position(|&y| y == x)
+                .unwrap_or_else(|| panic!("no sample at t = {x}"))
+        };
+        for k in 0..av.rows {
+            let (i, j) = (at(av.num["start"][k]), at(av.num["end"][k]));
+            assert!(f.text["stage"][i] == "lower" && f.text["stage"][j] == "lower");
+            assert!(
+                bn[j] < bn[i] && wall[j] > wall[i],
+                "event {k} of {}",
+                d.display()
+            );
+            assert!((bn[j] - bn[i] - av.num["d_base_normal"][k]).abs() < 1e-6 * bn[i].abs());
+            events += 1;
+        }
     }
+    eprintln!("{events} avalanches checked against the raw series");
     // JSON on stdout too.
     let (code, stdout, _) = silo(&["fit", d, "--format", "json", "--bootstrap", "0"]);
     assert_eq!(code, 0);
@@ -311,5 +336,48 @@ fn fixed_weight_sweep_gives_fig6() {
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("fig6.png"));
     not_blank(&figs.join("fig6.png"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Fig. 1 from a real snapshot: `examples/paper/mu.silo` (which takes one snapshot per 1e6 steps
+/// of lowering) reduced to one 40-grain column in a 6 cm silo.
+#[test]
+fn snapshot_gives_fig1() {
+    let out = tmp("fig1");
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/paper/mu.silo",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+        "--set",
+        "grains.friction=0.6",
+        "--set",
+        "grains.count=40",
+        "--set",
+        "seed=1",
+        "--set",
+        "silo.width=6 cm",
+        "--set",
+        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.2 s",
+        "--set",
+        "stage.lower.duration=0.7 s",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let figs = out.join("figs");
+    let (code, stdout, err) = silo(&[
+        "plot",
+        out.join("paper_mu").to_str().unwrap(),
+        "--figure",
+        "1",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("fig1.png"));
+    not_blank(&figs.join("fig1.png"));
     let _ = std::fs::remove_dir_all(&out);
 }
