@@ -381,3 +381,38 @@ fn snapshot_gives_fig1() {
     not_blank(&figs.join("fig1.png"));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `silo run DIR --resume` re-applies the run's `--set` overrides from its manifest: without
+/// them the plan would differ from the checkpoint's and the resume would be refused.
+#[test]
+fn resume_reapplies_the_overrides() {
+    let out = tmp("resume");
+    let args = [
+        "run",
+        "examples/quickstart.silo",
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+        "--set",
+        "grains.count=50",
+        "--set",
+        "silo.width=6 cm",
+        "--set",
+        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.1 s",
+        "--set",
+        "stage.lower.duration=0.01 s",
+    ];
+    let (code, _, err) = silo(&args);
+    assert_eq!(code, 0, "{err}");
+    let dir = out.join("quickstart");
+    let (code, _, err) = silo(&["run", dir.to_str().unwrap(), "--resume", "--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("with the run's overrides") && err.contains("already completed"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
