@@ -250,6 +250,21 @@ pub fn draw_xy<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Draws `main` on `area` and `inset` over it, in the part of `area` left by `margins`
+/// (top, right, bottom, left) [px], on a light grey ground.
+pub fn draw_with_inset<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    main: &Xy,
+    inset: &Xy,
+    margins: (i32, i32, i32, i32),
+) -> std::result::Result<(), String> {
+    draw_xy(area, main, 16)?;
+    let ins = area.margin(margins.0, margins.1, margins.2, margins.3);
+    ins.fill(&RGBColor(248, 248, 248))
+        .map_err(|e| format!("{e:?}"))?;
+    draw_xy(&ins, inset, 12)
+}
+
 /// Draws on a PNG canvas.
 pub type PngDraw<'a> =
     dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> std::result::Result<(), String> + 'a;

@@ -289,18 +289,14 @@ pub fn stress_vs_width(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     };
     let out = o.out.join(format!("fig6.{}", ext(o.format)));
     let (wpx, hpx) = o.size;
-    macro_rules! draw {
-        () => {
-            &|a| {
-                chart::draw_xy(a, &main, 16)?;
-                let ins = a.margin(hpx as i32 * 3 / 5, 70, wpx as i32 * 3 / 5, 30);
-                ins.fill(&plotters::style::RGBColor(248, 248, 248))
-                    .map_err(|e| format!("{e:?}"))?;
-                chart::draw_xy(&ins, &inset, 12)
-            }
-        };
-    }
-    chart::render(&out, o.size, o.format, draw!(), draw!())?;
+    let m = (hpx as i32 * 3 / 5, 70, wpx as i32 * 3 / 5, 30);
+    chart::render(
+        &out,
+        o.size,
+        o.format,
+        &|a| chart::draw_with_inset(a, &main, &inset, m),
+        &|a| chart::draw_with_inset(a, &main, &inset, m),
+    )?;
     Ok(out)
 }
 
@@ -397,18 +393,14 @@ pub fn forces_vs_time(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     };
     let out = o.out.join(format!("fig2.{}", ext(o.format)));
     let (wpx, hpx) = o.size;
-    macro_rules! draw {
-        () => {
-            &|a| {
-                chart::draw_xy(a, &full, 16)?;
-                let ins = a.margin(40, hpx as i32 / 2, wpx as i32 / 2, 30);
-                ins.fill(&plotters::style::RGBColor(248, 248, 248))
-                    .map_err(|e| format!("{e:?}"))?;
-                chart::draw_xy(&ins, &inset, 12)
-            }
-        };
-    }
-    chart::render(&out, o.size, o.format, draw!(), draw!())?;
+    let m = (40, hpx as i32 / 2, wpx as i32 / 2, 30);
+    chart::render(
+        &out,
+        o.size,
+        o.format,
+        &|a| chart::draw_with_inset(a, &full, &inset, m),
+        &|a| chart::draw_with_inset(a, &full, &inset, m),
+    )?;
     Ok(out)
 }
 
@@ -523,8 +515,6 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     };
     let mut any = false;
     for (c, (label, g)) in groups.iter().enumerate() {
-        let last_stage = g[0].1.clone();
-        let _ = last_stage;
         let m = seed_mean(
             g,
             "wall_profile.parquet",
