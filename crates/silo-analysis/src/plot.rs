@@ -881,6 +881,16 @@ pub fn force_chains(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
             }
         }
     }
+    if disks.is_empty()
+        || disks
+            .iter()
+            .any(|d| !(d.0.is_finite() && d.1.is_finite() && d.2 > 0.0))
+    {
+        return Err(AnalysisError::File {
+            path: file.display().to_string(),
+            message: "holds no readable grains (expected LAMMPS dump lines `id radius x y z …` after `ITEM: ATOMS`, with finite positions and radii > 0): is it a silo snapshot?".into(),
+        });
+    }
     // Contacts: pairs closer than the sum of radii (a cell grid of 2 R_max).
     let rmax = disks.iter().map(|d| d.2).fold(0.0, f64::max).max(1e-9);
     let cell = 2.0 * rmax;

@@ -28,16 +28,31 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// `silo run FILE --out OUT --backend cpu --threads 1 --set S…`, which must succeed.
+fn run_cpu(file: &str, out: &Path, sets: &[&str]) {
+    let o = out.to_str().unwrap();
+    let mut args = vec![
+        "run",
+        file,
+        "--out",
+        o,
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+    ];
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let (code, _, err) = silo(&args);
+    assert_eq!(code, 0, "{err}");
+}
+
 const REDUCED: &[&str] = &[
-    "--set",
     "silo.width=6 cm",
-    "--set",
     "grains.count=[30, 60, 90, 120]",
-    "--set",
     "seed=1..=3",
-    "--set",
     "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.4 s",
-    "--set",
     "stage.lower.duration=0.06 s",
 ];
 
@@ -62,20 +77,7 @@ fn not_blank(p: &Path) {
 #[test]
 fn reduced_sweep_is_fitted_and_plotted() {
     let out = tmp("sweep");
-    let o = out.to_str().unwrap();
-    let mut args = vec![
-        "run",
-        "examples/table1_mu06.silo",
-        "--out",
-        o,
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-    ];
-    args.extend_from_slice(REDUCED);
-    let (code, _, err) = silo(&args);
-    assert_eq!(code, 0, "{err}");
+    run_cpu("examples/table1_mu06.silo", &out, REDUCED);
     let dir = out.join("table1_mu06");
     // The overrides are in every manifest.
     let m: serde_json::Value =
@@ -182,25 +184,16 @@ fn reduced_sweep_is_fitted_and_plotted() {
 #[test]
 fn fit_of_a_single_point_says_what_is_missing() {
     let out = tmp("single");
-    let (code, _, err) = silo(&[
-        "run",
+    run_cpu(
         "examples/quickstart.silo",
-        "--out",
-        out.to_str().unwrap(),
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-        "--set",
-        "grains.count=60",
-        "--set",
-        "silo.width=6 cm",
-        "--set",
-        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.2 s",
-        "--set",
-        "stage.lower.duration=0.01 s",
-    ]);
-    assert_eq!(code, 0, "{err}");
+        &out,
+        &[
+            "grains.count=60",
+            "silo.width=6 cm",
+            "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.2 s",
+            "stage.lower.duration=0.01 s",
+        ],
+    );
     let (code, _, err) = silo(&["fit", out.join("quickstart").to_str().unwrap()]);
     assert_eq!(code, 1);
     assert!(err.contains("single seed"), "{err}");
@@ -303,27 +296,17 @@ fn reproduction_table_is_regenerated_from_committed_data() {
 #[test]
 fn fixed_weight_sweep_gives_fig6() {
     let out = tmp("fwl");
-    let (code, _, err) = silo(&[
-        "run",
+    run_cpu(
         "examples/paper/fixed_wl.silo",
-        "--out",
-        out.to_str().unwrap(),
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-        "--set",
-        "silo.width=[4 cm, 6 cm, 8 cm]",
-        "--set",
-        "grains.count=10 * silo.width / 1 cm",
-        "--set",
-        "seed=1..=2",
-        "--set",
-        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.3 s",
-        "--set",
-        "stage.lower.duration=0.03 s",
-    ]);
-    assert_eq!(code, 0, "{err}");
+        &out,
+        &[
+            "silo.width=[4 cm, 6 cm, 8 cm]",
+            "grains.count=10 * silo.width / 1 cm",
+            "seed=1..=2",
+            "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.3 s",
+            "stage.lower.duration=0.03 s",
+        ],
+    );
     let figs = out.join("figs");
     let (code, stdout, err) = silo(&[
         "plot",
@@ -344,29 +327,18 @@ fn fixed_weight_sweep_gives_fig6() {
 #[test]
 fn snapshot_gives_fig1() {
     let out = tmp("fig1");
-    let (code, _, err) = silo(&[
-        "run",
+    run_cpu(
         "examples/paper/mu.silo",
-        "--out",
-        out.to_str().unwrap(),
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-        "--set",
-        "grains.friction=0.6",
-        "--set",
-        "grains.count=40",
-        "--set",
-        "seed=1",
-        "--set",
-        "silo.width=6 cm",
-        "--set",
-        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.2 s",
-        "--set",
-        "stage.lower.duration=0.7 s",
-    ]);
-    assert_eq!(code, 0, "{err}");
+        &out,
+        &[
+            "grains.friction=0.6",
+            "grains.count=40",
+            "seed=1",
+            "silo.width=6 cm",
+            "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.2 s",
+            "stage.lower.duration=0.7 s",
+        ],
+    );
     let figs = out.join("figs");
     let (code, stdout, err) = silo(&[
         "plot",
@@ -379,6 +351,25 @@ fn snapshot_gives_fig1() {
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("fig1.png"));
     not_blank(&figs.join("fig1.png"));
+    // A snapshot that is no silo dump is refused with a message, not drawn as nothing.
+    let snaps = out.join("paper_mu/snapshots");
+    for e in std::fs::read_dir(&snaps).unwrap() {
+        std::fs::write(
+            e.unwrap().path(),
+            "ITEM: ATOMS id radius x y z\nnot numbers\n",
+        )
+        .unwrap();
+    }
+    let (code, _, err) = silo(&[
+        "plot",
+        out.join("paper_mu").to_str().unwrap(),
+        "--figure",
+        "1",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("holds no readable grains"), "{err}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -387,26 +378,16 @@ fn snapshot_gives_fig1() {
 #[test]
 fn resume_reapplies_the_overrides() {
     let out = tmp("resume");
-    let args = [
-        "run",
+    run_cpu(
         "examples/quickstart.silo",
-        "--out",
-        out.to_str().unwrap(),
-        "--backend",
-        "cpu",
-        "--threads",
-        "1",
-        "--set",
-        "grains.count=50",
-        "--set",
-        "silo.width=6 cm",
-        "--set",
-        "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.1 s",
-        "--set",
-        "stage.lower.duration=0.01 s",
-    ];
-    let (code, _, err) = silo(&args);
-    assert_eq!(code, 0, "{err}");
+        &out,
+        &[
+            "grains.count=50",
+            "silo.width=6 cm",
+            "stage.settle.until=kinetic_energy < 1e-7 J or time > 0.1 s",
+            "stage.lower.duration=0.01 s",
+        ],
+    );
     let dir = out.join("quickstart");
     let (code, _, err) = silo(&["run", dir.to_str().unwrap(), "--resume", "--backend", "cpu"]);
     assert_eq!(code, 0, "{err}");
