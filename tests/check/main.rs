@@ -157,3 +157,28 @@ fn lint_docs_match_the_registry() {
         assert!(doc.contains(&row), "docs/lints.md lacks the row `{row}`");
     }
 }
+
+/// A settle stage's condition cadence: 2 000 steps by default, `check every N steps` or a time
+/// (converted with dt), and `--set stage.settle.check=…` with or without the word `every`.
+#[test]
+fn settle_condition_cadence_lowers_to_the_plan() {
+    let quick = root().join("examples/quickstart.silo");
+    let quick = quick.to_string_lossy();
+    let cadence = |overrides: &[&str]| {
+        let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        let out = silo_lang::check_with(&quick, &FsLoader, &sets);
+        assert!(
+            out.diagnostics.is_empty(),
+            "{overrides:?}: {:?}",
+            out.diagnostics
+        );
+        match &out.experiments[0].plans[0].stages[1].kind {
+            silo_plan::StageKind::Settle(s) => s.check_every,
+            k => panic!("{k:?}"),
+        }
+    };
+    assert_eq!(cadence(&[]), silo_plan::Settle::DEFAULT_CHECK_EVERY);
+    assert_eq!(cadence(&["stage.settle.check=every 250 steps"]), 250);
+    assert_eq!(cadence(&["stage.settle.check=40"]), 40);
+    assert_eq!(cadence(&["stage.settle.check=1 ms"]), 1500);
+}

@@ -26,6 +26,7 @@ fn points() -> Vec<Plan> {
         p.stages[1].kind = StageKind::Settle(silo_plan::Settle {
             kinetic_energy_below: ke,
             max_time,
+            check_every: 500,
         });
         p.stages[1].probes = vec![Probe {
             kind: ProbeKind::WallForces,

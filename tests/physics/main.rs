@@ -7,4 +7,5 @@ mod columns;
 mod determinism;
 mod ensemble;
 mod failures;
+mod observation;
 mod parity;

@@ -124,7 +124,10 @@ pub trait Progress {
 
 impl Progress for () {}
 
-/// Longest batch of steps between checks (settle conditions, interruption) [steps].
+/// Longest batch of steps between two looks at the interruption flag and the checkpointer
+/// [steps]. Batches are cut at probe and hook samples too; none of this changes a trajectory:
+/// a silo's state after n steps does not depend on how they were batched, and stage
+/// conditions are tested on a cadence of their own ([`silo_plan::Settle::check_every`]).
 const MAX_BATCH: u64 = 2000;
 
 /// Where a run stands between two batches: with the backend's snapshot and the sink's state,
@@ -194,7 +197,11 @@ pub fn run_from(
                 return Ok(());
             }
             let (limit, ke_below, v_start) = match &stage.kind {
-                StageKind::Settle(s) => (steps_for(s.max_time, dt), s.kinetic_energy_below, 0.0),
+                StageKind::Settle(s) => (
+                    steps_for(s.max_time, dt),
+                    s.kinetic_energy_below.map(|e| (e, s.check_every.max(1))),
+                    0.0,
+                ),
                 StageKind::Lower(l) => (steps_for(l.duration, dt), None, l.base_velocity),
                 StageKind::Custom(c) => (steps_for(c.duration, dt), None, c.base_velocity),
                 StageKind::Fill(_) => (0, None, 0.0),
@@ -293,8 +300,11 @@ pub fn run_from(
             }
             let mut done = resumed.map(|r| r.done).unwrap_or(0);
             while done < limit {
-                // Next event: a probe or hook sample, a settle check, the stage end.
+                // Next event: a probe or hook sample, a condition check, the stage end.
                 let mut next = (limit - done).min(MAX_BATCH);
+                if let Some((_, every)) = ke_below {
+                    next = next.min(every - done % every);
+                }
                 for p in &stage.probes {
                     next = next.min(p.every - done % p.every);
                 }
@@ -327,7 +337,7 @@ pub fn run_from(
                     &|h| done.is_multiple_of(h.every),
                 )?;
                 progress.update(&stage.name, done, limit, backend.time());
-                if let Some(threshold) = ke_below {
+                if let Some((threshold, _)) = ke_below.filter(|(_, e)| done.is_multiple_of(*e)) {
                     let ke = match &obs_cache {
                         Some(o) => o.kinetic_energy,
                         None => backend.observe(&ObserveRequest::default())?.kinetic_energy,

@@ -98,6 +98,9 @@ pub struct Stage {
     pub assigns: Vec<Assign>,
     /// `until` conditions.
     pub until: Option<Condition>,
+    /// `check every N steps`: the cadence of the `until` condition (one expected; more are
+    /// reported by the checker).
+    pub check: Vec<Expr>,
     /// Probes.
     pub probes: Vec<Probe>,
     /// Hooks.

@@ -353,6 +353,9 @@ fn apply_overrides(
                 if s.until.is_some() {
                     t.until = s.until.clone();
                 }
+                if !s.check.is_empty() {
+                    t.check = s.check.clone();
+                }
             }
             Target::Axis(ax) => {
                 let key = canonical(&ax.key);
@@ -1363,9 +1366,22 @@ fn lower_point(
                         None,
                     );
                 }
+                if let Some(extra) = st.check.get(1) {
+                    ev.err(
+                        lints::DUPLICATE,
+                        extra.span(),
+                        format!("a second `check every` in stage `{}`", st.name),
+                        Some("give the condition one cadence".into()),
+                    );
+                }
+                let check_every = match st.check.first() {
+                    Some(e) => cadence(ev, e, dt.map(|d| d.value)),
+                    None => Some(plan::Settle::DEFAULT_CHECK_EVERY),
+                };
                 plan::StageKind::Settle(plan::Settle {
                     kinetic_energy_below: ke,
                     max_time: max_time.unwrap_or(f64::INFINITY),
+                    check_every: check_every.unwrap_or(plan::Settle::DEFAULT_CHECK_EVERY),
                 })
             }
             "lower" => {
@@ -1441,6 +1457,16 @@ fn lower_point(
                 })
             }
         };
+        if kind != "settle"
+            && let Some(e) = st.check.first()
+        {
+            ev.err(
+                lints::UNKNOWN_KEY,
+                e.span(),
+                format!("`check every` belongs to settle stages (it paces their `until`), not {kind} stages"),
+                None,
+            );
+        }
         if kind != "settle"
             && let Some(c) = &st.until
         {

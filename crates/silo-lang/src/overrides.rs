@@ -51,6 +51,10 @@ pub(crate) fn parse(
         let snippet = if let Some(rest) = key.strip_prefix("stage.") {
             match rest.split_once('.') {
                 Some((stage, "until")) => format!("stage {stage} {{ until {value} }}"),
+                Some((stage, "check")) => {
+                    let every = value.strip_prefix("every").unwrap_or(value).trim_start();
+                    format!("stage {stage} {{ check every {every} }}")
+                }
                 Some((stage, k)) => format!("stage {stage} {{ {k} = {value} }}"),
                 None => {
                     let idx = sources.add(format!("--set {text}"), text.clone());
@@ -83,7 +87,8 @@ pub(crate) fn parse(
         let what = match file.defaults.into_iter().next() {
             Some(Member::Assign(a)) if single => Target::Key(a),
             Some(Member::Stage(s))
-                if single && s.assigns.len() + usize::from(s.until.is_some()) == 1 =>
+                if single
+                    && s.assigns.len() + usize::from(s.until.is_some()) + s.check.len() == 1 =>
             {
                 Target::Stage(s)
             }

@@ -158,6 +158,7 @@ fn rule_name(r: Rule) -> String {
         Rule::let_stmt | Rule::k_let => "`let`".into(),
         Rule::assign => "an assignment `name = value`".into(),
         Rule::until | Rule::k_until => "`until`".into(),
+        Rule::check | Rule::k_check => "`check every N steps`".into(),
         Rule::cmp_op => "a comparison (<, <=, >, >=)".into(),
         Rule::range | Rule::list => "a range `a..=b` or a list `[a, b]`".into(),
         Rule::EOI => "the end of the file".into(),
@@ -239,6 +240,7 @@ impl Builder {
             kind: None,
             assigns: vec![],
             until: None,
+            check: vec![],
             probes: vec![],
             hooks: vec![],
         };
@@ -253,6 +255,13 @@ impl Builder {
                         .expect("grammar: until has a condition");
                     st.until = Some(self.condition(c));
                 }
+                Rule::check => st.check.extend(
+                    q.into_inner()
+                        .filter(|r| r.as_rule() == Rule::every)
+                        .flat_map(|r| r.into_inner())
+                        .filter(|r| r.as_rule() == Rule::expr)
+                        .map(|e| self.expr(e)),
+                ),
                 Rule::probe => st.probes.push(self.probe(q)),
                 Rule::hook => st.hooks.push(self.hook(q)),
                 _ => {}

@@ -177,6 +177,7 @@ impl Plan {
                     kind: StageKind::Settle(Settle {
                         kinetic_energy_below: Some(1e-5),
                         max_time: 3.0,
+                        check_every: Settle::DEFAULT_CHECK_EVERY,
                     }),
                     probes: vec![],
                 },

@@ -54,6 +54,20 @@ pub struct Settle {
     pub kinetic_energy_below: Option<f64>,
     /// Longest simulated time the stage may run [s].
     pub max_time: f64,
+    /// The condition is tested every `check_every` steps of the stage (counted from its
+    /// start), and only then: probes and hooks never move the step at which the stage ends.
+    /// `.silo`: `check every N steps`; default [`Settle::DEFAULT_CHECK_EVERY`].
+    #[serde(default = "Settle::default_check_every")]
+    pub check_every: u64,
+}
+
+impl Settle {
+    /// Default condition cadence [steps] (1.3e-3 s at the paper's dt).
+    pub const DEFAULT_CHECK_EVERY: u64 = 2000;
+
+    fn default_check_every() -> u64 {
+        Self::DEFAULT_CHECK_EVERY
+    }
 }
 
 /// Lower (or raise) the base at a constant velocity.
