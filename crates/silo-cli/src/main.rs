@@ -7,8 +7,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod fit;
+mod lock;
 mod plot;
 mod run;
+mod signals;
 
 #[derive(Parser)]
 #[command(

@@ -1,5 +1,6 @@
 //! `silo run`: every sweep point of a checked file, stage after stage, into Parquet.
 
+use crate::lock::{FolderLock, Mode};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use silo_dem::run::{Checkpointer, Progress, RunState, Sink, Summary, run_from};
 use silo_dem::{Backend, CpuBackend, CpuGroup, Group, Lockstep, Model, Snapshot, init};
@@ -157,7 +158,11 @@ impl Progress for Bars {
         }
     }
     fn interrupted(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
+        let stop = self.stop.load(Ordering::Relaxed);
+        if stop {
+            crate::signals::announce();
+        }
+        stop
     }
 }
 
@@ -270,18 +275,13 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         eprintln!("error: {} has errors; nothing was run", a.file.display());
         return ExitCode::from(1);
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let s = stop.clone();
-        let _ = ctrlc::set_handler(move || {
-            if s.swap(true, Ordering::Relaxed) {
-                std::process::exit(130);
-            }
-            eprintln!(
-                "\ninterrupted: stopping after the current batch and writing what was measured (Ctrl-C again to abort)"
-            );
-        });
-    }
+    let stop = match crate::signals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: cannot install the signal handlers: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let plain = match a.progress.as_str() {
         "always" => false,
         "never" => true,
@@ -331,6 +331,19 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 root.clone()
             } else {
                 root.join(format!("point_{k:04}"))
+            }
+        };
+        // One writer per folder (crate::lock): the whole experiment, or this point of it.
+        let locks = match a.point.map(dir_of).filter(|d| *d != root) {
+            None => FolderLock::acquire(&root, Mode::Exclusive).map(|l| vec![l]),
+            Some(point_dir) => FolderLock::acquire(&root, Mode::Shared)
+                .and_then(|l| Ok(vec![l, FolderLock::acquire(&point_dir, Mode::Exclusive)?])),
+        };
+        let _locks = match locks {
+            Ok(l) => l,
+            Err(msg) => {
+                eprintln!("error: {msg}");
+                return ExitCode::from(2);
             }
         };
         let announce = |n: usize, k: usize| {
@@ -417,7 +430,10 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         }
         println!("results: {}", root.display());
     }
-    if failed {
+    if let Some(code) = crate::signals::exit_code() {
+        eprintln!("stopped by a signal: resume with `silo run --resume DIR`");
+        ExitCode::from(code)
+    } else if failed {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

@@ -334,7 +334,21 @@ fn hostile_hooks_are_stopped() {
 /// table, as a run that was never interrupted.
 #[test]
 fn killed_run_resumes_bitwise() {
-    let d = tmp("kill");
+    stop_and_resume("kill", None);
+}
+
+/// SIGTERM (Slurm, systemd, `timeout`) stops a run as Ctrl-C does: the batch finishes, every
+/// table and the summary are written, the manifest says `interrupted`, a checkpoint is saved
+/// where it stopped, the exit code is 143 — and `--resume` ends bitwise as an uninterrupted run.
+#[test]
+fn sigterm_stops_cleanly_and_resumes_bitwise() {
+    stop_and_resume("term", Some("-TERM"));
+}
+
+/// Runs a small experiment once cleanly and once stopped by `signal` (None: SIGKILL) as soon
+/// as its first checkpoint exists, then resumes the stopped one and compares.
+fn stop_and_resume(name: &str, signal: Option<&str>) {
+    let d = tmp(name);
     let f = d.join("k.silo");
     std::fs::write(
         &f,
@@ -374,7 +388,7 @@ experiment killme {
         .args(args(&killed))
         .current_dir(root)
         .env("CI", "1")
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let ckpt = killed.join("killme/checkpoint.json");
@@ -383,16 +397,41 @@ experiment killme {
         assert!(t0.elapsed().as_secs() < 120, "no checkpoint appeared");
         assert!(
             child.try_wait().unwrap().is_none(),
-            "the run ended before it could be killed"
+            "the run ended before it could be stopped"
         );
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    child.kill().unwrap(); // SIGKILL, as soon as a first checkpoint exists
-    child.wait().unwrap();
+    let manifest = killed.join("killme/manifest.json");
+    match signal {
+        None => {
+            child.kill().unwrap(); // SIGKILL, as soon as a first checkpoint exists
+            child.wait().unwrap();
+        }
+        Some(sig) => {
+            let pid = child.id().to_string();
+            let ok = Command::new("kill").args([sig, &pid]).status().unwrap();
+            assert!(ok.success());
+            let out = child.wait_with_output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(143), "{err}");
+            assert!(err.contains("interrupted (SIGTERM)"), "{err}");
+            let m: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+            assert_eq!(m["status"], "interrupted", "{m}");
+            assert_eq!(m["summary"]["status"], "interrupted", "{m}");
+            assert!(m["summary"]["steps"].as_u64().unwrap() > 15_000, "{m}");
+            let ck: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(&ckpt).unwrap()).unwrap();
+            assert_eq!(
+                ck["snapshot"]["step"], m["summary"]["steps"],
+                "the checkpoint is not where the run stopped"
+            );
+        }
+    }
     let ck: serde_json::Value = serde_json::from_slice(&std::fs::read(&ckpt).unwrap()).unwrap();
     assert!(
         ck["state"]["stage"].as_u64().unwrap() < 3,
-        "killed after it finished: the test proves nothing"
+        "stopped after it finished: the test proves nothing"
     );
     for e in std::fs::read_dir(killed.join("killme")).unwrap() {
         let p = e.unwrap().path();
@@ -497,4 +536,80 @@ fn ensemble_sweep_writes_the_same_tables() {
     }
     let forces = read(&outs[1].join("point_0003/forces.parquet"));
     assert!(forces.num_rows() > 10);
+}
+
+/// One writer per folder: a second run into the `--out` of a running one is refused with a
+/// message naming the holder, and writes nothing; a lock file left behind by a dead process
+/// is taken over with a note. Points of one sweep run side by side with `--point`.
+#[test]
+fn second_writer_is_refused() {
+    let d = tmp("lock");
+    let f = d.join("l.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+experiment locked {
+  grains { count = 100 }
+  stage settle { until time > 2 s }
+  sweep { seed = [1, 2] }
+}
+"#,
+    )
+    .unwrap();
+    let out = d.join("out");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let cmd = |extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_silo"));
+        c.args(["run", f.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .args(["--backend", "cpu", "--threads", "1"])
+            .args(extra)
+            .current_dir(root)
+            .env("CI", "1");
+        c
+    };
+    let mut first = cmd(&[])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let manifest = out.join("locked/point_0000/manifest.json");
+    let t0 = std::time::Instant::now();
+    while !manifest.exists() {
+        assert!(t0.elapsed().as_secs() < 60, "the first run did not start");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    for extra in [&[][..], &["--point", "1"][..]] {
+        let second = cmd(extra).output().unwrap();
+        let err = String::from_utf8_lossy(&second.stderr);
+        assert_eq!(second.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(
+            err.contains("is being written by another silo run (pid")
+                && err.contains(&first.id().to_string()),
+            "{err}"
+        );
+    }
+    assert!(
+        !out.join("locked/point_0001").exists(),
+        "the refused run wrote a point folder"
+    );
+    first.kill().unwrap();
+    first.wait().unwrap();
+
+    // The SIGKILLed run left its record; the kernel released its lock.
+    let lock = out.join("locked/.silo-lock");
+    assert!(std::fs::read_to_string(&lock).unwrap().contains("pid"));
+    let short = [
+        "--set",
+        "stage.settle.until=time > 0.01 s",
+        "--set",
+        "stage.lower.duration=0.01 s",
+    ];
+    let third = cmd(&short).output().unwrap();
+    let err = String::from_utf8_lossy(&third.stderr);
+    assert_eq!(third.status.code(), Some(0), "{err}");
+    assert!(err.contains("no longer holds it"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(&lock).unwrap(),
+        "",
+        "record not cleared"
+    );
 }

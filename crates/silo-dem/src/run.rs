@@ -350,7 +350,16 @@ pub fn run_from(
                     break;
                 }
                 if progress.interrupted() {
+                    // Between batches: a checkpoint here resumes exactly (as a periodic one).
                     status = "interrupted".into();
+                    if done < limit {
+                        let state = RunState {
+                            stage: si,
+                            done,
+                            base_samples: base_samples.clone(),
+                        };
+                        ckpt.save(&state, backend, sink)?;
+                    }
                     return Ok(());
                 }
                 if done < limit && ckpt.due(backend.step()) {
