@@ -292,10 +292,47 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         "auto" => silo_cuda::device_available().is_ok(),
         _ => false,
     };
+    if checked.library {
+        eprintln!(
+            "error: no experiment in {}; did you mean to import it? (a file without an \
+             `experiment {{ … }}` block is a library: `import \"{}\"` from an experiment)",
+            a.file.display(),
+            a.file.display()
+        );
+        return ExitCode::from(2);
+    }
+    if let Some(x) = a.experiment.as_deref()
+        && !checked.experiments.iter().any(|e| e.name == x)
+    {
+        let names: Vec<&str> = checked
+            .experiments
+            .iter()
+            .map(|e| e.name.as_str())
+            .collect();
+        eprintln!(
+            "error: no experiment `{x}` in {}; its experiments are: {}",
+            a.file.display(),
+            names.join(", ")
+        );
+        return ExitCode::from(2);
+    }
     let mut failed = false;
     for e in &checked.experiments {
         if a.experiment.as_deref().is_some_and(|x| x != e.name) {
             continue;
+        }
+        // Results stay below --out whatever the names (experiment names are identifiers).
+        if Path::new(&e.name).components().count() != 1
+            || !matches!(
+                Path::new(&e.name).components().next(),
+                Some(std::path::Component::Normal(_))
+            )
+        {
+            eprintln!(
+                "error: experiment name `{}` is not a plain folder name; nothing was run",
+                e.name
+            );
+            return ExitCode::from(2);
         }
         let root = a
             .out

@@ -96,3 +96,44 @@ fn plan_prints_cgs_json() {
     );
     assert_eq!(silo(&["plan", "tests/check/fixtures/units.silo"]).0, 1);
 }
+
+/// `silo run` refuses what it would run wrongly, before writing anything: an `--experiment`
+/// the file lacks (listing those it has) and a library (a file with no `experiment`), even
+/// one reached by a path that goes up — nothing is written, inside or outside `--out`.
+#[test]
+fn run_refuses_unknown_experiments_and_libraries() {
+    let d = std::env::temp_dir().join(format!("silo-refuse-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(d.join("src")).unwrap();
+    let out = d.join("out");
+    let o = out.to_str().unwrap();
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--experiment",
+        "quikstart",
+        "--out",
+        o,
+        "--backend",
+        "cpu",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("no experiment `quikstart`") && err.contains("quickstart"),
+        "{err}"
+    );
+    let lib = d.join("src/lib.silo");
+    std::fs::write(&lib, "silo { width = 20 cm }\n").unwrap();
+    let up = format!("{}/src/../src/lib.silo", d.display());
+    for path in [lib.to_str().unwrap(), up.as_str(), "stdlib/paper2018.silo"] {
+        let (code, _, err) = silo(&["run", path, "--out", o, "--backend", "cpu"]);
+        assert_eq!(code, 2, "{path}: {err}");
+        assert!(
+            err.contains("no experiment in") && err.contains("did you mean to import it"),
+            "{err}"
+        );
+    }
+    assert!(!out.exists(), "a refused run wrote into --out");
+    let entries: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
+    assert_eq!(entries.len(), 1, "a refused run wrote beside --out");
+}

@@ -18,7 +18,11 @@ pub struct Checked {
     /// All problems, in source order per file.
     pub diagnostics: Vec<Diagnostic>,
     /// Experiments with the plans of their sweep points (only when the file has no errors).
+    /// A library (a file with no `experiment`) is checked as one experiment named after its
+    /// path, with `library` set: it is meant to be imported, not run.
     pub experiments: Vec<Lowered>,
+    /// The file has no `experiment` block.
+    pub library: bool,
 }
 
 impl Checked {
@@ -245,6 +249,7 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
         }
     }
     let library = root_ast.experiments.is_empty();
+    out.library = library;
     let sets = crate::overrides::parse(overrides, &mut out.sources, &mut diags);
     let experiments: Vec<(String, Vec<Member>, Span)> = if library {
         vec![(out.sources.files[0].0.clone(), vec![], Span::new(0, 0, 0))]
