@@ -520,6 +520,69 @@ fn ensemble_groups(plans: &[Plan], points: &[usize], a: &RunArgs, gpu: bool) -> 
     groups.into_iter().map(|g| g.1).collect()
 }
 
+/// Where two plans (as JSON) differ, as `key: old → new`; `None` when they are the same plan.
+/// A hook's `origin` (the `file:line` it was read from, which depends on how the file was
+/// named on the command line) is not part of the plan's identity: its source is.
+fn plan_difference(old: &serde_json::Value, new: &serde_json::Value) -> Option<String> {
+    fn strip(v: &serde_json::Value) -> serde_json::Value {
+        // Through `Plan`, so fields added since the checkpoint was written take their defaults.
+        let mut v = serde_json::from_value::<Plan>(v.clone())
+            .ok()
+            .and_then(|p| serde_json::to_value(p).ok())
+            .unwrap_or_else(|| v.clone());
+        if let Some(hooks) = v.get_mut("hooks").and_then(|h| h.as_array_mut()) {
+            for h in hooks {
+                if let Some(o) = h.as_object_mut() {
+                    o.remove("origin");
+                }
+            }
+        }
+        v
+    }
+    fn first_diff(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Option<String> {
+        use serde_json::Value::{Array, Object};
+        match (a, b) {
+            (Object(x), Object(y)) => {
+                let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+                keys.sort();
+                keys.dedup();
+                keys.into_iter().find_map(|k| {
+                    let p = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    match (x.get(k), y.get(k)) {
+                        (Some(u), Some(v)) => first_diff(u, v, &p),
+                        (u, v) => Some(format!("{p}: {} → {}", show(u), show(v))),
+                    }
+                })
+            }
+            (Array(x), Array(y)) if x.len() == y.len() => x
+                .iter()
+                .zip(y)
+                .enumerate()
+                .find_map(|(i, (u, v))| first_diff(u, v, &format!("{path}[{i}]"))),
+            _ if a == b => None,
+            _ => Some(format!("{path}: {} → {}", show(Some(a)), show(Some(b)))),
+        }
+    }
+    fn show(v: Option<&serde_json::Value>) -> String {
+        match v {
+            None => "(absent)".into(),
+            Some(v) => {
+                let s = v.to_string();
+                if s.chars().count() > 60 {
+                    format!("{}…", s.chars().take(60).collect::<String>())
+                } else {
+                    s
+                }
+            }
+        }
+    }
+    first_diff(&strip(old), &strip(new), "")
+}
+
 /// A point ready to run: its model, where it starts, and what it resumes.
 struct Prepared {
     model: Model,
@@ -540,14 +603,26 @@ fn prepare(plan: &Plan, dir: &Path, a: &RunArgs) -> Result<Result<Prepared, Summ
             std::fs::read(&ckpt_path).map_err(|e| format!("{}: {e}", ckpt_path.display()))?;
         let j: serde_json::Value = serde_json::from_slice(&bytes)
             .map_err(|e| format!("{} is not a valid checkpoint: {e}", ckpt_path.display()))?;
-        if j["plan"] != plan_json {
+        if let Some(diff) = plan_difference(&j["plan"], &plan_json) {
             return Err(format!(
-                "{} was written for a different plan (the .silo file changed): run without --resume, or into another --out",
+                "{} was written for a different plan (the .silo file changed: {diff}): run \
+                 without --resume, or into another --out",
                 ckpt_path.display()
             ));
         }
         let state: RunState = serde_json::from_value(j["state"].clone())
             .map_err(|e| format!("checkpoint state: {e}"))?;
+        let snap_check: Snapshot = serde_json::from_value(j["snapshot"].clone())
+            .map_err(|e| format!("checkpoint snapshot: {e}"))?;
+        if state.stage < plan.stages.len() {
+            silo_dem::run::validate_resume(plan, &state, &snap_check).map_err(|why| {
+                format!(
+                    "{} cannot be resumed: {why}; the file is damaged or was edited — run \
+                     without --resume to start this point afresh",
+                    ckpt_path.display()
+                )
+            })?;
+        }
         if state.stage >= plan.stages.len() {
             let m: serde_json::Value = serde_json::from_slice(
                 &std::fs::read(dir.join("manifest.json")).unwrap_or_default(),
@@ -558,8 +633,7 @@ fn prepare(plan: &Plan, dir: &Path, a: &RunArgs) -> Result<Result<Prepared, Summ
                 .map(Err)
                 .map_err(|e| format!("{}: no summary in manifest.json: {e}", dir.display()));
         }
-        let snap: Snapshot = serde_json::from_value(j["snapshot"].clone())
-            .map_err(|e| format!("checkpoint snapshot: {e}"))?;
+        let snap = snap_check;
         eprintln!(
             "  resuming from step {} (stage `{}`)",
             snap.step, plan.stages[state.stage].name

@@ -613,3 +613,74 @@ experiment locked {
         "record not cleared"
     );
 }
+
+/// `--resume DIR` identifies a plan by its content: a run with a hook, started with a relative
+/// path, resumes from another directory (the hook's `file:line` origin differs, its code does
+/// not). A checkpoint whose counters are impossible is refused with the field named.
+#[test]
+fn resume_from_anywhere_and_refuse_impossible_checkpoints() {
+    let d = tmp("anywhere");
+    std::fs::write(
+        d.join("h.silo"),
+        r#"import "std/paper2018.silo"
+experiment hooked {
+  grains { count = 100 }
+  stage settle { until time > 0.4 s }
+  stage lower { base_velocity = -1 cm/s; duration = 0.01 s; probe wall_forces every 500 steps }
+  hook on_sample every 1000 steps = rhai { let e = kinetic_energy; }
+}
+"#,
+    )
+    .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args(["run", "h.silo", "--out", "out", "--backend", "cpu"])
+        .args(["--threads", "1", "--checkpoint-every", "20000"])
+        .current_dir(&d)
+        .env("CI", "1")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let dir = d.join("out/hooked");
+    let ckpt = dir.join("checkpoint.json");
+    let t0 = std::time::Instant::now();
+    while !ckpt.exists() {
+        assert!(t0.elapsed().as_secs() < 60, "no checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert_eq!(child.wait().unwrap().code(), Some(143));
+
+    // Damaged, it is refused, naming the field (the manifest leads --resume to this folder).
+    let good = std::fs::read(&ckpt).unwrap();
+    let mut j: serde_json::Value = serde_json::from_slice(&good).unwrap();
+    j["state"]["done"] = serde_json::json!(u64::MAX);
+    std::fs::write(&ckpt, j.to_string()).unwrap();
+    let abs = dir.to_string_lossy().into_owned();
+    let (code, err) = silo(&["run", "--resume", &abs, "--backend", "cpu"]);
+    assert_ne!(code, 0, "{err}");
+    assert!(err.contains("state.done"), "{err}");
+    std::fs::write(&ckpt, good).unwrap();
+
+    // Intact, it resumes from another directory, by absolute path.
+    let (code, err) = silo(&[
+        "run",
+        "--resume",
+        &abs,
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("resuming from step"), "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["status"], "completed", "{m}");
+}

@@ -436,6 +436,114 @@ pub fn run_from(
     result.map(|_| summary)
 }
 
+/// The most steps `stage` can take (its duration or time limit in steps; the fill: 0).
+pub fn stage_steps(stage: &silo_plan::Stage, dt: f64) -> u64 {
+    match &stage.kind {
+        StageKind::Settle(s) => steps_for(s.max_time, dt),
+        StageKind::Lower(l) => steps_for(l.duration, dt),
+        StageKind::Custom(c) => steps_for(c.duration, dt),
+        StageKind::Fill(_) => 0,
+    }
+}
+
+/// Checks that a checkpoint's driver state and snapshot can belong to `plan`: the stage index
+/// is one the driver checkpoints in, its steps fit the stage, the snapshot's step, time, grain
+/// count and (for plans without hooks, whose base follows the stages alone) base motion agree.
+/// The error names the field and what it should be.
+pub fn validate_resume(
+    plan: &Plan,
+    state: &RunState,
+    snap: &crate::state::Snapshot,
+) -> std::result::Result<(), String> {
+    let dt = plan.integrator.dt;
+    let n = plan.stages.len();
+    let Some(stage) = plan.stages.get(state.stage) else {
+        return Err(format!(
+            "state.stage = {} but the plan has {n} stages",
+            state.stage
+        ));
+    };
+    if matches!(stage.kind, StageKind::Fill(_)) {
+        return Err(format!(
+            "state.stage = {} is the fill stage `{}`, which is never checkpointed",
+            state.stage, stage.name
+        ));
+    }
+    let limit = stage_steps(stage, dt);
+    if state.done > limit {
+        return Err(format!(
+            "state.done = {} exceeds the {limit} steps of stage `{}`",
+            state.done, stage.name
+        ));
+    }
+    if snap.step < state.done {
+        return Err(format!(
+            "snapshot.step = {} is below the {} steps done in stage `{}`",
+            snap.step, state.done, stage.name
+        ));
+    }
+    let earlier: u64 = plan.stages[..state.stage]
+        .iter()
+        .map(|s| stage_steps(s, dt))
+        .fold(0u64, |a, b| a.saturating_add(b));
+    if snap.step - state.done > earlier {
+        return Err(format!(
+            "snapshot.step = {} but the stages before `{}` take at most {earlier} steps and {}              were done in it",
+            snap.step, stage.name, state.done
+        ));
+    }
+    let t = snap.step as f64 * dt;
+    if !snap.time.is_finite() || (snap.time - t).abs() > 1e-9 * t.max(1.0) {
+        return Err(format!(
+            "snapshot.time = {} s but {} steps of {dt} s are {t} s",
+            snap.time, snap.step
+        ));
+    }
+    if snap.grains.len() != plan.grains.count {
+        return Err(format!(
+            "snapshot.grains holds {} grains but the plan has {}",
+            snap.grains.len(),
+            plan.grains.count
+        ));
+    }
+    if snap.base.step0 > snap.step || !snap.base.z0.is_finite() || !snap.base.velocity.is_finite() {
+        return Err(format!(
+            "snapshot.base = {:?} is not a base motion at step {}",
+            snap.base, snap.step
+        ));
+    }
+    if plan.hooks.is_empty() {
+        // The base moves only as the stages say: at rest while settling, at the stage's
+        // velocity while lowering (custom stages keep their starting velocity).
+        let velocity = |s: &silo_plan::Stage| match &s.kind {
+            StageKind::Lower(l) => l.base_velocity,
+            StageKind::Custom(c) => c.base_velocity,
+            _ => 0.0,
+        };
+        let mut z = plan.silo.base_height;
+        for s in &plan.stages[..state.stage] {
+            z += velocity(s) * (stage_steps(s, dt) as f64 * dt);
+        }
+        let v = velocity(stage);
+        z += v * (state.done as f64 * dt);
+        let here = snap.base.height(snap.step, dt);
+        if snap.base.velocity != v {
+            return Err(format!(
+                "snapshot.base.velocity = {} cm/s but stage `{}` moves the base at {v} cm/s",
+                snap.base.velocity, stage.name
+            ));
+        }
+        if (here - z).abs() > 1e-9 * z.abs().max(1.0) {
+            return Err(format!(
+                "snapshot.base puts the base at z = {here} cm at step {}, but the stages put it \
+                 at {z} cm",
+                snap.step
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn steps_for(t: f64, dt: f64) -> u64 {
     if t.is_finite() && t > 0.0 {
         (t / dt).round() as u64
@@ -503,5 +611,83 @@ impl Sink for MemorySink {
     fn finish(&mut self, summary: &Summary, _b: &dyn Backend) -> Result<()> {
         self.summary = Some(summary.clone());
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use silo_plan::{Lower, Stage};
+
+    /// The paper's plan with a 0.1 s lowering at −1 cm/s after its settle stage.
+    fn plan() -> Plan {
+        let mut p = Plan::paper(50, 1);
+        p.stages.push(Stage {
+            name: "lower".into(),
+            kind: StageKind::Lower(Lower {
+                base_velocity: -1.0,
+                duration: 0.1,
+            }),
+            probes: vec![],
+        });
+        p
+    }
+
+    /// A consistent checkpoint `done` steps into the lowering, after `settled` settle steps.
+    fn lowering_at(p: &Plan, settled: u64, done: u64) -> (RunState, crate::state::Snapshot) {
+        let dt = p.integrator.dt;
+        let mut snap = crate::init::initial_snapshot(p).unwrap();
+        snap.step = settled + done;
+        snap.time = snap.step as f64 * dt;
+        snap.base = crate::state::BaseMotion {
+            z0: p.silo.base_height,
+            velocity: -1.0,
+            step0: settled,
+        };
+        let state = RunState {
+            stage: 2,
+            done,
+            base_samples: vec![],
+        };
+        (state, snap)
+    }
+
+    #[test]
+    fn consistent_checkpoints_pass() {
+        let p = plan();
+        let (s, snap) = lowering_at(&p, 40_000, 1234);
+        validate_resume(&p, &s, &snap).unwrap();
+        let (s, snap) = lowering_at(&p, 40_000, 150_000); // the last step of the stage
+        validate_resume(&p, &s, &snap).unwrap();
+    }
+
+    /// Impossible counters and a base out of place are refused with the field named.
+    #[test]
+    fn impossible_checkpoints_name_the_field() {
+        let p = plan();
+        let bad = |edit: &dyn Fn(&mut RunState, &mut crate::state::Snapshot), field: &str| {
+            let (mut s, mut snap) = lowering_at(&p, 40_000, 1234);
+            edit(&mut s, &mut snap);
+            let err = validate_resume(&p, &s, &snap).unwrap_err();
+            assert!(err.contains(field), "{field}: {err}");
+        };
+        bad(&|s, _| s.done = u64::MAX, "state.done");
+        bad(&|s, _| s.done = 150_001, "state.done");
+        bad(&|s, _| s.stage = 7, "state.stage");
+        bad(&|s, _| s.stage = 0, "state.stage");
+        bad(
+            &|_, n| {
+                n.step = u64::MAX;
+                n.time = n.step as f64 * p.integrator.dt;
+            },
+            "snapshot.step",
+        );
+        bad(&|_, n| n.step = 1000, "snapshot.step");
+        bad(&|_, n| n.time = 0.5, "snapshot.time");
+        bad(&|_, n| n.time = f64::NAN, "snapshot.time");
+        bad(&|_, n| n.base.velocity = -2.0, "snapshot.base.velocity");
+        bad(&|_, n| n.base.z0 = 3.0, "snapshot.base puts the base");
+        bad(&|_, n| n.base.step0 = n.step + 1, "snapshot.base");
+        bad(&|_, n| n.grains.x.truncate(10), "snapshot.grains");
     }
 }
