@@ -846,10 +846,13 @@ fn execute(
         Ok(s) => s.status.clone(),
         Err(e) => format!("failed: {e}"),
     };
-    sink.flush(&status).map_err(|e| e.to_string())?;
+    let flushed = sink.flush(&status);
+    if let (Ok(_), Err(e)) = (&result, &flushed) {
+        return Err(format!("{e} (the manifest says `failed`)"));
+    }
     result.map_err(|e| {
         format!(
-            "{e} — everything measured up to this point is in {}",
+            "{e} — the files in {} are complete as of their last successful write",
             dir.display()
         )
     })

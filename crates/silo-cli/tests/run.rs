@@ -684,3 +684,66 @@ experiment hooked {
         serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(m["status"], "completed", "{m}");
 }
+
+/// A full disk fails the run honestly: the error names the file and the bytes it needed, the
+/// manifest says `failed` with the reason, no temporary is left, and every file there is
+/// complete. Needs a small tmpfs (root); skipped, visibly, where it cannot be mounted.
+#[test]
+fn full_disk_fails_honestly() {
+    let d = tmp("full");
+    let disk = d.join("disk");
+    std::fs::create_dir_all(&disk).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=160k", "tmpfs"])
+        .arg(&disk)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("-- skipped: cannot mount a small tmpfs here (needs root)");
+        return;
+    }
+    struct Unmount(PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(disk.clone());
+    let f = d.join("full.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+experiment full {
+  grains { count = 100 }
+  stage settle { until time > 0.05 s; probe wall_force_distribution every 10 steps }
+  stage lower { base_velocity = -1 cm/s; duration = 0.001 s }
+}
+"#,
+    )
+    .unwrap();
+    let (code, err) = run_on_cpu(&f, &disk, &[]);
+    assert_eq!(code, 1, "{err}");
+    let dir = disk.join("full");
+    assert!(
+        err.contains("No space left on device")
+            && err.contains(&dir.display().to_string())
+            && err.contains("bytes)"),
+        "{err}"
+    );
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    let status = m["status"].as_str().unwrap();
+    assert!(
+        status.starts_with("failed") && status.contains("No space left"),
+        "{status}"
+    );
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!name.contains(".tmp"), "temporary {name} left behind");
+        if name.ends_with(".parquet") {
+            read(&p);
+        }
+    }
+}

@@ -23,18 +23,28 @@ use std::time::{Duration, Instant};
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
     let dir = path.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)?;
     let tmp = dir.join(format!(
         ".{}.tmp-{}",
         path.file_name().and_then(|n| n.to_str()).unwrap_or("out"),
         std::process::id()
     ));
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
+    let write = || -> std::io::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(bytes)?;
+            f.sync_all()?;
+        }
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        // Never leave a temporary behind; the previous complete file (if any) stays.
+        let _ = std::fs::remove_file(&tmp);
+        std::io::Error::new(
+            e.kind(),
+            format!("{}: {e} (writing {} bytes)", path.display(), bytes.len()),
+        )
+    })
 }
 
 /// A column under construction.
@@ -259,16 +269,33 @@ impl ParquetSink {
         let stress = self.stress_table();
         tables.push(&profile);
         tables.push(&stress);
+        let mut failure = None;
         for t in tables {
-            let bytes = t.to_parquet().map_err(|e| io_err(t.name, e))?;
-            write_atomic(&self.dir.join(format!("{}.parquet", t.name)), &bytes)
-                .map_err(|e| io_err(t.name, e))?;
+            let written = t
+                .to_parquet()
+                .map_err(|e| io_err(t.name, e))
+                .and_then(|bytes| {
+                    write_atomic(&self.dir.join(format!("{}.parquet", t.name)), &bytes)
+                        .map_err(|e| io_err(t.name, e))
+                });
+            if let Err(e) = written {
+                failure = Some(e);
+                break;
+            }
         }
+        // A table that cannot be written fails the run; the manifest (small) still says so.
+        let status = match &failure {
+            Some(e) if !status.starts_with("failed") => format!("failed: {e}"),
+            _ => status.to_string(),
+        };
         self.manifest.insert("status".into(), status.into());
         let m = serde_json::to_vec_pretty(&self.manifest).map_err(|e| io_err("manifest", e))?;
-        write_atomic(&self.dir.join("manifest.json"), &m).map_err(|e| io_err("manifest", e))?;
+        let manifest = write_atomic(&self.dir.join("manifest.json"), &m);
         self.last_flush = Instant::now();
-        Ok(())
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        manifest.map_err(|e| io_err("manifest", e))
     }
 
     fn profile_table(&self) -> Table {
@@ -570,17 +597,25 @@ impl Sink for ParquetSink {
             self.manifest.get("plan").cloned().unwrap_or_default(),
             s.clone(),
         )]);
-        let bytes = table.to_parquet().map_err(|e| io_err("summary", e))?;
-        write_atomic(&self.dir.join("summary.parquet"), &bytes)
-            .map_err(|e| io_err("summary", e))?;
+        let written = table
+            .to_parquet()
+            .map_err(|e| io_err("summary", e))
+            .and_then(|bytes| {
+                write_atomic(&self.dir.join("summary.parquet"), &bytes)
+                    .map_err(|e| io_err("summary", e))
+            });
         self.manifest.insert(
             "summary".into(),
             serde_json::to_value(s).map_err(|e| io_err("summary", e))?,
         );
         self.manifest
             .insert("snapshots".into(), self.snapshots.into());
-        let status = s.status.clone();
-        self.flush(&status)
+        let status = match &written {
+            Err(e) if !s.status.starts_with("failed") => format!("failed: {e}"),
+            _ => s.status.clone(),
+        };
+        let flushed = self.flush(&status);
+        written.and(flushed)
     }
 }
 
