@@ -2,41 +2,48 @@
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
 # the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [sweep] [resume] [bench-full]
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
+# Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
 set -uo pipefail
+export SILO_REQUIRE_CUDA=1   # no GPU → the tests fail instead of skipping
 out=${OUT:-gpu-out}; mkdir -p "$out"
+fail=0
+check() { local rc=$?; if [ $rc -ne 0 ]; then echo "FAILED ($1): exit $rc" | tee -a "$out/failures.log"; fail=1; fi; }
 nvidia-smi -L | tee "$out/device.txt"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv >> "$out/device.txt"
 for what in "$@"; do
   case $what in
     tests)
-      SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee "$out/tests.log"
-      timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -5 | tee -a "$out/tests.log" ;;
+      SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee "$out/tests.log"; check physics
+      timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -5 | tee -a "$out/tests.log"; check silo_cuda-lib ;;
     run)
-      CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"
-      CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"
+      CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"; check "run cuda"
+      CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"; check "run cpu"
       rm -f "$out"/results*/quickstart/*.parquet.tmp* ;;
     resume)
       # A CUDA run killed (SIGKILL) mid-way and resumed from its checkpoint ends with the
       # same tables as an uninterrupted one.
       q=examples/quickstart.silo
-      ./.gpu/silo run $q --backend cuda --progress never --checkpoint-every 20000 --out "$out/full" > "$out/resume-full.log" 2>&1
+      ./.gpu/silo run $q --backend cuda --progress never --checkpoint-every 20000 --out "$out/full" > "$out/resume-full.log" 2>&1; check "resume: full run"
       timeout -s KILL 5 ./.gpu/silo run $q --backend cuda --progress never --checkpoint-every 20000 --out "$out/cut" > "$out/resume-cut.log" 2>&1
       grep -o '"status":"[a-z]*"' "$out/cut/quickstart/manifest.json" | tee -a "$out/resume.log"
-      ./.gpu/silo run "$out/cut/quickstart" --resume --backend cuda --progress never > "$out/resume-resumed.log" 2>&1
+      ./.gpu/silo run "$out/cut/quickstart" --resume --backend cuda --progress never > "$out/resume-resumed.log" 2>&1; check "resume: resumed run"
       grep -E "resuming|σ_zz" "$out/resume-resumed.log" "$out/resume-full.log" | tee -a "$out/resume.log"
       for t in forces stress_field summary; do
         cmp -s "$out/full/quickstart/$t.parquet" "$out/cut/quickstart/$t.parquet" && echo "resume: $t.parquet identical" || echo "resume: $t.parquet DIFFERS"
       done | tee -a "$out/resume.log"
+      if grep -q DIFFERS "$out/resume.log"; then echo "FAILED (resume): tables differ" | tee -a "$out/failures.log"; fail=1; fi
       rm -rf "$out/full" "$out/cut" ;;
     sweep)
       # 16 seeds × 1 000 grains: one point at a time vs one ensemble; the tables must be equal.
       for k in 1 0; do
         t0=$(date +%s.%N)
-        ./.gpu/silo run examples/seeds16.silo --backend cuda --ensemble $k --progress never --out "$out/sweep-e$k" > "$out/sweep-e$k.log" 2>&1
-        echo "ensemble=$k: rc $? in $(awk "BEGIN{print $(date +%s.%N) - $t0}") s" | tee -a "$out/sweep.log"
+        ./.gpu/silo run examples/seeds16.silo --backend cuda --ensemble $k --progress never --out "$out/sweep-e$k" > "$out/sweep-e$k.log" 2>&1; rc=$?
+        echo "ensemble=$k: rc $rc in $(awk "BEGIN{print $(date +%s.%N) - $t0}") s" | tee -a "$out/sweep.log"
+        [ $rc -eq 0 ] || { echo "FAILED (sweep ensemble=$k): exit $rc" | tee -a "$out/failures.log"; fail=1; }
         grep -E "one ensemble|error" "$out/sweep-e$k.log" | head -3 | tee -a "$out/sweep.log"
       done
       for f in "$out"/sweep-e1/seeds16/point_*/*.parquet; do g=${f/sweep-e1/sweep-e0}; cmp -s "$f" "$g" && echo same || echo differs; done | sort | uniq -c | tee -a "$out/sweep.log"
+      if grep -q differs "$out/sweep.log"; then echo "FAILED (sweep): ensemble tables differ" | tee -a "$out/failures.log"; fail=1; fi
       find "$out"/sweep-e* -name "checkpoint.json" -delete ;;
     bench-small)
       timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 --observe >> "$out/bench.json" 2>> "$out/bench.log"
@@ -55,3 +62,5 @@ for what in "$@"; do
   esac
 done
 cat "$out/bench.json" 2>/dev/null
+[ $fail -eq 0 ] && echo "gpu-run: all steps passed" || { echo "gpu-run: FAILED"; cat "$out/failures.log"; }
+exit $fail

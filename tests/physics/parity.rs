@@ -40,7 +40,11 @@ fn cuda_matches_cpu() {
         "CPU vs CUDA after {} steps: worst relative position difference {worst:.3e}, bitwise identical: {identical}",
         a.step
     );
-    assert!(worst < 1e-9, "positions differ by {worst:e}");
+    // docs/architecture.md: --fmad=false makes the trajectories bitwise identical. Assert it.
+    assert!(
+        identical,
+        "CPU and CUDA states differ (worst relative position difference {worst:e})"
+    );
     let (oa, ob) = (
         cpu.observe(&ObserveRequest::default()).unwrap(),
         gpu.observe(&ObserveRequest::default()).unwrap(),

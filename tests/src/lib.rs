@@ -6,9 +6,16 @@ use silo_dem::{
 };
 use silo_plan::Plan;
 
+/// Whether a GPU is required (`SILO_REQUIRE_CUDA=1`, set by every GPU script): then a test
+/// that would skip its CUDA part for want of a device fails instead.
+pub fn cuda_required() -> bool {
+    std::env::var("SILO_REQUIRE_CUDA").as_deref() == Ok("1")
+}
+
 /// Backends a physics test body runs on: the CPU always, CUDA where a driver and device are
-/// present (elsewhere it is skipped, not failed; the reason is printed once).
-/// `SILO_TEST_BACKENDS=cuda` (comma-separated) restricts the list, e.g. on a GPU machine.
+/// present (elsewhere it is skipped, not failed — unless [`cuda_required`]; the reason is
+/// printed). `SILO_TEST_BACKENDS=cuda` (comma-separated) restricts the list, e.g. on a GPU
+/// machine; a restriction that leaves no backend fails the test.
 pub fn backend_kinds() -> Vec<&'static str> {
     let mut kinds = vec!["cpu"];
     match cuda_device() {
@@ -17,15 +24,27 @@ pub fn backend_kinds() -> Vec<&'static str> {
     }
     if let Ok(only) = std::env::var("SILO_TEST_BACKENDS") {
         kinds.retain(|k| only.split(',').any(|o| o.trim() == *k));
+        assert!(
+            !kinds.is_empty(),
+            "SILO_TEST_BACKENDS={only} leaves no available backend: nothing would be tested"
+        );
     }
     kinds
 }
 
-/// The GPU's name, or why there is none (probed once per process).
+/// The GPU's name, or why there is none (probed once per process). Panics when there is none
+/// and [`cuda_required`].
 pub fn cuda_device() -> std::result::Result<String, String> {
     static PROBE: std::sync::OnceLock<std::result::Result<String, String>> =
         std::sync::OnceLock::new();
-    PROBE.get_or_init(silo_cuda::device_available).clone()
+    let probe = PROBE.get_or_init(silo_cuda::device_available).clone();
+    if let Err(why) = &probe {
+        assert!(
+            !cuda_required(),
+            "SILO_REQUIRE_CUDA=1 but there is no usable CUDA device: {why}"
+        );
+    }
+    probe
 }
 
 /// Creates a backend of `kind` holding `snapshot`.
