@@ -109,6 +109,35 @@ struct Bars {
     stop: Arc<AtomicBool>,
     /// Show nothing (the other points of an ensemble: the first one's bar stands for all).
     quiet: bool,
+    /// Hook log lines: how many were printed, and how many dropped since the last one printed.
+    logged: u64,
+    dropped: u64,
+    last_log: Instant,
+}
+
+/// Hook `log()` lines printed in full before the rate limit starts.
+const LOG_BURST: u64 = 50;
+/// Afterwards, at most one line per this many seconds (the others are counted, not printed).
+const LOG_INTERVAL_S: f64 = 1.0;
+
+impl Bars {
+    fn print(&self, line: &str) {
+        match &self.bar {
+            Some(b) => b.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
+        }
+    }
+}
+
+impl Drop for Bars {
+    fn drop(&mut self) {
+        if self.dropped > 0 {
+            self.print(&format!(
+                "  hook: ({} more log lines not shown: at most one per second after the first {LOG_BURST})",
+                self.dropped
+            ));
+        }
+    }
 }
 
 impl Progress for Bars {
@@ -152,10 +181,19 @@ impl Progress for Bars {
         }
     }
     fn log(&mut self, line: &str) {
-        match &self.bar {
-            Some(b) => b.suspend(|| eprintln!("  hook: {line}")),
-            None => eprintln!("  hook: {line}"),
+        // A hook that logs every step must not flood the terminal (or a Slurm log).
+        if self.logged >= LOG_BURST && self.last_log.elapsed().as_secs_f64() < LOG_INTERVAL_S {
+            self.dropped += 1;
+            return;
         }
+        let note = match self.dropped {
+            0 => String::new(),
+            n => format!("  ({n} log lines not shown since the last)"),
+        };
+        self.print(&format!("  hook: {line}{note}"));
+        self.logged += 1;
+        self.dropped = 0;
+        self.last_log = Instant::now();
     }
     fn interrupted(&self) -> bool {
         let stop = self.stop.load(Ordering::Relaxed);
@@ -242,6 +280,14 @@ fn resume_target(dir: &Path) -> Result<(PathBuf, PathBuf, Option<String>, Vec<St
 }
 
 pub fn run_file(mut a: RunArgs) -> ExitCode {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if a.threads > cores {
+        eprintln!(
+            "warning: --threads {} is more than the {cores} cores this process may use; using {cores}",
+            a.threads
+        );
+        a.threads = cores;
+    }
     if a.file.is_dir() {
         if !a.resume {
             eprintln!(
@@ -767,6 +813,9 @@ fn bars(
         grains: plan.grains.count,
         stop,
         quiet,
+        logged: 0,
+        dropped: 0,
+        last_log: Instant::now(),
     }
 }
 

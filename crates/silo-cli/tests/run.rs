@@ -747,3 +747,43 @@ experiment full {
         }
     }
 }
+
+/// A hook that logs every step prints its first lines, then at most one a second, and says
+/// how many it dropped; `--threads` above the core count warns and is capped.
+#[test]
+fn hook_logs_are_rate_limited_and_threads_capped() {
+    let d = tmp("loud");
+    let f = d.join("loud.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+experiment loud {
+  grains { count = 30 }
+  stage settle { until time > 0.003 s }
+  stage lower { base_velocity = -1 cm/s; duration = 0.0001 s }
+  hook on_sample every 1 steps in settle = rhai { log("step " + step); }
+}
+"#,
+    )
+    .unwrap();
+    let (o, file) = (d.join("out"), f.to_string_lossy().into_owned());
+    let o = o.to_string_lossy().into_owned();
+    let (code, err) = silo(&[
+        "run",
+        &file,
+        "--out",
+        &o,
+        "--backend",
+        "cpu",
+        "--threads",
+        "100000",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("warning: --threads 100000 is more than"),
+        "{err}"
+    );
+    let shown = err.lines().filter(|l| l.contains("hook: step")).count();
+    assert!((50..60).contains(&shown), "{shown} lines shown:\n{err}");
+    assert!(err.contains("log lines not shown"), "{err}");
+}
