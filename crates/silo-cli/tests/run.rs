@@ -787,3 +787,29 @@ experiment loud {
     assert!((50..60).contains(&shown), "{shown} lines shown:\n{err}");
     assert!(err.contains("log lines not shown"), "{err}");
 }
+
+/// A grain too fast for the skin because a hook drives the base too fast is blamed on that
+/// hook (its line named), not on dt.
+#[test]
+fn too_fast_base_names_the_hook() {
+    let d = tmp("fastbase");
+    let f = d.join("fast.silo");
+    let text = r#"import "std/paper2018.silo"
+experiment fast {
+  grains { count = 60 }
+  stage settle { until time > 0.05 s }
+  stage lower : custom { duration = 0.01 s }
+  hook on_stage_start in lower = rhai { set_base_velocity(VELOCITY); }
+}
+"#;
+    for v in ["1e5", "9e4"] {
+        std::fs::write(&f, text.replace("VELOCITY", v)).unwrap();
+        let (code, err) = run_on_cpu(&f, &d.join(format!("out{v}")), &[]);
+        assert_eq!(code, 1, "{v}: {err}");
+        assert!(
+            err.contains("as set by the hook at") && err.contains("fast.silo:6"),
+            "{v}: {err}"
+        );
+        assert!(!err.contains("reduce dt"), "{v}: {err}");
+    }
+}

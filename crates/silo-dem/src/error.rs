@@ -45,6 +45,39 @@ pub enum DemError {
         /// The skin [cm].
         skin: f64,
     },
+    /// [`DemError::TooFast`] while the base moved at a velocity a hook had set: the advice is
+    /// about that hook, not about dt.
+    #[error(
+        "grain {grain} moved more than half the neighbour skin ({skin} cm) in one step at step \
+         {step}, with the base moving at {velocity} cm/s as set by the hook at {origin}{hint}"
+    )]
+    TooFastHookBase {
+        /// Step of detection.
+        step: u64,
+        /// Grain index.
+        grain: usize,
+        /// The skin [cm].
+        skin: f64,
+        /// Base velocity the hook set [cm/s].
+        velocity: f64,
+        /// The hook's `file:line`.
+        origin: String,
+        /// What to change.
+        hint: String,
+    },
+    /// A grain escaped or the state exploded while the base moved at a velocity a hook had
+    /// set: the hook is the first suspect.
+    #[error(
+        "{source} — while the base moved at {velocity} cm/s as set by the hook at {origin}: check that hook first"
+    )]
+    HookBase {
+        /// What the engine detected.
+        source: Box<DemError>,
+        /// Base velocity the hook set [cm/s].
+        velocity: f64,
+        /// The hook's `file:line`.
+        origin: String,
+    },
     /// A grain left the region the neighbour grid can cover (e.g. fell through the base).
     #[error("grain {grain} escaped the silo at step {step} (x = {x} cm, z = {z} cm)")]
     Escaped {

@@ -221,7 +221,10 @@ pub fn run_from(
                 .filter(|(_, h)| h.stage.as_deref().is_none_or(|s| s == stage.name))
                 .map(|(i, _)| i)
                 .collect();
+            // Who set the base velocity last in this stage (a hook: velocity, origin).
+            let mut set_by: Option<(f64, String)> = None;
             let call = |point: HookPoint,
+                        set_by: &mut Option<(f64, String)>,
                         hooks: &mut dyn Hooks,
                         backend: &mut dyn Backend,
                         sink: &mut dyn Sink,
@@ -258,6 +261,7 @@ pub fn run_from(
                             });
                         }
                         backend.set_base_velocity(v);
+                        *set_by = Some((v, h.origin.clone()));
                     }
                     for (name, value) in &a.records {
                         sink.event(&stage.name, backend.step(), name, *value)?;
@@ -279,6 +283,7 @@ pub fn run_from(
             if resumed.is_none()
                 && call(
                     HookPoint::StageStart,
+                    &mut set_by,
                     hooks,
                     backend,
                     sink,
@@ -289,6 +294,7 @@ pub fn run_from(
             {
                 call(
                     HookPoint::StageEnd,
+                    &mut set_by,
                     hooks,
                     backend,
                     sink,
@@ -314,7 +320,9 @@ pub fn run_from(
                         next = next.min(h.every - done % h.every);
                     }
                 }
-                backend.advance(next)?;
+                backend
+                    .advance(next)
+                    .map_err(|e| blame_hook(e, &set_by, dt))?;
                 done += next;
                 let mut obs_cache: Option<Observation> = None;
                 for p in stage.probes.iter().filter(|p| done.is_multiple_of(p.every)) {
@@ -329,6 +337,7 @@ pub fn run_from(
                 let base_mean = mean(&base_samples) * plan.silo.width;
                 let end = call(
                     HookPoint::Sample,
+                    &mut set_by,
                     hooks,
                     backend,
                     sink,
@@ -373,6 +382,7 @@ pub fn run_from(
             }
             call(
                 HookPoint::StageEnd,
+                &mut set_by,
                 hooks,
                 backend,
                 sink,
@@ -434,6 +444,46 @@ pub fn run_from(
         ckpt.save(&state, backend, sink)?;
     }
     result.map(|_| summary)
+}
+
+/// A grain too fast for the skin while a hook's base velocity is in force: say so, and which
+/// hook, instead of the generic "reduce dt".
+fn blame_hook(e: DemError, set_by: &Option<(f64, String)>, dt: f64) -> DemError {
+    match (e, set_by) {
+        (DemError::TooFast { step, grain, skin }, Some((velocity, origin))) => {
+            let limit = 0.5 * skin / dt;
+            let hint = if velocity.abs() > limit {
+                format!(
+                    ": faster than half the skin per step ({limit:.4} cm/s), so the base drags \
+                     grains further than the neighbour list allows — slow the base in that hook \
+                     (dt is not the problem)"
+                )
+            } else {
+                "; the base is slower than half the skin per step, so check what else that hook \
+                 does, then dt"
+                    .to_string()
+            };
+            DemError::TooFastHookBase {
+                step,
+                grain,
+                skin,
+                velocity: *velocity,
+                origin: origin.clone(),
+                hint,
+            }
+        }
+        (
+            e @ (DemError::Escaped { .. }
+            | DemError::NonFinite { .. }
+            | DemError::NeighborOverflow { .. }),
+            Some((velocity, origin)),
+        ) if *velocity != 0.0 => DemError::HookBase {
+            source: Box::new(e),
+            velocity: *velocity,
+            origin: origin.clone(),
+        },
+        (e, _) => e,
+    }
 }
 
 /// The most steps `stage` can take (its duration or time limit in steps; the fill: 0).
@@ -650,6 +700,32 @@ mod tests {
             base_samples: vec![],
         };
         (state, snap)
+    }
+
+    /// TooFast under a hook's base velocity names the hook, and says whether the base itself
+    /// is too fast for the skin; without a hook the error is left as it is.
+    #[test]
+    fn too_fast_blames_the_hook_that_set_the_base() {
+        let fast = || DemError::TooFast {
+            step: 7,
+            grain: 3,
+            skin: 0.1,
+        };
+        let dt = 1e-6; // half the skin per step: 5e4 cm/s
+        let by = |v: f64| Some((v, "x.silo:4".to_string()));
+        let m = blame_hook(fast(), &by(6e4), dt).to_string();
+        assert!(
+            m.contains("x.silo:4") && m.contains("slow the base in that hook"),
+            "{m}"
+        );
+        assert!(!m.contains("reduce dt"), "{m}");
+        let m = blame_hook(fast(), &by(1.0), dt).to_string();
+        assert!(
+            m.contains("x.silo:4") && m.contains("check what else that hook does"),
+            "{m}"
+        );
+        let m = blame_hook(fast(), &None, dt).to_string();
+        assert!(m.contains("reduce dt"), "{m}");
     }
 
     #[test]
