@@ -182,3 +182,36 @@ fn settle_condition_cadence_lowers_to_the_plan() {
     assert_eq!(cadence(&["stage.settle.check=40"]), 40);
     assert_eq!(cadence(&["stage.settle.check=1 ms"]), 1500);
 }
+
+/// `+-` is the ASCII spelling of `±` (docs/language.md): `0.5 cm +- 0.1 cm` is a mean and a
+/// half-width, never `0.5 cm + (-0.1 cm)`; a real `+ -` with a space still subtracts.
+#[test]
+fn ascii_plus_minus_is_a_spread() {
+    let d = std::env::temp_dir().join(format!("silo-pm-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    for (text, mean, half) in [
+        ("0.5 cm +- 0.1 cm", 0.5, 0.1),
+        ("0.5 cm ± 0.1 cm", 0.5, 0.1),
+        ("0.5cm+-0.1cm", 0.5, 0.1),
+        ("(0.3 cm + 0.2 cm) +- 0.05 cm", 0.5, 0.05),
+        ("0.5 cm + -0.1 cm +- 0.02 cm", 0.4, 0.02),
+    ] {
+        let f = d.join("pm.silo");
+        std::fs::write(
+            &f,
+            format!(
+                "import \"std/paper2018.silo\"\nexperiment pm {{ grains {{ count = 10; radius = {text} }} }}\n"
+            ),
+        )
+        .unwrap();
+        let out = check(&f.to_string_lossy(), &FsLoader);
+        assert!(out.diagnostics.is_empty(), "{text}: {:?}", out.diagnostics);
+        let g = &out.experiments[0].plans[0].grains;
+        assert!(
+            (g.radius_mean - mean).abs() < 1e-12 && (g.radius_half_width - half).abs() < 1e-12,
+            "{text}: {} ± {}",
+            g.radius_mean,
+            g.radius_half_width
+        );
+    }
+}
