@@ -67,6 +67,8 @@ struct Ckpt {
     plan: serde_json::Value,
     every: u64,
     next: u64,
+    /// Step of the last checkpoint this run saved.
+    saved_at: Option<u64>,
 }
 
 impl Checkpointer for Ckpt {
@@ -94,7 +96,34 @@ impl Checkpointer for Ckpt {
         write_atomic(&self.path, &bytes)
             .map_err(|e| err(format!("{}: {e}", self.path.display())))?;
         self.next = backend.step() + self.every;
+        self.saved_at = Some(backend.step());
         Ok(())
+    }
+    fn at_stage_start(&self) -> bool {
+        self.every > 0
+    }
+    fn failed(
+        &mut self,
+        error: &silo_dem::DemError,
+        backend: &dyn Backend,
+    ) -> silo_dem::Result<()> {
+        // checkpoint.json is the last good state; beside it, the state the error left, to
+        // inspect (which grain, where), never to resume from.
+        let path = self.path.with_file_name("failure.json");
+        let j = serde_json::json!({
+            "error": error.to_string(),
+            "step": backend.step(),
+            "last_good_checkpoint_step": self.saved_at,
+            "snapshot": backend.download().ok(),
+        });
+        let bytes = serde_json::to_vec(&j).map_err(|e| silo_dem::DemError::Backend {
+            backend: "checkpoint",
+            message: e.to_string(),
+        })?;
+        write_atomic(&path, &bytes).map_err(|e| silo_dem::DemError::Backend {
+            backend: "checkpoint",
+            message: e.to_string(),
+        })
     }
 }
 
@@ -841,6 +870,7 @@ fn execute(
         plan: prep.plan_json,
         every: a.checkpoint_every,
         next: backend.step() + a.checkpoint_every,
+        saved_at: None,
     };
     let mut hooks = silo_script::RhaiHooks::new(plan).map_err(|e| e.to_string())?;
     let started = now();

@@ -393,7 +393,15 @@ experiment killme {
         .unwrap();
     let ckpt = killed.join("killme/checkpoint.json");
     let t0 = std::time::Instant::now();
-    while !ckpt.exists() {
+    // The first periodic checkpoint (step 15 000), not the one at the settle stage's start.
+    let periodic = || {
+        std::fs::read(&ckpt)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .and_then(|j| j["snapshot"]["step"].as_u64())
+            .is_some_and(|s| s >= 15_000)
+    };
+    while !periodic() {
         assert!(t0.elapsed().as_secs() < 120, "no checkpoint appeared");
         assert!(
             child.try_wait().unwrap().is_none(),
@@ -812,4 +820,42 @@ experiment fast {
         );
         assert!(!err.contains("reduce dt"), "{v}: {err}");
     }
+}
+
+/// A run that fails keeps its last good state as `checkpoint.json` (at the latest, the start of
+/// the failing stage) and writes the state the error left, with the error, to `failure.json`.
+#[test]
+fn failed_run_keeps_its_last_good_state() {
+    let d = tmp("failstate");
+    let f = d.join("fail.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+experiment failing {
+  grains { count = 40 }
+  stage settle { until time > 0.01 s }
+  stage lower : custom { duration = 0.01 s }
+  hook on_sample every 500 steps in lower = rhai { if time > 0.015 { throw "boom"; } }
+}
+"#,
+    )
+    .unwrap();
+    let (code, err) = run_on_cpu(&f, &d.join("out"), &[]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("boom"), "{err}");
+    let dir = d.join("out/failing");
+    let load = |name: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.join(name)).unwrap()).unwrap()
+    };
+    let (ck, fail) = (load("checkpoint.json"), load("failure.json"));
+    assert!(fail["error"].as_str().unwrap().contains("boom"), "{fail}");
+    let good = ck["snapshot"]["step"].as_u64().unwrap();
+    let bad = fail["step"].as_u64().unwrap();
+    assert_eq!(
+        ck["state"]["stage"], 2,
+        "the last good state is in the failing stage"
+    );
+    assert!(good < bad, "last good step {good}, failure at {bad}");
+    assert_eq!(fail["last_good_checkpoint_step"].as_u64(), Some(good));
+    assert!(fail["snapshot"]["grains"]["x"].as_array().unwrap().len() == 40);
 }

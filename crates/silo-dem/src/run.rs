@@ -152,6 +152,16 @@ pub trait Checkpointer {
     fn save(&mut self, _state: &RunState, _backend: &dyn Backend, _sink: &dyn Sink) -> Result<()> {
         Ok(())
     }
+    /// Whether a checkpoint is wanted when a stage begins (after its start hooks), so that a
+    /// run that fails always has a good state to inspect and resume from. Default: never.
+    fn at_stage_start(&self) -> bool {
+        false
+    }
+    /// The run failed at the backend's current step with `error`; the last checkpoint saved
+    /// (if any) is the last good state. Called before the summary is written.
+    fn failed(&mut self, _error: &DemError, _backend: &dyn Backend) -> Result<()> {
+        Ok(())
+    }
 }
 
 impl Checkpointer for () {}
@@ -305,6 +315,14 @@ pub fn run_from(
                 continue;
             }
             let mut done = resumed.map(|r| r.done).unwrap_or(0);
+            if resumed.is_none() && limit > 0 && ckpt.at_stage_start() {
+                let state = RunState {
+                    stage: si,
+                    done: 0,
+                    base_samples: vec![],
+                };
+                ckpt.save(&state, backend, sink)?;
+            }
             while done < limit {
                 // Next event: a probe or hook sample, a condition check, the stage end.
                 let mut next = (limit - done).min(MAX_BATCH);
@@ -395,6 +413,7 @@ pub fn run_from(
     })();
     if let Err(e) = &result {
         status = format!("failed: {e}");
+        ckpt.failed(e, backend)?;
     }
     let o = backend.observe(&ObserveRequest {
         psi6: true,
