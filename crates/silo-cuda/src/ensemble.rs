@@ -21,10 +21,11 @@ use std::sync::Arc;
 const GRAPH_STEPS: usize = 100;
 const BLOCK: u32 = 128;
 const NO_ERROR: i32 = i32::MAX;
-/// Cell capacity, as `CELL_CAP` in dem.cu.
-const CELL_CAP: usize = 8;
-/// Branch cuts one contact may have in obs_stress, as `MAX_CUTS` in measure.cu.
-const MAX_CUTS: usize = 64;
+/// Cell capacity (`CELL_CAP` in dem.cu, passed to NVRTC by kernels.rs).
+pub(crate) const CELL_CAP: usize = 8;
+/// Branch cuts one contact may have in obs_stress (`MAX_CUTS` in measure.cu, passed to NVRTC by
+/// kernels.rs).
+pub(crate) const MAX_CUTS: usize = 64;
 
 /// The captured step graph, movable to another thread.
 struct SendGraph(CudaGraph);
@@ -49,7 +50,7 @@ struct WallList {
 /// Per-silo constants, laid out as `struct Silo` in dem.cu.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default)]
-struct SiloParams {
+pub(crate) struct SiloParams {
     width: f64,
     base_z0: f64,
     base_v: f64,
@@ -76,8 +77,10 @@ struct SiloParams {
 }
 
 // SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
-// dem.cu field for field (f64 ×15, i64, i32 ×6: 144 bytes, 8-byte aligned).
+// dem.cu field for field (f64 ×15, i64, i32 ×6: 152 bytes, 8-byte aligned; asserted here and,
+// against the size passed as -DSILO_PARAMS_SIZE, by a static_assert in dem.cu).
 unsafe impl DeviceRepr for SiloParams {}
+const _: () = assert!(size_of::<SiloParams>() == 152 && align_of::<SiloParams>() == 8);
 
 /// Enough blocks of `block` threads for `threads` threads (at least one block).
 fn grid(threads: usize, block: u32) -> LaunchConfig {

@@ -33,7 +33,18 @@ pub fn compile_ptx(arch: &str) -> Result<String, String> {
         fmad: Some(false),
         prec_div: Some(true),
         prec_sqrt: Some(true),
-        options: vec![format!("--gpu-architecture={arch}"), "--std=c++17".into()],
+        options: vec![
+            format!("--gpu-architecture={arch}"),
+            "--std=c++17".into(),
+            // The constants both sides rely on, from their Rust definitions.
+            format!("-DSLOTS={}", silo_dem::neighbor::SLOTS),
+            format!("-DCELL_CAP={}", crate::ensemble::CELL_CAP),
+            format!("-DMAX_CUTS={}", crate::ensemble::MAX_CUTS),
+            format!(
+                "-DSILO_PARAMS_SIZE={}",
+                std::mem::size_of::<crate::ensemble::SiloParams>()
+            ),
+        ],
         name: Some("dem.cu".into()),
         ..Default::default()
     };

@@ -14,8 +14,11 @@
 //   cells: per silo a grid of nx*nz cells from cell0; cell_count [cells], cell_items [cells*CAP]
 //   records: slot_force [2*SLOTS*n] ((k*n+i)*2: F_x, F_z), wall_force [6n] ((w*n+i)*2: f_n, f_s)
 
-#define SLOTS 12
-#define CELL_CAP 8
+// SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
+// (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE)
+#error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
+#endif
 
 // Mirrors silo_cuda::SiloParams (#[repr(C)]).
 struct Silo {
@@ -25,6 +28,7 @@ struct Silo {
     long long base_step0;
     int nx, nz, cell0, grain0, count, active;  // active = 0: the silo is no longer stepped
 };
+static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::SiloParams differ in size");
 
 // Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
 // [3] escaped grain, [5] grain that moved more than half the skin in one step; each INT_MAX

@@ -43,7 +43,7 @@ __device__ __forceinline__ int stress_cell(double x, double z, double width, dou
     return (int)cz * nc + (int)cx;
 }
 
-#define MAX_CUTS 64
+// MAX_CUTS: passed by kernels.rs (-DMAX_CUTS), see dem.cu.
 
 // Adds s · F ⊗ b to one cell (the `add` closure of StressField::compute).
 __device__ __forceinline__ void add_dyad(double* out, int cells, int cell, double s, double f0, double f1,
