@@ -290,7 +290,7 @@ fn lowered_base_is_followed_by_the_grains() {
             .collect();
         assert!(on_base.len() > 5, "{} grains on the base", on_base.len());
         let v_b = -1.0; // cm/s: a drop of 0.05 cm in 0.05 s
-        b.set_base_velocity(v_b);
+        b.set_base_velocity(v_b).unwrap();
         for _ in 0..15 {
             b.advance(5000).unwrap();
             let o = b.observe(&ObserveRequest::default()).unwrap();

@@ -158,8 +158,8 @@ fn ensemble_point_equals_point_alone() {
         let mut alone = silo_cuda::CudaBackend::new(models[s], &starts[s]).unwrap();
         let mut cpu = CpuBackend::new(models[s], &starts[s], 1).unwrap();
         if s == 1 {
-            alone.set_base_velocity(-2.0);
-            cpu.set_base_velocity(-2.0);
+            alone.set_base_velocity(-2.0).unwrap();
+            cpu.set_base_velocity(-2.0).unwrap();
         }
         alone.advance(5000).unwrap();
         cpu.advance(5000).unwrap();

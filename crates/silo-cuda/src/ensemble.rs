@@ -693,6 +693,13 @@ impl CudaEnsemble {
 
     /// Sets a silo's base velocity from the current step on.
     pub fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
+        if !velocity.is_finite() {
+            return Err(DemError::InvalidParameter {
+                name: "base velocity",
+                value: velocity,
+                reason: "must be finite".into(),
+            });
+        }
         let b = &mut self.bases[silo];
         *b = BaseMotion {
             z0: b.height(self.step, self.dt),
@@ -1249,9 +1256,8 @@ impl Backend for CudaBackend {
     fn base(&self) -> BaseMotion {
         self.e.bases[0]
     }
-    fn set_base_velocity(&mut self, velocity: f64) {
-        // Only a device failure can fail here; it resurfaces at the next advance.
-        let _ = self.e.set_base_velocity(0, velocity);
+    fn set_base_velocity(&mut self, velocity: f64) -> Result<()> {
+        self.e.set_base_velocity(0, velocity)
     }
     fn advance(&mut self, steps: u64) -> Result<()> {
         self.e.advance(steps)

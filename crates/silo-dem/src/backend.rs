@@ -20,7 +20,8 @@ pub trait Backend {
     /// Current base motion.
     fn base(&self) -> BaseMotion;
     /// Sets the base velocity from the current step on [cm/s]; the base stays where it is.
-    fn set_base_velocity(&mut self, velocity: f64);
+    /// Fails on a non-finite velocity, or when the device cannot take it.
+    fn set_base_velocity(&mut self, velocity: f64) -> Result<()>;
     /// Advances `steps` steps. Stops at the first non-finite value or escaped grain.
     fn advance(&mut self, steps: u64) -> Result<()>;
     /// Measures from the forces of the last step (or of the current state after an upload).

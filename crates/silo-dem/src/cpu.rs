@@ -468,12 +468,20 @@ impl Backend for CpuBackend {
         self.base
     }
 
-    fn set_base_velocity(&mut self, velocity: f64) {
+    fn set_base_velocity(&mut self, velocity: f64) -> Result<()> {
+        if !velocity.is_finite() {
+            return Err(DemError::InvalidParameter {
+                name: "base velocity",
+                value: velocity,
+                reason: "must be finite".into(),
+            });
+        }
         self.base = BaseMotion {
             z0: self.base_now(),
             velocity,
             step0: self.step,
         };
+        Ok(())
     }
 
     fn advance(&mut self, steps: u64) -> Result<()> {

@@ -162,12 +162,11 @@ impl Backend for Member {
     fn base(&self) -> BaseMotion {
         self.base
     }
-    fn set_base_velocity(&mut self, velocity: f64) {
-        if let Ok(mut st) = self.shared.lock() {
-            // Only a device failure fails here; it resurfaces at the next advance.
-            let _ = st.group.set_base_velocity(self.silo, velocity);
-            self.base = st.group.base(self.silo);
-        }
+    fn set_base_velocity(&mut self, velocity: f64) -> Result<()> {
+        let mut st = self.shared.lock()?;
+        st.group.set_base_velocity(self.silo, velocity)?;
+        self.base = st.group.base(self.silo);
+        Ok(())
     }
     fn advance(&mut self, steps: u64) -> Result<()> {
         if self.left {
@@ -346,7 +345,7 @@ impl Group for CpuGroup {
         self.silos[silo].base()
     }
     fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
-        self.silos[silo].set_base_velocity(velocity);
+        self.silos[silo].set_base_velocity(velocity)?;
         Ok(())
     }
 }

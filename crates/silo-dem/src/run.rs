@@ -221,7 +221,7 @@ pub fn run_from(
                 None => {
                     base_samples.clear();
                     sink.stage_started(&stage.name, backend.step())?;
-                    backend.set_base_velocity(v_start);
+                    backend.set_base_velocity(v_start)?;
                 }
             }
             let hooks_here: Vec<usize> = plan
@@ -270,7 +270,7 @@ pub fn run_from(
                                 reason: format!("set by the hook at {}", h.origin),
                             });
                         }
-                        backend.set_base_velocity(v);
+                        backend.set_base_velocity(v)?;
                         *set_by = Some((v, h.origin.clone()));
                     }
                     for (name, value) in &a.records {
