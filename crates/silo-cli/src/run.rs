@@ -481,11 +481,20 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             }
             match result {
                 Ok(s) => {
+                    let stress = if s.base_stress_samples == 0 {
+                        "σ_zz(base) n/a (no wall_forces samples)".to_string()
+                    } else {
+                        format!(
+                            "σ_zz(base) = {:.4e} ± {:.1e} dyn/cm (block sem, n_eff = {:.0} of {})",
+                            s.base_stress,
+                            s.base_stress_stderr,
+                            s.base_stress_n_eff,
+                            s.base_stress_samples
+                        )
+                    };
                     eprintln!(
-                        "  {}: σ_zz(base) = {:.4e} ± {:.1e} dyn/cm, height {:.2} cm, ρ_b = {:.3} g/cm², {}",
+                        "  {}: {stress}, height {:.2} cm, ρ_b = {:.3} g/cm², {}",
                         dir_of(k).display(),
-                        s.base_stress,
-                        s.base_stress_stderr,
                         s.column_height,
                         s.bulk_density,
                         s.status

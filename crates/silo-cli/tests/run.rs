@@ -188,6 +188,7 @@ fn quickstart_tables_have_the_documented_schema() {
                 ("grains", ""),
                 ("base_stress", "dyn/cm"),
                 ("base_stress_stderr", "dyn/cm"),
+                ("base_stress_n_eff", ""),
                 ("column_height", "cm"),
                 ("bulk_density", "g/cm^2"),
                 ("psi6", ""),

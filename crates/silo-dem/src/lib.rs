@@ -37,6 +37,7 @@ pub mod neighbor;
 pub mod params;
 pub mod run;
 pub mod state;
+pub mod stats;
 
 pub use backend::Backend;
 pub use cpu::CpuBackend;

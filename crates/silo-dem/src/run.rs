@@ -86,10 +86,14 @@ pub struct Summary {
     /// Base stress σ_zz = F_base / L averaged over the second half of the last stage's
     /// wall-force samples [dyn/cm] (paper §IV: "after a transient").
     pub base_stress: f64,
-    /// Standard error of that mean (samples treated as independent) [dyn/cm].
+    /// Standard error of that mean by blocking (Flyvbjerg–Petersen, [`crate::stats`]): the
+    /// samples are correlated, so σ/√n would understate it many times over [dyn/cm].
     pub base_stress_stderr: f64,
     /// Samples in that average.
     pub base_stress_samples: usize,
+    /// Effective number of independent samples in it, s² / stderr² (0 without samples).
+    #[serde(default)]
+    pub base_stress_n_eff: f64,
     /// Column height at the end: the mean height of the column's upper envelope above the
     /// base ([`crate::measure::envelope_height`]) [cm]. What ρ_b and Janssen fits use.
     pub column_height: f64,
@@ -426,11 +430,7 @@ pub fn run_from(
     } else {
         o.walls.base_normal / plan.silo.width
     };
-    let var = if n > 1 {
-        tail.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64
-    } else {
-        0.0
-    };
+    let blocked = crate::stats::block_sem(tail);
     let end = backend.download()?;
     let mass = end.grains.total_mass();
     let height = crate::measure::envelope_height(&end.grains, plan.silo.width, o.base_z);
@@ -438,8 +438,9 @@ pub fn run_from(
         steps: backend.step(),
         time: backend.time(),
         base_stress: m,
-        base_stress_stderr: if n > 1 { (var / n as f64).sqrt() } else { 0.0 },
+        base_stress_stderr: blocked.map_or(0.0, |b| b.sem),
         base_stress_samples: n,
+        base_stress_n_eff: blocked.map_or(0.0, |b| b.n_eff),
         column_height: height,
         column_top: o.column_height,
         bulk_density: if height > 0.0 {

@@ -645,6 +645,7 @@ fn summary_table(rows: &[(serde_json::Value, Summary)]) -> Table {
             ("status", "", 's'),
             ("column_top", "cm", 'f'),
             ("gravity", "cm/s^2", 'f'),
+            ("base_stress_n_eff", "", 'f'),
         ],
     );
     for (plan, s) in rows {
@@ -676,6 +677,7 @@ fn summary_table(rows: &[(serde_json::Value, Summary)]) -> Table {
         t.s(19, &s.status);
         t.f(20, s.column_top);
         t.f(21, g(&["gravity"]));
+        t.f(22, s.base_stress_n_eff);
     }
     t
 }
