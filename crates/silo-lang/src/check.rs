@@ -474,6 +474,21 @@ fn add_member(
         }
         Member::Assign(a) => set_key(scope, canonical(&a.key), a, diags),
         Member::Let(a) => {
+            if NAMES.contains(&a.key.as_str()) {
+                let what = match a.key.as_str() {
+                    "g" => "set `gravity = …` to change it",
+                    "dt" => "set `dt = …` (or `integrator.dt`) to change it",
+                    "t_coll" => "set `contact.t_coll = …` to change it",
+                    _ => "it is computed from the plan",
+                };
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    a.key_span,
+                    format!("`let {}` would shadow the built-in name `{}`", a.key, a.key),
+                    Some(format!("use another name; {what}")),
+                ));
+                return;
+            }
             if seen.insert(format!("let {}", a.key), a.key_span).is_some() {
                 diags.push(lints::diag(
                     lints::DUPLICATE,
@@ -566,6 +581,17 @@ impl Eval<'_> {
                     *span,
                     "this number is too large for a float64",
                     None,
+                );
+                None
+            }
+            Expr::Quantity { unit, span, .. }
+                if unit.iter().any(|(_, e)| e.unsigned_abs() > 12) =>
+            {
+                self.err(
+                    lints::ARITHMETIC,
+                    *span,
+                    "a unit exponent above 12 (or too large to read) has no physical meaning",
+                    Some("write the exponent you mean, e.g. `cm^2`".into()),
                 );
                 None
             }

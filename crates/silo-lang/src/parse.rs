@@ -494,10 +494,11 @@ impl Builder {
                                             .next()
                                             .map(|n| n.as_str().to_string())
                                             .unwrap_or_default();
+                                        // An exponent too large for i32 is kept as
+                                        // i32::MAX, which the checker refuses (never 1).
                                         let exp: i32 = parts
                                             .next()
-                                            .and_then(|e| e.as_str().parse().ok())
-                                            .unwrap_or(1);
+                                            .map_or(1, |e| e.as_str().parse().unwrap_or(i32::MAX));
                                         unit.push((name, sign * exp));
                                     }
                                     _ => {}
