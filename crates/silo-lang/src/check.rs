@@ -1250,6 +1250,17 @@ fn lower_point(
                 continue;
             }
         };
+        if i > 0 && kind == "fill" {
+            ev.err(
+                lints::DUPLICATE,
+                st.span,
+                format!(
+                    "a second fill stage `{}`: the grains are placed once, by the first stage",
+                    st.name
+                ),
+                Some("remove it, or make it a settle or custom stage".into()),
+            );
+        }
         if i == 0 && kind != "fill" {
             ev.err(lints::FIRST_NOT_FILL, st.span, format!("the first stage `{}` is a {kind} stage", st.name), Some("start with `stage fill { lattice = hex; spacing = 1.05 * max_diameter; speed = 1 cm/s }`".into()));
         }
@@ -1348,6 +1359,24 @@ fn lower_point(
                             "`and` is not supported in a settle condition",
                             Some("a settle stage ends on `kinetic_energy < E or time > T`".into()),
                         );
+                    }
+                    let mut seen_q: HashMap<&str, Span> = HashMap::new();
+                    if let Some(v) = vals.get("max_time") {
+                        seen_q.insert("time", v.0.value.span);
+                    }
+                    for cmp in &c.comparisons {
+                        if let Some(first) = seen_q.insert(cmp.quantity.as_str(), cmp.span) {
+                            let (l, _) = sources.line_col(first.file, first.start);
+                            ev.err(
+                                lints::DUPLICATE,
+                                cmp.span,
+                                format!(
+                                    "a second limit on `{}` in stage `{}` (the first is on line {l})",
+                                    cmp.quantity, st.name
+                                ),
+                                Some("give one limit per quantity: which one should win?".into()),
+                            );
+                        }
                     }
                     for cmp in &c.comparisons {
                         match (cmp.quantity.as_str(), cmp.op.as_str()) {
@@ -1507,6 +1536,23 @@ fn lower_point(
                     c.span,
                     format!("`until` belongs to settle stages, not {kind} stages"),
                     None,
+                );
+            }
+        }
+        for p in &st.probes {
+            if let Some((on, span)) = &p.on
+                && on != &st.name
+            {
+                ev.err(
+                    lints::PROBE_STAGE,
+                    *span,
+                    format!(
+                        "probe `{}` is written inside stage `{}` but says `on {on}`",
+                        p.kind, st.name
+                    ),
+                    Some(format!(
+                        "move it into stage `{on}` or out of every stage; inside a stage, drop `on`"
+                    )),
                 );
             }
         }
@@ -1741,7 +1787,23 @@ fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<plan::Probe
             return None;
         }
     };
-    for a in &p.args {
+    for (i, a) in p.args.iter().enumerate() {
+        if p.args[..i].iter().any(|b| b.key == a.key) {
+            ev.err(
+                lints::DUPLICATE,
+                a.key_span,
+                format!("probe `{}` is given `{}` twice", p.kind, a.key),
+                Some("give each argument once".into()),
+            );
+        }
+        if a.value.pm.is_some() {
+            ev.err(
+                lints::OUT_OF_RANGE,
+                a.key_span,
+                format!("probe argument `{}` cannot take a spread (±)", a.key),
+                None,
+            );
+        }
         if !arg_keys.contains(&a.key.as_str()) {
             ev.err(
                 lints::UNKNOWN_KEY,
