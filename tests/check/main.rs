@@ -215,3 +215,51 @@ fn ascii_plus_minus_is_a_spread() {
         );
     }
 }
+
+/// Every ```silo block of docs/language.md passes `silo check`: a whole file as it is, a
+/// fragment (no `experiment`) inside an experiment that imports the paper's defaults.
+#[test]
+fn language_doc_examples_pass_check() {
+    let doc = std::fs::read_to_string(root().join("docs/language.md")).unwrap();
+    let mut blocks = Vec::new();
+    let mut cur: Option<String> = None;
+    for line in doc.lines() {
+        match (&mut cur, line.trim_start()) {
+            (None, l) if l.starts_with("```silo") => cur = Some(String::new()),
+            (Some(_), l) if l.starts_with("```") => blocks.push(cur.take().unwrap()),
+            (Some(b), _) => {
+                b.push_str(line);
+                b.push('\n');
+            }
+            _ => {}
+        }
+    }
+    assert!(blocks.len() >= 4, "found {} blocks", blocks.len());
+    let d = std::env::temp_dir().join(format!("silo-docblocks-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    for (i, b) in blocks.iter().enumerate() {
+        let text = if b.contains("experiment") {
+            b.clone()
+        } else {
+            let count = if b.contains("count") {
+                ""
+            } else {
+                "  grains { count = 50 }\n"
+            };
+            format!("import \"std/paper2018.silo\"\nexperiment doc {{\n{count}{b}}}\n")
+        };
+        let f = d.join(format!("block{i}.silo"));
+        std::fs::write(&f, &text).unwrap();
+        let out = check(&f.to_string_lossy(), &FsLoader);
+        let errors: Vec<String> = out
+            .diagnostics
+            .iter()
+            .filter(|d| d.severity == silo_lang::Severity::Error)
+            .map(|d| out.sources.render_human(d))
+            .collect();
+        assert!(
+            errors.is_empty(),
+            "docs/language.md block {i}:\n{text}\n{errors:?}"
+        );
+    }
+}

@@ -1114,11 +1114,23 @@ fn lower_point(
         range("silo.width", w.value > 0.0, "must be > 0");
     }
     if let Some(c) = count {
-        range(
-            "grains.count",
-            c.value >= 1.0 && c.value.fract() == 0.0 && c.value <= 1e8,
-            "must be a whole number ≥ 1",
-        );
+        if c.value >= 1.0 && c.value.fract() != 0.0 && c.value <= 1e8 {
+            range(
+                "grains.count",
+                false,
+                &format!(
+                    "must be a whole number, not {}: write `round(…)`, `floor(…)` or `ceil(…)` \
+                     around the expression to say how it is rounded",
+                    c.value
+                ),
+            );
+        } else {
+            range(
+                "grains.count",
+                c.value >= 1.0 && c.value.fract() == 0.0 && c.value <= 1e8,
+                "must be a whole number in 1..=1e8",
+            );
+        }
     }
     if let Some(r) = r {
         range("grains.radius", r > 0.0, "must have a mean radius > 0");

@@ -238,6 +238,11 @@ pub fn call(name: &str, args: &[Quantity]) -> Result<Quantity, EvalError> {
             ))
         }
         "abs" => one(args).map(|a| Quantity::new(a.value.abs(), a.dim)),
+        // Rounding, for counts computed from expressions (`round(4000 * (0.5 cm / r)^2)`):
+        // half away from zero, as f64::round.
+        "round" => one(args).map(|a| Quantity::new(a.value.round(), a.dim)),
+        "floor" => one(args).map(|a| Quantity::new(a.value.floor(), a.dim)),
+        "ceil" => one(args).map(|a| Quantity::new(a.value.ceil(), a.dim)),
         "min" | "max" => {
             let first = args.first().ok_or_else(|| {
                 EvalError::Arithmetic(format!("{name}() needs at least one argument"))
@@ -259,7 +264,7 @@ pub fn call(name: &str, args: &[Quantity]) -> Result<Quantity, EvalError> {
             Ok(r)
         }
         _ => Err(EvalError::Arithmetic(format!(
-            "unknown function `{name}` (known: sqrt, abs, min, max)"
+            "unknown function `{name}` (known: sqrt, abs, min, max, round, floor, ceil)"
         ))),
     }
 }
