@@ -154,6 +154,10 @@ fn canonical(key: &str) -> String {
     }
 }
 
+/// Longest chain of definitions (`let a = b`, `let b = c`, …) evaluated before giving up: the
+/// evaluation recurses along it.
+const MAX_DEFINITION_DEPTH: usize = 200;
+
 /// Names an expression may use besides keys and `let`s.
 const NAMES: &[&str] = &[
     "pi",
@@ -698,6 +702,18 @@ impl Eval<'_> {
                     id.trim_start_matches("let ")
                 ),
                 Some("break the circular definition".into()),
+            );
+            return None;
+        }
+        if self.visiting.borrow().len() >= MAX_DEFINITION_DEPTH {
+            self.err(
+                lints::UNKNOWN_NAME,
+                span,
+                format!(
+                    "`{}` depends on a chain of more than {MAX_DEFINITION_DEPTH} definitions",
+                    id.trim_start_matches("let ")
+                ),
+                Some("shorten the chain of `let`s (is it circular?)".into()),
             );
             return None;
         }

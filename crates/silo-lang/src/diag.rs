@@ -95,11 +95,29 @@ impl Sources {
         let mut out = format!("{sev}[{}]: {} ({})\n", d.code, d.message, d.name);
         out += &format!("{:gutter$}--> {name}:{line}:{col}\n", "");
         out += &format!("{:gutter$} |\n", "");
-        out += &format!("{line} | {src}\n");
+        // A very long line is shown as a window of it around the span.
+        const WINDOW: usize = 100;
+        let chars: Vec<char> = src.chars().collect();
+        let (from, shown, width) = if chars.len() > 2 * WINDOW {
+            let from = (col - 1).saturating_sub(WINDOW / 2);
+            let to = (from + WINDOW).min(chars.len());
+            let text: String = chars[from..to].iter().collect();
+            let lead = if from > 0 { "…" } else { "" };
+            let tail = if to < chars.len() { "…" } else { "" };
+            (
+                from,
+                format!("{lead}{text}{tail}"),
+                width.min(to.saturating_sub(col - 1)).max(1),
+            )
+        } else {
+            (0, src.to_string(), width)
+        };
+        let pad = col - 1 - from + usize::from(from > 0);
+        out += &format!("{line} | {shown}\n");
         out += &format!(
             "{:gutter$} | {}{}\n",
             "",
-            " ".repeat(col - 1),
+            " ".repeat(pad),
             "^".repeat(width)
         );
         if let Some(h) = &d.help {

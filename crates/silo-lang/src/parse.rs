@@ -16,27 +16,55 @@ use grammar::{Rule, SiloParser};
 
 /// Deepest bracket nesting accepted.
 const MAX_NESTING: usize = 128;
+/// Most operators in one value (between `=`, `;`, `{` or `}`): the expression tree is built
+/// and evaluated recursively, one level per operator.
+const MAX_OPERATORS: usize = 4096;
+
+/// Refuses, before the recursive parts of parsing and evaluation could exhaust the stack,
+/// brackets nested deeper than [`MAX_NESTING`] and values with more than [`MAX_OPERATORS`]
+/// operators. Comments and strings are skipped (their brackets do not count).
+fn prescan(text: &str, file: usize) -> Result<(), Diagnostic> {
+    let refuse = |i: usize, msg: String| {
+        Err(lints::diag(
+            lints::SYNTAX,
+            Span::new(file, i, i + 1),
+            msg,
+            Some("simplify the expression".into()),
+        ))
+    };
+    let (mut depth, mut ops) = (0usize, 0usize);
+    let mut chars = text.char_indices().peekable();
+    while let Some((i, c)) = chars.next() {
+        match c {
+            '/' if chars.peek().is_some_and(|(_, n)| *n == '/') => {
+                while chars.next_if(|(_, n)| *n != '\n').is_some() {}
+            }
+            '#' => while chars.next_if(|(_, n)| *n != '\n').is_some() {},
+            '"' => while chars.next_if(|(_, n)| *n != '"' && *n != '\n').is_some() {},
+            '(' | '[' | '{' => depth += 1,
+            ')' | ']' | '}' => depth = depth.saturating_sub(1),
+            '+' | '-' | '*' | '/' | '^' => ops += 1,
+            _ => {}
+        }
+        if matches!(c, '=' | ';' | '{' | '}') {
+            ops = 0;
+        }
+        if depth > MAX_NESTING {
+            return refuse(i, format!("nesting deeper than {MAX_NESTING} levels"));
+        }
+        if ops > MAX_OPERATORS {
+            return refuse(
+                i,
+                format!("a value with more than {MAX_OPERATORS} operators"),
+            );
+        }
+    }
+    Ok(())
+}
 
 /// Parses `text` (file index `file`). On a syntax error returns one diagnostic.
 pub fn parse(text: &str, file: usize) -> Result<File, Diagnostic> {
-    // Refuse absurd nesting before the recursive-descent parser could exhaust the stack.
-    let mut depth = 0usize;
-    for (i, c) in text.char_indices() {
-        match c {
-            '(' | '[' | '{' => depth += 1,
-            ')' | ']' | '}' => depth = depth.saturating_sub(1),
-            _ => {}
-        }
-        if depth > MAX_NESTING {
-            let span = Span::new(file, i, i + 1);
-            return Err(lints::diag(
-                lints::SYNTAX,
-                span,
-                format!("nesting deeper than {MAX_NESTING} levels"),
-                Some("simplify the expression".into()),
-            ));
-        }
-    }
+    prescan(text, file)?;
     let pairs = SiloParser::parse(Rule::file, text).map_err(|e| syntax_error(e, file, text))?;
     let mut out = File::default();
     let b = Builder { file };

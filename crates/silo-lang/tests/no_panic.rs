@@ -56,3 +56,47 @@ fn deep_nesting_is_a_diagnostic() {
     let out = check_source("deep.silo", &text, &MemLoader::default());
     assert!(out.diagnostics.iter().any(|d| d.code == "E0001"));
 }
+
+/// Deep and long inputs are refused with a diagnostic, never a stack overflow: a sum of 60 000
+/// terms, 60 000 unary minus signs, a 20 000-long circular chain of `let`s; brackets inside a
+/// comment do not count as nesting.
+#[test]
+fn deep_inputs_are_refused_not_crashed() {
+    use silo_lang::{FsLoader, check};
+    let d = std::env::temp_dir().join(format!("silo-deep-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let head = "import \"std/paper2018.silo\"\nexperiment deep {\n  grains { count = 10 }\n";
+    let mut chain = String::new();
+    for i in 0..20_000 {
+        chain += &format!("  let a{i} = a{}\n", (i + 1) % 20_000);
+    }
+    chain += "  silo { width = 20 cm + a0 * 0 }\n";
+    let cases = [
+        (
+            "sum",
+            format!("  let x = {}1\n", "1 + ".repeat(60_000)),
+            true,
+        ),
+        ("neg", format!("  let x = {}1\n", "-".repeat(60_000)), true),
+        ("chain", chain, true),
+        ("comment", format!("  // {}\n", "(".repeat(140)), false),
+    ];
+    for (name, body, bad) in cases {
+        let f = d.join(format!("{name}.silo"));
+        std::fs::write(&f, format!("{head}{body}}}\n")).unwrap();
+        // On a thread with a small (2 MiB) stack, as a worst case.
+        let path = f.to_string_lossy().into_owned();
+        let out = std::thread::Builder::new()
+            .stack_size(2 << 20)
+            .spawn(move || check(&path, &FsLoader))
+            .unwrap()
+            .join()
+            .unwrap_or_else(|_| panic!("{name}: the checker panicked"));
+        assert_eq!(
+            out.has_errors(),
+            bad,
+            "{name}: {:?}",
+            out.diagnostics.first()
+        );
+    }
+}
