@@ -263,3 +263,44 @@ fn language_doc_examples_pass_check() {
         );
     }
 }
+
+/// Imports are read safely: a cycle through `sub/a.silo` and `../b.silo` is one cycle error,
+/// not hundreds; a file that is not .silo/.rhai is never read (so never quoted); a device
+/// (`/dev/zero`) is refused, not read until memory runs out; a UTF-8 BOM is accepted.
+#[test]
+fn imports_are_read_safely() {
+    let d = std::env::temp_dir().join(format!("silo-imports-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    let w = |p: &str, t: &str| std::fs::write(d.join(p), t).unwrap();
+    w("sub/a.silo", "import \"../b.silo\"\n");
+    w("b.silo", "import \"sub/a.silo\"\n");
+    w(
+        "root.silo",
+        "import \"std/paper2018.silo\"\nimport \"sub/a.silo\"\nexperiment r { grains { count = 10 } }\n",
+    );
+    let out = check(&d.join("root.silo").to_string_lossy(), &FsLoader);
+    let cycles = out.diagnostics.iter().filter(|x| x.code == "E0502").count();
+    assert!(
+        cycles == 1 && out.diagnostics.len() == 1,
+        "{:?}",
+        out.diagnostics
+    );
+    w("secret.txt", "root:x:0:0:SECRET-LINE\n");
+    for target in ["secret.txt", "/dev/zero"] {
+        let text = format!("import \"{target}\"\nexperiment r {{ grains {{ count = 10 }} }}\n");
+        w("imp.silo", &text);
+        let out = check(&d.join("imp.silo").to_string_lossy(), &FsLoader);
+        assert!(out.has_errors(), "{target}");
+        for x in &out.diagnostics {
+            let shown = out.sources.render_human(x);
+            assert!(!shown.contains("SECRET"), "{shown}");
+        }
+    }
+    w(
+        "bom.silo",
+        "\u{feff}import \"std/paper2018.silo\"\nexperiment b { grains { count = 10 } }\n",
+    );
+    let out = check(&d.join("bom.silo").to_string_lossy(), &FsLoader);
+    assert!(out.diagnostics.is_empty(), "{:?}", out.diagnostics);
+}

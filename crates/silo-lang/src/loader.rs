@@ -54,13 +54,63 @@ impl Loader for FsLoader {
             });
         }
         let full: PathBuf = match from.filter(|f| !f.starts_with("std/")) {
-            Some(f) => Path::new(f).parent().unwrap_or(Path::new("")).join(path),
+            // An import: relative to the importing file, with `.` and `..` resolved, so that a
+            // cycle through `sub/a.silo` and `../b.silo` is seen as one file each time.
+            Some(f) => normalize(&Path::new(f).parent().unwrap_or(Path::new("")).join(path)),
             None => PathBuf::from(path),
         };
+        let ext = full.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if from.is_some() && !matches!(ext, "silo" | "rhai") {
+            // Never read (and so never quote in a diagnostic) what is not ours to read.
+            return Err(format!(
+                "`{}` is not a .silo or .rhai file; only those can be imported",
+                full.display()
+            ));
+        }
+        let meta = std::fs::metadata(&full)
+            .map_err(|e| format!("cannot read `{}`: {e}", full.display()))?;
+        if !meta.is_file() {
+            return Err(format!("`{}` is not a regular file", full.display()));
+        }
+        if meta.len() > MAX_FILE_BYTES {
+            return Err(format!(
+                "`{}` is {} bytes, more than the {MAX_FILE_BYTES} a source file may have",
+                full.display(),
+                meta.len()
+            ));
+        }
         let text = std::fs::read_to_string(&full)
             .map_err(|e| format!("cannot read `{}`: {e}", full.display()))?;
+        // A UTF-8 byte-order mark (some Windows editors write one) is not part of the text.
+        let text = match text.strip_prefix('\u{feff}') {
+            Some(t) => t.to_string(),
+            None => text,
+        };
         Ok((full.to_string_lossy().into_owned(), text))
     }
+}
+
+/// Largest source file read [bytes].
+pub const MAX_FILE_BYTES: u64 = 4 << 20;
+
+/// `a/b/../c/./d` → `a/c/d`, without touching the file system (a leading `..` stays).
+fn normalize(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) {
+                    out.pop();
+                } else if !matches!(out.components().next_back(), Some(Component::RootDir)) {
+                    out.push("..");
+                }
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
 }
 
 /// In-memory files (for tests), plus the standard library.
