@@ -1207,29 +1207,49 @@ fn lower_point(
             .get("integrator.dt")
             .map(|d| d.value.span)
             .unwrap_or(at("contact.t_coll"));
+        // With the law's constants overridden, t_coll no longer says how fast a contact is:
+        // judge dt by the fastest time scale of the lightest pair (see `fastest_contact`).
+        let overridden = [k_n, k_s, g_n, g_s].iter().any(Option::is_some);
+        let density = k("grains.density").map(|q| q.value);
+        let e_n = k("contact.restitution").map(|q| q.value);
+        let fast = match (overridden, r, dr, density, e_n) {
+            (true, Some(r), Some(dr), Some(rho), Some(e)) => {
+                fastest_contact(r, dr, rho, tc.value, e, [k_n, k_s, g_n, g_s])
+            }
+            _ => None,
+        };
+        let (t_ref, name) = match fast {
+            Some((t, why)) if t < tc.value => (t, why),
+            _ => (tc.value, "t_coll".to_string()),
+        };
         if dt.value <= 0.0 {
             ev.err(lints::OUT_OF_RANGE, span, "`dt` must be > 0", None);
-        } else if dt.value > tc.value / 10.0 {
+        } else if dt.value > t_ref / 10.0 {
             ev.err(
                 lints::TIMESTEP_ERROR,
                 span,
                 format!(
-                    "dt = {:.3e} s is above t_coll/10 = {:.3e} s: contacts cannot be integrated",
+                    "dt = {:.3e} s is above {name}/10 = {:.3e} s: contacts cannot be integrated",
                     dt.value,
-                    tc.value / 10.0
+                    t_ref / 10.0
                 ),
-                Some("use dt = t_coll / 150 (the paper's choice)".into()),
+                Some(format!(
+                    "use dt ≤ {:.3e} s ({name}/150, the paper's ratio)",
+                    t_ref / 150.0
+                )),
             );
-        } else if dt.value > tc.value / 50.0 {
+        } else if dt.value > t_ref / 50.0 {
             ev.err(
                 lints::TIMESTEP_WARNING,
                 span,
                 format!(
-                    "dt = {:.3e} s resolves a collision with only {:.0} steps (t_coll/dt)",
+                    "dt = {:.3e} s resolves {name} with only {:.0} steps",
                     dt.value,
-                    tc.value / dt.value
+                    t_ref / dt.value
                 ),
-                Some("dt ≤ t_coll/50 is recommended; the paper uses t_coll/150".into()),
+                Some(format!(
+                    "dt ≤ {name}/50 is recommended; the paper uses t_coll/150"
+                )),
             );
         }
     }
@@ -1764,6 +1784,60 @@ fn lower_point(
         hooks,
         point,
     })
+}
+
+/// The fastest time scale of a contact between the two lightest grains (radius R − ΔR), with
+/// the law as the engine builds it (eqs. 6–7 from t_coll and e_n, then the overrides
+/// `[k_n, k_s, γ_n, γ_s]`): the damped half-periods π/√(k/m_red − (γ/2m_red)²) of the normal
+/// and tangential springs (m_red = m_min/2 normally; m_min/6 tangentially, the contact point of
+/// a disk being three times lighter than its centre). Returns it and a name.
+fn fastest_contact(
+    r: f64,
+    dr: f64,
+    rho: f64,
+    t_coll: f64,
+    e_n: f64,
+    over: [Option<f64>; 4],
+) -> Option<(f64, String)> {
+    let pi = std::f64::consts::PI;
+    let m_ave = rho * pi * r * r;
+    let m_min = rho * pi * (r - dr) * (r - dr);
+    if !(m_min > 0.0 && t_coll > 0.0 && e_n > 0.0) {
+        return None;
+    }
+    let g = -m_ave * e_n.ln() / t_coll;
+    let k = 0.5 * m_ave * (pi * pi / (t_coll * t_coll) + g * g / (m_ave * m_ave));
+    let k_n = over[0].unwrap_or(k);
+    let k_s = over[1].unwrap_or(k);
+    let g_n = over[2].unwrap_or(g);
+    let g_s = over[3].unwrap_or(5.0 * g);
+    let (mn, ms) = (0.5 * m_min, m_min / 6.0);
+    // Damped half-periods. An overdamped contact (the paper's tangential one is) has none; its
+    // explicit integration is stable while dt·γ/m_red < 2, so it counts as a "contact time" of
+    // 20 m_red/γ: the E0302 limit (1/10 of it) is then that stability limit, the W0302 one
+    // (1/50) a fifth of it.
+    let half = |m: f64, k: f64, g: f64| {
+        let w2 = k / m - (g / (2.0 * m)).powi(2);
+        if w2 > 0.0 {
+            pi / w2.sqrt()
+        } else {
+            20.0 * m / g
+        }
+    };
+    [
+        (
+            half(mn, k_n, g_n),
+            "the normal contact time of the lightest pair",
+        ),
+        (
+            half(ms, k_s, g_s),
+            "the tangential contact time of the lightest pair",
+        ),
+    ]
+    .into_iter()
+    .filter(|(t, _)| t.is_finite() && *t > 0.0)
+    .min_by(|a, b| a.0.total_cmp(&b.0))
+    .map(|(t, why)| (t, format!("{why} ({t:.3e} s)")))
 }
 
 /// A cadence: a plain number of steps, or a time converted with dt.
