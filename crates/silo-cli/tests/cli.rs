@@ -53,7 +53,7 @@ fn json_and_github_formats() {
         "tests/check/fixtures/units.silo",
     ]);
     let v: serde_json::Value = serde_json::from_str(&out).expect("valid JSON");
-    assert_eq!(v["errors"], 4);
+    assert_eq!(v["errors"], 5);
     let d = &v["diagnostics"][0];
     assert_eq!(
         (d["code"].as_str(), d["line"].as_u64(), d["column"].as_u64()),
