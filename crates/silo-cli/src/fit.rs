@@ -155,17 +155,17 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
     }
     if a.format == "json" {
         let j = serde_json::json!({"series": fits, "avalanches": aval, "notes": notes});
-        println!("{}", serde_json::to_string_pretty(&j).unwrap_or_default());
+        outln!("{}", serde_json::to_string_pretty(&j).unwrap_or_default());
     } else if !fits.is_empty() {
-        println!(
+        outln!(
             "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × χ²/dof; boot: {} bootstrap draws over seeds)\n",
             a.bootstrap
         );
-        print!("{}", report::table_text(&fits));
-        println!();
-        print!("{}", report::details(&fits));
+        out!("{}", report::table_text(&fits));
+        outln!();
+        out!("{}", report::details(&fits));
         for s in &aval {
-            println!(
+            outln!(
                 "avalanches {}: {} in {} runs, {:.2} per cm of base travel ({:.2}/s); mean |ΔF_base| {:.3e} dyn; size law: {} (log-likelihood exp {:.1} vs power {:.1}, τ = {:.2})",
                 s.label,
                 s.events,
@@ -185,7 +185,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
                 s.sizes.power_tau
             );
         }
-        println!("\nwritten: {}", out.join("fit.json").display());
+        outln!("\nwritten: {}", out.join("fit.json").display());
     }
     if fits.is_empty() || !errors.is_empty() {
         ExitCode::from(1)

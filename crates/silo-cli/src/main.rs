@@ -6,6 +6,38 @@ use silo_lang::{Checked, FsLoader, Severity, check_with};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+/// `println!` that ends the process quietly (exit 0) when standard output is a closed pipe
+/// (`silo plan … | head`) instead of panicking; another write error exits 2 with a message.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let mut o = std::io::stdout().lock();
+        if let Err(e) = writeln!(o, $($t)*).and_then(|_| o.flush()) {
+            $crate::stdout_failed(e);
+        }
+    }};
+}
+
+/// `print!` with the behaviour of [`outln!`].
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let mut o = std::io::stdout().lock();
+        if let Err(e) = write!(o, $($t)*).and_then(|_| o.flush()) {
+            $crate::stdout_failed(e);
+        }
+    }};
+}
+
+/// Standard output cannot be written: a reader that went away ends us quietly.
+fn stdout_failed(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("error: cannot write to standard output: {e}");
+    std::process::exit(2);
+}
+
 mod fit;
 mod lock;
 mod plot;
@@ -140,13 +172,13 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
             }
             match format {
                 Format::Human => eprintln!("{}", out.sources.render_human(d)),
-                Format::Github => println!("{}", out.sources.render_github(d)),
+                Format::Github => outln!("{}", out.sources.render_github(d)),
                 Format::Json => json.push(out.sources.to_json(d)),
             }
         }
     }
     match format {
-        Format::Json => println!("{}", serde_json::to_string_pretty(&serde_json::json!({"files": files.len(), "errors": errors, "warnings": warnings, "diagnostics": json})).unwrap_or_default()),
+        Format::Json => outln!("{}", serde_json::to_string_pretty(&serde_json::json!({"files": files.len(), "errors": errors, "warnings": warnings, "diagnostics": json})).unwrap_or_default()),
         _ => eprintln!("checked {} file{}: {errors} error{}, {warnings} warning{}", files.len(), if files.len() == 1 { "" } else { "s" }, if errors == 1 { "" } else { "s" }, if warnings == 1 { "" } else { "s" }),
     }
     if errors > 0 || (deny_warnings && warnings > 0) {
@@ -248,7 +280,7 @@ fn run_plan(
         );
         return ExitCode::from(2);
     }
-    println!(
+    outln!(
         "{}",
         serde_json::to_string_pretty(
             &serde_json::json!({"units": "CGS (cm, g, s; dyn, erg)", "experiments": exps})

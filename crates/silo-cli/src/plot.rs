@@ -48,7 +48,7 @@ pub fn plot_cmd(a: PlotArgs) -> ExitCode {
     };
     let (files, errs) = plot(&a.dir, a.figure, &o);
     for f in &files {
-        println!("{}", f.display());
+        outln!("{}", f.display());
     }
     for e in &errs {
         eprintln!(

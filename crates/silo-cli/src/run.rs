@@ -549,7 +549,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 eprintln!("sweep summary: {}", p.display());
             }
         }
-        println!("results: {}", root.display());
+        outln!("results: {}", root.display());
     }
     if let Some(code) = crate::signals::exit_code() {
         eprintln!("stopped by a signal: resume with `silo run --resume DIR`");

@@ -137,3 +137,33 @@ fn run_refuses_unknown_experiments_and_libraries() {
     let entries: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
     assert_eq!(entries.len(), 1, "a refused run wrote beside --out");
 }
+
+/// `silo plan … | head` and `silo check --format json … | head`: a reader that goes away ends
+/// silo quietly (exit 0), never with a panic.
+#[test]
+fn closed_pipe_ends_quietly() {
+    use std::io::Read;
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    for args in [
+        &["plan", "examples/table1_mu06.silo"][..],
+        &["check", "--format", "json", "tests/check/fixtures"][..],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_silo"))
+            .args(args)
+            .current_dir(root)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = [0u8; 16];
+        child.stdout.take().unwrap().read_exact(&mut first).unwrap(); // then the pipe closes
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(
+            matches!(out.status.code(), Some(0) | Some(1)),
+            "{args:?}: {:?} {err}",
+            out.status
+        );
+    }
+}
