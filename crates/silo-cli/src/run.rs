@@ -81,10 +81,6 @@ impl Checkpointer for Ckpt {
         backend: &dyn Backend,
         sink: &dyn Sink,
     ) -> silo_dem::Result<()> {
-        let err = |e: String| silo_dem::DemError::Backend {
-            backend: "checkpoint",
-            message: e,
-        };
         let j = serde_json::json!({
             "version": 1,
             "plan": self.plan,
@@ -92,9 +88,8 @@ impl Checkpointer for Ckpt {
             "snapshot": backend.download()?,
             "sink": sink.save_state()?,
         });
-        let bytes = serde_json::to_vec(&j).map_err(|e| err(e.to_string()))?;
-        write_atomic(&self.path, &bytes)
-            .map_err(|e| err(format!("{}: {e}", self.path.display())))?;
+        let bytes = serde_json::to_vec(&j).map_err(ckpt_err)?;
+        write_atomic(&self.path, &bytes).map_err(ckpt_err)?;
         self.next = backend.step() + self.every;
         self.saved_at = Some(backend.step());
         Ok(())
@@ -116,14 +111,17 @@ impl Checkpointer for Ckpt {
             "last_good_checkpoint_step": self.saved_at,
             "snapshot": backend.download().ok(),
         });
-        let bytes = serde_json::to_vec(&j).map_err(|e| silo_dem::DemError::Backend {
-            backend: "checkpoint",
-            message: e.to_string(),
-        })?;
-        write_atomic(&path, &bytes).map_err(|e| silo_dem::DemError::Backend {
-            backend: "checkpoint",
-            message: e.to_string(),
-        })
+        let bytes = serde_json::to_vec(&j).map_err(ckpt_err)?;
+        write_atomic(&path, &bytes).map_err(ckpt_err)
+    }
+}
+
+/// A checkpoint or failure record that cannot be encoded or written (write_atomic's errors
+/// name the file and the bytes).
+fn ckpt_err(e: impl std::fmt::Display) -> silo_dem::DemError {
+    silo_dem::DemError::Backend {
+        backend: "checkpoint",
+        message: e.to_string(),
     }
 }
 

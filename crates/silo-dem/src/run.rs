@@ -380,26 +380,20 @@ pub fn run_from(
                 if end {
                     break;
                 }
-                if progress.interrupted() {
-                    // Between batches: a checkpoint here resumes exactly (as a periodic one).
-                    status = "interrupted".into();
-                    if done < limit {
-                        let state = RunState {
-                            stage: si,
-                            done,
-                            base_samples: base_samples.clone(),
-                        };
-                        ckpt.save(&state, backend, sink)?;
-                    }
-                    return Ok(());
-                }
-                if done < limit && ckpt.due(backend.step()) {
+                // Between batches a checkpoint resumes exactly: save one when due, and where
+                // an interruption stops the run.
+                let stop = progress.interrupted();
+                if done < limit && (stop || ckpt.due(backend.step())) {
                     let state = RunState {
                         stage: si,
                         done,
                         base_samples: base_samples.clone(),
                     };
                     ckpt.save(&state, backend, sink)?;
+                }
+                if stop {
+                    status = "interrupted".into();
+                    return Ok(());
                 }
             }
             call(

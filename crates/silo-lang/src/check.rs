@@ -693,28 +693,24 @@ impl Eval<'_> {
         if let Some(v) = self.memo.borrow().get(id) {
             return *v;
         }
-        if self.visiting.borrow().iter().any(|v| v == id) {
-            self.err(
-                lints::UNKNOWN_NAME,
-                span,
+        let name = id.trim_start_matches("let ");
+        let refused = if self.visiting.borrow().iter().any(|v| v == id) {
+            Some((
+                format!("`{name}` is defined in terms of itself"),
+                "break the circular definition",
+            ))
+        } else if self.visiting.borrow().len() >= MAX_DEFINITION_DEPTH {
+            Some((
                 format!(
-                    "`{}` is defined in terms of itself",
-                    id.trim_start_matches("let ")
+                    "`{name}` depends on a chain of more than {MAX_DEFINITION_DEPTH} definitions"
                 ),
-                Some("break the circular definition".into()),
-            );
-            return None;
-        }
-        if self.visiting.borrow().len() >= MAX_DEFINITION_DEPTH {
-            self.err(
-                lints::UNKNOWN_NAME,
-                span,
-                format!(
-                    "`{}` depends on a chain of more than {MAX_DEFINITION_DEPTH} definitions",
-                    id.trim_start_matches("let ")
-                ),
-                Some("shorten the chain of `let`s (is it circular?)".into()),
-            );
+                "shorten the chain of `let`s (is it circular?)",
+            ))
+        } else {
+            None
+        };
+        if let Some((msg, help)) = refused {
+            self.err(lints::UNKNOWN_NAME, span, msg, Some(help.into()));
             return None;
         }
         self.visiting.borrow_mut().push(id.to_string());
