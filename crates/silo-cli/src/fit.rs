@@ -44,6 +44,25 @@ pub struct FitArgs {
     pub no_avalanches: bool,
 }
 
+impl FitArgs {
+    /// `silo fit PATHS` with every option at its default.
+    pub fn defaults(paths: Vec<PathBuf>) -> FitArgs {
+        let d = Detector::default();
+        FitArgs {
+            paths,
+            out: None,
+            format: "human".into(),
+            rho_b: "mean".into(),
+            axis: "grains.count".into(),
+            bootstrap: 1000,
+            window: d.window,
+            threshold: d.threshold,
+            wall_threshold: d.wall_threshold,
+            no_avalanches: false,
+        }
+    }
+}
+
 pub fn fit_cmd(a: FitArgs) -> ExitCode {
     let mut rows = Vec::new();
     for p in &a.paths {

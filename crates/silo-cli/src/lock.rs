@@ -105,6 +105,30 @@ impl FolderLock {
     }
 }
 
+/// Whether a `silo run` holds `dir`'s lock exclusively now (a point being written), and its
+/// record if so. Read-only: creates and writes nothing (for `silo status`).
+pub fn held(dir: &Path) -> Option<String> {
+    let file = File::open(dir.join(LOCK_FILE)).ok()?;
+    match file.try_lock_shared() {
+        Ok(()) => {
+            let _ = file.unlock();
+            None
+        }
+        Err(TryLockError::WouldBlock) => {
+            let mut rec = String::new();
+            let _ = (&file).read_to_string(&mut rec);
+            Some(
+                rec.lines()
+                    .last()
+                    .unwrap_or("another process")
+                    .trim()
+                    .to_string(),
+            )
+        }
+        Err(TryLockError::Error(_)) => None,
+    }
+}
+
 impl Drop for FolderLock {
     fn drop(&mut self) {
         // Clear the record (not the file: unlinking a lock file races with its next opener),

@@ -38,6 +38,7 @@ fn stdout_failed(e: std::io::Error) -> ! {
     std::process::exit(2);
 }
 
+mod cluster;
 mod fit;
 mod lock;
 mod plot;
@@ -79,6 +80,15 @@ enum Command {
     Fit(fit::FitArgs),
     /// Draw the paper's figures (PNG or SVG) from a sweep's tables.
     Plot(plot::PlotArgs),
+    /// Submit a sweep to a cluster: a Slurm job array of `silo run --points` slices and a
+    /// dependent `silo collect` (docs/cluster.md).
+    Submit(cluster::SubmitArgs),
+    /// Per point of a sweep: completed, running, interrupted, failed (with its error) or not
+    /// started, with the scheduler's view of submitted tasks. Exit 1 while any point failed.
+    Status(cluster::StatusArgs),
+    /// Merge a sweep's completed points into its summary.parquet (and fit Janssen's law when
+    /// it is a Table I series). Exit 1 while any point is not complete.
+    Collect(cluster::CollectArgs),
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
         /// The .silo file.
@@ -124,6 +134,9 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run_file(args),
         Command::Fit(args) => fit::fit_cmd(args),
         Command::Plot(args) => plot::plot_cmd(args),
+        Command::Submit(args) => cluster::submit_cmd(args),
+        Command::Status(args) => cluster::status_cmd(args),
+        Command::Collect(args) => cluster::collect_cmd(args),
     }
 }
 

@@ -32,8 +32,14 @@ pub struct RunArgs {
     #[arg(long, default_value = "auto", value_parser = ["auto", "always", "never"])]
     pub progress: String,
     /// Only this sweep point (0-based).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "points")]
     pub point: Option<usize>,
+    /// Only these sweep points (0-based): `K`, `A..B` (B excluded), `A..=B`, or a comma list of
+    /// those, e.g. `0..4,9`. A slice writes only its points' folders, never the sweep's
+    /// `summary.parquet` (slices run side by side, as a job array does); `silo collect DIR`
+    /// merges the points. On CUDA the slice's fresh points run as one ensemble.
+    #[arg(long, value_name = "LIST")]
+    pub points: Option<String>,
     /// Only this experiment.
     #[arg(long)]
     pub experiment: Option<String>,
@@ -412,17 +418,21 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             .clone()
             .unwrap_or_else(|| PathBuf::from("results"))
             .join(&e.name);
-        let points: Vec<usize> = match a.point {
-            Some(k) if k < e.plans.len() => vec![k],
-            Some(k) => {
+        let slice = a.point.is_some() || a.points.is_some();
+        let spec = a.point.map(|k| k.to_string()).or_else(|| a.points.clone());
+        let points: Vec<usize> = match spec.as_deref().map(|s| parse_points(s, e.plans.len())) {
+            None => (0..e.plans.len()).collect(),
+            Some(Ok(p)) => p,
+            Some(Err(why)) => {
                 eprintln!(
-                    "error: experiment `{}` has {} sweep points; --point {k} is out of range",
+                    "error: {why} (experiment `{}` has {} sweep point{}: 0..{})",
                     e.name,
+                    e.plans.len(),
+                    if e.plans.len() == 1 { "" } else { "s" },
                     e.plans.len()
                 );
                 return ExitCode::from(2);
             }
-            None => (0..e.plans.len()).collect(),
         };
         let mut rows: Vec<(Plan, Summary)> = Vec::new();
         // With bars: one for the sweep above one per stage.
@@ -443,11 +453,17 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 root.join(format!("point_{k:04}"))
             }
         };
-        // One writer per folder (crate::lock): the whole experiment, or this point of it.
-        let locks = match a.point.map(dir_of).filter(|d| *d != root) {
-            None => FolderLock::acquire(&root, Mode::Exclusive).map(|l| vec![l]),
-            Some(point_dir) => FolderLock::acquire(&root, Mode::Shared)
-                .and_then(|l| Ok(vec![l, FolderLock::acquire(&point_dir, Mode::Exclusive)?])),
+        // One writer per folder (crate::lock): the whole experiment, or these points of it.
+        let locks = if !slice || e.plans.len() == 1 {
+            FolderLock::acquire(&root, Mode::Exclusive).map(|l| vec![l])
+        } else {
+            FolderLock::acquire(&root, Mode::Shared).and_then(|l| {
+                let mut held = vec![l];
+                for &k in &points {
+                    held.push(FolderLock::acquire(&dir_of(k), Mode::Exclusive)?);
+                }
+                Ok(held)
+            })
         };
         let _locks = match locks {
             Ok(l) => l,
@@ -506,7 +522,9 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 }
             }
         };
-        let groups = ensemble_groups(&e.plans, &points, &a, gpu);
+        // With --resume, a point with a checkpoint continues alone; fresh ones may group.
+        let fresh = |k: usize| !(a.resume && dir_of(k).join("checkpoint.json").exists());
+        let groups = ensemble_groups(&e.plans, &points, &a, gpu, &fresh);
         let mut n = 0;
         for group in groups {
             if group.len() == 1 {
@@ -538,7 +556,13 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 break;
             }
         }
-        if e.plans.len() > 1 && !rows.is_empty() {
+        if slice && e.plans.len() > 1 {
+            eprintln!(
+                "points {} ran as a slice: merge the sweep's points with `silo collect {}`",
+                spec.as_deref().unwrap_or_default(),
+                root.display()
+            );
+        } else if e.plans.len() > 1 && !rows.is_empty() {
             let p = root.join("summary.parquet");
             if let Err(err) = write_sweep_summary(&p, &rows) {
                 eprintln!("error: {err}");
@@ -574,13 +598,24 @@ fn describe(p: &Plan) -> String {
 /// Which points run together: groups of points sharing a time step, in point order, when an
 /// ensemble applies (see `--ensemble`); otherwise one point a group.
 /// `gpu`: whether the run's points go to CUDA.
-fn ensemble_groups(plans: &[Plan], points: &[usize], a: &RunArgs, gpu: bool) -> Vec<Vec<usize>> {
+/// `fresh(k)`: whether point `k` starts afresh (one resumed from a checkpoint runs alone).
+fn ensemble_groups(
+    plans: &[Plan],
+    points: &[usize],
+    a: &RunArgs,
+    gpu: bool,
+    fresh: &dyn Fn(usize) -> bool,
+) -> Vec<Vec<usize>> {
     let alone = || points.iter().map(|&k| vec![k]).collect();
-    if a.resume || points.len() < 2 || a.ensemble == 1 || (a.ensemble == 0 && !gpu) {
+    if points.len() < 2 || a.ensemble == 1 || (a.ensemble == 0 && !gpu) {
         return alone();
     }
     let mut groups: Vec<(f64, Vec<usize>, usize)> = Vec::new();
     for &k in points {
+        if !fresh(k) {
+            groups.push((f64::NAN, vec![k], 0)); // NaN: no later point joins it
+            continue;
+        }
         let p = &plans[k];
         let dt = p.integrator.dt;
         let fits = |g: &(f64, Vec<usize>, usize)| {
@@ -602,10 +637,50 @@ fn ensemble_groups(plans: &[Plan], points: &[usize], a: &RunArgs, gpu: bool) -> 
     groups.into_iter().map(|g| g.1).collect()
 }
 
+/// The points of a `--points` list (`K`, `A..B`, `A..=B`, comma-separated) of an experiment
+/// with `n` points: sorted, each once. Refuses empty ranges, points out of range, bad syntax.
+pub fn parse_points(spec: &str, n: usize) -> Result<Vec<usize>, String> {
+    let bad = |part: &str, why: &str| format!("--points `{spec}`: `{part}` {why}");
+    let num = |part: &str, t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .map_err(|_| bad(part, "is not a point number, `A..B` or `A..=B`"))
+    };
+    let mut out = Vec::new();
+    for part in spec.split(',') {
+        let part = part.trim();
+        if part.is_empty() {
+            return Err(bad(part, "is empty (a stray comma?)"));
+        }
+        let (lo, hi) = if let Some((a, b)) = part.split_once("..=") {
+            (num(part, a)?, num(part, b)?)
+        } else if let Some((a, b)) = part.split_once("..") {
+            let b = num(part, b)?;
+            if b == 0 {
+                return Err(bad(part, "is an empty range"));
+            }
+            (num(part, a)?, b - 1)
+        } else {
+            let k = num(part, part)?;
+            (k, k)
+        };
+        if lo > hi {
+            return Err(bad(part, "is an empty range"));
+        }
+        if hi >= n {
+            return Err(bad(part, &format!("reaches point {hi}, out of range")));
+        }
+        out.extend(lo..=hi);
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
 /// Where two plans (as JSON) differ, as `key: old → new`; `None` when they are the same plan.
 /// A hook's `origin` (the `file:line` it was read from, which depends on how the file was
 /// named on the command line) is not part of the plan's identity: its source is.
-fn plan_difference(old: &serde_json::Value, new: &serde_json::Value) -> Option<String> {
+pub(crate) fn plan_difference(old: &serde_json::Value, new: &serde_json::Value) -> Option<String> {
     fn strip(v: &serde_json::Value) -> serde_json::Value {
         // Through `Plan`, so fields added since the checkpoint was written take their defaults.
         let mut v = serde_json::from_value::<Plan>(v.clone())

@@ -688,7 +688,13 @@ pub fn write_sweep_summary(path: &Path, rows: &[(Plan, Summary)]) -> Result<()> 
         .iter()
         .map(|(p, s)| (serde_json::to_value(p).unwrap_or_default(), s.clone()))
         .collect();
-    let bytes = summary_table(&rows)
+    write_sweep_summary_json(path, &rows)
+}
+
+/// [`write_sweep_summary`] from the plans as JSON, as each point's `manifest.json` holds them
+/// (`silo collect`): the same rows give the same bytes.
+pub fn write_sweep_summary_json(path: &Path, rows: &[(serde_json::Value, Summary)]) -> Result<()> {
+    let bytes = summary_table(rows)
         .to_parquet()
         .map_err(|e| io_err("summary", e))?;
     write_atomic(path, &bytes).map_err(|e| io_err("summary", e))
