@@ -276,6 +276,27 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         got, want,
         "the committed table differs from what the committed data give"
     );
+    // The full-lowering (5.3 s) campaign's table, likewise.
+    let (code, stdout, err) = silo(&[
+        "fit",
+        "docs/reproduction/data/gpu_mu_long.parquet",
+        "docs/reproduction/data/gpu_dr_long.parquet",
+        "--out",
+        out.join("long").to_str().unwrap(),
+        "--no-avalanches",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let got: String = stdout
+        .lines()
+        .filter(|l| !l.starts_with("written:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let want =
+        std::fs::read_to_string(format!("{root}/docs/reproduction/table1_long.txt")).unwrap();
+    assert_eq!(
+        got, want,
+        "docs/reproduction/table1_long.txt differs from what the committed data give"
+    );
     // And the figures that need only committed data render.
     let figs = out.join("figs");
     let (code, _, err) = silo(&[
