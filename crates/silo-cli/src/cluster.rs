@@ -804,7 +804,7 @@ fn status_rows(sw: &Sweep) -> (Vec<PointRow>, Vec<String>) {
                     }
                     // On a file system where locks are not shared between nodes, the
                     // scheduler knows better.
-                    PointState::Interrupted { gone: true, .. }
+                    PointState::Interrupted { gone: true, .. } | PointState::NotStarted
                         if !ended && t.state == "RUNNING" =>
                     {
                         state = PointState::Running {
@@ -1127,7 +1127,13 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
             .ok_or_else(|| format!("{} does not name its .silo file", root.display()))?;
         let mut rec = match sw.record.clone() {
             Some(r) => r,
-            None => new_record(&source, &sw.overrides, Some(&sw.experiment), None, &a)?,
+            None => new_record(
+                &source,
+                &sw.overrides,
+                Some(&sw.experiment),
+                root.parent(),
+                &a,
+            )?,
         };
         if !a.sets.is_empty() && a.sets != rec.overrides {
             return Err(format!(
