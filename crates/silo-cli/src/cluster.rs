@@ -895,11 +895,12 @@ pub fn status_cmd(a: StatusArgs) -> ExitCode {
                 .as_ref()
                 .map(|t| format!("  [task {}_{} {}]", t.job, t.task, t.state))
                 .unwrap_or_default();
-            outln!(
+            let line = format!(
                 "  point {:>4}  {:<11} {what}{task}",
                 r.point,
                 r.state.word()
             );
+            outln!("{}", line.trim_end());
             if matches!(r.state, PointState::Failed { .. })
                 && let Some(l) = &r.log
             {

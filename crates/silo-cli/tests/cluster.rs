@@ -447,3 +447,58 @@ fn failed_point_is_reported_and_resubmitted() {
     assert!(status.contains("4 completed"), "{status}");
     assert_same_tables(&root, &[0, 1, 2, 3]);
 }
+
+/// Points that fail in the run itself (here a hook throws for the taller columns) are shown
+/// failed by `silo status` with the error they recorded (exit 1), `silo collect` merges the
+/// others (exit 1), and `silo submit --resume --dry-run` on this plain `silo run` folder would
+/// resubmit exactly those points. Needs no Slurm.
+#[test]
+fn status_reports_failed_points_and_resume_picks_them() {
+    let d = tmp("failing");
+    let f = d.join("s.silo");
+    std::fs::write(
+        &f,
+        SWEPT.replace(
+            "set_base_velocity(-0.5 * (grains / 40.0));",
+            "if grains > 50.0 { throw \"deliberate failure\"; } set_base_velocity(-0.5);",
+        ),
+    )
+    .unwrap();
+    let out = d.join("out");
+    let (code, _, err) = silo(&[
+        "run",
+        s(&f),
+        "--out",
+        s(&out),
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    let root = out.join("swept");
+    let (code, status, _) = silo(&["status", s(&out)]);
+    assert_eq!(code, 1, "{status}");
+    assert!(
+        status.contains("2 completed") && status.contains("2 failed"),
+        "{status}"
+    );
+    let failed: Vec<&str> = status.lines().filter(|l| l.contains(" failed ")).collect();
+    assert_eq!(failed.len(), 2, "{status}");
+    assert!(
+        failed.iter().all(|l| l.contains("deliberate failure")),
+        "{status}"
+    );
+    assert!(status.contains("silo run --resume"), "{status}");
+    let (code, _, err) = silo(&["collect", s(&root)]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("collected 2 of 4"), "{err}");
+    let (code, script, err) = silo(&["submit", "--resume", s(&root), "--dry-run"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(script.contains("slices=(2 3)"), "{script}");
+    assert!(err.contains("2 points in an array of 2 tasks"), "{err}");
+    assert!(
+        !root.join("submit.json").exists(),
+        "a dry run wrote the record"
+    );
+}
