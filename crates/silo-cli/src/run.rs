@@ -367,7 +367,17 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         _ => !std::io::stderr().is_terminal() || std::env::var_os("CI").is_some(),
     };
     let gpu = match a.backend.as_str() {
-        "cuda" => true,
+        "cuda" => {
+            // Refused before any folder is made.
+            if let Err(why) = silo_cuda::device_available() {
+                eprintln!(
+                    "error: --backend cuda, but no GPU can be used here ({why}); nothing was \
+                     run: use --backend cpu (or auto)"
+                );
+                return ExitCode::from(2);
+            }
+            true
+        }
         "auto" => silo_cuda::device_available().is_ok(),
         _ => false,
     };
@@ -571,7 +581,13 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 eprintln!("sweep summary: {}", p.display());
             }
         }
-        outln!("results: {}", root.display());
+        // Never name a folder where nothing was written.
+        if points
+            .iter()
+            .any(|&k| dir_of(k).join("manifest.json").exists())
+        {
+            outln!("results: {}", root.display());
+        }
     }
     if let Some(code) = crate::signals::exit_code() {
         eprintln!("stopped by a signal: resume with `silo run --resume DIR`");

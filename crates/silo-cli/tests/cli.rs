@@ -167,3 +167,33 @@ fn closed_pipe_ends_quietly() {
         );
     }
 }
+
+/// `--backend cuda` where no GPU can be used is refused before anything is made: a clear
+/// error, exit 2, no results folder, no `results:` line. (Skipped on a machine with a GPU.)
+#[test]
+fn cuda_without_a_gpu_is_refused_before_writing() {
+    if Command::new("nvidia-smi")
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        eprintln!("SKIPPED cuda_without_a_gpu_is_refused_before_writing: this machine has a GPU");
+        return;
+    }
+    let out = std::env::temp_dir().join(format!("silo-nocuda-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let (code, stdout, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--backend",
+        "cuda",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--backend cuda") && err.contains("--backend cpu"),
+        "{err}"
+    );
+    assert!(!stdout.contains("results:"), "{stdout}");
+    assert!(!out.exists(), "{} was made", out.display());
+}

@@ -276,15 +276,26 @@ fn hook_sets_the_base_velocity() {
     assert_eq!(dumps.len(), 3, "{dumps:?}");
     let text = std::fs::read_to_string(&dumps[0]).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines[0], "ITEM: TIMESTEP");
-    assert_eq!(lines[3], "60");
-    assert_eq!(lines[8], "ITEM: ATOMS id radius x y z vx vy vz fx fy fz");
-    assert_eq!(lines.len(), 9 + 60);
+    assert_eq!(lines[0], "ITEM: TIME");
     assert!(
-        lines[9..]
-            .iter()
-            .all(|l| l.split_whitespace().count() == 11)
+        lines[1].parse::<f64>().is_ok_and(|t| t > 0.0),
+        "{}",
+        lines[1]
     );
+    assert_eq!(lines[2], "ITEM: TIMESTEP");
+    assert_eq!(lines[5], "60");
+    assert_eq!(
+        lines[10],
+        "ITEM: ATOMS id radius x y z vx vy vz fx fy fz type mass omegaz"
+    );
+    assert_eq!(lines.len(), 11 + 60);
+    for l in &lines[11..] {
+        let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        assert_eq!(v.len(), 14, "{l}");
+        // type 1, a positive mass, a finite angular velocity.
+        assert_eq!(v[11], 1.0, "{l}");
+        assert!(v[12] > 0.0 && v[13].is_finite(), "{l}");
+    }
 }
 
 /// An endless loop and an unbounded string are stopped by the sandbox, the error names the

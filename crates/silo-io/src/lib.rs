@@ -362,7 +362,8 @@ impl ParquetSink {
         let g = &s.grains;
         let mut out = String::new();
         out += &format!(
-            "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n",
+            "ITEM: TIME\n{}\nITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n",
+            obs.time,
             obs.step,
             g.len()
         );
@@ -375,19 +376,23 @@ impl ParquetSink {
             "ITEM: BOX BOUNDS ff ff pp\n0 {}\n{} {}\n-0.5 0.5\n",
             self.width, obs.base_z, zmax
         );
-        out += "ITEM: ATOMS id radius x y z vx vy vz fx fy fz\n";
+        // The columns of LAMMPS `dump custom` (OVITO maps them by name): the first eleven in
+        // the order silo has always written, then type (1: grain), mass and omegaz.
+        out += "ITEM: ATOMS id radius x y z vx vy vz fx fy fz type mass omegaz\n";
         for i in 0..g.len() {
             // OVITO's y is our z; the out-of-plane coordinate is 0. The force is the net force
             // on the grain, m·a (contacts and gravity) [dyn].
             let (fx, fz) = (g.mass[i] * g.ax[i], g.mass[i] * g.az[i]);
             out += &format!(
-                "{} {} {} {} 0 {} {} 0 {fx} {fz} 0\n",
+                "{} {} {} {} 0 {} {} 0 {fx} {fz} 0 1 {} {}\n",
                 i + 1,
                 g.radius[i],
                 g.x[i],
                 g.z[i],
                 g.vx[i],
-                g.vz[i]
+                g.vz[i],
+                g.mass[i],
+                g.omega[i]
             );
         }
         let path = self
