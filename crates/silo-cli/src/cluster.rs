@@ -19,13 +19,7 @@ use std::process::{Command, ExitCode};
 /// The record `silo submit` keeps in the experiment's folder.
 pub const RECORD: &str = "submit.json";
 
-/// Particle-steps per second of one CPU thread (the paper's law, 1 000–4 000 grains; measured
-/// on a 2-core Xeon development machine, docs/performance.md), for the default time limit.
-const CPU_RATE_PER_THREAD: f64 = 1.5e7;
-/// Particle-steps per second of a lone small silo on one H100 (4 000 grains, docs/performance.md).
-const GPU_RATE_ALONE: f64 = 5.0e8;
-/// Particle-steps per second of a full ensemble on one H100 (the reproduction campaign).
-const GPU_RATE_ENSEMBLE: f64 = 3.6e9;
+use crate::bench::{CPU_RATE_PER_THREAD, GPU_RATE_ALONE, GPU_RATE_ENSEMBLE};
 
 /// Options of `silo submit`.
 #[derive(clap::Args)]

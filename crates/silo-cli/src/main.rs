@@ -38,6 +38,7 @@ fn stdout_failed(e: std::io::Error) -> ! {
     std::process::exit(2);
 }
 
+mod bench;
 mod cluster;
 mod fit;
 mod lock;
@@ -89,11 +90,15 @@ enum Command {
     /// Merge a sweep's completed points into its summary.parquet (and fit Janssen's law when
     /// it is a Table I series). Exit 1 while any point is not complete.
     Collect(cluster::CollectArgs),
+    /// Measure this machine's particle-steps per second (cached; `silo plan` prices runs
+    /// with it).
+    Bench(bench::BenchArgs),
     /// Print the lowered plan of a file: all values in CGS, the sweep expanded.
     Plan {
         /// The .silo file.
         file: PathBuf,
-        /// Print JSON (the only format for now).
+        /// Print the plans as JSON on stdout, with the price, even at a terminal (where
+        /// otherwise only the price is shown; piped, the JSON always comes).
         #[arg(long)]
         json: bool,
         /// Only this sweep point (0-based).
@@ -126,15 +131,16 @@ fn main() -> ExitCode {
         } => run_check(&paths, format, deny_warnings, &sets),
         Command::Plan {
             file,
-            json: _,
+            json,
             point,
             experiment,
             sets,
-        } => run_plan(&file, point, experiment.as_deref(), &sets),
+        } => run_plan(&file, json, point, experiment.as_deref(), &sets),
         Command::Run(args) => run::run_file(args),
         Command::Fit(args) => fit::fit_cmd(args),
         Command::Plot(args) => plot::plot_cmd(args),
         Command::Submit(args) => cluster::submit_cmd(args),
+        Command::Bench(args) => bench::bench_cmd(args),
         Command::Status(args) => cluster::status_cmd(args),
         Command::Collect(args) => cluster::collect_cmd(args),
     }
@@ -201,38 +207,65 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
     }
 }
 
-/// Upper bounds of the steps (all points) and particle-steps of `plans`: a settle stage is
-/// counted at its time limit, a lower or custom stage at its duration.
-fn cost(plans: &[silo_plan::Plan]) -> (u64, f64) {
+/// Steps of one stage of a plan: a settle stage counted at its time limit (an upper bound), a
+/// lower or custom stage at its duration, a fill stage as 0.
+fn stage_steps(p: &silo_plan::Plan, s: &silo_plan::Stage) -> u64 {
     use silo_plan::StageKind;
+    let dt = p.integrator.dt;
+    let t = match &s.kind {
+        StageKind::Fill(_) => 0.0,
+        StageKind::Settle(x) => x.max_time,
+        StageKind::Lower(x) => x.duration,
+        StageKind::Custom(x) => x.duration,
+    };
+    if t.is_finite() && t > 0.0 && dt > 0.0 {
+        (t / dt).round() as u64
+    } else {
+        0
+    }
+}
+
+/// Upper bounds of the steps (all points) and particle-steps of `plans` ([`stage_steps`]).
+fn cost(plans: &[silo_plan::Plan]) -> (u64, f64) {
     let (mut steps, mut psteps) = (0u64, 0.0f64);
     for p in plans {
-        let dt = p.integrator.dt;
-        let n: u64 = p
-            .stages
-            .iter()
-            .map(|s| {
-                let t = match &s.kind {
-                    StageKind::Fill(_) => 0.0,
-                    StageKind::Settle(x) => x.max_time,
-                    StageKind::Lower(x) => x.duration,
-                    StageKind::Custom(x) => x.duration,
-                };
-                if t.is_finite() && t > 0.0 && dt > 0.0 {
-                    (t / dt).round() as u64
-                } else {
-                    0
-                }
-            })
-            .sum();
+        let n: u64 = p.stages.iter().map(|s| stage_steps(p, s)).sum();
         steps = steps.saturating_add(n);
         psteps += n as f64 * p.grains.count as f64;
     }
     (steps, psteps)
 }
 
+/// Per stage (by name, in order): kind, steps over all points, particle-steps, and whether
+/// that is an upper bound (a settle stage ends on its condition).
+fn stage_costs(plans: &[silo_plan::Plan]) -> Vec<(String, &'static str, u64, f64, bool)> {
+    use silo_plan::StageKind;
+    let mut out: Vec<(String, &'static str, u64, f64, bool)> = Vec::new();
+    for p in plans {
+        for s in &p.stages {
+            let (kind, upper) = match &s.kind {
+                StageKind::Fill(_) => ("fill", false),
+                StageKind::Settle(_) => ("settle", true),
+                StageKind::Lower(_) => ("lower", false),
+                StageKind::Custom(_) => ("custom", false),
+            };
+            let n = stage_steps(p, s);
+            let ps = n as f64 * p.grains.count as f64;
+            match out.iter_mut().find(|r| r.0 == s.name) {
+                Some(r) => {
+                    r.2 = r.2.saturating_add(n);
+                    r.3 += ps;
+                }
+                None => out.push((s.name.clone(), kind, n, ps, upper)),
+            }
+        }
+    }
+    out
+}
+
 fn run_plan(
     file: &Path,
+    json: bool,
     point: Option<usize>,
     experiment: Option<&str>,
     sets: &[String],
@@ -249,6 +282,7 @@ fn run_plan(
         return ExitCode::from(1);
     }
     let mut exps = Vec::new();
+    let mut human = String::new();
     for e in &out.experiments {
         if experiment.is_some_and(|x| x != e.name) {
             continue;
@@ -268,18 +302,56 @@ fn run_plan(
             None => e.plans.clone(),
         };
         let (steps, psteps) = cost(&plans);
-        eprintln!(
-            "{}: {} point{}, at most {:.3e} steps and {:.3e} particle-steps (settle stages at their time limit)",
+        let stages = stage_costs(&plans);
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let ((cpu_s, cpu_src), (gpu_s, gpu_src)) = bench::estimate(&plans, cores);
+        let mut text = format!(
+            "{}: {} point{}, {:.3e} particle-steps and {:.3e} steps at most (settle stages at their time limit)\n",
             e.name,
             plans.len(),
             if plans.len() == 1 { "" } else { "s" },
+            psteps,
             steps as f64,
-            psteps
         );
+        text += &format!(
+            "  {:<14} {:<7} {:>16} {:>16}\n",
+            "stage", "kind", "steps", "particle-steps"
+        );
+        for (name, kind, n, ps, upper) in &stages {
+            let show = |x: f64| match (x == 0.0, *upper) {
+                (true, _) => "0".to_string(),
+                (false, true) => format!("≤ {x:.3e}"),
+                (false, false) => format!("{x:.3e}"),
+            };
+            text += &format!(
+                "  {:<14} {:<7} {:>16} {:>16}\n",
+                name,
+                kind,
+                show(*n as f64),
+                show(*ps)
+            );
+        }
+        text += &format!(
+            "  estimated wall time: ≈ {} on this CPU ({cores} thread{}; rate: {cpu_src}), ≈ {} on one GPU ({gpu_src}); settle stages may end sooner\n",
+            bench::human(cpu_s),
+            if cores == 1 { "" } else { "s" },
+            bench::human(gpu_s),
+        );
+        human.push_str(&text);
         exps.push(serde_json::json!({
             "experiment": e.name,
             "points": e.plans.len(),
-            "cost": {"steps_max": steps, "particle_steps_max": psteps},
+            "cost": {
+                "steps_max": steps,
+                "particle_steps_max": psteps,
+                "stages": stages.iter().map(|(name, kind, n, ps, upper)| serde_json::json!({
+                    "stage": name, "kind": kind, "steps": n, "particle_steps": ps, "upper_bound": upper,
+                })).collect::<Vec<_>>(),
+                "estimated_seconds": {
+                    "cpu": cpu_s, "cpu_threads": cores, "cpu_rate_from": cpu_src,
+                    "gpu": gpu_s, "gpu_rate_from": gpu_src,
+                },
+            },
             "plans": plans,
         }));
     }
@@ -293,6 +365,15 @@ fn run_plan(
         );
         return ExitCode::from(2);
     }
+    // At a terminal without --json: the price only. Otherwise the price on stderr and the
+    // plans as JSON on stdout (for scripts and pipes).
+    use std::io::IsTerminal;
+    if !json && std::io::stdout().is_terminal() {
+        out!("{human}");
+        outln!("(the plans themselves: `silo plan FILE --json`)");
+        return ExitCode::SUCCESS;
+    }
+    eprint!("{human}");
     outln!(
         "{}",
         serde_json::to_string_pretty(

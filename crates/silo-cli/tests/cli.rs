@@ -197,3 +197,76 @@ fn cuda_without_a_gpu_is_refused_before_writing() {
     assert!(!stdout.contains("results:"), "{stdout}");
     assert!(!out.exists(), "{} was made", out.display());
 }
+
+/// `silo plan` prices a run before it starts — points, particle-steps per stage, and wall time
+/// on this CPU and on one GPU — from documented rates, or from `silo bench` once it has
+/// measured this machine (cached per backend under XDG_CACHE_HOME).
+#[test]
+fn plan_prices_runs_and_bench_measures_the_rate() {
+    let cache = std::env::temp_dir().join(format!("silo-bench-cache-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&cache);
+    let plan = || {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+        let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+            .args(["plan", "examples/table1_mu06.silo"])
+            .current_dir(root)
+            .env("XDG_CACHE_HOME", &cache)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        (String::from_utf8_lossy(&out.stderr).into_owned(), j)
+    };
+    let (err, j) = plan();
+    assert!(
+        err.contains("table1_mu06: 320 points, 6.048e12 particle-steps"),
+        "{err}"
+    );
+    assert!(
+        err.contains("≤ 3.024e12") && err.contains("documented"),
+        "{err}"
+    );
+    let est = &j["experiments"][0]["cost"]["estimated_seconds"];
+    // 6.048e12 particle-steps at ≤ 3.6e9/s on one GPU: at least 28 minutes.
+    assert!(
+        est["gpu"].as_f64().unwrap() >= 6.048e12 / 3.6e9 * 0.999,
+        "{est}"
+    );
+    let stages = &j["experiments"][0]["cost"]["stages"];
+    assert_eq!(stages[1]["stage"], "settle");
+    assert_eq!(stages[1]["upper_bound"], true);
+    // Measure (a tiny column, briefly), then the plan uses the measured rate.
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args([
+            "bench", "--grains", "200", "--settle", "0.01", "--steps", "300",
+        ])
+        .args(["--threads", "1"])
+        .current_dir(root)
+        .env("XDG_CACHE_HOME", &cache)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rate = m["particle_steps_per_second"].as_f64().unwrap();
+    assert!(rate > 1e5, "{m}");
+    assert!(cache.join("silo/bench.json").exists());
+    let (err, j) = plan();
+    assert!(
+        err.contains("`silo bench` on this machine (1 threads)"),
+        "{err}"
+    );
+    let cpu = j["experiments"][0]["cost"]["estimated_seconds"]["cpu"]
+        .as_f64()
+        .unwrap();
+    let threads = j["experiments"][0]["cost"]["estimated_seconds"]["cpu_threads"]
+        .as_f64()
+        .unwrap();
+    let want = 6.048e12 / (rate * threads.powf(0.8));
+    assert!((cpu / want - 1.0).abs() < 1e-3, "{cpu} vs {want}");
+    let _ = std::fs::remove_dir_all(&cache);
+}
