@@ -1702,12 +1702,16 @@ fn lower_point(
                 let from = sources.files[span.file].0.clone();
                 match loader.load(path, Some(&from)) {
                     Ok((fname, text)) => {
-                        if let Err(e) = rhai_compile(&text) {
+                        for p in crate::hooks::check(&text) {
                             ev.err(
-                                lints::RHAI,
+                                if p.syntax {
+                                    lints::RHAI
+                                } else {
+                                    lints::HOOK_API
+                                },
                                 *span,
-                                format!("{fname}:{}: {}", e.1, e.0),
-                                None,
+                                format!("{fname}:{}:{}: {}", p.line, p.col, p.message),
+                                p.help,
                             );
                         }
                         (text, format!("{fname}:1"))
@@ -1968,23 +1972,11 @@ fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<plan::Probe
     Some(plan::Probe { kind, every })
 }
 
-/// Compiles rhai source; on failure returns (message, line within the source, column).
-fn rhai_compile(src: &str) -> Result<(), (String, usize, usize)> {
-    let engine = rhai::Engine::new_raw();
-    engine.compile(src).map(|_| ()).map_err(|e| {
-        let pos = e.1;
-        (
-            e.0.to_string(),
-            pos.line().unwrap_or(1),
-            pos.position().unwrap_or(1),
-        )
-    })
-}
-
 /// Compiles inline rhai and reports errors at the `.silo` position of the offending line.
 fn compile_rhai(ev: &Eval, src: &str, body: Span, sources: &Sources) {
     let _ = sources;
-    if let Err((msg, line, col)) = rhai_compile(src) {
+    for p in crate::hooks::check(src) {
+        let (line, col) = (p.line, p.col);
         let mut offset = body.start;
         for (i, l) in src.split_inclusive('\n').enumerate() {
             if i + 1 == line {
@@ -1999,13 +1991,14 @@ fn compile_rhai(ev: &Eval, src: &str, body: Span, sources: &Sources) {
         }
         let end = (offset + 1).min(body.end.max(offset));
         ev.err(
-            lints::RHAI,
+            if p.syntax {
+                lints::RHAI
+            } else {
+                lints::HOOK_API
+            },
             Span::new(body.file, offset, end),
-            format!("rhai: {msg}"),
-            Some(
-                "the hook's code is rhai (https://rhai.rs); fix it or move it to a .rhai file"
-                    .into(),
-            ),
+            p.message,
+            p.help,
         );
     }
 }

@@ -12,6 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod hook_api;
 mod stage;
 pub use stage::*;
 

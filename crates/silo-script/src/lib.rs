@@ -13,14 +13,8 @@ use silo_dem::{DemError, Result};
 use silo_plan::Plan;
 use std::sync::{Arc, Mutex};
 
-/// Limits of the sandbox.
-pub const MAX_OPERATIONS: u64 = 1_000_000;
-/// Deepest call nesting.
-pub const MAX_CALL_LEVELS: usize = 32;
-/// Longest string, in bytes.
-pub const MAX_STRING: usize = 10_000;
-/// Largest array or map.
-pub const MAX_COLLECTION: usize = 10_000;
+/// Limits of the sandbox (one list with the checker's: [`silo_plan::hook_api`]).
+pub use silo_plan::hook_api::{MAX_CALL_LEVELS, MAX_COLLECTION, MAX_OPERATIONS, MAX_STRING};
 
 /// The compiled hooks of one plan.
 pub struct RhaiHooks {
@@ -46,7 +40,10 @@ impl RhaiHooks {
         engine.set_max_string_size(MAX_STRING);
         engine.set_max_array_size(MAX_COLLECTION);
         engine.set_max_map_size(MAX_COLLECTION);
-        engine.set_max_expr_depths(64, 32);
+        engine.set_max_expr_depths(
+            silo_plan::hook_api::MAX_EXPR_DEPTHS.0,
+            silo_plan::hook_api::MAX_EXPR_DEPTHS.1,
+        );
         let actions = Arc::new(Mutex::new(HookActions::default()));
         let a = actions.clone();
         engine.register_fn("set_base_velocity", move |v: f64| {
@@ -136,5 +133,102 @@ impl Hooks for RhaiHooks {
             .map_err(|e| hook_err(origin, e))?;
         let _ = Dynamic::UNIT;
         Ok(self.actions.lock().map(|a| a.clone()).unwrap_or_default())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use silo_dem::measure::{Observation, WallForces};
+    use silo_plan::hook_api;
+    use silo_plan::{Hook, HookPoint};
+
+    fn hooks(source: &str) -> RhaiHooks {
+        let mut plan = Plan::paper(10, 1);
+        plan.hooks = vec![Hook {
+            point: HookPoint::Sample,
+            stage: None,
+            every: 1,
+            source: source.into(),
+            origin: "test:1".into(),
+        }];
+        RhaiHooks::new(&plan).unwrap()
+    }
+
+    fn view_call(h: &mut RhaiHooks) -> Result<HookActions> {
+        let obs = Observation {
+            step: 7,
+            time: 0.5,
+            base_z: -1.0,
+            walls: WallForces::default(),
+            kinetic_energy: 2.0,
+            column_height: 20.0,
+            stress: None,
+            wall_profile: None,
+            wall_contacts: None,
+            psi6: None,
+            contacts: None,
+        };
+        let v = HookView {
+            stage: "lower",
+            step: 7,
+            time: 0.5,
+            obs: &obs,
+            base_normal_mean: 3.0,
+            grains: 10,
+        };
+        h.call(0, &v)
+    }
+
+    /// The functions registered are exactly `hook_api::FUNCTIONS`, with their arities: the
+    /// checker's list and the runtime cannot drift apart.
+    #[test]
+    fn registers_exactly_the_host_functions() {
+        let h = hooks("");
+        let mut got: Vec<(String, usize)> = h
+            .engine
+            .gen_fn_signatures(false)
+            .iter()
+            .map(|s| {
+                let name = s.split('(').next().unwrap_or("").to_string();
+                let args = s
+                    .split('(')
+                    .nth(1)
+                    .and_then(|r| r.split(')').next())
+                    .map_or(0, |a| a.split(',').filter(|x| !x.trim().is_empty()).count());
+                (name, args)
+            })
+            .collect();
+        got.sort();
+        got.dedup();
+        let mut want: Vec<(String, usize)> = hook_api::FUNCTIONS
+            .iter()
+            .flat_map(|(n, ar)| ar.iter().map(|a| (n.to_string(), *a)))
+            .collect();
+        want.sort();
+        assert_eq!(got, want);
+    }
+
+    /// Every variable of `hook_api::VARIABLES` is in a hook's scope, with its value.
+    #[test]
+    fn every_host_variable_is_in_scope() {
+        let names: Vec<&str> = hook_api::VARIABLES.iter().map(|v| v.0).collect();
+        let src = format!(
+            "let all = [{}]; record(\"n\", all.len());",
+            names.join(", ")
+        );
+        let mut h = hooks(&src);
+        let a = view_call(&mut h).unwrap();
+        assert_eq!(a.records, vec![("n".to_string(), names.len() as f64)]);
+        let mut h =
+            hooks("record(\"t\", time); record(\"m\", base_normal_mean); record(\"s\", step);");
+        let a = view_call(&mut h).unwrap();
+        assert_eq!(
+            a.records,
+            vec![("t".into(), 0.5), ("m".into(), 3.0), ("s".into(), 7.0)]
+        );
+        // A name outside the API fails at run time, as `silo check` (E0602) says it will.
+        let mut h = hooks("record(\"x\", tme);");
+        assert!(view_call(&mut h).is_err());
     }
 }

@@ -1,0 +1,287 @@
+//! E0601 and E0602: a hook's rhai code against the host API ([`silo_plan::hook_api`]), at check
+//! time. rhai resolves names only when a line runs, so without this a misspelt variable or
+//! function fails the run when the hook first fires — after the fill and the settle.
+//!
+//! What is refused: code that does not compile (E0601); a variable that is neither a hook
+//! variable nor defined by the code, a function that is neither the host's, rhai's standard
+//! library's nor the code's own, a host function given the wrong number of arguments, any
+//! module (`import`, `math::…`), and a string or array literal over the sandbox's limits
+//! (E0602). Every problem carries its line and column within the hook's code.
+
+use silo_plan::hook_api;
+use std::collections::BTreeSet;
+
+/// One problem in a hook's code: E0601 (`syntax`) or E0602, at `line`, `col` (1-based).
+pub struct Problem {
+    /// The code does not compile (E0601), rather than naming what is not there (E0602).
+    pub syntax: bool,
+    /// What is wrong.
+    pub message: String,
+    /// How to fix it, when there is something to say.
+    pub help: Option<String>,
+    /// Line within the hook's code (1-based).
+    pub line: usize,
+    /// Column within that line (1-based).
+    pub col: usize,
+}
+
+fn engine() -> rhai::Engine {
+    let mut e = rhai::Engine::new();
+    e.set_module_resolver(rhai::module_resolvers::DummyModuleResolver::new());
+    e.set_max_expr_depths(hook_api::MAX_EXPR_DEPTHS.0, hook_api::MAX_EXPR_DEPTHS.1);
+    e
+}
+
+/// Names of the functions rhai's standard packages provide, and rhai's built-in calls.
+fn std_functions() -> &'static BTreeSet<String> {
+    static NAMES: std::sync::OnceLock<BTreeSet<String>> = std::sync::OnceLock::new();
+    NAMES.get_or_init(|| {
+        let mut names: BTreeSet<String> = engine()
+            .gen_fn_signatures(true)
+            .iter()
+            .filter_map(|s| s.split('(').next())
+            .map(|n| n.trim().rsplit(' ').next().unwrap_or("").to_string())
+            .collect();
+        for k in [
+            "print",
+            "debug",
+            "type_of",
+            "Fn",
+            "call",
+            "curry",
+            "is_shared",
+            "is_def_fn",
+            "is_def_var",
+            "eval",
+        ] {
+            names.insert(k.to_string());
+        }
+        names
+    })
+}
+
+fn pos(p: rhai::Position) -> (usize, usize) {
+    (p.line().unwrap_or(1), p.position().unwrap_or(1))
+}
+
+/// Every problem of `src` as hook code.
+pub fn check(src: &str) -> Vec<Problem> {
+    let mut e = engine();
+    e.set_strict_variables(true);
+    let mut scope = rhai::Scope::new();
+    for (name, _) in hook_api::VARIABLES {
+        scope.push_constant(*name, 0.0_f64);
+    }
+    let ast = match e.compile_with_scope(&scope, src) {
+        Ok(a) => a,
+        Err(err) => {
+            let (line, col) = pos(err.1);
+            let p = match &*err.0 {
+                rhai::ParseErrorType::VariableUndefined(v) => Problem {
+                    syntax: false,
+                    message: format!("hook: unknown variable `{v}`"),
+                    help: Some(
+                        crate::diag::did_you_mean(v, hook_api::VARIABLES.iter().map(|x| x.0))
+                            .unwrap_or_else(|| {
+                                format!(
+                                    "a hook sees {}; define others with `let`",
+                                    hook_api::VARIABLES
+                                        .iter()
+                                        .map(|x| x.0)
+                                        .collect::<Vec<_>>()
+                                        .join(", ")
+                                )
+                            }),
+                    ),
+                    line,
+                    col,
+                },
+                rhai::ParseErrorType::ModuleUndefined(m) => Problem {
+                    syntax: false,
+                    message: format!("hook: `{m}::…` names a module; hooks have none"),
+                    help: Some("rhai's standard functions are called without a module: `sin(x)`".into()),
+                    line,
+                    col,
+                },
+                other => Problem {
+                    syntax: true,
+                    message: format!("rhai: {other}"),
+                    help: Some(
+                        "the hook's code is rhai (https://rhai.rs); fix it or move it to a .rhai file"
+                            .into(),
+                    ),
+                    line,
+                    col,
+                },
+            };
+            return vec![p];
+        }
+    };
+    let own: BTreeSet<String> = ast.iter_functions().map(|f| f.name.to_string()).collect();
+    let host = |n: &str| hook_api::FUNCTIONS.iter().find(|f| f.0 == n);
+    let mut out = Vec::new();
+    let mut report = |p: rhai::Position, message: String, help: Option<String>| {
+        let (line, col) = pos(p);
+        out.push(Problem {
+            syntax: false,
+            message,
+            help,
+            line,
+            col,
+        });
+    };
+    let known = |n: &str| host(n).is_some() || own.contains(n) || std_functions().contains(n);
+    ast.walk(&mut |path: &[rhai::ASTNode]| {
+        let Some(node) = path.last() else {
+            return true;
+        };
+        match node {
+            rhai::ASTNode::Stmt(rhai::Stmt::Import(_, p)) => report(
+                *p,
+                "hook: `import` is not available (hooks have no modules)".into(),
+                Some("put the code in the hook, or in a .rhai file the hook names".into()),
+            ),
+            rhai::ASTNode::Expr(rhai::Expr::FnCall(x, p) | rhai::Expr::MethodCall(x, p))
+            | rhai::ASTNode::Stmt(rhai::Stmt::FnCall(x, p))
+                if x.op_token.is_none() =>
+            {
+                let name = x.name.as_str();
+                let method = matches!(node, rhai::ASTNode::Expr(rhai::Expr::MethodCall(..)));
+                if x.is_qualified() {
+                    report(
+                        *p,
+                        format!("hook: `{}::{name}` names a module; hooks have none", x.namespace),
+                        None,
+                    );
+                } else if !known(name) {
+                    let names = hook_api::FUNCTIONS
+                        .iter()
+                        .map(|f| f.0)
+                        .chain(own.iter().map(String::as_str));
+                    report(
+                        *p,
+                        format!("hook: unknown function `{name}`"),
+                        Some(crate::diag::did_you_mean(name, names).unwrap_or_else(|| {
+                            format!(
+                                "a hook may call {} and rhai's standard functions",
+                                hook_api::FUNCTIONS
+                                    .iter()
+                                    .map(|f| format!("{}()", f.0))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            )
+                        })),
+                    );
+                } else if let Some((_, arities)) = host(name)
+                    && !method
+                    && !own.contains(name)
+                    && !arities.contains(&x.args.len())
+                {
+                    report(
+                        *p,
+                        format!(
+                            "hook: `{name}` takes {} argument{}, given {}",
+                            arities
+                                .iter()
+                                .map(|a| a.to_string())
+                                .collect::<Vec<_>>()
+                                .join(" or "),
+                            if arities == &[1] { "" } else { "s" },
+                            x.args.len()
+                        ),
+                        None,
+                    );
+                }
+            }
+            rhai::ASTNode::Expr(rhai::Expr::StringConstant(s, p)) if s.len() > hook_api::MAX_STRING => {
+                report(
+                    *p,
+                    format!(
+                        "hook: a string of {} bytes, over the sandbox's {} (the run would stop here)",
+                        s.len(),
+                        hook_api::MAX_STRING
+                    ),
+                    None,
+                )
+            }
+            rhai::ASTNode::Expr(rhai::Expr::Array(v, p)) if v.len() > hook_api::MAX_COLLECTION => {
+                report(
+                    *p,
+                    format!(
+                        "hook: an array of {} elements, over the sandbox's {}",
+                        v.len(),
+                        hook_api::MAX_COLLECTION
+                    ),
+                    None,
+                )
+            }
+            _ => {}
+        }
+        true
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn messages(src: &str) -> Vec<String> {
+        check(src).into_iter().map(|p| p.message).collect()
+    }
+
+    #[test]
+    fn the_host_api_passes() {
+        let ok = "let v = -0.5 * (grains / 40.0);\nif time > 0.1 && base_normal > 2.0 * base_normal_mean { mark(\"a\"); end_stage(); }\n\
+                  set_base_velocity(v); record(\"ke\", kinetic_energy); log(`t = ${time}`);\n\
+                  fn twice(x) { x * 2.0 } let y = twice(base_z).abs(); print(y.to_string());\n\
+                  let a = [1, 2, 3]; a.push(4); let s = sqrt(left_normal + right_normal);";
+        assert!(messages(ok).is_empty(), "{:?}", messages(ok));
+        for f in [
+            "../../../stdlib/lower_in_steps.rhai",
+            "../../../stdlib/stop_at_avalanche.rhai",
+        ] {
+            let src = std::fs::read_to_string(
+                concat!(env!("CARGO_MANIFEST_DIR"), "/src/").to_string() + f,
+            )
+            .unwrap();
+            assert!(messages(&src).is_empty(), "{f}: {:?}", messages(&src));
+        }
+    }
+
+    #[test]
+    fn unknown_names_and_modules_are_found_where_they_are() {
+        let p = check("let a = 1;\nif tme > 1.0 { end_stage(); }");
+        assert_eq!(p.len(), 1);
+        assert!(
+            p[0].message.contains("unknown variable `tme`"),
+            "{}",
+            p[0].message
+        );
+        assert_eq!(p[0].help.as_deref(), Some("did you mean `time`?"));
+        assert_eq!((p[0].line, p[0].col), (2, 4));
+        let m = messages("set_base_velocty(1.0);\nend_stage(1);\nimport \"x\" as y;");
+        assert!(
+            m[0].contains("unknown function `set_base_velocty`"),
+            "{m:?}"
+        );
+        assert!(
+            m.iter()
+                .any(|x| x.contains("`end_stage` takes 0 arguments, given 1")),
+            "{m:?}"
+        );
+        assert!(
+            m.iter().any(|x| x.contains("`import` is not available")),
+            "{m:?}"
+        );
+        let m = messages("let z = math::sin(1.0);");
+        assert!(m[0].contains("`math::…` names a module"), "{m:?}");
+        let long = format!("log(\"{}\");", "x".repeat(hook_api::MAX_STRING + 1));
+        assert!(
+            messages(&long)[0].contains("over the sandbox's"),
+            "{:?}",
+            messages(&long)
+        );
+        assert!(check("let x = ;")[0].syntax);
+    }
+}
