@@ -1144,6 +1144,24 @@ fn lower_point(
             );
         }
     }
+    if let Some(c) = count.filter(|c| c.value <= 1e8 && c.value >= 1.0) {
+        // Resident: state, neighbour list with its history (SLOTS = 12 a grain) and the
+        // observation buffers, ≈ 800 B a grain (measured: RSS of `silo bench` at 1e5 and 4e5 grains); a checkpoint is JSON text, ≈ 1 KB a grain more
+        // while it is written. The GPU holds about the same on the card.
+        let gib = c.value * 1800.0 / (1u64 << 30) as f64;
+        if gib > 4.0 {
+            ev.err(
+                lints::LARGE_MEMORY,
+                at("grains.count"),
+                format!(
+                    "`grains.count` = {} needs about {gib:.0} GiB of memory (≈ 800 B a grain, \
+                     ≈ 1 KB more while a checkpoint is written) and as much on a GPU",
+                    c.value
+                ),
+                Some("make sure the machine has it, or run fewer grains; `--checkpoint-every 0` saves the checkpoint's share".into()),
+            );
+        }
+    }
     if let Some(r) = r {
         range("grains.radius", r > 0.0, "must have a mean radius > 0");
         if let Some(dr) = dr {
@@ -1928,6 +1946,20 @@ fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<plan::Probe
                     p.span,
                     "the bin height must be > 0",
                     None,
+                );
+            } else if bin < 1e-4 {
+                // One accumulator per bin hit on each wall: a 2 m column in bins of 1e-5 cm
+                // would be 4e7 of them.
+                ev.err(
+                    lints::OUT_OF_RANGE,
+                    p.span,
+                    format!(
+                        "a wall-profile bin of {bin:e} cm is finer than 1 µm: every bin the \
+                         column reaches is kept in memory (a 1 m column in such bins: {:.0e} \
+                         per wall)",
+                        100.0 / bin
+                    ),
+                    Some("the paper bins by about a grain diameter, e.g. `bin = 1 cm`".into()),
                 );
             }
             plan::ProbeKind::WallProfile { bin }

@@ -43,6 +43,7 @@ lints! {
     TIMESTEP_WARNING = "W0302", "timestep-above-accuracy-limit", Warning, "dt above t_coll/50: contacts are resolved by fewer than 50 steps.";
     NARROW_SILO = "E0303", "silo-narrower-than-three-grains", Error, "The silo is narrower than three maximum grain diameters.";
     LATTICE_OVERLAPS = "E0304", "lattice-overlaps", Error, "The lattice spacing is below one maximum diameter: grains would overlap.";
+    LARGE_MEMORY = "W0305", "large-memory", Warning, "A run that needs more than 4 GiB of memory (its estimate is in the message), or a wall-profile bin so fine that its bins alone would.";
     PROBE_STAGE = "E0401", "probe-on-unknown-stage", Error, "A probe or hook names a stage that does not exist.";
     NEVER_ENDS = "E0402", "stage-never-ends", Error, "A stage with no time limit is followed by other stages that could never run.";
     EMPTY_SWEEP = "E0403", "empty-sweep-range", Error, "A sweep axis with no values.";
