@@ -270,3 +270,23 @@ fn plan_prices_runs_and_bench_measures_the_rate() {
     assert!((cpu / want - 1.0).abs() < 1e-3, "{cpu} vs {want}");
     let _ = std::fs::remove_dir_all(&cache);
 }
+
+/// `silo check DIR` visits a folder once, however many symlinks lead back to it (a loop
+/// included), and checks each file once.
+#[test]
+fn check_survives_symlink_loops() {
+    let d = std::env::temp_dir().join(format!("silo-links-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    std::fs::write(
+        d.join("sub/a.silo"),
+        "import \"std/paper2018.silo\"\nexperiment a { grains { count = 10 } }\n",
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(&d, d.join("sub/loop")).unwrap();
+    std::os::unix::fs::symlink(d.join("sub"), d.join("again")).unwrap();
+    let (code, _, err) = silo(&["check", d.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("checked 1 file:"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
