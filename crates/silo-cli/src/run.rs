@@ -14,6 +14,63 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
+/// The experiment's `run.log` while a run writes into it: what the terminal shows, without the
+/// bars — plain progress lines, notes, stage starts, timings and each point's summary — as
+/// `log.lammps` is for LAMMPS. Appended to, one header line per invocation.
+static RUN_LOG: std::sync::Mutex<Option<std::fs::File>> = std::sync::Mutex::new(None);
+
+/// Appends `line` to the open run log (if any); a log that cannot be written is dropped with
+/// one warning, never failing the run.
+fn log_line(line: &str) {
+    use std::io::Write;
+    if let Ok(mut g) = RUN_LOG.lock()
+        && let Some(f) = g.as_mut()
+        && let Err(e) = writeln!(f, "{line}")
+    {
+        *g = None;
+        eprintln!("warning: run.log can no longer be written ({e}); the run goes on");
+    }
+}
+
+/// Opens `path` as the run log (appending), with a header naming this invocation.
+fn open_log(path: &Path) {
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path);
+    match file {
+        Ok(f) => {
+            if let Ok(mut g) = RUN_LOG.lock() {
+                *g = Some(f);
+            }
+            let args: Vec<String> = std::env::args().collect();
+            log_line(&format!(
+                "== silo {} at unix time {:.0}, pid {}: {}",
+                env!("CARGO_PKG_VERSION"),
+                now(),
+                std::process::id(),
+                args.join(" ")
+            ));
+        }
+        Err(e) => eprintln!("warning: cannot open {} ({e}); no run log", path.display()),
+    }
+}
+
+fn close_log() {
+    if let Ok(mut g) = RUN_LOG.lock() {
+        *g = None;
+    }
+}
+
+/// `eprintln!` that also goes to the run log.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        let line = format!($($t)*);
+        eprintln!("{line}");
+        log_line(&line);
+    }};
+}
+
 /// Options of `silo run`.
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -132,6 +189,8 @@ fn ckpt_err(e: impl std::fmt::Display) -> silo_dem::DemError {
 }
 
 struct Bars {
+    /// The point's folder, for the run log.
+    label: String,
     multi: Option<MultiProgress>,
     bar: Option<ProgressBar>,
     plain: bool,
@@ -156,8 +215,8 @@ const LOG_INTERVAL_S: f64 = 1.0;
 impl Bars {
     fn print(&self, line: &str) {
         match &self.bar {
-            Some(b) => b.suspend(|| eprintln!("{line}")),
-            None => eprintln!("{line}"),
+            Some(b) => b.suspend(|| say!("{line}")),
+            None => say!("{line}"),
         }
     }
 }
@@ -181,6 +240,10 @@ impl Progress for Bars {
         let rate =
             self.grains as f64 * done as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
         if stage != self.stage {
+            log_line(&format!(
+                "  {}: stage `{stage}` running, t = {time:.4} s",
+                self.label
+            ));
             self.stage = stage.to_string();
             self.started = Instant::now();
             if let Some(b) = &self.bar {
@@ -206,11 +269,17 @@ impl Progress for Bars {
         if let Some(b) = &self.bar {
             b.set_position(done);
             b.set_message(format!("t = {time:.4} s  {rate:.2e} particle-steps/s"));
-        } else if self.plain && self.last.elapsed().as_secs_f64() > 10.0 {
+        }
+        if self.last.elapsed().as_secs_f64() > 10.0 {
             self.last = Instant::now();
-            eprintln!(
+            let line = format!(
                 "  {stage}: {done}/{total} steps, t = {time:.4} s, {rate:.2e} particle-steps/s"
             );
+            if self.plain {
+                say!("{line}");
+            } else {
+                log_line(&line);
+            }
         }
     }
     fn log(&mut self, line: &str) {
@@ -254,7 +323,11 @@ fn make_backend(
         _ => match silo_cuda::device_available() {
             Ok(_) => make_backend("cuda", model, start, threads),
             Err(why) => {
-                eprintln!("note: running on the CPU ({why})");
+                // Once per run, not once per point.
+                static SAID: AtomicBool = AtomicBool::new(false);
+                if !SAID.swap(true, Ordering::Relaxed) {
+                    say!("note: running on the CPU ({why})");
+                }
                 make_backend("cpu", model, start, threads)
             }
         },
@@ -315,7 +388,7 @@ fn resume_target(dir: &Path) -> Result<(PathBuf, PathBuf, Option<String>, Vec<St
 pub fn run_file(mut a: RunArgs) -> ExitCode {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     if a.threads > cores {
-        eprintln!(
+        say!(
             "warning: --threads {} is more than the {cores} cores this process may use; using {cores}",
             a.threads
         );
@@ -323,7 +396,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
     }
     if a.file.is_dir() {
         if !a.resume {
-            eprintln!(
+            say!(
                 "error: {} is a folder: give a .silo file, or `--resume` to continue the run in that folder",
                 a.file.display()
             );
@@ -331,9 +404,9 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         }
         match resume_target(&a.file) {
             Ok((file, out, experiment, sets)) => {
-                eprintln!("resuming {} into {}", file.display(), out.display());
+                say!("resuming {} into {}", file.display(), out.display());
                 if !sets.is_empty() && a.sets.is_empty() {
-                    eprintln!("  with the run's overrides: --set {}", sets.join(" --set "));
+                    say!("  with the run's overrides: --set {}", sets.join(" --set "));
                     a.sets = sets;
                 }
                 a.file = file;
@@ -341,7 +414,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 a.experiment = a.experiment.or(experiment);
             }
             Err(e) => {
-                eprintln!("error: {e}");
+                say!("error: {e}");
                 return ExitCode::from(2);
             }
         }
@@ -349,15 +422,15 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
     let checked = check_with(&a.file.to_string_lossy(), &FsLoader, &a.sets);
     if checked.has_errors() {
         for d in &checked.diagnostics {
-            eprintln!("{}", checked.sources.render_human(d));
+            say!("{}", checked.sources.render_human(d));
         }
-        eprintln!("error: {} has errors; nothing was run", a.file.display());
+        say!("error: {} has errors; nothing was run", a.file.display());
         return ExitCode::from(1);
     }
     let stop = match crate::signals::install() {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("error: cannot install the signal handlers: {e}");
+            say!("error: cannot install the signal handlers: {e}");
             return ExitCode::from(2);
         }
     };
@@ -370,7 +443,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         "cuda" => {
             // Refused before any folder is made.
             if let Err(why) = silo_cuda::device_available() {
-                eprintln!(
+                say!(
                     "error: --backend cuda, but no GPU can be used here ({why}); nothing was \
                      run: use --backend cpu (or auto)"
                 );
@@ -382,7 +455,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         _ => false,
     };
     if checked.library {
-        eprintln!(
+        say!(
             "error: no experiment in {}; did you mean to import it? (a file without an \
              `experiment {{ … }}` block is a library: `import \"{}\"` from an experiment)",
             a.file.display(),
@@ -398,7 +471,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             .iter()
             .map(|e| e.name.as_str())
             .collect();
-        eprintln!(
+        say!(
             "error: no experiment `{x}` in {}; its experiments are: {}",
             a.file.display(),
             names.join(", ")
@@ -417,7 +490,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 Some(std::path::Component::Normal(_))
             )
         {
-            eprintln!(
+            say!(
                 "error: experiment name `{}` is not a plain folder name; nothing was run",
                 e.name
             );
@@ -434,7 +507,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             None => (0..e.plans.len()).collect(),
             Some(Ok(p)) => p,
             Some(Err(why)) => {
-                eprintln!(
+                say!(
                     "error: {why} (experiment `{}` has {} sweep point{}: 0..{})",
                     e.name,
                     e.plans.len(),
@@ -478,10 +551,11 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         let _locks = match locks {
             Ok(l) => l,
             Err(msg) => {
-                eprintln!("error: {msg}");
+                say!("error: {msg}");
                 return ExitCode::from(2);
             }
         };
+        open_log(&root.join("run.log"));
         let announce = |n: usize, k: usize| {
             let plan = &e.plans[k];
             let line = format!(
@@ -495,8 +569,8 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 dir_of(k).display()
             );
             match &multi {
-                Some(m) => m.suspend(|| eprintln!("{line}")),
-                None => eprintln!("{line}"),
+                Some(m) => m.suspend(|| say!("{line}")),
+                None => say!("{line}"),
             }
         };
         let mut report = |k: usize, result: Result<Summary, String>, failed: &mut bool| {
@@ -516,7 +590,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                             s.base_stress_samples
                         )
                     };
-                    eprintln!(
+                    say!(
                         "  {}: {stress}, height {:.2} cm, ρ_b = {:.3} g/cm², {}",
                         dir_of(k).display(),
                         s.column_height,
@@ -527,7 +601,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                     rows.push((e.plans[k].clone(), s));
                 }
                 Err(msg) => {
-                    eprintln!("error: {msg}");
+                    say!("error: {msg}");
                     *failed = true;
                 }
             }
@@ -567,7 +641,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             }
         }
         if slice && e.plans.len() > 1 {
-            eprintln!(
+            say!(
                 "points {} ran as a slice: merge the sweep's points with `silo collect {}`",
                 spec.as_deref().unwrap_or_default(),
                 root.display()
@@ -575,10 +649,10 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         } else if e.plans.len() > 1 && !rows.is_empty() {
             let p = root.join("summary.parquet");
             if let Err(err) = write_sweep_summary(&p, &rows) {
-                eprintln!("error: {err}");
+                say!("error: {err}");
                 failed = true;
             } else {
-                eprintln!("sweep summary: {}", p.display());
+                say!("sweep summary: {}", p.display());
             }
         }
         // Never name a folder where nothing was written.
@@ -587,10 +661,12 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             .any(|&k| dir_of(k).join("manifest.json").exists())
         {
             outln!("results: {}", root.display());
+            log_line(&format!("results: {}", root.display()));
         }
+        close_log();
     }
     if let Some(code) = crate::signals::exit_code() {
-        eprintln!("stopped by a signal: resume with `silo run --resume DIR`");
+        say!("stopped by a signal: resume with `silo run --resume DIR`");
         ExitCode::from(code)
     } else if failed {
         ExitCode::from(1)
@@ -801,15 +877,16 @@ fn prepare(plan: &Plan, dir: &Path, a: &RunArgs) -> Result<Result<Prepared, Summ
                 &std::fs::read(dir.join("manifest.json")).unwrap_or_default(),
             )
             .unwrap_or_default();
-            eprintln!("  already completed: {}", dir.display());
+            say!("  already completed: {}", dir.display());
             return serde_json::from_value(m["summary"].clone())
                 .map(Err)
                 .map_err(|e| format!("{}: no summary in manifest.json: {e}", dir.display()));
         }
         let snap = snap_check;
-        eprintln!(
+        say!(
             "  resuming from step {} (stage `{}`)",
-            snap.step, plan.stages[state.stage].name
+            snap.step,
+            plan.stages[state.stage].name
         );
         resume = Some((
             state,
@@ -892,7 +969,7 @@ fn run_group(
         Err(e) => return plans.iter().map(|_| Err(e.clone())).collect(),
     };
     let size = plans.len();
-    eprintln!(
+    say!(
         "  {size} points as one ensemble of {} grains on {} (the bar shows the first point)",
         starts.iter().map(|s| s.grains.len()).sum::<usize>(),
         group.device()
@@ -931,6 +1008,7 @@ fn bars(
     quiet: bool,
 ) -> Bars {
     Bars {
+        label: String::new(),
         multi,
         bar: None,
         plain,
@@ -956,6 +1034,7 @@ fn execute(
     mut bars: Bars,
     ensemble: Option<(usize, usize)>,
 ) -> Result<Summary, String> {
+    bars.label = dir.display().to_string();
     let start_step = prep.start.step;
     let mut sink = ParquetSink::new(dir, plan).map_err(|e| e.to_string())?;
     if let Some((_, sink_state)) = &prep.resume {
@@ -1019,6 +1098,15 @@ fn execute(
         "particle_steps_per_second".into(),
         (plan.grains.count as f64 * (backend.step() - step0) as f64 / secs.max(1e-9)).into(),
     );
+    log_line(&format!(
+        "  {}: {} steps in {secs:.1} s of wall time ({:.3e} particle-steps/s{})",
+        dir.display(),
+        backend.step() - step0,
+        plan.grains.count as f64 * (backend.step() - step0) as f64 / secs.max(1e-9),
+        ensemble
+            .map(|(_, n)| format!(", one of an ensemble of {n}"))
+            .unwrap_or_default()
+    ));
     let status = match &result {
         Ok(s) => s.status.clone(),
         Err(e) => format!("failed: {e}"),

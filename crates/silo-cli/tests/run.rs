@@ -110,6 +110,20 @@ fn quickstart_tables_have_the_documented_schema() {
     ]);
     assert_eq!(code, 0, "{err}");
     let dir = d.join("quickstart");
+    // run.log: the invocation, the stages, the timing and the summary the terminal showed.
+    let log = std::fs::read_to_string(dir.join("run.log")).unwrap();
+    let summary = err.lines().find(|l| l.contains("σ_zz(base)")).unwrap();
+    for want in [
+        "== silo ",
+        "examples/quickstart.silo",
+        "stage `settle` running",
+        "stage `lower` running",
+        "particle-steps/s",
+        summary,
+        "results: ",
+    ] {
+        assert!(log.contains(want), "run.log lacks `{want}`:\n{log}");
+    }
     let expect: &[(&str, &[(&str, &str)])] = &[
         (
             "forces",
