@@ -41,6 +41,10 @@ pub struct PointRow {
     pub mass: f64,
     /// How the run ended.
     pub status: String,
+    /// Wall-force samples behind `base_stress` (0: no `wall_forces` probe ran, and
+    /// `base_stress` is the instantaneous value at the end, not a time mean).
+    #[serde(default = "one")]
+    pub base_stress_samples: u64,
     /// Where the row came from (a manifest or a table).
     pub source: String,
     /// The data set it was loaded as (a name per path given to `silo fit`; "" for one path):
@@ -112,6 +116,7 @@ pub fn from_manifest(path: &Path) -> Result<PointRow> {
         column_height: f(&s["column_height"]),
         bulk_density: f(&s["bulk_density"]),
         mass: f(&s["mass"]),
+        base_stress_samples: s["base_stress_samples"].as_u64().unwrap_or(1),
         status: m["status"]
             .as_str()
             .or(s["status"].as_str())
@@ -120,6 +125,10 @@ pub fn from_manifest(path: &Path) -> Result<PointRow> {
         source: path.display().to_string(),
         dataset: String::new(),
     })
+}
+
+fn one() -> u64 {
+    1
 }
 
 /// Reads the rows of a `summary.parquet` (a sweep's, or one merged for several).
@@ -140,6 +149,7 @@ pub fn from_summary(path: &Path) -> Result<Vec<PointRow>> {
         col("mass")?,
     );
     let gravity = t.num.get("gravity");
+    let samples = t.num.get("base_stress_samples");
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
         let coords: Vec<(String, f64)> = serde_json::from_str::<Vec<(String, f64)>>(&point[i])
@@ -167,6 +177,7 @@ pub fn from_summary(path: &Path) -> Result<Vec<PointRow>> {
             column_height: h[i],
             bulk_density: rho[i],
             mass: mass[i],
+            base_stress_samples: samples.map_or(1, |v| v[i] as u64),
             status: status[i].clone(),
             source: format!("{} row {i}", path.display()),
             dataset: String::new(),
@@ -226,7 +237,15 @@ pub fn completed(rows: Vec<PointRow>) -> (Vec<PointRow>, Vec<String>) {
     let mut notes = Vec::new();
     let mut keep = Vec::new();
     for r in rows {
-        if r.status == "completed" && r.base_stress.is_finite() && r.column_height.is_finite() {
+        if r.status == "completed" && r.base_stress_samples == 0 {
+            notes.push(format!(
+                "left out {}: no wall_forces samples, so its σ_zz is one instantaneous value, not a time mean (add `probe wall_forces every N steps` to its last stage)",
+                r.source
+            ));
+        } else if r.status == "completed"
+            && r.base_stress.is_finite()
+            && r.column_height.is_finite()
+        {
             keep.push(r);
         } else {
             notes.push(format!("left out {} (status: {})", r.source, r.status));

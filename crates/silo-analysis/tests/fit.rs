@@ -62,6 +62,7 @@ fn series_step(
                 bulk_density: RHO * (1.0 + 0.001 * gauss(rng)),
                 mass: 0.0,
                 status: "completed".into(),
+                base_stress_samples: 100,
                 source: format!("synthetic N={n} seed={seed}"),
                 dataset: String::new(),
             });
@@ -174,4 +175,18 @@ fn unfittable_data_say_what_is_missing() {
     }
     let (fits, errs) = fit_all(&same, &FitOptions::default());
     assert!(fits.is_empty() && errs[0].contains("identical"), "{errs:?}");
+}
+
+/// A completed run without wall-force samples (its σ_zz is one instantaneous value, not a time
+/// mean) is left out of every fit with a note saying why; the others stay.
+#[test]
+fn runs_without_samples_are_left_out() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut rows = series(0.46, 0.91, 0.6, 2, 0.01, &mut rng);
+    let n = rows.len();
+    rows[0].base_stress_samples = 0;
+    let (kept, notes) = silo_analysis::points::completed(rows);
+    assert_eq!(kept.len(), n - 1);
+    assert_eq!(notes.len(), 1);
+    assert!(notes[0].contains("no wall_forces samples"), "{notes:?}");
 }
