@@ -290,3 +290,46 @@ fn check_survives_symlink_loops() {
     assert!(err.contains("checked 1 file:"), "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Misspelt units, blocks and stage kinds are named, at the word, with a did-you-mean — not a
+/// syntax error at the next brace.
+#[test]
+fn typos_get_a_did_you_mean() {
+    let d = std::env::temp_dir().join(format!("silo-typos-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    for (body, code, at, want) in [
+        (
+            "silo { width = 20 cms }",
+            "E0102",
+            ":3:19",
+            "did you mean `cm`?",
+        ),
+        (
+            "stage settle { until time > 1e-4 sec }",
+            "E0102",
+            ":3:34",
+            "did you mean `s`?",
+        ),
+        (
+            "grain { count = 10 }",
+            "E0102",
+            ":3:1",
+            "did you mean `grains`?",
+        ),
+        ("stage setle { }", "E0105", ":3:7", "did you mean `settle`?"),
+    ] {
+        let f = d.join("t.silo");
+        std::fs::write(
+            &f,
+            format!("import \"std/paper2018.silo\"\nexperiment t {{\n{body}\n  grains {{ count = 10 }}\n}}\n"),
+        )
+        .unwrap();
+        let (code_, _, err) = silo(&["check", f.to_str().unwrap()]);
+        assert_eq!(code_, 1, "{body}: {err}");
+        assert!(err.contains(&format!("error[{code}]")), "{body}: {err}");
+        assert!(err.contains(at), "{body}: {err}");
+        assert!(err.contains(want), "{body}: {err}");
+        assert!(!err.contains("E0001"), "{body}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -1308,7 +1308,22 @@ fn lower_point(
             }
             None if STAGE_KINDS.contains(&st.name.as_str()) => st.name.clone(),
             None => {
-                ev.err(lints::UNKNOWN_KIND, st.span, format!("stage `{}` has no kind", st.name), Some(format!("name it after its kind or write `stage {} : lower {{ … }}` (kinds: fill, settle, lower, custom)", st.name)));
+                let help = match crate::diag::did_you_mean(&st.name, STAGE_KINDS.iter().copied()) {
+                    Some(d) => format!(
+                        "{d} (a stage named after its kind is of that kind; otherwise write `stage {} : lower {{ … }}`; kinds: fill, settle, lower, custom)",
+                        st.name
+                    ),
+                    None => format!(
+                        "name it after its kind or write `stage {} : lower {{ … }}` (kinds: fill, settle, lower, custom)",
+                        st.name
+                    ),
+                };
+                ev.err(
+                    lints::UNKNOWN_KIND,
+                    st.span,
+                    format!("stage `{}` has no kind", st.name),
+                    Some(help),
+                );
                 continue;
             }
         };

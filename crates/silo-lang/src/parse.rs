@@ -118,12 +118,101 @@ pub fn parse(text: &str, file: usize) -> Result<File, Diagnostic> {
     Ok(out)
 }
 
+/// Unit names the grammar knows (`unit_name` in silo.pest).
+const UNIT_NAMES: &[&str] = &[
+    "cm", "mm", "m", "g", "kg", "s", "ms", "us", "µs", "dyn", "N", "erg", "J", "rad",
+];
+/// Spellings of units seen in the wild, and the unit meant.
+const UNIT_ALIASES: &[(&str, &str)] = &[
+    ("sec", "s"),
+    ("secs", "s"),
+    ("second", "s"),
+    ("seconds", "s"),
+    ("msec", "ms"),
+    ("meter", "m"),
+    ("meters", "m"),
+    ("metre", "m"),
+    ("metres", "m"),
+    ("cms", "cm"),
+    ("gram", "g"),
+    ("grams", "g"),
+    ("gr", "g"),
+    ("newton", "N"),
+    ("joule", "J"),
+    ("dyne", "dyn"),
+    ("dynes", "dyn"),
+    ("ergs", "erg"),
+];
+/// Block names the grammar knows (`block_name` in silo.pest).
+const BLOCK_NAMES: &[&str] = &["silo", "grains", "contact", "integrator", "neighbor"];
+
+/// The identifier that ends `text[..at]` (spaces skipped), its start, and the character
+/// before it (spaces skipped).
+fn word_before(text: &str, at: usize) -> Option<(&str, usize, Option<char>)> {
+    let head = text[..at.min(text.len())].trim_end();
+    let start = head
+        .char_indices()
+        .rev()
+        .take_while(|(_, c)| c.is_alphanumeric() || *c == '_' || *c == 'µ')
+        .last()
+        .map(|(i, _)| i)?;
+    let word = &head[start..];
+    let prev = head[..start]
+        .trim_end_matches([' ', '\t'])
+        .chars()
+        .next_back();
+    (!word.is_empty()).then_some((word, start, prev))
+}
+
+/// A misspelt unit after a number (`20 cms`) or a misspelt block name before `{`
+/// (`grain { … }`): the grammar sees a new key there and expects `=`; say what it is.
+fn likely_mistake(text: &str, file: usize, at: usize) -> Option<Diagnostic> {
+    let (word, wstart, prev) = word_before(text, at)?;
+    let span = Span::new(file, wstart, wstart + word.len());
+    let next = text[at.min(text.len())..].chars().next();
+    if prev.is_some_and(|c| c.is_ascii_digit() || c == '.')
+        && !word.chars().next().is_some_and(|c| c.is_ascii_digit())
+    {
+        return Some(lints::diag(
+            lints::UNKNOWN_NAME,
+            span,
+            format!("unknown unit `{word}`"),
+            Some(
+                UNIT_ALIASES
+                    .iter()
+                    .find(|(a, _)| a.eq_ignore_ascii_case(word))
+                    .map(|(_, u)| format!("did you mean `{u}`?"))
+                    .or_else(|| crate::diag::did_you_mean(word, UNIT_NAMES.iter().copied()))
+                    .map(|h| format!("{h} (units: {})", UNIT_NAMES.join(", ")))
+                    .unwrap_or_else(|| format!("units are {}", UNIT_NAMES.join(", "))),
+            ),
+        ));
+    }
+    if next == Some('{') && prev.is_none_or(|c| matches!(c, '{' | '}' | ';' | '\n')) {
+        if let Some(help) = crate::diag::did_you_mean(word, BLOCK_NAMES.iter().copied()) {
+            return Some(lints::diag(
+                lints::UNKNOWN_NAME,
+                span,
+                format!("unknown block `{word}`"),
+                Some(format!(
+                    "{help} (blocks: {}; stages are `stage NAME {{ … }}`)",
+                    BLOCK_NAMES.join(", ")
+                )),
+            ));
+        }
+    }
+    None
+}
+
 fn syntax_error(e: pest::error::Error<Rule>, file: usize, text: &str) -> Diagnostic {
     use pest::error::{ErrorVariant, InputLocation};
     let (start, end) = match e.location {
         InputLocation::Pos(p) => (p, next_char(text, p)),
         InputLocation::Span((s, e)) => (s, e),
     };
+    if let Some(d) = likely_mistake(text, file, start) {
+        return d;
+    }
     let message = match &e.variant {
         ErrorVariant::ParsingError { positives, .. } => {
             let mut names: Vec<String> = positives.iter().map(|r| rule_name(*r)).collect();
