@@ -188,18 +188,19 @@ fn likely_mistake(text: &str, file: usize, at: usize) -> Option<Diagnostic> {
             ),
         ));
     }
-    if next == Some('{') && prev.is_none_or(|c| matches!(c, '{' | '}' | ';' | '\n')) {
-        if let Some(help) = crate::diag::did_you_mean(word, BLOCK_NAMES.iter().copied()) {
-            return Some(lints::diag(
-                lints::UNKNOWN_NAME,
-                span,
-                format!("unknown block `{word}`"),
-                Some(format!(
-                    "{help} (blocks: {}; stages are `stage NAME {{ … }}`)",
-                    BLOCK_NAMES.join(", ")
-                )),
-            ));
-        }
+    if next == Some('{')
+        && prev.is_none_or(|c| matches!(c, '{' | '}' | ';' | '\n'))
+        && let Some(help) = crate::diag::did_you_mean(word, BLOCK_NAMES.iter().copied())
+    {
+        return Some(lints::diag(
+            lints::UNKNOWN_NAME,
+            span,
+            format!("unknown block `{word}`"),
+            Some(format!(
+                "{help} (blocks: {}; stages are `stage NAME {{ … }}`)",
+                BLOCK_NAMES.join(", ")
+            )),
+        ));
     }
     None
 }
