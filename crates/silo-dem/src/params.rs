@@ -58,6 +58,11 @@ pub struct Model {
 impl Model {
     /// Derives and validates the model constants of a plan.
     pub fn from_plan(plan: &Plan) -> Result<Model> {
+        // The one definition of a valid plan (silo_plan::Plan::validate), which `silo check`
+        // reports too; the checks below only derive values from it.
+        if let Some(v) = plan.validate().into_iter().next() {
+            return Err(invalid(v.key, v.value, &v.rule));
+        }
         let g = &plan.grains;
         let c = &plan.contact;
         positive("grains.radius_mean", g.radius_mean)?;

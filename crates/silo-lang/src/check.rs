@@ -1588,6 +1588,14 @@ fn lower_point(
                         None,
                     );
                 }
+                if let Some(t) = duration.filter(|t| !(*t > 0.0 && t.is_finite())) {
+                    ev.err(
+                        lints::OUT_OF_RANGE,
+                        st.span,
+                        format!("the duration {t} s must be > 0"),
+                        None,
+                    );
+                }
                 plan::StageKind::Custom(plan::Custom {
                     duration: duration.unwrap_or(0.0),
                     base_velocity: get("base_velocity", Dim::VELOCITY).unwrap_or(0.0),
@@ -1785,7 +1793,7 @@ fn lower_point(
     else {
         return None;
     };
-    Some(plan::Plan {
+    let plan = plan::Plan {
         name: name.to_string(),
         seed: seed.value.max(0.0) as u64,
         silo: plan::Silo {
@@ -1816,7 +1824,34 @@ fn lower_point(
         stages,
         hooks,
         point,
-    })
+    };
+    // The one definition of a valid plan (what the engine refuses): reported here at the key
+    // it comes from, unless this point already has an error (one mistake, one diagnostic).
+    let has_error = ev
+        .diags
+        .borrow()
+        .iter()
+        .any(|d| d.severity == crate::diag::Severity::Error);
+    if !has_error {
+        for v in plan.validate() {
+            let span = match v.silo_key.strip_prefix("stage ") {
+                Some(stage) => scope
+                    .stages
+                    .iter()
+                    .find(|s| s.name == stage)
+                    .map(|s| s.span)
+                    .unwrap_or_default(),
+                None => at(&v.silo_key),
+            };
+            ev.err(
+                lints::OUT_OF_RANGE,
+                span,
+                format!("`{}` = {} {}", v.key, v.value, v.rule),
+                None,
+            );
+        }
+    }
+    Some(plan)
 }
 
 /// The fastest time scale of a contact between the two lightest grains (radius R − ΔR), with

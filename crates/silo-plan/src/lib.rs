@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 
 pub mod hook_api;
 mod stage;
+mod validate;
 pub use stage::*;
+pub use validate::{MAX_GRAINS, Violation};
 
 /// Standard gravity used by the paper, g = 981 cm/s².
 pub const STANDARD_GRAVITY: f64 = 981.0;
