@@ -195,6 +195,8 @@ struct Bars {
     bar: Option<ProgressBar>,
     plain: bool,
     stage: String,
+    /// Settle stages: their bar's total is the time limit; they may end sooner.
+    settles: Vec<String>,
     last: Instant,
     started: Instant,
     grains: usize,
@@ -255,12 +257,15 @@ impl Progress for Bars {
                     Some(m) => m.add(b),
                     None => b,
                 };
+                let template = if self.settles.iter().any(|s| s == stage) {
+                    "{prefix:>8} [{bar:30}] {pos}/{len} steps  {msg}  ETA ≤ {eta} (ends on its condition, maybe sooner)"
+                } else {
+                    "{prefix:>8} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}"
+                };
                 b.set_style(
-                    ProgressStyle::with_template(
-                        "{prefix:>8} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
-                    )
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
+                    ProgressStyle::with_template(template)
+                        .unwrap_or_else(|_| ProgressStyle::default_bar())
+                        .progress_chars("=> "),
                 );
                 b.set_prefix(stage.to_string());
                 self.bar = Some(b);
@@ -520,13 +525,23 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         let mut rows: Vec<(Plan, Summary)> = Vec::new();
         // With bars: one for the sweep above one per stage.
         let multi = (!plain).then(MultiProgress::new);
+        // The sweep bar counts particle-steps (settle stages at their limit), not points:
+        // points grow from hundreds to thousands of grains, so a point count would mislead the
+        // ETA. It is drawn at once, before the first point has finished.
+        let price = |k: usize| crate::cost(std::slice::from_ref(&e.plans[k])).1.max(1.0) as u64;
+        let sweep_total: u64 = points.iter().map(|&k| price(k)).sum();
+        let mut points_done = 0usize;
         let sweep_bar = multi.as_ref().filter(|_| points.len() > 1).map(|m| {
-            let b = m.add(ProgressBar::new(points.len() as u64));
+            let b = m.add(ProgressBar::new(sweep_total.max(1)));
             b.set_style(
-                ProgressStyle::with_template("   sweep [{bar:30}] {pos}/{len} points  ETA {eta}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
+                ProgressStyle::with_template(
+                    "   sweep [{bar:30}] {msg}  ETA {eta} (by particle-steps)",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
             );
+            b.set_message(format!("0/{} points", points.len()));
+            b.tick();
             b
         });
         let dir_of = |k: usize| {
@@ -574,8 +589,10 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             }
         };
         let mut report = |k: usize, result: Result<Summary, String>, failed: &mut bool| {
+            points_done += 1;
             if let Some(b) = &sweep_bar {
-                b.inc(1);
+                b.inc(price(k));
+                b.set_message(format!("{points_done}/{} points", points.len()));
             }
             match result {
                 Ok(s) => {
@@ -1016,6 +1033,12 @@ fn bars(
         last: Instant::now(),
         started: Instant::now(),
         grains: plan.grains.count,
+        settles: plan
+            .stages
+            .iter()
+            .filter(|s| matches!(s.kind, silo_plan::StageKind::Settle(_)))
+            .map(|s| s.name.clone())
+            .collect(),
         stop,
         quiet,
         logged: 0,
