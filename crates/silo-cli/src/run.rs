@@ -2,6 +2,7 @@
 
 use crate::lock::{FolderLock, Mode};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use silo_dem::report;
 use silo_dem::run::{Checkpointer, Progress, RunState, Sink, Summary, run_from};
 use silo_dem::{Backend, CpuBackend, CpuGroup, Group, Lockstep, Model, Snapshot, init};
 use silo_io::{ParquetSink, write_atomic, write_sweep_summary};
@@ -181,11 +182,8 @@ impl Checkpointer for Ckpt {
 
 /// A checkpoint or failure record that cannot be encoded or written (write_atomic's errors
 /// name the file and the bytes).
-fn ckpt_err(e: impl std::fmt::Display) -> silo_dem::DemError {
-    silo_dem::DemError::Backend {
-        backend: "checkpoint",
-        message: e.to_string(),
-    }
+fn ckpt_err(e: impl std::error::Error + Send + Sync + 'static) -> silo_dem::DemError {
+    silo_dem::DemError::Checkpoint(silo_dem::Cause::new(e))
 }
 
 struct Bars {
@@ -483,7 +481,8 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         );
         return ExitCode::from(2);
     }
-    let mut failed = false;
+    // The exit code so far: 0, or the largest of the failed points' (docs/outputs.md).
+    let mut failed: u8 = 0;
     for e in &checked.experiments {
         if a.experiment.as_deref().is_some_and(|x| x != e.name) {
             continue;
@@ -588,7 +587,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                 None => say!("{line}"),
             }
         };
-        let mut report = |k: usize, result: Result<Summary, String>, failed: &mut bool| {
+        let mut report = |k: usize, result: Result<Summary, PointError>, failed: &mut u8| {
             points_done += 1;
             if let Some(b) = &sweep_bar {
                 b.inc(price(k));
@@ -614,12 +613,15 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
                         s.bulk_density,
                         s.status
                     );
-                    *failed |= s.status != "completed";
+                    if s.status != "completed" {
+                        let code = s.failure.map_or(1, |c| c.exit_code());
+                        *failed = (*failed).max(code);
+                    }
                     rows.push((e.plans[k].clone(), s));
                 }
-                Err(msg) => {
-                    say!("error: {msg}");
-                    *failed = true;
+                Err(e) => {
+                    say!("error: {}", e.msg);
+                    *failed = (*failed).max(e.code);
                 }
             }
         };
@@ -667,7 +669,7 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             let p = root.join("summary.parquet");
             if let Err(err) = write_sweep_summary(&p, &rows) {
                 say!("error: {err}");
-                failed = true;
+                failed = failed.max(4);
             } else {
                 say!("sweep summary: {}", p.display());
             }
@@ -685,8 +687,8 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
     if let Some(code) = crate::signals::exit_code() {
         say!("stopped by a signal: resume with `silo run --resume DIR`");
         ExitCode::from(code)
-    } else if failed {
-        ExitCode::from(1)
+    } else if failed > 0 {
+        ExitCode::from(failed)
     } else {
         ExitCode::SUCCESS
     }
@@ -927,6 +929,30 @@ fn prepare(plan: &Plan, dir: &Path, a: &RunArgs) -> Result<Result<Prepared, Summ
     }))
 }
 
+/// Why a point did not give a summary: the message for the terminal and the exit code of its
+/// class (docs/outputs.md).
+#[derive(Clone)]
+struct PointError {
+    msg: String,
+    code: u8,
+}
+
+impl PointError {
+    fn dem(e: &silo_dem::DemError, msg: String) -> PointError {
+        PointError {
+            msg,
+            code: e.class().exit_code(),
+        }
+    }
+}
+
+impl From<String> for PointError {
+    /// A point that could not start (its folder, its checkpoint, its backend): exit 1.
+    fn from(msg: String) -> PointError {
+        PointError { msg, code: 1 }
+    }
+}
+
 fn run_point(
     plan: &Plan,
     dir: &Path,
@@ -934,7 +960,7 @@ fn run_point(
     plain: bool,
     stop: Arc<AtomicBool>,
     multi: Option<MultiProgress>,
-) -> Result<Summary, String> {
+) -> Result<Summary, PointError> {
     let prep = match prepare(plan, dir, a)? {
         Ok(p) => p,
         Err(done) => return Ok(done),
@@ -954,7 +980,7 @@ fn run_group(
     plain: bool,
     stop: Arc<AtomicBool>,
     multi: Option<MultiProgress>,
-) -> Vec<Result<Summary, String>> {
+) -> Vec<Result<Summary, PointError>> {
     let mut preps = Vec::new();
     for (plan, dir) in plans.iter().zip(dirs) {
         match prepare(plan, dir, a) {
@@ -972,14 +998,16 @@ fn run_group(
     }
     let models: Vec<Model> = preps.iter().map(|p| p.model).collect();
     let starts: Vec<Snapshot> = preps.iter().map(|p| p.start.clone()).collect();
-    let group: Result<Box<dyn Group>, String> = if !gpu {
+    let group: Result<Box<dyn Group>, PointError> = if !gpu {
         CpuGroup::new(&models, &starts, a.threads)
             .map(|g| Box::new(g) as Box<dyn Group>)
-            .map_err(|e| e.to_string())
+            .map_err(|e| PointError::dem(&e, e.to_string()))
     } else {
         silo_cuda::CudaEnsemble::new(&models, &starts)
             .map(|g| Box::new(g) as Box<dyn Group>)
-            .map_err(|e| format!("{e} (use --backend cpu to run without a GPU)"))
+            .map_err(|e| {
+                PointError::dem(&e, format!("{e} (use --backend cpu to run without a GPU)"))
+            })
     };
     let group = match group {
         Ok(g) => g,
@@ -1010,8 +1038,9 @@ fn run_group(
         handles
             .into_iter()
             .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err("a point of the ensemble panicked".into()))
+                h.join().unwrap_or_else(|_| {
+                    Err(String::from("a point of the ensemble panicked").into())
+                })
             })
             .collect()
     })
@@ -1056,12 +1085,13 @@ fn execute(
     backend: &mut dyn Backend,
     mut bars: Bars,
     ensemble: Option<(usize, usize)>,
-) -> Result<Summary, String> {
+) -> Result<Summary, PointError> {
     bars.label = dir.display().to_string();
     let start_step = prep.start.step;
-    let mut sink = ParquetSink::new(dir, plan).map_err(|e| e.to_string())?;
+    let mut sink = ParquetSink::new(dir, plan).map_err(|e| PointError::dem(&e, report(&e)))?;
     if let Some((_, sink_state)) = &prep.resume {
-        sink.load_state(sink_state).map_err(|e| e.to_string())?;
+        sink.load_state(sink_state)
+            .map_err(|e| PointError::dem(&e, report(&e)))?;
         sink.manifest
             .insert("resumed_from_step".into(), start_step.into());
     }
@@ -1100,7 +1130,8 @@ fn execute(
         abs(a.out.as_deref().unwrap_or(Path::new("results"))).into(),
     );
     // The manifest exists from the start, so even a run killed at once can be resumed by folder.
-    sink.flush("running").map_err(|e| e.to_string())?;
+    sink.flush("running")
+        .map_err(|e| PointError::dem(&e, report(&e)))?;
     let step0 = backend.step();
     let result = run_from(
         plan,
@@ -1136,12 +1167,19 @@ fn execute(
     };
     let flushed = sink.flush(&status);
     if let (Ok(_), Err(e)) = (&result, &flushed) {
-        return Err(format!("{e} (the manifest says `failed`)"));
+        return Err(PointError::dem(
+            e,
+            format!("{} (the manifest says `failed`)", report(e)),
+        ));
     }
     result.map_err(|e| {
-        format!(
-            "{e} — the files in {} are complete as of their last successful write",
-            dir.display()
+        PointError::dem(
+            &e,
+            format!(
+                "{} — the files in {} are complete as of their last successful write",
+                report(&e),
+                dir.display()
+            ),
         )
     })
 }

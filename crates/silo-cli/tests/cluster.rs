@@ -475,7 +475,7 @@ fn status_reports_failed_points_and_resume_picks_them() {
         "--threads",
         "1",
     ]);
-    assert_eq!(code, 1, "{err}");
+    assert_eq!(code, 3, "a hook failed: exit 3 (docs/outputs.md): {err}");
     let root = out.join("swept");
     let (code, status, _) = silo(&["status", s(&out)]);
     assert_eq!(code, 1, "{status}");

@@ -332,7 +332,7 @@ fn hostile_hooks_are_stopped() {
         let f = d.join("h.silo");
         std::fs::write(&f, HOOKED.replace("HOSTILE", code_text)).unwrap();
         let (code, err) = run_on_cpu(&f, &d, &[]);
-        assert_eq!(code, 1, "{name}: {err}");
+        assert_eq!(code, 3, "{name}: a hook failed, exit 3: {err}");
         assert!(err.to_lowercase().contains(expect), "{name}: {err}");
         let line = HOOKED.lines().position(|l| l.contains("HOSTILE")).unwrap() + 1;
         assert!(
@@ -352,6 +352,7 @@ fn hostile_hooks_are_stopped() {
             "{name}: {}",
             m["status"]
         );
+        assert_eq!(m["summary"]["failure"], "hook", "{name}: {m}");
     }
 }
 
@@ -757,7 +758,7 @@ experiment full {
     )
     .unwrap();
     let (code, err) = run_on_cpu(&f, &disk, &[]);
-    assert_eq!(code, 1, "{err}");
+    assert_eq!(code, 4, "an output could not be written: exit 4: {err}");
     let dir = disk.join("full");
     assert!(
         err.contains("No space left on device")
@@ -839,7 +840,10 @@ experiment fast {
     for v in ["1e5", "9e4"] {
         std::fs::write(&f, text.replace("VELOCITY", v)).unwrap();
         let (code, err) = run_on_cpu(&f, &d.join(format!("out{v}")), &[]);
-        assert_eq!(code, 1, "{v}: {err}");
+        assert_eq!(
+            code, 3,
+            "{v}: the hook drove the base too fast: exit 3: {err}"
+        );
         assert!(
             err.contains("as set by the hook at") && err.contains("fast.silo:6"),
             "{v}: {err}"
@@ -867,7 +871,7 @@ experiment failing {
     )
     .unwrap();
     let (code, err) = run_on_cpu(&f, &d.join("out"), &[]);
-    assert_eq!(code, 1, "{err}");
+    assert_eq!(code, 3, "{err}");
     assert!(err.contains("boom"), "{err}");
     let dir = d.join("out/failing");
     let load = |name: &str| -> serde_json::Value {
@@ -884,4 +888,136 @@ experiment failing {
     assert!(good < bad, "last good step {good}, failure at {bad}");
     assert_eq!(fail["last_good_checkpoint_step"].as_u64(), Some(good));
     assert!(fail["snapshot"]["grains"]["x"].as_array().unwrap().len() == 40);
+}
+
+/// Sweep tables are tidy: every point's tables end with one typed column per sweep axis
+/// (named `grains_friction`, `seed`, a `let`'s own name), the sweep summary has the same
+/// columns, and the pandas, polars and DuckDB examples of docs/outputs.md run on them.
+#[test]
+fn sweep_tables_carry_typed_axis_columns() {
+    use arrow_array::Int64Array;
+    let d = tmp("tidy");
+    let f = d.join("s.silo");
+    std::fs::write(
+        &f,
+        r#"import "std/paper2018.silo"
+let speed = 0.5 cm/s
+experiment swept {
+  grains { count = 40 }
+  stage settle { until time > 0.02 s }
+  stage lower {
+    base_velocity = -speed
+    duration = 0.01 s
+    probe wall_forces every 100 steps
+    probe wall_profile bin = 1 cm every 2000 steps
+  }
+  sweep { grains.friction = [0.2, 0.4]; seed = [1, 2]; speed = [0.5 cm/s] }
+}
+"#,
+    )
+    .unwrap();
+    let out = d.join("out");
+    let (code, err) = run_on_cpu(&f, &out, &[]);
+    assert_eq!(code, 0, "{err}");
+    let root = out.join("swept");
+    let names = |b: &RecordBatch| -> Vec<String> {
+        b.schema()
+            .fields()
+            .iter()
+            .map(|f| f.name().clone())
+            .collect()
+    };
+    let axes = ["grains_friction", "seed", "speed"];
+    for (p, (mu, seed)) in [(0.2, 1), (0.2, 2), (0.4, 1), (0.4, 2)]
+        .into_iter()
+        .enumerate()
+    {
+        let dir = root.join(format!("point_{p:04}"));
+        for t in [
+            "forces",
+            "wall_profile",
+            "stress_field",
+            "wall_forces",
+            "order",
+            "events",
+        ] {
+            let b = read(&dir.join(format!("{t}.parquet")));
+            let n = names(&b);
+            assert_eq!(&n[n.len() - 3..], axes, "{t}.parquet ends with the axes");
+        }
+        let b = read(&dir.join("forces.parquet"));
+        assert!(b.num_rows() > 10);
+        assert!(col(&b, "grains_friction").values().iter().all(|&v| v == mu));
+        let s = b.column_by_name("seed").unwrap();
+        let s = s
+            .as_any()
+            .downcast_ref::<Int64Array>()
+            .expect("seed is Int64");
+        assert!(s.values().iter().all(|&v| v == seed));
+        let field = b.schema().field_with_name("speed").unwrap().clone();
+        assert_eq!(
+            field.metadata().get("unit").map(String::as_str),
+            Some("cm/s")
+        );
+        assert!(col(&b, "speed").values().iter().all(|&v| v == 0.5));
+    }
+    let s = read(&root.join("summary.parquet"));
+    assert_eq!(s.num_rows(), 4);
+    let n = names(&s);
+    assert_eq!(&n[n.len() - 2..], ["grains_friction", "speed"]);
+    assert_eq!(col(&s, "grains_friction").values(), &[0.2, 0.2, 0.4, 0.4]);
+
+    // The documented dataframe examples, run as written (their `results = …` line pointed here).
+    let have = Command::new("python3")
+        .args(["-c", "import pandas, polars, duckdb"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var("SILO_REQUIRE_PYDATA").as_deref() != Ok("1"),
+            "SILO_REQUIRE_PYDATA=1 but pandas, polars or duckdb cannot be imported"
+        );
+        eprintln!(
+            "SKIPPED: the docs' pandas/polars/DuckDB examples (pip install pandas polars duckdb pyarrow)"
+        );
+        return;
+    }
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../docs/outputs.md"
+    ))
+    .unwrap();
+    let section = &doc[doc.find("## Sweep axes").unwrap()..];
+    let section = &section[..3 + section[3..].find("\n## ").unwrap()];
+    let blocks: Vec<&str> = section
+        .split("```python\n")
+        .skip(1)
+        .map(|b| &b[..b.find("```").unwrap()])
+        .collect();
+    assert_eq!(blocks.len(), 3, "pandas, polars, DuckDB");
+    for b in blocks {
+        let code = b.replacen(
+            "results = \"results/swept\"",
+            &format!("results = {:?}", root.to_str().unwrap()),
+            1,
+        );
+        assert!(
+            code != b,
+            "each example starts from `results = \"results/swept\"`"
+        );
+        let o = Command::new("python3")
+            .args(["-c", &code])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{code}\n{text}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            text.contains("0.2") && text.contains("0.4"),
+            "{code}\n{text}"
+        );
+    }
 }

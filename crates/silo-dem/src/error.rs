@@ -108,6 +108,16 @@ pub enum DemError {
     /// State handed to a backend does not match its size.
     #[error("state mismatch: {0}")]
     StateMismatch(String),
+    /// A table, snapshot or manifest could not be encoded or written (`silo-io`): the cause
+    /// names the file and the bytes it needed.
+    #[error("output: {0}")]
+    Output(#[source] Cause),
+    /// A rhai hook failed to compile or run (`silo-script`): the cause names the hook's line.
+    #[error("{0}")]
+    Hook(#[source] Cause),
+    /// A checkpoint or failure record could not be encoded or written.
+    #[error("checkpoint: {0}")]
+    Checkpoint(#[source] Cause),
     /// A backend-specific failure (device errors and the like).
     #[error("{backend} backend: {message}")]
     Backend {
@@ -118,5 +128,139 @@ pub enum DemError {
     },
 }
 
+impl DemError {
+    /// What kind of failure this is, for the exit code and for a reader of the manifest.
+    pub fn class(&self) -> crate::run::FailureClass {
+        use crate::run::FailureClass as C;
+        match self {
+            DemError::Output(_) | DemError::Checkpoint(_) => C::Output,
+            DemError::Hook(_) | DemError::HookBase { .. } | DemError::TooFastHookBase { .. } => {
+                C::Hook
+            }
+            DemError::Backend { .. } => C::Device,
+            DemError::InvalidParameter { .. }
+            | DemError::Placement(_)
+            | DemError::NonFinite { .. }
+            | DemError::TooFast { .. }
+            | DemError::Escaped { .. }
+            | DemError::NeighborOverflow { .. }
+            | DemError::StateMismatch(_) => C::Simulation,
+        }
+    }
+}
+
+/// An error from outside the engine (a file, a hook, a checkpoint), kept whole — its type
+/// and its chain of causes — while it travels through the engine's [`DemError`].
+#[derive(Debug, Clone)]
+pub struct Cause(std::sync::Arc<dyn std::error::Error + Send + Sync>);
+
+impl Cause {
+    /// Wraps `e`.
+    pub fn new(e: impl std::error::Error + Send + Sync + 'static) -> Cause {
+        Cause(std::sync::Arc::new(e))
+    }
+    /// The error inside, to downcast (`cause.get().downcast_ref::<silo_io::OutputError>()`).
+    pub fn get(&self) -> &(dyn std::error::Error + Send + Sync + 'static) {
+        &*self.0
+    }
+}
+
+impl std::fmt::Display for Cause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for Cause {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+impl PartialEq for Cause {
+    /// Two causes are equal when they say the same thing.
+    fn eq(&self, other: &Cause) -> bool {
+        self.to_string() == other.to_string()
+    }
+}
+
+/// `e` and its causes on one line, each cause left out where the message before it already
+/// says it (`output: x.parquet: No space left on device (writing 10 bytes)`).
+pub fn report(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut out = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let m = c.to_string();
+        if !out.contains(&m) {
+            out = format!("{out}: {m}");
+        }
+        cur = c.source();
+    }
+    out
+}
+
 /// Result alias for the engine.
 pub type Result<T, E = DemError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::FailureClass;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("{path}: disk full (writing 10 bytes)")]
+    struct Outer {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn classes_and_chains() {
+        let io = || std::io::Error::other("disk full");
+        let out = DemError::Output(Cause::new(Outer {
+            path: "a/forces.parquet".into(),
+            source: io(),
+        }));
+        assert_eq!(out.class(), FailureClass::Output);
+        assert_eq!(out.class().exit_code(), 4);
+        // The cause is kept whole and can be downcast; the one-line report says each thing once.
+        match &out {
+            DemError::Output(c) => assert!(c.get().downcast_ref::<Outer>().is_some()),
+            _ => unreachable!(),
+        }
+        assert_eq!(
+            report(&out),
+            "output: a/forces.parquet: disk full (writing 10 bytes)"
+        );
+        let hook = DemError::Hook(Cause::new(io()));
+        assert_eq!(hook.class().exit_code(), 3);
+        let blamed = DemError::HookBase {
+            source: Box::new(DemError::Escaped {
+                step: 1,
+                grain: 0,
+                x: 0.0,
+                z: -1.0,
+            }),
+            velocity: 1e5,
+            origin: "f.silo:3".into(),
+        };
+        assert_eq!(blamed.class(), FailureClass::Hook);
+        let physics = DemError::NonFinite {
+            step: 3,
+            grain: 1,
+            what: "x".into(),
+        };
+        assert_eq!(physics.class().exit_code(), 1);
+        let device = DemError::Backend {
+            backend: "cuda",
+            message: "lost".into(),
+        };
+        assert_eq!(device.class().exit_code(), 5);
+        assert_eq!(
+            Cause::new(io()),
+            Cause::new(io()),
+            "equal when they say the same"
+        );
+    }
+}

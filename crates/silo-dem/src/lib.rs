@@ -41,7 +41,7 @@ pub mod stats;
 
 pub use backend::Backend;
 pub use cpu::CpuBackend;
-pub use error::{DemError, Result};
+pub use error::{Cause, DemError, Result, report};
 pub use group::{CpuGroup, Group, Lockstep, Member};
 pub use measure::{Observation, ObserveRequest};
 pub use params::{ContactLaw, Model};

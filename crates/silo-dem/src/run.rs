@@ -112,6 +112,37 @@ pub struct Summary {
     pub mass: f64,
     /// How the run ended: "completed", "interrupted", or the error.
     pub status: String,
+    /// What kind of error ended the run, when one did (sets `silo run`'s exit code).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<FailureClass>,
+}
+
+/// The kinds of error that end a run, each with its own exit code of `silo run`
+/// (docs/outputs.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FailureClass {
+    /// The simulation itself: a non-finite state, an escaped or too fast grain, a neighbour
+    /// overflow, an invalid parameter (exit 1).
+    Simulation,
+    /// A hook failed, or drove the base into one of the above (exit 3).
+    Hook,
+    /// A table, manifest, snapshot or checkpoint could not be written (exit 4).
+    Output,
+    /// The backend's device failed (exit 5).
+    Device,
+}
+
+impl FailureClass {
+    /// The exit code of `silo run` for a point that failed so.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            FailureClass::Simulation => 1,
+            FailureClass::Hook => 3,
+            FailureClass::Output => 4,
+            FailureClass::Device => 5,
+        }
+    }
 }
 
 /// Progress reports for a UI (called after every batch).
@@ -447,6 +478,7 @@ pub fn run_from(
         grains: backend.grains(),
         mass,
         status,
+        failure: result.as_ref().err().map(DemError::class),
     };
     sink.finish(&summary, backend)?;
     if result.is_ok() && summary.status == "completed" {

@@ -1007,6 +1007,20 @@ fn lower(
         ));
         return None;
     }
+    // The column type of each axis, the same for all its points (docs/outputs.md).
+    let point_meta: Vec<silo_plan::AxisMeta> = axes
+        .iter()
+        .map(|(k, v)| silo_plan::AxisMeta {
+            unit: v.first().map(|q| q.dim.cgs_unit()).unwrap_or_default(),
+            // Counts are integers; a key of the plan that is a real number (a friction of 1)
+            // stays a float column whatever its values; a `let` is an integer when all its
+            // values are whole numbers.
+            integer: (k == "seed" || k == "grains.count" || spec(k).is_none())
+                && v.iter().all(|q| {
+                    q.dim == Dim::ONE && q.value.fract() == 0.0 && q.value.abs() < 9.007_199e15
+                }),
+        })
+        .collect();
     let mut plans = Vec::new();
     let mut idx = vec![0usize; axes.len()];
     for _ in 0..total.max(1) {
@@ -1028,7 +1042,10 @@ fn lower(
             diags: Default::default(),
             used: &used,
         };
-        let p = lower_point(name, &ev, scope, library, loader, sources, point);
+        let p = lower_point(name, &ev, scope, library, loader, sources, point).map(|mut p| {
+            p.point_meta = point_meta.clone();
+            p
+        });
         diags.extend(ev.diags.take());
         if let Some(p) = p {
             plans.push(p);
@@ -1824,6 +1841,7 @@ fn lower_point(
         stages,
         hooks,
         point,
+        point_meta: vec![],
     };
     // The one definition of a valid plan (what the engine refuses): reported here at the key
     // it comes from, unless this point already has an error (one mistake, one diagnostic).

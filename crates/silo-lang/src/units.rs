@@ -84,6 +84,42 @@ impl fmt::Display for Dim {
     }
 }
 
+impl Dim {
+    /// The CGS unit of this dimension as the tables write it: `cm`, `s`, `cm/s^2`, `g/cm^2`,
+    /// `erg`, `dyn`; "" for a plain number.
+    pub fn cgs_unit(&self) -> String {
+        let named = [(Dim::ONE, ""), (Dim::ENERGY, "erg"), (Dim::FORCE, "dyn")];
+        if let Some((_, n)) = named.iter().find(|(d, _)| d == self) {
+            return n.to_string();
+        }
+        let (mut num, mut den) = (Vec::new(), Vec::new());
+        for (e, u) in [(self.m, "g"), (self.l, "cm"), (self.t, "s")] {
+            let part = |e: i32| {
+                if e == 1 {
+                    u.to_string()
+                } else {
+                    format!("{u}^{e}")
+                }
+            };
+            match e.cmp(&0) {
+                std::cmp::Ordering::Greater => num.push(part(e)),
+                std::cmp::Ordering::Less => den.push(part(-e)),
+                std::cmp::Ordering::Equal => {}
+            }
+        }
+        let num = if num.is_empty() {
+            "1".to_string()
+        } else {
+            num.join(" ")
+        };
+        if den.is_empty() {
+            num
+        } else {
+            format!("{num}/{}", den.join(" "))
+        }
+    }
+}
+
 /// A value in CGS with its dimension.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Quantity {

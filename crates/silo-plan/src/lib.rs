@@ -49,6 +49,29 @@ pub struct Plan {
     /// The sweep coordinates of this point: (parameter, value in CGS), empty without a sweep.
     #[serde(default)]
     pub point: Vec<(String, f64)>,
+    /// How each coordinate of `point` is written as a typed column of the tables (one entry
+    /// per coordinate, same order; empty for plans written before it existed). Not part of the
+    /// plan's identity: it describes `point`, it changes no result.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub point_meta: Vec<AxisMeta>,
+}
+
+/// The column type of one sweep coordinate (docs/outputs.md, "Sweep axes").
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AxisMeta {
+    /// CGS unit of the value, as the tables' `unit` metadata writes it ("" when dimensionless).
+    pub unit: String,
+    /// Every value on the axis is a whole dimensionless number (a seed, a grain count): an
+    /// integer column rather than a float one.
+    pub integer: bool,
+}
+
+impl Plan {
+    /// The column name of sweep coordinate `key` in the tables: the key with `.` written `_`
+    /// (`grains.count` → `grains_count`), so that SQL and dataframe tools need no quoting.
+    pub fn axis_column(key: &str) -> String {
+        key.replace(['.', ' ', '-'], "_")
+    }
 }
 
 /// The container: a rectangle of width L, open at the top, with rigid walls at x = 0 and
@@ -187,6 +210,7 @@ impl Plan {
             ],
             hooks: vec![],
             point: vec![],
+            point_meta: vec![],
         }
     }
 }

@@ -23,10 +23,32 @@ pub struct RhaiHooks {
     actions: Arc<Mutex<HookActions>>,
 }
 
-fn hook_err(origin: &str, e: impl std::fmt::Display) -> DemError {
-    DemError::Backend {
-        backend: "rhai",
-        message: format!("hook at {origin}: {e}"),
+/// A hook that failed to compile or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ScriptError {
+    /// The hook's rhai code does not parse.
+    #[error("hook at {origin} does not compile: {source}")]
+    Compile {
+        /// The hook's `file:line`.
+        origin: String,
+        /// What rhai said.
+        #[source]
+        source: rhai::ParseError,
+    },
+    /// The hook raised an error or broke a sandbox limit while it ran.
+    #[error("hook at {origin}: {source}")]
+    Run {
+        /// The hook's `file:line`.
+        origin: String,
+        /// What rhai said.
+        #[source]
+        source: Box<rhai::EvalAltResult>,
+    },
+}
+
+impl From<ScriptError> for DemError {
+    fn from(e: ScriptError) -> DemError {
+        DemError::Hook(silo_dem::Cause::new(e))
     }
 }
 
@@ -95,7 +117,10 @@ impl RhaiHooks {
         for h in &plan.hooks {
             let ast = engine
                 .compile(&h.source)
-                .map_err(|e| hook_err(&h.origin, e))?;
+                .map_err(|source| ScriptError::Compile {
+                    origin: h.origin.clone(),
+                    source,
+                })?;
             asts.push((ast, h.origin.clone()));
         }
         Ok(RhaiHooks {
@@ -130,7 +155,10 @@ impl Hooks for RhaiHooks {
         scope.push_constant("column_height", v.obs.column_height);
         self.engine
             .run_ast_with_scope(&mut scope, ast)
-            .map_err(|e| hook_err(origin, e))?;
+            .map_err(|source| ScriptError::Run {
+                origin: origin.clone(),
+                source,
+            })?;
         let _ = Dynamic::UNIT;
         Ok(self.actions.lock().map(|a| a.clone()).unwrap_or_default())
     }
@@ -230,5 +258,50 @@ mod tests {
         // A name outside the API fails at run time, as `silo check` (E0602) says it will.
         let mut h = hooks("record(\"x\", tme);");
         assert!(view_call(&mut h).is_err());
+    }
+
+    fn script_error(e: &DemError) -> &ScriptError {
+        match e {
+            DemError::Hook(c) => c
+                .get()
+                .downcast_ref::<ScriptError>()
+                .expect("a ScriptError"),
+            other => panic!("expected a hook error, got {other:?}"),
+        }
+    }
+
+    /// Hook failures arrive as `DemError::Hook` holding a typed [`ScriptError`] that names the
+    /// hook's line; the sandbox's limits are errors of the run, not hangs.
+    #[test]
+    fn hook_errors_are_typed_and_name_the_hook() {
+        let mut plan = Plan::paper(10, 1);
+        plan.hooks = vec![Hook {
+            point: HookPoint::Sample,
+            stage: None,
+            every: 1,
+            source: "let x = ;".into(),
+            origin: "exp.silo:12".into(),
+        }];
+        let e = RhaiHooks::new(&plan).err().expect("does not compile");
+        assert!(
+            matches!(script_error(&e), ScriptError::Compile { origin, .. } if origin == "exp.silo:12")
+        );
+        assert!(
+            e.to_string()
+                .starts_with("hook at exp.silo:12 does not compile"),
+            "{e}"
+        );
+
+        let mut h = hooks("throw \"too deep\";");
+        let e = view_call(&mut h).unwrap_err();
+        assert!(matches!(script_error(&e), ScriptError::Run { .. }));
+        assert!(
+            e.to_string().contains("hook at test:1") && e.to_string().contains("too deep"),
+            "{e}"
+        );
+
+        let mut h = hooks("let n = 0; loop { n += 1; }");
+        let e = view_call(&mut h).unwrap_err();
+        assert!(matches!(script_error(&e), ScriptError::Run { .. }), "{e}");
     }
 }

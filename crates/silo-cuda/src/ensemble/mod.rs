@@ -1,0 +1,221 @@
+//! Many independent silos in one set of device arrays, stepped by one CUDA graph.
+
+use crate::kernels::compile_ptx;
+use cudarc::driver::{
+    CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, DeviceRepr, LaunchConfig,
+    PushKernelArg, sys,
+};
+use silo_dem::contact::ContactForce;
+use silo_dem::measure::{
+    ContactFrame, Observation, ObserveRequest, Psi6, StressField, WallContact, WallForces,
+    WallProfile,
+};
+use silo_dem::neighbor::SLOTS;
+use silo_dem::{
+    Backend, BaseMotion, ContactHistory, DemError, GrainState, Model, Result, Snapshot,
+};
+use silo_plan::StressAssignment;
+use std::sync::Arc;
+
+/// Steps captured in one CUDA graph (even: the predictor buffers ping-pong).
+const GRAPH_STEPS: usize = 100;
+const BLOCK: u32 = 128;
+const NO_ERROR: i32 = i32::MAX;
+/// Cell capacity (`CELL_CAP` in dem.cu, passed to NVRTC by kernels.rs).
+pub(crate) const CELL_CAP: usize = 8;
+/// Branch cuts one contact may have in obs_stress (`MAX_CUTS` in measure.cu, passed to NVRTC by
+/// kernels.rs).
+pub(crate) const MAX_CUTS: usize = 64;
+
+/// The captured step graph, movable to another thread.
+struct SendGraph(CudaGraph);
+
+// SAFETY: CUDA graph objects may be used from any thread as long as calls on one graph are
+// serialized (CUDA driver API, "Graph object thread safety"). The graph lives inside its
+// CudaEnsemble and is only touched through `&mut CudaEnsemble` (launch) or its drop, so calls
+// are serialized by Rust's borrow rules; an ensemble shared by the points of a sweep sits
+// behind a Mutex (silo_dem::group::Lockstep). cudarc binds the context to the calling
+// thread before each launch.
+unsafe impl Send for SendGraph {}
+
+/// A silo's wall contacts on the GPU (obs_walls' output).
+struct WallList {
+    wall: CudaSlice<i32>,
+    pos: CudaSlice<f64>,
+    normal: CudaSlice<f64>,
+    tangential: CudaSlice<f64>,
+    count: CudaSlice<i32>,
+}
+
+/// Per-silo constants, laid out as `struct Silo` in dem.cu.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SiloParams {
+    width: f64,
+    base_z0: f64,
+    base_v: f64,
+    gravity: f64,
+    k_n: f64,
+    k_s: f64,
+    gamma_n: f64,
+    gamma_s: f64,
+    mu: f64,
+    mu_w: f64,
+    cell_w: f64,
+    cell_h: f64,
+    z_lo: f64,
+    skin: f64,
+    half_skin2: f64,
+    base_step0: i64,
+    nx: i32,
+    nz: i32,
+    cell0: i32,
+    grain0: i32,
+    count: i32,
+    /// 1 while the silo is stepped; 0 once it left its ensemble.
+    active: i32,
+}
+
+// SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
+// dem.cu field for field (f64 ×15, i64, i32 ×6: 152 bytes, 8-byte aligned; asserted here and,
+// against the size passed as -DSILO_PARAMS_SIZE, by a static_assert in dem.cu).
+unsafe impl DeviceRepr for SiloParams {}
+const _: () = assert!(size_of::<SiloParams>() == 152 && align_of::<SiloParams>() == 8);
+
+/// Enough blocks of `block` threads for `threads` threads (at least one block).
+fn grid(threads: usize, block: u32) -> LaunchConfig {
+    LaunchConfig {
+        grid_dim: ((threads as u32).div_ceil(block).max(1), 1, 1),
+        block_dim: (block, 1, 1),
+        shared_mem_bytes: 0,
+    }
+}
+
+fn gpu_err(e: impl std::fmt::Debug) -> DemError {
+    DemError::Backend {
+        backend: "cuda",
+        message: format!("{e:?}"),
+    }
+}
+
+struct Kernels {
+    step: CudaFunction,
+    bin: CudaFunction,
+    build: CudaFunction,
+    counter: CudaFunction,
+    pack: CudaFunction,
+    record: CudaFunction,
+    reduce: CudaFunction,
+    stress: CudaFunction,
+    walls: CudaFunction,
+    profile: CudaFunction,
+    psi6_grain: CudaFunction,
+    psi6_sum: CudaFunction,
+}
+
+/// Independent silos stepped together. Every silo's grains see only their own silo (own
+/// cell grid, walls, base and constants), so each silo's trajectory is bitwise the one it
+/// would have alone.
+pub struct CudaEnsemble {
+    ctx: Arc<CudaContext>,
+    stream: Arc<CudaStream>,
+    k: Kernels,
+    device: String,
+    n: usize,
+    dt: f64,
+    models: Vec<Model>,
+    bases: Vec<BaseMotion>,
+    params: Vec<SiloParams>,
+    d_params: CudaSlice<SiloParams>,
+    silo_of: CudaSlice<i32>,
+    pred: [CudaSlice<f64>; 2],
+    scratch: CudaSlice<f64>,
+    vel: CudaSlice<f64>,
+    acc: CudaSlice<f64>,
+    theta: CudaSlice<f64>,
+    inv_mass: CudaSlice<f64>,
+    inv_inertia: CudaSlice<f64>,
+    mass: CudaSlice<f64>,
+    inertia: CudaSlice<f64>,
+    ref_pos: CudaSlice<f64>,
+    ids: CudaSlice<u32>,
+    len: CudaSlice<u32>,
+    zeta: CudaSlice<f64>,
+    wall_zeta: CudaSlice<f64>,
+    cell_count: [CudaSlice<i32>; 2],
+    cell_items: [CudaSlice<i32>; 2],
+    total_cells: usize,
+    flags: [CudaSlice<i32>; 2],
+    errors: CudaSlice<i32>,
+    counter: CudaSlice<i64>,
+    slot_force: CudaSlice<f64>,
+    wall_force: CudaSlice<f64>,
+    sums: CudaSlice<f64>,
+    parity: usize,
+    step: u64,
+    /// Per silo: whether the recorded forces are not those of its current state (after an
+    /// upload or a base-velocity change, until its next step or observation).
+    stale: Vec<bool>,
+    /// `dem_reduce`'s per-silo sums of the current recorded forces (one reduction serves
+    /// every silo's observation of a batch); cleared whenever the state or the base changes.
+    sums_cache: Option<Vec<f64>>,
+    graph: Option<SendGraph>,
+    /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
+    block: u32,
+}
+
+impl CudaEnsemble {
+    /// Number of silos.
+    pub fn silos(&self) -> usize {
+        self.params.len()
+    }
+
+    /// GPU name.
+    pub fn device(&self) -> &str {
+        &self.device
+    }
+
+    /// Steps taken.
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    /// Silo-local index of a global grain index.
+    fn local(&self, g: i32) -> usize {
+        let g = g as usize;
+        self.params
+            .iter()
+            .rev()
+            .find(|p| p.grain0 as usize <= g)
+            .map(|p| g - p.grain0 as usize)
+            .unwrap_or(g)
+    }
+
+    fn range(&self, silo: usize) -> std::ops::Range<usize> {
+        let p = &self.params[silo];
+        p.grain0 as usize..(p.grain0 + p.count) as usize
+    }
+
+    /// A silo's base motion.
+    pub fn base(&self, silo: usize) -> BaseMotion {
+        self.bases[silo]
+    }
+
+    /// Waits for all queued work (for timing).
+    pub fn synchronize(&self) -> Result<()> {
+        self.stream.synchronize().map_err(gpu_err)
+    }
+
+    /// Number of cells in all grids (diagnostics).
+    pub fn cells(&self) -> usize {
+        let _ = &self.ctx;
+        self.total_cells
+    }
+}
+
+mod backend;
+mod observe;
+mod step;
+mod upload;
+
+pub use backend::CudaBackend;

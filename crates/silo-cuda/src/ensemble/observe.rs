@@ -1,0 +1,408 @@
+//! Observation and download: forces recorded on the device, the contact-resolved measurements
+//! reduced on the GPU (measure.cu), and the host path kept as the reference.
+
+use super::*;
+
+impl CudaEnsemble {
+    /// Downloads one silo's full state.
+    pub fn download(&self, silo: usize) -> Result<Snapshot> {
+        let st = &self.stream;
+        let d = |s: &CudaSlice<f64>| st.clone_dtoh(s).map_err(gpu_err);
+        let cur = d(self.current())?;
+        let (vel, acc, theta) = (d(&self.vel)?, d(&self.acc)?, d(&self.theta)?);
+        let (mass, inertia) = (d(&self.mass)?, d(&self.inertia)?);
+        let (zeta, wall) = (d(&self.zeta)?, d(&self.wall_zeta)?);
+        let ids = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
+        let len = st.clone_dtoh(&self.len).map_err(gpu_err)?;
+        let n = self.n;
+        let r = self.range(silo);
+        let g0 = r.start;
+        let mut g = GrainState::default();
+        let mut h = ContactHistory::default();
+        for i in r.clone() {
+            g.x.push(cur[6 * i]);
+            g.z.push(cur[6 * i + 1]);
+            g.theta.push(theta[i]);
+            g.vx.push(vel[3 * i]);
+            g.vz.push(vel[3 * i + 1]);
+            g.omega.push(vel[3 * i + 2]);
+            g.ax.push(acc[3 * i]);
+            g.az.push(acc[3 * i + 1]);
+            g.alpha.push(acc[3 * i + 2]);
+            g.radius.push(cur[6 * i + 5]);
+            g.mass.push(mass[i]);
+            g.inertia.push(inertia[i]);
+            for k in 0..len[i] as usize {
+                let j = ids[k * n + i] as usize;
+                let z = zeta[k * n + i];
+                if i < j && z != 0.0 {
+                    h.pairs.push(((i - g0) as u32, (j - g0) as u32, z));
+                }
+            }
+            for w in 0..3 {
+                let z = wall[w * n + i];
+                if z != 0.0 {
+                    h.walls.push(((i - g0) as u32, w as u8, z));
+                }
+            }
+        }
+        Ok(Snapshot {
+            step: self.step,
+            time: self.step as f64 * self.dt,
+            base: self.bases[silo],
+            grains: g,
+            history: h,
+        })
+    }
+
+    /// Records the contact forces of a silo's current state if the last step did not (after
+    /// an upload, or a change of its base velocity). Only that silo's grains are re-evaluated:
+    /// the others keep the forces their last step recorded, as they would alone.
+    pub(super) fn ensure_recorded(&mut self, silo: usize) -> Result<()> {
+        if !self.stale[silo] {
+            return Ok(());
+        }
+        let r = self.range(silo);
+        let (n, g0, m) = (self.n as i32, r.start as i32, r.len() as i32);
+        let dt = self.dt;
+        let cfg = grid(m as usize, self.block);
+        {
+            let mut b = self.stream.launch_builder(&self.k.pack);
+            b.arg(&g0)
+                .arg(&m)
+                .arg(self.current())
+                .arg(&self.vel)
+                .arg(&self.scratch);
+            // SAFETY: dem_pack(int, int, const double*, const double*, double*); grains
+            // g0 .. g0+m exist.
+            unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        }
+        let mut b = self.stream.launch_builder(&self.k.record);
+        b.arg(&n)
+            .arg(&g0)
+            .arg(&m)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&dt)
+            .arg(&self.scratch);
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.wall_zeta)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        // SAFETY: argument list matches dem_record's signature; its partners are in the same
+        // silo, whose grains dem_pack just packed.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        self.stale[silo] = false;
+        self.sums_cache = None;
+        Ok(())
+    }
+
+    /// Observes one silo. Everything is computed on the GPU from the recorded contact forces:
+    /// wall forces, kinetic energy and column height (`dem_reduce`), the stress field, the wall
+    /// contacts and profile, and ψ6 (`measure.cu`); the host copies only the results. The stress
+    /// field, wall profile and wall contacts are bitwise those of silo-dem's functions on the
+    /// same forces; ψ6 agrees to rounding (CUDA's atan2 and sincos are not glibc's). Only the
+    /// full contact list (`req.contacts`), and stress cells finer than R_max/15, are assembled
+    /// on the host from copied records ([`CudaEnsemble::observe_host`]).
+    pub fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        let fine = req.stress.is_some_and(|(nc, _)| {
+            let h = self.models[silo].width / nc.max(1) as f64;
+            4.0 + 4.0 * self.models[silo].radius_max / h > (MAX_CUTS - 4) as f64
+        });
+        if req.contacts || fine || self.range(silo).is_empty() {
+            return self.observe_host(silo, req);
+        }
+        let mut o = self.observe_scalars(silo)?;
+        if let Some((nc, assignment)) = req.stress {
+            o.stress = Some(self.stress_on_gpu(silo, &o, nc.max(1), assignment)?);
+        }
+        if req.wall_profile.is_some() || req.wall_contacts {
+            let list = self.wall_list(silo, o.base_z)?;
+            if let Some(bin) = req.wall_profile {
+                o.wall_profile = Some(self.profile_on_gpu(&list, o.column_height, bin)?);
+            }
+            if req.wall_contacts {
+                o.wall_contacts = Some(self.download_wall_list(&list)?);
+            }
+        }
+        if req.psi6 {
+            o.psi6 = Some(self.psi6_on_gpu(silo)?);
+        }
+        Ok(o)
+    }
+
+    /// The scalars of an observation (forces, energy, height), reduced on the GPU.
+    pub(super) fn observe_scalars(&mut self, silo: usize) -> Result<Observation> {
+        self.ensure_recorded(silo)?;
+        let base_z = self.bases[silo].height(self.step, self.dt);
+        let sums = self.reduce()?;
+        let s = &sums[8 * silo..8 * silo + 8];
+        Ok(Observation {
+            step: self.step,
+            time: self.step as f64 * self.dt,
+            base_z,
+            walls: WallForces {
+                left_normal: s[0],
+                left_tangential: s[1],
+                right_normal: s[2],
+                right_tangential: s[3],
+                base_normal: s[4],
+                base_tangential: s[5],
+            },
+            kinetic_energy: s[6],
+            column_height: (s[7] - base_z).max(0.0),
+            stress: None,
+            wall_profile: None,
+            wall_contacts: None,
+            psi6: None,
+            contacts: None,
+        })
+    }
+
+    pub(super) fn stress_on_gpu(
+        &mut self,
+        silo: usize,
+        o: &Observation,
+        nc: usize,
+        assignment: StressAssignment,
+    ) -> Result<StressField> {
+        let width = self.models[silo].width;
+        let h = width / nc as f64;
+        let rows = ((o.column_height / h).ceil() as usize).max(1);
+        let cells = nc * rows;
+        let out = self.stream.alloc_zeros::<f64>(4 * cells).map_err(gpu_err)?;
+        let r = self.range(silo);
+        let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
+        let (nc_i, rows_i) = (nc as i32, rows as i32);
+        let branch = matches!(assignment, StressAssignment::Branch) as i32;
+        let reach = 2.0 * self.models[silo].radius_max;
+        let mut b = self.stream.launch_builder(&self.k.stress);
+        b.arg(&g0).arg(&m).arg(&n).arg(self.current());
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        b.arg(&width).arg(&o.base_z).arg(&h).arg(&nc_i).arg(&rows_i);
+        b.arg(&branch).arg(&reach).arg(&out);
+        let cfg = LaunchConfig {
+            grid_dim: (rows as u32, 1, 1),
+            block_dim: (256, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: argument list matches obs_stress's signature; `out` holds 4 × cells, one
+        // block per row, 256 threads (a multiple of 32, ≤ the kernel's 1024-entry list).
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        Ok(StressField {
+            cells_across: nc,
+            rows,
+            cell: h,
+            base_z: o.base_z,
+            sxx: v[..cells].to_vec(),
+            sxz: v[cells..2 * cells].to_vec(),
+            szx: v[2 * cells..3 * cells].to_vec(),
+            szz: v[3 * cells..].to_vec(),
+        })
+    }
+
+    /// The silo's wall contacts, compacted on the GPU in (grain, wall) order.
+    pub(super) fn wall_list(&mut self, silo: usize, base_z: f64) -> Result<WallList> {
+        let r = self.range(silo);
+        let cap = 3 * r.len();
+        let st = &self.stream;
+        let l = WallList {
+            wall: st.alloc_zeros::<i32>(cap).map_err(gpu_err)?,
+            pos: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
+            normal: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
+            tangential: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
+            count: st.alloc_zeros::<i32>(1).map_err(gpu_err)?,
+        };
+        let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
+        let mut b = self.stream.launch_builder(&self.k.walls);
+        b.arg(&g0).arg(&m).arg(&n).arg(self.current());
+        b.arg(&self.wall_force).arg(&base_z);
+        b.arg(&l.wall)
+            .arg(&l.pos)
+            .arg(&l.normal)
+            .arg(&l.tangential)
+            .arg(&l.count);
+        let cfg = grid(1024, 1024);
+        // SAFETY: argument list matches obs_walls's signature; the lists hold 3m entries.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        Ok(l)
+    }
+
+    pub(super) fn download_wall_list(&self, l: &WallList) -> Result<Vec<WallContact>> {
+        let st = &self.stream;
+        let count = st.clone_dtoh(&l.count).map_err(gpu_err)?[0] as usize;
+        if count == 0 {
+            return Ok(Vec::new());
+        }
+        let wall = st.clone_dtoh(&l.wall.slice(..count)).map_err(gpu_err)?;
+        let pos = st.clone_dtoh(&l.pos.slice(..count)).map_err(gpu_err)?;
+        let normal = st.clone_dtoh(&l.normal.slice(..count)).map_err(gpu_err)?;
+        let tangential = st
+            .clone_dtoh(&l.tangential.slice(..count))
+            .map_err(gpu_err)?;
+        Ok((0..count)
+            .map(|k| WallContact {
+                wall: wall[k] as u8,
+                position: pos[k],
+                normal: normal[k],
+                tangential: tangential[k],
+            })
+            .collect())
+    }
+
+    pub(super) fn profile_on_gpu(
+        &mut self,
+        l: &WallList,
+        height: f64,
+        bin: f64,
+    ) -> Result<WallProfile> {
+        let nb = ((height / bin).ceil() as usize).max(1);
+        let out = self.stream.alloc_zeros::<f64>(4 * nb).map_err(gpu_err)?;
+        let nb_i = nb as i32;
+        let mut b = self.stream.launch_builder(&self.k.profile);
+        b.arg(&l.count)
+            .arg(&l.wall)
+            .arg(&l.pos)
+            .arg(&l.normal)
+            .arg(&l.tangential);
+        b.arg(&bin).arg(&nb_i).arg(&out);
+        let cfg = grid(nb, 128);
+        // SAFETY: argument list matches obs_profile's signature; `out` holds 4 × nb.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        Ok(WallProfile {
+            bin,
+            left_normal: v[..nb].to_vec(),
+            left_tangential: v[nb..2 * nb].to_vec(),
+            right_normal: v[2 * nb..3 * nb].to_vec(),
+            right_tangential: v[3 * nb..].to_vec(),
+        })
+    }
+
+    pub(super) fn psi6_on_gpu(&mut self, silo: usize) -> Result<Psi6> {
+        let r = self.range(silo);
+        let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
+        let part = self
+            .stream
+            .alloc_zeros::<f64>(5 * r.len())
+            .map_err(gpu_err)?;
+        let out = self.stream.alloc_zeros::<f64>(5).map_err(gpu_err)?;
+        let mut b = self.stream.launch_builder(&self.k.psi6_grain);
+        b.arg(&g0).arg(&m).arg(&n).arg(self.current());
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.slot_force)
+            .arg(&part);
+        let cfg = grid(m as usize, 128);
+        // SAFETY: argument list matches obs_psi6_grain's signature; `part` holds 5m.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let mut b = self.stream.launch_builder(&self.k.psi6_sum);
+        b.arg(&m).arg(&part).arg(&out);
+        let cfg = grid(256, 256);
+        // SAFETY: obs_psi6_sum(int, const double*, double*), one block of 256.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        let count = v[2] as usize;
+        Ok(Psi6 {
+            global: if count > 0 {
+                v[0].hypot(v[1]) / count as f64
+            } else {
+                0.0
+            },
+            local: if v[4] > 0.0 { v[3] / v[4] } else { 0.0 },
+            contacts: count,
+        })
+    }
+
+    /// Observes one silo from its contact records copied to the host and silo-dem's
+    /// functions (the reference the GPU reductions are tested against; also used for the full
+    /// contact list).
+    pub fn observe_host(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        let scalars = self.observe_scalars(silo)?;
+        let base_z = scalars.base_z;
+        let st = &self.stream;
+        let n = self.n;
+        let r = self.range(silo);
+        let g0 = r.start;
+        let cur = st.clone_dtoh(self.current()).map_err(gpu_err)?;
+        let ids_all = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
+        let len_all = st.clone_dtoh(&self.len).map_err(gpu_err)?;
+        let sf_all = st.clone_dtoh(&self.slot_force).map_err(gpu_err)?;
+        let wf_all = st.clone_dtoh(&self.wall_force).map_err(gpu_err)?;
+        let m = r.len();
+        let mut pos = Vec::with_capacity(m);
+        let mut radius = Vec::with_capacity(m);
+        let mut ids = vec![0u32; m * SLOTS];
+        let mut len = vec![0u32; m];
+        let mut sf = vec![[0.0; 2]; m * SLOTS];
+        let mut wf = vec![[ContactForce::default(); 3]; m];
+        for (li, i) in r.clone().enumerate() {
+            pos.push([cur[6 * i], cur[6 * i + 1]]);
+            radius.push(cur[6 * i + 5]);
+            len[li] = len_all[i];
+            for k in 0..len_all[i] as usize {
+                ids[li * SLOTS + k] = ids_all[k * n + i] - g0 as u32;
+                sf[li * SLOTS + k] = [sf_all[2 * (k * n + i)], sf_all[2 * (k * n + i) + 1]];
+            }
+            for w in 0..3 {
+                wf[li][w] = ContactForce {
+                    f_n: wf_all[2 * (w * n + i)],
+                    f_s: wf_all[2 * (w * n + i) + 1],
+                };
+            }
+        }
+        let frame = ContactFrame {
+            width: self.models[silo].width,
+            base_z,
+            pos: &pos,
+            radius: &radius,
+            ids: &ids,
+            len: &len,
+            slot_force: &sf,
+            wall_force: &wf,
+        };
+        let mut o = Observation::compute(
+            &frame,
+            req,
+            scalars.step,
+            scalars.time,
+            scalars.kinetic_energy,
+        );
+        // The GPU's sums of the same forces (bitwise equal except for summation order).
+        o.walls = scalars.walls;
+        Ok(o)
+    }
+
+    pub(super) fn reduce(&mut self) -> Result<Vec<f64>> {
+        if let Some(s) = &self.sums_cache {
+            return Ok(s.clone());
+        }
+        let ns = self.params.len() as i32;
+        let n = self.n as i32;
+        let mut b = self.stream.launch_builder(&self.k.reduce);
+        b.arg(&ns)
+            .arg(&self.d_params)
+            .arg(&n)
+            .arg(&self.wall_force)
+            .arg(self.current())
+            .arg(&self.vel);
+        b.arg(&self.mass).arg(&self.inertia).arg(&self.sums);
+        let cfg = LaunchConfig {
+            grid_dim: (ns as u32, 1, 1),
+            block_dim: (256, 1, 1),
+            shared_mem_bytes: 0,
+        };
+        // SAFETY: argument list matches dem_reduce's signature; one block of 256 per silo.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        let sums = self.stream.clone_dtoh(&self.sums).map_err(gpu_err)?;
+        self.sums_cache = Some(sums.clone());
+        Ok(sums)
+    }
+}

@@ -1,0 +1,318 @@
+//! Stepping: the kernels of one step, the captured CUDA graph, batches, error words, base motion
+//! and switching silos off.
+
+use super::*;
+
+impl CudaEnsemble {
+    /// The buffer holding the current centres and radii: the predictor the last step read.
+    pub(super) fn current(&self) -> &CudaSlice<f64> {
+        &self.pred[1 - self.parity]
+    }
+
+    pub(super) fn cfg(&self) -> LaunchConfig {
+        grid(self.n, self.block)
+    }
+
+    pub(super) fn launch_bin(&mut self) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let mut b = self.stream.launch_builder(&self.k.bin);
+        b.arg(&n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.pred[p]);
+        b.arg(&self.cell_count[p])
+            .arg(&self.cell_items[p])
+            .arg(&self.errors);
+        // SAFETY: argument list matches dem_bin's signature; all buffers hold n grains.
+        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        Ok(())
+    }
+
+    /// Launches dem_build for the predictor buffer of the current parity.
+    pub(super) fn launch_build(&mut self, k_in_batch: i32) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let cells = self.total_cells as i32;
+        let dt = self.dt;
+        let mut b = self.stream.launch_builder(&self.k.build);
+        b.arg(&n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&k_in_batch)
+            .arg(&dt);
+        b.arg(&self.pred[p])
+            .arg(&self.cell_count[p])
+            .arg(&self.cell_items[p])
+            .arg(&self.cell_count[q])
+            .arg(&cells);
+        b.arg(&self.flags[p])
+            .arg(&self.flags[q])
+            .arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.ref_pos);
+        b.arg(&self.errors);
+        // SAFETY: argument list matches dem_build's signature; sizes as allocated in `new`.
+        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        Ok(())
+    }
+
+    /// Launches one step (dem_step then dem_build) at offset `k` within a batch.
+    pub(super) fn launch_step(&mut self, k_in_batch: i32, record: bool) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let dt = self.dt;
+        let rec = record as i32;
+        {
+            let mut b = self.stream.launch_builder(&self.k.step);
+            b.arg(&n)
+                .arg(&self.d_params)
+                .arg(&self.silo_of)
+                .arg(&self.counter)
+                .arg(&k_in_batch)
+                .arg(&dt);
+            b.arg(&self.pred[p])
+                .arg(&self.pred[q])
+                .arg(&self.vel)
+                .arg(&self.acc)
+                .arg(&self.theta);
+            b.arg(&self.inv_mass)
+                .arg(&self.inv_inertia)
+                .arg(&self.ref_pos)
+                .arg(&self.ids)
+                .arg(&self.len);
+            b.arg(&self.zeta)
+                .arg(&self.wall_zeta)
+                .arg(&self.cell_count[q])
+                .arg(&self.cell_items[q]);
+            b.arg(&self.flags[q])
+                .arg(&self.errors)
+                .arg(&rec)
+                .arg(&self.slot_force)
+                .arg(&self.wall_force);
+            // SAFETY: argument list matches dem_step's signature; sizes as allocated in `new`.
+            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        }
+        self.parity = q;
+        self.launch_build(k_in_batch)
+    }
+
+    pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {
+        let mut b = self.stream.launch_builder(&self.k.counter);
+        b.arg(&self.counter).arg(&add);
+        let cfg = grid(1, 1);
+        // SAFETY: dem_counter(long long*, long long).
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        Ok(())
+    }
+
+    pub(super) fn capture_graph(&mut self) -> Result<()> {
+        self.stream
+            .begin_capture(sys::CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_THREAD_LOCAL)
+            .map_err(gpu_err)?;
+        let mut res = Ok(());
+        for k in 0..GRAPH_STEPS {
+            res = res.and_then(|_| self.launch_step(k as i32, k + 1 == GRAPH_STEPS));
+        }
+        res = res.and_then(|_| self.launch_counter(GRAPH_STEPS as i64));
+        let graph = self
+            .stream
+            .end_capture(sys::CUgraphInstantiate_flags(0))
+            .map_err(gpu_err)?;
+        res?;
+        self.graph =
+            Some(SendGraph(graph.ok_or_else(|| {
+                gpu_err("stream capture produced no graph")
+            })?));
+        Ok(())
+    }
+
+    /// Advances every silo by `steps` steps: whole batches replay the CUDA graph, the rest
+    /// is launched directly; the last step records contact forces for observation.
+    pub fn advance(&mut self, steps: u64) -> Result<()> {
+        self.advance_steps(steps)?;
+        self.check_errors()
+    }
+
+    pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
+        let mut left = steps;
+        while left > 0 {
+            if self.parity == 0 && left >= GRAPH_STEPS as u64 {
+                if self.graph.is_none() {
+                    self.capture_graph()?;
+                }
+                self.graph
+                    .as_ref()
+                    .expect("captured")
+                    .0
+                    .launch()
+                    .map_err(gpu_err)?;
+                left -= GRAPH_STEPS as u64;
+                self.step += GRAPH_STEPS as u64;
+            } else {
+                self.launch_step(0, left == 1)?;
+                self.launch_counter(1)?;
+                left -= 1;
+                self.step += 1;
+            }
+        }
+        if steps > 0 {
+            // The last step recorded the forces of every active silo.
+            for (st, p) in self.stale.iter_mut().zip(&self.params) {
+                *st = p.active == 0;
+            }
+            self.sums_cache = None;
+        }
+        Ok(())
+    }
+
+    pub(super) fn check_errors(&mut self) -> Result<()> {
+        match self.take_error()? {
+            Some((_, e)) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Reads the error slots; the first error found (with its silo) is returned and the slots
+    /// are cleared, so that the other silos can go on.
+    pub(super) fn take_error(&mut self) -> Result<Option<(usize, DemError)>> {
+        let e = self.stream.clone_dtoh(&self.errors).map_err(gpu_err)?;
+        let step = e[4] as u64;
+        let mut found = None;
+        if e[0] != NO_ERROR {
+            found = Some((
+                e[0],
+                DemError::NonFinite {
+                    step,
+                    grain: self.local(e[0]),
+                    what: "a non-finite force or position".into(),
+                },
+            ));
+        } else if e[3] != NO_ERROR {
+            // Where the grain is now (it was caught at `step`, the batch went on).
+            let g = e[3].max(0) as usize;
+            let at = if g < self.n {
+                self.stream
+                    .clone_dtoh(&self.current().slice(6 * g..6 * g + 2))
+                    .unwrap_or_else(|_| vec![f64::NAN; 2])
+            } else {
+                vec![f64::NAN; 2]
+            };
+            found = Some((
+                e[3],
+                DemError::Escaped {
+                    step,
+                    grain: self.local(e[3]),
+                    x: at[0],
+                    z: at[1],
+                },
+            ));
+        } else if e[1] != NO_ERROR {
+            found = Some((
+                e[1],
+                DemError::NeighborOverflow {
+                    step,
+                    grain: self.local(e[1]),
+                    count: SLOTS + 1,
+                    max: SLOTS,
+                },
+            ));
+        } else if e[5] != NO_ERROR {
+            let silo = self.silo_of(e[5]);
+            found = Some((
+                e[5],
+                DemError::TooFast {
+                    step,
+                    grain: self.local(e[5]),
+                    skin: self.models[silo].skin,
+                },
+            ));
+        } else if e[2] != NO_ERROR {
+            found = Some((
+                e[2],
+                DemError::Backend {
+                    backend: "cuda",
+                    message: format!(
+                        "more than {CELL_CAP} grains in one neighbour cell near grain {} (grains overlap far too much)",
+                        self.local(e[2])
+                    ),
+                },
+            ));
+        }
+        let Some((g, err)) = found else {
+            return Ok(None);
+        };
+        self.stream
+            .memcpy_htod(
+                &[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR],
+                &mut self.errors,
+            )
+            .map_err(gpu_err)?;
+        Ok(Some((self.silo_of(g), err)))
+    }
+
+    /// The silo of a global grain index.
+    pub(super) fn silo_of(&self, g: i32) -> usize {
+        let g = g.max(0) as usize;
+        self.params
+            .iter()
+            .rposition(|p| p.grain0 as usize <= g)
+            .unwrap_or(0)
+    }
+
+    /// Advances every active silo by `steps`; a silo whose grains failed is switched off and
+    /// returned with its error, the others go on.
+    pub fn advance_group(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
+        self.advance_steps(steps)?;
+        // One error slot per kind: a second silo failing in the same batch shows at its
+        // next step (its state stays non-finite, escaped or overlapping).
+        let mut failed = Vec::new();
+        if let Some((silo, e)) = self.take_error()? {
+            self.deactivate(silo)?;
+            failed.push((silo, e));
+        }
+        Ok(failed)
+    }
+
+    /// Stops stepping a silo (it finished, or failed); it is never stepped again.
+    pub fn deactivate(&mut self, silo: usize) -> Result<()> {
+        if self.params[silo].active == 0 {
+            return Ok(());
+        }
+        self.params[silo].active = 0;
+        self.stream
+            .memcpy_htod(&self.params, &mut self.d_params)
+            .map_err(gpu_err)
+    }
+
+    /// Sets a silo's base velocity from the current step on.
+    pub fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
+        if !velocity.is_finite() {
+            return Err(DemError::InvalidParameter {
+                name: "base velocity",
+                value: velocity,
+                reason: "must be finite".into(),
+            });
+        }
+        let b = &mut self.bases[silo];
+        *b = BaseMotion {
+            z0: b.height(self.step, self.dt),
+            velocity,
+            step0: self.step,
+        };
+        let p = &mut self.params[silo];
+        p.base_z0 = b.z0;
+        p.base_v = velocity;
+        p.base_step0 = self.step as i64;
+        self.stream
+            .memcpy_htod(&self.params, &mut self.d_params)
+            .map_err(gpu_err)?;
+        self.stale[silo] = true;
+        self.sums_cache = None;
+        Ok(())
+    }
+}

@@ -1,0 +1,261 @@
+//! Layout and upload: the ensemble's device arrays built from one snapshot per silo (validated
+//! as the CPU backend's upload), and the contact history placed in the list slots.
+
+use super::*;
+
+impl CudaEnsemble {
+    /// Uploads one snapshot per silo (all at the same step, with the same dt) to GPU 0.
+    pub fn new(models: &[Model], snapshots: &[Snapshot]) -> Result<CudaEnsemble> {
+        crate::device_available().map_err(|m| DemError::Backend {
+            backend: "cuda",
+            message: m,
+        })?;
+        if models.is_empty() || models.len() != snapshots.len() {
+            return Err(DemError::StateMismatch(
+                "an ensemble needs one model per snapshot".into(),
+            ));
+        }
+        let dt = models[0].dt;
+        let step = snapshots[0].step;
+        for (m, s) in models.iter().zip(snapshots) {
+            if m.dt != dt || s.step != step {
+                return Err(DemError::StateMismatch(
+                    "all silos of an ensemble must share dt and the step count".into(),
+                ));
+            }
+            s.grains.validate().map_err(DemError::StateMismatch)?;
+            // The same checks as the CPU backend's upload.
+            let g = &s.grains;
+            for i in 0..g.len() {
+                if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
+                    return Err(DemError::StateMismatch(format!(
+                        "grain {i} has a non-positive radius, mass or inertia"
+                    )));
+                }
+                if g.radius[i].is_nan() || g.radius[i] > m.radius_max * (1.0 + 1e-12) {
+                    return Err(DemError::StateMismatch(format!(
+                        "grain {i} has radius {} cm, above the model's maximum {} cm",
+                        g.radius[i], m.radius_max
+                    )));
+                }
+            }
+        }
+        let ctx = CudaContext::new(0).map_err(gpu_err)?;
+        // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
+        // needed; it must be off for stream capture (CRATES.md).
+        unsafe { ctx.disable_event_tracking() };
+        let stream = ctx.new_stream().map_err(gpu_err)?;
+        let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
+        let ptx =
+            compile_ptx("compute_90").or_else(|_| compile_ptx(&format!("compute_{major}{minor}")));
+        let ptx = ptx.map_err(|m| DemError::Backend {
+            backend: "cuda",
+            message: m,
+        })?;
+        let module = ctx
+            .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
+            .map_err(gpu_err)?;
+        let f = |name: &str| module.load_function(name).map_err(gpu_err);
+        let k = Kernels {
+            step: f("dem_step")?,
+            bin: f("dem_bin")?,
+            build: f("dem_build")?,
+            counter: f("dem_counter")?,
+            pack: f("dem_pack")?,
+            record: f("dem_record")?,
+            reduce: f("dem_reduce")?,
+            stress: f("obs_stress")?,
+            walls: f("obs_walls")?,
+            profile: f("obs_profile")?,
+            psi6_grain: f("obs_psi6_grain")?,
+            psi6_sum: f("obs_psi6_sum")?,
+        };
+        let device = format!("{} (sm_{major}{minor})", ctx.name().map_err(gpu_err)?);
+
+        // Host-side layout of all silos.
+        let n: usize = snapshots.iter().map(|s| s.grains.len()).sum();
+        let mut params = Vec::new();
+        let mut silo_of = Vec::with_capacity(n);
+        let mut cells = 0usize;
+        let mut grain0 = 0usize;
+        for (si, (m, s)) in models.iter().zip(snapshots).enumerate() {
+            let g = &s.grains;
+            let cell = 2.0 * m.radius_max + m.skin;
+            let nx = ((m.width / cell).floor() as usize).max(1);
+            let base_z = s.base.height(s.step, dt);
+            let z_min = g.z.iter().cloned().fold(base_z, f64::min);
+            let z_max = g.z.iter().cloned().fold(base_z, f64::max);
+            let z_lo = z_min - 4.0 * cell;
+            let nz = ((z_max - z_lo) / cell).ceil() as usize
+                + 8
+                + ((z_max - z_min) / cell * 0.1) as usize;
+            params.push(SiloParams {
+                width: m.width,
+                base_z0: s.base.z0,
+                base_v: s.base.velocity,
+                gravity: m.gravity,
+                k_n: m.law.k_n,
+                k_s: m.law.k_s,
+                gamma_n: m.law.gamma_n,
+                gamma_s: m.law.gamma_s,
+                mu: m.mu,
+                mu_w: m.mu_w,
+                cell_w: m.width / nx as f64,
+                cell_h: cell,
+                z_lo,
+                skin: m.skin,
+                half_skin2: 0.25 * m.skin * m.skin,
+                base_step0: s.base.step0 as i64,
+                nx: nx as i32,
+                nz: nz as i32,
+                cell0: cells as i32,
+                grain0: grain0 as i32,
+                count: g.len() as i32,
+                active: 1,
+            });
+            cells += nx * nz;
+            silo_of.extend(std::iter::repeat_n(si as i32, g.len()));
+            grain0 += g.len();
+        }
+        let cat = |f: &dyn Fn(&GrainState) -> Vec<f64>| -> Vec<f64> {
+            snapshots.iter().flat_map(|s| f(&s.grains)).collect()
+        };
+        let pos = cat(&|g| g.x.iter().zip(&g.z).flat_map(|(x, z)| [*x, *z]).collect());
+        let vel = cat(&|g| {
+            (0..g.len())
+                .flat_map(|i| [g.vx[i], g.vz[i], g.omega[i]])
+                .collect()
+        });
+        let acc = cat(&|g| {
+            (0..g.len())
+                .flat_map(|i| [g.ax[i], g.az[i], g.alpha[i]])
+                .collect()
+        });
+        let radius = cat(&|g| g.radius.clone());
+        let mass = cat(&|g| g.mass.clone());
+        let inertia = cat(&|g| g.inertia.clone());
+        let theta = cat(&|g| g.theta.clone());
+        // The predictor of the first step (mirrors silo_dem::cpu::CpuBackend::predict_all).
+        let mut pred = vec![0.0; 6 * n];
+        // Between steps the current centres live in the predictor buffer the last step read:
+        // pred[1] at parity 0.
+        let mut cur = vec![0.0; 6 * n];
+        for i in 0..n {
+            cur[6 * i] = pos[2 * i];
+            cur[6 * i + 1] = pos[2 * i + 1];
+            cur[6 * i + 5] = radius[i];
+            let (x, z) = (pos[2 * i], pos[2 * i + 1]);
+            let (v, a) = (&vel[3 * i..3 * i + 3], &acc[3 * i..3 * i + 3]);
+            pred[6 * i] = x + v[0] * dt + 0.5 * a[0] * dt * dt;
+            pred[6 * i + 1] = z + v[1] * dt + 0.5 * a[1] * dt * dt;
+            pred[6 * i + 2] = v[0] + a[0] * dt;
+            pred[6 * i + 3] = v[1] + a[1] * dt;
+            pred[6 * i + 4] = v[2] + a[2] * dt;
+            pred[6 * i + 5] = radius[i];
+        }
+        let st = &stream;
+        let up = |v: &[f64]| st.clone_htod(v).map_err(gpu_err);
+        let zeros_f = |len: usize| st.alloc_zeros::<f64>(len).map_err(gpu_err);
+        let zeros_i = |len: usize| st.alloc_zeros::<i32>(len).map_err(gpu_err);
+        let inv = |v: &[f64]| v.iter().map(|x| 1.0 / x).collect::<Vec<_>>();
+        let mut e = CudaEnsemble {
+            d_params: st.clone_htod(&params).map_err(gpu_err)?,
+            silo_of: st.clone_htod(&silo_of).map_err(gpu_err)?,
+            pred: [up(&pred)?, up(&cur)?],
+            scratch: zeros_f(6 * n)?,
+            vel: up(&vel)?,
+            acc: up(&acc)?,
+            theta: up(&theta)?,
+            inv_mass: up(&inv(&mass))?,
+            inv_inertia: up(&inv(&inertia))?,
+            mass: up(&mass)?,
+            inertia: up(&inertia)?,
+            ref_pos: zeros_f(2 * n)?,
+            ids: st.alloc_zeros::<u32>(SLOTS * n).map_err(gpu_err)?,
+            len: st.alloc_zeros::<u32>(n).map_err(gpu_err)?,
+            zeta: zeros_f(SLOTS * n)?,
+            wall_zeta: zeros_f(3 * n)?,
+            cell_count: [zeros_i(cells)?, zeros_i(cells)?],
+            cell_items: [zeros_i(cells * CELL_CAP)?, zeros_i(cells * CELL_CAP)?],
+            total_cells: cells,
+            flags: [st.clone_htod(&[1i32]).map_err(gpu_err)?, zeros_i(1)?],
+            errors: st
+                .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR])
+                .map_err(gpu_err)?,
+            counter: st.clone_htod(&[step as i64]).map_err(gpu_err)?,
+            slot_force: zeros_f(2 * SLOTS * n)?,
+            wall_force: zeros_f(6 * n)?,
+            sums: zeros_f(8 * params.len())?,
+            ctx: ctx.clone(),
+            stream: stream.clone(),
+            k,
+            device,
+            n,
+            dt,
+            models: models.to_vec(),
+            bases: snapshots.iter().map(|s| s.base).collect(),
+            params,
+            parity: 0,
+            step,
+            stale: vec![true; snapshots.len()],
+            sums_cache: None,
+            graph: None,
+            block: std::env::var("SILO_CUDA_BLOCK")
+                .ok()
+                .and_then(|b| b.parse().ok())
+                .filter(|b| [32, 64, 128, 256, 512].contains(b))
+                .unwrap_or(BLOCK),
+        };
+        // Bin and build the lists at the predicted centres, then place the history.
+        e.launch_bin()?;
+        e.launch_build(-1)?;
+        e.check_errors()?;
+        e.load_history(snapshots)?;
+        Ok(e)
+    }
+
+    pub(super) fn load_history(&mut self, snapshots: &[Snapshot]) -> Result<()> {
+        let n = self.n;
+        let ids = self.stream.clone_dtoh(&self.ids).map_err(gpu_err)?;
+        let len = self.stream.clone_dtoh(&self.len).map_err(gpu_err)?;
+        let mut zeta = vec![0.0; SLOTS * n];
+        let mut wall = vec![0.0; 3 * n];
+        for (si, s) in snapshots.iter().enumerate() {
+            let g0 = self.params[si].grain0 as usize;
+            let count = s.grains.len();
+            let mut put = |i: usize, j: usize, z: f64| -> bool {
+                let (gi, gj) = (g0 + i, (g0 + j) as u32);
+                match (0..len[gi] as usize).find(|&k| ids[k * n + gi] == gj) {
+                    Some(k) => {
+                        zeta[k * n + gi] = z;
+                        true
+                    }
+                    None => false,
+                }
+            };
+            for &(i, j, z) in &s.history.pairs {
+                let (i, j) = (i as usize, j as usize);
+                if i >= count || j >= count || !put(i, j, z) || !put(j, i, z) {
+                    return Err(DemError::StateMismatch(format!(
+                        "contact history names the pair ({i}, {j}), which is not in contact"
+                    )));
+                }
+            }
+            for &(i, w, z) in &s.history.walls {
+                if i as usize >= count || w > 2 {
+                    return Err(DemError::StateMismatch(format!(
+                        "wall history names grain {i}, wall {w}"
+                    )));
+                }
+                wall[w as usize * n + g0 + i as usize] = z;
+            }
+        }
+        self.stream
+            .memcpy_htod(&zeta, &mut self.zeta)
+            .map_err(gpu_err)?;
+        self.stream
+            .memcpy_htod(&wall, &mut self.wall_zeta)
+            .map_err(gpu_err)?;
+        Ok(())
+    }
+}
