@@ -6,7 +6,7 @@
 use crate::backend::Backend;
 use crate::contact::{ContactForce, Wall, grain_contact, wall_contact};
 use crate::error::{DemError, Result};
-use crate::integrator::{correct, predict};
+use crate::integrator::{correct, predict, predicted};
 use crate::measure::{ContactFrame, Observation, ObserveRequest};
 use crate::neighbor::{CHUNK, NeighborList, SLOTS};
 use crate::params::Model;
@@ -397,9 +397,7 @@ impl CpuBackend {
         let dt = self.model.dt;
         for i in 0..self.pos.len() {
             let (r, v, a) = (self.pos[i], self.vel[i], self.acc[i]);
-            let (x, vx) = predict(r[0], v[0], a[0], dt);
-            let (z, vz) = predict(r[1], v[1], a[1], dt);
-            self.pred[i] = [x, z, vx, vz, v[2] + a[2] * dt, self.radius[i]];
+            self.pred[i] = predicted(r[0], r[1], v, a, self.radius[i], dt);
         }
     }
 
@@ -561,22 +559,9 @@ impl Backend for CpuBackend {
     }
 
     fn upload(&mut self, snap: &Snapshot) -> Result<()> {
+        snap.check_upload(self.model.radius_max)?;
         let g = &snap.grains;
-        g.validate().map_err(DemError::StateMismatch)?;
         let n = g.len();
-        for i in 0..n {
-            if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
-                return Err(DemError::StateMismatch(format!(
-                    "grain {i} has a non-positive radius, mass or inertia"
-                )));
-            }
-            if g.radius[i].is_nan() || g.radius[i] > self.model.radius_max * (1.0 + 1e-12) {
-                return Err(DemError::StateMismatch(format!(
-                    "grain {i} has radius {} cm, above the model's maximum {} cm",
-                    g.radius[i], self.model.radius_max
-                )));
-            }
-        }
         self.step = snap.step;
         self.base = snap.base;
         self.pos = (0..n).map(|i| [g.x[i], g.z[i]]).collect();
@@ -600,24 +585,15 @@ impl Backend for CpuBackend {
         let pool = Arc::clone(&self.pool);
         let base_z = self.base_now();
         pool.install(|| self.rebuild(base_z, snap.step))?;
-        for &(i, j, z) in &snap.history.pairs {
-            let (i, j) = (i as usize, j as usize);
-            let ok =
-                i < n && j < n && self.set_pair_history(i, j, z) && self.set_pair_history(j, i, z);
-            if !ok {
-                return Err(DemError::StateMismatch(format!(
-                    "contact history names the pair ({i}, {j}), which is not in contact"
-                )));
-            }
-        }
-        for &(i, w, z) in &snap.history.walls {
-            if i as usize >= n || w > 2 {
-                return Err(DemError::StateMismatch(format!(
-                    "wall history names grain {i}, wall {w}"
-                )));
-            }
-            self.wall_zeta[i as usize][w as usize] = z;
-        }
+        // Each pair's ζ goes into both grains' slots; wall ζ by (grain, wall).
+        let mut wall_zeta = std::mem::take(&mut self.wall_zeta);
+        let placed = snap.history.place(
+            n,
+            |i, j, z| self.set_pair_history(i, j, z),
+            |i, w, z| wall_zeta[i][w] = z,
+        );
+        self.wall_zeta = wall_zeta;
+        placed?;
         self.recorded = false;
         Ok(())
     }

@@ -8,6 +8,17 @@ pub fn predict(r: f64, v: f64, a: f64, dt: f64) -> (f64, f64) {
     (r + v * dt + 0.5 * a * dt * dt, v + a * dt)
 }
 
+/// The predictor record of one grain for the next step, `[x, z, vx, vz, ω, R]`: centre and
+/// velocities predicted by eq. 8 from position `(x, z)`, velocity `v = [vx, vz, ω]` and
+/// acceleration `a = [ax, az, α]`, with its radius. One definition for the CPU backend and
+/// the CUDA upload, so both start a step from bitwise the same prediction.
+#[inline(always)]
+pub fn predicted(x: f64, z: f64, v: [f64; 3], a: [f64; 3], radius: f64, dt: f64) -> [f64; 6] {
+    let (px, vx) = predict(x, v[0], a[0], dt);
+    let (pz, vz) = predict(z, v[1], a[1], dt);
+    [px, pz, vx, vz, v[2] + a[2] * dt, radius]
+}
+
 /// Corrector for one coordinate: v(t+dt) = v(t) + ½(a(t) + a(t+dt)) dt.
 #[inline(always)]
 pub fn correct(v: f64, a_old: f64, a_new: f64, dt: f64) -> f64 {

@@ -135,3 +135,62 @@ pub struct Snapshot {
     /// Contact history.
     pub history: ContactHistory,
 }
+
+impl Snapshot {
+    /// The checks every backend makes before uploading this snapshot for a model whose
+    /// largest radius is `radius_max` [cm] (one definition, called by the CPU backend and the
+    /// CUDA ensemble): consistent lengths, positive radii, masses and inertias, no radius
+    /// above the model's maximum (the neighbour grid is sized by it).
+    pub fn check_upload(&self, radius_max: f64) -> crate::Result<()> {
+        use crate::DemError;
+        let g = &self.grains;
+        g.validate().map_err(DemError::StateMismatch)?;
+        for i in 0..g.len() {
+            if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
+                return Err(DemError::StateMismatch(format!(
+                    "grain {i} has a non-positive radius, mass or inertia"
+                )));
+            }
+            if g.radius[i].is_nan() || g.radius[i] > radius_max * (1.0 + 1e-12) {
+                return Err(DemError::StateMismatch(format!(
+                    "grain {i} has radius {} cm, above the model's maximum {} cm",
+                    g.radius[i], radius_max
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ContactHistory {
+    /// Places this history into a backend's contact slots for `n` grains (one definition for
+    /// every backend): `pair(i, j, ζ)` stores ζ in grain i's slot for partner j and says
+    /// whether j is in i's list (each pair is stored both ways); `wall(i, w, ζ)` stores a wall
+    /// contact's ζ. A pair not in contact, or an index out of range, is an error: the history
+    /// belongs to another state.
+    pub fn place(
+        &self,
+        n: usize,
+        mut pair: impl FnMut(usize, usize, f64) -> bool,
+        mut wall: impl FnMut(usize, usize, f64),
+    ) -> crate::Result<()> {
+        use crate::DemError;
+        for &(i, j, z) in &self.pairs {
+            let (i, j) = (i as usize, j as usize);
+            if i >= n || j >= n || !pair(i, j, z) || !pair(j, i, z) {
+                return Err(DemError::StateMismatch(format!(
+                    "contact history names the pair ({i}, {j}), which is not in contact"
+                )));
+            }
+        }
+        for &(i, w, z) in &self.walls {
+            if i as usize >= n || w > 2 {
+                return Err(DemError::StateMismatch(format!(
+                    "wall history names grain {i}, wall {w}"
+                )));
+            }
+            wall(i as usize, w as usize, z);
+        }
+        Ok(())
+    }
+}

@@ -265,6 +265,7 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
             .collect()
     };
     for (name, members, span) in experiments {
+        let first = diags.len();
         let mut scope = Scope::default();
         let mut own_keys: HashMap<String, Span> = HashMap::new();
         for (m, own) in &defaults {
@@ -293,6 +294,10 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
         ) {
             out.experiments.push(l);
         }
+        // Per experiment: one experiment's mistake never hides another's diagnostic.
+        let mut own = diags.split_off(first);
+        drop_consequences(&mut own);
+        diags.extend(own);
     }
     dedup(&mut diags);
     out.diagnostics = diags;
@@ -762,7 +767,7 @@ impl Eval<'_> {
                     lints::DIMENSION,
                     at,
                     format!("`{key}` must be {}, not {}", sp.dim, v.dim),
-                    unit_hint(sp.dim),
+                    unit_hint_found(sp.dim, v.dim),
                 );
                 return None;
             }
@@ -791,7 +796,7 @@ impl Eval<'_> {
                             lints::DIMENSION,
                             pm.span(),
                             format!("the radius half-width must be a length, not {}", h.dim),
-                            unit_hint(Dim::LENGTH),
+                            unit_hint_found(Dim::LENGTH, h.dim),
                         );
                         return None;
                     }
@@ -811,12 +816,20 @@ impl Eval<'_> {
                 lints::DIMENSION,
                 e.span(),
                 format!("{what} must be {dim}, not {}", q.dim),
-                unit_hint(dim),
+                unit_hint_found(dim, q.dim),
             );
             return None;
         }
         Some(q.value)
     }
+}
+
+/// How to fix a value of dimension `found` where `dim` is expected.
+fn unit_hint_found(dim: Dim, found: Dim) -> Option<String> {
+    if found == Dim::ONE || dim == Dim::ONE {
+        return unit_hint(dim);
+    }
+    unit_hint(dim).map(|h| h.replacen("give it a unit", "write it with another unit", 1))
 }
 
 fn unit_hint(dim: Dim) -> Option<String> {
@@ -834,6 +847,33 @@ fn unit_hint(dim: Dim) -> Option<String> {
         _ => return Some("write it without a unit".into()),
     };
     Some(format!("give it a unit, e.g. `{u}`"))
+}
+
+/// One mistake, one diagnostic: drops what follows from an error already reported.
+/// - "does not set `K`" when a misspelt key's did-you-mean names `K` (the key is there, misspelt);
+/// - an arithmetic or range error inside an imported file while the checked file itself has an
+///   error (a value of the user's, e.g. a negative gravity under a library's `sqrt(g …)`, is the
+///   cause; the library's line is not where to fix it).
+fn drop_consequences(diags: &mut Vec<Diagnostic>) {
+    let misspelt: Vec<String> = diags
+        .iter()
+        .filter(|d| d.code == lints::UNKNOWN_KEY.code)
+        .filter_map(|d| d.help.clone())
+        .collect();
+    let own_error = diags.iter().any(|d| {
+        d.severity == Severity::Error && d.span.file == 0 && d.code != lints::MISSING_REQUIRED.code
+    });
+    diags.retain(|d| {
+        let set = (d.code == lints::MISSING_REQUIRED.code && d.message.contains("does not set"))
+            .then(|| d.message.split('`').nth(3))
+            .flatten();
+        if set.is_some_and(|k| misspelt.iter().any(|h| h.contains(&format!("`{k}`")))) {
+            return false;
+        }
+        !(own_error
+            && d.span.file != 0
+            && (d.code == lints::ARITHMETIC.code || d.code == lints::OUT_OF_RANGE.code))
+    });
 }
 
 fn dedup(diags: &mut Vec<Diagnostic>) {
@@ -1195,7 +1235,11 @@ fn lower_point(
     if let Some(q) = mu {
         range("grains.friction", q.value >= 0.0, "must be ≥ 0");
     }
-    if let Some(q) = mu_w {
+    // μ_w defaults to μ (std/paper2018.silo): the same negative value is one mistake, reported
+    // at `grains.friction` only.
+    let same_as_mu =
+        matches!((mu, mu_w), (Some(a), Some(b)) if a.value.to_bits() == b.value.to_bits());
+    if let Some(q) = mu_w.filter(|_| !same_as_mu || mu.is_some_and(|m| m.value >= 0.0)) {
         range("silo.wall_friction", q.value >= 0.0, "must be ≥ 0");
     }
     if let Some(q) = t_coll {
@@ -1217,6 +1261,13 @@ fn lower_point(
         if let Some(v) = v {
             range(key, v >= 0.0, "must be ≥ 0");
         }
+    }
+    if let Some(g) = gravity {
+        range(
+            "gravity",
+            g.value > 0.0 && g.value.is_finite(),
+            "must be > 0 (its magnitude: gravity points along −z)",
+        );
     }
     if let Some(s) = seed {
         range(
@@ -1395,7 +1446,7 @@ fn lower_point(
                     lints::DIMENSION,
                     a.value.span,
                     format!("`{key}` must be {dim}, not {}", q.dim),
-                    unit_hint(dim),
+                    unit_hint_found(dim, q.dim),
                 );
                 return None;
             }

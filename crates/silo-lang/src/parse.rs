@@ -289,9 +289,12 @@ struct Builder {
 }
 
 impl Builder {
+    /// The span of `p` without the whitespace pest lets a compound rule end with, so a
+    /// caret covers the value (`20 s`) and not the space after it.
     fn span(&self, p: &Pair<Rule>) -> Span {
         let s = p.as_span();
-        Span::new(self.file, s.start(), s.end())
+        let trailing = s.as_str().len() - s.as_str().trim_end().len();
+        Span::new(self.file, s.start(), (s.end() - trailing).max(s.start()))
     }
 
     fn member(&self, p: Pair<Rule>) -> Option<Member> {

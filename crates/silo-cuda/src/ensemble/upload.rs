@@ -23,22 +23,7 @@ impl CudaEnsemble {
                     "all silos of an ensemble must share dt and the step count".into(),
                 ));
             }
-            s.grains.validate().map_err(DemError::StateMismatch)?;
-            // The same checks as the CPU backend's upload.
-            let g = &s.grains;
-            for i in 0..g.len() {
-                if !(g.radius[i] > 0.0 && g.mass[i] > 0.0 && g.inertia[i] > 0.0) {
-                    return Err(DemError::StateMismatch(format!(
-                        "grain {i} has a non-positive radius, mass or inertia"
-                    )));
-                }
-                if g.radius[i].is_nan() || g.radius[i] > m.radius_max * (1.0 + 1e-12) {
-                    return Err(DemError::StateMismatch(format!(
-                        "grain {i} has radius {} cm, above the model's maximum {} cm",
-                        g.radius[i], m.radius_max
-                    )));
-                }
-            }
+            s.check_upload(m.radius_max)?;
         }
         let ctx = CudaContext::new(0).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
@@ -135,7 +120,7 @@ impl CudaEnsemble {
         let mass = cat(&|g| g.mass.clone());
         let inertia = cat(&|g| g.inertia.clone());
         let theta = cat(&|g| g.theta.clone());
-        // The predictor of the first step (mirrors silo_dem::cpu::CpuBackend::predict_all).
+        // The predictor of the first step (silo_dem::integrator::predicted, as the CPU's).
         let mut pred = vec![0.0; 6 * n];
         // Between steps the current centres live in the predictor buffer the last step read:
         // pred[1] at parity 0.
@@ -144,14 +129,11 @@ impl CudaEnsemble {
             cur[6 * i] = pos[2 * i];
             cur[6 * i + 1] = pos[2 * i + 1];
             cur[6 * i + 5] = radius[i];
-            let (x, z) = (pos[2 * i], pos[2 * i + 1]);
-            let (v, a) = (&vel[3 * i..3 * i + 3], &acc[3 * i..3 * i + 3]);
-            pred[6 * i] = x + v[0] * dt + 0.5 * a[0] * dt * dt;
-            pred[6 * i + 1] = z + v[1] * dt + 0.5 * a[1] * dt * dt;
-            pred[6 * i + 2] = v[0] + a[0] * dt;
-            pred[6 * i + 3] = v[1] + a[1] * dt;
-            pred[6 * i + 4] = v[2] + a[2] * dt;
-            pred[6 * i + 5] = radius[i];
+            let v = [vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]];
+            let a = [acc[3 * i], acc[3 * i + 1], acc[3 * i + 2]];
+            let p =
+                silo_dem::integrator::predicted(pos[2 * i], pos[2 * i + 1], v, a, radius[i], dt);
+            pred[6 * i..6 * i + 6].copy_from_slice(&p);
         }
         let st = &stream;
         let up = |v: &[f64]| st.clone_htod(v).map_err(gpu_err);
@@ -222,8 +204,7 @@ impl CudaEnsemble {
         let mut wall = vec![0.0; 3 * n];
         for (si, s) in snapshots.iter().enumerate() {
             let g0 = self.params[si].grain0 as usize;
-            let count = s.grains.len();
-            let mut put = |i: usize, j: usize, z: f64| -> bool {
+            let put = |i: usize, j: usize, z: f64| -> bool {
                 let (gi, gj) = (g0 + i, (g0 + j) as u32);
                 match (0..len[gi] as usize).find(|&k| ids[k * n + gi] == gj) {
                     Some(k) => {
@@ -233,22 +214,8 @@ impl CudaEnsemble {
                     None => false,
                 }
             };
-            for &(i, j, z) in &s.history.pairs {
-                let (i, j) = (i as usize, j as usize);
-                if i >= count || j >= count || !put(i, j, z) || !put(j, i, z) {
-                    return Err(DemError::StateMismatch(format!(
-                        "contact history names the pair ({i}, {j}), which is not in contact"
-                    )));
-                }
-            }
-            for &(i, w, z) in &s.history.walls {
-                if i as usize >= count || w > 2 {
-                    return Err(DemError::StateMismatch(format!(
-                        "wall history names grain {i}, wall {w}"
-                    )));
-                }
-                wall[w as usize * n + g0 + i as usize] = z;
-            }
+            s.history
+                .place(s.grains.len(), put, |i, w, z| wall[w * n + g0 + i] = z)?;
         }
         self.stream
             .memcpy_htod(&zeta, &mut self.zeta)
