@@ -1,0 +1,270 @@
+//! The scope of one experiment: imports loaded depth first, members merged (later definitions
+//! override earlier ones by key), command-line overrides applied.
+
+use super::*;
+
+#[derive(Clone)]
+pub(super) struct Def {
+    pub(super) value: ast::Value,
+    pub(super) span: Span,
+}
+
+/// Everything defined for one experiment, after merging imports, top-level defaults and the
+/// experiment's own members (later definitions override earlier ones by key).
+#[derive(Default)]
+pub(super) struct Scope {
+    pub(super) keys: HashMap<String, Def>,
+    pub(super) lets: HashMap<String, Def>,
+    pub(super) let_order: Vec<(String, Span, bool)>,
+    pub(super) stages: Vec<ast::Stage>,
+    pub(super) probes: Vec<ast::Probe>,
+    pub(super) hooks: Vec<ast::Hook>,
+    pub(super) sweep: Option<ast::Sweep>,
+}
+
+/// Applies `--set` overrides to an experiment's scope: a key or `let` replaces its value (and
+/// a sweep axis over it), a stage setting replaces or adds that setting, an axis replaces or
+/// adds that axis.
+pub(super) fn apply_overrides(
+    scope: &mut Scope,
+    sets: &[crate::overrides::Override],
+    diags: &mut Vec<Diagnostic>,
+) {
+    use crate::overrides::Target;
+    for o in sets {
+        match &o.what {
+            Target::Key(a) => {
+                let key = canonical(&a.key);
+                let is_let = spec(&key).is_none() && scope.lets.contains_key(&a.key);
+                let member = if is_let {
+                    Member::Let(a.clone())
+                } else {
+                    Member::Assign(a.clone())
+                };
+                add_member(scope, &member, true, false, &mut HashMap::new(), diags);
+                if let Some(sw) = &mut scope.sweep {
+                    sw.axes.retain(|ax| {
+                        let k = canonical(&ax.key);
+                        k != key && !(key == "grains.radius" && k.starts_with("grains.radius"))
+                    });
+                    if sw.axes.is_empty() {
+                        scope.sweep = None;
+                    }
+                }
+            }
+            Target::Stage(s) => {
+                let Some(t) = scope.stages.iter_mut().find(|t| t.name == s.name) else {
+                    diags.push(lints::diag(
+                        lints::BAD_OVERRIDE,
+                        s.span,
+                        format!(
+                            "`--set {}`: the experiment has no stage `{}`",
+                            o.text, s.name
+                        ),
+                        Some(format!(
+                            "its stages are: {}",
+                            scope
+                                .stages
+                                .iter()
+                                .map(|t| t.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )),
+                    ));
+                    continue;
+                };
+                for a in &s.assigns {
+                    match t.assigns.iter_mut().find(|b| b.key == a.key) {
+                        Some(b) => *b = a.clone(),
+                        None => t.assigns.push(a.clone()),
+                    }
+                }
+                if s.until.is_some() {
+                    t.until = s.until.clone();
+                }
+                if !s.check.is_empty() {
+                    t.check = s.check.clone();
+                }
+            }
+            Target::Axis(ax) => {
+                let key = canonical(&ax.key);
+                match &mut scope.sweep {
+                    Some(sw) => match sw.axes.iter_mut().find(|b| canonical(&b.key) == key) {
+                        Some(b) => *b = ax.clone(),
+                        None => sw.axes.push(ax.clone()),
+                    },
+                    None => {
+                        scope.sweep = Some(ast::Sweep {
+                            span: ax.span,
+                            axes: vec![ax.clone()],
+                        })
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn load_imports(
+    file: &ast::File,
+    _file_index: usize,
+    loader: &dyn Loader,
+    sources: &mut Sources,
+    stack: &mut Vec<String>,
+    loaded: &mut HashSet<String>,
+    defaults: &mut Vec<(Member, bool)>,
+    diags: &mut Vec<Diagnostic>,
+) {
+    for imp in &file.imports {
+        let from = stack.last().cloned();
+        match loader.load(&imp.path, from.as_deref()) {
+            Err(why) => diags.push(lints::diag(lints::IMPORT_MISSING, imp.span, why, Some("standard-library modules start with `std/`; other paths are relative to the importing file".into()))),
+            Ok((name, text)) => {
+                if stack.contains(&name) {
+                    let chain = stack.iter().chain(std::iter::once(&name)).cloned().collect::<Vec<_>>().join(" → ");
+                    diags.push(lints::diag(lints::IMPORT_CYCLE, imp.span, format!("import cycle: {chain}"), Some("remove one of the imports".into())));
+                    continue;
+                }
+                if !loaded.insert(name.clone()) {
+                    continue; // already imported elsewhere: its defaults are in place
+                }
+                let idx = sources.add(name.clone(), text.clone());
+                match crate::parse::parse(&text, idx) {
+                    Err(d) => diags.push(d),
+                    Ok(ast) => {
+                        stack.push(name);
+                        load_imports(&ast, idx, loader, sources, stack, loaded, defaults, diags);
+                        stack.pop();
+                        defaults.extend(ast.defaults.into_iter().map(|m| (m, false)));
+                    }
+                }
+            }
+        }
+    }
+}
+
+pub(super) fn add_member(
+    scope: &mut Scope,
+    m: &Member,
+    in_experiment: bool,
+    own: bool,
+    seen: &mut HashMap<String, Span>,
+    diags: &mut Vec<Diagnostic>,
+) {
+    let mut set_key =
+        |scope: &mut Scope, key: String, a: &ast::Assign, diags: &mut Vec<Diagnostic>| {
+            if spec(&key).is_none() {
+                let cands = KEYS.iter().map(|k| k.key);
+                let short = key.rsplit('.').next().unwrap_or(&key).to_string();
+                let help = did_you_mean(&key, cands.clone()).or_else(|| {
+                    KEYS.iter()
+                        .find(|k| k.key.ends_with(&format!(".{short}")))
+                        .map(|k| format!("did you mean `{}`?", k.key))
+                });
+                diags.push(lints::diag(
+                    lints::UNKNOWN_KEY,
+                    a.key_span,
+                    format!("unknown key `{key}`"),
+                    help.or(Some(format!(
+                        "known keys: {}",
+                        KEYS.iter().map(|k| k.key).collect::<Vec<_>>().join(", ")
+                    ))),
+                ));
+                return;
+            }
+            if let Some(prev) = seen.insert(key.clone(), a.key_span) {
+                let _ = prev;
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    a.key_span,
+                    format!("`{key}` is set twice"),
+                    Some("remove one of the assignments".into()),
+                ));
+            }
+            scope.keys.insert(
+                key,
+                Def {
+                    value: a.value.clone(),
+                    span: a.key_span,
+                },
+            );
+        };
+    match m {
+        Member::Block(b) => {
+            for a in &b.assigns {
+                set_key(scope, format!("{}.{}", b.name, a.key), a, diags);
+            }
+        }
+        Member::Assign(a) => set_key(scope, canonical(&a.key), a, diags),
+        Member::Let(a) => {
+            if NAMES.contains(&a.key.as_str()) {
+                let what = match a.key.as_str() {
+                    "g" => "set `gravity = …` to change it",
+                    "dt" => "set `dt = …` (or `integrator.dt`) to change it",
+                    "t_coll" => "set `contact.t_coll = …` to change it",
+                    _ => "it is computed from the plan",
+                };
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    a.key_span,
+                    format!("`let {}` would shadow the built-in name `{}`", a.key, a.key),
+                    Some(format!("use another name; {what}")),
+                ));
+                return;
+            }
+            if seen.insert(format!("let {}", a.key), a.key_span).is_some() {
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    a.key_span,
+                    format!("`let {}` is defined twice", a.key),
+                    None,
+                ));
+            }
+            if scope
+                .lets
+                .insert(
+                    a.key.clone(),
+                    Def {
+                        value: a.value.clone(),
+                        span: a.key_span,
+                    },
+                )
+                .is_none()
+                || own
+            {
+                scope.let_order.push((a.key.clone(), a.key_span, own));
+            }
+        }
+        Member::Stage(s) => {
+            if in_experiment && seen.insert(format!("stage {}", s.name), s.span).is_some() {
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    s.span,
+                    format!("stage `{}` is defined twice", s.name),
+                    Some("give each stage its own name".into()),
+                ));
+                return;
+            }
+            // A stage replaces an imported one of the same name, in place.
+            match scope.stages.iter_mut().find(|t| t.name == s.name) {
+                Some(t) => *t = s.clone(),
+                None => scope.stages.push(s.clone()),
+            }
+        }
+        Member::Probe(p) => scope.probes.push(p.clone()),
+        Member::Hook(h) => scope.hooks.push(h.clone()),
+        Member::Sweep(s) => {
+            if in_experiment && scope.sweep.is_some() && seen.contains_key("sweep") {
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    s.span,
+                    "a second `sweep` block",
+                    Some("put all axes in one sweep".into()),
+                ));
+            }
+            seen.insert("sweep".into(), s.span);
+            scope.sweep = Some(s.clone());
+        }
+    }
+}
