@@ -4,11 +4,14 @@ use cudarc::nvrtc::{CompileOptions, Ptx, compile_ptx_with_opts};
 use std::sync::Mutex;
 
 /// The CUDA C source of every kernel, embedded in the binary: the step (`dem.cu`) and the
-/// measurements (`measure.cu`), compiled as one module.
+/// measurements (`measure.cu`), compiled as one module with the per-function parity kernel
+/// (`parity.cu`, [`crate::parity`]).
 pub const KERNEL_SOURCE: &str = concat!(
     include_str!("kernels/dem.cu"),
     "\n",
-    include_str!("kernels/measure.cu")
+    include_str!("kernels/measure.cu"),
+    "\n",
+    include_str!("kernels/parity.cu")
 );
 
 /// Whether libnvrtc can be loaded here (never panics).
@@ -86,6 +89,7 @@ mod tests {
             "obs_profile",
             "obs_psi6_grain",
             "obs_psi6_sum",
+            "parity_contact",
         ] {
             assert!(
                 ptx.contains(&format!(".entry {k}")),

@@ -11,6 +11,7 @@
 
 mod ensemble;
 mod kernels;
+pub mod parity;
 
 pub use ensemble::{CudaBackend, CudaEnsemble};
 pub use kernels::{KERNEL_SOURCE, compile_ptx, nvrtc_available};

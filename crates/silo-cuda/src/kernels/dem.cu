@@ -85,6 +85,21 @@ __device__ __forceinline__ bool wall_contact(const Silo& s, double dt, double ga
     return true;
 }
 
+// mirrors silo_dem::integrator::predict (the position part): r + v dt + ½ a dt²
+__device__ __forceinline__ double predict_r(double r, double v, double a, double dt) {
+    return r + v * dt + 0.5 * a * dt * dt;
+}
+
+// mirrors silo_dem::integrator::predict (the velocity part): v + a dt
+__device__ __forceinline__ double predict_v(double v, double a, double dt) {
+    return v + a * dt;
+}
+
+// mirrors silo_dem::integrator::correct: v + ½ (a_old + a_new) dt
+__device__ __forceinline__ double correct_v(double v, double a_old, double a_new, double dt) {
+    return v + 0.5 * (a_old + a_new) * dt;
+}
+
 // mirrors silo_dem::state::BaseMotion::height
 __device__ __forceinline__ double base_height(const Silo& s, long long step, double dt) {
     return s.base_z0 + s.base_v * ((double)(step - s.base_step0) * dt);
@@ -197,25 +212,25 @@ extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of
     double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * inv_inertia[i]};
     double v[3] = {vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]};
     double a[3] = {acc[3 * i], acc[3 * i + 1], acc[3 * i + 2]};
-    // mirrors silo_dem::integrator::predict (θ) and ::correct
-    theta[i] = theta[i] + v[2] * dt + 0.5 * a[2] * dt * dt;
+    // silo_dem::integrator::predict (θ) and ::correct
+    theta[i] = predict_r(theta[i], v[2], a[2], dt);
     for (int d = 0; d < 3; ++d) {
-        v[d] = v[d] + 0.5 * (a[d] + a_new[d]) * dt;
+        v[d] = correct_v(v[d], a[d], a_new[d], dt);
         a[d] = a_new[d];
         vel[3 * i + d] = v[d];
         acc[3 * i + d] = a[d];
     }
     const double* r = pred_in + 6 * (size_t)i;
-    double x = r[0] + v[0] * dt + 0.5 * a[0] * dt * dt;
-    double vx = v[0] + a[0] * dt;
-    double z = r[1] + v[1] * dt + 0.5 * a[1] * dt * dt;
-    double vz = v[1] + a[1] * dt;
+    double x = predict_r(r[0], v[0], a[0], dt);
+    double vx = predict_v(v[0], a[0], dt);
+    double z = predict_r(r[1], v[1], a[1], dt);
+    double vz = predict_v(v[1], a[1], dt);
     double* o = pred_out + 6 * (size_t)i;
     o[0] = x;
     o[1] = z;
     o[2] = vx;
     o[3] = vz;
-    o[4] = v[2] + a[2] * dt;
+    o[4] = predict_v(v[2], a[2], dt);
     o[5] = r[5];
     double dx = x - ref_pos[2 * i], dz = z - ref_pos[2 * i + 1];
     double d2 = dx * dx + dz * dz;
