@@ -48,6 +48,7 @@ mod keys;
 mod lower;
 mod rhai;
 mod scope;
+mod stage;
 mod sweep;
 
 use eval::*;
@@ -55,6 +56,7 @@ use keys::*;
 use lower::*;
 use rhai::*;
 use scope::*;
+use stage::*;
 use sweep::*;
 
 /// Checks the file `root` and everything it imports.

@@ -1,4 +1,5 @@
-//! Hooks compiled at check time (E0601) and checked against the host API (E0602).
+//! Hooks lowered (point, stage, cadence, inline or imported code), compiled at check time (E0601)
+//! and checked against the host API (E0602).
 
 use super::*;
 
@@ -31,4 +32,94 @@ pub(super) fn compile_rhai(ev: &Eval, src: &str, body: Span, sources: &Sources) 
             p.help,
         );
     }
+}
+
+/// Lowers one hook (`in_stage`: the stage it is written in, `stage_names`: the experiment's); `None` (with a diagnostic) when
+/// it cannot be.
+pub(super) fn lower_hook(
+    ev: &Eval,
+    h: &ast::Hook,
+    in_stage: Option<String>,
+    stage_names: &[&str],
+    dt: Option<Quantity>,
+    loader: &dyn Loader,
+    sources: &mut Sources,
+) -> Option<plan::Hook> {
+    let point = match h.point.as_str() {
+        "on_stage_start" => plan::HookPoint::StageStart,
+        "on_stage_end" => plan::HookPoint::StageEnd,
+        "on_sample" => plan::HookPoint::Sample,
+        other => {
+            ev.err(
+                lints::UNKNOWN_KIND,
+                h.span,
+                format!("unknown hook point `{other}`"),
+                did_you_mean(other, HOOK_POINTS.iter().copied()).or(Some(
+                    "hook points: on_stage_start, on_stage_end, on_sample".into(),
+                )),
+            );
+            return None;
+        }
+    };
+    let stage = match (&h.stage, in_stage) {
+        (Some((s, span)), _) => {
+            if !stage_names.contains(&s.as_str()) {
+                ev.err(
+                    lints::PROBE_STAGE,
+                    *span,
+                    format!("hook in stage `{s}`, which does not exist"),
+                    did_you_mean(s, stage_names.iter().copied()),
+                );
+            }
+            Some(s.clone())
+        }
+        (None, s) => s,
+    };
+    let every = h
+        .every
+        .as_ref()
+        .map(|e| cadence(ev, e, dt.map(|d| d.value)))
+        .unwrap_or(Some(100))
+        .unwrap_or(100);
+    let (source, origin) = match &h.code {
+        HookCode::Inline(src, span) => {
+            let (line, _) = sources.line_col(span.file, span.start);
+            compile_rhai(ev, src, *span, sources);
+            (
+                src.clone(),
+                format!("{}:{line}", sources.files[span.file].0),
+            )
+        }
+        HookCode::File(path, span) => {
+            let from = sources.files[span.file].0.clone();
+            match loader.load(path, Some(&from)) {
+                Ok((fname, text)) => {
+                    for p in crate::hooks::check(&text) {
+                        ev.err(
+                            if p.syntax {
+                                lints::RHAI
+                            } else {
+                                lints::HOOK_API
+                            },
+                            *span,
+                            format!("{fname}:{}:{}: {}", p.line, p.col, p.message),
+                            p.help,
+                        );
+                    }
+                    (text, format!("{fname}:1"))
+                }
+                Err(why) => {
+                    ev.err(lints::IMPORT_MISSING, *span, why, None);
+                    return None;
+                }
+            }
+        }
+    };
+    Some(plan::Hook {
+        point,
+        stage,
+        every,
+        source,
+        origin,
+    })
 }
