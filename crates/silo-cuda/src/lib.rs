@@ -16,6 +16,29 @@ pub mod parity;
 pub use ensemble::{CudaBackend, CudaEnsemble};
 pub use kernels::{KERNEL_SOURCE, compile_ptx, nvrtc_available};
 
+/// What can go wrong on the GPU. Travels through the engine as `DemError::Device`, whole.
+#[derive(Debug, thiserror::Error)]
+pub enum CudaError {
+    /// No driver or no device.
+    #[error("no usable GPU: {0}")]
+    NoDevice(String),
+    /// NVRTC could not compile the kernels (its log is in the message).
+    #[error("the kernels do not compile: {0}")]
+    Compile(String),
+    /// A CUDA driver call failed.
+    #[error("a CUDA driver call failed: {0}")]
+    Driver(#[from] cudarc::driver::DriverError),
+    /// A CUDA graph could not be made.
+    #[error("{0}")]
+    Graph(&'static str),
+}
+
+impl From<CudaError> for silo_dem::DemError {
+    fn from(e: CudaError) -> silo_dem::DemError {
+        silo_dem::DemError::Device(silo_dem::Cause::new(e))
+    }
+}
+
 /// Whether a CUDA driver and at least one device are present (never panics).
 pub fn device_available() -> Result<String, String> {
     // SAFETY: only probes whether the driver library can be loaded.

@@ -118,6 +118,24 @@ pub enum DemError {
     /// A checkpoint or failure record could not be encoded or written.
     #[error("checkpoint: {0}")]
     Checkpoint(#[source] Cause),
+    /// More grains in one cell of the neighbour grid than it holds (the GPU's fixed cell
+    /// capacity): grains overlap far more than a contact law allows.
+    #[error(
+        "more than {cap} grains in one neighbour cell near grain {grain} at step {step}: grains \
+         overlap far more than a contact law allows (check dt and stiffness)"
+    )]
+    CellOverflow {
+        /// Step of detection.
+        step: u64,
+        /// A grain of the full cell.
+        grain: usize,
+        /// The cell capacity.
+        cap: usize,
+    },
+    /// The GPU failed (`silo-cuda`'s `CudaError`: no device, a kernel that does not compile,
+    /// a driver call that failed).
+    #[error("cuda: {0}")]
+    Device(#[source] Cause),
     /// A backend-specific failure (device errors and the like).
     #[error("{backend} backend: {message}")]
     Backend {
@@ -137,13 +155,14 @@ impl DemError {
             DemError::Hook(_) | DemError::HookBase { .. } | DemError::TooFastHookBase { .. } => {
                 C::Hook
             }
-            DemError::Backend { .. } => C::Device,
+            DemError::Backend { .. } | DemError::Device(_) => C::Device,
             DemError::InvalidParameter { .. }
             | DemError::Placement(_)
             | DemError::NonFinite { .. }
             | DemError::TooFast { .. }
             | DemError::Escaped { .. }
             | DemError::NeighborOverflow { .. }
+            | DemError::CellOverflow { .. }
             | DemError::StateMismatch(_) => C::Simulation,
         }
     }
@@ -257,6 +276,13 @@ mod tests {
             message: "lost".into(),
         };
         assert_eq!(device.class().exit_code(), 5);
+        assert_eq!(DemError::Device(Cause::new(io())).class().exit_code(), 5);
+        let full = DemError::CellOverflow {
+            step: 9,
+            grain: 2,
+            cap: 8,
+        };
+        assert_eq!(full.class(), FailureClass::Simulation);
         assert_eq!(
             Cause::new(io()),
             Cause::new(io()),

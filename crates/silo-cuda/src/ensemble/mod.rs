@@ -1,5 +1,6 @@
 //! Many independent silos in one set of device arrays, stepped by one CUDA graph.
 
+use crate::CudaError;
 use crate::kernels::compile_ptx;
 use cudarc::driver::{
     CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, DeviceRepr, LaunchConfig,
@@ -91,11 +92,8 @@ fn grid(threads: usize, block: u32) -> LaunchConfig {
     }
 }
 
-fn gpu_err(e: impl std::fmt::Debug) -> DemError {
-    DemError::Backend {
-        backend: "cuda",
-        message: format!("{e:?}"),
-    }
+fn gpu_err(e: impl Into<CudaError>) -> DemError {
+    e.into().into()
 }
 
 struct Kernels {

@@ -124,10 +124,9 @@ impl CudaEnsemble {
             .end_capture(sys::CUgraphInstantiate_flags(0))
             .map_err(gpu_err)?;
         res?;
-        self.graph =
-            Some(SendGraph(graph.ok_or_else(|| {
-                gpu_err("stream capture produced no graph")
-            })?));
+        self.graph = Some(SendGraph(graph.ok_or_else(|| {
+            gpu_err(CudaError::Graph("stream capture produced no graph"))
+        })?));
         Ok(())
     }
 
@@ -234,12 +233,10 @@ impl CudaEnsemble {
         } else if e[2] != NO_ERROR {
             found = Some((
                 e[2],
-                DemError::Backend {
-                    backend: "cuda",
-                    message: format!(
-                        "more than {CELL_CAP} grains in one neighbour cell near grain {} (grains overlap far too much)",
-                        self.local(e[2])
-                    ),
+                DemError::CellOverflow {
+                    step,
+                    grain: self.local(e[2]),
+                    cap: CELL_CAP,
                 },
             ));
         }

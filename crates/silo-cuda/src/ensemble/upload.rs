@@ -6,10 +6,7 @@ use super::*;
 impl CudaEnsemble {
     /// Uploads one snapshot per silo (all at the same step, with the same dt) to GPU 0.
     pub fn new(models: &[Model], snapshots: &[Snapshot]) -> Result<CudaEnsemble> {
-        crate::device_available().map_err(|m| DemError::Backend {
-            backend: "cuda",
-            message: m,
-        })?;
+        crate::device_available().map_err(|m| gpu_err(CudaError::NoDevice(m)))?;
         if models.is_empty() || models.len() != snapshots.len() {
             return Err(DemError::StateMismatch(
                 "an ensemble needs one model per snapshot".into(),
@@ -33,10 +30,7 @@ impl CudaEnsemble {
         let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
         let ptx =
             compile_ptx("compute_90").or_else(|_| compile_ptx(&format!("compute_{major}{minor}")));
-        let ptx = ptx.map_err(|m| DemError::Backend {
-            backend: "cuda",
-            message: m,
-        })?;
+        let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
         let module = ctx
             .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
             .map_err(gpu_err)?;
