@@ -790,7 +790,8 @@ pub fn parse_points(spec: &str, n: usize) -> Result<Vec<usize>, String> {
 
 /// Where two plans (as JSON) differ, as `key: old → new`; `None` when they are the same plan.
 /// A hook's `origin` (the `file:line` it was read from, which depends on how the file was
-/// named on the command line) is not part of the plan's identity: its source is.
+/// named on the command line) is not part of the plan's identity: its source is; nor is
+/// `point_meta` (how the tables type the sweep coordinates).
 pub(crate) fn plan_difference(old: &serde_json::Value, new: &serde_json::Value) -> Option<String> {
     fn strip(v: &serde_json::Value) -> serde_json::Value {
         // Through `Plan`, so fields added since the checkpoint was written take their defaults.
@@ -804,6 +805,11 @@ pub(crate) fn plan_difference(old: &serde_json::Value, new: &serde_json::Value) 
                     o.remove("origin");
                 }
             }
+        }
+        // How the sweep coordinates are typed in the tables changes no result (and plans
+        // checkpointed before it existed lack it).
+        if let Some(o) = v.as_object_mut() {
+            o.remove("point_meta");
         }
         v
     }
@@ -1182,4 +1188,29 @@ fn execute(
             ),
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plan's identity leaves out the hooks' origins and the tables' typing of the sweep
+    /// coordinates, and names the first key that really differs.
+    #[test]
+    fn plan_identity_ignores_origins_and_point_meta() {
+        let mut p = Plan::paper(100, 3);
+        p.point = vec![("seed".into(), 3.0)];
+        let old = serde_json::to_value(&p).unwrap(); // as checkpointed before point_meta
+        p.point_meta = vec![silo_plan::AxisMeta {
+            unit: String::new(),
+            integer: true,
+        }];
+        let new = serde_json::to_value(&p).unwrap();
+        assert!(new.get("point_meta").is_some());
+        assert_eq!(plan_difference(&old, &new), None);
+        let mut q = p.clone();
+        q.grains.friction = 0.7;
+        let d = plan_difference(&new, &serde_json::to_value(&q).unwrap()).unwrap();
+        assert!(d.starts_with("grains.friction"), "{d}");
+    }
 }
