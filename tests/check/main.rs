@@ -304,3 +304,35 @@ fn imports_are_read_safely() {
     let out = check(&d.join("bom.silo").to_string_lossy(), &FsLoader);
     assert!(out.diagnostics.is_empty(), "{:?}", out.diagnostics);
 }
+
+/// A file that imports a library overrides the library's keys and `let`s (later files win), and
+/// its experiments override the file; the plan holds the overriding values.
+#[test]
+fn an_importing_file_overrides_its_imports() {
+    let dir = std::env::temp_dir().join(format!("silo-override-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("lib.silo"),
+        "import \"std/paper2018.silo\"\nsilo { width = 30 cm }\nlet n = 50\n",
+    )
+    .unwrap();
+    let f = dir.join("top.silo");
+    std::fs::write(
+        &f,
+        "import \"lib.silo\"\nsilo { width = 40 cm }\nlet n = 100\n\
+         experiment a { grains { count = n } }\n\
+         experiment b { grains { count = n } silo { width = 60 cm } }\n",
+    )
+    .unwrap();
+    let out = check(&f.to_string_lossy(), &FsLoader);
+    let rendered: String = out
+        .diagnostics
+        .iter()
+        .map(|d| out.sources.render_human(d))
+        .collect();
+    assert!(out.diagnostics.is_empty(), "{rendered}");
+    let plan = |k: usize| &out.experiments[k].plans[0];
+    assert_eq!((plan(0).silo.width, plan(0).grains.count), (40.0, 100));
+    assert_eq!(plan(1).silo.width, 60.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

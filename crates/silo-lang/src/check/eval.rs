@@ -114,6 +114,19 @@ impl Eval<'_> {
         }
         if let Some(def) = self.scope.lets.get(p) {
             self.used.borrow_mut().insert(p.to_string());
+            if def.value.pm.is_some() {
+                // A name stands for one value: its spread would be dropped without a word.
+                self.err(
+                    lints::DIMENSION,
+                    def.value.span,
+                    format!("`let {p}` has a spread (`a ± b`), but a name stands for one value"),
+                    Some(
+                        "only `grains.radius` takes `a ± b`: write it there (`radius = 0.5 cm +- 0.1 cm`), or drop the spread"
+                            .into(),
+                    ),
+                );
+                return None;
+            }
             return self.memoized(&format!("let {p}"), span, || self.expr(&def.value.expr));
         }
         let key = canonical(p);

@@ -173,8 +173,12 @@ pub(super) fn add_member(
                 ));
                 return;
             }
-            if let Some(prev) = seen.insert(key.clone(), a.key_span) {
-                let _ = prev;
+            // Set twice in one file is a mistake; set again by a file that imports the one that
+            // set it is an override (a library on top of std changes std's value).
+            if seen
+                .insert(format!("{}\u{0}{key}", a.key_span.file), a.key_span)
+                .is_some()
+            {
                 diags.push(lints::diag(
                     lints::DUPLICATE,
                     a.key_span,
@@ -213,7 +217,10 @@ pub(super) fn add_member(
                 ));
                 return;
             }
-            if seen.insert(format!("let {}", a.key), a.key_span).is_some() {
+            if seen
+                .insert(format!("{}\u{0}let {}", a.key_span.file, a.key), a.key_span)
+                .is_some()
+            {
                 diags.push(lints::diag(
                     lints::DUPLICATE,
                     a.key_span,

@@ -84,6 +84,14 @@ pub(super) fn lower_stage(
                 None,
             );
         }
+        if a.value.pm.is_some() {
+            ev.err(
+                lints::DIMENSION,
+                a.value.span,
+                format!("`{}` takes a single value, not `a ± b`", a.key),
+                Some("only `grains.radius` takes a spread".into()),
+            );
+        }
         let q = if a.key == "lattice" {
             None
         } else {
