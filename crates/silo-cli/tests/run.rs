@@ -891,11 +891,12 @@ experiment failing {
 }
 
 /// Sweep tables are tidy: every point's tables end with one typed column per sweep axis
-/// (named `grains_friction`, `seed`, a `let`'s own name), the sweep summary has the same
+/// (named as the summary's columns, `friction` and `seed`, or a `let`'s own name), the sweep
+/// summary has the same
 /// columns, and the pandas, polars and DuckDB examples of docs/outputs.md run on them.
 #[test]
 fn sweep_tables_carry_typed_axis_columns() {
-    use arrow_array::Int64Array;
+    use arrow_array::UInt64Array;
     let d = tmp("tidy");
     let f = d.join("s.silo");
     std::fs::write(
@@ -927,7 +928,7 @@ experiment swept {
             .map(|f| f.name().clone())
             .collect()
     };
-    let axes = ["grains_friction", "seed", "speed"];
+    let axes = ["friction", "seed", "speed"];
     for (p, (mu, seed)) in [(0.2, 1), (0.2, 2), (0.4, 1), (0.4, 2)]
         .into_iter()
         .enumerate()
@@ -947,12 +948,12 @@ experiment swept {
         }
         let b = read(&dir.join("forces.parquet"));
         assert!(b.num_rows() > 10);
-        assert!(col(&b, "grains_friction").values().iter().all(|&v| v == mu));
+        assert!(col(&b, "friction").values().iter().all(|&v| v == mu));
         let s = b.column_by_name("seed").unwrap();
         let s = s
             .as_any()
-            .downcast_ref::<Int64Array>()
-            .expect("seed is Int64");
+            .downcast_ref::<UInt64Array>()
+            .expect("seed is UInt64, as in the summary");
         assert!(s.values().iter().all(|&v| v == seed));
         let field = b.schema().field_with_name("speed").unwrap().clone();
         assert_eq!(
@@ -964,8 +965,12 @@ experiment swept {
     let s = read(&root.join("summary.parquet"));
     assert_eq!(s.num_rows(), 4);
     let n = names(&s);
-    assert_eq!(&n[n.len() - 2..], ["grains_friction", "speed"]);
-    assert_eq!(col(&s, "grains_friction").values(), &[0.2, 0.2, 0.4, 0.4]);
+    assert_eq!(
+        n.last().map(String::as_str),
+        Some("speed"),
+        "the axis it has no column of"
+    );
+    assert_eq!(col(&s, "friction").values(), &[0.2, 0.2, 0.4, 0.4]);
 
     // The documented dataframe examples, run as written (their `results = …` line pointed here).
     let have = Command::new("python3")

@@ -34,7 +34,9 @@ pub fn axis_constants(plan: &Plan) -> Vec<Constant> {
             Constant {
                 name: Plan::axis_column(key),
                 unit: meta.unit,
-                value: if meta.integer {
+                value: if Plan::axis_is_count(key) && *v >= 0.0 {
+                    Value::U64(*v as u64)
+                } else if meta.integer {
                     Value::OptI64(Some(*v as i64))
                 } else {
                     Value::F64(*v)

@@ -44,15 +44,16 @@ fn axes(rows: &[(Plan, Summary)]) -> Vec<(String, String, String, bool)> {
     let mut out: Vec<(String, String, String, bool)> = Vec::new();
     for (p, _) in rows {
         for (k, (key, _)) in p.point.iter().enumerate() {
-            // `seed` is a column already, with the same value.
-            if key == "seed" || out.iter().any(|a| a.0 == *key) {
+            // An axis the summary has a column of (`seed`, `grains`, `friction`, `width`…) is
+            // that column, with the same value.
+            if Plan::axis_is_summary_column(key) || out.iter().any(|a| a.0 == *key) {
                 continue;
             }
-            let meta = p.point_meta.get(k).cloned().unwrap_or_default();
             let mut col = Plan::axis_column(key);
             if COLUMNS.iter().any(|c| c.0 == col) {
                 col = format!("axis_{col}");
             }
+            let meta = p.point_meta.get(k).cloned().unwrap_or_default();
             out.push((key.clone(), col, meta.unit, meta.integer));
         }
     }
@@ -163,12 +164,14 @@ mod tests {
             ("grains.count".into(), count as f64),
             ("grains.friction".into(), mu),
             ("seed".into(), seed as f64),
+            ("mu_w_ratio".into(), 2.0),
+            ("status".into(), 1.5),
         ];
         let int = |integer| AxisMeta {
             unit: String::new(),
             integer,
         };
-        p.point_meta = vec![int(true), int(false), int(true)];
+        p.point_meta = vec![int(true), int(false), int(true), int(true), int(false)];
         p
     }
 
@@ -204,21 +207,17 @@ mod tests {
         ];
         let t = summary_table(&rows).unwrap();
         let names = t.column_names();
-        assert_eq!(
-            &names[names.len() - 2..],
-            ["grains_count", "grains_friction"]
-        );
-        assert_eq!(
-            names.iter().filter(|n| *n == "seed").count(),
-            1,
-            "seed is not repeated"
-        );
+        assert_eq!(&names[names.len() - 2..], ["mu_w_ratio", "axis_status"]);
+        for c in ["seed", "grains", "friction"] {
+            assert_eq!(
+                names.iter().filter(|n| *n == c).count(),
+                1,
+                "{c} is not repeated"
+            );
+        }
         let b = t.batch().unwrap();
-        assert_eq!(col::<Int64Array>(&b, "grains_count").values(), &[200, 400]);
-        assert_eq!(
-            col::<Float64Array>(&b, "grains_friction").values(),
-            &[0.4, 0.6]
-        );
+        assert_eq!(col::<Float64Array>(&b, "friction").values(), &[0.4, 0.6]);
+        assert_eq!(col::<Int64Array>(&b, "mu_w_ratio").values(), &[2, 2]);
         let s = col::<Float64Array>(&b, "base_stress");
         assert!(
             s.value(0) == 100.0 && s.is_null(1),

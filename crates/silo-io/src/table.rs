@@ -185,7 +185,7 @@ pub struct Constant {
     pub name: String,
     /// CGS unit ("" for none).
     pub unit: String,
-    /// The value ([`Value::F64`] or [`Value::OptI64`]).
+    /// The value ([`Value::F64`], [`Value::U64`], [`Value::OptI64`] or [`Value::Str`]).
     pub value: Value,
 }
 
@@ -340,6 +340,10 @@ impl Table {
                 Value::OptI64(v) => (
                     DataType::Int64,
                     Arc::new(Int64Array::from(vec![*v; self.rows])),
+                ),
+                Value::U64(v) => (
+                    DataType::UInt64,
+                    Arc::new(UInt64Array::from(vec![*v; self.rows])),
                 ),
                 Value::F64(v) => (
                     DataType::Float64,

@@ -67,10 +67,45 @@ pub struct AxisMeta {
 }
 
 impl Plan {
-    /// The column name of sweep coordinate `key` in the tables: the key with `.` written `_`
-    /// (`grains.count` → `grains_count`), so that SQL and dataframe tools need no quoting.
+    /// The column name of sweep coordinate `key` in the tables: for a key the summary has a
+    /// column of, that column's name (`grains.count` → `grains`, `grains.friction` →
+    /// `friction`, `silo.width` → `width`, `grains.radius` → `radius_mean`, `seed`); otherwise
+    /// the key with `.` written `_` (`stage.lower.duration` → `stage_lower_duration`; a `let`
+    /// keeps its name), so that SQL and dataframe tools need no quoting.
     pub fn axis_column(key: &str) -> String {
-        key.replace(['.', ' ', '-'], "_")
+        match key {
+            "grains.count" => "grains".into(),
+            "grains.friction" => "friction".into(),
+            "silo.width" => "width".into(),
+            "silo.wall_friction" => "wall_friction".into(),
+            "grains.radius" | "grains.radius.mean" => "radius_mean".into(),
+            "grains.radius.half_width" => "radius_half_width".into(),
+            "gravity" => "gravity".into(),
+            other => other.replace(['.', ' ', '-'], "_"),
+        }
+    }
+
+    /// Whether sweep coordinate `key` is a column of the summary already (`seed`, and the keys
+    /// [`Plan::axis_column`] names after a summary column).
+    pub fn axis_is_summary_column(key: &str) -> bool {
+        matches!(
+            key,
+            "seed"
+                | "grains.count"
+                | "grains.friction"
+                | "silo.width"
+                | "silo.wall_friction"
+                | "grains.radius"
+                | "grains.radius.mean"
+                | "grains.radius.half_width"
+                | "gravity"
+        )
+    }
+
+    /// Whether sweep coordinate `key` is written as an unsigned integer column (`seed` and
+    /// `grains.count`, as in the summary) rather than by its [`AxisMeta`].
+    pub fn axis_is_count(key: &str) -> bool {
+        key == "seed" || key == "grains.count"
     }
 }
 
