@@ -1026,3 +1026,38 @@ experiment swept {
         );
     }
 }
+
+/// A run with no `wall_forces` sample has no time mean of σ_zz: the terminal says n/a, and the
+/// manifest and `summary.parquet` hold null for it and its error, never the instantaneous value
+/// dressed as a mean.
+#[test]
+fn no_samples_means_null_not_a_number() {
+    let d = tmp("nosamples");
+    let f = d.join("n.silo");
+    std::fs::write(
+        &f,
+        "import \"std/paper2018.silo\"\nexperiment bare {\n  grains { count = 40 }\n  \
+         stage settle { until time > 0.01 s }\n  stage lower : custom { duration = 0.002 s }\n}\n",
+    )
+    .unwrap();
+    let (code, err) = run_on_cpu(&f, &d, &[]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("σ_zz(base) n/a (no wall_forces samples)"),
+        "{err}"
+    );
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("bare/manifest.json")).unwrap()).unwrap();
+    for k in ["base_stress", "base_stress_stderr", "base_stress_n_eff"] {
+        assert!(m["summary"][k].is_null(), "{k}: {}", m["summary"]);
+    }
+    assert_eq!(m["summary"]["base_stress_samples"], 0);
+    let s = read(&d.join("bare/summary.parquet"));
+    for k in ["base_stress", "base_stress_stderr", "base_stress_n_eff"] {
+        assert!(
+            s.column_by_name(k).unwrap().is_null(0),
+            "{k} in summary.parquet"
+        );
+    }
+    assert!(col(&s, "column_height").value(0) > 0.0);
+}

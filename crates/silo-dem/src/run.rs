@@ -76,39 +76,55 @@ pub trait Hooks {
 /// No hooks.
 impl Hooks for () {}
 
-/// One line per run: the headline numbers.
+/// A float that JSON may hold as `null`: serde_json writes a NaN (a failed run's kinetic
+/// energy, an unmeasured σ_zz) as `null`, so reading it back must give NaN, not an error.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    use serde::Deserialize;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// One line per run: the headline numbers. In a manifest, a value that is not a number is
+/// `null`, and so are σ_zz and its error when no `wall_forces` sample was taken.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Summary {
     /// Steps taken.
     pub steps: u64,
     /// Simulated time [s].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub time: f64,
     /// Base stress σ_zz = F_base / L averaged over the second half of the last stage's
     /// wall-force samples [dyn/cm] (paper §IV: "after a transient").
+    #[serde(deserialize_with = "f64_or_nan")]
     pub base_stress: f64,
     /// Standard error of that mean by blocking (Flyvbjerg–Petersen, [`crate::stats`]): the
     /// samples are correlated, so σ/√n would understate it many times over [dyn/cm].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub base_stress_stderr: f64,
     /// Samples in that average.
     pub base_stress_samples: usize,
     /// Effective number of independent samples in it, s² / stderr² (0 without samples).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "f64_or_nan")]
     pub base_stress_n_eff: f64,
     /// Column height at the end: the mean height of the column's upper envelope above the
     /// base ([`crate::measure::envelope_height`]) [cm]. What ρ_b and Janssen fits use.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub column_height: f64,
     /// Top of the highest grain above the base at the end, max(z + R) − z_b [cm].
-    #[serde(default)]
+    #[serde(default, deserialize_with = "f64_or_nan")]
     pub column_top: f64,
     /// Bulk density ρ_b = Σm / (L × column_height) [g/cm²].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub bulk_density: f64,
     /// Global ψ6 at the end.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub psi6: f64,
     /// Kinetic energy at the end [erg].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub kinetic_energy: f64,
     /// Grains.
     pub grains: usize,
     /// Total grain mass Σm [g] (the weight is Σm·g).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub mass: f64,
     /// How the run ended: "completed", "interrupted", or the error.
     pub status: String,
@@ -712,6 +728,29 @@ impl Sink for MemorySink {
 
 #[cfg(test)]
 mod tests {
+    /// A summary with values that are not numbers goes through JSON (where serde_json writes
+    /// them as null) and comes back, as `silo collect` reads the points' manifests.
+    #[test]
+    fn summary_round_trips_through_json_with_nulls() {
+        let s = Summary {
+            kinetic_energy: f64::NAN,
+            base_stress: 2.5,
+            status: "failed: x".into(),
+            failure: Some(FailureClass::Simulation),
+            ..Summary::default()
+        };
+        let mut v = serde_json::to_value(&s).unwrap();
+        assert!(v["kinetic_energy"].is_null());
+        v["base_stress"] = serde_json::Value::Null;
+        let back: Summary = serde_json::from_value(v).unwrap();
+        assert!(back.kinetic_energy.is_nan() && back.base_stress.is_nan());
+        assert_eq!(back.failure, Some(FailureClass::Simulation));
+        assert_eq!(back.status, s.status);
+        // A completed run's manifest carries no `failure` at all.
+        let ok = serde_json::to_value(Summary::default()).unwrap();
+        assert!(ok.get("failure").is_none());
+    }
+
     use super::*;
     use silo_plan::{Lower, Stage};
 

@@ -462,13 +462,17 @@ impl Sink for ParquetSink {
         let written = summary_table(&[(self.plan.clone(), s.clone())])
             .and_then(|t| t.to_parquet())
             .and_then(|bytes| write_atomic(&self.dir.join("summary.parquet"), &bytes));
-        self.manifest.insert(
-            "summary".into(),
-            serde_json::to_value(s).map_err(|source| OutputError::Json {
-                what: "summary",
-                source,
-            })?,
-        );
+        let mut summary = serde_json::to_value(s).map_err(|source| OutputError::Json {
+            what: "summary",
+            source,
+        })?;
+        if s.base_stress_samples == 0 {
+            // No time mean to give (the table says so too).
+            for k in ["base_stress", "base_stress_stderr", "base_stress_n_eff"] {
+                summary[k] = serde_json::Value::Null;
+            }
+        }
+        self.manifest.insert("summary".into(), summary);
         self.manifest
             .insert("snapshots".into(), self.snapshots.into());
         let status = match &written {
