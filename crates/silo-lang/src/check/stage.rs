@@ -209,7 +209,21 @@ pub(super) fn lower_stage(
                     Some("add `until kinetic_energy < 1e-12 J or time > 3 s`".into()),
                 );
             }
-            if max_time.is_none() && i + 1 < scope.stages.len() {
+            // Kinetic energy is ≥ 0 and never exactly 0 under gravity: a threshold ≤ 0 is never
+            // crossed, and without a time limit the stage (wherever it stands) never ends.
+            let never = ke.filter(|e| *e <= 0.0);
+            if let (Some(e), None) = (never, max_time) {
+                ev.err(
+                    lints::NEVER_ENDS,
+                    st.until.as_ref().map_or(st.span, |c| c.span),
+                    format!(
+                        "stage `{}` can never end: `kinetic_energy < {e:.3e} erg` never holds (the \
+                         kinetic energy is > 0) and there is no time limit",
+                        st.name
+                    ),
+                    Some("use a positive threshold, e.g. `kinetic_energy < 1e-12 J`, and add `or time > 3 s`".into()),
+                );
+            } else if max_time.is_none() && i + 1 < scope.stages.len() {
                 ev.err(
                     lints::NEVER_ENDS,
                     st.span,
