@@ -581,7 +581,7 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     }
     if !any {
         return Err(missing(
-            "wall_profile.parquet",
+            "rows in wall_profile.parquet (no wall_profile probe ran)",
             "probe wall_profile bin = 1 cm every 10000 steps",
             dir,
         ));
@@ -610,7 +610,7 @@ fn stress_cells(dir: &Path) -> Result<Cells> {
     )?;
     if m.is_empty() {
         return Err(missing(
-            "stress_field.parquet",
+            "rows of the lower stage in stress_field.parquet (no stress_field probe ran there)",
             "probe stress_field cells_across = 20 every 10000 steps",
             dir,
         ));
@@ -820,7 +820,7 @@ pub fn force_distribution(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
         }
         if !any {
             return Err(missing(
-                "wall_forces.parquet",
+                "rows in wall_forces.parquet (no wall_force_distribution probe ran)",
                 "probe wall_force_distribution every 100000 steps",
                 dir,
             ));
