@@ -820,16 +820,16 @@ fn status_rows(sw: &Sweep) -> (Vec<PointRow>, Vec<String>) {
     (rows, notes)
 }
 
+/// The experiment folder at or above `dir`, and its sweep.
+fn experiment_sweep(dir: &Path) -> Result<(PathBuf, Sweep), String> {
+    let root = experiment_root(dir)?;
+    let sw = sweep_of(&root)?;
+    Ok((root, sw))
+}
+
 pub fn status_cmd(a: StatusArgs) -> ExitCode {
-    let root = match experiment_root(&a.dir) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let sw = match sweep_of(&root) {
-        Ok(s) => s,
+    let (_, sw) = match experiment_sweep(&a.dir) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
@@ -927,15 +927,8 @@ pub fn status_cmd(a: StatusArgs) -> ExitCode {
 }
 
 pub fn collect_cmd(a: CollectArgs) -> ExitCode {
-    let root = match experiment_root(&a.dir) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let sw = match sweep_of(&root) {
-        Ok(s) => s,
+    let (root, sw) = match experiment_sweep(&a.dir) {
+        Ok(x) => x,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
@@ -1114,8 +1107,7 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
     let exe = std::env::current_exe()
         .map_err(|e| format!("cannot tell where the silo binary is: {e}"))?;
     let (mut rec, todo) = if a.resume {
-        let root = experiment_root(&a.file)?;
-        let sw = sweep_of(&root)?;
+        let (root, sw) = experiment_sweep(&a.file)?;
         let source = sw
             .source
             .clone()

@@ -176,26 +176,23 @@ impl Plan {
                         "must be at least 1 step",
                     );
                 }
-                StageKind::Lower(x) => {
-                    rule("stage.duration", &at, x.duration, pos(x.duration), POS);
-                    rule(
-                        "stage.base_velocity",
-                        &at,
-                        x.base_velocity,
-                        x.base_velocity.is_finite(),
-                        "must be finite",
-                    );
-                }
-                StageKind::Custom(x) => {
-                    rule("stage.duration", &at, x.duration, pos(x.duration), POS);
-                    rule(
-                        "stage.base_velocity",
-                        &at,
-                        x.base_velocity,
-                        x.base_velocity.is_finite(),
-                        "must be finite",
-                    );
-                }
+                StageKind::Lower(_) | StageKind::Custom(_) => {}
+            }
+            // Stages that move the base for a duration: lower and custom.
+            let motion = match &s.kind {
+                StageKind::Lower(x) => Some((x.duration, x.base_velocity)),
+                StageKind::Custom(x) => Some((x.duration, x.base_velocity)),
+                _ => None,
+            };
+            if let Some((duration, velocity)) = motion {
+                rule("stage.duration", &at, duration, pos(duration), POS);
+                rule(
+                    "stage.base_velocity",
+                    &at,
+                    velocity,
+                    velocity.is_finite(),
+                    "must be finite",
+                );
             }
             for p in &s.probes {
                 rule(
