@@ -50,6 +50,14 @@ pub struct CpuBackend {
     wall_force: Vec<[ContactForce; 3]>,
     /// Whether `slot_force`/`wall_force` describe the current state.
     recorded: bool,
+    /// Per slot, the contact of the pair as its owner evaluated it this step (valid for the
+    /// owned slots `lower..len` of each grain).
+    pair: Vec<PairRecord>,
+    /// Only the owners' copies of pair ζ have been advanced since the partners' were synced.
+    partner_history_stale: bool,
+    /// Evaluate every pair from both sides in one pass (the reference path) instead of once
+    /// per pair.
+    reference_gather: bool,
 }
 
 /// Read-only inputs of the force pass.
@@ -126,11 +134,41 @@ impl ForceInputs<'_> {
                 zeta[s] = z;
             }
         }
+        self.walls::<STEP, RECORD>(p, [fx, fz, tq], wall_zeta, wall_force)
+    }
+
+    /// Adds the three wall contacts of a grain with gather record `p` to its grain-contact
+    /// sum `f`: left wall, right wall, base, in that order.
+    #[inline(always)]
+    fn walls<const STEP: bool, const RECORD: bool>(
+        &self,
+        p: [f64; 6],
+        f: [f64; 3],
+        wall_zeta: &mut [f64; 3],
+        wall_force: &mut [ContactForce; 3],
+    ) -> [f64; 3] {
+        let m = self.model;
+        let law = &m.law;
+        let v = [p[2], p[3], p[4]];
+        let ri = p[5];
+        let [mut fx, mut fz, mut tq] = f;
+        let gaps = [p[0], m.width - p[0], p[1] - self.base_z];
+        // Most grains touch no wall: the same test as `wall_contact`'s (ξ = R − gap ≤ 0),
+        // without the rest of its work.
+        if ri - gaps[0] <= 0.0 && ri - gaps[1] <= 0.0 && ri - gaps[2] <= 0.0 {
+            if STEP {
+                *wall_zeta = [0.0; 3];
+            }
+            if RECORD {
+                *wall_force = [ContactForce::default(); 3];
+            }
+            return f;
+        }
         // Walls: (gap, v·n − v_wall·n, v·t − v_wall·t) with n the outward normal.
         let walls = [
-            (Wall::Left, p[0], -v[0], -v[1]),
-            (Wall::Right, m.width - p[0], v[0], v[1]),
-            (Wall::Base, p[1] - self.base_z, -(v[1] - self.base_v), v[0]),
+            (Wall::Left, gaps[0], -v[0], -v[1]),
+            (Wall::Right, gaps[1], v[0], v[1]),
+            (Wall::Base, gaps[2], -(v[1] - self.base_v), v[0]),
         ];
         for (w, gap, vn, vt) in walls {
             let k = w as usize;
@@ -157,6 +195,114 @@ impl ForceInputs<'_> {
         }
         [fx, fz, tq]
     }
+
+    /// Evaluates the pairs grain `i` owns (its partners of higher index, slots `lower..len`)
+    /// once, advancing their ζ (i's copy), and stores for each the force on i, the force on
+    /// its partner and f_s ([`PairRecord`]; zeros for a pair not in contact).
+    #[inline(always)]
+    fn owned_pairs(
+        &self,
+        i: usize,
+        lower: usize,
+        zeta: &mut [f64],
+        pair_at: &[u32],
+        records: &mut [PairRecord],
+        records_from: usize,
+    ) {
+        let m = self.model;
+        let p = self.pred[i];
+        let l = (self.len[i] as usize).min(SLOTS);
+        let ids = &self.ids[i * SLOTS..i * SLOTS + l];
+        for ((&j, z), &at) in ids.iter().zip(zeta.iter_mut()).zip(pair_at).skip(lower) {
+            let q = self.pred[j as usize];
+            let hit = grain_contact(
+                &m.law,
+                m.mu,
+                self.dt_hist,
+                q[0] - p[0],
+                q[1] - p[1],
+                p[2] - q[2],
+                p[3] - q[3],
+                p[4],
+                q[4],
+                p[5],
+                q[5],
+                z,
+            );
+            records[at as usize - records_from] = match hit {
+                Some((c, nx, nz)) => {
+                    // F = −f_n n + f_s t, t = (−n_z, n_x), with n from i to j for i and the
+                    // exactly negated n for j: what j's own evaluation computes.
+                    let (mx, mz) = (-nx, -nz);
+                    PairRecord {
+                        own: [-c.f_n * nx - c.f_s * nz, -c.f_n * nz + c.f_s * nx],
+                        partner: [-c.f_n * mx - c.f_s * mz, -c.f_n * mz + c.f_s * mx],
+                        f_s: c.f_s,
+                    }
+                }
+                None => {
+                    *z = 0.0; // the contact opened: its history is forgotten
+                    PairRecord::default()
+                }
+            };
+        }
+    }
+
+    /// Total force and torque on grain `i` from the pair records of the pass before (each
+    /// pair evaluated once by its owner) and its walls: bitwise what [`ForceInputs::grain`]
+    /// gives. The records hold the forces each member's own evaluation computes (the law is
+    /// symmetric bitwise, `contact::pair_is_symmetric_bitwise`), summed here in slot order;
+    /// a pair out of contact adds +0.0, which changes no sum (a sum that starts at +0.0 is
+    /// never −0.0).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn gather<const RECORD: bool>(
+        &self,
+        i: usize,
+        records: &[PairRecord],
+        nl_lower: &[u32],
+        pair_at: &[u32],
+        wall_zeta: &mut [f64; 3],
+        slot_force: &mut [[f64; 2]],
+        wall_force: &mut [ContactForce; 3],
+    ) -> [f64; 3] {
+        let p = self.pred[i];
+        let ri = p[5];
+        let (mut fx, mut fz, mut tq) = (0.0, 0.0, 0.0);
+        let l = (self.len[i] as usize).min(SLOTS);
+        let lower = (nl_lower[i] as usize).min(l);
+        let at = &pair_at[i * SLOTS..i * SLOTS + l];
+        // Partners of lower index own the pair: i takes the partner's side of the record.
+        for (s, &a) in at[..lower].iter().enumerate() {
+            let r = &records[a as usize];
+            fx += r.partner[0];
+            fz += r.partner[1];
+            tq += ri * r.f_s;
+            if RECORD {
+                slot_force[s] = r.partner;
+            }
+        }
+        // Partners of higher index: i's own records.
+        for (s, &a) in at.iter().enumerate().skip(lower) {
+            let r = &records[a as usize];
+            fx += r.own[0];
+            fz += r.own[1];
+            tq += ri * r.f_s;
+            if RECORD {
+                slot_force[s] = r.own;
+            }
+        }
+        self.walls::<true, RECORD>(p, [fx, fz, tq], wall_zeta, wall_force)
+    }
+}
+
+/// One grain pair's contact as its owner (the lower index) evaluated it: the force on the
+/// owner and on the partner [dyn] and f_s [dyn], all zero if the disks do not touch.
+#[derive(Debug, Clone, Copy, Default)]
+struct PairRecord {
+    own: [f64; 2],
+    partner: [f64; 2],
+    f_s: f64,
 }
 
 impl CpuBackend {
@@ -201,6 +347,9 @@ impl CpuBackend {
             slot_force: Vec::new(),
             wall_force: Vec::new(),
             recorded: false,
+            pair: Vec::new(),
+            partner_history_stale: false,
+            reference_gather: false,
         };
         b.upload(snapshot)?;
         Ok(b)
@@ -221,6 +370,23 @@ impl CpuBackend {
         self.nl.builds
     }
 
+    /// Evaluates every grain pair from both of its sides in one fused pass (`true`: the
+    /// reference path, as the CUDA kernels do) instead of once per pair in a pass before the
+    /// integration (`false`, the default and about 1.3× faster). Both give bitwise the same
+    /// trajectory (tested); the switch exists for that test and for benchmarks.
+    pub fn set_reference_gather(&mut self, on: bool) {
+        self.sync_partner_history();
+        self.reference_gather = on;
+    }
+
+    /// Brings every grain's copy of pair ζ up to date (see `NeighborList::sync_partner_history`).
+    fn sync_partner_history(&mut self) {
+        if self.partner_history_stale {
+            self.nl.sync_partner_history();
+            self.partner_history_stale = false;
+        }
+    }
+
     fn base_now(&self) -> f64 {
         self.base.height(self.step, self.model.dt)
     }
@@ -237,10 +403,15 @@ impl CpuBackend {
             self.rebuild(base_z, next)?;
             self.rebuild_pending = false;
         }
-        let (max_d2, bad, fast) = if record {
-            self.fused_pass::<true>(base_z, self.base.velocity)
-        } else {
-            self.fused_pass::<false>(base_z, self.base.velocity)
+        let full = self.reference_gather;
+        if !full {
+            self.pair_pass(base_z);
+        }
+        let (max_d2, bad, fast) = match (record, full) {
+            (true, true) => self.fused_pass::<true, true>(base_z, self.base.velocity),
+            (false, true) => self.fused_pass::<false, true>(base_z, self.base.velocity),
+            (true, false) => self.fused_pass::<true, false>(base_z, self.base.velocity),
+            (false, false) => self.fused_pass::<false, false>(base_z, self.base.velocity),
         };
         std::mem::swap(&mut self.pred, &mut self.pred_next);
         self.step = next;
@@ -265,11 +436,50 @@ impl CpuBackend {
         Ok(())
     }
 
+    /// Evaluates every grain pair once, by its owner (the lower index), at the predicted
+    /// state, advancing the owner's copy of ζ; the fused pass then gathers the records.
+    fn pair_pass(&mut self, base_z: f64) {
+        let inputs = ForceInputs {
+            model: &self.model,
+            pred: &self.pred,
+            ids: &self.nl.ids,
+            len: &self.nl.len,
+            base_z,
+            base_v: self.base.velocity,
+            dt_hist: self.model.dt,
+        };
+        let (lower, pair_at) = (&self.nl.lower, &self.nl.pair_at);
+        self.nl
+            .zeta
+            .par_chunks_mut(CHUNK * SLOTS)
+            .zip(self.pair.par_chunks_mut(CHUNK * SLOTS))
+            .enumerate()
+            .for_each(|(c, (zeta, records))| {
+                for k in 0..zeta.len() / SLOTS {
+                    let i = c * CHUNK + k;
+                    inputs.owned_pairs(
+                        i,
+                        lower[i] as usize,
+                        &mut zeta[k * SLOTS..(k + 1) * SLOTS],
+                        &pair_at[i * SLOTS..(i + 1) * SLOTS],
+                        records,
+                        c * CHUNK * SLOTS,
+                    );
+                }
+            });
+        self.partner_history_stale = true;
+    }
+
     /// The fused force + corrector + predictor pass. Returns the largest squared displacement
     /// of the new predicted positions since the last list build, the first grain with a
     /// non-finite acceleration or position, and the first grain that moved more than half
-    /// the skin in this one step (`usize::MAX` if none).
-    fn fused_pass<const RECORD: bool>(&mut self, base_z: f64, base_v: f64) -> (f64, usize, usize) {
+    /// the skin in this one step (`usize::MAX` if none). With `FULL` each grain evaluates all
+    /// of its pairs itself; otherwise it gathers the records of [`CpuBackend::pair_pass`].
+    fn fused_pass<const RECORD: bool, const FULL: bool>(
+        &mut self,
+        base_z: f64,
+        base_v: f64,
+    ) -> (f64, usize, usize) {
         let dt = self.model.dt;
         let g = self.model.gravity;
         let half_skin2 = 0.25 * self.model.skin * self.model.skin;
@@ -284,6 +494,7 @@ impl CpuBackend {
         };
         let (inv_mass, inv_inertia, ref_pos) =
             (&self.inv_mass, &self.inv_inertia, &self.nl.ref_pos);
+        let (pairs, lower, pair_at) = (&self.pair, &self.nl.lower, &self.nl.pair_at);
         self.vel
             .par_chunks_mut(CHUNK)
             .zip(self.acc.par_chunks_mut(CHUNK))
@@ -308,13 +519,25 @@ impl CpuBackend {
                     let mut max_d2 = 0.0f64;
                     for k in 0..vel.len() {
                         let i = c * CHUNK + k;
-                        let f = inputs.grain::<true, RECORD>(
-                            i,
-                            &mut zeta[k * SLOTS..(k + 1) * SLOTS],
-                            &mut wall_zeta[k],
-                            &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
-                            &mut wall_force[k],
-                        );
+                        let f = if FULL {
+                            inputs.grain::<true, RECORD>(
+                                i,
+                                &mut zeta[k * SLOTS..(k + 1) * SLOTS],
+                                &mut wall_zeta[k],
+                                &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
+                                &mut wall_force[k],
+                            )
+                        } else {
+                            inputs.gather::<RECORD>(
+                                i,
+                                pairs,
+                                lower,
+                                pair_at,
+                                &mut wall_zeta[k],
+                                &mut slot_force[k * SLOTS..(k + 1) * SLOTS],
+                                &mut wall_force[k],
+                            )
+                        };
                         let a_new = [
                             f[0] * inv_mass[i],
                             f[1] * inv_mass[i] - g,
@@ -356,6 +579,7 @@ impl CpuBackend {
 
     /// Records the contact forces of the current state (r(t), v(t)) without changing it.
     fn record_pass(&mut self) {
+        self.sync_partner_history();
         // `pred_next` is scratch between steps: fill it with the current state.
         for i in 0..self.pos.len() {
             let (r, v) = (self.pos[i], self.vel[i]);
@@ -403,6 +627,7 @@ impl CpuBackend {
 
     /// Rebuilds the neighbour list at the predicted centres of the next step.
     fn rebuild(&mut self, base_z: f64, step: u64) -> Result<()> {
+        self.sync_partner_history(); // the build carries ζ over from each grain's own slots
         let m = self.model;
         for (b, p) in self.build_pos.iter_mut().zip(&self.pred) {
             *b = [p[0], p[1]];
@@ -581,6 +806,8 @@ impl Backend for CpuBackend {
         self.slot_force = vec![[0.0; 2]; n * SLOTS];
         self.wall_force = vec![[ContactForce::default(); 3]; n];
         self.nl = NeighborList::new(n);
+        self.pair = vec![PairRecord::default(); n * SLOTS];
+        self.partner_history_stale = false;
         self.predict_all();
         let pool = Arc::clone(&self.pool);
         let base_z = self.base_now();
@@ -612,5 +839,75 @@ impl CpuBackend {
             }
             None => false,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::init;
+    use silo_plan::Plan;
+
+    /// Bit patterns of a value's `Debug` form: `{:?}` prints every f64 so that it reads back
+    /// exactly, and tells −0.0 from +0.0.
+    fn bits<T: std::fmt::Debug>(v: &T) -> String {
+        format!("{v:?}")
+    }
+
+    /// Pairs evaluated once by their owner (the default) give bitwise the trajectory, the
+    /// contact forces and the measurements of the reference path that evaluates every pair
+    /// from both sides: a column poured, settling on a moving base, with many list rebuilds,
+    /// a restart from a snapshot (whose first observation re-evaluates the forces) and
+    /// switching paths mid-run.
+    #[test]
+    fn pairs_once_equal_both_sides_bitwise() {
+        let mut plan = Plan::paper(500, 3);
+        plan.gravity *= 40.0; // a column that has landed and is in contact within 45 000 steps
+        let model = Model::from_plan(&plan).unwrap();
+        let start = init::initial_snapshot(&plan).unwrap();
+        let mut once = CpuBackend::new(model, &start, 2).unwrap();
+        let mut both = CpuBackend::new(model, &start, 2).unwrap();
+        both.set_reference_gather(true);
+        let every = ObserveRequest::everything();
+        for round in 0..30 {
+            if round == 20 {
+                once.set_base_velocity(-5.0).unwrap();
+                both.set_base_velocity(-5.0).unwrap();
+            }
+            once.advance(1500).unwrap();
+            both.advance(1500).unwrap();
+            let (a, b) = (once.download().unwrap(), both.download().unwrap());
+            assert_eq!(bits(&a), bits(&b), "state after round {round}");
+            if round % 5 == 4 {
+                let (a, b) = (once.observe(&every).unwrap(), both.observe(&every).unwrap());
+                assert_eq!(bits(&a), bits(&b), "observation after round {round}");
+            }
+        }
+        assert!(
+            once.neighbor_builds() >= 8,
+            "{} builds",
+            once.neighbor_builds()
+        );
+        // Restarted from a snapshot: the first observation evaluates the forces afresh.
+        let snap = once.download().unwrap();
+        let mut again = CpuBackend::new(model, &snap, 1).unwrap();
+        let mut again_both = CpuBackend::new(model, &snap, 1).unwrap();
+        again_both.set_reference_gather(true);
+        let (a, b) = (
+            again.observe(&every).unwrap(),
+            again_both.observe(&every).unwrap(),
+        );
+        assert_eq!(bits(&a), bits(&b), "observation after a restart");
+        let n = a.contacts.as_ref().map_or(0, |c| c.len());
+        assert!(n > 100, "a column in contact: {n} contacts");
+        // Switching path mid-run keeps the ζ copies consistent.
+        again.advance(700).unwrap();
+        again.set_reference_gather(true);
+        again.advance(700).unwrap();
+        both.advance(1400).unwrap();
+        assert_eq!(
+            bits(&again.download().unwrap()),
+            bits(&both.download().unwrap())
+        );
     }
 }

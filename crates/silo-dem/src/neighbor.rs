@@ -30,6 +30,18 @@ pub struct NeighborList {
     pub zeta: Vec<f64>,
     /// Positions at the last build [cm].
     pub ref_pos: Vec<[f64; 2]>,
+    /// Per grain, the number of its slots whose partner has a lower index (those come first:
+    /// slots are ascending). Each pair (i, j), i < j, is *owned* by i: it is one of i's last
+    /// `len[i] − lower[i]` slots.
+    pub lower: Vec<u32>,
+    /// Per slot (i, s), the slot of i in its partner's list: pair (i, j) is slot `s` of i and
+    /// slot `mirror[i·SLOTS + s]` of j (the list is symmetric).
+    pub mirror: Vec<u8>,
+    /// Per slot (i, s), where pair (i, j)'s record lives in a per-pair array: pairs are
+    /// numbered densely within each chunk of `CHUNK` grains by their owner, from
+    /// `chunk · CHUNK · SLOTS` on, so a pass over a chunk's owned pairs writes a contiguous
+    /// run and the array's chunks can be handed to threads whole.
+    pub pair_at: Vec<u32>,
     old_ids: Vec<u32>,
     old_len: Vec<u32>,
     old_zeta: Vec<f64>,
@@ -68,6 +80,9 @@ impl NeighborList {
             len: vec![0; n],
             zeta: vec![0.0; n * SLOTS],
             ref_pos: vec![[0.0; 2]; n],
+            lower: vec![0; n],
+            mirror: vec![0; n * SLOTS],
+            pair_at: vec![0; n * SLOTS],
             old_ids: vec![0; n * SLOTS],
             old_len: vec![0; n],
             old_zeta: vec![0.0; n * SLOTS],
@@ -228,9 +243,70 @@ impl NeighborList {
                 max: SLOTS,
             });
         }
+        self.link_pairs();
         self.ref_pos.copy_from_slice(pos);
         self.builds += 1;
         Ok(())
+    }
+
+    /// Fills `lower`, `mirror` and `pair_at` from the slots (after a build).
+    fn link_pairs(&mut self) {
+        let (ids, len) = (&self.ids, &self.len);
+        self.mirror
+            .par_chunks_mut(SLOTS * CHUNK)
+            .zip(self.lower.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(chunk, (mirror, lower))| {
+                for (k, low) in lower.iter_mut().enumerate() {
+                    let i = chunk * CHUNK + k;
+                    let slots = &ids[i * SLOTS..i * SLOTS + len[i] as usize];
+                    *low = slots.iter().take_while(|&&j| (j as usize) < i).count() as u32;
+                    for (s, &j) in slots.iter().enumerate() {
+                        let j = j as usize;
+                        let theirs = &ids[j * SLOTS..j * SLOTS + len[j] as usize];
+                        // The list is symmetric (the pair criterion and cell adjacency are),
+                        // so i is always among j's slots.
+                        mirror[k * SLOTS + s] =
+                            theirs.iter().position(|&o| o as usize == i).unwrap_or(0) as u8;
+                    }
+                }
+            });
+        // Owned slots first (numbered within each chunk), then each partner slot points at
+        // its owner's record.
+        let lower = &self.lower;
+        self.pair_at
+            .par_chunks_mut(SLOTS * CHUNK)
+            .enumerate()
+            .for_each(|(chunk, at)| {
+                let mut next = (chunk * CHUNK * SLOTS) as u32;
+                for k in 0..at.len() / SLOTS {
+                    let i = chunk * CHUNK + k;
+                    for slot in &mut at[k * SLOTS + lower[i] as usize..k * SLOTS + len[i] as usize]
+                    {
+                        *slot = next;
+                        next += 1;
+                    }
+                }
+            });
+        for i in 0..len.len() {
+            for s in 0..lower[i] as usize {
+                let j = ids[i * SLOTS + s] as usize;
+                let m = self.mirror[i * SLOTS + s] as usize;
+                self.pair_at[i * SLOTS + s] = self.pair_at[j * SLOTS + m];
+            }
+        }
+    }
+
+    /// Copies each pair's ζ from its owner's slot (the lower index's) to the partner's slot,
+    /// after steps that advanced only the owners' copies (the CPU backend's pair pass).
+    pub fn sync_partner_history(&mut self) {
+        for i in 0..self.len.len() {
+            for s in 0..self.lower[i] as usize {
+                let j = self.ids[i * SLOTS + s] as usize;
+                let m = self.mirror[i * SLOTS + s] as usize;
+                self.zeta[i * SLOTS + s] = self.zeta[j * SLOTS + m];
+            }
+        }
     }
 
     /// Looks up ζ of the pair (i, j), if listed.
@@ -286,6 +362,23 @@ mod tests {
                 })
                 .collect();
             assert_eq!(listed, &brute[..], "grain {i}");
+            let lower = nl.lower[i] as usize;
+            assert!(listed[..lower].iter().all(|&j| (j as usize) < i));
+            assert!(listed[lower..].iter().all(|&j| (j as usize) > i));
+            for (s, &j) in listed.iter().enumerate() {
+                let m = nl.mirror[i * SLOTS + s] as usize;
+                assert_eq!(
+                    nl.ids[j as usize * SLOTS + m] as usize,
+                    i,
+                    "mirror of ({i}, {j})"
+                );
+                assert!(m < nl.len[j as usize] as usize);
+                assert_eq!(
+                    nl.pair_at[i * SLOTS + s],
+                    nl.pair_at[j as usize * SLOTS + m],
+                    "one record per pair"
+                );
+            }
         }
     }
 

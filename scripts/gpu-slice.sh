@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# One device lease, two purposes, within the device tool's 600 s per command: first the next
+# reproduction slice (docs/reproduction.md, "Next on the GPU"), then the GPU tests with the
+# time left. Usage: scripts/gpu-slice.sh SLICE [SECONDS_FOR_SLICE=330]
+#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | tests-only
+set -uo pipefail
+slice=$1 secs=${2:-330}
+long=(--set force_every=1000 --set field_every=200000
+      --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s')
+ns=(--set 'grains.count=[500,1000,2000,3000,4000]')
+export EXCLUDE="wall_forces.parquet stress_field.parquet"
+case $slice in
+  mu06_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.6]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
+  mu015_seeds) bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.15]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
+  mu04_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.4]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
+  width40)     bash scripts/campaign.sh "$slice" "$secs" examples/paper/width40.silo --set seed=1..=3 "${long[@]}" ;;
+  tests-only)  ;;
+  *) echo "unknown slice $slice"; exit 2 ;;
+esac
+left=$((570 - SECONDS))
+if [ "$left" -gt 90 ]; then
+  timeout "$left" bash scripts/gpu-run.sh tests 2>&1 | tail -25
+else
+  echo "gpu-slice: no time left for the tests ($left s)"
+fi
