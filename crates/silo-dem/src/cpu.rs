@@ -1,7 +1,10 @@
-//! The reference CPU backend: per-field arrays, the two passes of a step with rayon over
-//! fixed chunks of grains, each grain gathering its own contacts (no atomics), so trajectories
-//! are bitwise identical at any thread count. No allocation in the step loop except at the
-//! (rare) neighbour-list rebuilds' first use.
+//! The reference CPU backend: per-field arrays and two passes per step with rayon over fixed
+//! chunks of grains: a pair pass, where each grain pair is evaluated once by its lower index
+//! (its owner), and a fused pass, where each grain sums its pair records in slot order, adds
+//! its walls, applies the corrector and predicts the next step. No atomics, so trajectories are
+//! bitwise identical at any thread count, and bitwise those of the both-sides evaluation the
+//! CUDA kernels use (kept here as the reference path). No allocation in the step loop except at
+//! the (rare) neighbour-list rebuilds' first use.
 
 use crate::backend::Backend;
 use crate::contact::{ContactForce, Wall, grain_contact, wall_contact};
