@@ -66,6 +66,8 @@ pub struct Xy {
     pub series: Vec<Series>,
     /// Logarithmic y.
     pub log_y: bool,
+    /// Logarithmic x.
+    pub log_x: bool,
     /// x range (None: from the data).
     pub x_range: Option<(f64, f64)>,
 }
@@ -140,7 +142,7 @@ pub fn draw_xy<DB: DrawingBackend>(
     let all = || xy.series.iter().flat_map(|s| s.pts.iter());
     let (x0, x1) = xy
         .x_range
-        .unwrap_or_else(|| range(all().map(|p| p.0), false));
+        .unwrap_or_else(|| range(all().map(|p| p.0), xy.log_x));
     let (y0, y1) = range(
         all().flat_map(|p| {
             let e = if p.2.is_finite() { p.2 } else { 0.0 };
@@ -174,7 +176,12 @@ pub fn draw_xy<DB: DrawingBackend>(
                 let pts: Vec<(f64, f64)> = s
                     .pts
                     .iter()
-                    .filter(|p| p.0.is_finite() && p.1.is_finite() && (!xy.log_y || p.1 > 0.0))
+                    .filter(|p| {
+                        p.0.is_finite()
+                            && p.1.is_finite()
+                            && (!xy.log_y || p.1 > 0.0)
+                            && (!xy.log_x || p.0 > 0.0)
+                    })
                     .map(|p| (p.0, p.1))
                     .collect();
                 let anno = match s.style {
@@ -239,13 +246,20 @@ pub fn draw_xy<DB: DrawingBackend>(
             }
         }};
     }
-    if xy.log_y {
-        body!(
+    match (xy.log_x, xy.log_y) {
+        (false, false) => body!(b.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?),
+        (false, true) => body!(
             b.build_cartesian_2d(x0..x1, (y0..y1).log_scale())
                 .map_err(e)?
-        )
-    } else {
-        body!(b.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?)
+        ),
+        (true, false) => body!(
+            b.build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+                .map_err(e)?
+        ),
+        (true, true) => body!(
+            b.build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+                .map_err(e)?
+        ),
     }
     Ok(())
 }
