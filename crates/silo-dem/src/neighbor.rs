@@ -236,10 +236,17 @@ impl NeighborList {
                 }
             });
         if let Some(i) = self.len.iter().position(|&l| l as usize > SLOTS) {
+            let count = self.len[i] as usize;
+            // Leave a list that is safe to read (the failed run is still observed and saved):
+            // at most SLOTS partners per grain, linked.
+            for l in &mut self.len {
+                *l = (*l).min(SLOTS as u32);
+            }
+            self.link_pairs();
             return Err(DemError::NeighborOverflow {
                 step,
                 grain: i,
-                count: self.len[i] as usize,
+                count,
                 max: SLOTS,
             });
         }
@@ -378,6 +385,38 @@ mod tests {
                     nl.pair_at[j as usize * SLOTS + m],
                     "one record per pair"
                 );
+            }
+        }
+    }
+
+    /// Too many partners for the slots is an error that leaves a list safe to read.
+    #[test]
+    fn overflow_is_reported_and_the_list_stays_readable() {
+        // A large disk ringed by 24 small ones, all within reach.
+        let mut pos = vec![[10.0, 10.0]];
+        let mut radius = vec![0.95];
+        for k in 0..24 {
+            let a = k as f64 * std::f64::consts::TAU / 24.0;
+            pos.push([10.0 + 1.0 * a.cos(), 10.0 + 1.0 * a.sin()]);
+            radius.push(0.05);
+        }
+        let mut nl = NeighborList::new(pos.len());
+        let err = nl
+            .build(&pos, &radius, 20.0, 0.0, 0.95, 0.1, 3)
+            .unwrap_err();
+        assert!(matches!(
+            err,
+            DemError::NeighborOverflow {
+                step: 3,
+                grain: 0,
+                max: SLOTS,
+                ..
+            }
+        ));
+        assert!(nl.len.iter().all(|&l| l as usize <= SLOTS));
+        for i in 0..pos.len() {
+            for s in 0..nl.len[i] as usize {
+                let _ = nl.history(i, nl.ids[i * SLOTS + s]);
             }
         }
     }
