@@ -17,7 +17,7 @@ case $slice in
   tests-only)  ;;
   *) echo "unknown slice $slice"; exit 2 ;;
 esac
-left=$((570 - SECONDS))
+left=$((${TOTAL:-570} - SECONDS))
 if [ "$left" -gt 90 ]; then
   timeout "$left" bash scripts/gpu-run.sh tests 2>&1 | tail -25
 else
