@@ -14,7 +14,7 @@ for what in "$@"; do
   case $what in
     tests)
       # The quick per-function parity test first, so a short lease still runs it.
-      timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -5 | tee "$out/tests.log"; check silo_cuda-lib
+      timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib
       SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee -a "$out/tests.log"; check physics ;;
     run)
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"; check "run cuda"
