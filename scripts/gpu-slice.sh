@@ -9,6 +9,11 @@ long=(--set force_every=1000 --set field_every=200000
       --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s')
 ns=(--set 'grains.count=[500,1000,2000,3000,4000]')
 export EXCLUDE="wall_forces.parquet stress_field.parquet"
+if [ -n "${TESTS_FIRST:-}" ]; then
+  timeout 240 bash scripts/gpu-run.sh tests 2>&1 | tail -25
+  secs=$(( ${TOTAL:-570} - SECONDS - 40 ))
+  if [ "$secs" -lt 250 ]; then echo "gpu-slice: no time left for $slice ($secs s)"; exit 0; fi
+fi
 case $slice in
   mu06_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.6]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   mu015_seeds) bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.15]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
@@ -18,7 +23,9 @@ case $slice in
   *) echo "unknown slice $slice"; exit 2 ;;
 esac
 left=$((${TOTAL:-570} - SECONDS))
-if [ "$left" -gt 90 ]; then
+if [ -n "${TESTS_FIRST:-}" ]; then
+  :
+elif [ "$left" -gt 90 ]; then
   timeout "$left" bash scripts/gpu-run.sh tests 2>&1 | tail -25
 else
   echo "gpu-slice: no time left for the tests ($left s)"
