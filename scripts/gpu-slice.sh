@@ -18,7 +18,7 @@ case $slice in
   mu06_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.6]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   mu015_seeds) bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.15]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   mu04_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.4]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
-  width40)     bash scripts/campaign.sh "$slice" "$secs" examples/paper/width40.silo --set seed=1..=3 "${long[@]}" ;;
+  width40)     bash scripts/campaign.sh "$slice" "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,12000,16000]' --set seed=1..=3 "${long[@]}" ;;
   tests-only)  ;;
   *) echo "unknown slice $slice"; exit 2 ;;
 esac
