@@ -88,37 +88,16 @@ impl ForceInputs<'_> {
         slot_force: &mut [[f64; 2]],
         wall_force: &mut [ContactForce; 3],
     ) -> [f64; 3] {
-        let m = self.model;
-        let law = &m.law;
         let p = self.pred[i];
-        let v = [p[2], p[3], p[4]];
         let ri = p[5];
         let (mut fx, mut fz, mut tq) = (0.0, 0.0, 0.0);
         let l = self.len[i] as usize;
         let ids = &self.ids[i * SLOTS..i * SLOTS + l];
         for (s, &j) in ids.iter().enumerate() {
-            let j = j as usize;
-            let q = self.pred[j];
             let mut z = zeta[s];
-            let hit = grain_contact(
-                law,
-                m.mu,
-                self.dt_hist,
-                q[0] - p[0],
-                q[1] - p[1],
-                v[0] - q[2],
-                v[1] - q[3],
-                v[2],
-                q[4],
-                ri,
-                q[5],
-                &mut z,
-            );
-            match hit {
+            match self.pair_contact(&p, &self.pred[j as usize], &mut z) {
                 Some((c, nx, nz)) => {
-                    // F = −f_n n + f_s t, t = (−n_z, n_x)
-                    let cfx = -c.f_n * nx - c.f_s * nz;
-                    let cfz = -c.f_n * nz + c.f_s * nx;
+                    let [cfx, cfz] = force_along(c, nx, nz);
                     fx += cfx;
                     fz += cfz;
                     tq += ri * c.f_s;
@@ -138,6 +117,32 @@ impl ForceInputs<'_> {
             }
         }
         self.walls::<STEP, RECORD>(p, [fx, fz, tq], wall_zeta, wall_force)
+    }
+
+    /// The contact of the grain with gather record `p` with its partner `q`, seen from p's
+    /// side (`contact::grain_contact`), advancing `z`.
+    #[inline(always)]
+    fn pair_contact(
+        &self,
+        p: &[f64; 6],
+        q: &[f64; 6],
+        z: &mut f64,
+    ) -> Option<(ContactForce, f64, f64)> {
+        let m = self.model;
+        grain_contact(
+            &m.law,
+            m.mu,
+            self.dt_hist,
+            q[0] - p[0],
+            q[1] - p[1],
+            p[2] - q[2],
+            p[3] - q[3],
+            p[4],
+            q[4],
+            p[5],
+            q[5],
+            z,
+        )
     }
 
     /// Adds the three wall contacts of a grain with gather record `p` to its grain-contact
@@ -212,42 +217,24 @@ impl ForceInputs<'_> {
         records: &mut [PairRecord],
         records_from: usize,
     ) {
-        let m = self.model;
         let p = self.pred[i];
         let l = (self.len[i] as usize).min(SLOTS);
         let ids = &self.ids[i * SLOTS..i * SLOTS + l];
         for ((&j, z), &at) in ids.iter().zip(zeta.iter_mut()).zip(pair_at).skip(lower) {
-            let q = self.pred[j as usize];
-            let hit = grain_contact(
-                &m.law,
-                m.mu,
-                self.dt_hist,
-                q[0] - p[0],
-                q[1] - p[1],
-                p[2] - q[2],
-                p[3] - q[3],
-                p[4],
-                q[4],
-                p[5],
-                q[5],
-                z,
-            );
-            records[at as usize - records_from] = match hit {
-                Some((c, nx, nz)) => {
-                    // F = −f_n n + f_s t, t = (−n_z, n_x), with n from i to j for i and the
-                    // exactly negated n for j: what j's own evaluation computes.
-                    let (mx, mz) = (-nx, -nz);
-                    PairRecord {
-                        own: [-c.f_n * nx - c.f_s * nz, -c.f_n * nz + c.f_s * nx],
-                        partner: [-c.f_n * mx - c.f_s * mz, -c.f_n * mz + c.f_s * mx],
+            records[at as usize - records_from] =
+                match self.pair_contact(&p, &self.pred[j as usize], z) {
+                    // n from i to j for i, and the exactly negated n for j: what j's own
+                    // evaluation computes.
+                    Some((c, nx, nz)) => PairRecord {
+                        own: force_along(c, nx, nz),
+                        partner: force_along(c, -nx, -nz),
                         f_s: c.f_s,
+                    },
+                    None => {
+                        *z = 0.0; // the contact opened: its history is forgotten
+                        PairRecord::default()
                     }
-                }
-                None => {
-                    *z = 0.0; // the contact opened: its history is forgotten
-                    PairRecord::default()
-                }
-            };
+                };
         }
     }
 
@@ -297,6 +284,13 @@ impl ForceInputs<'_> {
         }
         self.walls::<true, RECORD>(p, [fx, fz, tq], wall_zeta, wall_force)
     }
+}
+
+/// The force (F_x, F_z) [dyn] of a contact on the member whose unit normal towards the other
+/// is (n_x, n_z): F = −f_n n + f_s t, t = (−n_z, n_x).
+#[inline(always)]
+fn force_along(c: ContactForce, nx: f64, nz: f64) -> [f64; 2] {
+    [-c.f_n * nx - c.f_s * nz, -c.f_n * nz + c.f_s * nx]
 }
 
 /// One grain pair's contact as its owner (the lower index) evaluated it: the force on the
@@ -375,7 +369,7 @@ impl CpuBackend {
 
     /// Evaluates every grain pair from both of its sides in one fused pass (`true`: the
     /// reference path, as the CUDA kernels do) instead of once per pair in a pass before the
-    /// integration (`false`, the default and about 1.3× faster). Both give bitwise the same
+    /// integration (`false`, the default and about 1.2× faster). Both give bitwise the same
     /// trajectory (tested); the switch exists for that test and for benchmarks.
     pub fn set_reference_gather(&mut self, on: bool) {
         self.sync_partner_history();
@@ -394,10 +388,11 @@ impl CpuBackend {
         self.base.height(self.step, self.model.dt)
     }
 
-    /// One step of eq. 8 as a single fused pass over the grains. On entry `pred` holds the
-    /// predictor of this step, r(t+dt) and v_p(t+dt). For each grain the pass
-    /// gathers its forces at (r(t+dt), v_p), applies the corrector, and immediately predicts
-    /// the following step into the other buffers (others still read this step's values).
+    /// One step of eq. 8: the pair pass (unless on the reference path), then one fused pass
+    /// over the grains. On entry `pred` holds the predictor of this step, r(t+dt) and
+    /// v_p(t+dt). For each grain the fused pass gathers its forces at (r(t+dt), v_p), applies
+    /// the corrector, and immediately predicts the following step into the other buffers
+    /// (others still read this step's values).
     fn step_once(&mut self, record: bool) -> Result<()> {
         let m = self.model;
         let next = self.step + 1;
