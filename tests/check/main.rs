@@ -336,3 +336,42 @@ fn an_importing_file_overrides_its_imports() {
     assert_eq!(plan(1).silo.width, 60.0);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `contact.cap` reaches the plan, from the file or from `--set`; the default is `stop`.
+#[test]
+fn the_cap_rule_reaches_the_plan_from_the_file_and_from_set() {
+    let fixture = root().join("tests/check/fixtures/cap.silo");
+    let quick = root().join("examples/quickstart.silo");
+    let cap_of = |file: &Path, sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let out = silo_lang::check_with(&file.to_string_lossy(), &FsLoader, &sets);
+        (
+            out.experiments.first().map(|e| e.plans[0].contact.cap),
+            out.diagnostics,
+        )
+    };
+    assert_eq!(cap_of(&quick, &[]).0, Some(silo_plan::CapRule::Stop));
+    for rule in silo_plan::CapRule::ALL {
+        let set = format!("contact.cap={}", rule.name());
+        let (cap, diags) = cap_of(&quick, &[&set]);
+        assert_eq!(cap, Some(rule), "{set}: {diags:?}");
+    }
+    let (cap, diags) = cap_of(&quick, &["contact.cap=clamps"]);
+    assert_eq!(cap, None);
+    assert!(
+        diags
+            .iter()
+            .any(|d| d.code == "E0105" && d.help.as_deref() == Some("did you mean `clamp`?")),
+        "{diags:?}"
+    );
+    // The fixture's first experiment sets `cap = clamp` in its contact block; it has errors
+    // elsewhere, so check its text lowers when it is alone.
+    let text = std::fs::read_to_string(&fixture).unwrap();
+    let first: String = text.split("experiment typo").next().unwrap().into();
+    let dir = std::env::temp_dir().join(format!("silo-cap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let one = dir.join("clamped.silo");
+    std::fs::write(&one, first).unwrap();
+    assert_eq!(cap_of(&one, &[]).0, Some(silo_plan::CapRule::Clamp));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -11,10 +11,11 @@ use cudarc::driver::{CudaContext, LaunchConfig, PushKernelArg};
 use silo_dem::ContactLaw;
 use silo_dem::contact::{grain_contact, normal_force, tangential_force, wall_contact};
 use silo_dem::integrator::{correct, predicted};
+use silo_plan::CapRule;
 
 /// Inputs of one case: `k_n, k_s, γ_n, γ_s, μ (= μ_w), dt, dx, dz, dvx, dvz, ω_a, ω_b, R_a, R_b,
-/// ζ, f_n` (how each function reads them: [`reference`]).
-pub const PARITY_IN: usize = 16;
+/// ζ, f_n, cap` (cap: `CapRule::code()`; how each function reads them: [`reference`]).
+pub const PARITY_IN: usize = 17;
 /// Outputs of one case (see [`reference`]).
 pub const PARITY_OUT: usize = 24;
 
@@ -30,6 +31,7 @@ pub fn reference(x: &[f64; PARITY_IN]) -> [f64; PARITY_OUT] {
         k_s: x[1],
         gamma_n: x[2],
         gamma_s: x[3],
+        cap: CapRule::ALL[(x[16] as usize).min(CapRule::ALL.len() - 1)],
     };
     let (mu, dt, dx, dz, dvx, dvz) = (x[4], x[5], x[6], x[7], x[8], x[9]);
     let (w_a, w_b, r_a, r_b, zeta0, f_n_in) = (x[10], x[11], x[12], x[13], x[14], x[15]);
@@ -65,7 +67,8 @@ pub fn reference(x: &[f64; PARITY_IN]) -> [f64; PARITY_OUT] {
 /// grains — overlapping, just touching (ξ = 0), grazing (ξ ~ 1e-13 cm), separating fast enough
 /// that the damped normal force clamps to 0, coincident centres, sliding below and at the
 /// Coulomb cap with ζ loading and unloading, ζ = 0 with v_s = 0 — then 2 000 cases drawn from a
-/// fixed-seed generator over wide ranges.
+/// fixed-seed generator over wide ranges; all of it under each of the three cap rules
+/// (`CapRule::ALL`, in that order).
 pub fn cases() -> Vec<[f64; PARITY_IN]> {
     // k_n, k_s, γ_n, γ_s for m_ave = ρπR², R = 0.1 cm, ρ = 2.5 g/cm², t_coll = 1e-4 s, e = 0.9.
     let law = ContactLaw::from_collision(2.5 * std::f64::consts::PI * 0.01, 1e-4, 0.9);
@@ -87,6 +90,7 @@ pub fn cases() -> Vec<[f64; PARITY_IN]> {
             0.1,
             zeta,
             f_n,
+            0.0,
         ]
     };
     let mut out = vec![
@@ -129,7 +133,17 @@ pub fn cases() -> Vec<[f64; PARITY_IN]> {
             u(0.05, 0.15),
             u(-1e-3, 1e-3),
             u(0.0, 1e5),
+            0.0,
         ]);
+    }
+    // The whole table again under each other cap rule (they differ at the cap only).
+    let n = out.len();
+    for rule in &CapRule::ALL[1..] {
+        for i in 0..n {
+            let mut c = out[i];
+            c[16] = rule.code() as f64;
+            out.push(c);
+        }
     }
     out
 }
@@ -193,7 +207,20 @@ mod tests {
         assert!(r[7][2] < 1.0, "unloading from the cap shrinks ζ");
         assert_eq!(r[8][1], 0.0, "ζ = 0, v_s = 0: no tangential force");
         assert_eq!(r[10][9], 1.0, "wall at gap < R: a contact");
-        let hits = r.iter().skip(11).filter(|o| o[3] == 1.0).count();
+        let n = c.len() / CapRule::ALL.len();
+        assert_eq!(c[n + 6][16], CapRule::Clamp.code() as f64);
+        let k_s = c[6][1];
+        assert_eq!(
+            r[n + 6][2],
+            coulomb / k_s,
+            "clamp: ζ clamped to μ f_n / k_s"
+        );
+        assert_eq!(r[2 * n + 7][2], 1.0, "freeze: ζ does not unload at the cap");
+        assert!(
+            r[2 * n + 5][2] > 1e-9,
+            "freeze: ζ still loads below the cap"
+        );
+        let hits = r.iter().take(n).skip(11).filter(|o| o[3] == 1.0).count();
         assert!(
             hits > 100 && hits < 1900,
             "random cases mix contacts and misses: {hits}"

@@ -14,6 +14,7 @@
 //! keep its own copy of ζ, and Newton's third law holds exactly.
 
 use crate::params::ContactLaw;
+use silo_plan::CapRule;
 
 /// Normal force magnitude, repulsive only: f_n = max(0, k_n ξ + γ_n ξ̇) (eq. 3, sign flipped
 /// to a magnitude) [dyn]. `xi` is the overlap ξ > 0 [cm] (eq. 2), `xi_dot` its rate [cm/s].
@@ -27,8 +28,12 @@ pub fn normal_force(law: &ContactLaw, xi: f64, xi_dot: f64) -> f64 {
 /// (eqs. 4–5).
 ///
 /// ζ grows with the sliding velocity, ζ̇ = v_s, while |ζ| < μ f_n / k_s (the Heaviside cap of
-/// eq. 4); at or above the cap only changes that shrink |ζ| are integrated (ζ̇ = v_s when
-/// ζ·v_s < 0, else ζ̇ = 0), so the spring can unload when sliding reverses.
+/// eq. 4). At or above the cap, `law.cap` says what happens ([`CapRule`]):
+/// - `Stop` (the default): only changes that shrink |ζ| are integrated (ζ̇ = v_s when
+///   ζ·v_s < 0, else ζ̇ = 0), so the spring can unload when sliding reverses;
+/// - `Freeze`: nothing is integrated (ζ̇ = 0), eq. 4 read literally;
+/// - `Clamp`: ζ̇ = v_s always, and the updated ζ is clamped to |ζ| ≤ μ f_n / k_s.
+///
 /// Then f_s = −min(|k_s ζ + γ_s ζ̇|, μ f_n)·sgn(ζ) (eq. 5), with ζ the updated value.
 #[inline(always)]
 pub fn tangential_force(
@@ -42,8 +47,27 @@ pub fn tangential_force(
     let z = *zeta;
     let coulomb = mu * f_n;
     let below_cap = z.abs() * law.k_s < coulomb; // |ζ| < μ f_n / k_s, without a division
-    let zeta_dot = if below_cap || z * v_s < 0.0 { v_s } else { 0.0 };
-    let z = z + zeta_dot * dt;
+    let zeta_dot = match law.cap {
+        CapRule::Stop => {
+            if below_cap || z * v_s < 0.0 {
+                v_s
+            } else {
+                0.0
+            }
+        }
+        CapRule::Freeze => {
+            if below_cap {
+                v_s
+            } else {
+                0.0
+            }
+        }
+        CapRule::Clamp => v_s,
+    };
+    let mut z = z + zeta_dot * dt;
+    if law.cap == CapRule::Clamp && z.abs() * law.k_s > coulomb {
+        z = (coulomb / law.k_s).copysign(z);
+    }
     *zeta = z;
     let spring = (law.k_s * z + law.gamma_s * zeta_dot).abs();
     let mag = if spring < coulomb { spring } else { coulomb };
@@ -191,6 +215,58 @@ mod tests {
         let before = z;
         tangential_force(&l, mu, f_n, -1.0, &mut z, dt);
         assert!(z < before);
+    }
+
+    /// The three cap rules on one history: load past the cap, halve f_n, reverse the slip.
+    /// Stop keeps the loaded ζ and unloads from it; Freeze keeps ζ even while the slip
+    /// reverses; Clamp follows the cap down with f_n and reverses the force after one step.
+    #[test]
+    fn cap_rules_differ_only_at_the_cap() {
+        // The cap μ f_n / k_s = 3.1e-4 cm is ≈ 300 steps of slip at 1 cm/s.
+        let (mu, f_n, dt) = (0.5, 1e6, 1e-6);
+        let with = |cap| ContactLaw { cap, ..law() };
+        let cap_of = |l: &ContactLaw, f_n: f64| mu * f_n / l.k_s;
+        for rule in CapRule::ALL {
+            let l = with(rule);
+            // Below the cap every rule integrates ζ̇ = v_s alike.
+            let mut z = 0.0;
+            let f = tangential_force(&l, mu, f_n, 1.0, &mut z, dt);
+            assert_eq!((z, f), {
+                let mut z0 = 0.0;
+                (1e-6, tangential_force(&law(), mu, f_n, 1.0, &mut z0, dt))
+            });
+            for _ in 0..10_000 {
+                tangential_force(&l, mu, f_n, 1.0, &mut z, dt);
+            }
+            let full = cap_of(&l, f_n);
+            match rule {
+                CapRule::Clamp => assert_eq!(z, full, "clamp holds ζ at the cap"),
+                _ => assert!(z >= full && z < full + 1.1e-6, "{rule:?}: z = {z}"),
+            }
+            // f_n halves: the force is capped at the new μ f_n by every rule.
+            let f = tangential_force(&l, mu, 0.5 * f_n, 1.0, &mut z, dt);
+            assert_eq!(f, -mu * 0.5 * f_n, "{rule:?}");
+            let half = cap_of(&l, 0.5 * f_n);
+            match rule {
+                CapRule::Clamp => assert_eq!(z, half),
+                _ => assert!(z >= full, "{rule:?} keeps the loaded ζ"),
+            }
+            // The slip reverses for one step.
+            let before = z;
+            let f = tangential_force(&l, mu, 0.5 * f_n, -1.0, &mut z, dt);
+            match rule {
+                CapRule::Stop => {
+                    assert_eq!(z, before - dt);
+                    assert!(f < 0.0, "still loaded the old way: {f}");
+                }
+                CapRule::Freeze => assert_eq!((z, f), (before, -mu * 0.5 * f_n)),
+                CapRule::Clamp => {
+                    assert_eq!(z, half - dt);
+                    let spring = l.k_s * z - l.gamma_s;
+                    assert_eq!(f, -spring.abs().min(mu * 0.5 * f_n));
+                }
+            }
+        }
     }
 
     /// Evaluating a pair from both sides gives identical scalars and opposite forces.

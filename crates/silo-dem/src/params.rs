@@ -2,7 +2,7 @@
 //! what the stepping kernels need.
 
 use crate::error::{DemError, Result};
-use silo_plan::Plan;
+use silo_plan::{CapRule, Plan};
 
 /// Spring–dashpot constants of the contact law.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -15,6 +15,8 @@ pub struct ContactLaw {
     pub gamma_n: f64,
     /// Tangential damping γ_s [g/s] (eq. 6: γ_s = 5γ_n).
     pub gamma_s: f64,
+    /// How the tangential spring meets the Coulomb cap (eq. 4; [`CapRule`]).
+    pub cap: CapRule,
 }
 
 impl ContactLaw {
@@ -29,6 +31,7 @@ impl ContactLaw {
             k_s: k,
             gamma_n,
             gamma_s: 5.0 * gamma_n,
+            cap: CapRule::Stop,
         }
     }
 }
@@ -89,6 +92,7 @@ impl Model {
         non_negative("gravity", plan.gravity)?;
         non_negative("neighbor.skin_factor", plan.neighbor.skin_factor)?;
         let mut law = ContactLaw::from_collision(g.mass_ave(), c.t_coll, c.restitution);
+        law.cap = c.cap;
         if let Some(v) = c.k_n {
             law.k_n = positive("contact.k_n", v)?;
         }

@@ -33,7 +33,7 @@ lints! {
     UNKNOWN_NAME = "E0102", "unknown-name", Error, "An expression names something that is not defined.";
     MISSING_REQUIRED = "E0103", "missing-required", Error, "A required value is not given.";
     DUPLICATE = "E0104", "duplicate-name", Error, "The same key, binding, stage or experiment is defined twice.";
-    UNKNOWN_KIND = "E0105", "unknown-kind", Error, "An unknown stage kind, probe, hook point, lattice or quantity.";
+    UNKNOWN_KIND = "E0105", "unknown-kind", Error, "An unknown stage kind, probe, hook point, lattice, cap rule or quantity.";
     FIRST_NOT_FILL = "E0106", "first-stage-not-fill", Error, "The first stage must place the grains (a fill stage).";
     BAD_OVERRIDE = "E0107", "invalid-override", Error, "A `--set KEY=VALUE` override that is not of that form or names a stage the experiment lacks.";
     DIMENSION = "E0201", "dimension-mismatch", Error, "Quantities of different dimensions are combined, or a value has the wrong dimension.";

@@ -167,6 +167,59 @@ pub struct Contact {
     pub gamma_n: Option<f64>,
     /// Tangential damping γ_s [g/s]; default 5γ_n (eq. 6).
     pub gamma_s: Option<f64>,
+    /// How the Cundall–Strack spring meets its Coulomb cap (eq. 4); default
+    /// [`CapRule::Stop`]. Left out of the serialized plan when it is the default, so a plan
+    /// written before the rule existed reads back (and resumes) unchanged.
+    #[serde(default, skip_serializing_if = "CapRule::is_default")]
+    pub cap: CapRule,
+}
+
+/// How the tangential spring ζ meets the Coulomb cap |ζ| = μ f_n / k_s of the paper's eq. 4,
+/// ζ = ∫ v_s Θ[μ f_n/k_s − |ζ|] dt. The readings differ only once a contact has reached the
+/// cap (docs/model.md, "The Coulomb cap").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CapRule {
+    /// At or above the cap ζ stops growing; a slip that shrinks |ζ| is still integrated, so
+    /// the spring unloads as soon as sliding reverses. The default.
+    #[default]
+    Stop,
+    /// ζ is integrated, then clamped to |ζ| ≤ μ f_n / k_s (the rule of most DEM codes: PFC,
+    /// LAMMPS' `linear_history` up to how it counts the damping term): the spring holds at most the Coulomb
+    /// load, and follows the cap down when f_n falls.
+    Clamp,
+    /// Eq. 4 read literally: at or above the cap ζ does not change at all (Θ = 0), whatever
+    /// the direction of the slip, until f_n grows past k_s|ζ|/μ again.
+    Freeze,
+}
+
+impl CapRule {
+    /// Every rule, in the order of [`CapRule::code`].
+    pub const ALL: [CapRule; 3] = [CapRule::Stop, CapRule::Clamp, CapRule::Freeze];
+
+    /// The name used in `.silo` files (`contact { cap = clamp }`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CapRule::Stop => "stop",
+            CapRule::Clamp => "clamp",
+            CapRule::Freeze => "freeze",
+        }
+    }
+
+    /// The rule of a `.silo` name.
+    pub fn from_name(name: &str) -> Option<CapRule> {
+        CapRule::ALL.into_iter().find(|r| r.name() == name)
+    }
+
+    /// The number the CUDA kernels branch on (0, 1, 2).
+    pub fn code(self) -> i32 {
+        self as i32
+    }
+
+    /// Whether this is the default rule ([`CapRule::Stop`]).
+    pub fn is_default(&self) -> bool {
+        *self == CapRule::Stop
+    }
 }
 
 /// Integration settings.
@@ -219,6 +272,7 @@ impl Plan {
                 k_s: None,
                 gamma_n: None,
                 gamma_s: None,
+                cap: CapRule::Stop,
             },
             integrator: Integrator { dt: t_coll / 150.0 },
             neighbor: Neighbor::default(),

@@ -75,13 +75,17 @@ pub(crate) struct SiloParams {
     count: i32,
     /// 1 while the silo is stepped; 0 once it left its ensemble.
     active: i32,
+    /// The Coulomb-cap rule, `silo_plan::CapRule::code()`.
+    cap: i32,
+    /// Explicit padding to the 8-byte alignment (always 0).
+    pad: i32,
 }
 
 // SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
-// dem.cu field for field (f64 ×15, i64, i32 ×6: 152 bytes, 8-byte aligned; asserted here and,
+// dem.cu field for field (f64 ×15, i64, i32 ×8: 160 bytes, 8-byte aligned; asserted here and,
 // against the size passed as -DSILO_PARAMS_SIZE, by a static_assert in dem.cu).
 unsafe impl DeviceRepr for SiloParams {}
-const _: () = assert!(size_of::<SiloParams>() == 152 && align_of::<SiloParams>() == 8);
+const _: () = assert!(size_of::<SiloParams>() == 160 && align_of::<SiloParams>() == 8);
 
 /// Enough blocks of `block` threads for `threads` threads (at least one block).
 fn grid(threads: usize, block: u32) -> LaunchConfig {

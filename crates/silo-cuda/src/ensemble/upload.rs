@@ -91,6 +91,8 @@ impl CudaEnsemble {
                 grain0: grain0 as i32,
                 count: g.len() as i32,
                 active: 1,
+                cap: m.law.cap.code(),
+                pad: 0,
             });
             cells += nx * nz;
             silo_of.extend(std::iter::repeat_n(si as i32, g.len()));

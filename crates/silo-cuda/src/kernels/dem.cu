@@ -27,6 +27,7 @@ struct Silo {
     double cell_w, cell_h, z_lo, skin, half_skin2;
     long long base_step0;
     int nx, nz, cell0, grain0, count, active;  // active = 0: the silo is no longer stepped
+    int cap, pad;                              // cap: silo_plan::CapRule::code(); pad: 0
 };
 static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::SiloParams differ in size");
 
@@ -41,14 +42,19 @@ __device__ __forceinline__ double normal_force(double k_n, double gamma_n, doubl
     return f > 0.0 ? f : 0.0;
 }
 
-// mirrors silo_dem::contact::tangential_force
-__device__ __forceinline__ double tangential_force(double k_s, double gamma_s, double mu, double f_n,
+// mirrors silo_dem::contact::tangential_force; cap is silo_plan::CapRule::code()
+// (0 stop, 1 clamp, 2 freeze)
+__device__ __forceinline__ double tangential_force(double k_s, double gamma_s, double mu, int cap, double f_n,
                                                    double v_s, double* zeta, double dt) {
     double z = *zeta;
     double coulomb = mu * f_n;
     bool below_cap = fabs(z) * k_s < coulomb;
-    double zeta_dot = (below_cap || z * v_s < 0.0) ? v_s : 0.0;
+    double zeta_dot;
+    if (cap == 0) zeta_dot = (below_cap || z * v_s < 0.0) ? v_s : 0.0;
+    else if (cap == 2) zeta_dot = below_cap ? v_s : 0.0;
+    else zeta_dot = v_s;
     z = z + zeta_dot * dt;
+    if (cap == 1 && fabs(z) * k_s > coulomb) z = copysign(coulomb / k_s, z);
     *zeta = z;
     double spring = fabs(k_s * z + gamma_s * zeta_dot);
     double mag = spring < coulomb ? spring : coulomb;
@@ -71,7 +77,7 @@ __device__ __forceinline__ bool grain_contact(const Silo& s, double dt, double d
     double xi_dot = dvx * *nx + dvz * *nz;
     double v_s = (dvz * *nx - dvx * *nz) + (w_a * r_a + w_b * r_b);
     *f_n = normal_force(s.k_n, s.gamma_n, xi, xi_dot);
-    *f_s = tangential_force(s.k_s, s.gamma_s, s.mu, *f_n, v_s, zeta, dt);
+    *f_s = tangential_force(s.k_s, s.gamma_s, s.mu, s.cap, *f_n, v_s, zeta, dt);
     return true;
 }
 
@@ -81,7 +87,7 @@ __device__ __forceinline__ bool wall_contact(const Silo& s, double dt, double ga
     double xi = r - gap;
     if (xi <= 0.0) return false;
     *f_n = normal_force(s.k_n, s.gamma_n, xi, vn);
-    *f_s = tangential_force(s.k_s, s.gamma_s, s.mu_w, *f_n, vt + w * r, zeta, dt);
+    *f_s = tangential_force(s.k_s, s.gamma_s, s.mu_w, s.cap, *f_n, vt + w * r, zeta, dt);
     return true;
 }
 

@@ -3,7 +3,7 @@
 // drift between dem.cu and contact.rs / integrator.rs is caught at the function, not after
 // 30 000 steps. One thread per case; PARITY_IN inputs and PARITY_OUT outputs a case (the
 // layout is silo_cuda::parity's).
-#define PARITY_IN 16
+#define PARITY_IN 17
 #define PARITY_OUT 24
 
 extern "C" __global__ void parity_contact(int n, const double* in, double* out) {
@@ -19,13 +19,14 @@ extern "C" __global__ void parity_contact(int n, const double* in, double* out) 
     s.gamma_s = x[3];
     s.mu = x[4];
     s.mu_w = x[4];
+    s.cap = (int)x[16];
     double dt = x[5], dx = x[6], dz = x[7], dvx = x[8], dvz = x[9];
     double w_a = x[10], w_b = x[11], r_a = x[12], r_b = x[13], zeta0 = x[14], f_n_in = x[15];
     // normal_force(xi = dx, xi_dot = dvx)
     o[0] = normal_force(s.k_n, s.gamma_n, dx, dvx);
     // tangential_force(f_n = f_n_in, v_s = dvz, ζ = zeta0)
     double z = zeta0;
-    o[1] = tangential_force(s.k_s, s.gamma_s, s.mu, f_n_in, dvz, &z, dt);
+    o[1] = tangential_force(s.k_s, s.gamma_s, s.mu, s.cap, f_n_in, dvz, &z, dt);
     o[2] = z;
     // grain_contact
     z = zeta0;

@@ -191,6 +191,15 @@ impl Eval<'_> {
         if let Some(q) = self.overrides.get(key) {
             return Some(*q);
         }
+        if CHOICE_KEYS.contains(&key) {
+            self.err(
+                lints::DIMENSION,
+                span,
+                format!("`{key}` names a rule, not a number: it cannot be used in an expression"),
+                None,
+            );
+            return None;
+        }
         let sp = spec(key)?;
         self.memoized(key, span, || {
             let v = match self.scope.keys.get(key) {

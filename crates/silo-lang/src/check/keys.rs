@@ -75,6 +75,13 @@ pub(super) const KEYS: &[KeySpec] = &[
         dim: Dim::DAMPING,
         required: false,
     },
+    // A rule name (`stop`, `clamp`, `freeze`), not a number: read by `lower::cap_rule`,
+    // refused in expressions and sweeps.
+    KeySpec {
+        key: "contact.cap",
+        dim: Dim::ONE,
+        required: false,
+    },
     KeySpec {
         key: "integrator.dt",
         dim: Dim::TIME,
@@ -96,6 +103,9 @@ pub(super) const KEYS: &[KeySpec] = &[
         required: false,
     },
 ];
+
+/// Keys whose value is a name from a fixed list, not a quantity.
+pub(super) const CHOICE_KEYS: &[&str] = &["contact.cap"];
 
 /// Sweepable parts of `grains.radius`.
 pub(super) const RADIUS_PARTS: &[&str] = &["grains.radius.mean", "grains.radius.half_width"];

@@ -54,6 +54,7 @@ pub(super) fn lower_point(
             None
         }
     };
+    let cap = cap_rule(ev, scope);
     let (k_n, k_s, g_n, g_s) = (
         opt("contact.k_n"),
         opt("contact.k_s"),
@@ -335,6 +336,7 @@ pub(super) fn lower_point(
             k_s,
             gamma_n: g_n,
             gamma_s: g_s,
+            cap,
         },
         integrator: plan::Integrator { dt: dt.value },
         neighbor: plan::Neighbor {
@@ -373,6 +375,47 @@ pub(super) fn lower_point(
         }
     }
     Some(plan)
+}
+
+/// `contact.cap`: a rule name (`stop`, the default, `clamp` or `freeze`; silo_plan::CapRule).
+fn cap_rule(ev: &Eval, scope: &Scope) -> plan::CapRule {
+    let Some(def) = scope.keys.get("contact.cap") else {
+        return plan::CapRule::default();
+    };
+    let names = || {
+        plan::CapRule::ALL
+            .iter()
+            .map(|r| format!("`{}`", r.name()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match &def.value.expr {
+        Expr::Path(p, _) if def.value.pm.is_none() => match plan::CapRule::from_name(p) {
+            Some(rule) => rule,
+            None => {
+                ev.err(
+                    lints::UNKNOWN_KIND,
+                    def.value.span,
+                    format!("unknown cap rule `{p}`"),
+                    did_you_mean(p, plan::CapRule::ALL.iter().map(|r| r.name()))
+                        .or(Some(format!("the rules are {}", names()))),
+                );
+                plan::CapRule::default()
+            }
+        },
+        _ => {
+            ev.err(
+                lints::DIMENSION,
+                def.value.span,
+                "`contact.cap` takes a rule name, not a value",
+                Some(format!(
+                    "write e.g. `contact {{ cap = clamp }}`; the rules are {} (docs/model.md)",
+                    names()
+                )),
+            );
+            plan::CapRule::default()
+        }
+    }
 }
 
 /// The fastest time scale of a contact between the two lightest grains (radius R − ΔR), with

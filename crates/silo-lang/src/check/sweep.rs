@@ -53,6 +53,17 @@ pub(super) fn lower(
             } else {
                 key
             };
+            if CHOICE_KEYS.contains(&key.as_str()) {
+                diags.push(lints::diag(
+                    lints::DIMENSION,
+                    ax.key_span,
+                    format!("`{}` names a rule and cannot be swept", ax.key),
+                    Some(format!(
+                        "run once per rule into its own folder, e.g. `silo run FILE --set {key}=clamp --out runs/clamp`"
+                    )),
+                ));
+                continue;
+            }
             let dim = if let Some(s) = spec(&key) {
                 Some(s.dim)
             } else if RADIUS_PARTS.contains(&key.as_str()) {
