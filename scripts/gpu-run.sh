@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
 # the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [sweep] [resume] [bench-full]
+#   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
 set -uo pipefail
@@ -49,6 +50,21 @@ for what in "$@"; do
     bench-small)
       timeout 200 ./.gpu/gpu-bench --grains 4000 --settle 1.0 --steps 20000 --observe >> "$out/bench.json" 2>> "$out/bench.log"
       tail -3 "$out/bench.log" ;;
+    bench-ab)
+      # The staged gpu-bench against gpu-bench-old (the previous kernels, staged beside it),
+      # alternated three times; compare the best of each (a ratio on one card in one sitting).
+      for r in 1 2 3; do
+        for b in gpu-bench-old gpu-bench; do
+          [ -x ./.gpu/$b ] || continue
+          for g in "4000 20" "64000 80"; do
+            set -- $g
+            printf '{"bin":"%s","round":%d,"run":' $b $r >> "$out/bench-ab.json"
+            timeout 100 ./.gpu/$b --grains $1 --width $2 --settle 0.5 --steps 20000 >> "$out/bench-ab.json" 2>> "$out/bench-ab.log"; check "bench-ab $b $1"
+            echo "}" >> "$out/bench-ab.json"
+          done
+        done
+      done
+      grep -E "particle-steps" "$out/bench-ab.log" ;;
     observe)
       timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --steps 1000 --observe >> "$out/bench.json" 2>> "$out/bench.log"
       grep -E "observe|particle-steps" "$out/bench.log" ;;
