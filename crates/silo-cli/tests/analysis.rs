@@ -3,30 +3,10 @@
 //! run, fitted and plotted; the overrides recorded in the manifest; bad input refused with a
 //! message that says what is missing.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-fn silo(args: &[&str]) -> (i32, String, String) {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
-    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
-        .args(args)
-        .current_dir(root)
-        .env("CI", "1")
-        .output()
-        .expect("run silo");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("silo-analysis-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{silo, tmp};
 
 /// `silo run FILE --out OUT --backend cpu --threads 1 --set S…`, which must succeed.
 fn run_cpu(file: &str, out: &Path, sets: &[&str]) {

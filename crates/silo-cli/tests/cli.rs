@@ -2,19 +2,8 @@
 
 use std::process::Command;
 
-fn silo(args: &[&str]) -> (i32, String, String) {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
-    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
-        .args(args)
-        .current_dir(root)
-        .output()
-        .expect("run silo");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+mod common;
+use common::silo;
 
 #[test]
 fn check_exit_codes() {

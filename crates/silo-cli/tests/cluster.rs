@@ -10,7 +10,8 @@ use std::process::Command;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+mod common;
+use common::{silo, tmp};
 
 /// Four points (two heights × two seeds), a few seconds each on one core.
 const SWEPT: &str = r#"import "std/paper2018.silo"
@@ -26,27 +27,6 @@ experiment swept {
   sweep { grains.count = [40, 60]; seed = [1, 2] }
 }
 "#;
-
-fn silo(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
-        .args(args)
-        .current_dir(ROOT)
-        .env("CI", "1")
-        .output()
-        .expect("run silo");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("silo-cluster-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -6,18 +6,13 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+use common::tmp;
+
+/// `silo ARGS…`: (exit code, stderr).
 fn silo(args: &[&str]) -> (i32, String) {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
-    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
-        .args(args)
-        .current_dir(root)
-        .env("CI", "1")
-        .output()
-        .expect("run silo");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let (code, _, err) = common::silo(args);
+    (code, err)
 }
 
 /// `silo run FILE --out OUT --backend cpu --threads 1 EXTRA…`.
@@ -26,13 +21,6 @@ fn run_on_cpu(file: &Path, out: &Path, extra: &[&str]) -> (i32, String) {
     let mut args = vec!["run", f, "--out", o, "--backend", "cpu", "--threads", "1"];
     args.extend_from_slice(extra);
     silo(&args)
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("silo-run-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn read(path: &Path) -> RecordBatch {
