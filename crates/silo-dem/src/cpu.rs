@@ -908,4 +908,45 @@ mod tests {
             bits(&both.download().unwrap())
         );
     }
+
+    /// The other Coulomb-cap rules keep the pair pass exact too: clamping and freezing are
+    /// the same from either side of a pair (`contact.cap`; docs/model.md).
+    #[test]
+    fn pairs_once_equal_both_sides_under_every_cap_rule() {
+        for cap in [silo_plan::CapRule::Clamp, silo_plan::CapRule::Freeze] {
+            let mut plan = Plan::paper(300, 5);
+            plan.gravity *= 40.0;
+            plan.contact.cap = cap;
+            let model = Model::from_plan(&plan).unwrap();
+            assert_eq!(model.law.cap, cap);
+            let start = init::initial_snapshot(&plan).unwrap();
+            let mut once = CpuBackend::new(model, &start, 2).unwrap();
+            let mut both = CpuBackend::new(model, &start, 2).unwrap();
+            both.set_reference_gather(true);
+            for round in 0..24 {
+                if round == 16 {
+                    once.set_base_velocity(-5.0).unwrap();
+                    both.set_base_velocity(-5.0).unwrap();
+                }
+                once.advance(1500).unwrap();
+                both.advance(1500).unwrap();
+                let (a, b) = (once.download().unwrap(), both.download().unwrap());
+                assert_eq!(bits(&a), bits(&b), "{cap:?}: state after round {round}");
+            }
+            // Not vacuous: contacts reached their cap, so the rule changed the trajectory.
+            plan.contact.cap = silo_plan::CapRule::Stop;
+            let mut stop = CpuBackend::new(Model::from_plan(&plan).unwrap(), &start, 2).unwrap();
+            for round in 0..24 {
+                if round == 16 {
+                    stop.set_base_velocity(-5.0).unwrap();
+                }
+                stop.advance(1500).unwrap();
+            }
+            assert_ne!(
+                bits(&stop.download().unwrap()),
+                bits(&once.download().unwrap()),
+                "{cap:?} gave the same trajectory as Stop"
+            );
+        }
+    }
 }
