@@ -69,6 +69,40 @@ fn cuda_matches_cpu() {
     measurements_agree(&mut cpu, &mut gpu, identical);
 }
 
+/// The other Coulomb-cap rules (`contact.cap = clamp | freeze`, docs/model.md) reach the
+/// kernels through the per-silo parameters: CPU and CUDA stay bitwise equal under each, and
+/// the rule changes the trajectory (contacts do reach their cap while the column lands).
+#[test]
+fn cuda_matches_cpu_under_every_cap_rule() {
+    if let Err(why) = cuda_device() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let mut finals = Vec::new();
+    for cap in silo_plan::CapRule::ALL {
+        let mut plan = column_plan(1000, 20.0, 0.6, 22);
+        if let silo_plan::StageKind::Fill(f) = &mut plan.stages[0].kind {
+            f.speed = 50.0;
+        }
+        plan.contact.cap = cap;
+        let model = Model::from_plan(&plan).unwrap();
+        let start = init::initial_snapshot(&plan).unwrap();
+        let mut cpu = CpuBackend::new(model, &start, 2).unwrap();
+        let mut gpu = silo_cuda::CudaBackend::new(model, &start).unwrap();
+        for _ in 0..20 {
+            cpu.advance(1000).unwrap();
+            gpu.advance(1000).unwrap();
+        }
+        let (a, b) = (cpu.download().unwrap(), gpu.download().unwrap());
+        assert!(a == b, "{cap:?}: CPU and CUDA states differ");
+        finals.push(a);
+    }
+    assert!(
+        finals[0] != finals[1] && finals[0] != finals[2],
+        "the cap rule changed nothing"
+    );
+}
+
 /// Every probe's request but the raw contact list, with the given stress rule.
 fn measurement_request(assignment: StressAssignment) -> ObserveRequest {
     ObserveRequest {
