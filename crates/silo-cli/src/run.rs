@@ -1212,5 +1212,14 @@ mod tests {
         q.grains.friction = 0.7;
         let d = plan_difference(&new, &serde_json::to_value(&q).unwrap()).unwrap();
         assert!(d.starts_with("grains.friction"), "{d}");
+        // The default cap rule is not written, so a checkpoint from before `contact.cap`
+        // existed is the same plan; another rule is a different one, named.
+        assert!(new["contact"].get("cap").is_none());
+        let mut c = p.clone();
+        c.contact.cap = silo_plan::CapRule::Clamp;
+        let clamped = serde_json::to_value(&c).unwrap();
+        assert_eq!(clamped["contact"]["cap"], "clamp");
+        let d = plan_difference(&new, &clamped).unwrap();
+        assert!(d.starts_with("contact.cap"), "{d}");
     }
 }
