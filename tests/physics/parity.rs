@@ -5,6 +5,15 @@ use silo_dem::{Backend, CpuBackend, Model, ObserveRequest, init};
 use silo_plan::StressAssignment;
 use silo_tests::{column_plan, cuda_device};
 
+/// `count` grains in a 20 cm silo (μ = 0.6) filled at 50 cm/s, so that they collide at once.
+fn falling_column(count: usize, seed: u64) -> silo_plan::Plan {
+    let mut plan = column_plan(count, 20.0, 0.6, seed);
+    if let silo_plan::StageKind::Fill(f) = &mut plan.stages[0].kind {
+        f.speed = 50.0;
+    }
+    plan
+}
+
 /// Both backends do the same float64 operations in the same order (no contracted
 /// multiply–adds, IEEE sqrt and division, partners summed in index order), so after 1 000
 /// steps of a column settling under gravity positions agree to 1e−9 relative — in practice
@@ -15,10 +24,7 @@ fn cuda_matches_cpu() {
         eprintln!("skipped: {why}");
         return;
     }
-    let mut plan = column_plan(2000, 20.0, 0.6, 21);
-    if let silo_plan::StageKind::Fill(f) = &mut plan.stages[0].kind {
-        f.speed = 50.0;
-    }
+    let plan = falling_column(2000, 21);
     let model = Model::from_plan(&plan).unwrap();
     let start = init::initial_snapshot(&plan).unwrap();
     let mut cpu = CpuBackend::new(model, &start, 2).unwrap();
@@ -80,10 +86,7 @@ fn cuda_matches_cpu_under_every_cap_rule() {
     }
     let mut finals = Vec::new();
     for cap in silo_plan::CapRule::ALL {
-        let mut plan = column_plan(1000, 20.0, 0.6, 22);
-        if let silo_plan::StageKind::Fill(f) = &mut plan.stages[0].kind {
-            f.speed = 50.0;
-        }
+        let mut plan = falling_column(1000, 22);
         plan.contact.cap = cap;
         let model = Model::from_plan(&plan).unwrap();
         let start = init::initial_snapshot(&plan).unwrap();

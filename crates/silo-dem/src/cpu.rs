@@ -857,15 +857,21 @@ mod tests {
     /// from both sides: a column poured, settling on a moving base, with many list rebuilds,
     /// a restart from a snapshot (whose first observation re-evaluates the forces) and
     /// switching paths mid-run.
-    #[test]
-    fn pairs_once_equal_both_sides_bitwise() {
-        let mut plan = Plan::paper(500, 3);
-        plan.gravity *= 40.0; // a column that has landed and is in contact within 45 000 steps
-        let model = Model::from_plan(&plan).unwrap();
-        let start = init::initial_snapshot(&plan).unwrap();
-        let mut once = CpuBackend::new(model, &start, 2).unwrap();
+    /// A column under gravity × 40 (it lands and is in contact within a few 10 000 steps) and
+    /// two backends on it: the pair pass and the both-sides reference.
+    fn landing_pair(plan: &mut Plan) -> (Model, Snapshot, CpuBackend, CpuBackend) {
+        plan.gravity *= 40.0;
+        let model = Model::from_plan(plan).unwrap();
+        let start = init::initial_snapshot(plan).unwrap();
+        let once = CpuBackend::new(model, &start, 2).unwrap();
         let mut both = CpuBackend::new(model, &start, 2).unwrap();
         both.set_reference_gather(true);
+        (model, start, once, both)
+    }
+
+    #[test]
+    fn pairs_once_equal_both_sides_bitwise() {
+        let (model, _, mut once, mut both) = landing_pair(&mut Plan::paper(500, 3));
         let every = ObserveRequest::everything();
         for round in 0..30 {
             if round == 20 {
@@ -915,14 +921,9 @@ mod tests {
     fn pairs_once_equal_both_sides_under_every_cap_rule() {
         for cap in [silo_plan::CapRule::Clamp, silo_plan::CapRule::Freeze] {
             let mut plan = Plan::paper(300, 5);
-            plan.gravity *= 40.0;
             plan.contact.cap = cap;
-            let model = Model::from_plan(&plan).unwrap();
+            let (model, start, mut once, mut both) = landing_pair(&mut plan);
             assert_eq!(model.law.cap, cap);
-            let start = init::initial_snapshot(&plan).unwrap();
-            let mut once = CpuBackend::new(model, &start, 2).unwrap();
-            let mut both = CpuBackend::new(model, &start, 2).unwrap();
-            both.set_reference_gather(true);
             for round in 0..24 {
                 if round == 16 {
                     once.set_base_velocity(-5.0).unwrap();
