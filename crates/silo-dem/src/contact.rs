@@ -47,23 +47,12 @@ pub fn tangential_force(
     let z = *zeta;
     let coulomb = mu * f_n;
     let below_cap = z.abs() * law.k_s < coulomb; // |ζ| < μ f_n / k_s, without a division
-    let zeta_dot = match law.cap {
-        CapRule::Stop => {
-            if below_cap || z * v_s < 0.0 {
-                v_s
-            } else {
-                0.0
-            }
-        }
-        CapRule::Freeze => {
-            if below_cap {
-                v_s
-            } else {
-                0.0
-            }
-        }
-        CapRule::Clamp => v_s,
-    };
+    // Most contacts are below the cap, so the rule is consulted only at the cap (the
+    // short-circuit keeps the default path as cheap as it was before rules existed).
+    let integrate = below_cap
+        || (z * v_s < 0.0 && law.cap != CapRule::Freeze) // Stop and Clamp unload
+        || law.cap == CapRule::Clamp; // Clamp integrates, then clamps below
+    let zeta_dot = if integrate { v_s } else { 0.0 };
     let mut z = z + zeta_dot * dt;
     if law.cap == CapRule::Clamp && z.abs() * law.k_s > coulomb {
         z = (coulomb / law.k_s).copysign(z);
