@@ -2,8 +2,8 @@
 # One device lease, two purposes, within the device tool's 600 s per command: first the next
 # reproduction slice (docs/reproduction.md, "Next on the GPU"), then the GPU tests with the
 # time left. Usage: scripts/gpu-slice.sh SLICE [SECONDS_FOR_SLICE=330]
-#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | cap_clamp | tests-only
-#   (width40_4n: four grain counts instead of five, ≈ 70 % of width40's cost)
+#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | cap_clamp | tests-only
+#   (width40_4n / _3n: four / three grain counts instead of five, ≈ 70 % / 33 % of width40's cost)
 set -uo pipefail
 slice=$1 secs=${2:-330}
 long=(--set force_every=1000 --set field_every=200000
@@ -20,6 +20,7 @@ case $slice in
   mu015_seeds) bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.15]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   mu04_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.4]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   width40)     bash scripts/campaign.sh "$slice" "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,12000,16000]' --set seed=1..=3 "${long[@]}" ;;
+  width40_3n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000]' --set seed=1..=3 "${long[@]}" ;;
   width40_4n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,16000]' --set seed=1..=3 "${long[@]}" ;;
   cap_clamp)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set contact.cap=clamp --set 'grains.friction=[0.15,0.4,0.6]' "${ns[@]}" --set seed=1..=3 "${long[@]}" ;;
   tests-only)  ;;
