@@ -2,6 +2,7 @@
 # One slice of the reproduction campaign, on the GPU machine (binaries staged in .gpu/ by
 # ../shared/tools/stage-gpu; no Rust there). Usage:
 #   scripts/campaign.sh NAME SECONDS FILE [silo run options, e.g. --set ...]
+# (DRY=1: print `silo plan`'s price of that run and stop; runs here, without a GPU.)
 # Runs `silo run FILE` on CUDA into runs/NAME, stopped with SIGINT (silo's clean stop: the batch
 # finishes, every table and the manifest are written, status `interrupted`, resumable) after
 # SECONDS, then packs what the analysis needs — summaries, manifests, tables; no checkpoints,
@@ -10,6 +11,10 @@
 # `cat NAME.part.* | tar xz` joins them), and the log with the card's name into $OUT/NAME.log.
 set -uo pipefail
 name=$1 secs=$2 file=$3; shift 3
+if [ -n "${DRY:-}" ]; then  # DRY=1: print the price (silo plan) of what would run, run nothing
+  bin=./.gpu/silo; [ -x "$bin" ] || bin=./target/release/silo
+  echo "$name ($secs s): $("$bin" plan "$file" "$@" 2>&1 >/dev/null | head -1)"; exit 0
+fi
 out=${OUT:-gpu-out}; mkdir -p "$out" runs
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$out/$name.card"
 export SILO_REQUIRE_CUDA=1 CI=1

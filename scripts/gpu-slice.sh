@@ -2,12 +2,15 @@
 # One device lease, two purposes, within the device tool's 600 s per command: first the next
 # reproduction slice (docs/reproduction.md, "Next on the GPU"), then the GPU tests with the
 # time left. Usage: scripts/gpu-slice.sh SLICE [SECONDS_FOR_SLICE=330]
-#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | cap_clamp | tests-only
+#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | radius025 | fixed_wl | cap_clamp | tests-only
 #   (width40_4n / _3n: four / three grain counts instead of five, ≈ 70 % / 33 % of width40's cost)
 set -uo pipefail
 slice=$1 secs=${2:-330}
 long=(--set force_every=1000 --set field_every=200000
       --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s')
+# The L = 40 cm and R_ave series run 12e6 steps in the paper (L = 20 cm: 9e6): with the settle
+# ending near 1 s, that is about 7 s of lowering (protocol C's 5.3 s is the L = 20 cm count).
+long12=("${long[@]:0:6}" --set 'stage.lower.duration=7 s')
 ns=(--set 'grains.count=[500,1000,2000,3000,4000]')
 export EXCLUDE="wall_forces.parquet stress_field.parquet"
 if [ -n "${TESTS_FIRST:-}" ]; then
@@ -19,9 +22,12 @@ case $slice in
   mu06_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.6]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   mu015_seeds) bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.15]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
   mu04_seeds)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set 'grains.friction=[0.4]' "${ns[@]}" --set seed=4..=12 "${long[@]}" ;;
-  width40)     bash scripts/campaign.sh "$slice" "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,12000,16000]' --set seed=1..=3 "${long[@]}" ;;
-  width40_3n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000]' --set seed=1..=3 "${long[@]}" ;;
-  width40_4n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,16000]' --set seed=1..=3 "${long[@]}" ;;
+  width40)     bash scripts/campaign.sh "$slice" "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,12000,16000]' --set seed=1..=3 "${long12[@]}" ;;
+  width40_3n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000]' --set seed=1..=3 "${long12[@]}" ;;
+  width40_4n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,16000]' --set seed=1..=3 "${long12[@]}" ;;
+  radius025)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/radius025.silo --set 'grains.count=[2000,4000,8000,12000,16000]' --set seed=1..=3 "${long12[@]}" ;;
+  fixed_wl)    bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set seed=1..=3 --set force_every=1000 \
+                 --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
   cap_clamp)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set contact.cap=clamp --set 'grains.friction=[0.15,0.4,0.6]' "${ns[@]}" --set seed=1..=3 "${long[@]}" ;;
   tests-only)  ;;
   *) echo "unknown slice $slice"; exit 2 ;;
