@@ -457,6 +457,182 @@ pub fn fit_over_width(rows: &[PointRow]) -> Result<(Vec<WidthPoint>, Params, f64
     Ok((pts, p, rho))
 }
 
+/// The fit of a sweep over the silo width with one column per width (fig. 6,
+/// `examples/paper/fixed_wl.silo`): Janssen's law with α = 1 over L, each L at its own mean H.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct WidthFit {
+    /// Experiment (with the data set's name when several were given).
+    pub experiment: String,
+    /// The sweep coordinates the runs share (all but `silo.width`, the axis and `seed`).
+    pub key: Vec<(String, f64)>,
+    /// A label, e.g. `paper_fixed_wl: μ = 0.6`.
+    pub label: String,
+    /// μ.
+    pub friction: f64,
+    /// μ_w.
+    pub wall_friction: f64,
+    /// R_ave [cm].
+    pub radius_mean: f64,
+    /// ΔR [cm].
+    pub radius_half_width: f64,
+    /// g [cm/s²].
+    pub gravity: f64,
+    /// ρ_b: mean over all runs [g/cm²] (the law's, at every width).
+    pub rho_b: f64,
+    /// Mean column height over the widths [cm] (the paper quotes 98.7 cm).
+    pub mean_height: f64,
+    /// Distinct seeds.
+    pub seeds: usize,
+    /// Runs.
+    pub runs: usize,
+    /// K with α = 1 (alpha = 1, alpha_err = 0), errors from the covariance × χ²/dof and from
+    /// the bootstrap over seeds.
+    pub fit: Params,
+    /// Per width: seed means, sorted by L.
+    pub points: Vec<WidthPoint>,
+}
+
+/// Splits the runs into sweeps over the width with one column height per width (fig. 6) and
+/// the rest. A group is the runs of one data set and experiment that share every sweep
+/// coordinate but `silo.width`, `axis` and `seed`; it is a width sweep when it spans ≥ 2
+/// widths and every width has a single grain count (so a Table I series per width, which needs
+/// ≥ 3 heights, is impossible). Groups whose widths each sweep the height stay in the rest.
+pub fn width_sweeps(rows: &[PointRow], axis: &str) -> (Vec<Vec<PointRow>>, Vec<PointRow>) {
+    let mut groups: BTreeMap<(String, String, String), Vec<&PointRow>> = BTreeMap::new();
+    for r in rows {
+        let key: Vec<(String, f64)> = r
+            .series_key(axis)
+            .into_iter()
+            .filter(|(k, _)| k != "silo.width")
+            .collect();
+        groups
+            .entry((
+                r.dataset.clone(),
+                r.experiment.clone(),
+                serde_json::to_string(&key).unwrap_or_default(),
+            ))
+            .or_default()
+            .push(r);
+    }
+    let (mut sweeps, mut rest) = (Vec::new(), Vec::new());
+    for g in groups.into_values() {
+        let mut counts: BTreeMap<u64, std::collections::BTreeSet<usize>> = BTreeMap::new();
+        for r in &g {
+            counts
+                .entry(r.width.to_bits())
+                .or_default()
+                .insert(r.grains);
+        }
+        if counts.len() >= 2 && counts.values().all(|c| c.len() == 1) {
+            sweeps.push(g.into_iter().cloned().collect());
+        } else {
+            rest.extend(g.into_iter().cloned());
+        }
+    }
+    (sweeps, rest)
+}
+
+/// Fits one width sweep (from `width_sweeps`): `fit_over_width`, plus a bootstrap over seeds
+/// (seeds drawn with replacement, each width averaged over the drawn seeds' runs, weights
+/// fixed), as for the height series.
+pub fn fit_width_sweep(rows: &[PointRow], opt: &FitOptions) -> Result<WidthFit> {
+    let first = rows
+        .first()
+        .ok_or_else(|| AnalysisError::Data("an empty width sweep".into()))?;
+    let experiment = if first.dataset.is_empty() {
+        first.experiment.clone()
+    } else {
+        format!("{}/{}", first.dataset, first.experiment)
+    };
+    let key: Vec<(String, f64)> = first
+        .series_key(&opt.axis)
+        .into_iter()
+        .filter(|(k, _)| k != "silo.width")
+        .collect();
+    let label = if key.is_empty() {
+        format!("{experiment}: μ = {}", num(first.friction))
+    } else {
+        format!("{experiment}: {}", fmt_key(&key))
+    };
+    if !(first.wall_friction > 0.0) {
+        return Err(AnalysisError::Data(format!(
+            "width sweep {label}: μ_w = 0, so the law is hydrostatic and K is undetermined"
+        )));
+    }
+    let (pts, mut fit, rho) = fit_over_width(rows)
+        .map_err(|e| AnalysisError::Data(format!("width sweep {label}: {e}")))?;
+    let (g, mu_w) = (first.gravity, first.wall_friction);
+    let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    if opt.bootstrap > 0 && seeds.len() >= 2 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opt.bootstrap_seed);
+        let mut ks = Vec::new();
+        for _ in 0..opt.bootstrap {
+            let draw: Vec<u64> = (0..seeds.len())
+                .map(|_| seeds[rng.random_range(0..seeds.len())])
+                .collect();
+            let (mut d, mut rho_all) = (
+                Data {
+                    h: vec![],
+                    y: vec![],
+                    s: vec![],
+                    rho: vec![],
+                    w: Some(vec![]),
+                },
+                Vec::new(),
+            );
+            for p in &pts {
+                let (mut hs, mut ss) = (Vec::new(), Vec::new());
+                for sd in &draw {
+                    for r in rows.iter().filter(|r| r.seed == *sd && r.width == p.width) {
+                        hs.push(r.column_height);
+                        ss.push(r.base_stress);
+                        rho_all.push(r.bulk_density);
+                    }
+                }
+                if hs.is_empty() {
+                    continue;
+                }
+                d.h.push(hs.iter().sum::<f64>() / hs.len() as f64);
+                d.y.push(ss.iter().sum::<f64>() / ss.len() as f64);
+                d.s.push(p.stress_sem);
+                if let Some(w) = d.w.as_mut() {
+                    w.push(p.width);
+                }
+            }
+            if d.h.len() < 2 {
+                continue;
+            }
+            let rm = rho_all.iter().sum::<f64>() / rho_all.len() as f64;
+            d.rho = vec![rm; d.h.len()];
+            if let Some((k, _, _, _)) = solve(&d, g, first.width, mu_w, Some(1.0)) {
+                ks.push(k);
+            }
+        }
+        if ks.len() >= 2 {
+            fit.k_err_boot = mean_sem(&ks).1 * (ks.len() as f64).sqrt();
+        }
+    }
+    let mean_height = pts.iter().map(|p| p.height).sum::<f64>() / pts.len() as f64;
+    Ok(WidthFit {
+        experiment,
+        key,
+        label,
+        friction: first.friction,
+        wall_friction: mu_w,
+        radius_mean: first.radius_mean,
+        radius_half_width: first.radius_half_width,
+        gravity: g,
+        rho_b: rho,
+        mean_height,
+        seeds: seeds.len(),
+        runs: rows.len(),
+        fit,
+        points: pts,
+    })
+}
+
 /// Groups completed runs into series and fits each. Returns the fits and, per series that
 /// could not be fitted, the reason (the other series are still fitted).
 pub fn fit_all(rows: &[PointRow], opt: &FitOptions) -> (Vec<SeriesFit>, Vec<String>) {

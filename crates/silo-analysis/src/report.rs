@@ -4,7 +4,7 @@
 
 use crate::Result;
 use crate::avalanche::SizeStats;
-use crate::fit::{SeriesFit, num};
+use crate::fit::{SeriesFit, WidthFit, num};
 use crate::table::{self, Column};
 use std::path::Path;
 
@@ -87,10 +87,54 @@ pub struct AvalancheSummary {
     pub histogram: Vec<(f64, f64, usize)>,
 }
 
-/// Writes fit.json, fit.parquet and fit_points.parquet into `dir`.
+/// The width sweeps (fig. 6): one line per sweep, then its widths.
+pub fn width_text(fits: &[WidthFit]) -> String {
+    let mut s = String::new();
+    for f in fits {
+        s.push_str(&format!(
+            "{}: K (α = 1) = {} (boot ± {}), χ²/dof = {:.2}, ρ_b = {:.4} g/cm², mean H = {:.2} cm; {} widths, {} seeds, {} runs\n",
+            f.label,
+            pm(f.fit.k, f.fit.k_err),
+            pm(f.fit.k, f.fit.k_err_boot)
+                .split_once("± ")
+                .map_or("—".to_string(), |(_, e)| e.to_string()),
+            f.fit.chi2_dof(),
+            f.rho_b,
+            f.mean_height,
+            f.points.len(),
+            f.seeds,
+            f.runs
+        ));
+        s.push_str("    L [cm]  runs  H [cm]            σ_zz [dyn/cm]         model [dyn/cm]\n");
+        for p in &f.points {
+            let model = crate::fit::janssen(
+                p.height,
+                f.fit.k,
+                1.0,
+                f.rho_b,
+                f.gravity,
+                p.width,
+                f.wall_friction,
+            );
+            s.push_str(&format!(
+                "    {:<6}  {:<4}  {:<16}  {:<20}  {:.4e}\n",
+                num(p.width),
+                p.runs,
+                pm(p.height, p.height_sem),
+                format!("{:.4e} ± {:.1e}", p.stress, p.stress_sem),
+                model
+            ));
+        }
+    }
+    s
+}
+
+/// Writes fit.json, fit.parquet and fit_points.parquet into `dir` (and fit_widths.parquet
+/// when there are width sweeps).
 pub fn write(
     dir: &Path,
     fits: &[SeriesFit],
+    widths: &[WidthFit],
     avalanches: &[AvalancheSummary],
     notes: &[String],
 ) -> Result<()> {
@@ -98,6 +142,7 @@ pub fn write(
         "model": "sigma_zz(H) = alpha * rho_b * g * lambda * (1 - exp(-H/lambda)), lambda = L / (2 mu_w K)",
         "units": "CGS (cm, g, s; stress in dyn/cm)",
         "series": fits,
+        "width_sweeps": widths,
         "avalanches": avalanches,
         "notes": notes,
     });
@@ -171,6 +216,48 @@ pub fn write(
             pc("model_alpha1", "dyn/cm", &|p| p.model_alpha1),
         ],
     )?;
+    if !widths.is_empty() {
+        let rows: Vec<(&WidthFit, &crate::fit::WidthPoint)> = widths
+            .iter()
+            .flat_map(|f| f.points.iter().map(move |p| (f, p)))
+            .collect();
+        let wc = |n: &'static str,
+                  u: &'static str,
+                  g: &dyn Fn(&WidthFit, &crate::fit::WidthPoint) -> f64| {
+            Column::F64(n, u, rows.iter().map(|(f, p)| g(f, p)).collect())
+        };
+        table::write(
+            &dir.join("fit_widths.parquet"),
+            vec![
+                Column::Str(
+                    "series",
+                    rows.iter().map(|(f, _)| f.label.clone()).collect(),
+                ),
+                wc("width", "cm", &|_, p| p.width),
+                wc("runs", "", &|_, p| p.runs as f64),
+                wc("height", "cm", &|_, p| p.height),
+                wc("height_sem", "cm", &|_, p| p.height_sem),
+                wc("stress", "dyn/cm", &|_, p| p.stress),
+                wc("stress_sem", "dyn/cm", &|_, p| p.stress_sem),
+                wc("model", "dyn/cm", &|f, p| {
+                    crate::fit::janssen(
+                        p.height,
+                        f.fit.k,
+                        1.0,
+                        f.rho_b,
+                        f.gravity,
+                        p.width,
+                        f.wall_friction,
+                    )
+                }),
+                wc("k_alpha1", "", &|f, _| f.fit.k),
+                wc("k_alpha1_err", "", &|f, _| f.fit.k_err),
+                wc("k_alpha1_err_boot", "", &|f, _| f.fit.k_err_boot),
+                wc("chi2_dof", "", &|f, _| f.fit.chi2_dof()),
+                wc("rho_b", "g/cm^2", &|f, _| f.rho_b),
+            ],
+        )?;
+    }
     Ok(())
 }
 

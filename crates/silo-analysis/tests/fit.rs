@@ -190,3 +190,91 @@ fn runs_without_samples_are_left_out() {
     assert_eq!(notes.len(), 1);
     assert!(notes[0].contains("no wall_forces samples"), "{notes:?}");
 }
+
+/// A fig. 6 sweep: widths 10 … 80 cm at 100 grains per cm (H ≈ 99 cm at every width), σ_zz from
+/// Janssen's law with α = 1 and K = 0.45 (the paper's fig. 6), 8 seeds with 3 % noise.
+fn width_sweep(k: f64, seeds: u64, rng: &mut ChaCha8Rng) -> Vec<PointRow> {
+    let mut rows = Vec::new();
+    for l in (10..=80).step_by(10) {
+        let l = l as f64;
+        for seed in 1..=seeds {
+            let h = 98.7 * (1.0 + 0.002 * gauss(rng));
+            let s = janssen(h, k, 1.0, RHO, G, l, 0.6) * (1.0 + 0.03 * gauss(rng));
+            rows.push(PointRow {
+                experiment: "paper_fixed_wl".into(),
+                coords: vec![("silo.width".into(), l), ("seed".into(), seed as f64)],
+                seed,
+                grains: (100.0 * l) as usize,
+                width: l,
+                friction: 0.6,
+                wall_friction: 0.6,
+                radius_mean: 0.5,
+                radius_half_width: 0.1,
+                gravity: G,
+                base_stress: s,
+                column_height: h,
+                bulk_density: RHO,
+                mass: 0.0,
+                status: "completed".into(),
+                base_stress_samples: 100,
+                source: format!("synthetic L={l} seed={seed}"),
+                dataset: String::new(),
+            });
+        }
+    }
+    rows
+}
+
+/// `silo fit` on a sweep over the width with one column per width (fig. 6) fits over L: the
+/// sweep is told apart from a height series given with it, K = 0.45 comes back within 3 of its
+/// reported errors (covariance and bootstrap), and a width sweep in which every width also
+/// sweeps the height stays a set of Table I series.
+#[test]
+fn width_sweep_is_fitted_over_the_width() {
+    use silo_analysis::fit::{fit_width_sweep, width_sweeps};
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let mut rows = width_sweep(0.45, 8, &mut rng);
+    let heights = series(0.46, 0.91, 0.6, 4, 0.03, &mut rng);
+    rows.extend(heights.iter().cloned());
+    let opt = FitOptions::default();
+    let (sweeps, rest) = width_sweeps(&rows, &opt.axis);
+    assert_eq!(sweeps.len(), 1);
+    assert_eq!(sweeps[0].len(), 64);
+    assert_eq!(rest.len(), heights.len());
+    let w = fit_width_sweep(&sweeps[0], &opt).unwrap();
+    assert_eq!(w.points.len(), 8);
+    assert_eq!((w.seeds, w.runs), (8, 64));
+    assert!(
+        (w.fit.k - 0.45).abs() < 3.0 * w.fit.k_err,
+        "K = {} ± {}",
+        w.fit.k,
+        w.fit.k_err
+    );
+    assert!(w.fit.k_err_boot.is_finite() && w.fit.k_err_boot > 0.0);
+    assert!((w.fit.k - 0.45).abs() < 3.0 * w.fit.k_err_boot);
+    assert!(w.fit.k_err < 0.02, "K error {}", w.fit.k_err);
+    assert!((w.mean_height - 98.7).abs() < 0.5);
+    // The height series beside it is still a Table I series.
+    let (fits, errs) = fit_all(&rest, &opt);
+    assert!(errs.is_empty(), "{errs:?}");
+    assert_eq!(fits.len(), 1);
+
+    // Three widths that each sweep the grain count: three Table I series, no width sweep.
+    let mut grid = Vec::new();
+    for l in [20.0, 30.0, 40.0] {
+        for mut r in series(0.46, 0.91, 0.6, 3, 0.03, &mut rng) {
+            r.width = l;
+            r.coords.insert(0, ("silo.width".into(), l));
+            grid.push(r);
+        }
+    }
+    let (sweeps, rest) = width_sweeps(&grid, &opt.axis);
+    assert!(sweeps.is_empty());
+    assert_eq!(rest.len(), grid.len());
+
+    // A single seed per width cannot be weighted: a clear refusal, not a panic.
+    let one: Vec<PointRow> = width_sweep(0.45, 1, &mut rng);
+    let (sweeps, _) = width_sweeps(&one, &opt.axis);
+    let e = fit_width_sweep(&sweeps[0], &opt).unwrap_err().to_string();
+    assert!(e.contains("≥ 2 seeds"), "{e}");
+}

@@ -2,7 +2,7 @@
 //! series, the α = 1 fit, and the avalanche statistics of the lowering stages.
 
 use silo_analysis::avalanche::{self, Detector};
-use silo_analysis::fit::{FitOptions, RhoB, fit_all};
+use silo_analysis::fit::{FitOptions, RhoB, fit_all, fit_width_sweep, width_sweeps};
 use silo_analysis::points;
 use silo_analysis::report::{self, AvalancheSummary};
 use std::path::{Path, PathBuf};
@@ -103,7 +103,21 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
         bootstrap: a.bootstrap,
         ..FitOptions::default()
     };
-    let (fits, errors) = fit_all(&rows, &opt);
+    // Sweeps over the width with one column per width (fig. 6) are fitted over L; the rest as
+    // Table I series over the height.
+    let (sweeps, rows) = width_sweeps(&rows, &opt.axis);
+    let (fits, mut errors) = if rows.is_empty() {
+        (Vec::new(), Vec::new())
+    } else {
+        fit_all(&rows, &opt)
+    };
+    let mut widths = Vec::new();
+    for s in &sweeps {
+        match fit_width_sweep(s, &opt) {
+            Ok(w) => widths.push(w),
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
     for e in &errors {
         eprintln!("error: {e}");
     }
@@ -166,23 +180,34 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
             p.clone()
         }
     });
-    if !fits.is_empty()
-        && let Err(e) = report::write(&out, &fits, &aval, &notes)
-    {
+    let fitted = !fits.is_empty() || !widths.is_empty();
+    if fitted && let Err(e) = report::write(&out, &fits, &widths, &aval, &notes) {
         eprintln!("error: {e}");
         return ExitCode::from(1);
     }
     if a.format == "json" {
-        let j = serde_json::json!({"series": fits, "avalanches": aval, "notes": notes});
+        let j = serde_json::json!({"series": fits, "width_sweeps": widths, "avalanches": aval, "notes": notes});
         outln!("{}", serde_json::to_string_pretty(&j).unwrap_or_default());
-    } else if !fits.is_empty() {
-        outln!(
-            "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × χ²/dof; boot: {} bootstrap draws over seeds)\n",
-            a.bootstrap
-        );
-        out!("{}", report::table_text(&fits));
-        outln!();
-        out!("{}", report::details(&fits));
+    } else if fitted {
+        if !fits.is_empty() {
+            outln!(
+                "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × χ²/dof; boot: {} bootstrap draws over seeds)\n",
+                a.bootstrap
+            );
+            out!("{}", report::table_text(&fits));
+            outln!();
+            out!("{}", report::details(&fits));
+        }
+        if !widths.is_empty() {
+            if !fits.is_empty() {
+                outln!();
+            }
+            outln!(
+                "Janssen fit over the width at α = 1  σ_zz(L) = ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K), each L at its own mean H (fig. 6; errors: covariance × χ²/dof, boot: {} draws over seeds)\n",
+                a.bootstrap
+            );
+            out!("{}", report::width_text(&widths));
+        }
         for s in &aval {
             outln!(
                 "avalanches {}: {} in {} runs, {:.2} per cm of base travel ({:.2}/s); mean |ΔF_base| {:.3e} dyn; size law: {} (log-likelihood exp {:.1} vs power {:.1}, τ = {:.2})",
@@ -206,7 +231,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
         }
         outln!("\nwritten: {}", out.join("fit.json").display());
     }
-    if fits.is_empty() || !errors.is_empty() {
+    if !fitted || !errors.is_empty() {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

@@ -293,7 +293,8 @@ fn reproduction_table_is_regenerated_from_committed_data() {
 }
 
 /// Fig. 6 from a fixed-weight-per-width sweep (`examples/paper/fixed_wl.silo` reduced to three
-/// narrow widths, two seeds): the α = 1 fit over L gives a positive K with an error.
+/// narrow widths, two seeds): the α = 1 fit over L gives a positive K with an error, in the
+/// plot and from `silo fit`.
 #[test]
 fn fixed_weight_sweep_gives_fig6() {
     let out = tmp("fwl");
@@ -320,6 +321,19 @@ fn fixed_weight_sweep_gives_fig6() {
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("fig6.png"));
     not_blank(&figs.join("fig6.png"));
+    // `silo fit` on the same sweep fits over the width (not three one-height series).
+    let (code, stdout, err) = silo(&["fit", out.join("paper_fixed_wl").to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("K (α = 1) = "), "{stdout}");
+    assert!(stdout.contains("3 widths, 2 seeds, 6 runs"), "{stdout}");
+    assert!(!err.contains("error"), "{err}");
+    assert!(out.join("paper_fixed_wl/fit_widths.parquet").is_file());
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("paper_fixed_wl/fit.json")).unwrap(),
+    )
+    .unwrap();
+    let k = json["width_sweeps"][0]["fit"]["k"].as_f64().unwrap();
+    assert!(k > 0.0 && k.is_finite(), "{k}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
