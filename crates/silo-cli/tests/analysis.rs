@@ -289,6 +289,35 @@ fn reproduction_table_is_regenerated_from_committed_data() {
     for f in ["fig7a", "fig8a", "fig9a", "fig10a"] {
         not_blank(&figs.join(format!("{f}.png")));
     }
+    // Fig. 6 (the fixed-weight-per-width sweep, on the CPU): its fit over L, and the figure.
+    let (code, stdout, err) = silo(&[
+        "fit",
+        "docs/reproduction/data/cpu_fixed_wl.parquet",
+        "--out",
+        out.join("fwl").to_str().unwrap(),
+        "--no-avalanches",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let got: String = stdout
+        .lines()
+        .filter(|l| !l.starts_with("written:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let want = std::fs::read_to_string(format!("{root}/docs/reproduction/fig6_cpu.txt")).unwrap();
+    assert_eq!(
+        got, want,
+        "docs/reproduction/fig6_cpu.txt differs from what the committed data give"
+    );
+    let (code, _, err) = silo(&[
+        "plot",
+        "docs/reproduction/data/cpu_fixed_wl.parquet",
+        "--figure",
+        "6",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    not_blank(&figs.join("fig6.png"));
     let _ = std::fs::remove_dir_all(&out);
 }
 
