@@ -492,6 +492,21 @@ pub struct WidthFit {
     pub points: Vec<WidthPoint>,
 }
 
+impl WidthFit {
+    /// The fitted law (α = 1) at a width's L and mean H [dyn/cm].
+    pub fn model(&self, p: &WidthPoint) -> f64 {
+        janssen(
+            p.height,
+            self.fit.k,
+            1.0,
+            self.rho_b,
+            self.gravity,
+            p.width,
+            self.wall_friction,
+        )
+    }
+}
+
 /// Splits the runs into sweeps over the width with one column height per width (fig. 6) and
 /// the rest. A group is the runs of one data set and experiment that share every sweep
 /// coordinate but `silo.width`, `axis` and `seed`; it is a width sweep when it spans ≥ 2

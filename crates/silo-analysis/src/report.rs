@@ -107,15 +107,7 @@ pub fn width_text(fits: &[WidthFit]) -> String {
         ));
         s.push_str("    L [cm]  runs  H [cm]            σ_zz [dyn/cm]         model [dyn/cm]\n");
         for p in &f.points {
-            let model = crate::fit::janssen(
-                p.height,
-                f.fit.k,
-                1.0,
-                f.rho_b,
-                f.gravity,
-                p.width,
-                f.wall_friction,
-            );
+            let model = f.model(p);
             s.push_str(&format!(
                 "    {:<6}  {:<4}  {:<16}  {:<20}  {:.4e}\n",
                 num(p.width),
@@ -239,17 +231,7 @@ pub fn write(
                 wc("height_sem", "cm", &|_, p| p.height_sem),
                 wc("stress", "dyn/cm", &|_, p| p.stress),
                 wc("stress_sem", "dyn/cm", &|_, p| p.stress_sem),
-                wc("model", "dyn/cm", &|f, p| {
-                    crate::fit::janssen(
-                        p.height,
-                        f.fit.k,
-                        1.0,
-                        f.rho_b,
-                        f.gravity,
-                        p.width,
-                        f.wall_friction,
-                    )
-                }),
+                wc("model", "dyn/cm", &|f, p| f.model(p)),
                 wc("k_alpha1", "", &|f, _| f.fit.k),
                 wc("k_alpha1_err", "", &|f, _| f.fit.k_err),
                 wc("k_alpha1_err_boot", "", &|f, _| f.fit.k_err_boot),

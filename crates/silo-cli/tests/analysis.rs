@@ -228,22 +228,13 @@ fn bad_overrides_are_diagnosed() {
     assert_eq!(e["plans"][0]["stages"][2]["kind"]["duration"], 0.5);
 }
 
-/// docs/reproduction.md's Table I is regenerated from the committed data alone, on the CPU:
-/// `silo fit` on `docs/reproduction/data/` prints exactly `docs/reproduction/table1.txt`
-/// (the bootstrap's draws are seeded, so the whole output is reproducible).
-#[test]
-fn reproduction_table_is_regenerated_from_committed_data() {
-    let out = tmp("repro");
-    let (code, stdout, err) = silo(&[
-        "fit",
-        "docs/reproduction/data/gpu_mu.parquet",
-        "docs/reproduction/data/gpu_dr.parquet",
-        "docs/reproduction/data/cpu_mu06",
-        "docs/reproduction/data/cpu_mu0204",
-        "--out",
-        out.to_str().unwrap(),
-        "--no-avalanches",
-    ]);
+/// `silo fit DATA… --out OUT --no-avalanches` prints exactly the committed `docs/reproduction/TABLE`
+/// (but the `written:` lines).
+fn fit_reproduces(data: &[&str], out: &std::path::Path, table: &str) {
+    let mut args = vec!["fit"];
+    args.extend(data);
+    args.extend(["--out", out.to_str().unwrap(), "--no-avalanches"]);
+    let (code, stdout, err) = silo(&args);
     assert_eq!(code, 0, "{err}");
     let got: String = stdout
         .lines()
@@ -251,31 +242,44 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         .map(|l| format!("{l}\n"))
         .collect();
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
-    let want = std::fs::read_to_string(format!("{root}/docs/reproduction/table1.txt")).unwrap();
+    let want = std::fs::read_to_string(format!("{root}/docs/reproduction/{table}")).unwrap();
     assert_eq!(
         got, want,
-        "the committed table differs from what the committed data give"
+        "docs/reproduction/{table} differs from what the committed data give"
     );
-    // The full-lowering (5.3 s) campaign's table, likewise.
-    let (code, stdout, err) = silo(&[
-        "fit",
-        "docs/reproduction/data/gpu_mu_long.parquet",
-        "docs/reproduction/data/gpu_dr_long.parquet",
-        "--out",
-        out.join("long").to_str().unwrap(),
-        "--no-avalanches",
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let got: String = stdout
-        .lines()
-        .filter(|l| !l.starts_with("written:"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let want =
-        std::fs::read_to_string(format!("{root}/docs/reproduction/table1_long.txt")).unwrap();
-    assert_eq!(
-        got, want,
-        "docs/reproduction/table1_long.txt differs from what the committed data give"
+}
+
+/// docs/reproduction.md's Table I is regenerated from the committed data alone, on the CPU:
+/// `silo fit` on `docs/reproduction/data/` prints exactly `docs/reproduction/table1.txt`
+/// (the bootstrap's draws are seeded, so the whole output is reproducible); likewise the
+/// full-lowering table and fig. 6's fit, and the figures render.
+#[test]
+fn reproduction_table_is_regenerated_from_committed_data() {
+    let out = tmp("repro");
+    fit_reproduces(
+        &[
+            "docs/reproduction/data/gpu_mu.parquet",
+            "docs/reproduction/data/gpu_dr.parquet",
+            "docs/reproduction/data/cpu_mu06",
+            "docs/reproduction/data/cpu_mu0204",
+        ],
+        &out,
+        "table1.txt",
+    );
+    // The full-lowering (5.3 s) campaign's table.
+    fit_reproduces(
+        &[
+            "docs/reproduction/data/gpu_mu_long.parquet",
+            "docs/reproduction/data/gpu_dr_long.parquet",
+        ],
+        &out.join("long"),
+        "table1_long.txt",
+    );
+    // Fig. 6 (the fixed-weight-per-width sweep, on the CPU): its fit over L.
+    fit_reproduces(
+        &["docs/reproduction/data/cpu_fixed_wl.parquet"],
+        &out.join("fwl"),
+        "fig6_cpu.txt",
     );
     // And the figures that need only committed data render.
     let figs = out.join("figs");
@@ -289,25 +293,6 @@ fn reproduction_table_is_regenerated_from_committed_data() {
     for f in ["fig7a", "fig8a", "fig9a", "fig10a"] {
         not_blank(&figs.join(format!("{f}.png")));
     }
-    // Fig. 6 (the fixed-weight-per-width sweep, on the CPU): its fit over L, and the figure.
-    let (code, stdout, err) = silo(&[
-        "fit",
-        "docs/reproduction/data/cpu_fixed_wl.parquet",
-        "--out",
-        out.join("fwl").to_str().unwrap(),
-        "--no-avalanches",
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let got: String = stdout
-        .lines()
-        .filter(|l| !l.starts_with("written:"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let want = std::fs::read_to_string(format!("{root}/docs/reproduction/fig6_cpu.txt")).unwrap();
-    assert_eq!(
-        got, want,
-        "docs/reproduction/fig6_cpu.txt differs from what the committed data give"
-    );
     let (code, _, err) = silo(&[
         "plot",
         "docs/reproduction/data/cpu_fixed_wl.parquet",
