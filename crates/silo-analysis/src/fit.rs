@@ -507,6 +507,14 @@ impl WidthFit {
     }
 }
 
+/// The coordinates the runs of one width sweep share: the series key without `silo.width`.
+fn width_sweep_key(r: &PointRow, axis: &str) -> Vec<(String, f64)> {
+    r.series_key(axis)
+        .into_iter()
+        .filter(|(k, _)| k != "silo.width")
+        .collect()
+}
+
 /// Splits the runs into sweeps over the width with one column height per width (fig. 6) and
 /// the rest. A group is the runs of one data set and experiment that share every sweep
 /// coordinate but `silo.width`, `axis` and `seed`; it is a width sweep when it spans ≥ 2
@@ -515,16 +523,11 @@ impl WidthFit {
 pub fn width_sweeps(rows: &[PointRow], axis: &str) -> (Vec<Vec<PointRow>>, Vec<PointRow>) {
     let mut groups: BTreeMap<(String, String, String), Vec<&PointRow>> = BTreeMap::new();
     for r in rows {
-        let key: Vec<(String, f64)> = r
-            .series_key(axis)
-            .into_iter()
-            .filter(|(k, _)| k != "silo.width")
-            .collect();
         groups
             .entry((
                 r.dataset.clone(),
                 r.experiment.clone(),
-                serde_json::to_string(&key).unwrap_or_default(),
+                serde_json::to_string(&width_sweep_key(r, axis)).unwrap_or_default(),
             ))
             .or_default()
             .push(r);
@@ -554,16 +557,8 @@ pub fn fit_width_sweep(rows: &[PointRow], opt: &FitOptions) -> Result<WidthFit> 
     let first = rows
         .first()
         .ok_or_else(|| AnalysisError::Data("an empty width sweep".into()))?;
-    let experiment = if first.dataset.is_empty() {
-        first.experiment.clone()
-    } else {
-        format!("{}/{}", first.dataset, first.experiment)
-    };
-    let key: Vec<(String, f64)> = first
-        .series_key(&opt.axis)
-        .into_iter()
-        .filter(|(k, _)| k != "silo.width")
-        .collect();
+    let experiment = first.series_name();
+    let key = width_sweep_key(first, &opt.axis);
     let label = if key.is_empty() {
         format!("{experiment}: μ = {}", num(first.friction))
     } else {
@@ -587,16 +582,8 @@ pub fn fit_width_sweep(rows: &[PointRow], opt: &FitOptions) -> Result<WidthFit> 
             let draw: Vec<u64> = (0..seeds.len())
                 .map(|_| seeds[rng.random_range(0..seeds.len())])
                 .collect();
-            let (mut d, mut rho_all) = (
-                Data {
-                    h: vec![],
-                    y: vec![],
-                    s: vec![],
-                    rho: vec![],
-                    w: Some(vec![]),
-                },
-                Vec::new(),
-            );
+            let (mut h, mut y, mut s, mut w, mut rho_all) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
             for p in &pts {
                 let (mut hs, mut ss) = (Vec::new(), Vec::new());
                 for sd in &draw {
@@ -609,18 +596,22 @@ pub fn fit_width_sweep(rows: &[PointRow], opt: &FitOptions) -> Result<WidthFit> 
                 if hs.is_empty() {
                     continue;
                 }
-                d.h.push(hs.iter().sum::<f64>() / hs.len() as f64);
-                d.y.push(ss.iter().sum::<f64>() / ss.len() as f64);
-                d.s.push(p.stress_sem);
-                if let Some(w) = d.w.as_mut() {
-                    w.push(p.width);
-                }
+                h.push(hs.iter().sum::<f64>() / hs.len() as f64);
+                y.push(ss.iter().sum::<f64>() / ss.len() as f64);
+                s.push(p.stress_sem);
+                w.push(p.width);
             }
-            if d.h.len() < 2 {
+            if h.len() < 2 {
                 continue;
             }
             let rm = rho_all.iter().sum::<f64>() / rho_all.len() as f64;
-            d.rho = vec![rm; d.h.len()];
+            let d = Data {
+                rho: vec![rm; h.len()],
+                h,
+                y,
+                s,
+                w: Some(w),
+            };
             if let Some((k, _, _, _)) = solve(&d, g, first.width, mu_w, Some(1.0)) {
                 ks.push(k);
             }
@@ -661,13 +652,8 @@ pub fn fit_all(rows: &[PointRow], opt: &FitOptions) -> (Vec<SeriesFit>, Vec<Stri
     }
     let mut fits = Vec::new();
     let mut errors = Vec::new();
-    for ((dataset, exp, _), runs) in series {
-        let name = if dataset.is_empty() {
-            exp
-        } else {
-            format!("{dataset}/{exp}")
-        };
-        match fit_series(&name, &runs, opt) {
+    for runs in series.into_values() {
+        match fit_series(&runs[0].series_name(), &runs, opt) {
             Ok(f) => fits.push(f),
             Err(e) => errors.push(e.to_string()),
         }

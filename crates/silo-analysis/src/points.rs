@@ -63,6 +63,15 @@ impl PointRow {
             .cloned()
             .collect()
     }
+    /// The experiment's name as `silo fit` shows it: `dataset/experiment` when several data
+    /// sets were given, else the experiment.
+    pub fn series_name(&self) -> String {
+        if self.dataset.is_empty() {
+            self.experiment.clone()
+        } else {
+            format!("{}/{}", self.dataset, self.experiment)
+        }
+    }
     /// The point's coordinates other than `seed` (the runs averaged together).
     pub fn point_key(&self) -> Vec<(String, f64)> {
         self.coords

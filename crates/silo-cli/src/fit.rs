@@ -133,14 +133,10 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
         for f in &fits {
             let mut events = Vec::new();
             let (mut runs, mut dur, mut disp) = (0, 0.0, 0.0);
-            for r in rows.iter().filter(|r| {
-                let name = if r.dataset.is_empty() {
-                    r.experiment.clone()
-                } else {
-                    format!("{}/{}", r.dataset, r.experiment)
-                };
-                name == f.experiment && r.series_key(&opt.axis) == f.key
-            }) {
+            for r in rows
+                .iter()
+                .filter(|r| r.series_name() == f.experiment && r.series_key(&opt.axis) == f.key)
+            {
                 let Some(dir) = Path::new(&r.source)
                     .parent()
                     .filter(|_| r.source.ends_with("manifest.json"))
