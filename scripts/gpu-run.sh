@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [run] [bench-small] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [tests-graph] [run] [bench-small] [bench-coop] [bench-bin] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -17,6 +17,27 @@ for what in "$@"; do
       # The quick per-function parity test first, so a short lease still runs it.
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib
       SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee -a "$out/tests.log"; check physics ;;
+    tests-graph)
+      # The same tests with every system stepped by the graph of per-step kernels (the
+      # cooperative kernel off), so that both paths are checked against the CPU.
+      SILO_CUDA_COOP=0 timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -20 | tee "$out/tests-graph.log"; check "silo_cuda-lib (graph)"
+      SILO_CUDA_COOP=0 SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 2>&1 | tail -30 | tee -a "$out/tests-graph.log"; check "physics (graph)" ;;
+    bench-coop)
+      # The cooperative kernel against the graph, and lazy against per-step binning: each
+      # column settled once, then the same state timed under each setting, alternated over
+      # three rounds (gpu-bench --ab; compare the best of each). Equal kinetic energies at the
+      # end of the runs of one system mean the same trajectory on every path.
+      B=./.gpu/gpu-bench
+      timeout 100 $B --grains 4000 --settle 0.5 --steps 20000 --ab SILO_CUDA_COOP=0,1 >> "$out/bench-coop.json" 2>> "$out/bench-coop.log"; check "bench-coop 4000"
+      timeout 100 $B --grains 4000 --settle 0.5 --steps 20000 --ab SILO_CUDA_COOP_BLOCK=32,64,128 >> "$out/bench-coop.json" 2>> "$out/bench-coop.log"; check "bench-coop 4000 blocks"
+      timeout 100 $B --grains 16000 --width 40 --settle 0.5 --steps 20000 --ab SILO_CUDA_COOP=0,1 >> "$out/bench-coop.json" 2>> "$out/bench-coop.log"; check "bench-coop 16000"
+      timeout 100 $B --grains 64000 --width 80 --settle 0.5 --steps 5000 --ab SILO_CUDA_COOP=0,1 >> "$out/bench-coop.json" 2>> "$out/bench-coop.log"; check "bench-coop 64000"
+      timeout 100 $B --grains 64000 --width 80 --settle 0.5 --steps 5000 --ab SILO_CUDA_BIN=every,due >> "$out/bench-coop.json" 2>> "$out/bench-coop.log"; check "bench-bin 64000"
+      grep -E "^ab" "$out/bench-coop.log" | cut -c1-220 ;;
+    bench-bin)
+      # Lazy vs per-step binning at 1 024 000 grains (16 settled 64 000-grain columns side by side).
+      timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --tile 16 --relax 20000 --steps 2000 --ab SILO_CUDA_BIN=every,due >> "$out/bench-bin.json" 2>> "$out/bench-bin.log"; check "bench-bin 1M"
+      grep -E "^ab|tiled" "$out/bench-bin.log" | cut -c1-220 ;;
     run)
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"; check "run cuda"
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"; check "run cpu"

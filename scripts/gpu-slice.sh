@@ -32,6 +32,7 @@ case $slice in
   tests-only)  ;;
   *) echo "unknown slice $slice"; exit 2 ;;
 esac
+[ -n "${DRY:-}" ] && exit 0  # DRY=1: the price only (printed by campaign.sh)
 left=$((${TOTAL:-570} - SECONDS))
 if [ -n "${TESTS_FIRST:-}" ]; then
   :

@@ -45,6 +45,12 @@ struct Args {
     /// profile, wall contacts, ψ6) on silo 0: reduced on the GPU vs assembled on the host.
     #[arg(long)]
     observe: bool,
+    /// After settling (and tiling), time the same state under each value of one environment
+    /// variable read when an ensemble is built, alternated over three rounds, e.g.
+    /// `--ab SILO_CUDA_COOP=0,1` or `--ab SILO_CUDA_BIN=every,due` (cuda, one silo): one JSON
+    /// line per run; equal kinetic energies at the end mean the same trajectory.
+    #[arg(long)]
+    ab: Option<String>,
     /// CPU threads (cpu only; 0 = all).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -74,14 +80,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let settle_steps = (a.settle / dt).round() as u64;
     let total = a.grains * a.ensemble * a.tile;
     let t0 = Instant::now();
+    let mut stepping = String::from("cpu");
     let (seconds, ke, device) = if a.backend == "cuda" {
         let mut e = silo_cuda::CudaEnsemble::new(&models, &starts)?;
         eprintln!(
-            "{}: {} silo(s) × {} grains, L = {width} cm, {} cells; settling {settle_steps} steps",
+            "{}: {} silo(s) × {} grains, L = {width} cm, {} cells; stepping: {}; settling {settle_steps} steps",
             e.device(),
             a.ensemble,
             a.grains,
-            e.cells()
+            e.cells(),
+            e.stepping()
         );
         let chunk = 100_000;
         let mut done = 0;
@@ -131,6 +139,49 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 a.tile, plan.grains.count, plan.silo.width, a.relax, o.kinetic_energy
             );
         }
+        if let Some(ab) = &a.ab {
+            let (var, values) = ab.split_once('=').ok_or("--ab wants NAME=V1,V2,...")?;
+            let snap = e.download(0)?;
+            let mut plan = plans[0].clone();
+            plan.silo.width = width * a.tile as f64;
+            plan.grains.count = snap.grains.len();
+            let model = Model::from_plan(&plan)?;
+            drop(e);
+            for round in 1..=3 {
+                for v in values.split(',') {
+                    // SAFETY: single-threaded here; the variable is read by CudaEnsemble::new.
+                    unsafe { std::env::set_var(var, v) };
+                    let mut e =
+                        silo_cuda::CudaEnsemble::new(&[model], std::slice::from_ref(&snap))?;
+                    e.advance(1000)?;
+                    e.synchronize()?;
+                    let t = Instant::now();
+                    e.advance(a.steps)?;
+                    e.synchronize()?;
+                    let s = t.elapsed().as_secs_f64();
+                    let ke = e.observe(0, &Default::default())?.kinetic_energy;
+                    let n = snap.grains.len();
+                    eprintln!(
+                        "ab {var}={v} round {round}: {n} grains, {} steps, {:.3} µs/step, {:.3e} particle-steps/s, KE {ke:e} erg; stepping: {}",
+                        a.steps,
+                        s / a.steps as f64 * 1e6,
+                        n as f64 * a.steps as f64 / s,
+                        e.stepping()
+                    );
+                    println!(
+                        "{}",
+                        serde_json::json!({
+                            "ab": var, "value": v, "round": round, "device": e.device(), "grains": n,
+                            "steps": a.steps, "seconds": s, "us_per_step": s / a.steps as f64 * 1e6,
+                            "particle_steps_per_second": n as f64 * a.steps as f64 / s,
+                            "kinetic_energy_erg": ke, "stepping": e.stepping().to_string(),
+                        })
+                    );
+                }
+            }
+            return Ok(());
+        }
+        stepping = e.stepping().to_string();
         e.advance(1000)?; // warm-up (the graph is captured on first use)
         e.synchronize()?;
         let t = Instant::now();
@@ -209,7 +260,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "backend": a.backend, "device": device, "grains": total, "grains_per_silo": a.grains,
             "silos": a.ensemble, "width_cm": width, "steps": a.steps, "seconds": seconds,
             "us_per_step": seconds / a.steps as f64 * 1e6, "particle_steps_per_second": rate,
-            "kinetic_energy_erg": ke, "settle_s": a.settle, "tiled": a.tile,
+            "kinetic_energy_erg": ke, "settle_s": a.settle, "tiled": a.tile, "stepping": stepping,
         })
     );
     Ok(())

@@ -78,7 +78,9 @@ mod tests {
         let ptx = compile_ptx("compute_90").unwrap_or_else(|e| panic!("{e}"));
         for k in [
             "dem_step",
+            "dem_steps_coop",
             "dem_bin",
+            "dem_bin_due",
             "dem_build",
             "dem_counter",
             "dem_pack",
@@ -95,6 +97,31 @@ mod tests {
                 ptx.contains(&format!(".entry {k}")),
                 "kernel {k} missing from the PTX"
             );
+        }
+        // The cooperative kernel reads what other blocks write in the same launch (predictor
+        // rows, cell grids, flags) past L1 (ld.global.cg), which the per-step kernels, where a
+        // kernel boundary orders everything, need not.
+        let entry = |name: &str| {
+            ptx.split(".entry ")
+                .find(|e| e.starts_with(&format!("{name}(")))
+                .unwrap_or_else(|| panic!("no entry {name}"))
+                .to_string()
+        };
+        let coop = entry("dem_steps_coop");
+        assert!(
+            coop.contains("ld.global.cg.f64"),
+            "dem_steps_coop reads rows through L1"
+        );
+        assert!(
+            coop.contains("ld.global.cg.s32") || coop.contains("ld.global.cg.u32"),
+            "dem_steps_coop reads cells or flags through L1"
+        );
+        assert!(
+            coop.contains("ld.acquire.gpu"),
+            "the grid barrier's acquire load is missing"
+        );
+        for k in ["dem_step", "dem_build"] {
+            assert!(!entry(k).contains(".cg."), "{k} bypasses L1 without need");
         }
         // No multiply-add anywhere but in ψ6, whose atan2 and sincos come from CUDA's math
         // library (which uses fma by design; ψ6 is compared with a tolerance, not bitwise).

@@ -13,7 +13,7 @@ mod ensemble;
 mod kernels;
 pub mod parity;
 
-pub use ensemble::{CudaBackend, CudaEnsemble};
+pub use ensemble::{CudaBackend, CudaEnsemble, Stepping};
 pub use kernels::{KERNEL_SOURCE, compile_ptx, nvrtc_available};
 
 /// What can go wrong on the GPU. Travels through the engine as `DemError::Device`, whole.

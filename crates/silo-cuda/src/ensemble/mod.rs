@@ -20,6 +20,17 @@ use std::sync::Arc;
 
 /// Steps captured in one CUDA graph (even: the predictor buffers ping-pong).
 const GRAPH_STEPS: usize = 100;
+/// Largest system (grains, all silos) stepped by the cooperative kernel unless SILO_CUDA_COOP=1:
+/// below it a step is latency-bound and one launch per advance beats two graph nodes per step.
+const COOP_MAX_GRAINS: usize = 32_768;
+/// Smallest system (grains, all silos) whose centres are binned only when a rebuild is due
+/// (unless SILO_CUDA_BIN=every): there the binning's atomics and scattered stores are a
+/// noticeable share of a step's memory traffic, and most steps rebuild nothing.
+const LAZY_BIN_ABOVE: usize = 32_768;
+/// Most steps in one cooperative launch (longer advances are split).
+const COOP_STEPS: u64 = 20_000;
+/// Threads per block of the cooperative kernel (SILO_CUDA_COOP_BLOCK overrides, for tuning).
+const COOP_BLOCK: u32 = 64;
 const BLOCK: u32 = 128;
 const NO_ERROR: i32 = i32::MAX;
 /// Cell capacity (`CELL_CAP` in dem.cu, passed to NVRTC by kernels.rs).
@@ -102,7 +113,9 @@ fn gpu_err(e: impl Into<CudaError>) -> DemError {
 
 struct Kernels {
     step: CudaFunction,
+    coop: CudaFunction,
     bin: CudaFunction,
+    bin_due: CudaFunction,
     build: CudaFunction,
     counter: CudaFunction,
     pack: CudaFunction,
@@ -144,10 +157,16 @@ pub struct CudaEnsemble {
     len: CudaSlice<u32>,
     zeta: CudaSlice<f64>,
     wall_zeta: CudaSlice<f64>,
-    cell_count: [CudaSlice<i32>; 2],
-    cell_items: [CudaSlice<i32>; 2],
+    /// Cell grids and rebuild flags: [0] and [1] alternate with the parity; [2] is the third
+    /// of the cooperative kernel's rotation.
+    cell_count: [CudaSlice<i32>; 3],
+    cell_items: [CudaSlice<i32>; 3],
     total_cells: usize,
-    flags: [CudaSlice<i32>; 2],
+    flags: [CudaSlice<i32>; 3],
+    /// The cooperative kernel's grid barrier (arrivals, generation).
+    barrier: CudaSlice<u32>,
+    /// Launch shape of the cooperative kernel, when it steps this ensemble (see [`Stepping`]).
+    coop: Option<LaunchConfig>,
     errors: CudaSlice<i32>,
     counter: CudaSlice<i64>,
     slot_force: CudaSlice<f64>,
@@ -164,6 +183,40 @@ pub struct CudaEnsemble {
     graph: Option<SendGraph>,
     /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
     block: u32,
+    /// Whether the graph path bins the centres only when a rebuild is due (`dem_bin_due`)
+    /// rather than at every step (large systems; see [`LAZY_BIN_ABOVE`]).
+    lazy_bin: bool,
+}
+
+/// How an ensemble's steps are launched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stepping {
+    /// Two kernels a step (forces and integration; list rebuild), replayed from a CUDA graph
+    /// of 100 steps.
+    Graph,
+    /// One cooperative launch of `dem_steps_coop` per advance (up to 20 000 steps), one
+    /// thread per grain and a grid barrier between steps; for small systems, whose steps are
+    /// launch-latency-bound. `blocks` × `threads` threads.
+    Cooperative {
+        /// Blocks in the launch (all resident at once).
+        blocks: u32,
+        /// Threads a block.
+        threads: u32,
+    },
+}
+
+impl std::fmt::Display for Stepping {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stepping::Graph => write!(f, "graph (two kernels a step)"),
+            Stepping::Cooperative { blocks, threads } => {
+                write!(
+                    f,
+                    "cooperative ({blocks} blocks × {threads} threads, one launch an advance)"
+                )
+            }
+        }
+    }
 }
 
 impl CudaEnsemble {
@@ -206,6 +259,17 @@ impl CudaEnsemble {
     /// Waits for all queued work (for timing).
     pub fn synchronize(&self) -> Result<()> {
         self.stream.synchronize().map_err(gpu_err)
+    }
+
+    /// How the steps are launched (diagnostics).
+    pub fn stepping(&self) -> Stepping {
+        match self.coop {
+            Some(c) => Stepping::Cooperative {
+                blocks: c.grid_dim.0,
+                threads: c.block_dim.0,
+            },
+            None => Stepping::Graph,
+        }
     }
 
     /// Number of cells in all grids (diagnostics).

@@ -67,6 +67,7 @@ impl CudaEnsemble {
         let q = 1 - p;
         let dt = self.dt;
         let rec = record as i32;
+        let bin = (!self.lazy_bin) as i32;
         {
             let mut b = self.stream.launch_builder(&self.k.step);
             b.arg(&n)
@@ -92,13 +93,79 @@ impl CudaEnsemble {
             b.arg(&self.flags[q])
                 .arg(&self.errors)
                 .arg(&rec)
+                .arg(&bin)
                 .arg(&self.slot_force)
                 .arg(&self.wall_force);
             // SAFETY: argument list matches dem_step's signature; sizes as allocated in `new`.
             unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
         }
+        if self.lazy_bin {
+            let mut b = self.stream.launch_builder(&self.k.bin_due);
+            b.arg(&n)
+                .arg(&self.d_params)
+                .arg(&self.silo_of)
+                .arg(&self.pred[q])
+                .arg(&self.flags[q])
+                .arg(&self.cell_count[q])
+                .arg(&self.cell_items[q])
+                .arg(&self.errors);
+            // SAFETY: argument list matches dem_bin_due's signature; sizes as allocated in `new`.
+            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        }
         self.parity = q;
         self.launch_build(k_in_batch)
+    }
+
+    /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cooperative kernel; false (nothing
+    /// launched) where the driver finds the grid too large to be resident at once.
+    pub(super) fn launch_coop(&mut self, cfg: LaunchConfig, steps: u64) -> Result<bool> {
+        let n = self.n as i32;
+        let steps_i = steps as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let cells = self.total_cells as i32;
+        let dt = self.dt;
+        let mut b = self.stream.launch_builder(&self.k.coop);
+        b.arg(&n)
+            .arg(&steps_i)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&dt);
+        b.arg(&self.pred[p])
+            .arg(&self.pred[q])
+            .arg(&self.vel)
+            .arg(&self.acc)
+            .arg(&self.theta)
+            .arg(&self.inv_mass)
+            .arg(&self.inv_inertia)
+            .arg(&self.ref_pos);
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.wall_zeta);
+        b.arg(&self.cell_count[p])
+            .arg(&self.cell_items[p])
+            .arg(&self.cell_count[q])
+            .arg(&self.cell_items[q])
+            .arg(&self.cell_count[2])
+            .arg(&self.cell_items[2])
+            .arg(&cells);
+        b.arg(&self.flags[p])
+            .arg(&self.flags[q])
+            .arg(&self.flags[2])
+            .arg(&self.barrier)
+            .arg(&self.errors)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        // SAFETY: argument list matches dem_steps_coop's signature; sizes as allocated in
+        // `new`; `cfg` has one thread per grain in blocks that fit on the GPU at once
+        // (coop_config checked the occupancy), as the kernel's grid barrier requires.
+        match unsafe { b.launch_cooperative(cfg) } {
+            Ok(_) => Ok(true),
+            Err(e) if e.0 == sys::CUresult::CUDA_ERROR_COOPERATIVE_LAUNCH_TOO_LARGE => Ok(false),
+            Err(e) => Err(gpu_err(e)),
+        }
     }
 
     pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {
@@ -140,7 +207,18 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
-            if self.parity == 0 && left >= GRAPH_STEPS as u64 {
+            if let Some(cfg) = self.coop {
+                let k = left.min(COOP_STEPS);
+                if !self.launch_coop(cfg, k)? {
+                    // Another context holds part of the GPU: step with the graph instead.
+                    self.coop = None;
+                    continue;
+                }
+                self.launch_counter(k as i64)?;
+                left -= k;
+                self.step += k;
+                self.parity ^= (k & 1) as usize;
+            } else if self.parity == 0 && left >= GRAPH_STEPS as u64 {
                 if self.graph.is_none() {
                     self.capture_graph()?;
                 }

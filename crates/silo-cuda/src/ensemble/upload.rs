@@ -37,7 +37,9 @@ impl CudaEnsemble {
         let f = |name: &str| module.load_function(name).map_err(gpu_err);
         let k = Kernels {
             step: f("dem_step")?,
+            coop: f("dem_steps_coop")?,
             bin: f("dem_bin")?,
+            bin_due: f("dem_bin_due")?,
             build: f("dem_build")?,
             counter: f("dem_counter")?,
             pack: f("dem_pack")?,
@@ -153,10 +155,20 @@ impl CudaEnsemble {
             len: st.alloc_zeros::<u32>(n).map_err(gpu_err)?,
             zeta: zeros_f(SLOTS * n)?,
             wall_zeta: zeros_f(3 * n)?,
-            cell_count: [zeros_i(cells)?, zeros_i(cells)?],
-            cell_items: [zeros_i(cells * CELL_CAP)?, zeros_i(cells * CELL_CAP)?],
+            cell_count: [zeros_i(cells)?, zeros_i(cells)?, zeros_i(cells)?],
+            cell_items: [
+                zeros_i(cells * CELL_CAP)?,
+                zeros_i(cells * CELL_CAP)?,
+                zeros_i(cells * CELL_CAP)?,
+            ],
             total_cells: cells,
-            flags: [st.clone_htod(&[1i32]).map_err(gpu_err)?, zeros_i(1)?],
+            flags: [
+                st.clone_htod(&[1i32]).map_err(gpu_err)?,
+                zeros_i(1)?,
+                zeros_i(1)?,
+            ],
+            barrier: st.alloc_zeros::<u32>(2).map_err(gpu_err)?,
+            coop: None,
             errors: st
                 .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR])
                 .map_err(gpu_err)?,
@@ -183,13 +195,46 @@ impl CudaEnsemble {
                 .and_then(|b| b.parse().ok())
                 .filter(|b| [32, 64, 128, 256, 512].contains(b))
                 .unwrap_or(BLOCK),
+            lazy_bin: match std::env::var("SILO_CUDA_BIN").as_deref() {
+                Ok("every") => false,
+                Ok("due") => true,
+                _ => n > LAZY_BIN_ABOVE,
+            },
         };
+        e.coop = e.coop_config()?;
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
         e.launch_build(-1)?;
         e.check_errors()?;
         e.load_history(snapshots)?;
         Ok(e)
+    }
+
+    /// The cooperative kernel's launch shape, where it should step this ensemble and can:
+    /// SILO_CUDA_COOP=0 never, =1 whenever every block fits on the GPU at once, unset for
+    /// systems of at most [`COOP_MAX_GRAINS`] grains that fit.
+    fn coop_config(&self) -> Result<Option<LaunchConfig>> {
+        let mode = std::env::var("SILO_CUDA_COOP").unwrap_or_default();
+        if mode == "0" || (mode != "1" && self.n > COOP_MAX_GRAINS) {
+            return Ok(None);
+        }
+        let threads = std::env::var("SILO_CUDA_COOP_BLOCK")
+            .ok()
+            .and_then(|b| b.parse().ok())
+            .filter(|b| [32, 64, 128, 256].contains(b))
+            .unwrap_or(COOP_BLOCK);
+        let attr = |a| self.ctx.attribute(a).map_err(gpu_err);
+        if attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_COOPERATIVE_LAUNCH)? == 0 {
+            return Ok(None);
+        }
+        let sms = attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)? as u32;
+        let per_sm = self
+            .k
+            .coop
+            .occupancy_max_active_blocks_per_multiprocessor(threads, 0, None)
+            .map_err(gpu_err)?;
+        let cfg = grid(self.n, threads);
+        Ok((cfg.grid_dim.0 <= per_sm * sms).then_some(cfg))
     }
 
     pub(super) fn load_history(&mut self, snapshots: &[Snapshot]) -> Result<()> {

@@ -36,6 +36,20 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 // when clear. [4] step of the first error.
 #define NO_ERROR 0x7fffffff
 
+// Loads of data that other blocks write within one launch (predictor rows, cell grids, flags).
+// CG = false: plain loads, for the per-step kernels (a kernel boundary orders everything).
+// CG = true: ld.global.cg (cached in L2 only), for dem_steps_coop, where such data is written
+// by other blocks between two grid barriers of the same launch and a stale L1 line must never
+// be read. The arithmetic is the same either way.
+template <bool CG> __device__ __forceinline__ double ldd(const double* p) {
+    if constexpr (CG) return __ldcg(p);
+    else return *p;
+}
+template <bool CG> __device__ __forceinline__ int ldi(const int* p) {
+    if constexpr (CG) return __ldcg(p);
+    else return *p;
+}
+
 // mirrors silo_dem::contact::normal_force
 __device__ __forceinline__ double normal_force(double k_n, double gamma_n, double xi, double xi_dot) {
     double f = k_n * xi + gamma_n * xi_dot;
@@ -113,13 +127,15 @@ __device__ __forceinline__ double base_height(const Silo& s, long long step, dou
 
 // mirrors silo_dem::cpu::ForceInputs::grain: force and torque on grain i, grain contacts in slot
 // order, then left wall, right wall, base. `update` writes the history; `record` the forces.
+template <bool CG>
 __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const double* pred,
                                              const unsigned* ids, const unsigned* len, double* zeta,
                                              double* wall_zeta, double base_z, double dt_hist, bool update,
                                              bool record, double* slot_force, double* wall_force,
                                              double* out) {
     const double* p = pred + 6 * (size_t)i;
-    double px = p[0], pz = p[1], vx = p[2], vz = p[3], w = p[4], ri = p[5];
+    double px = ldd<CG>(p), pz = ldd<CG>(p + 1), vx = ldd<CG>(p + 2), vz = ldd<CG>(p + 3), w = ldd<CG>(p + 4),
+           ri = ldd<CG>(p + 5);
     double fx = 0.0, fz = 0.0, tq = 0.0;
     unsigned l = len[i];
     for (unsigned k = 0; k < l; ++k) {
@@ -127,8 +143,10 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
         const double* q = pred + 6 * (size_t)ids[slot];
         double z = zeta[slot];
         double f_n, f_s, nx, nz;
-        if (grain_contact(s, dt_hist, q[0] - px, q[1] - pz, vx - q[2], vz - q[3], w, q[4], ri, q[5], &z,
-                          &f_n, &f_s, &nx, &nz)) {
+        double qx = ldd<CG>(q), qz = ldd<CG>(q + 1), qvx = ldd<CG>(q + 2), qvz = ldd<CG>(q + 3),
+               qw = ldd<CG>(q + 4), qr = ldd<CG>(q + 5);
+        if (grain_contact(s, dt_hist, qx - px, qz - pz, vx - qvx, vz - qvz, w, qw, ri, qr, &z, &f_n, &f_s, &nx,
+                          &nz)) {
             double cfx = -f_n * nx - f_s * nz;
             double cfz = -f_n * nz + f_s * nx;
             fx += cfx;
@@ -195,25 +213,21 @@ __device__ __forceinline__ void bin_grain(const Silo& s, int i, double x, double
     else atomicMin(&errors[2], i);
 }
 
-// One step of eq. 8 for every grain (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
+// One step of eq. 8 for grain i (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
 // (r(t+dt), v_p), corrector, then the predictor of the following step into pred_out, which is
-// also binned into the next cell grid. `step` = counter + k + 1 is the step being completed.
-extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
-                                    int k_in_batch, double dt, const double* pred_in, double* pred_out,
-                                    double* vel, double* acc, double* theta,
-                                    const double* inv_mass, const double* inv_inertia, const double* ref_pos,
-                                    const unsigned* ids, const unsigned* len, double* zeta, double* wall_zeta,
-                                    int* cell_count_out, int* cell_items_out, int* rebuild_flag, int* errors,
-                                    int record, double* slot_force, double* wall_force) {
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i >= n) return;
-    const Silo s = silos[silo_of[i]];
-    if (!s.active) return;
-    long long step = *counter + k_in_batch + 1;
+// also binned into the next cell grid. `step` is the step being completed.
+template <bool CG>
+__device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long long step, double dt,
+                                           const double* pred_in, double* pred_out, double* vel, double* acc,
+                                           double* theta, const double* inv_mass, const double* inv_inertia,
+                                           const double* ref_pos, const unsigned* ids, const unsigned* len,
+                                           double* zeta, double* wall_zeta, int* cell_count_out,
+                                           int* cell_items_out, int* rebuild_flag, int* errors, bool record,
+                                           bool bin, double* slot_force, double* wall_force) {
     double base_z = base_height(s, step, dt);
     double f[3];
-    grain_forces(s, n, i, pred_in, ids, len, zeta, wall_zeta, base_z, dt, true, record != 0, slot_force,
-                 wall_force, f);
+    grain_forces<CG>(s, n, i, pred_in, ids, len, zeta, wall_zeta, base_z, dt, true, record, slot_force,
+                     wall_force, f);
     double im = inv_mass[i];
     double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * inv_inertia[i]};
     double v[3] = {vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]};
@@ -227,9 +241,10 @@ extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of
         acc[3 * i + d] = a[d];
     }
     const double* r = pred_in + 6 * (size_t)i;
-    double x = predict_r(r[0], v[0], a[0], dt);
+    double r0 = ldd<CG>(r), r1 = ldd<CG>(r + 1), r5 = ldd<CG>(r + 5);
+    double x = predict_r(r0, v[0], a[0], dt);
     double vx = predict_v(v[0], a[0], dt);
-    double z = predict_r(r[1], v[1], a[1], dt);
+    double z = predict_r(r1, v[1], a[1], dt);
     double vz = predict_v(v[1], a[1], dt);
     double* o = pred_out + 6 * (size_t)i;
     o[0] = x;
@@ -237,17 +252,37 @@ extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of
     o[2] = vx;
     o[3] = vz;
     o[4] = predict_v(v[2], a[2], dt);
-    o[5] = r[5];
+    o[5] = r5;
     double dx = x - ref_pos[2 * i], dz = z - ref_pos[2 * i + 1];
     double d2 = dx * dx + dz * dz;
     if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
         if (d2 > s.half_skin2) *rebuild_flag = 1;
-        double sx = x - r[0], sz = z - r[1];
+        double sx = x - r0, sz = z - r1;
         if (sx * sx + sz * sz > s.half_skin2 && atomicMin(&errors[5], i) == NO_ERROR) errors[4] = (int)step;
-        bin_grain(s, i, x, z, cell_count_out, cell_items_out, errors);
+        if (bin) bin_grain(s, i, x, z, cell_count_out, cell_items_out, errors);
     } else {
         if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
     }
+}
+
+// One step for every grain; `step` = counter + k + 1 is the step being completed. bin = 0
+// (lazy binning, large systems): the new centres are binned by dem_bin_due, only when a rebuild
+// is due, instead of at every step.
+extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                    int k_in_batch, double dt, const double* pred_in, double* pred_out,
+                                    double* vel, double* acc, double* theta,
+                                    const double* inv_mass, const double* inv_inertia, const double* ref_pos,
+                                    const unsigned* ids, const unsigned* len, double* zeta, double* wall_zeta,
+                                    int* cell_count_out, int* cell_items_out, int* rebuild_flag, int* errors,
+                                    int record, int bin, double* slot_force, double* wall_force) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
+    long long step = *counter + k_in_batch + 1;
+    step_grain<false>(s, n, i, step, dt, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos, ids,
+                      len, zeta, wall_zeta, cell_count_out, cell_items_out, rebuild_flag, errors, record != 0,
+                      bin != 0, slot_force, wall_force);
 }
 
 // Bins the centres in `pred` (used after an upload).
@@ -259,23 +294,29 @@ extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of,
     bin_grain(s, i, pred[6 * (size_t)i], pred[6 * (size_t)i + 1], cell_count, cell_items, errors);
 }
 
-// Rebuilds the Verlet lists from the cells of `pred`'s centres when `flag` is set (mirrors
-// silo_dem::neighbor::NeighborList::build: partners within R_i + R_j + skin, ascending, ζ
-// carried over), and clears the other cell grid and flag for the next step.
-extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_of, const long long* counter,
-                                     int k_in_batch, double dt, const double* pred, const int* cell_count,
-                                     const int* cell_items, int* other_cell_count, int total_cells,
-                                     const int* flag, int* other_flag, unsigned* ids, unsigned* len,
-                                     double* zeta, double* ref_pos, int* errors) {
+// Bins the centres in `pred` when `flag` is set (lazy binning: between dem_step, which set the
+// flag, and dem_build, which reads the grid; the grid was cleared by the previous dem_build).
+// Grains with a non-finite centre are not binned (dem_step reported them).
+extern "C" __global__ void dem_bin_due(int n, const Silo* silos, const int* silo_of, const double* pred,
+                                       const int* flag, int* cell_count, int* cell_items, int* errors) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
-    for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
-    if (i == 0) *other_flag = 0;
     if (*flag == 0 || i >= n) return;
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
+    double x = pred[6 * (size_t)i], z = pred[6 * (size_t)i + 1];
+    if (isfinite(x) && isfinite(z)) bin_grain(s, i, x, z, cell_count, cell_items, errors);
+}
+
+// Rebuilds grain i's Verlet list from the cells of `pred`'s centres (mirrors
+// silo_dem::neighbor::NeighborList::build: partners within R_i + R_j + skin, ascending, ζ
+// carried over). `step` is the step after which the rebuild happens.
+template <bool CG>
+__device__ __forceinline__ void build_grain(const Silo& s, int n, int i, long long step, double dt,
+                                            const double* pred, const int* cell_count, const int* cell_items,
+                                            unsigned* ids, unsigned* len, double* zeta, double* ref_pos,
+                                            int* errors) {
     const double* p = pred + 6 * (size_t)i;
-    double px = p[0], pz = p[1], ri = p[5];
-    long long step = *counter + k_in_batch + 1;
+    double px = ldd<CG>(p), pz = ldd<CG>(p + 1), ri = ldd<CG>(p + 5);
     double base_z = base_height(s, step, dt);
     if (!(isfinite(px) && isfinite(pz))) {
         if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
@@ -301,14 +342,14 @@ extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_o
         for (int qx = cx - 1; qx <= cx + 1; ++qx) {
             if (qx < 0 || qx >= s.nx) continue;
             int c = s.cell0 + qz * s.nx + qx;
-            int m = cell_count[c];
+            int m = ldi<CG>(cell_count + c);
             m = m < CELL_CAP ? m : CELL_CAP;
             for (int t = 0; t < m; ++t) {
-                unsigned j = (unsigned)cell_items[c * CELL_CAP + t];
+                unsigned j = (unsigned)ldi<CG>(cell_items + c * CELL_CAP + t);
                 if (j == (unsigned)i) continue;
                 const double* q = pred + 6 * (size_t)j;
-                double dx = q[0] - px, dz = q[1] - pz;
-                double reach = ri + q[5] + s.skin;
+                double dx = ldd<CG>(q) - px, dz = ldd<CG>(q + 1) - pz;
+                double reach = ri + ldd<CG>(q + 5) + s.skin;
                 if (dx * dx + dz * dz < reach * reach) {
                     if (count < SLOTS) {
                         unsigned at = count;  // insertion keeps the list ascending
@@ -333,6 +374,104 @@ extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_o
     len[i] = count;
     ref_pos[2 * i] = px;
     ref_pos[2 * i + 1] = pz;
+}
+
+// Rebuilds the Verlet lists from the cells of `pred`'s centres when `flag` is set, and clears
+// the other cell grid and flag for the next step.
+extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                     int k_in_batch, double dt, const double* pred, const int* cell_count,
+                                     const int* cell_items, int* other_cell_count, int total_cells,
+                                     const int* flag, int* other_flag, unsigned* ids, unsigned* len,
+                                     double* zeta, double* ref_pos, int* errors) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
+    if (i == 0) *other_flag = 0;
+    if (*flag == 0 || i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
+    long long step = *counter + k_in_batch + 1;
+    build_grain<false>(s, n, i, step, dt, pred, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
+}
+
+// A barrier across all blocks of a cooperative launch (every block resident: the host checks
+// the occupancy before it launches). bar[0] counts arrivals, bar[1] is the generation; the
+// last block to arrive resets the count and starts the next generation. The fences make every
+// write before the barrier visible (at L2) to every block after it.
+__device__ __forceinline__ unsigned ld_acquire(const unsigned* p) {
+    unsigned v;
+    asm volatile("ld.acquire.gpu.global.u32 %0, [%1];" : "=r"(v) : "l"(p) : "memory");
+    return v;
+}
+__device__ __forceinline__ void grid_barrier(unsigned* bar) {
+    __syncthreads();
+    if (threadIdx.x == 0) {
+        unsigned gen = ld_acquire(bar + 1);
+        __threadfence();
+        if (atomicAdd(bar, 1u) == gridDim.x - 1) {
+            atomicExch(bar, 0u);
+            __threadfence();
+            atomicAdd(bar + 1, 1u);
+        } else {
+            while (ld_acquire(bar + 1) == gen) {}
+        }
+        __threadfence();
+    }
+    __syncthreads();
+}
+
+// `steps` steps in one cooperative launch, one thread per grain and one grid barrier per step
+// (the same arithmetic as dem_step + dem_build, in the same order: trajectories are bitwise
+// those of the per-step kernels). The rebuild that dem_build does after step j runs here at
+// the start of step j + 1, in the thread of the grain whose list it is; so the cell grids
+// rotate over three buffers: step j reads grid j % 3 (the centres it starts from), bins its
+// predictor into grid (j + 1) % 3 and clears grid (j + 2) % 3, which step j - 1 read. Grid 0 /
+// flag 0 are cells[parity] / flags[parity] (already used by the last build), grid 1 / flag 1
+// cells[1 - parity] / flags[1 - parity] (clear), grid 2 / flag 2 the third pair. The launch
+// ends with the rebuild after its last step and leaves cells[1 - parity'] and flags[1 - parity']
+// clear for the per-step kernels (parity' = parity ^ (steps & 1)).
+extern "C" __global__ void dem_steps_coop(int n, int steps, const Silo* silos, const int* silo_of,
+                                          const long long* counter, double dt, double* pred_a, double* pred_b,
+                                          double* vel, double* acc, double* theta, const double* inv_mass,
+                                          const double* inv_inertia, double* ref_pos, unsigned* ids,
+                                          unsigned* len, double* zeta, double* wall_zeta, int* cc0, int* ci0,
+                                          int* cc1, int* ci1, int* cc2, int* ci2, int total_cells, int* f0,
+                                          int* f1, int* f2, unsigned* bar, int* errors, double* slot_force,
+                                          double* wall_force) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    int threads = gridDim.x * blockDim.x;
+    int* cc[3] = {cc0, cc1, cc2};
+    int* ci[3] = {ci0, ci1, ci2};
+    int* fl[3] = {f0, f1, f2};
+    bool on = false;
+    Silo s;
+    if (i < n) {
+        s = silos[silo_of[i]];
+        on = s.active != 0;
+    }
+    long long c0 = *counter;
+    for (int j = 0; j < steps; ++j) {
+        const double* pin = (j & 1) ? pred_b : pred_a;
+        double* pout = (j & 1) ? pred_a : pred_b;
+        long long step = c0 + j + 1;
+        int g = j % 3, gn = (j + 1) % 3, gc = (j + 2) % 3;
+        if (j > 0 && on && ldi<true>(fl[g]) != 0)
+            build_grain<true>(s, n, i, step - 1, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
+        for (int c = i; c < total_cells; c += threads) cc[gc][c] = 0;
+        if (i == 0) *fl[gc] = 0;
+        if (on)
+            step_grain<true>(s, n, i, step, dt, pin, pout, vel, acc, theta, inv_mass, inv_inertia, ref_pos, ids,
+                             len, zeta, wall_zeta, cc[gn], ci[gn], fl[gn], errors, j == steps - 1, true,
+                             slot_force, wall_force);
+        grid_barrier(bar);
+    }
+    int g = steps % 3;
+    const double* pin = (steps & 1) ? pred_b : pred_a;
+    if (on && ldi<true>(fl[g]) != 0)
+        build_grain<true>(s, n, i, c0 + steps, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
+    grid_barrier(bar);
+    int last = (steps & 1) ? 0 : 1;
+    for (int c = i; c < total_cells; c += threads) cc[last][c] = 0;
+    if (i == 0) *fl[last] = 0;
 }
 
 // Adds `add` to the step counter (the last node of a captured batch).
@@ -365,7 +504,8 @@ extern "C" __global__ void dem_record(int n, int g0, int m, const Silo* silos, c
     const Silo s = silos[silo_of[i]];
     double base_z = base_height(s, *counter, dt);
     double f[3];
-    grain_forces(s, n, i, state, ids, len, zeta, wall_zeta, base_z, 0.0, false, true, slot_force, wall_force, f);
+    grain_forces<false>(s, n, i, state, ids, len, zeta, wall_zeta, base_z, 0.0, false, true, slot_force,
+                        wall_force, f);
 }
 
 // Per-silo sums in a fixed order (one block per silo, 256 threads): wall forces as in
