@@ -5,8 +5,10 @@
 //!     cargo run -p silo-analysis --example roofline -- docs/performance/gpu_rates.csv docs/performance/roofline.png
 //!
 //! The CSV (lines starting with `#` are comments) has columns grains, us_per_step,
-//! particle_steps_per_second, system. Constants of the bound (docs/performance.md, "The byte
-//! floor"): 340 B per grain-step, 3.35 TB/s (H100 SXM HBM3), 7.6 µs per step at the latency floor.
+//! particle_steps_per_second, version, system; each version (e.g. the kernels before and after
+//! a change) is drawn as its own series. Constants of the bound (docs/performance.md, "The byte
+//! floor"): 340 B per grain-step, 3.35 TB/s (H100 SXM HBM3), and the latency floor of a step
+//! replayed from a graph (7.6 µs, two kernels).
 
 use silo_analysis::chart::{Format, Series, Style, Xy, draw_xy, render};
 use std::path::PathBuf;
@@ -30,16 +32,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if line.is_empty() || line.starts_with('#') || line.starts_with("grains,") {
             continue;
         }
-        let f: Vec<&str> = line.splitn(4, ',').collect();
+        let f: Vec<&str> = line.splitn(5, ',').collect();
         let num = |i: usize| -> Result<f64, String> {
             f.get(i)
                 .and_then(|v| v.trim().parse().ok())
                 .ok_or_else(|| format!("{csv}:{}: column {} is not a number", k + 1, i + 1))
         };
-        measured.push((num(0)?, num(2)?));
+        let version = f
+            .get(3)
+            .map(|v| v.trim().to_string())
+            .filter(|v| !v.is_empty())
+            .ok_or_else(|| format!("{csv}:{}: no version column", k + 1))?;
+        measured.push((num(0)?, num(2)?, version));
     }
     if measured.is_empty() {
         return Err(format!("{csv}: no rows").into());
+    }
+    let mut versions: Vec<String> = Vec::new();
+    for m in &measured {
+        if !versions.contains(&m.2) {
+            versions.push(m.2.clone());
+        }
     }
     let bound = |n: f64| n / LATENCY.max(BYTES_PER_GRAIN_STEP * n / BANDWIDTH);
     let (lo, hi) = (1e3f64, 4e6f64);
@@ -51,7 +64,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         title: "CUDA backend, H100 80GB HBM3: achieved vs floors".into(),
         x_label: "grains stepped together".into(),
         y_label: "particle-steps / s".into(),
-        series: vec![
+        series: [
             Series {
                 name: format!(
                     "floor: max({} µs, {} B x N / {:.2} TB/s) per step",
@@ -64,18 +77,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 color: 7,
             },
             Series {
-                name: "measured".into(),
-                pts: measured.iter().map(|&(n, r)| (n, r, f64::NAN)).collect(),
-                style: Style::Points,
-                color: 0,
-            },
-            Series {
                 name: "targets (issue 15): 1e9 at 4 000, 6.5e9 at 1 024 000".into(),
                 pts: vec![(4000.0, 1e9, f64::NAN), (1_024_000.0, 6.5e9, f64::NAN)],
                 style: Style::Points,
                 color: 1,
             },
-        ],
+        ]
+        .into_iter()
+        .chain(versions.iter().enumerate().map(|(k, v)| {
+            Series {
+                name: format!("measured: {v}"),
+                pts: measured
+                    .iter()
+                    .filter(|m| &m.2 == v)
+                    .map(|m| (m.0, m.1, f64::NAN))
+                    .collect(),
+                style: Style::Points,
+                color: if k == 0 { 0 } else { k + 1 },
+            }
+        }))
+        .collect(),
         log_y: true,
         log_x: true,
         x_range: Some((lo, hi)),
@@ -88,9 +109,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &|a| draw_xy(a, &xy, 16),
         &|a| draw_xy(a, &xy, 16),
     )?;
-    for &(n, r) in &measured {
+    for (n, r, v) in &measured {
+        let (n, r) = (*n, *r);
         println!(
-            "{n:>9} grains: {r:.3e} particle-steps/s = {:.0} GB/s ({:.0} % of the floor's {:.3e})",
+            "{v:>8} {n:>9} grains: {r:.3e} particle-steps/s = {:.0} GB/s ({:.0} % of the floor's {:.3e})",
             r * BYTES_PER_GRAIN_STEP / 1e9,
             100.0 * r / bound(n),
             bound(n)
