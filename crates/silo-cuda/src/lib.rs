@@ -31,6 +31,9 @@ pub enum CudaError {
     /// A CUDA graph could not be made.
     #[error("{0}")]
     Graph(&'static str),
+    /// A tuning variable of the environment (SILO_CUDA_*) has a value it cannot take.
+    #[error("{0}")]
+    Setting(String),
 }
 
 impl From<CudaError> for silo_dem::DemError {

@@ -22,6 +22,24 @@ impl CudaEnsemble {
             }
             s.check_upload(m.radius_max)?;
         }
+        // The tuning variables, read (and refused when wrong) before anything is allocated.
+        let setting = |e: CudaError| gpu_err(e);
+        let block = block_setting(
+            "SILO_CUDA_BLOCK",
+            env("SILO_CUDA_BLOCK").as_deref(),
+            BLOCK,
+            &[32, 64, 128, 256, 512],
+        )
+        .map_err(setting)?;
+        let coop_block = block_setting(
+            "SILO_CUDA_COOP_BLOCK",
+            env("SILO_CUDA_COOP_BLOCK").as_deref(),
+            COOP_BLOCK,
+            &[32, 64, 128, 256],
+        )
+        .map_err(setting)?;
+        let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(setting)?;
+        let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(setting)?;
         let ctx = CudaContext::new(0).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
@@ -190,18 +208,14 @@ impl CudaEnsemble {
             stale: vec![true; snapshots.len()],
             sums_cache: None,
             graph: None,
-            block: std::env::var("SILO_CUDA_BLOCK")
-                .ok()
-                .and_then(|b| b.parse().ok())
-                .filter(|b| [32, 64, 128, 256, 512].contains(b))
-                .unwrap_or(BLOCK),
-            lazy_bin: match std::env::var("SILO_CUDA_BIN").as_deref() {
-                Ok("every") => false,
-                Ok("due") => true,
-                _ => n > LAZY_BIN_ABOVE,
+            block,
+            lazy_bin: match bin {
+                BinSetting::Every => false,
+                BinSetting::Due => true,
+                BinSetting::Auto => n > LAZY_BIN_ABOVE,
             },
         };
-        e.coop = e.coop_config()?;
+        e.coop = e.coop_config(coop, coop_block)?;
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
         e.launch_build(-1)?;
@@ -210,19 +224,17 @@ impl CudaEnsemble {
         Ok(e)
     }
 
-    /// The cooperative kernel's launch shape, where it should step this ensemble and can:
-    /// SILO_CUDA_COOP=0 never, =1 whenever every block fits on the GPU at once, unset for
-    /// systems of at most [`COOP_MAX_GRAINS`] grains that fit.
-    fn coop_config(&self) -> Result<Option<LaunchConfig>> {
-        let mode = std::env::var("SILO_CUDA_COOP").unwrap_or_default();
-        if mode == "0" || (mode != "1" && self.n > COOP_MAX_GRAINS) {
+    /// The cooperative kernel's launch shape (`threads` a block), where `setting` wants it for
+    /// this ensemble and every block fits on the GPU at once.
+    fn coop_config(&self, setting: CoopSetting, threads: u32) -> Result<Option<LaunchConfig>> {
+        let wanted = match setting {
+            CoopSetting::Off => false,
+            CoopSetting::On => true,
+            CoopSetting::Auto => self.n <= COOP_MAX_GRAINS,
+        };
+        if !wanted {
             return Ok(None);
         }
-        let threads = std::env::var("SILO_CUDA_COOP_BLOCK")
-            .ok()
-            .and_then(|b| b.parse().ok())
-            .filter(|b| [32, 64, 128, 256].contains(b))
-            .unwrap_or(COOP_BLOCK);
         let attr = |a| self.ctx.attribute(a).map_err(gpu_err);
         if attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_COOPERATIVE_LAUNCH)? == 0 {
             return Ok(None);
