@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [tests-graph] [run] [bench-small] [bench-coop] [bench-bin] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -17,11 +17,12 @@ for what in "$@"; do
       # The quick per-function parity test first, so a short lease still runs it.
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib
       SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee -a "$out/tests.log"; check physics ;;
-    tests-graph)
-      # The same tests with every system stepped by the graph of per-step kernels (the
-      # cooperative kernel off), so that both paths are checked against the CPU.
-      SILO_CUDA_COOP=0 timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -20 | tee "$out/tests-graph.log"; check "silo_cuda-lib (graph)"
-      SILO_CUDA_COOP=0 SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 2>&1 | tail -30 | tee -a "$out/tests-graph.log"; check "physics (graph)" ;;
+    tests-coop|tests-lazy)
+      # The physics tests (CUDA against the CPU, bitwise) on one launch path whatever the
+      # defaults: tests-coop with every system on the cooperative kernel, tests-lazy on the
+      # graph of per-step kernels with lazy binning (the large systems' path).
+      if [ $what = tests-coop ]; then env=(SILO_CUDA_COOP=1); else env=(SILO_CUDA_COOP=0 SILO_CUDA_BIN=due); fi
+      env "${env[@]}" SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 2>&1 | tail -30 | tee -a "$out/$what.log"; check "physics ($what)" ;;
     bench-coop)
       # The cooperative kernel against the graph, and lazy against per-step binning: each
       # column settled once, then the same state timed under each setting, alternated over

@@ -54,10 +54,12 @@ pub(crate) enum BinSetting {
     Auto,
 }
 
-/// The setting used where SILO_CUDA_COOP is unset.
-const COOP_DEFAULT: CoopSetting = CoopSetting::Auto;
-/// The setting used where SILO_CUDA_BIN is unset.
-const BIN_DEFAULT: BinSetting = BinSetting::Auto;
+/// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
+/// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
+const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
+/// The setting used where SILO_CUDA_BIN is unset: every step until lazy binning has passed the
+/// GPU tests on a card (scripts/gpu-run.sh tests-lazy); then Auto.
+const BIN_DEFAULT: BinSetting = BinSetting::Every;
 
 /// Reads SILO_CUDA_COOP's value (None: unset).
 pub(crate) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, CudaError> {
