@@ -8,7 +8,7 @@ impl silo_dem::Group for CudaEnsemble {
         "cuda"
     }
     fn device(&self) -> String {
-        self.device.clone()
+        self.device_and_stepping()
     }
     fn silos(&self) -> usize {
         self.params.len()
@@ -68,7 +68,7 @@ impl Backend for CudaBackend {
         "cuda"
     }
     fn device(&self) -> String {
-        self.e.device.clone()
+        self.e.device_and_stepping()
     }
     fn grains(&self) -> usize {
         self.e.n

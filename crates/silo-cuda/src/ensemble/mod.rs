@@ -350,6 +350,20 @@ impl CudaEnsemble {
         }
     }
 
+    /// The GPU and, where it is not the graph with per-step binning, how this ensemble is
+    /// stepped: what `device()` of `Group` and `Backend` report, so a run's manifest records
+    /// the launch path its numbers came from.
+    pub(super) fn device_and_stepping(&self) -> String {
+        let mut s = self.device.clone();
+        if self.coop.is_some() {
+            s += &format!("; {}", self.stepping());
+        }
+        if self.lazy_bin {
+            s += "; lazy binning";
+        }
+        s
+    }
+
     /// Number of cells in all grids (diagnostics).
     pub fn cells(&self) -> usize {
         let _ = &self.ctx;
