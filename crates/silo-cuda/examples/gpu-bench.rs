@@ -76,6 +76,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .iter()
         .map(init::initial_snapshot)
         .collect::<Result<Vec<_>, _>>()?;
+    if a.ab.is_some() && (a.ensemble > 1 || a.backend != "cuda") {
+        return Err("--ab times one silo on cuda: leave out --ensemble and --backend cpu".into());
+    }
+    // The model of one silo `tile` times as wide holding `grains` grains (tiling, --ab).
+    let wide_model = |grains: usize| {
+        let mut plan = plans[0].clone();
+        plan.silo.width = width * a.tile as f64;
+        plan.grains.count = grains;
+        Model::from_plan(&plan)
+    };
     let dt = models[0].dt;
     let settle_steps = (a.settle / dt).round() as u64;
     let total = a.grains * a.ensemble * a.tile;
@@ -126,26 +136,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 g.mass.extend_from_slice(&one.grains.mass);
                 g.inertia.extend_from_slice(&one.grains.inertia);
             }
-            let mut plan = plans[0].clone();
-            plan.silo.width = width * a.tile as f64;
-            plan.grains.count = tiled.grains.len();
-            let model = Model::from_plan(&plan)?;
+            let count = tiled.grains.len();
+            let model = wide_model(count)?;
             drop(e);
             e = silo_cuda::CudaEnsemble::new(&[model], &[tiled])?;
             e.advance(a.relax)?;
             let o = e.observe(0, &Default::default())?;
             eprintln!(
-                "tiled {} copies: {} grains, L = {} cm; after {} relaxation steps KE = {:.3e} erg",
-                a.tile, plan.grains.count, plan.silo.width, a.relax, o.kinetic_energy
+                "tiled {} copies: {count} grains, L = {} cm; after {} relaxation steps KE = {:.3e} erg",
+                a.tile, model.width, a.relax, o.kinetic_energy
             );
         }
         if let Some(ab) = &a.ab {
             let (var, values) = ab.split_once('=').ok_or("--ab wants NAME=V1,V2,...")?;
             let snap = e.download(0)?;
-            let mut plan = plans[0].clone();
-            plan.silo.width = width * a.tile as f64;
-            plan.grains.count = snap.grains.len();
-            let model = Model::from_plan(&plan)?;
+            let model = wide_model(snap.grains.len())?;
             drop(e);
             for round in 1..=3 {
                 for v in values.split(',') {

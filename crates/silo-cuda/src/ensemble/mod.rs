@@ -6,6 +6,7 @@ use cudarc::driver::{
     CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, DeviceRepr, LaunchConfig,
     PushKernelArg, sys,
 };
+use settings::*;
 use silo_dem::contact::ContactForce;
 use silo_dem::measure::{
     ContactFrame, Observation, ObserveRequest, Psi6, StressField, WallContact, WallForces,
@@ -20,95 +21,6 @@ use std::sync::Arc;
 
 /// Steps captured in one CUDA graph (even: the predictor buffers ping-pong).
 const GRAPH_STEPS: usize = 100;
-/// Largest system (grains, all silos) stepped by the cooperative kernel unless SILO_CUDA_COOP=1:
-/// below it a step is latency-bound and one launch per advance beats two graph nodes per step.
-const COOP_MAX_GRAINS: usize = 32_768;
-/// Smallest system (grains, all silos) whose centres are binned only when a rebuild is due
-/// (unless SILO_CUDA_BIN=every): there the binning's atomics and scattered stores are a
-/// noticeable share of a step's memory traffic, and most steps rebuild nothing.
-const LAZY_BIN_ABOVE: usize = 32_768;
-/// Most steps in one cooperative launch (longer advances are split).
-const COOP_STEPS: u64 = 20_000;
-/// Threads per block of the cooperative kernel (SILO_CUDA_COOP_BLOCK overrides, for tuning).
-const COOP_BLOCK: u32 = 64;
-
-/// When the cooperative kernel steps an ensemble (SILO_CUDA_COOP: 0, 1 or auto).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum CoopSetting {
-    /// Never (0).
-    Off,
-    /// Whenever all its blocks fit on the GPU at once (1).
-    On,
-    /// For systems of at most [`COOP_MAX_GRAINS`] grains that fit (auto).
-    Auto,
-}
-
-/// When the graph path bins the centres (SILO_CUDA_BIN: every, due or auto).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum BinSetting {
-    /// At every step, in dem_step.
-    Every,
-    /// Only when a rebuild is due, in dem_bin_due.
-    Due,
-    /// Due above [`LAZY_BIN_ABOVE`] grains, every step below.
-    Auto,
-}
-
-/// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
-/// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
-const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
-/// The setting used where SILO_CUDA_BIN is unset: every step until lazy binning has passed the
-/// GPU tests on a card (scripts/gpu-run.sh tests-lazy); then Auto.
-const BIN_DEFAULT: BinSetting = BinSetting::Every;
-
-/// Reads SILO_CUDA_COOP's value (None: unset).
-pub(crate) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(COOP_DEFAULT),
-        Some("0") | Some("off") => Ok(CoopSetting::Off),
-        Some("1") | Some("on") => Ok(CoopSetting::On),
-        Some("auto") => Ok(CoopSetting::Auto),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_COOP={other}: use 0 (never the cooperative kernel), 1 (whenever it fits) or auto (small systems)"
-        ))),
-    }
-}
-
-/// Reads SILO_CUDA_BIN's value (None: unset).
-pub(crate) fn bin_setting(v: Option<&str>) -> std::result::Result<BinSetting, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(BIN_DEFAULT),
-        Some("every") => Ok(BinSetting::Every),
-        Some("due") => Ok(BinSetting::Due),
-        Some("auto") => Ok(BinSetting::Auto),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_BIN={other}: use every (bin at every step), due (only when a rebuild is due) or auto (due for large systems)"
-        ))),
-    }
-}
-
-/// Reads a block size variable (SILO_CUDA_BLOCK, SILO_CUDA_COOP_BLOCK; None: unset).
-pub(crate) fn block_setting(
-    name: &str,
-    v: Option<&str>,
-    default: u32,
-    allowed: &[u32],
-) -> std::result::Result<u32, CudaError> {
-    let Some(v) = v.map(str::trim).filter(|v| !v.is_empty()) else {
-        return Ok(default);
-    };
-    match v.parse::<u32>() {
-        Ok(b) if allowed.contains(&b) => Ok(b),
-        _ => Err(CudaError::Setting(format!(
-            "{name}={v}: threads per block must be one of {allowed:?}"
-        ))),
-    }
-}
-
-/// An environment variable's value, if it is set.
-fn env(name: &str) -> Option<String> {
-    std::env::var(name).ok()
-}
 const BLOCK: u32 = 128;
 const NO_ERROR: i32 = i32::MAX;
 /// Cell capacity (`CELL_CAP` in dem.cu, passed to NVRTC by kernels.rs).
@@ -371,39 +283,9 @@ impl CudaEnsemble {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn settings_read_every_documented_value_and_reject_others() {
-        assert_eq!(coop_setting(None).unwrap(), COOP_DEFAULT);
-        assert_eq!(coop_setting(Some("0")).unwrap(), CoopSetting::Off);
-        assert_eq!(coop_setting(Some("on")).unwrap(), CoopSetting::On);
-        assert_eq!(coop_setting(Some(" auto ")).unwrap(), CoopSetting::Auto);
-        let e = coop_setting(Some("yes")).unwrap_err().to_string();
-        assert!(
-            e.contains("SILO_CUDA_COOP=yes") && e.contains("auto"),
-            "{e}"
-        );
-        assert_eq!(bin_setting(Some("")).unwrap(), BIN_DEFAULT);
-        assert_eq!(bin_setting(Some("due")).unwrap(), BinSetting::Due);
-        assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);
-        assert!(bin_setting(Some("lazy")).is_err());
-        assert_eq!(block_setting("B", None, 64, &[32, 64]).unwrap(), 64);
-        assert_eq!(block_setting("B", Some("32"), 64, &[32, 64]).unwrap(), 32);
-        let e = block_setting("SILO_CUDA_BLOCK", Some("100"), 64, &[32, 64])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("SILO_CUDA_BLOCK=100") && e.contains("[32, 64]"),
-            "{e}"
-        );
-    }
-}
-
 mod backend;
 mod observe;
+mod settings;
 mod step;
 mod upload;
 

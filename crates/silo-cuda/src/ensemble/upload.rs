@@ -23,23 +23,22 @@ impl CudaEnsemble {
             s.check_upload(m.radius_max)?;
         }
         // The tuning variables, read (and refused when wrong) before anything is allocated.
-        let setting = |e: CudaError| gpu_err(e);
         let block = block_setting(
             "SILO_CUDA_BLOCK",
             env("SILO_CUDA_BLOCK").as_deref(),
             BLOCK,
             &[32, 64, 128, 256, 512],
         )
-        .map_err(setting)?;
+        .map_err(gpu_err)?;
         let coop_block = block_setting(
             "SILO_CUDA_COOP_BLOCK",
             env("SILO_CUDA_COOP_BLOCK").as_deref(),
             COOP_BLOCK,
             &[32, 64, 128, 256],
         )
-        .map_err(setting)?;
-        let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(setting)?;
-        let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(setting)?;
+        .map_err(gpu_err)?;
+        let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(gpu_err)?;
+        let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
         let ctx = CudaContext::new(0).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
@@ -209,11 +208,7 @@ impl CudaEnsemble {
             sums_cache: None,
             graph: None,
             block,
-            lazy_bin: match bin {
-                BinSetting::Every => false,
-                BinSetting::Due => true,
-                BinSetting::Auto => n > LAZY_BIN_ABOVE,
-            },
+            lazy_bin: bin.lazy(n),
         };
         e.coop = e.coop_config(coop, coop_block)?;
         // Bin and build the lists at the predicted centres, then place the history.
@@ -227,12 +222,7 @@ impl CudaEnsemble {
     /// The cooperative kernel's launch shape (`threads` a block), where `setting` wants it for
     /// this ensemble and every block fits on the GPU at once.
     fn coop_config(&self, setting: CoopSetting, threads: u32) -> Result<Option<LaunchConfig>> {
-        let wanted = match setting {
-            CoopSetting::Off => false,
-            CoopSetting::On => true,
-            CoopSetting::Auto => self.n <= COOP_MAX_GRAINS,
-        };
-        if !wanted {
+        if !setting.wanted(self.n) {
             return Ok(None);
         }
         let attr = |a| self.ctx.attribute(a).map_err(gpu_err);
