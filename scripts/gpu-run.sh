@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -39,6 +39,16 @@ for what in "$@"; do
       # Lazy vs per-step binning at 1 024 000 grains (16 settled 64 000-grain columns side by side).
       timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --tile 16 --relax 20000 --steps 2000 --ab SILO_CUDA_BIN=every,due >> "$out/bench-bin.json" 2>> "$out/bench-bin.log"; check "bench-bin 1M"
       grep -E "^ab|tiled" "$out/bench-bin.log" | cut -c1-220 ;;
+    ncu)
+      # Nsight Compute over 20 timed steps of the 1 024 000-grain system (collection only
+      # between gpu-bench's cuProfilerStart/Stop): DRAM bytes and time per kernel.
+      N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+      if [ -z "$N" ]; then echo "ncu: not found" | tee "$out/ncu.txt"; else
+        timeout 240 "$N" --clock-control none --profile-from-start off --launch-count 8 --section SpeedOfLight \
+          --section MemoryWorkloadAnalysis --metrics dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,gpu__time_duration.sum \
+          ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --tile 16 --relax 2000 --steps 20 --profile > "$out/ncu.txt" 2>&1; check ncu
+        grep -E "dem_[a-z_]+|dram__|lts__t_bytes|gpu__time|DRAM Throughput|Memory Throughput|==PROF==|==ERR" "$out/ncu.txt" | cut -c1-160 | head -60
+      fi ;;
     run)
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cuda --out "$out/results" 2>&1 | tail -5 | tee "$out/run.log"; check "run cuda"
       CI=1 timeout 300 ./.gpu/silo run examples/quickstart.silo --backend cpu --threads 16 --out "$out/results-cpu" 2>&1 | tail -3 | tee -a "$out/run.log"; check "run cpu"

@@ -51,6 +51,10 @@ struct Args {
     /// line per run; equal kinetic energies at the end mean the same trajectory.
     #[arg(long)]
     ab: Option<String>,
+    /// Collect profiler data over the timed steps alone (cuda): for
+    /// `ncu --profile-from-start off gpu-bench --profile ...`.
+    #[arg(long)]
+    profile: bool,
     /// CPU threads (cpu only; 0 = all).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -189,10 +193,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         stepping = e.stepping().to_string();
         e.advance(1000)?; // warm-up (the graph is captured on first use)
         e.synchronize()?;
+        if a.profile {
+            e.profiler(true)?;
+        }
         let t = Instant::now();
         e.advance(a.steps)?;
         e.synchronize()?;
         let s = t.elapsed().as_secs_f64();
+        if a.profile {
+            e.profiler(false)?;
+        }
         if a.observe {
             let req = silo_dem::ObserveRequest {
                 stress: Some((20, silo_plan::StressAssignment::Branch)),

@@ -251,6 +251,22 @@ impl CudaEnsemble {
         self.stream.synchronize().map_err(gpu_err)
     }
 
+    /// Starts (`true`) or stops the CUDA profiler's collection, so that a profiler started
+    /// with collection off (`ncu --profile-from-start off`) records only what lies between
+    /// (benchmarks). Without a profiler attached it does nothing.
+    pub fn profiler(&self, on: bool) -> Result<()> {
+        self.stream.context().bind_to_thread().map_err(gpu_err)?;
+        // SAFETY: both calls take no arguments and act on the context bound just above.
+        let r = unsafe {
+            if on {
+                cudarc::driver::sys::cuProfilerStart()
+            } else {
+                cudarc::driver::sys::cuProfilerStop()
+            }
+        };
+        r.result().map_err(gpu_err)
+    }
+
     /// How the steps are launched (diagnostics).
     pub fn stepping(&self) -> Stepping {
         match self.coop {
