@@ -38,6 +38,8 @@ for what in "$@"; do
     bench-bin)
       # Lazy vs per-step binning at 1 024 000 grains (16 settled 64 000-grain columns side by side).
       timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --tile 16 --relax 20000 --steps 2000 --ab SILO_CUDA_BIN=every,due >> "$out/bench-bin.json" 2>> "$out/bench-bin.log"; check "bench-bin 1M"
+      # The step kernels' register cap (more warps per multiprocessor vs spills), lazy binning.
+      SILO_CUDA_BIN=due timeout 200 ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.5 --tile 16 --relax 20000 --steps 2000 --ab SILO_CUDA_MAXREG=0,96,80,64 >> "$out/bench-bin.json" 2>> "$out/bench-bin.log"; check "bench-maxreg 1M"
       grep -E "^ab|tiled" "$out/bench-bin.log" | cut -c1-220 ;;
     ncu)
       # Nsight Compute over 20 timed steps of the 1 024 000-grain system (collection only

@@ -20,16 +20,23 @@ pub fn nvrtc_available() -> bool {
     unsafe { cudarc::nvrtc::sys::is_culib_present() }
 }
 
-static CACHE: Mutex<Vec<(String, String)>> = Mutex::new(Vec::new());
+static CACHE: Mutex<Vec<((String, u32), String)>> = Mutex::new(Vec::new());
 
 /// Compiles [`KERNEL_SOURCE`] to PTX for `arch` (e.g. "compute_90"), with the options the
 /// backend uses, and caches the result per architecture. Errors carry NVRTC's log.
 pub fn compile_ptx(arch: &str) -> Result<String, String> {
+    compile_ptx_with(arch, 0)
+}
+
+/// [`compile_ptx`] with the registers of the step kernels capped at `step_maxreg`
+/// (SILO_CUDA_MAXREG; 0: no cap), cached per architecture and cap.
+pub fn compile_ptx_with(arch: &str, step_maxreg: u32) -> Result<String, String> {
     if !nvrtc_available() {
         return Err("libnvrtc is not available (install the CUDA toolkit or the nvidia-cuda-nvrtc wheel and put its lib folder on LD_LIBRARY_PATH)".into());
     }
     let mut cache = CACHE.lock().map_err(|_| "PTX cache poisoned".to_string())?;
-    if let Some((_, ptx)) = cache.iter().find(|(a, _)| a == arch) {
+    let key = (arch.to_string(), step_maxreg);
+    if let Some((_, ptx)) = cache.iter().find(|(k, _)| *k == key) {
         return Ok(ptx.clone());
     }
     let opts = CompileOptions {
@@ -47,6 +54,7 @@ pub fn compile_ptx(arch: &str) -> Result<String, String> {
                 "-DSILO_PARAMS_SIZE={}",
                 std::mem::size_of::<crate::ensemble::SiloParams>()
             ),
+            format!("-DSTEP_MAXNREG={step_maxreg}"),
         ],
         name: Some("dem.cu".into()),
         ..Default::default()
@@ -54,7 +62,7 @@ pub fn compile_ptx(arch: &str) -> Result<String, String> {
     let ptx: Ptx = compile_ptx_with_opts(KERNEL_SOURCE, opts)
         .map_err(|e| format!("NVRTC failed for {arch}: {e:?}"))?;
     let src = ptx.to_src();
-    cache.push((arch.to_string(), src.clone()));
+    cache.push((key, src.clone()));
     Ok(src)
 }
 
@@ -76,6 +84,11 @@ mod tests {
             return;
         }
         let ptx = compile_ptx("compute_90").unwrap_or_else(|e| panic!("{e}"));
+        // SILO_PTX_OUT=FILE keeps the PTX, e.g. for `ptxas -arch=sm_90 -v FILE` (registers,
+        // spills: docs/performance.md).
+        if let Ok(path) = std::env::var("SILO_PTX_OUT") {
+            std::fs::write(&path, &ptx).unwrap_or_else(|e| panic!("writing {path}: {e}"));
+        }
         for k in [
             "dem_step",
             "dem_steps_coop",
@@ -132,5 +145,29 @@ mod tests {
                 "a multiply-add was contracted in {name}: CPU parity would break"
             );
         }
+        // SILO_CUDA_MAXREG caps the step kernels' registers (PTX .maxnreg) and nothing else,
+        // and leaves the arithmetic alone.
+        assert!(
+            !ptx.contains(".maxnreg"),
+            "a register cap without SILO_CUDA_MAXREG"
+        );
+        let capped = compile_ptx_with("compute_90", 80).unwrap_or_else(|e| panic!("{e}"));
+        let capped_entry = |name: &str| {
+            capped
+                .split(".entry ")
+                .find(|e| e.starts_with(&format!("{name}(")))
+                .unwrap_or_else(|| panic!("no entry {name}"))
+                .to_string()
+        };
+        for k in ["dem_step", "dem_build"] {
+            assert!(capped_entry(k).contains(".maxnreg 80"), "{k} is not capped");
+            let body = |e: &str| e[e.find('{').expect("a body")..].to_string();
+            assert_eq!(
+                body(&capped_entry(k)),
+                body(&entry(k)),
+                "{k}'s code changed with the cap"
+            );
+        }
+        assert!(!capped_entry("dem_steps_coop").contains(".maxnreg"));
     }
 }

@@ -1,7 +1,7 @@
 //! Many independent silos in one set of device arrays, stepped by one CUDA graph.
 
 use crate::CudaError;
-use crate::kernels::compile_ptx;
+use crate::kernels::compile_ptx_with;
 use cudarc::driver::{
     CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, DeviceRepr, LaunchConfig,
     PushKernelArg, sys,

@@ -112,6 +112,20 @@ pub(super) fn block_setting(
     }
 }
 
+/// Reads SILO_CUDA_MAXREG (None: unset): the register cap of the step kernels, 0 (the
+/// compiler's choice, the default) or a multiple of 8 from 32 to 248.
+pub(super) fn maxreg_setting(v: Option<&str>) -> std::result::Result<u32, CudaError> {
+    let Some(v) = v.map(str::trim).filter(|v| !v.is_empty()) else {
+        return Ok(0);
+    };
+    match v.parse::<u32>() {
+        Ok(r) if r == 0 || ((32..=248).contains(&r) && r % 8 == 0) => Ok(r),
+        _ => Err(CudaError::Setting(format!(
+            "SILO_CUDA_MAXREG={v}: use 0 (no cap) or a multiple of 8 from 32 to 248 (registers per thread of dem_step and dem_build)"
+        ))),
+    }
+}
+
 /// An environment variable's value, if it is set.
 pub(super) fn env(name: &str) -> Option<String> {
     std::env::var(name).ok()
@@ -145,6 +159,12 @@ mod tests {
             BinSetting::Auto.lazy(LAZY_BIN_ABOVE + 1) && !BinSetting::Auto.lazy(LAZY_BIN_ABOVE)
         );
         assert!(BinSetting::Due.lazy(1) && !BinSetting::Every.lazy(usize::MAX));
+        assert_eq!(maxreg_setting(None).unwrap(), 0);
+        assert_eq!(maxreg_setting(Some(" 80")).unwrap(), 80);
+        for bad in ["81", "24", "256", "many"] {
+            let e = maxreg_setting(Some(bad)).unwrap_err().to_string();
+            assert!(e.contains(&format!("SILO_CUDA_MAXREG={bad}")), "{e}");
+        }
         assert_eq!(block_setting("B", None, 64, &[32, 64]).unwrap(), 64);
         assert_eq!(block_setting("B", Some("32"), 64, &[32, 64]).unwrap(), 32);
         let e = block_setting("SILO_CUDA_BLOCK", Some("100"), 64, &[32, 64])

@@ -39,14 +39,15 @@ impl CudaEnsemble {
         .map_err(gpu_err)?;
         let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(gpu_err)?;
         let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
+        let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
         let ctx = CudaContext::new(0).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.new_stream().map_err(gpu_err)?;
         let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
-        let ptx =
-            compile_ptx("compute_90").or_else(|_| compile_ptx(&format!("compute_{major}{minor}")));
+        let ptx = compile_ptx_with("compute_90", maxreg)
+            .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), maxreg));
         let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
         let module = ctx
             .load_module(cudarc::nvrtc::Ptx::from_src(ptx))

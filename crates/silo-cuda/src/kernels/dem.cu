@@ -31,6 +31,16 @@ struct Silo {
 };
 static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::SiloParams differ in size");
 
+// STEP_MAXNREG (SILO_CUDA_MAXREG, -D from the Rust side; 0 = the compiler's choice): a cap on
+// the registers of dem_step and dem_build, so that more warps fit on a multiprocessor to hide
+// the latency of the neighbour gathers (at the price of spills). Register allocation does not
+// change the arithmetic.
+#if defined(STEP_MAXNREG) && STEP_MAXNREG > 0
+#define STEP_REGS __maxnreg__(STEP_MAXNREG)
+#else
+#define STEP_REGS
+#endif
+
 // Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
 // [3] escaped grain, [5] grain that moved more than half the skin in one step; each INT_MAX
 // when clear. [4] step of the first error.
@@ -268,7 +278,7 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
 // One step for every grain; `step` = counter + k + 1 is the step being completed. bin = 0
 // (lazy binning, large systems): the new centres are binned by dem_bin_due, only when a rebuild
 // is due, instead of at every step.
-extern "C" __global__ void dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
+extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
                                     int k_in_batch, double dt, const double* pred_in, double* pred_out,
                                     double* vel, double* acc, double* theta,
                                     const double* inv_mass, const double* inv_inertia, const double* ref_pos,
@@ -378,7 +388,7 @@ __device__ __forceinline__ void build_grain(const Silo& s, int n, int i, long lo
 
 // Rebuilds the Verlet lists from the cells of `pred`'s centres when `flag` is set, and clears
 // the other cell grid and flag for the next step.
-extern "C" __global__ void dem_build(int n, const Silo* silos, const int* silo_of, const long long* counter,
+extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* silos, const int* silo_of, const long long* counter,
                                      int k_in_batch, double dt, const double* pred, const int* cell_count,
                                      const int* cell_items, int* other_cell_count, int total_cells,
                                      const int* flag, int* other_flag, unsigned* ids, unsigned* len,
