@@ -22,7 +22,7 @@ for what in "$@"; do
       # defaults: tests-coop with every system on the cooperative kernel, tests-lazy on the
       # graph of per-step kernels with lazy binning (the large systems' path).
       if [ $what = tests-coop ]; then env=(SILO_CUDA_COOP=1); else env=(SILO_CUDA_COOP=0 SILO_CUDA_BIN=due); fi
-      env "${env[@]}" SILO_TEST_BACKENDS=cuda timeout ${TEST_TIMEOUT:-220} ./.gpu/physics --test-threads 4 2>&1 | tail -30 | tee -a "$out/$what.log"; check "physics ($what)" ;;
+      env "${env[@]}" SILO_TEST_BACKENDS=cuda timeout ${TEST_TIMEOUT:-220} ./.gpu/physics --test-threads 8 2>&1 | tail -30 | tee -a "$out/$what.log"; check "physics ($what)" ;;
     bench-coop)
       # The cooperative kernel against the graph, and lazy against per-step binning: each
       # column settled once, then the same state timed under each setting, alternated over
