@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [tests] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue15] [tests] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -13,6 +13,20 @@ nvidia-smi -L | tee "$out/device.txt"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv >> "$out/device.txt"
 for what in "$@"; do
   case $what in
+    issue15)
+      # Everything issue 15 still needs from a card, most valuable first, each part bounded so
+      # the whole ends inside one 600 s lease: the launch paths timed (bench-coop, bench-bin),
+      # their physics tests (tests-coop, tests-lazy), then Nsight Compute (ncu). The parts'
+      # files go into one archive, $OUT/issue15.tgz (the device tool returns at most 8 files).
+      w="$out/issue15"; mkdir -p "$w"
+      part() { local t=$1; shift; OUT="$w" timeout "$t" bash "$0" "$@" > "$w/part-$1.txt" 2>&1; check "issue15 $1"; }
+      part 110 bench-coop
+      TEST_TIMEOUT=100 part 130 tests-coop
+      part 90 bench-bin
+      TEST_TIMEOUT=100 part 130 tests-lazy
+      part 120 ncu
+      grep -hE "^ab|tiled|test result|FAILED|passed|ncu:" "$w"/part-*.txt | cut -c1-200
+      tar czf "$out/issue15.tgz" -C "$out" issue15 && rm -rf "$w" ;;
     tests)
       # The quick per-function parity test first, so a short lease still runs it.
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib
