@@ -60,7 +60,7 @@ for what in "$@"; do
       # between gpu-bench's cuProfilerStart/Stop): DRAM bytes and time per kernel.
       N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
       if [ -z "$N" ]; then echo "ncu: not found" | tee "$out/ncu.txt"; else
-        timeout 240 "$N" --clock-control none --profile-from-start off --launch-count 8 --section SpeedOfLight \
+        timeout 110 "$N" --clock-control none --profile-from-start off --launch-count 8 --section SpeedOfLight \
           --section MemoryWorkloadAnalysis --metrics dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,gpu__time_duration.sum \
           ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --tile 16 --relax 2000 --steps 20 --profile > "$out/ncu.txt" 2>&1; check ncu
         grep -E "dem_[a-z_]+|dram__|lts__t_bytes|gpu__time|DRAM Throughput|Memory Throughput|==PROF==|==ERR" "$out/ncu.txt" | cut -c1-160 | head -60

@@ -70,6 +70,14 @@ pub fn compile_ptx_with(arch: &str, step_maxreg: u32) -> Result<String, String> 
 mod tests {
     use super::*;
 
+    /// The PTX of one entry, from its name to the next entry.
+    fn entry_of(ptx: &str, name: &str) -> String {
+        ptx.split(".entry ")
+            .find(|e| e.starts_with(&format!("{name}(")))
+            .unwrap_or_else(|| panic!("no entry {name}"))
+            .to_string()
+    }
+
     /// Every kernel compiles to PTX for sm_90 through the backend's own code path. Skipped
     /// where libnvrtc is absent, unless SILO_REQUIRE_NVRTC=1 (CI sets it, having installed
     /// the nvidia-cuda-nvrtc wheel).
@@ -114,12 +122,7 @@ mod tests {
         // The cooperative kernel reads what other blocks write in the same launch (predictor
         // rows, cell grids, flags) past L1 (ld.global.cg), which the per-step kernels, where a
         // kernel boundary orders everything, need not.
-        let entry = |name: &str| {
-            ptx.split(".entry ")
-                .find(|e| e.starts_with(&format!("{name}(")))
-                .unwrap_or_else(|| panic!("no entry {name}"))
-                .to_string()
-        };
+        let entry = |name: &str| entry_of(&ptx, name);
         let coop = entry("dem_steps_coop");
         assert!(
             coop.contains("ld.global.cg.f64"),
@@ -152,13 +155,7 @@ mod tests {
             "a register cap without SILO_CUDA_MAXREG"
         );
         let capped = compile_ptx_with("compute_90", 80).unwrap_or_else(|e| panic!("{e}"));
-        let capped_entry = |name: &str| {
-            capped
-                .split(".entry ")
-                .find(|e| e.starts_with(&format!("{name}(")))
-                .unwrap_or_else(|| panic!("no entry {name}"))
-                .to_string()
-        };
+        let capped_entry = |name: &str| entry_of(&capped, name);
         for k in ["dem_step", "dem_build"] {
             assert!(capped_entry(k).contains(".maxnreg 80"), "{k} is not capped");
             let body = |e: &str| e[e.find('{').expect("a body")..].to_string();
