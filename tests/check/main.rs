@@ -303,6 +303,30 @@ fn imports_are_read_safely() {
     );
     let out = check(&d.join("bom.silo").to_string_lossy(), &FsLoader);
     assert!(out.diagnostics.is_empty(), "{:?}", out.diagnostics);
+    // A file in another encoding (Latin-1 `µ` = 0xB5): where the first bad byte is and the
+    // fix, whether it is the checked file or an import, never "check the path".
+    std::fs::write(
+        d.join("latin1.silo"),
+        b"import \"std/paper2018.silo\"\n// 5 \xb5m\nexperiment l { grains { count = 10 } }\n",
+    )
+    .unwrap();
+    w(
+        "imports_latin1.silo",
+        "import \"std/paper2018.silo\"\nimport \"latin1.silo\"\nexperiment r { grains { count = 10 } }\n",
+    );
+    for f in ["latin1.silo", "imports_latin1.silo"] {
+        let out = check(&d.join(f).to_string_lossy(), &FsLoader);
+        assert_eq!(out.diagnostics.len(), 1, "{f}: {:?}", out.diagnostics);
+        let x = &out.diagnostics[0];
+        assert!(
+            x.message.contains("not UTF-8")
+                && x.message.contains("0xB5 at line 2, column 6")
+                && x.message.contains("save the file as UTF-8"),
+            "{f}: {}",
+            x.message
+        );
+        assert!(x.help.as_deref() != Some("check the path"), "{f}: {x:?}");
+    }
 }
 
 /// A file that imports a library overrides the library's keys and `let`s (later files win), and

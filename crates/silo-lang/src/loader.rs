@@ -79,8 +79,20 @@ impl Loader for FsLoader {
                 meta.len()
             ));
         }
-        let text = std::fs::read_to_string(&full)
-            .map_err(|e| format!("cannot read `{}`: {e}", full.display()))?;
+        let bytes =
+            std::fs::read(&full).map_err(|e| format!("cannot read `{}`: {e}", full.display()))?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let at = e.utf8_error().valid_up_to();
+            let before = &e.as_bytes()[..at];
+            let line = 1 + before.iter().filter(|&&b| b == b'\n').count();
+            let col = 1 + before.iter().rev().take_while(|&&b| b != b'\n').count();
+            format!(
+                "`{}` is not UTF-8 text: byte 0x{:02X} at line {line}, column {col}; \
+                 save the file as UTF-8",
+                full.display(),
+                e.as_bytes()[at]
+            )
+        })?;
         // A UTF-8 byte-order mark (some Windows editors write one) is not part of the text.
         let text = match text.strip_prefix('\u{feff}') {
             Some(t) => t.to_string(),

@@ -76,11 +76,16 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
         }
         Err(why) => {
             out.sources.add(root, "");
+            // The message of a file that was found but not read says its own fix (not UTF-8,
+            // too large).
+            let help = why
+                .starts_with("cannot read")
+                .then(|| "check the path".into());
             out.diagnostics.push(lints::diag(
                 lints::IMPORT_MISSING,
                 Span::new(0, 0, 0),
                 why,
-                Some("check the path".into()),
+                help,
             ));
             return out;
         }

@@ -119,11 +119,26 @@ pub(super) fn load_imports(
     for imp in &file.imports {
         let from = stack.last().cloned();
         match loader.load(&imp.path, from.as_deref()) {
-            Err(why) => diags.push(lints::diag(lints::IMPORT_MISSING, imp.span, why, Some("standard-library modules start with `std/`; other paths are relative to the importing file".into()))),
+            Err(why) => {
+                // A file found but not read (not UTF-8, too large) has its fix in the message.
+                let help = (why.starts_with("cannot read") || why.starts_with("the standard library"))
+                    .then(|| "standard-library modules start with `std/`; other paths are relative to the importing file".into());
+                diags.push(lints::diag(lints::IMPORT_MISSING, imp.span, why, help))
+            }
             Ok((name, text)) => {
                 if stack.contains(&name) {
-                    let chain = stack.iter().chain(std::iter::once(&name)).cloned().collect::<Vec<_>>().join(" → ");
-                    diags.push(lints::diag(lints::IMPORT_CYCLE, imp.span, format!("import cycle: {chain}"), Some("remove one of the imports".into())));
+                    let chain = stack
+                        .iter()
+                        .chain(std::iter::once(&name))
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(" → ");
+                    diags.push(lints::diag(
+                        lints::IMPORT_CYCLE,
+                        imp.span,
+                        format!("import cycle: {chain}"),
+                        Some("remove one of the imports".into()),
+                    ));
                     continue;
                 }
                 if !loaded.insert(name.clone()) {
