@@ -152,7 +152,7 @@ pub fn bench_cmd(a: BenchArgs) -> ExitCode {
     match bench(&a) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            errln!("error: {e}");
             ExitCode::from(1)
         }
     }
@@ -175,9 +175,10 @@ fn bench(a: &BenchArgs) -> Result<(), String> {
     let model = Model::from_plan(&plan).map_err(|e| e.to_string())?;
     let start = init::initial_snapshot(&plan).map_err(|e| e.to_string())?;
     let settle_steps = (a.settle / model.dt).round() as u64;
-    eprintln!(
+    errln!(
         "settling {} grains for {} s ({settle_steps} steps) on the CPU…",
-        a.grains, a.settle
+        a.grains,
+        a.settle
     );
     let mut cpu = CpuBackend::new(model, &start, threads).map_err(|e| e.to_string())?;
     cpu.advance(settle_steps).map_err(|e| e.to_string())?;
@@ -208,7 +209,7 @@ fn bench(a: &BenchArgs) -> Result<(), String> {
             .map(|d| d.as_secs())
             .unwrap_or(0),
     };
-    eprintln!(
+    errln!(
         "{} grains on {} ({threads} thread{}): {} steps in {secs:.3} s = {rate:.3e} particle-steps/s",
         a.grains,
         m.device,
@@ -217,7 +218,7 @@ fn bench(a: &BenchArgs) -> Result<(), String> {
     );
     if !a.no_cache {
         let p = store(&m)?;
-        eprintln!(
+        errln!(
             "cached in {} (`silo plan` prices runs with it)",
             p.display()
         );

@@ -831,7 +831,7 @@ pub fn status_cmd(a: StatusArgs) -> ExitCode {
     let (_, sw) = match experiment_sweep(&a.dir) {
         Ok(x) => x,
         Err(e) => {
-            eprintln!("error: {e}");
+            errln!("error: {e}");
             return ExitCode::from(2);
         }
     };
@@ -930,19 +930,19 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
     let (root, sw) = match experiment_sweep(&a.dir) {
         Ok(x) => x,
         Err(e) => {
-            eprintln!("error: {e}");
+            errln!("error: {e}");
             return ExitCode::from(2);
         }
     };
     if sw.points == 1 {
-        eprintln!(
+        errln!(
             "{}: one point; its summary.parquet is the experiment's (nothing to merge)",
             root.display()
         );
         return match point_state(&root).0 {
             PointState::Completed => ExitCode::SUCCESS,
             s => {
-                eprintln!("  it is {}", s.word());
+                errln!("  it is {}", s.word());
                 ExitCode::from(1)
             }
         };
@@ -951,7 +951,7 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
     let _lock = match FolderLock::acquire(&root, Mode::Shared) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("error: {e}");
+            errln!("error: {e}");
             return ExitCode::from(2);
         }
     };
@@ -970,7 +970,7 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
                 if let Some(plan) = sw.plans.get(k)
                     && let Some(diff) = crate::run::plan_difference(&m["plan"], plan)
                 {
-                    eprintln!(
+                    errln!(
                         "error: {name} was run with another plan than the sweep's ({diff}); not collected"
                     );
                     bad = true;
@@ -979,7 +979,7 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
                 match serde_json::from_value::<Summary>(m["summary"].clone()) {
                     Ok(s) => rows.push((m["plan"].clone(), s)),
                     Err(e) => {
-                        eprintln!("error: {name}: its manifest has no readable summary ({e})");
+                        errln!("error: {name}: its manifest has no readable summary ({e})");
                         bad = true;
                     }
                 }
@@ -989,7 +989,7 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
     }
     let path = root.join("summary.parquet");
     if rows.is_empty() {
-        eprintln!(
+        errln!(
             "error: no completed point in {} to collect (of {})",
             root.display(),
             sw.points
@@ -997,10 +997,10 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
         return ExitCode::from(1);
     }
     if let Err(e) = silo_io::write_sweep_summary_json(&path, &rows) {
-        eprintln!("error: {e}");
+        errln!("error: {e}");
         return ExitCode::from(1);
     }
-    eprintln!(
+    errln!(
         "collected {} of {} points of `{}` into {}",
         rows.len(),
         sw.points,
@@ -1008,7 +1008,7 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
         path.display()
     );
     if !missing.is_empty() {
-        eprintln!(
+        errln!(
             "  not complete: {}{}",
             missing
                 .iter()
@@ -1028,13 +1028,13 @@ pub fn collect_cmd(a: CollectArgs) -> ExitCode {
     heights.sort_unstable();
     heights.dedup();
     if !a.no_fit && heights.len() >= 3 {
-        eprintln!(
+        errln!(
             "  {} column heights: fitting Janssen's law (`silo fit`)",
             heights.len()
         );
         let code = crate::fit::fit_cmd(crate::fit::FitArgs::defaults(vec![root.clone()]));
         if code != ExitCode::SUCCESS {
-            eprintln!("note: the fit did not succeed (above); the summary stands");
+            errln!("note: the fit did not succeed (above); the summary stands");
         }
     }
     if !missing.is_empty() || bad {
@@ -1064,7 +1064,7 @@ pub fn submit_cmd(a: SubmitArgs) -> ExitCode {
     match submit(a) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            errln!("error: {e}");
             ExitCode::from(2)
         }
     }
@@ -1139,13 +1139,13 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
             }
         }
         if !running.is_empty() {
-            eprintln!(
+            errln!(
                 "note: points {} are running now; they are left to their tasks",
                 points_spec(&running)
             );
         }
         if todo.is_empty() {
-            eprintln!(
+            errln!(
                 "nothing to resubmit: every point of {} is completed or running",
                 root.display()
             );
@@ -1202,7 +1202,7 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
     let script = array_script(&rec, &tasks, &time, &exe);
     let merge = collect_script(&rec, &exe);
     if a.dry_run {
-        eprintln!(
+        errln!(
             "dry run: {} point{} in an array of {} task{} (time limit {time} each{}); nothing submitted",
             todo.len(),
             if todo.len() == 1 { "" } else { "s" },
@@ -1239,7 +1239,7 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
     let collect_job = match sbatch(&[dep], &collect_path, &root) {
         Ok(id) => Some(id),
         Err(e) => {
-            eprintln!(
+            errln!(
                 "warning: the merge job was not submitted ({e}); run `silo collect {}` when the array is over",
                 root.display()
             );
@@ -1256,7 +1256,7 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
         collect_script: collect_path.display().to_string(),
     });
     write_record(&rec)?;
-    eprintln!(
+    errln!(
         "submitted `{}`: {} point{} as array job {array_job} ({} task{}, {time} each{}), merge job {}",
         rec.experiment,
         todo.len(),
@@ -1269,7 +1269,7 @@ fn submit(a: SubmitArgs) -> Result<(), String> {
             .unwrap_or_default(),
         collect_job.as_deref().unwrap_or("none")
     );
-    eprintln!(
+    errln!(
         "  follow it with `silo status {}`; scripts in {}",
         root.display(),
         slurm_dir.display()
@@ -1345,7 +1345,7 @@ fn new_record(
     let checked = check_with(source, &FsLoader, sets);
     if checked.has_errors() {
         for d in &checked.diagnostics {
-            eprintln!("{}", checked.sources.render_human(d));
+            errln!("{}", checked.sources.render_human(d));
         }
         return Err(format!("{source} has errors; nothing was submitted"));
     }

@@ -80,17 +80,17 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
                 rows.extend(r)
             }
             Err(e) => {
-                eprintln!("error: {e}");
+                errln!("error: {e}");
                 return ExitCode::from(2);
             }
         }
     }
     let (rows, mut notes) = points::completed(rows);
     for n in &notes {
-        eprintln!("note: {n}");
+        errln!("note: {n}");
     }
     if rows.is_empty() {
-        eprintln!("error: no completed run to fit in {}", show(&a.paths));
+        errln!("error: no completed run to fit in {}", show(&a.paths));
         return ExitCode::from(1);
     }
     let opt = FitOptions {
@@ -119,7 +119,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
         }
     }
     for e in &errors {
-        eprintln!("error: {e}");
+        errln!("error: {e}");
     }
     notes.extend(errors.iter().cloned());
     // Avalanches, per series, from the points' forces.parquet.
@@ -151,7 +151,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
                         events.extend(pe.events);
                     }
                     Ok(None) => {}
-                    Err(e) => eprintln!("note: avalanches of {}: {e}", dir.display()),
+                    Err(e) => errln!("note: avalanches of {}: {e}", dir.display()),
                 }
             }
             if runs > 0 {
@@ -178,7 +178,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
     });
     let fitted = !fits.is_empty() || !widths.is_empty();
     if fitted && let Err(e) = report::write(&out, &fits, &widths, &aval, &notes) {
-        eprintln!("error: {e}");
+        errln!("error: {e}");
         return ExitCode::from(1);
     }
     if a.format == "json" {

@@ -83,7 +83,7 @@ impl FolderLock {
             }
         }
         if mode == Mode::Exclusive && !previous.trim().is_empty() {
-            eprintln!(
+            errln!(
                 "note: {} was left by a run that no longer holds it ({}); taking it over",
                 path.display(),
                 previous.lines().last().unwrap_or("").trim()

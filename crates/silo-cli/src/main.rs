@@ -29,12 +29,30 @@ macro_rules! out {
     }};
 }
 
+/// `eprintln!` that never panics: a diagnostic that cannot be written (stderr piped into a
+/// reader that went away, `silo run … 2>&1 | tee log` with `tee` killed) is dropped, and the
+/// run goes on to write its tables (the run log keeps the lines, see `run::say!`).
+macro_rules! errln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
+/// `eprint!` with the behaviour of [`errln!`].
+macro_rules! err {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stderr(), $($t)*);
+    }};
+}
+
 /// Standard output cannot be written: a reader that went away ends us quietly.
 fn stdout_failed(e: std::io::Error) -> ! {
     if e.kind() == std::io::ErrorKind::BrokenPipe {
         std::process::exit(0);
     }
-    eprintln!("error: cannot write to standard output: {e}");
+    errln!("error: cannot write to standard output: {e}");
     std::process::exit(2);
 }
 
@@ -189,7 +207,7 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
     let files = match collect(paths) {
         Ok(f) => f,
         Err(e) => {
-            eprintln!("error: {e}");
+            errln!("error: {e}");
             return ExitCode::from(2);
         }
     };
@@ -203,7 +221,7 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
                 Severity::Warning => warnings += 1,
             }
             match format {
-                Format::Human => eprintln!("{}", out.sources.render_human(d)),
+                Format::Human => errln!("{}", out.sources.render_human(d)),
                 Format::Github => outln!("{}", out.sources.render_github(d)),
                 Format::Json => json.push(out.sources.to_json(d)),
             }
@@ -211,7 +229,7 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
     }
     match format {
         Format::Json => outln!("{}", serde_json::to_string_pretty(&serde_json::json!({"files": files.len(), "errors": errors, "warnings": warnings, "diagnostics": json})).unwrap_or_default()),
-        _ => eprintln!("checked {} file{}: {errors} error{}, {warnings} warning{}", files.len(), if files.len() == 1 { "" } else { "s" }, if errors == 1 { "" } else { "s" }, if warnings == 1 { "" } else { "s" }),
+        _ => errln!("checked {} file{}: {errors} error{}, {warnings} warning{}", files.len(), if files.len() == 1 { "" } else { "s" }, if errors == 1 { "" } else { "s" }, if warnings == 1 { "" } else { "s" }),
     }
     if errors > 0 || (deny_warnings && warnings > 0) {
         ExitCode::from(1)
@@ -286,9 +304,9 @@ fn run_plan(
     let out: Checked = check_with(&file.to_string_lossy(), &FsLoader, sets);
     if out.has_errors() {
         for d in &out.diagnostics {
-            eprintln!("{}", out.sources.render_human(d));
+            errln!("{}", out.sources.render_human(d));
         }
-        eprintln!(
+        errln!(
             "error: {} has errors; run `silo check` for details",
             file.display()
         );
@@ -304,7 +322,7 @@ fn run_plan(
             Some(k) => match e.plans.get(k) {
                 Some(p) => vec![p.clone()],
                 None => {
-                    eprintln!(
+                    errln!(
                         "error: experiment `{}` has {} sweep points; --point {k} is out of range",
                         e.name,
                         e.plans.len()
@@ -369,7 +387,7 @@ fn run_plan(
         }));
     }
     if exps.is_empty() {
-        eprintln!(
+        errln!(
             "error: no experiment{} in {}",
             experiment
                 .map(|x| format!(" named `{x}`"))
@@ -386,7 +404,7 @@ fn run_plan(
         outln!("(the plans themselves: `silo plan FILE --json`)");
         return ExitCode::SUCCESS;
     }
-    eprint!("{human}");
+    err!("{human}");
     outln!(
         "{}",
         serde_json::to_string_pretty(

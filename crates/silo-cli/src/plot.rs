@@ -33,11 +33,11 @@ pub struct PlotArgs {
 
 pub fn plot_cmd(a: PlotArgs) -> ExitCode {
     if !a.dir.exists() {
-        eprintln!("error: no such folder: {}", a.dir.display());
+        errln!("error: no such folder: {}", a.dir.display());
         return ExitCode::from(2);
     }
     if !(100..=10_000).contains(&a.width) || !(100..=10_000).contains(&a.height) {
-        eprintln!("error: --width and --height must be 100…10000 px");
+        errln!("error: --width and --height must be 100…10000 px");
         return ExitCode::from(2);
     }
     let o = PlotOptions {
@@ -51,7 +51,7 @@ pub fn plot_cmd(a: PlotArgs) -> ExitCode {
         outln!("{}", f.display());
     }
     for e in &errs {
-        eprintln!(
+        errln!(
             "{}: {e}",
             if a.figure.is_some() {
                 "error"
@@ -61,7 +61,7 @@ pub fn plot_cmd(a: PlotArgs) -> ExitCode {
         );
     }
     if files.is_empty() {
-        eprintln!(
+        errln!(
             "error: no figure drawn. Figures: {}",
             FIGURES
                 .iter()

@@ -29,7 +29,7 @@ fn log_line(line: &str) {
         && let Err(e) = writeln!(f, "{line}")
     {
         *g = None;
-        eprintln!("warning: run.log can no longer be written ({e}); the run goes on");
+        errln!("warning: run.log can no longer be written ({e}); the run goes on");
     }
 }
 
@@ -53,7 +53,7 @@ fn open_log(path: &Path) {
                 args.join(" ")
             ));
         }
-        Err(e) => eprintln!("warning: cannot open {} ({e}); no run log", path.display()),
+        Err(e) => errln!("warning: cannot open {} ({e}); no run log", path.display()),
     }
 }
 
@@ -67,7 +67,7 @@ fn close_log() {
 macro_rules! say {
     ($($t:tt)*) => {{
         let line = format!($($t)*);
-        eprintln!("{line}");
+        errln!("{line}");
         log_line(&line);
     }};
 }

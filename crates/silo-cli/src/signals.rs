@@ -45,7 +45,7 @@ fn name(sig: usize) -> &'static str {
 /// where printing is not allowed).
 pub fn announce() {
     if !ANNOUNCED.swap(true, Ordering::Relaxed) {
-        eprintln!(
+        errln!(
             "\ninterrupted ({}): stopping after the current batch and writing what was measured \
              (signal again to abort)",
             name(signal())

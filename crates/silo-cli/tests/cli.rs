@@ -157,6 +157,57 @@ fn closed_pipe_ends_quietly() {
     }
 }
 
+/// A run whose standard output and error go to a reader that goes away (`silo run … 2>&1 |
+/// tee log`, `tee` killed) goes on to the end: exit 0, every table written, the manifest
+/// `completed`, and the run log holds the lines that could not be shown.
+#[test]
+fn run_outlives_a_closed_pipe() {
+    use std::io::Read;
+    let d = std::env::temp_dir().join(format!("silo-pipe-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args([
+            "run",
+            "examples/quickstart.silo",
+            "--backend",
+            "cpu",
+            "--threads",
+            "1",
+        ])
+        .args([
+            "--set",
+            "grains.count=60",
+            "--set",
+            "stage.settle.until=time > 0.02 s",
+        ])
+        .args([
+            "--set",
+            "stage.lower.duration=0.02 s",
+            "--out",
+            d.to_str().unwrap(),
+        ])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+        .env("CI", "1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = [0u8; 8];
+    child.stderr.take().unwrap().read_exact(&mut first).unwrap(); // then both pipes close
+    drop(child.stdout.take());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    let run = d.join("quickstart");
+    let manifest = std::fs::read_to_string(run.join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"completed\""), "{manifest}");
+    for t in ["summary.parquet", "forces.parquet", "wall_forces.parquet"] {
+        assert!(run.join(t).is_file(), "{t} missing");
+    }
+    let log = std::fs::read_to_string(run.join("run.log")).unwrap();
+    assert!(log.contains("completed"), "{log}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 /// `--backend cuda` where no GPU can be used is refused before anything is made: a clear
 /// error, exit 2, no results folder, no `results:` line. (Skipped on a machine with a GPU.)
 #[test]
