@@ -500,6 +500,13 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
             );
             return ExitCode::from(2);
         }
+        if let Some(o) = a.out.as_deref().filter(|o| o.exists() && !o.is_dir()) {
+            say!(
+                "error: --out {} is a file, not a folder: give a folder (made if missing); nothing was run",
+                o.display()
+            );
+            return ExitCode::from(2);
+        }
         let root = a
             .out
             .clone()

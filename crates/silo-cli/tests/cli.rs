@@ -157,6 +157,23 @@ fn closed_pipe_ends_quietly() {
     }
 }
 
+/// `--out` naming a file is refused before anything is made, and the file is left as it was.
+#[test]
+fn out_naming_a_file_is_refused() {
+    let f = std::env::temp_dir().join(format!("silo-out-file-{}.txt", std::process::id()));
+    std::fs::write(&f, "keep me").unwrap();
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--out",
+        f.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("is a file, not a folder"), "{err}");
+    assert_eq!(std::fs::read_to_string(&f).unwrap(), "keep me");
+    let _ = std::fs::remove_file(&f);
+}
+
 /// A run whose standard output and error go to a reader that goes away (`silo run … 2>&1 |
 /// tee log`, `tee` killed) goes on to the end: exit 0, every table written, the manifest
 /// `completed`, and the run log holds the lines that could not be shown.
