@@ -279,6 +279,69 @@ pub fn draw_with_inset<DB: DrawingBackend>(
     draw_xy(&ins, inset, 12)
 }
 
+/// Margins (top, bottom, left, right) [px] for an inset over the right half of `main` drawn on
+/// a canvas of `size` pixels: in the tallest horizontal band that no point, error bar or line
+/// segment of `main` in that half crosses, so that the inset hides no data (up to half the plot
+/// tall, centred in the band); where no band is 30 % of the plot tall, the upper right quarter.
+pub fn inset_margins(main: &Xy, size: (u32, u32)) -> (i32, i32, i32, i32) {
+    let (w, h) = (size.0 as i32, size.1 as i32);
+    // The plot area of draw_xy at font 16: caption above, x labels below [px, approximate].
+    let (top, bottom) = (40, 60);
+    let fallback = (top, h / 2, w / 2, 30);
+    let plot_h = f64::from((h - top - bottom).max(1));
+    let all = || main.series.iter().flat_map(|s| s.pts.iter());
+    let (x0, x1) = main
+        .x_range
+        .unwrap_or_else(|| range(all().map(|p| p.0), main.log_x));
+    let err = |p: &(f64, f64, f64)| if p.2.is_finite() { p.2 } else { 0.0 };
+    let (y0, y1) = range(all().flat_map(|p| [p.1 - err(p), p.1 + err(p)]), main.log_y);
+    let axis = |v: f64, lo: f64, hi: f64, log: bool| {
+        if log {
+            (v.max(f64::MIN_POSITIVE).ln() - lo.ln()) / (hi.ln() - lo.ln())
+        } else {
+            (v - lo) / (hi - lo)
+        }
+    };
+    let fy = |v: f64| axis(v, y0, y1, main.log_y).clamp(0.0, 1.0);
+    let right = |x: f64| axis(x, x0, x1, main.log_x) >= 0.5;
+    // Occupied y intervals (fractions of the axis) in the right half.
+    let mut used: Vec<(f64, f64)> = Vec::new();
+    for s in &main.series {
+        let pts: Vec<&(f64, f64, f64)> = s
+            .pts
+            .iter()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
+        for (k, p) in pts.iter().enumerate() {
+            if right(p.0) {
+                used.push((fy(p.1 - err(p)), fy(p.1 + err(p))));
+            }
+            if s.style != Style::Points
+                && let Some(q) = pts.get(k + 1)
+                && (right(p.0) || right(q.0))
+            {
+                used.push((fy(p.1.min(q.1)), fy(p.1.max(q.1))));
+            }
+        }
+    }
+    used.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut best, mut reach) = ((0.0, 0.0), 0.0_f64);
+    for &(a, b) in used.iter().chain(std::iter::once(&(1.0, 1.0))) {
+        if a - reach > best.1 - best.0 {
+            best = (reach, a);
+        }
+        reach = reach.max(b);
+    }
+    let pad = 0.03;
+    let room = best.1 - best.0 - 2.0 * pad;
+    if room < 0.3 {
+        return fallback;
+    }
+    let (mid, half) = (0.5 * (best.0 + best.1), 0.5 * room.min(0.5));
+    let px = |f: f64| top + ((1.0 - f) * plot_h).round() as i32;
+    (px(mid + half), h - px(mid - half), w / 2, 30)
+}
+
 /// Draws on a PNG canvas.
 pub type PngDraw<'a> =
     dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> std::result::Result<(), String> + 'a;
@@ -436,4 +499,56 @@ pub fn draw_cells<DB: DrawingBackend>(
     }))
     .map_err(e)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(y: impl Fn(f64) -> f64) -> Series {
+        Series {
+            name: String::new(),
+            pts: (0..=100)
+                .map(|i| (f64::from(i), y(f64::from(i)), f64::NAN))
+                .collect(),
+            style: Style::Line,
+            color: 0,
+        }
+    }
+
+    /// Pixel rows [top, bottom) of the inset for `margins` on a canvas `h` tall.
+    fn rows(m: (i32, i32, i32, i32), h: i32) -> (i32, i32) {
+        (m.0, h - m.1)
+    }
+
+    /// Between two flat lines (at 10 % and 90 % of the data) the inset sits in the empty band:
+    /// its rows lie strictly between the lines' rows; a line that sweeps the whole range in the
+    /// right half leaves no band, so the inset takes the upper right quarter.
+    #[test]
+    fn inset_avoids_the_data() {
+        let (w, h) = (1000, 700);
+        let xy = Xy {
+            series: vec![line(|_| 1.0), line(|_| 9.0)],
+            ..Default::default()
+        };
+        let (t, b) = rows(inset_margins(&xy, (w, h)), h as i32);
+        // y range 1…9 padded by 5 %: 0.6…9.4; plot rows 40…640.
+        let row = |y: f64| 40.0 + (1.0 - (y - 0.6) / 8.8) * 600.0;
+        assert!(
+            f64::from(t) > row(9.0) && f64::from(b) < row(1.0),
+            "{t}..{b}"
+        );
+        assert!(b - t >= 170, "{t}..{b}"); // at least 30 % of the 600-row plot
+        // The same, with a spike in the left half only: the right half is what counts.
+        let spiky = Xy {
+            series: vec![line(|x| if x == 20.0 { 9.0 } else { 1.0 }), line(|_| 9.0)],
+            ..Default::default()
+        };
+        assert_eq!(inset_margins(&spiky, (w, h)), inset_margins(&xy, (w, h)));
+        let full = Xy {
+            series: vec![line(|x| if x as i64 % 2 == 0 { 1.0 } else { 9.0 })],
+            ..Default::default()
+        };
+        assert_eq!(inset_margins(&full, (w, h)), (40, 350, 500, 30));
+    }
 }

@@ -392,8 +392,7 @@ pub fn forces_vs_time(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
         ..Default::default()
     };
     let out = o.out.join(format!("fig2.{}", ext(o.format)));
-    let (wpx, hpx) = o.size;
-    let m = (40, hpx as i32 / 2, wpx as i32 / 2, 30);
+    let m = chart::inset_margins(&full, o.size);
     chart::render(
         &out,
         o.size,
