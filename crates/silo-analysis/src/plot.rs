@@ -736,7 +736,11 @@ pub fn stress_quintiles(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
                 e.2 += 1;
             }
             xy.series.push(Series {
-                name: format!("quintile {}", q + 1),
+                name: match q {
+                    0 => "quintile 1 (bottom)".to_string(),
+                    4 => "quintile 5 (top)".to_string(),
+                    _ => format!("quintile {}", q + 1),
+                },
                 pts: by_x
                     .values()
                     .map(|(x, s, n)| (*x, s / *n as f64, f64::NAN))
