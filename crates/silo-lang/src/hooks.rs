@@ -29,7 +29,68 @@ fn engine() -> rhai::Engine {
     let mut e = rhai::Engine::new();
     e.set_module_resolver(rhai::module_resolvers::DummyModuleResolver::new());
     e.set_max_expr_depths(hook_api::MAX_EXPR_DEPTHS.0, hook_api::MAX_EXPR_DEPTHS.1);
+    // The code as written: the optimiser would fold `if time > 1.0 { … }` with the scope's
+    // placeholder values into nothing, and what is inside would never be checked.
+    e.set_optimization_level(rhai::OptimizationLevel::None);
     e
+}
+
+/// What a hook expression is known to be, where the code says so without running it.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Ty {
+    Num,
+    Str,
+}
+
+impl Ty {
+    fn name(self) -> &'static str {
+        match self {
+            Ty::Num => "a number",
+            Ty::Str => "a string",
+        }
+    }
+}
+
+/// The type of a hook variable (as silo-script sets it: `stage` a string, the rest numbers).
+fn variable_ty(name: &str) -> Option<Ty> {
+    match name {
+        "stage" => Some(Ty::Str),
+        _ if hook_api::VARIABLES.iter().any(|v| v.0 == name) => Some(Ty::Num),
+        _ => None,
+    }
+}
+
+/// The type of `e` where it is certain: literals, hook variables the code does not redefine
+/// (`own`: the names it declares), and arithmetic on those.
+fn ty_of(e: &rhai::Expr, own: &BTreeSet<String>) -> Option<Ty> {
+    use rhai::Expr;
+    match e {
+        Expr::IntegerConstant(..) | Expr::FloatConstant(..) => Some(Ty::Num),
+        Expr::StringConstant(..) | Expr::InterpolatedString(..) => Some(Ty::Str),
+        Expr::Variable(v, ..) if !own.contains(v.1.as_str()) => variable_ty(v.1.as_str()),
+        Expr::FnCall(x, _) if x.op_token.is_some() && x.args.len() == 2 => {
+            let (a, b) = (ty_of(&x.args[0], own)?, ty_of(&x.args[1], own)?);
+            match (x.name.as_str(), a, b) {
+                ("+", Ty::Str, _) | ("+", _, Ty::Str) => Some(Ty::Str),
+                ("+" | "-" | "*" | "/" | "%" | "**", Ty::Num, Ty::Num) => Some(Ty::Num),
+                _ => None,
+            }
+        }
+        Expr::FnCall(x, _) if x.op_token.is_some() && x.args.len() == 1 => {
+            (x.name == "-" && ty_of(&x.args[0], own) == Some(Ty::Num)).then_some(Ty::Num)
+        }
+        _ => None,
+    }
+}
+
+/// The argument types of the host functions (silo-script registers exactly these).
+fn host_args(name: &str) -> &'static [Ty] {
+    match name {
+        "set_base_velocity" => &[Ty::Num],
+        "mark" => &[Ty::Str],
+        "record" => &[Ty::Str, Ty::Num],
+        _ => &[],
+    }
 }
 
 /// Names of the functions rhai's standard packages provide, and rhai's built-in calls.
@@ -70,7 +131,11 @@ pub fn check(src: &str) -> Vec<Problem> {
     e.set_strict_variables(true);
     let mut scope = rhai::Scope::new();
     for (name, _) in hook_api::VARIABLES {
-        scope.push_constant(*name, 0.0_f64);
+        match *name {
+            "stage" => scope.push_constant(*name, String::new()),
+            "step" | "grains" => scope.push_constant(*name, 0_i64),
+            _ => scope.push_constant(*name, 0.0_f64),
+        };
     }
     let ast = match e.compile_with_scope(&scope, src) {
         Ok(a) => a,
@@ -118,6 +183,17 @@ pub fn check(src: &str) -> Vec<Problem> {
         }
     };
     let own: BTreeSet<String> = ast.iter_functions().map(|f| f.name.to_string()).collect();
+    // Names the code declares (`let`, `const`, function parameters): those are not the host's.
+    let mut declared: BTreeSet<String> = ast
+        .iter_functions()
+        .flat_map(|f| f.params.iter().map(|p| p.to_string()).collect::<Vec<_>>())
+        .collect();
+    ast.walk(&mut |path: &[rhai::ASTNode]| {
+        if let Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) = path.last() {
+            declared.insert(x.0.name.to_string());
+        }
+        true
+    });
     let host = |n: &str| hook_api::FUNCTIONS.iter().find(|f| f.0 == n);
     let mut out = Vec::new();
     let mut report = |p: rhai::Position, message: String, help: Option<String>| {
@@ -175,6 +251,34 @@ pub fn check(src: &str) -> Vec<Problem> {
                 } else if let Some((_, arities)) = host(name)
                     && !method
                     && !own.contains(name)
+                    && arities.contains(&x.args.len())
+                {
+                    for (k, (arg, want)) in x.args.iter().zip(host_args(name)).enumerate() {
+                        if let Some(got) = ty_of(arg, &declared)
+                            && got != *want
+                        {
+                            report(
+                                arg.start_position(),
+                                format!(
+                                    "hook: `{name}` takes {} as its {}argument, given {}",
+                                    want.name(),
+                                    match (x.args.len(), k) {
+                                        (1, _) => "",
+                                        (_, 0) => "first ",
+                                        _ => "second ",
+                                    },
+                                    got.name()
+                                ),
+                                Some(match want {
+                                    Ty::Num => "give it a number [CGS], e.g. `-0.05` or a hook variable".into(),
+                                    Ty::Str => "give it a name in quotes, e.g. `\"avalanche\"`".into(),
+                                }),
+                            );
+                        }
+                    }
+                } else if let Some((_, arities)) = host(name)
+                    && !method
+                    && !own.contains(name)
                     && !arities.contains(&x.args.len())
                 {
                     report(
@@ -191,6 +295,36 @@ pub fn check(src: &str) -> Vec<Problem> {
                         ),
                         None,
                     );
+                }
+            }
+            // Arithmetic between a string and a number stops the run when the line first runs;
+            // a comparison between them is never true (rhai compares values of one type only).
+            rhai::ASTNode::Expr(rhai::Expr::FnCall(x, p))
+                if x.op_token.is_some() && x.args.len() == 2 =>
+            {
+                let op = x.name.as_str();
+                let (a, b) = (ty_of(&x.args[0], &declared), ty_of(&x.args[1], &declared));
+                if let (Some(a), Some(b)) = (a, b)
+                    && a != b
+                {
+                    if matches!(op, "-" | "*" | "/" | "%" | "**") {
+                        report(
+                            *p,
+                            format!("hook: `{op}` between {} and {} (the run would stop here)", a.name(), b.name()),
+                            Some("only `+` joins a string and a number (into a string)".into()),
+                        );
+                    } else if matches!(op, "==" | "!=" | "<" | ">" | "<=" | ">=") {
+                        report(
+                            *p,
+                            format!(
+                                "hook: `{op}` compares {} with {}: it is {} true",
+                                a.name(),
+                                b.name(),
+                                if op == "!=" { "always" } else { "never" }
+                            ),
+                            Some("`stage` is the stage's name (a string, e.g. `stage == \"lower\"`); the other hook variables are numbers".into()),
+                        );
+                    }
                 }
             }
             rhai::ASTNode::Expr(rhai::Expr::StringConstant(s, p)) if s.len() > hook_api::MAX_STRING => {
@@ -283,5 +417,89 @@ mod tests {
             messages(&long)
         );
         assert!(check("let x = ;")[0].syntax);
+    }
+
+    /// What is inside an `if` on a hook variable is checked too (the optimiser would fold the
+    /// condition with the checker's placeholder values and drop the block unread).
+    #[test]
+    fn code_under_a_condition_is_checked() {
+        for src in [
+            "if time > 1.0 { set_base_velocty(1.0); }",
+            "if stage == \"lower\" { set_base_velocty(1.0); }",
+            "if grains > 10 && step < 5 { set_base_velocty(1.0); } else { end_stage(); }",
+            "while false { set_base_velocty(1.0); }",
+        ] {
+            let m = messages(src);
+            assert!(
+                m.len() == 1 && m[0].contains("unknown function `set_base_velocty`"),
+                "{src}: {m:?}"
+            );
+        }
+    }
+
+    /// Types the code states without running: a host function given a string for a number (or
+    /// the reverse), arithmetic between a string and a number, and a comparison of a string with
+    /// a number (never true) are refused where they are; `+` joining them, a name the code
+    /// redefines, and what cannot be known are not.
+    #[test]
+    fn stated_types_are_checked() {
+        let one = |src: &str, want: &str, at: (usize, usize)| {
+            let p = check(src);
+            assert!(
+                p.len() == 1 && p[0].message.contains(want) && !p[0].syntax,
+                "{src}: {:?}",
+                p.iter().map(|p| &p.message).collect::<Vec<_>>()
+            );
+            assert_eq!((p[0].line, p[0].col), at, "{src}");
+        };
+        one(
+            "set_base_velocity(\"fast\");",
+            "`set_base_velocity` takes a number as its argument, given a string",
+            (1, 19),
+        );
+        one(
+            "let n = 3;\nmark(step);",
+            "`mark` takes a string as its argument, given a number",
+            (2, 6),
+        );
+        one(
+            "record(1, 2.0);",
+            "`record` takes a string as its first argument",
+            (1, 8),
+        );
+        one(
+            "record(\"h\", `${time}`);",
+            "`record` takes a number as its second argument",
+            (1, 13),
+        );
+        one(
+            "let a = time - \"x\";",
+            "`-` between a number and a string",
+            (1, 14),
+        );
+        one(
+            "let a = 2 * (\"v\" + time);",
+            "`*` between a number and a string",
+            (1, 11),
+        );
+        one(
+            "if stage == 1.0 { end_stage(); }",
+            "`==` compares a string with a number: it is never true",
+            (1, 10),
+        );
+        one(
+            "if base_z != \"x\" { end_stage(); }",
+            "it is always true",
+            (1, 11),
+        );
+        for ok in [
+            "let a = \"t = \" + time; log(a); mark(stage + \"!\");",
+            "let v = -(time * 2); set_base_velocity(v); record(\"v\", -v / 2.0 ** 2);",
+            "let stage = 2.0; if stage == 1.0 { end_stage(); }",
+            "fn f(time) { time * 2 } let x = f(\"a\"); if stage != \"lower\" { mark(stage); }",
+            "let x = [1, \"a\"]; set_base_velocity(x[0]);",
+        ] {
+            assert!(messages(ok).is_empty(), "{ok}: {:?}", messages(ok));
+        }
     }
 }
