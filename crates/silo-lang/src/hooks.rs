@@ -194,8 +194,40 @@ pub fn check(src: &str) -> Vec<Problem> {
         }
         true
     });
-    let host = |n: &str| hook_api::FUNCTIONS.iter().find(|f| f.0 == n);
     let mut out = Vec::new();
+    // A rhai function sees only its parameters and its own `let`s, not the hook's variables:
+    // `fn f() { time * 2.0 }` stops the run with "Variable not found" when it is called.
+    let fns = ast.clone_functions_only();
+    let mut in_fns: BTreeSet<String> = ast
+        .iter_functions()
+        .flat_map(|f| f.params.iter().map(|p| p.to_string()).collect::<Vec<_>>())
+        .collect();
+    fns.walk(&mut |path: &[rhai::ASTNode]| {
+        if let Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) = path.last() {
+            in_fns.insert(x.0.name.to_string());
+        }
+        true
+    });
+    fns.walk(&mut |path: &[rhai::ASTNode]| {
+        if let Some(rhai::ASTNode::Expr(rhai::Expr::Variable(v, _, p))) = path.last()
+            && variable_ty(v.1.as_str()).is_some()
+            && !in_fns.contains(v.1.as_str())
+        {
+            let (line, col) = pos(*p);
+            out.push(Problem {
+                syntax: false,
+                message: format!("hook: `{}` is not visible inside a function (`fn`)", v.1),
+                help: Some(format!(
+                    "rhai functions see only their parameters: pass it in, e.g. `fn f({0}) {{ … }}` called as `f({0})`",
+                    v.1
+                )),
+                line,
+                col,
+            });
+        }
+        true
+    });
+    let host = |n: &str| hook_api::FUNCTIONS.iter().find(|f| f.0 == n);
     let mut report = |p: rhai::Position, message: String, help: Option<String>| {
         let (line, col) = pos(p);
         out.push(Problem {
@@ -492,12 +524,18 @@ mod tests {
             "it is always true",
             (1, 11),
         );
+        one(
+            "fn f() { time * 2.0 }\nset_base_velocity(-f());",
+            "`time` is not visible inside a function",
+            (1, 10),
+        );
         for ok in [
             "let a = \"t = \" + time; log(a); mark(stage + \"!\");",
             "let v = -(time * 2); set_base_velocity(v); record(\"v\", -v / 2.0 ** 2);",
             "let stage = 2.0; if stage == 1.0 { end_stage(); }",
             "fn f(time) { time * 2 } let x = f(\"a\"); if stage != \"lower\" { mark(stage); }",
             "let x = [1, \"a\"]; set_base_velocity(x[0]);",
+            "fn f(time) { let base_z = 1.0; time * base_z } set_base_velocity(f(time));",
         ] {
             assert!(messages(ok).is_empty(), "{ok}: {:?}", messages(ok));
         }
