@@ -46,6 +46,21 @@ pub enum ScriptError {
     },
 }
 
+/// `file:N` (the hook's first line) and a position within the hook's code → `file:line:col`
+/// of that position in the file (`origin` unchanged where either is unknown).
+fn at(origin: &str, p: rhai::Position) -> String {
+    let (Some(line), Some((file, first))) = (p.line(), origin.rsplit_once(':')) else {
+        return origin.to_string();
+    };
+    let Ok(first) = first.parse::<usize>() else {
+        return origin.to_string();
+    };
+    match p.position() {
+        Some(col) => format!("{file}:{}:{col}", first + line - 1),
+        None => format!("{file}:{}", first + line - 1),
+    }
+}
+
 impl From<ScriptError> for DemError {
     fn from(e: ScriptError) -> DemError {
         DemError::Hook(silo_dem::Cause::new(e))
@@ -155,9 +170,12 @@ impl Hooks for RhaiHooks {
         scope.push_constant("column_height", v.obs.column_height);
         self.engine
             .run_ast_with_scope(&mut scope, ast)
-            .map_err(|source| ScriptError::Run {
-                origin: origin.clone(),
-                source,
+            .map_err(|mut source| {
+                // "hook at f.silo:12:19: …" where the failing line is, not the hook's first
+                // line with rhai's "(line 3, position 19)" within the code.
+                let origin = at(origin, source.position());
+                source.clear_position();
+                ScriptError::Run { origin, source }
             })?;
         let _ = Dynamic::UNIT;
         Ok(self.actions.lock().map(|a| a.clone()).unwrap_or_default())
@@ -303,5 +321,12 @@ mod tests {
         let mut h = hooks("let n = 0; loop { n += 1; }");
         let e = view_call(&mut h).unwrap_err();
         assert!(matches!(script_error(&e), ScriptError::Run { .. }), "{e}");
+
+        // The failing line and column in the file (origin `test:1` is the code's first line),
+        // once, not rhai's position within the code as well.
+        let mut h = hooks("let a = 1.0;\n  let b = a * \"x\";");
+        let e = view_call(&mut h).unwrap_err().to_string();
+        assert!(e.contains("hook at test:2:13: Function not found: *"), "{e}");
+        assert!(!e.contains("position"), "{e}");
     }
 }
