@@ -50,7 +50,7 @@ lints! {
     IMPORT_MISSING = "E0501", "import-missing", Error, "An imported file does not exist.";
     IMPORT_CYCLE = "E0502", "import-cycle", Error, "Files import each other in a cycle.";
     RHAI = "E0601", "rhai-syntax", Error, "A hook's rhai code does not compile.";
-    HOOK_API = "E0602", "hook-outside-host-api", Error, "A hook names a variable, function or module the host does not provide, calls a host function with the wrong number of arguments, or holds a literal over the sandbox's limits.";
+    HOOK_API = "E0602", "hook-outside-host-api", Error, "A hook names a variable, function or module the host does not provide, calls a host function with the wrong number or type of arguments, mixes strings and numbers where that fails or is never true, reads a hook variable inside a function, or holds a literal over the sandbox's limits.";
     UNUSED = "W0701", "unused-binding", Warning, "A `let` binding that nothing uses.";
 }
 

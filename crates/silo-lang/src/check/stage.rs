@@ -312,6 +312,17 @@ pub(super) fn lower_stage(
                     None,
                 );
             }
+            if let Some(v) = v.filter(|v| *v > 0.0) {
+                ev.err(
+                    lints::OUT_OF_RANGE,
+                    st.span,
+                    format!(
+                        "lower stage `{}` moves the base up (base_velocity = +{v} cm/s), into the column",
+                        st.name
+                    ),
+                    Some("lowering needs a negative velocity, e.g. `base_velocity = -0.001 * sqrt(4 * g * grains.radius.mean)`; a base pushed up belongs in a `custom` stage".into()),
+                );
+            }
             plan::StageKind::Lower(plan::Lower {
                 base_velocity: v.unwrap_or(0.0),
                 duration: duration.unwrap_or(0.0),
