@@ -20,11 +20,14 @@ for what in "$@"; do
       # files go into one archive, $OUT/issue15.tgz (the device tool returns at most 8 files).
       w="$out/issue15"; mkdir -p "$w"
       part() { local t=$1; shift; OUT="$w" timeout "$t" bash "$0" "$@" > "$w/part-$1.txt" 2>&1; check "issue15 $1"; }
-      part 110 bench-coop
-      TEST_TIMEOUT=100 part 130 tests-coop
-      part 90 bench-bin
-      TEST_TIMEOUT=100 part 130 tests-lazy
-      part 120 ncu
+      # ISSUE15_PARTS (default all five) picks parts for a shorter lease, in this order.
+      want=" ${ISSUE15_PARTS:-bench-coop tests-coop bench-bin tests-lazy ncu} "
+      on() { [[ $want == *" $1 "* ]]; }
+      on bench-coop && part 110 bench-coop
+      on tests-coop && TEST_TIMEOUT=100 part 130 tests-coop
+      on bench-bin && part 90 bench-bin
+      on tests-lazy && TEST_TIMEOUT=100 part 130 tests-lazy
+      on ncu && part 120 ncu
       grep -hE "^ab|tiled|test result|FAILED|passed|ncu:" "$w"/part-*.txt | cut -c1-200
       tar czf "$out/issue15.tgz" -C "$out" issue15 && rm -rf "$w" ;;
     tests)
