@@ -399,3 +399,41 @@ fn the_cap_rule_reaches_the_plan_from_the_file_and_from_set() {
     assert_eq!(cap_of(&one, &[]).0, Some(silo_plan::CapRule::Clamp));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A `.rhai` hook file checked on its own (`silo check hooks/x.rhai`, or in a folder) is read
+/// as hook code, not as `.silo`: its problems at its own lines and columns; the standard
+/// library's hook files are clean.
+#[test]
+fn rhai_files_are_checked_as_hook_code() {
+    let d = std::env::temp_dir().join(format!("silo-rhai-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let f = d.join("bad.rhai");
+    std::fs::write(&f, "fn f() { time }\nset_base_velocty(1.0);\nlet x = ;\n").unwrap();
+    let out = check(&f.to_string_lossy(), &FsLoader);
+    let at: Vec<(&str, (usize, usize))> = out
+        .diagnostics
+        .iter()
+        .map(|x| (x.code, out.sources.line_col(x.span.file, x.span.start)))
+        .collect();
+    // A syntax error stops rhai's compile, so only it is reported.
+    assert_eq!(at, vec![("E0601", (3, 9))], "{:?}", out.diagnostics);
+    std::fs::write(&f, "fn f() { time }\nset_base_velocty(1.0);\n").unwrap();
+    let out = check(&f.to_string_lossy(), &FsLoader);
+    let at: Vec<(&str, (usize, usize))> = out
+        .diagnostics
+        .iter()
+        .map(|x| (x.code, out.sources.line_col(x.span.file, x.span.start)))
+        .collect();
+    assert_eq!(
+        at,
+        vec![("E0602", (1, 10)), ("E0602", (2, 1))],
+        "{:?}",
+        out.diagnostics
+    );
+    for s in ["lower_in_steps.rhai", "stop_at_avalanche.rhai"] {
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../stdlib/").to_string() + s;
+        let out = check(&p, &FsLoader);
+        assert!(out.diagnostics.is_empty(), "{s}: {:?}", out.diagnostics);
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

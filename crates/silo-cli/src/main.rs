@@ -77,7 +77,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Check .silo files (or folders, recursively) and report every problem.
+    /// Check .silo files and .rhai hook files (or folders, recursively) and report every problem.
     Check {
         /// Files or folders.
         #[arg(required = true)]
@@ -188,7 +188,9 @@ fn collect_from(
             entries.sort();
             let files: Vec<PathBuf> = entries
                 .iter()
-                .filter(|e| e.is_file() && e.extension().is_some_and(|x| x == "silo"))
+                .filter(|e| {
+                    e.is_file() && e.extension().is_some_and(|x| x == "silo" || x == "rhai")
+                })
                 .cloned()
                 .collect();
             out.extend(files);

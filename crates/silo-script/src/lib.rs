@@ -326,7 +326,10 @@ mod tests {
         // once, not rhai's position within the code as well.
         let mut h = hooks("let a = 1.0;\n  let b = a * \"x\";");
         let e = view_call(&mut h).unwrap_err().to_string();
-        assert!(e.contains("hook at test:2:13: Function not found: *"), "{e}");
+        assert!(
+            e.contains("hook at test:2:13: Function not found: *"),
+            "{e}"
+        );
         assert!(!e.contains("position"), "{e}");
     }
 }

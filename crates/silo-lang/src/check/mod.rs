@@ -59,7 +59,22 @@ use scope::*;
 use stage::*;
 use sweep::*;
 
-/// Checks the file `root` and everything it imports.
+/// The byte offset of 1-based `line`, `col` (in characters) in `text` (its end if past it).
+fn byte_offset(text: &str, line: usize, col: usize) -> usize {
+    let mut offset = 0;
+    for (i, l) in text.split_inclusive('\n').enumerate() {
+        if i + 1 == line {
+            return offset
+                + l.char_indices()
+                    .nth(col.saturating_sub(1))
+                    .map_or(l.len(), |(b, _)| b);
+        }
+        offset += l.len();
+    }
+    text.len()
+}
+
+/// Checks the file `root` and everything it imports (a `.rhai` file: as a hook's code).
 pub fn check(root: &str, loader: &dyn Loader) -> Checked {
     check_with(root, loader, &[])
 }
@@ -90,6 +105,24 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
             return out;
         }
     };
+    if root.ends_with(".rhai") {
+        // A hook file on its own: its code against the host API, at its own lines.
+        for p in crate::hooks::check(&text) {
+            let start = byte_offset(&text, p.line, p.col);
+            let end = (start + 1).min(text.len()).max(start);
+            out.diagnostics.push(lints::diag(
+                if p.syntax {
+                    lints::RHAI
+                } else {
+                    lints::HOOK_API
+                },
+                Span::new(0, start, end),
+                p.message,
+                p.help,
+            ));
+        }
+        return out;
+    }
     let root_ast = match crate::parse::parse(&text, 0) {
         Ok(f) => f,
         Err(d) => {
