@@ -9,7 +9,7 @@
 //! (E0602). Every problem carries its line and column within the hook's code.
 
 use silo_plan::hook_api;
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// One problem in a hook's code: E0601 (`syntax`) or E0602, at `line`, `col` (1-based).
 pub struct Problem {
@@ -60,14 +60,25 @@ fn variable_ty(name: &str) -> Option<Ty> {
     }
 }
 
-/// The type of `e` where it is certain: literals, hook variables the code does not redefine
-/// (`own`: the names it declares), and arithmetic on those.
-fn ty_of(e: &rhai::Expr, own: &BTreeSet<String>) -> Option<Ty> {
+/// The names a hook's code declares: all of them, and the types of those whose value keeps the
+/// type it was declared with (one `let`, never assigned).
+struct Names {
+    declared: BTreeSet<String>,
+    lets: BTreeMap<String, Option<Ty>>,
+}
+
+/// The type of `e` where it is certain: literals, hook variables the code does not redefine,
+/// `let`s of a known type that are never assigned, and arithmetic on those.
+fn ty_of(e: &rhai::Expr, own: &Names) -> Option<Ty> {
     use rhai::Expr;
     match e {
         Expr::IntegerConstant(..) | Expr::FloatConstant(..) => Some(Ty::Num),
         Expr::StringConstant(..) | Expr::InterpolatedString(..) => Some(Ty::Str),
-        Expr::Variable(v, ..) if !own.contains(v.1.as_str()) => variable_ty(v.1.as_str()),
+        Expr::Variable(v, ..) => match own.lets.get(v.1.as_str()) {
+            Some(t) => *t,
+            None if own.declared.contains(v.1.as_str()) => None,
+            None => variable_ty(v.1.as_str()),
+        },
         Expr::FnCall(x, _) if x.op_token.is_some() && x.args.len() == 2 => {
             let (a, b) = (ty_of(&x.args[0], own)?, ty_of(&x.args[1], own)?);
             match (x.name.as_str(), a, b) {
@@ -183,17 +194,52 @@ pub fn check(src: &str) -> Vec<Problem> {
         }
     };
     let own: BTreeSet<String> = ast.iter_functions().map(|f| f.name.to_string()).collect();
-    // Names the code declares (`let`, `const`, function parameters): those are not the host's.
-    let mut declared: BTreeSet<String> = ast
-        .iter_functions()
-        .flat_map(|f| f.params.iter().map(|p| p.to_string()).collect::<Vec<_>>())
-        .collect();
+    // Names the code declares (`let`, `const`, `for`, function parameters): not the host's. A
+    // name declared once by `let` and never assigned keeps the type of its first value.
+    let mut declared: BTreeSet<String> = BTreeSet::new();
+    let mut times: BTreeMap<String, usize> = BTreeMap::new();
+    for f in ast.iter_functions() {
+        for p in f.params.iter() {
+            declared.insert(p.to_string());
+            *times.entry(p.to_string()).or_default() += 2;
+        }
+    }
     ast.walk(&mut |path: &[rhai::ASTNode]| {
-        if let Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) = path.last() {
-            declared.insert(x.0.name.to_string());
+        let mut add = |name: &str, n: usize| {
+            declared.insert(name.to_string());
+            *times.entry(name.to_string()).or_default() += n;
+        };
+        match path.last() {
+            Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) => add(x.0.name.as_str(), 1),
+            Some(rhai::ASTNode::Stmt(rhai::Stmt::For(x, _))) => {
+                add(x.0.name.as_str(), 2);
+                if let Some(c) = &x.1 {
+                    add(c.name.as_str(), 2);
+                }
+            }
+            Some(rhai::ASTNode::Stmt(rhai::Stmt::Assignment(x))) => {
+                if let rhai::Expr::Variable(v, ..) = &x.1.lhs {
+                    add(v.1.as_str(), 2);
+                }
+            }
+            _ => {}
         }
         true
     });
+    let mut names = Names {
+        declared,
+        lets: BTreeMap::new(),
+    };
+    ast.walk(&mut |path: &[rhai::ASTNode]| {
+        if let Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) = path.last()
+            && times.get(x.0.name.as_str()) == Some(&1)
+        {
+            let t = ty_of(&x.1, &names);
+            names.lets.insert(x.0.name.to_string(), t);
+        }
+        true
+    });
+    let declared = names;
     let mut out = Vec::new();
     // A rhai function sees only its parameters and its own `let`s, not the hook's variables:
     // `fn f() { time * 2.0 }` stops the run with "Variable not found" when it is called.
@@ -515,6 +561,16 @@ mod tests {
             (1, 11),
         );
         one(
+            "let a = 1.0;\nlet b = a * \"x\";",
+            "`*` between a number and a string",
+            (2, 11),
+        );
+        one(
+            "let n = \"aval\"; let m = n + 1; set_base_velocity(m);",
+            "given a string",
+            (1, 50),
+        );
+        one(
             "if stage == 1.0 { end_stage(); }",
             "`==` compares a string with a number: it is never true",
             (1, 10),
@@ -535,6 +591,10 @@ mod tests {
             "let stage = 2.0; if stage == 1.0 { end_stage(); }",
             "fn f(time) { time * 2 } let x = f(\"a\"); if stage != \"lower\" { mark(stage); }",
             "let x = [1, \"a\"]; set_base_velocity(x[0]);",
+            "let v = \"a\"; v = 1.0; set_base_velocity(v);",
+            "let v = \"a\"; v += 1; mark(v);",
+            "let v = 1.0; if time > 1.0 { let v = \"x\"; mark(v); } set_base_velocity(v);",
+            "for time in [\"a\"] { mark(time); }",
             "fn f(time) { let base_z = 1.0; time * base_z } set_base_velocity(f(time));",
         ] {
             assert!(messages(ok).is_empty(), "{ok}: {:?}", messages(ok));
