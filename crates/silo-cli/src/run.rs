@@ -481,6 +481,12 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
         );
         return ExitCode::from(2);
     }
+    // A point this machine cannot hold is refused before anything runs: the kernel's OOM
+    // killer would end the whole sweep mid-run, without a word in the run's files.
+    if !gpu && let Some(msg) = memory_refusal(&checked.experiments, &a) {
+        say!("error: {msg}");
+        return ExitCode::from(2);
+    }
     // The exit code so far: 0, or the largest of the failed points' (docs/outputs.md).
     let mut failed: u8 = 0;
     for e in &checked.experiments {
@@ -699,6 +705,92 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
     } else {
         ExitCode::SUCCESS
     }
+}
+
+/// Memory this process may use [bytes] and where that figure comes from: physical memory and
+/// swap (`/proc/meminfo`), or its control group's limit when lower (cgroup v2 `memory.max`, as
+/// under Slurm or a container). None where neither can be read.
+pub(crate) fn memory_limit() -> Option<(f64, String)> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
+    let mut best = meminfo
+        .as_deref()
+        .and_then(meminfo_bytes)
+        .map(|b| (b, "memory and swap, /proc/meminfo".to_string()));
+    let cgroup = std::fs::read_to_string("/proc/self/cgroup").ok();
+    if let Some(path) = cgroup.as_deref().and_then(cgroup_v2_path) {
+        let f = Path::new("/sys/fs/cgroup")
+            .join(path.trim_start_matches('/'))
+            .join("memory.max");
+        if let Some(max) = std::fs::read_to_string(&f)
+            .ok()
+            .as_deref()
+            .and_then(cgroup_max)
+            && best.as_ref().is_none_or(|(b, _)| max < *b)
+        {
+            best = Some((max, format!("its control group's limit, {}", f.display())));
+        }
+    }
+    best
+}
+
+/// MemTotal + SwapTotal of a `/proc/meminfo` text [bytes].
+fn meminfo_bytes(text: &str) -> Option<f64> {
+    let field = |name: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(':'))
+            .and_then(|v| v.trim().strip_suffix("kB")?.trim().parse::<f64>().ok())
+    };
+    Some((field("MemTotal")? + field("SwapTotal").unwrap_or(0.0)) * 1024.0)
+}
+
+/// The cgroup v2 path of `/proc/self/cgroup` (its `0::PATH` line).
+fn cgroup_v2_path(text: &str) -> Option<&str> {
+    text.lines().find_map(|l| l.strip_prefix("0::"))
+}
+
+/// A cgroup v2 `memory.max` [bytes]; None for `max` (no limit) or anything unreadable.
+fn cgroup_max(text: &str) -> Option<f64> {
+    text.trim().parse::<u64>().ok().map(|b| b as f64)
+}
+
+/// Why `silo run` refuses (CPU backend): the largest point to run needs more memory than this
+/// process may use (`silo_plan::RESIDENT_BYTES_PER_GRAIN`, the estimate of the checker's W0305).
+fn memory_refusal(experiments: &[silo_lang::Lowered], a: &RunArgs) -> Option<String> {
+    let (limit, source) = memory_limit()?;
+    let spec = a.point.map(|k| k.to_string()).or_else(|| a.points.clone());
+    let mut worst: Option<(f64, String)> = None;
+    for e in experiments {
+        if a.experiment.as_deref().is_some_and(|x| x != e.name) {
+            continue;
+        }
+        let points: Vec<usize> = match spec.as_deref() {
+            None => (0..e.plans.len()).collect(),
+            // A bad list is reported by the run itself.
+            Some(s) => parse_points(s, e.plans.len()).unwrap_or_default(),
+        };
+        for k in points {
+            let n = e.plans[k].grains.count;
+            let need = n as f64 * silo_plan::RESIDENT_BYTES_PER_GRAIN;
+            if need > limit && worst.as_ref().is_none_or(|(w, _)| need > *w) {
+                let which = if e.plans.len() == 1 {
+                    format!("experiment `{}`", e.name)
+                } else {
+                    format!("point {k} of `{}` ({})", e.name, describe(&e.plans[k]))
+                };
+                worst = Some((need, format!("{which} has {n} grains")));
+            }
+        }
+    }
+    let (need, which) = worst?;
+    let gib = |b: f64| b / (1u64 << 30) as f64;
+    Some(format!(
+        "{which}: about {:.1} GiB of memory on the CPU ({:.0} B a grain), more than the {:.1} GiB \
+         this process may use ({source}); nothing was run: run fewer grains, on a machine with \
+         more memory, or with --backend cuda on a GPU that holds them",
+        gib(need),
+        silo_plan::RESIDENT_BYTES_PER_GRAIN,
+        gib(limit)
+    ))
 }
 
 fn describe(p: &Plan) -> String {
@@ -1200,6 +1292,34 @@ fn execute(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn memory_limit_reads_meminfo_and_cgroups() {
+        let meminfo =
+            "MemTotal:       24576000 kB\nMemFree:         1000 kB\nSwapTotal:       1024 kB\n";
+        assert_eq!(
+            meminfo_bytes(meminfo),
+            Some((24_576_000.0 + 1024.0) * 1024.0)
+        );
+        assert_eq!(
+            meminfo_bytes("MemTotal: 10 kB\n"),
+            Some(10240.0),
+            "no swap line: none"
+        );
+        assert_eq!(meminfo_bytes("SwapTotal: 10 kB\n"), None);
+        assert_eq!(
+            cgroup_v2_path("12:cpu:/x\n0::/slurm/job_7\n"),
+            Some("/slurm/job_7")
+        );
+        assert_eq!(cgroup_v2_path("12:cpu:/x\n"), None, "cgroup v1 only");
+        assert_eq!(cgroup_max("max\n"), None, "no limit");
+        assert_eq!(cgroup_max("8589934592\n"), Some(8589934592.0));
+        // This machine: some figure, positive, when Linux answers.
+        if std::path::Path::new("/proc/meminfo").exists() {
+            let (b, from) = memory_limit().expect("a limit from /proc/meminfo");
+            assert!(b > 0.0, "{b} from {from}");
+        }
+    }
 
     /// A plan's identity leaves out the hooks' origins and the tables' typing of the sweep
     /// coordinates, and names the first key that really differs.

@@ -174,6 +174,77 @@ fn out_naming_a_file_is_refused() {
     let _ = std::fs::remove_file(&f);
 }
 
+/// A point that this machine's memory cannot hold is refused before anything runs (the kernel's
+/// OOM killer would end the whole sweep mid-run and leave its folders half written): exit 2,
+/// the point, the estimate and the limit named, no folder made.
+#[test]
+fn a_point_too_large_for_memory_is_refused() {
+    // 1e8 grains need ≈ 75 GiB (800 B a grain): refused on any machine with less.
+    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
+    let kib = |name: &str| {
+        meminfo
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| {
+                v.trim_start_matches(':')
+                    .trim()
+                    .trim_end_matches("kB")
+                    .trim()
+                    .parse::<f64>()
+                    .ok()
+            })
+    };
+    let (Some(mem), swap) = (kib("MemTotal"), kib("SwapTotal").unwrap_or(0.0)) else {
+        eprintln!("SKIPPED: no /proc/meminfo here");
+        return;
+    };
+    if (mem + swap) * 1024.0 > 70e9 {
+        eprintln!(
+            "SKIPPED: this machine may hold 1e8 grains ({:.0} GiB)",
+            (mem + swap) / 1048576.0
+        );
+        return;
+    }
+    let d = std::env::temp_dir().join(format!("silo-oom-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let out = d.to_str().unwrap();
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--backend",
+        "cpu",
+        "--out",
+        out,
+        "--set",
+        "grains.count=[400, 100000000]",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("point 1 of `quickstart`"), "{err}");
+    assert!(
+        err.contains("100000000 grains") && err.contains("GiB"),
+        "{err}"
+    );
+    assert!(err.contains("nothing was run"), "{err}");
+    assert!(!d.exists(), "a refused run made {}", d.display());
+    // One silo alone is named by its experiment.
+    let (code, _, err) = silo(&[
+        "run",
+        "examples/quickstart.silo",
+        "--backend",
+        "cpu",
+        "--out",
+        out,
+        "--set",
+        "grains.count=100000000",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("experiment `quickstart` has 100000000 grains"),
+        "{err}"
+    );
+    assert!(!d.exists());
+}
+
 /// A run whose standard output and error go to a reader that goes away (`silo run … 2>&1 |
 /// tee log`, `tee` killed) goes on to the end: exit 0, every table written, the manifest
 /// `completed`, and the run log holds the lines that could not be shown.

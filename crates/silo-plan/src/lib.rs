@@ -16,7 +16,7 @@ pub mod hook_api;
 mod stage;
 mod validate;
 pub use stage::*;
-pub use validate::{MAX_GRAINS, Violation};
+pub use validate::{CHECKPOINT_BYTES_PER_GRAIN, MAX_GRAINS, RESIDENT_BYTES_PER_GRAIN, Violation};
 
 /// Standard gravity used by the paper, g = 981 cm/s².
 pub const STANDARD_GRAVITY: f64 = 981.0;

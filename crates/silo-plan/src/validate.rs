@@ -22,6 +22,15 @@ pub struct Violation {
 /// Most grains in one silo (indices, memory: see the checker's W0305).
 pub const MAX_GRAINS: usize = 100_000_000;
 
+/// Host memory a silo holds while it runs [bytes a grain]: state, neighbour list with its
+/// history (12 slots a grain) and the observation buffers (measured: RSS of `silo bench` at 1e5
+/// and 4e5 grains). The GPU holds about the same on the card. Used by the checker's W0305 and
+/// by `silo run`'s refusal of a point this machine's memory cannot hold.
+pub const RESIDENT_BYTES_PER_GRAIN: f64 = 800.0;
+
+/// Extra host memory while a checkpoint is written [bytes a grain] (JSON text).
+pub const CHECKPOINT_BYTES_PER_GRAIN: f64 = 1000.0;
+
 impl Plan {
     /// Every rule this plan breaks (empty: the engine accepts it).
     pub fn validate(&self) -> Vec<Violation> {

@@ -85,10 +85,9 @@ pub(super) fn lower_point(
         }
     }
     if let Some(c) = count.filter(|c| c.value <= 1e8 && c.value >= 1.0) {
-        // Resident: state, neighbour list with its history (SLOTS = 12 a grain) and the
-        // observation buffers, ≈ 800 B a grain (measured: RSS of `silo bench` at 1e5 and 4e5 grains); a checkpoint is JSON text, ≈ 1 KB a grain more
-        // while it is written. The GPU holds about the same on the card.
-        let gib = c.value * 1800.0 / (1u64 << 30) as f64;
+        // Resident share and a checkpoint's (silo_plan::RESIDENT_BYTES_PER_GRAIN, …).
+        let per_grain = plan::RESIDENT_BYTES_PER_GRAIN + plan::CHECKPOINT_BYTES_PER_GRAIN;
+        let gib = c.value * per_grain / (1u64 << 30) as f64;
         if gib > 4.0 {
             ev.err(
                 lints::LARGE_MEMORY,
