@@ -91,10 +91,16 @@ pub fn de<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> AnalysisError + '_ {
 
 /// A compact tick label: 0.25, 1500, 2.5e5.
 pub fn tick(v: f64) -> String {
+    tick_on(v, v.abs())
+}
+
+/// A tick label on an axis whose largest magnitude is `axis_max`: where that needs the
+/// exponent form (≥ 1e5), every label of the axis has it (8e4, 1e5, 1.2e5; not 80000, 1e5).
+pub fn tick_on(v: f64, axis_max: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
-    } else if !(1e-3..1e5).contains(&a) {
+    } else if !(1e-3..1e5).contains(&a) || axis_max >= 1e5 {
         let s = format!("{v:.2e}");
         let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
         let m = if m.contains('.') {
@@ -166,8 +172,8 @@ pub fn draw_xy<DB: DrawingBackend>(
                 .label_style(("sans-serif", font))
                 .axis_desc_style(("sans-serif", font + 2))
                 .light_line_style(WHITE.mix(0.0))
-                .x_label_formatter(&|v| tick(*v))
-                .y_label_formatter(&|v| tick(*v))
+                .x_label_formatter(&|v| tick_on(*v, x0.abs().max(x1.abs())))
+                .y_label_formatter(&|v| tick_on(*v, y0.abs().max(y1.abs())))
                 .draw()
                 .map_err(e)?;
             let mut legend = false;
@@ -550,5 +556,20 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(inset_margins(&full, (w, h)), (40, 350, 500, 30));
+    }
+
+    /// One label style per axis: an axis that reaches 1e5 labels every tick with an exponent;
+    /// below it, plain numbers; tiny values keep the exponent either way.
+    #[test]
+    fn ticks_share_a_style_per_axis() {
+        assert_eq!(tick(80000.0), "80000");
+        assert_eq!(tick(150000.0), "1.5e5");
+        assert_eq!(tick_on(80000.0, 1.5e5), "8e4");
+        assert_eq!(tick_on(100000.0, 1.5e5), "1e5");
+        assert_eq!(tick_on(125000.0, 1.5e5), "1.25e5");
+        assert_eq!(tick_on(0.0, 1.5e5), "0");
+        assert_eq!(tick_on(0.25, 1.0), "0.25");
+        assert_eq!(tick_on(1500.0, 4000.0), "1500");
+        assert_eq!(tick_on(2e-5, 1.0), "2e-5");
     }
 }
