@@ -400,6 +400,33 @@ pub struct WidthPoint {
     pub stress: f64,
     /// Standard error of σ_zz [dyn/cm].
     pub stress_sem: f64,
+    /// K of this width alone: the α = 1 law inverted at (L, H, σ_zz) with the series' ρ_b —
+    /// one K for every width when the law holds over L. NaN where σ_zz is at or above the
+    /// hydrostatic ρ_b g H (no K > 0 gives it).
+    pub k_alone: f64,
+    /// Its error from σ_zz's standard error alone (half the change of K over σ_zz ± sem; NaN
+    /// where either end has no K).
+    pub k_alone_err: f64,
+}
+
+/// K of the α = 1 law σ_zz = ρ g λ (1 − e^{−H/λ}), λ = L/(2 μ_w K), that gives `stress` at
+/// height `h` and width `width` (σ_zz falls monotonically with K, so bisection on ln K);
+/// NaN where no K in 1e-6 … 1e6 gives it (at or above hydrostatic, or μ_w = 0).
+pub fn k_of_stress(stress: f64, h: f64, rho: f64, g: f64, width: f64, mu_w: f64) -> f64 {
+    let f = |k: f64| janssen(h, k, 1.0, rho, g, width, mu_w) - stress;
+    let (mut lo, mut hi) = (1e-6f64.ln(), 1e6f64.ln());
+    if !(mu_w > 0.0) || !(f(lo.exp()) > 0.0) || !(f(hi.exp()) < 0.0) {
+        return f64::NAN;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid.exp()) > 0.0 {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    (0.5 * (lo + hi)).exp()
 }
 
 /// The fig. 6 fit: σ_zz against L for columns of about the same height, Janssen's law with
@@ -423,6 +450,8 @@ pub fn fit_over_width(rows: &[PointRow]) -> Result<(Vec<WidthPoint>, Params, f64
             height_sem: hs,
             stress: s,
             stress_sem: ss,
+            k_alone: f64::NAN,
+            k_alone_err: f64::NAN,
         });
     }
     if pts.len() < 2 {
@@ -454,6 +483,20 @@ pub fn fit_over_width(rows: &[PointRow]) -> Result<(Vec<WidthPoint>, Params, f64
         Some(1.0),
         "fixed weight per width",
     )?;
+    for q in &mut pts {
+        let k = |s: f64| {
+            k_of_stress(
+                s,
+                q.height,
+                rho,
+                first.gravity,
+                q.width,
+                first.wall_friction,
+            )
+        };
+        q.k_alone = k(q.stress);
+        q.k_alone_err = 0.5 * (k(q.stress - q.stress_sem) - k(q.stress + q.stress_sem));
+    }
     Ok((pts, p, rho))
 }
 

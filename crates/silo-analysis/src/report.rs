@@ -105,11 +105,18 @@ pub fn width_text(fits: &[WidthFit]) -> String {
             f.seeds,
             f.runs
         ));
-        s.push_str("    L [cm]  runs  H [cm]            σ_zz [dyn/cm]         model [dyn/cm]\n");
+        s.push_str(
+            "    L [cm]  runs  H [cm]            σ_zz [dyn/cm]         model [dyn/cm]  K alone\n",
+        );
         for p in &f.points {
             let model = f.model(p);
+            let alone = if p.k_alone.is_finite() {
+                pm(p.k_alone, p.k_alone_err)
+            } else {
+                "— (σ_zz ≥ hydrostatic)".to_string()
+            };
             s.push_str(&format!(
-                "    {:<6}  {:<4}  {:<16}  {:<20}  {:.4e}\n",
+                "    {:<6}  {:<4}  {:<16}  {:<20}  {:<14.4e}  {alone}\n",
                 num(p.width),
                 p.runs,
                 pm(p.height, p.height_sem),
@@ -231,6 +238,8 @@ pub fn write(
                 wc("height_sem", "cm", &|_, p| p.height_sem),
                 wc("stress", "dyn/cm", &|_, p| p.stress),
                 wc("stress_sem", "dyn/cm", &|_, p| p.stress_sem),
+                wc("k_alone", "", &|_, p| p.k_alone),
+                wc("k_alone_err", "", &|_, p| p.k_alone_err),
                 wc("model", "dyn/cm", &|f, p| f.model(p)),
                 wc("k_alpha1", "", &|f, _| f.fit.k),
                 wc("k_alpha1_err", "", &|f, _| f.fit.k_err),

@@ -278,3 +278,56 @@ fn width_sweep_is_fitted_over_the_width() {
     let e = fit_width_sweep(&sweeps[0], &opt).unwrap_err().to_string();
     assert!(e.contains("≥ 2 seeds"), "{e}");
 }
+
+/// K of each width alone (the α = 1 law inverted at that width's L, H and σ_zz, with the
+/// series' ρ_b): the true K at every width when the data follow the law (to 1e-9 without
+/// noise; within 3 of its reported error with 3 % noise and 8 seeds); a width whose σ_zz is
+/// at or above hydrostatic has none (NaN, never a made-up number).
+#[test]
+fn each_width_gets_its_own_k() {
+    use silo_analysis::fit::{fit_width_sweep, k_of_stress, width_sweeps};
+    let opt = FitOptions::default();
+    // Exact: the law itself, inverted.
+    for &(l, h, k) in &[(10.0, 100.0, 0.59), (30.0, 98.6, 0.42), (80.0, 98.7, 0.45)] {
+        let s = janssen(h, k, 1.0, RHO, G, l, 0.6);
+        let got = k_of_stress(s, h, RHO, G, l, 0.6);
+        assert!((got - k).abs() < 1e-9, "L = {l}: {got} vs {k}");
+    }
+    let hydro = RHO * G * 98.7;
+    assert!(k_of_stress(hydro * 1.01, 98.7, RHO, G, 20.0, 0.6).is_nan());
+    assert!(
+        k_of_stress(0.5 * hydro, 98.7, RHO, G, 20.0, 0.0).is_nan(),
+        "μ_w = 0: no K"
+    );
+    // Noisy seeds (3 %, 8 a width): the errors are honest — over 50 sweeps of 8 widths, the
+    // true K lies within 1σ of about 65 % of the per-width values and within 2σ of about 91 %
+    // (Student's t with 7 degrees of freedom, the sem being estimated from 8 seeds; measured
+    // 62 % and 89 %). An error too small by 2 would give about 38 % and 68 %.
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let opt = FitOptions {
+        bootstrap: 0,
+        ..FitOptions::default()
+    };
+    let (mut within, mut within2, mut n) = (0, 0, 0);
+    for _ in 0..50 {
+        let rows = width_sweep(0.45, 8, &mut rng);
+        let (sweeps, _) = width_sweeps(&rows, &opt.axis);
+        let w = fit_width_sweep(&sweeps[0], &opt).unwrap();
+        for p in &w.points {
+            assert!(
+                p.k_alone_err > 0.0,
+                "L = {}: error {}",
+                p.width,
+                p.k_alone_err
+            );
+            let z = (p.k_alone - 0.45).abs() / p.k_alone_err;
+            within += usize::from(z < 1.0);
+            within2 += usize::from(z < 2.0);
+            n += 1;
+        }
+    }
+    let frac = within as f64 / n as f64;
+    assert!((0.55..0.75).contains(&frac), "{within} of {n} within 1σ");
+    let frac2 = within2 as f64 / n as f64;
+    assert!(frac2 > 0.83, "{within2} of {n} within 2σ");
+}
