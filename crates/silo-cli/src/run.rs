@@ -708,26 +708,29 @@ pub fn run_file(mut a: RunArgs) -> ExitCode {
 }
 
 /// Memory this process may use [bytes] and where that figure comes from: physical memory and
-/// swap (`/proc/meminfo`), or its control group's limit when lower (cgroup v2 `memory.max`, as
-/// under Slurm or a container). None where neither can be read.
+/// swap (`/proc/meminfo`), or its control group's limit when lower (cgroup v2 `memory.max`, v1
+/// `memory.limit_in_bytes`, of its group or any group above it, as under Slurm or in a
+/// container). None where neither can be read.
 pub(crate) fn memory_limit() -> Option<(f64, String)> {
     let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
     let mut best = meminfo
         .as_deref()
         .and_then(meminfo_bytes)
         .map(|b| (b, "memory and swap, /proc/meminfo".to_string()));
-    let cgroup = std::fs::read_to_string("/proc/self/cgroup").ok();
-    if let Some(path) = cgroup.as_deref().and_then(cgroup_v2_path) {
-        let f = Path::new("/sys/fs/cgroup")
-            .join(path.trim_start_matches('/'))
-            .join("memory.max");
-        if let Some(max) = std::fs::read_to_string(&f)
-            .ok()
-            .as_deref()
-            .and_then(cgroup_max)
-            && best.as_ref().is_none_or(|(b, _)| max < *b)
-        {
-            best = Some((max, format!("its control group's limit, {}", f.display())));
+    let cgroup = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    for (root, path, file) in cgroup_memory_files(&cgroup) {
+        // The limit may sit on an ancestor (Slurm: on the job, above the step and the task).
+        let own = Path::new(root).join(path.trim_start_matches('/'));
+        for dir in own.ancestors().take_while(|d| d.starts_with(root)) {
+            let f = dir.join(file);
+            if let Some(max) = std::fs::read_to_string(&f)
+                .ok()
+                .as_deref()
+                .and_then(cgroup_max)
+                && best.as_ref().is_none_or(|(b, _)| max < *b)
+            {
+                best = Some((max, format!("its control group's limit, {}", f.display())));
+            }
         }
     }
     best
@@ -743,12 +746,24 @@ fn meminfo_bytes(text: &str) -> Option<f64> {
     Some((field("MemTotal")? + field("SwapTotal").unwrap_or(0.0)) * 1024.0)
 }
 
-/// The cgroup v2 path of `/proc/self/cgroup` (its `0::PATH` line).
-fn cgroup_v2_path(text: &str) -> Option<&str> {
-    text.lines().find_map(|l| l.strip_prefix("0::"))
+/// From `/proc/self/cgroup`: (hierarchy root, group path, limit file) for the cgroup v2 group
+/// (`0::PATH`) and the v1 memory controller's group (`N:memory:PATH`, or a list naming memory).
+fn cgroup_memory_files(text: &str) -> Vec<(&'static str, &str, &'static str)> {
+    let mut out = Vec::new();
+    for l in text.lines() {
+        if let Some(p) = l.strip_prefix("0::") {
+            out.push(("/sys/fs/cgroup", p, "memory.max"));
+        } else if let Some((ctrl, p)) = l.split_once(':').and_then(|(_, r)| r.split_once(':'))
+            && ctrl.split(',').any(|c| c == "memory")
+        {
+            out.push(("/sys/fs/cgroup/memory", p, "memory.limit_in_bytes"));
+        }
+    }
+    out
 }
 
-/// A cgroup v2 `memory.max` [bytes]; None for `max` (no limit) or anything unreadable.
+/// A cgroup limit [bytes]; None for `max` (v2's no limit) or anything unreadable (v1's "no
+/// limit" is a huge number, which memory and swap undercut).
 fn cgroup_max(text: &str) -> Option<f64> {
     text.trim().parse::<u64>().ok().map(|b| b as f64)
 }
@@ -1308,10 +1323,21 @@ mod tests {
         );
         assert_eq!(meminfo_bytes("SwapTotal: 10 kB\n"), None);
         assert_eq!(
-            cgroup_v2_path("12:cpu:/x\n0::/slurm/job_7\n"),
-            Some("/slurm/job_7")
+            cgroup_memory_files("12:cpu:/x\n0::/slurm/job_7\n"),
+            vec![("/sys/fs/cgroup", "/slurm/job_7", "memory.max")]
         );
-        assert_eq!(cgroup_v2_path("12:cpu:/x\n"), None, "cgroup v1 only");
+        assert_eq!(
+            cgroup_memory_files("4:memory:/slurm/uid_0/job_7\n3:cpu,cpuacct:/\n0::/\n"),
+            vec![
+                (
+                    "/sys/fs/cgroup/memory",
+                    "/slurm/uid_0/job_7",
+                    "memory.limit_in_bytes"
+                ),
+                ("/sys/fs/cgroup", "/", "memory.max")
+            ]
+        );
+        assert!(cgroup_memory_files("3:cpu,cpuacct:/\n").is_empty());
         assert_eq!(cgroup_max("max\n"), None, "no limit");
         assert_eq!(cgroup_max("8589934592\n"), Some(8589934592.0));
         // This machine: some figure, positive, when Linux answers.
