@@ -286,7 +286,6 @@ fn width_sweep_is_fitted_over_the_width() {
 #[test]
 fn each_width_gets_its_own_k() {
     use silo_analysis::fit::{fit_width_sweep, k_of_stress, width_sweeps};
-    let opt = FitOptions::default();
     // Exact: the law itself, inverted.
     for &(l, h, k) in &[(10.0, 100.0, 0.59), (30.0, 98.6, 0.42), (80.0, 98.7, 0.45)] {
         let s = janssen(h, k, 1.0, RHO, G, l, 0.6);
