@@ -208,41 +208,33 @@ fn a_point_too_large_for_memory_is_refused() {
     let d = std::env::temp_dir().join(format!("silo-oom-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     let out = d.to_str().unwrap();
-    let (code, _, err) = silo(&[
-        "run",
-        "examples/quickstart.silo",
-        "--backend",
-        "cpu",
-        "--out",
-        out,
-        "--set",
-        "grains.count=[400, 100000000]",
-    ]);
-    assert_eq!(code, 2, "{err}");
-    assert!(err.contains("point 1 of `quickstart`"), "{err}");
-    assert!(
-        err.contains("100000000 grains") && err.contains("GiB"),
-        "{err}"
-    );
-    assert!(err.contains("nothing was run"), "{err}");
-    assert!(!d.exists(), "a refused run made {}", d.display());
-    // One silo alone is named by its experiment.
-    let (code, _, err) = silo(&[
-        "run",
-        "examples/quickstart.silo",
-        "--backend",
-        "cpu",
-        "--out",
-        out,
-        "--set",
-        "grains.count=100000000",
-    ]);
-    assert_eq!(code, 2, "{err}");
-    assert!(
-        err.contains("experiment `quickstart` has 100000000 grains"),
-        "{err}"
-    );
-    assert!(!d.exists());
+    // A sweep names the point; one silo alone is named by its experiment.
+    for (set, named) in [
+        ("grains.count=[400, 100000000]", "point 1 of `quickstart`"),
+        (
+            "grains.count=100000000",
+            "experiment `quickstart` has 100000000 grains",
+        ),
+    ] {
+        let (code, _, err) = silo(&[
+            "run",
+            "examples/quickstart.silo",
+            "--backend",
+            "cpu",
+            "--out",
+            out,
+            "--set",
+            set,
+        ]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains(named), "{err}");
+        assert!(
+            err.contains("100000000 grains") && err.contains("GiB"),
+            "{err}"
+        );
+        assert!(err.contains("nothing was run"), "{err}");
+        assert!(!d.exists(), "a refused run made {}", d.display());
+    }
 }
 
 /// A run whose standard output and error go to a reader that goes away (`silo run … 2>&1 |
