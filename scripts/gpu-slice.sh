@@ -2,7 +2,7 @@
 # One device lease, two purposes, within the device tool's 600 s per command: first the next
 # reproduction slice (docs/reproduction.md, "Next on the GPU"), then the GPU tests with the
 # time left. Usage: scripts/gpu-slice.sh SLICE [SECONDS_FOR_SLICE=330]
-#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | radius025 | fixed_wl | cap_clamp | tests-only
+#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | radius025 | fixed_wl | fixed_wl_wide | cap_clamp | tests-only
 #   (width40_4n / _3n: four / three grain counts instead of five, ≈ 70 % / 33 % of width40's cost)
 set -uo pipefail
 slice=$1 secs=${2:-330}
@@ -12,7 +12,11 @@ long=(--set force_every=1000 --set field_every=200000
 # ending near 1 s, that is about 7 s of lowering (protocol C's 5.3 s is the L = 20 cm count).
 long12=("${long[@]:0:6}" --set 'stage.lower.duration=7 s')
 ns=(--set 'grains.count=[500,1000,2000,3000,4000]')
+# The protocol-C μ/ΔR slices leave the per-contact wall forces and the stress field behind (size);
+# the width and R_ave rows keep them: the wall-friction mobilisation (wall_forces.parquet) and
+# figs. 8 and 12 (stress_field.parquet, wall_profile.parquet) are read from them.
 export EXCLUDE="wall_forces.parquet stress_field.parquet"
+case $slice in width40*|radius025) export EXCLUDE="" ;; esac
 if [ -n "${TESTS_FIRST:-}" ]; then
   timeout 240 bash scripts/gpu-run.sh tests 2>&1 | tail -25
   secs=$(( ${TOTAL:-570} - SECONDS - 40 ))
@@ -27,6 +31,9 @@ case $slice in
   width40_4n)  bash scripts/campaign.sh width40 "$secs" examples/paper/width40.silo --set 'grains.count=[1600,4000,8000,16000]' --set seed=1..=3 "${long12[@]}" ;;
   radius025)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/radius025.silo --set 'grains.count=[2000,4000,8000,12000,16000]' --set seed=1..=3 "${long12[@]}" ;;
   fixed_wl)    bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set seed=1..=3 --set force_every=1000 \
+                 --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
+  fixed_wl_wide) bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set 'silo.width=[20 cm, 50 cm, 60 cm, 70 cm, 80 cm]' \
+                 --set seed=1..=3 --set force_every=1000 \
                  --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
   cap_clamp)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set contact.cap=clamp --set 'grains.friction=[0.15,0.4,0.6]' "${ns[@]}" --set seed=1..=3 "${long[@]}" ;;
   tests-only)  ;;

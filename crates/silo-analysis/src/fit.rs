@@ -5,7 +5,9 @@
 //!
 //! with K and α free (and, as in fig. 6, with α = 1 fixed), by weighted least squares
 //! (Levenberg–Marquardt, weights 1/sem²). Parameter errors: the covariance (JᵀJ)⁻¹ scaled by
-//! χ²/dof, and a bootstrap over seeds. For μ_w = 0 the law is hydrostatic, σ_zz = α ρ_b g H,
+//! χ²/dof when that exceeds 1 (the Particle Data Group's convention: a fit whose points scatter
+//! more than their errors say widens its errors; one that scatters less keeps them), and a
+//! bootstrap over seeds. For μ_w = 0 the law is hydrostatic, σ_zz = α ρ_b g H,
 //! and only α is fitted.
 
 use crate::points::PointRow;
@@ -85,7 +87,7 @@ pub struct HeightPoint {
 pub struct Params {
     /// Janssen's K (NaN when undetermined: μ_w = 0).
     pub k: f64,
-    /// Its error from the covariance scaled by χ²/dof.
+    /// Its error from the covariance, scaled by χ²/dof when χ²/dof > 1 ([`error_scale`]).
     pub k_err: f64,
     /// Its error from the bootstrap over seeds (NaN without bootstrap).
     pub k_err_boot: f64,
@@ -295,7 +297,16 @@ fn solve(
     best
 }
 
-/// Fits one set of heights; errors from the covariance scaled by χ²/dof.
+/// The factor the covariance is multiplied by: χ²/dof when it exceeds 1, else 1 (PDG, Review of
+/// Particle Physics, "Statistics", §40.2: errors are scaled up by √(χ²/dof) when the fit is
+/// worse than its weights say, never down). Scaling a χ²/dof of 0.13 down would shrink an error
+/// by 2.8× on the strength of a handful of residuals.
+pub fn error_scale(chi2: f64, dof: usize) -> f64 {
+    let r = chi2 / dof as f64;
+    if r > 1.0 { r } else { 1.0 }
+}
+
+/// Fits one set of heights; errors from the covariance scaled by max(1, χ²/dof).
 fn fit_once(
     d: &Data,
     g: f64,
@@ -321,7 +332,7 @@ fn fit_once(
     let cov = (j.transpose() * &j)
         .try_inverse()
         .ok_or_else(|| AnalysisError::Data(format!("series {label}: the fit's normal matrix is singular (K and α cannot be told apart with these heights: add taller columns)")))?
-        * (chi2 / dof as f64);
+        * error_scale(chi2, dof);
     let hydro = !(mu_w > 0.0);
     let (k_err, alpha_err) = if hydro {
         (f64::NAN, cov[(0, 0)].sqrt())
@@ -528,7 +539,7 @@ pub struct WidthFit {
     pub seeds: usize,
     /// Runs.
     pub runs: usize,
-    /// K with α = 1 (alpha = 1, alpha_err = 0), errors from the covariance × χ²/dof and from
+    /// K with α = 1 (alpha = 1, alpha_err = 0), errors from the covariance × max(1, χ²/dof) and from
     /// the bootstrap over seeds.
     pub fit: Params,
     /// Per width: seed means, sorted by L.

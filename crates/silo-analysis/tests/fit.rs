@@ -132,6 +132,56 @@ fn errors_are_honest() {
     assert!((fa - 0.68).abs() < 0.08, "α covered in {fa}");
 }
 
+/// Errors are never scaled down (PDG convention, docs/analysis.md): seed pairs placed
+/// symmetrically about the law (each height's mean on the curve, χ² ≈ 0) keep the error their
+/// per-height standard errors give — the same as when the same scatter falls at random — where
+/// scaling by χ²/dof < 1 would report an error near zero.
+#[test]
+fn errors_are_not_scaled_down_when_chi2_is_small() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let noisy = series(0.46, 0.91, 0.6, 4, 0.03, &mut rng);
+    let mut exact = noisy.clone();
+    for r in &mut exact {
+        let h = r.grains as f64 / 20.0;
+        let law = janssen(h, 0.46, 0.91, RHO, G, L, 0.6);
+        r.column_height = h;
+        r.bulk_density = RHO;
+        // seeds 1, 2 at ±3 %, seeds 3, 4 at ±1 %: each height's mean is the law itself
+        let d = [0.03, -0.03, 0.01, -0.01][(r.seed - 1) as usize];
+        r.base_stress = law * (1.0 + d);
+    }
+    let opts = FitOptions {
+        bootstrap: 0,
+        ..Default::default()
+    };
+    let (fe, errs) = fit_all(&exact, &opts);
+    assert!(errs.is_empty(), "{errs:?}");
+    let f = &fe[0].free;
+    assert!(f.chi2_dof() < 1e-6, "{f:?}");
+    assert!(
+        (f.k - 0.46).abs() < 1e-4 && (f.alpha - 0.91).abs() < 1e-4,
+        "{f:?}"
+    );
+    // The unscaled error of these weights: σ_zz's sem is 1.29 % of the law at every height.
+    assert!(
+        f.k_err > 1e-3 && f.alpha_err > 1e-4,
+        "errors shrunk to {f:?}"
+    );
+    assert_eq!(silo_analysis::fit::error_scale(0.13, 3), 1.0);
+    assert_eq!(silo_analysis::fit::error_scale(4.0, 2), 2.0);
+    // The same data with the weights halved (sems × 2 → χ² ÷ 4) are the same fit with errors ×2:
+    // the error follows the weights, not the residuals, below χ²/dof = 1.
+    let mut wide = exact.clone();
+    for r in &mut wide {
+        let h = r.grains as f64 / 20.0;
+        let law = janssen(h, 0.46, 0.91, RHO, G, L, 0.6);
+        r.base_stress = law + 2.0 * (r.base_stress - law);
+    }
+    let (fw, _) = fit_all(&wide, &opts);
+    let w = &fw[0].free;
+    assert!((w.k_err / f.k_err - 2.0).abs() < 0.02, "{w:?} vs {f:?}");
+}
+
 /// μ_w = 0: σ_zz = ρ_b g H (Pascal); the fit gives α = 1 within its error and leaves K
 /// undetermined (NaN), and the α = 1 curve is the hydrostatic line.
 #[test]

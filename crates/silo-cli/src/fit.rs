@@ -15,7 +15,8 @@ pub struct FitArgs {
     /// `summary.parquet` files; several are merged.
     #[arg(required = true)]
     pub paths: Vec<PathBuf>,
-    /// Where fit.json, fit.parquet and fit_points.parquet go (default: the first path's folder).
+    /// Where fit.json, fit.parquet and fit_points.parquet go (default: the results folder when
+    /// the first path is one; the current folder when it is a file, which is only read).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Output: a table like the paper's Table I, or JSON on stdout.
@@ -168,10 +169,12 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
             }
         }
     }
+    // A results folder takes its own fit; a summary file named on its own is only read (it may
+    // be committed data, or another user's), so its fit goes to the current folder.
     let out = a.out.clone().unwrap_or_else(|| {
         let p = &a.paths[0];
         if p.is_file() {
-            p.parent().unwrap_or(Path::new(".")).to_path_buf()
+            PathBuf::from(".")
         } else {
             p.clone()
         }
@@ -187,7 +190,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
     } else if fitted {
         if !fits.is_empty() {
             outln!(
-                "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × χ²/dof; boot: {} bootstrap draws over seeds)\n",
+                "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × max(1, χ²/dof); boot: {} bootstrap draws over seeds)\n",
                 a.bootstrap
             );
             out!("{}", report::table_text(&fits));
@@ -199,7 +202,7 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
                 outln!();
             }
             outln!(
-                "Janssen fit over the width at α = 1  σ_zz(L) = ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K), each L at its own mean H (fig. 6; errors: covariance × χ²/dof, boot: {} draws over seeds)\n",
+                "Janssen fit over the width at α = 1  σ_zz(L) = ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K), each L at its own mean H (fig. 6; errors: covariance × max(1, χ²/dof), boot: {} draws over seeds)\n",
                 a.bootstrap
             );
             out!("{}", report::width_text(&widths));
