@@ -334,18 +334,7 @@ pub fn for_point(dir: &std::path::Path, det: &Detector) -> crate::Result<Option<
         t.f("right_tangential", &path)?,
         t.f("base_z", &path)?,
     );
-    let lower: Vec<String> = std::fs::read(dir.join("manifest.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .and_then(|m| {
-            m["plan"]["stages"].as_array().map(|st| {
-                st.iter()
-                    .filter(|s| s["kind"]["type"] == "lower")
-                    .filter_map(|s| s["name"].as_str().map(String::from))
-                    .collect()
-            })
-        })
-        .unwrap_or_default();
+    let lower = crate::mobilisation::lower_stages(dir);
     let rows: Vec<usize> = (0..t.rows)
         .filter(|&i| {
             if lower.is_empty() {

@@ -63,6 +63,15 @@ impl PointRow {
             .cloned()
             .collect()
     }
+    /// The value of sweep coordinate `axis` (e.g. `grains.count`); the grain count when the axis
+    /// is not swept.
+    pub fn axis_value(&self, axis: &str) -> f64 {
+        self.coords
+            .iter()
+            .find(|(k, _)| k == axis)
+            .map(|c| c.1)
+            .unwrap_or(self.grains as f64)
+    }
     /// The experiment's name as `silo fit` shows it: `dataset/experiment` when several data
     /// sets were given, else the experiment.
     pub fn series_name(&self) -> String {

@@ -135,14 +135,19 @@ pub fn write(
     fits: &[SeriesFit],
     widths: &[WidthFit],
     avalanches: &[AvalancheSummary],
+    mobilisation: &[crate::mobilisation::SeriesMobilisation],
     notes: &[String],
 ) -> Result<()> {
+    if !mobilisation.is_empty() {
+        crate::mobilisation::write(&dir.join("mobilisation.parquet"), mobilisation)?;
+    }
     let json = serde_json::json!({
         "model": "sigma_zz(H) = alpha * rho_b * g * lambda * (1 - exp(-H/lambda)), lambda = L / (2 mu_w K)",
         "units": "CGS (cm, g, s; stress in dyn/cm)",
         "series": fits,
         "width_sweeps": widths,
         "avalanches": avalanches,
+        "mobilisation": mobilisation,
         "notes": notes,
     });
     let bytes = serde_json::to_vec_pretty(&json).unwrap_or_default();
@@ -271,6 +276,82 @@ pub fn details(fits: &[SeriesFit]) -> String {
             f.alpha1.chi2_dof(),
             worst
         ));
+    }
+    s
+}
+
+/// The wall-friction mobilisation of each series (module [`crate::mobilisation`]): per height
+/// (axis value, seeds pooled), Σ F_t / Σ μ_w F_n over the whole lowering, its second half and
+/// the five height bands (bottom → top), the median |F_t|/μ_w F_n, the fraction of contacts at
+/// the Coulomb limit and the fraction pushing down.
+pub fn mobilisation_text(series: &[crate::mobilisation::SeriesMobilisation]) -> String {
+    use crate::mobilisation::Mobilisation;
+    use std::collections::BTreeMap;
+    let mut s = String::new();
+    for m in series {
+        s += &format!(
+            "wall friction mobilisation, {} ({} points; Σ F_t / Σ μ_w F_n over the side-wall contacts of the lowering, 1 = Janssen's full mobilisation):\n",
+            m.label, m.points
+        );
+        s += &format!(
+            "  {:>8}  {:>8}  {:>6}  {:>6}  {:>6}  {:>7}  {:>8}  {:>8}  {}\n",
+            "axis",
+            "H [cm]",
+            "signed",
+            "late",
+            "|F_t|",
+            "median",
+            "at limit",
+            "downward",
+            "bands bottom → top (signed)"
+        );
+        let mut by_axis: BTreeMap<String, Vec<&crate::mobilisation::PointMobilisation>> =
+            BTreeMap::new();
+        for (a, p) in &m.per_point {
+            by_axis.entry(format!("{a:020.6}")).or_default().push(p);
+        }
+        let pool = |ps: &[&crate::mobilisation::PointMobilisation],
+                    g: &dyn Fn(&crate::mobilisation::PointMobilisation) -> Mobilisation|
+         -> f64 {
+            // contact-weighted mean of the points' signed figure (each contact weighs the same)
+            let (mut num, mut den) = (0.0, 0.0);
+            for p in ps {
+                let x = g(p);
+                if x.signed.is_finite() {
+                    num += x.signed * x.contacts as f64;
+                    den += x.contacts as f64;
+                }
+            }
+            num / den
+        };
+        let mean = |ps: &[&crate::mobilisation::PointMobilisation],
+                    g: &dyn Fn(&Mobilisation) -> f64| {
+            let v: Vec<f64> = ps
+                .iter()
+                .map(|p| g(&p.all))
+                .filter(|x| x.is_finite())
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        for (k, ps) in &by_axis {
+            let axis: f64 = k.parse().unwrap_or(f64::NAN);
+            let h = ps.iter().map(|p| p.height).sum::<f64>() / ps.len() as f64;
+            let bands: Vec<String> = (0..crate::mobilisation::BANDS)
+                .map(|b| format!("{:.2}", pool(ps, &|p| p.bands[b])))
+                .collect();
+            s += &format!(
+                "  {:>8}  {:>8.1}  {:>6.3}  {:>6.3}  {:>6.3}  {:>7.3}  {:>7.1} %  {:>6.1} %  {}\n",
+                axis,
+                h,
+                pool(ps, &|p| p.all),
+                pool(ps, &|p| p.late),
+                mean(ps, &|m| m.absolute),
+                mean(ps, &|m| m.median),
+                100.0 * mean(ps, &|m| m.at_limit),
+                100.0 * mean(ps, &|m| m.downward),
+                bands.join(" ")
+            );
+        }
     }
     s
 }

@@ -3,8 +3,8 @@
 
 use silo_analysis::avalanche::{self, Detector};
 use silo_analysis::fit::{FitOptions, RhoB, fit_all, fit_width_sweep, width_sweeps};
-use silo_analysis::points;
 use silo_analysis::report::{self, AvalancheSummary};
+use silo_analysis::{mobilisation, points};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -171,6 +171,51 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
     }
     // A results folder takes its own fit; a summary file named on its own is only read (it may
     // be committed data, or another user's), so its fit goes to the current folder.
+    // Wall friction mobilisation, per series, from the points' wall_forces.parquet (the
+    // `wall_force_distribution` probe); series whose points have none are left out.
+    let mut mobil = Vec::new();
+    let mut groups: std::collections::BTreeMap<(String, String), Vec<&points::PointRow>> =
+        Default::default();
+    for r in &rows {
+        let key = serde_json::to_string(&r.series_key(&opt.axis)).unwrap_or_default();
+        groups.entry((r.series_name(), key)).or_default().push(r);
+    }
+    for ((name, _), runs) in &groups {
+        let key = runs[0].series_key(&opt.axis);
+        let label = fits
+            .iter()
+            .find(|f| &f.experiment == name && f.key == key)
+            .map(|f| f.label.clone())
+            .unwrap_or_else(|| {
+                let k: Vec<String> = key.iter().map(|(k, v)| format!("{k} = {v}")).collect();
+                if k.is_empty() {
+                    name.clone()
+                } else {
+                    format!("{name}: {}", k.join(", "))
+                }
+            });
+        let mut per_point = Vec::new();
+        for r in runs {
+            let Some(dir) = Path::new(&r.source)
+                .parent()
+                .filter(|_| r.source.ends_with("manifest.json"))
+            else {
+                continue;
+            };
+            match mobilisation::for_point(dir, r.wall_friction, r.column_height) {
+                Ok(Some(p)) => per_point.push((r.axis_value(&opt.axis), p)),
+                Ok(None) => {}
+                Err(e) => errln!("note: wall friction mobilisation of {}: {e}", dir.display()),
+            }
+        }
+        if !per_point.is_empty() {
+            mobil.push(mobilisation::SeriesMobilisation {
+                label,
+                points: per_point.len(),
+                per_point,
+            });
+        }
+    }
     let out = a.out.clone().unwrap_or_else(|| {
         let p = &a.paths[0];
         if p.is_file() {
@@ -180,14 +225,16 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
         }
     });
     let fitted = !fits.is_empty() || !widths.is_empty();
-    if fitted && let Err(e) = report::write(&out, &fits, &widths, &aval, &notes) {
+    if (fitted || !mobil.is_empty())
+        && let Err(e) = report::write(&out, &fits, &widths, &aval, &mobil, &notes)
+    {
         errln!("error: {e}");
         return ExitCode::from(1);
     }
     if a.format == "json" {
-        let j = serde_json::json!({"series": fits, "width_sweeps": widths, "avalanches": aval, "notes": notes});
+        let j = serde_json::json!({"series": fits, "width_sweeps": widths, "avalanches": aval, "mobilisation": mobil, "notes": notes});
         outln!("{}", serde_json::to_string_pretty(&j).unwrap_or_default());
-    } else if fitted {
+    } else if fitted || !mobil.is_empty() {
         if !fits.is_empty() {
             outln!(
                 "Janssen fit  σ_zz(H) = α ρ_b g λ (1 − e^(−H/λ)),  λ = L/(2 μ_w K)   (errors: covariance × max(1, χ²/dof); boot: {} bootstrap draws over seeds)\n",
@@ -227,6 +274,12 @@ pub fn fit_cmd(a: FitArgs) -> ExitCode {
                 s.sizes.power_loglik,
                 s.sizes.power_tau
             );
+        }
+        if !mobil.is_empty() {
+            if fitted {
+                outln!();
+            }
+            out!("{}", report::mobilisation_text(&mobil));
         }
         outln!("\nwritten: {}", out.join("fit.json").display());
     }
