@@ -11,6 +11,7 @@ pub mod avalanche;
 pub mod chart;
 pub mod fit;
 pub mod mobilisation;
+pub mod paper;
 pub mod plot;
 pub mod points;
 pub mod report;

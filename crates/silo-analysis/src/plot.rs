@@ -195,30 +195,34 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
             color: i,
         });
         let hmax = f.points.iter().map(|p| p.height).fold(0.0, f64::max) * 1.05;
+        // The law as a smooth curve (400 samples of H, the series' mean ρ_b): ours solid, the
+        // paper's Table I fit for the same L, μ, R_ave, ΔR dashed in the same colour.
+        let curve = |k: f64, alpha: f64| -> Vec<(f64, f64, f64)> {
+            (0..=400)
+                .map(|j| {
+                    let h = hmax * j as f64 / 400.0;
+                    let s = janssen(h, k, alpha, f.rho_b, f.gravity, f.width, f.wall_friction);
+                    (h / l, s / l, f64::NAN)
+                })
+                .collect()
+        };
         let k = if f.free.k.is_finite() { f.free.k } else { 0.0 };
         xy.series.push(Series {
             name: String::new(),
-            pts: (0..=100)
-                .map(|j| {
-                    let h = hmax * j as f64 / 100.0;
-                    (
-                        h / l,
-                        janssen(
-                            h,
-                            k,
-                            f.free.alpha,
-                            f.rho_b,
-                            f.gravity,
-                            f.width,
-                            f.wall_friction,
-                        ) / l,
-                        f64::NAN,
-                    )
-                })
-                .collect(),
+            pts: curve(k, f.free.alpha),
             style: Style::Line,
             color: i,
         });
+        if let Some(p) =
+            crate::paper::table_i(f.width, f.wall_friction, f.radius_mean, f.radius_half_width)
+        {
+            xy.series.push(Series {
+                name: format!("paper: K = {:.2}, α = {:.2}", p.k, p.alpha),
+                pts: curve(p.k, p.alpha),
+                style: Style::Dashed,
+                color: i,
+            });
+        }
     }
     let path = o.out.join(format!(
         "fig{}.{}",
@@ -236,16 +240,17 @@ pub fn stress_vs_width(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     let (rows, _) = points::completed(points::load(dir)?);
     let (pts, p, rho) = crate::fit::fit_over_width(&rows)?;
     let (g, mu) = (rows[0].gravity, rows[0].wall_friction);
-    let curve: Vec<(f64, f64, f64)> = {
-        let (l0, l1) = (pts[0].width, pts[pts.len() - 1].width);
-        let hbar = pts.iter().map(|q| q.height).sum::<f64>() / pts.len() as f64;
-        (0..=60)
+    let (l0, l1) = (pts[0].width, pts[pts.len() - 1].width);
+    let hbar = pts.iter().map(|q| q.height).sum::<f64>() / pts.len() as f64;
+    let curve_of = |k: f64| -> Vec<(f64, f64, f64)> {
+        (0..=400)
             .map(|j| {
-                let l = l0 + (l1 - l0) * j as f64 / 60.0;
-                (l, janssen(hbar, p.k, 1.0, rho, g, l, mu), f64::NAN)
+                let l = l0 + (l1 - l0) * j as f64 / 400.0;
+                (l, janssen(hbar, k, 1.0, rho, g, l, mu), f64::NAN)
             })
             .collect()
     };
+    let curve = curve_of(p.k);
     let main = Xy {
         title: "σ_zz at the base vs width, fixed weight per width".into(),
         x_label: "silo width L [cm]".into(),
@@ -267,6 +272,16 @@ pub fn stress_vs_width(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
                 ),
                 pts: curve,
                 style: Style::Line,
+                color: 1,
+            },
+            Series {
+                name: format!(
+                    "paper: K = {:.2} ± {:.2} (α = 1, mean H 98.7 cm)",
+                    crate::paper::FIG6.k,
+                    crate::paper::FIG6.k_err
+                ),
+                pts: curve_of(crate::paper::FIG6.k),
+                style: Style::Dashed,
                 color: 1,
             },
         ],
