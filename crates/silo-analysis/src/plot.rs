@@ -54,6 +54,32 @@ pub struct PlotOptions {
     pub size: (u32, u32),
     /// The sweep axis of the height (for figs. 3, 5).
     pub axis: String,
+    /// More results folders drawn beside the first one's (figs. 3, 5, 11: their series too;
+    /// fig. 12: the wall normal stress of each folder's tallest column).
+    pub with: Vec<PathBuf>,
+}
+
+/// The completed runs of `dir` and of `o.with`; each folder's name becomes its runs' data set
+/// when there are several, so series of different folders are never merged.
+fn load_rows(dir: &Path, o: &PlotOptions) -> Result<Vec<PointRow>> {
+    let mut rows = Vec::new();
+    let all: Vec<&Path> = std::iter::once(dir)
+        .chain(o.with.iter().map(|p| p.as_path()))
+        .collect();
+    for d in &all {
+        let mut r = points::completed(points::load(d)?).0;
+        if all.len() > 1 {
+            let name = d
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            for x in &mut r {
+                x.dataset = name.clone();
+            }
+        }
+        rows.extend(r);
+    }
+    Ok(rows)
 }
 
 fn ext(f: Format) -> &'static str {
@@ -148,7 +174,7 @@ fn save_xy(path: &Path, o: &PlotOptions, xy: &Xy) -> Result<()> {
 /// Fig. 3 (4, 11): σ_zz at the base vs H, seed means with standard errors, and the fits.
 /// `normalise`: fig. 5, σ_zz/L vs H/L.
 pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<PathBuf> {
-    let (rows, _) = points::completed(points::load(dir)?);
+    let rows = load_rows(dir, o)?;
     let (fits, errs) = fit_all(
         &rows,
         &FitOptions {
@@ -184,6 +210,11 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
     for (i, f) in fits.iter().enumerate() {
         let l = if normalise { f.width } else { 1.0 };
         let name = f.label.split(": ").nth(1).unwrap_or(&f.label).to_string();
+        let name = if o.with.is_empty() {
+            name
+        } else {
+            format!("{}: {name}", f.experiment.split('/').next().unwrap_or(""))
+        };
         xy.series.push(Series {
             name: format!("{name}: K = {:.2}, α = {:.2}", f.free.k, f.free.alpha),
             pts: f
@@ -608,6 +639,111 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
 }
 
 /// Stress cells of the tallest point, seed-averaged: (i, j) → (x, z, sxx, sxz, szx, szz).
+/// Fig. 12 across folders (`silo plot DIR --with DIR2 … --figure 12`): the wall normal stress
+/// (both walls and the seeds averaged, `lower` stage) of each folder's tallest column against the
+/// height above the base, with standard errors, smoothed as fig. 7, and each column's
+/// hydrostatic ρ_b g (H − z) dashed. When the folders' widths differ both axes are divided by
+/// L (z/L; σ_n / (ρ_b g L)), so that silos of the same R_ave/L and H/L can be laid over each
+/// other (the paper's §IV.D claim).
+pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
+    let mut groups = Vec::new();
+    for d in std::iter::once(dir).chain(o.with.iter().map(|p| p.as_path())) {
+        let pts = point_dirs(d)?;
+        let top = pts.iter().map(|p| p.1.grains).max().unwrap_or(0);
+        let g: Vec<(PathBuf, PointRow)> = pts.into_iter().filter(|p| p.1.grains == top).collect();
+        groups.push((d.to_path_buf(), g));
+    }
+    let widths: Vec<f64> = groups.iter().map(|g| g.1[0].1.width).collect();
+    let scaled = widths.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-9);
+    let mut xy = Xy {
+        title: if scaled {
+            "Wall normal stress, scaled by the width".into()
+        } else {
+            "Wall normal stress".into()
+        },
+        x_label: if scaled {
+            "z / L".into()
+        } else {
+            "height above the base z [cm]".into()
+        },
+        y_label: if scaled {
+            "σ_n / (ρ_b g L)".into()
+        } else {
+            "σ_n [dyn/cm]".into()
+        },
+        ..Default::default()
+    };
+    for (c, (d, g)) in groups.iter().enumerate() {
+        let r = &g[0].1;
+        let rho = g.iter().map(|p| p.1.bulk_density).sum::<f64>() / g.len() as f64;
+        let h = g.iter().map(|p| p.1.column_height).sum::<f64>() / g.len() as f64;
+        let (sx, sy) = if scaled {
+            (r.width, rho * r.gravity * r.width)
+        } else {
+            (1.0, 1.0)
+        };
+        let m = seed_mean(
+            g,
+            "wall_profile.parquet",
+            &["bin"],
+            &["z_low", "z_high", "normal_stress"],
+            &|t, i| t.text.get("stage").map(|s| s[i] == "lower").unwrap_or(true),
+        )?;
+        if m.is_empty() {
+            return Err(missing(
+                "rows in wall_profile.parquet (no wall_profile probe ran)",
+                "probe wall_profile bin = 1 cm every 10000 steps",
+                d,
+            ));
+        }
+        let mut pts: Vec<(f64, f64, f64)> = m
+            .values()
+            .map(|(v, s, _)| (0.5 * (v[0] + v[1]) / sx, v[2] / sy, s[2] / sy))
+            .collect();
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let bw = 2.0
+            * m.values()
+                .next()
+                .map(|(v, _, _)| (v[1] - v[0]) / sx)
+                .unwrap_or(1.0);
+        xy.series.push(Series {
+            name: format!(
+                "L = {} cm, R = {} ± {} cm, N = {} ({} seeds)",
+                num(r.width),
+                num(r.radius_mean),
+                num(r.radius_half_width),
+                r.grains,
+                g.len()
+            ),
+            pts: pts.clone(),
+            style: Style::Points,
+            color: c,
+        });
+        xy.series.push(Series {
+            name: String::new(),
+            pts: smooth(&pts, bw),
+            style: Style::Line,
+            color: c,
+        });
+        xy.series.push(Series {
+            name: if c == 0 {
+                "hydrostatic ρ_b g (H − z)".into()
+            } else {
+                String::new()
+            },
+            pts: vec![
+                (0.0, rho * r.gravity * h / sy, f64::NAN),
+                (h / sx, 0.0, f64::NAN),
+            ],
+            style: Style::Dashed,
+            color: c,
+        });
+    }
+    let path = o.out.join(format!("fig12.{}", ext(o.format)));
+    save_xy(&path, o, &xy)?;
+    Ok(path)
+}
+
 fn stress_cells(dir: &Path) -> Result<Cells> {
     let pts = point_dirs(dir)?;
     let groups = pick_groups(&pts, 1000);
@@ -1005,6 +1141,7 @@ pub fn plot(dir: &Path, figure: Option<u32>, o: &PlotOptions) -> (Vec<PathBuf>, 
     let mut errs = Vec::new();
     let want: Vec<u32> = match figure {
         Some(4) | Some(11) => vec![3],
+        Some(12) if !o.with.is_empty() => vec![12],
         Some(12) => vec![7],
         Some(f) => vec![f],
         None => FIGURES.iter().map(|f| f.0).collect(),
@@ -1017,6 +1154,7 @@ pub fn plot(dir: &Path, figure: Option<u32>, o: &PlotOptions) -> (Vec<PathBuf>, 
             5 => stress_vs_height(dir, o, true).map(|p| vec![p]),
             6 => stress_vs_width(dir, o).map(|p| vec![p]),
             7 => wall_stress(dir, o),
+            12 => wall_normal_compare(dir, o).map(|p| vec![p]),
             8 => stress_maps(dir, o),
             9 => stress_quintiles(dir, o),
             10 => force_distribution(dir, o),

@@ -29,12 +29,19 @@ pub struct PlotArgs {
     /// The sweep axis that sets the column height (figs. 3, 5).
     #[arg(long, default_value = "grains.count")]
     pub axis: String,
+    /// Another results folder (or summary file) drawn in the same figure (repeatable): figs. 3,
+    /// 5, 11 draw its series too; fig. 12 lays each folder's tallest column's wall normal stress
+    /// over the others (scaled by L when the widths differ).
+    #[arg(long = "with", value_name = "DIR")]
+    pub with: Vec<PathBuf>,
 }
 
 pub fn plot_cmd(a: PlotArgs) -> ExitCode {
-    if !a.dir.exists() {
-        errln!("error: no such folder: {}", a.dir.display());
-        return ExitCode::from(2);
+    for d in std::iter::once(&a.dir).chain(&a.with) {
+        if !d.exists() {
+            errln!("error: no such folder: {}", d.display());
+            return ExitCode::from(2);
+        }
     }
     if !(100..=10_000).contains(&a.width) || !(100..=10_000).contains(&a.height) {
         errln!("error: --width and --height must be 100…10000 px");
@@ -45,6 +52,7 @@ pub fn plot_cmd(a: PlotArgs) -> ExitCode {
         format: if a.svg { Format::Svg } else { Format::Png },
         size: (a.width, a.height),
         axis: a.axis.clone(),
+        with: a.with.clone(),
     };
     let (files, errs) = plot(&a.dir, a.figure, &o);
     for f in &files {
