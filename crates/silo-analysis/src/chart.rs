@@ -5,6 +5,7 @@
 use crate::{AnalysisError, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
@@ -431,8 +432,6 @@ pub struct CellMap {
     pub range: (f64, f64),
     /// Diverging (symmetric around 0) instead of viridis.
     pub diverging: bool,
-    /// Colour-bar label.
-    pub bar_label: String,
 }
 
 /// Draws a [`CellMap`] on `area`.
@@ -443,11 +442,42 @@ pub fn draw_cells<DB: DrawingBackend>(
 ) -> std::result::Result<(), String> {
     let e = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| format!("{e:?}");
     let (w, _) = area.dim_in_pixel();
-    let (main, bar) = area.split_horizontally(w.saturating_sub(font * 7 + 20));
+    // The title on its own band across the whole image, one line per '\n' (so that a long
+    // title is never cut by the narrow map), then the map and a narrow colour bar.
+    let lines: Vec<&str> = m.title.lines().collect();
+    let line_h = font + 8;
+    let (top, rest) = area.split_vertically(line_h * lines.len() as u32 + 8);
+    for (i, l) in lines.iter().enumerate() {
+        top.draw_text(
+            l,
+            &("sans-serif", font + 2)
+                .into_text_style(&top)
+                .pos(Pos::new(HPos::Center, VPos::Top)),
+            ((w / 2) as i32, 6 + (i as u32 * line_h) as i32),
+        )
+        .map_err(e)?;
+    }
+    let (main, bar) = rest.split_horizontally(w.saturating_sub(font * 6));
     let (x0, x1) = range(m.cells.iter().flat_map(|c| [c.0, c.1]), false);
     let (z0, z1) = range(m.cells.iter().flat_map(|c| [c.2, c.3]), false);
+    // As many x ticks as fit: a label every 4.5 font sizes of the map's width at most.
+    let (mw, _) = main.dim_in_pixel();
+    let nx = ((mw.saturating_sub(font * 4) / (font * 9 / 2)) as usize).clamp(2, 10);
+    let fmt = |v: &f64| {
+        if (x1 - x0) >= 10.0 {
+            format!("{v:.0}")
+        } else {
+            format!("{v:.1}")
+        }
+    };
+    let zfmt = |v: &f64| {
+        if (z1 - z0) >= 10.0 {
+            format!("{v:.0}")
+        } else {
+            format!("{v:.1}")
+        }
+    };
     let mut chart = ChartBuilder::on(&main)
-        .caption(&m.title, ("sans-serif", font + 2))
         .margin(8)
         .x_label_area_size(font * 3)
         .y_label_area_size(font * 4)
@@ -457,6 +487,9 @@ pub fn draw_cells<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc("x [cm]")
         .y_desc("z [cm]")
+        .x_labels(nx)
+        .x_label_formatter(&fmt)
+        .y_label_formatter(&zfmt)
         .label_style(("sans-serif", font))
         .disable_mesh()
         .draw()
@@ -483,17 +516,18 @@ pub fn draw_cells<DB: DrawingBackend>(
                 .map(|c| Rectangle::new([(c.0, c.2), (c.1, c.3)], cmap(c.4).filled())),
         )
         .map_err(e)?;
+    // The strip with its tick labels on the right (the title says what is shown).
     let mut cb = ChartBuilder::on(&bar)
-        .margin_top(font * 3)
-        .margin_bottom(font * 3)
+        .margin_top(8)
+        .margin_bottom(font * 3 + 8)
+        .margin_left(font / 2)
         .margin_right(4)
-        .y_label_area_size(font * 4)
+        .right_y_label_area_size(font * 3)
         .build_cartesian_2d(0.0..1.0, lo..hi)
         .map_err(e)?;
     cb.configure_mesh()
         .disable_x_axis()
         .disable_mesh()
-        .y_desc(&m.bar_label)
         .label_style(("sans-serif", font - 2))
         .draw()
         .map_err(e)?;

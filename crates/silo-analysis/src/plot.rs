@@ -811,11 +811,11 @@ pub fn stress_maps(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
         let max = vals.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
         let map = CellMap {
             title: format!(
-                "{} stress / max ({label}; max {:.3e} dyn/cm)",
+                "{} / max\n{label}; max {:.3e} dyn/cm",
                 if div {
-                    "(σ_xz + σ_zx)/2 tangential"
+                    "(σ_xz + σ_zx)/2"
                 } else {
-                    "(σ_xx + σ_zz)/2 normal"
+                    "(σ_xx + σ_zz)/2"
                 },
                 max
             ),
@@ -835,11 +835,12 @@ pub fn stress_maps(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
                 .collect(),
             range: if div { (-1.0, 1.0) } else { (0.0, 1.0) },
             diverging: div,
-            bar_label: "relative stress".into(),
         };
         // A tall narrow image: the column's aspect, within limits.
+        // At least 300 px of map, so that the title's two lines and the ticks fit; the colour
+        // bar takes 6 font sizes beside it.
         let aspect = ((h / width).clamp(0.5, 4.0) * 0.8) as f32;
-        let size = ((o.size.1 as f32 / aspect) as u32 + 140, o.size.1);
+        let size = (((o.size.1 as f32 / aspect) as u32).max(300) + 140, o.size.1);
         let path = o.out.join(format!("fig8{name}.{}", ext(o.format)));
         chart::render(
             &path,
