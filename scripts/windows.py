@@ -3,7 +3,9 @@
 lowering stage, writes one summary table per window T in which each point's σ_zz is the mean of
 F_base/L over the second half of the first T seconds of lowering (the summary's rule, applied to
 a truncated window; read from forces.parquet), so that `silo fit OUTDIR/T=…parquet` fits each
-window as if the lowering had lasted T. Usage:
+window as if the lowering had lasted T. A point whose run was stopped (status `interrupted`, e.g.
+a GPU slice cut at its time bound) counts as completed in every window its lowering samples
+cover, and keeps its status in the longer ones. Usage:
     python3 scripts/windows.py RESULTS/EXPERIMENT OUTDIR T1 [T2 …]     (T in seconds)
 Needs pyarrow and numpy.
 """
@@ -30,10 +32,12 @@ for m in sorted(glob.glob(os.path.join(src, "point_*/manifest.json"))):
     sel = st == "lower"
     tm, s = tm[sel], bn[sel] / p["silo"]["width"]
     t0 = tm[0] if len(tm) else 0.0
+    covered = (tm[-1] - t0) if len(tm) else 0.0
     sig[k] = {}
     for T in windows:
         w = s[(tm - t0 >= T / 2) & (tm - t0 <= T)]
         sig[k][T] = (w.mean(), w.std(ddof=1) / np.sqrt(len(w)), len(w)) if len(w) > 1 else (np.nan, np.nan, 0)
+        sig[k][T] += (covered >= T - 2e-3,)  # samples every 1 000 steps: within 0.7 ms of T
 
 os.makedirs(outdir, exist_ok=True)
 keys = [key(f, g, s, d, w) for f, g, s, d, w in zip(cols["friction"], cols["grains"], cols["seed"],
@@ -46,6 +50,7 @@ for T in windows:
     out["base_stress"] = [sig[k][T][0] for k in keys]
     out["base_stress_stderr"] = [sig[k][T][1] for k in keys]
     out["base_stress_samples"] = [sig[k][T][2] for k in keys]
+    out["status"] = ["completed" if sig[k][T][3] else st for k, st in zip(keys, cols["status"])]
     table = pa.Table.from_pydict(out, schema=summary.schema)
     path = os.path.join(outdir, f"T={T:g}s.parquet")
     pq.write_table(table, path)
