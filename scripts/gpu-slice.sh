@@ -32,7 +32,7 @@ case $slice in
   radius025)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/radius025.silo --set 'grains.count=[2000,4000,8000,12000,16000]' --set seed=1..=3 "${long12[@]}" ;;
   fixed_wl)    bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set seed=1..=3 --set force_every=1000 \
                  --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
-  fixed_wl_wide) bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set 'silo.width=[20 cm, 50 cm, 60 cm, 70 cm, 80 cm]' \
+  fixed_wl_wide) bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set 'silo.width=[50 cm, 60 cm, 70 cm, 80 cm]' \
                  --set seed=1..=3 --set force_every=1000 \
                  --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
   cap_clamp)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set contact.cap=clamp --set 'grains.friction=[0.15,0.4,0.6]' "${ns[@]}" --set seed=1..=3 "${long[@]}" ;;
