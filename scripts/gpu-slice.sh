@@ -2,9 +2,10 @@
 # One device lease, two purposes, within the device tool's 600 s per command: first the next
 # reproduction slice (docs/reproduction.md, "Next on the GPU"), then the GPU tests with the
 # time left. Usage: scripts/gpu-slice.sh SLICE [SECONDS_FOR_SLICE=330]
-#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | radius025 | fixed_wl | fixed_wl_wide | fixed_wl_6080 | cap_clamp | tests-only
+#   SLICE: mu06_seeds | mu015_seeds | mu04_seeds | width40 | width40_4n | width40_3n | radius025 | fixed_wl | fixed_wl_wide | fixed_wl_6080 | fixed_wl_6080_2s | cap_clamp | tests-only
 #   (width40_4n / _3n: four / three grain counts instead of five, ≈ 70 % / 33 % of width40's cost;
-#    fixed_wl_wide: fig. 6 at L = 50 … 80 cm, fixed_wl_6080 the three widths the CPU has not run)
+#    fixed_wl_wide: fig. 6 at L = 50 … 80 cm, fixed_wl_6080 the three widths the CPU has not run;
+#    fixed_wl_6080_2s: those with the CPU rows' 2 s lowering, mergeable with cpu_fixed_wl.parquet)
 set -uo pipefail
 slice=$1 secs=${2:-330}
 long=(--set force_every=1000 --set field_every=200000
@@ -39,6 +40,9 @@ case $slice in
   fixed_wl_6080) bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set 'silo.width=[60 cm, 70 cm, 80 cm]' \
                  --set seed=1..=3 --set force_every=1000 \
                  --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
+  fixed_wl_6080_2s) bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set 'silo.width=[60 cm, 70 cm, 80 cm]' \
+                 --set seed=1..=3 --set force_every=1000 \
+                 --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=2 s' ;;
   cap_clamp)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/mu.silo --set contact.cap=clamp --set 'grains.friction=[0.15,0.4,0.6]' "${ns[@]}" --set seed=1..=3 "${long[@]}" ;;
   tests-only)  ;;
   *) echo "unknown slice $slice"; exit 2 ;;
