@@ -426,3 +426,91 @@ fn resume_reapplies_the_overrides() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `silo fit FILE.parquet` only reads the file: without `--out` its fit goes to the current
+/// folder, never beside the input (which may be committed data); a results folder keeps its own.
+#[test]
+fn fit_of_a_file_writes_to_the_current_folder() {
+    let cwd = tmp("fitcwd");
+    let input = Path::new(common::ROOT).join("docs/reproduction/data/gpu_mu_long.parquet");
+    let beside = input.parent().unwrap().join("fit.json");
+    let had = beside.exists();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args([
+            "fit",
+            input.to_str().unwrap(),
+            "--no-avalanches",
+            "--bootstrap",
+            "0",
+        ])
+        .current_dir(&cwd)
+        .env("CI", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in ["fit.json", "fit.parquet", "fit_points.parquet"] {
+        assert!(cwd.join(f).is_file(), "{f} not in the current folder");
+    }
+    assert_eq!(beside.exists(), had, "silo fit wrote beside its input");
+    let _ = std::fs::remove_dir_all(&cwd);
+}
+
+/// The wall friction's mobilisation from real wall contacts (the committed μ = 0.6, N = 4000 GPU
+/// points with the `wall_force_distribution` probe): printed and written even though one height
+/// cannot be fitted, with figures inside their bounds; and fig. 12 laying two folders over each
+/// other (`--with`), fig. 3 with a second data set.
+#[test]
+fn mobilisation_and_figures_from_several_folders() {
+    let out = tmp("mobil");
+    let d = "docs/reproduction/data/gpu_mu06_n4000";
+    let (code, stdout, err) = silo(&["fit", d, "--out", out.to_str().unwrap(), "--no-avalanches"]);
+    assert_eq!(code, 1, "one height is not fittable: {err}");
+    assert!(stdout.contains("wall friction mobilisation"), "{stdout}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("fit.json")).unwrap()).unwrap();
+    let pts = j["mobilisation"][0]["per_point"].as_array().unwrap();
+    assert_eq!(pts.len(), 3);
+    for p in pts {
+        let m = &p[1]["all"];
+        let (s, a) = (
+            m["signed"].as_f64().unwrap(),
+            m["absolute"].as_f64().unwrap(),
+        );
+        assert!(s > 0.0 && s <= a && a <= 1.0 + 1e-9, "{m}");
+        assert!(m["contacts"].as_u64().unwrap() > 1000, "{m}");
+    }
+    assert!(out.join("mobilisation.parquet").is_file());
+    let figs = out.join("figs");
+    let (code, _, err) = silo(&[
+        "plot",
+        d,
+        "--with",
+        d,
+        "--figure",
+        "12",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    not_blank(&figs.join("fig12.png"));
+    let (code, _, err) = silo(&[
+        "plot",
+        "docs/reproduction/data/gpu_mu_long.parquet",
+        "--with",
+        "docs/reproduction/data/gpu_dr_long.parquet",
+        "--figure",
+        "3",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    not_blank(&figs.join("fig3.png"));
+    let (code, _, err) = silo(&["plot", d, "--with", "no/such/folder", "--figure", "12"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("no such folder: no/such/folder"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}
