@@ -233,6 +233,14 @@ pub fn draw_xy<DB: DrawingBackend>(
                         move |(x, y)| -> DynElement<'static, DB, (i32, i32)> {
                             if st == Style::Points {
                                 Circle::new((x + 10, y), 3, c.filled()).into_dyn()
+                            } else if st == Style::Dashed {
+                                plotters::element::DashedPathElement::new(
+                                    vec![(x, y), (x + 20, y)].into_iter(),
+                                    6,
+                                    4,
+                                    c.stroke_width(2),
+                                )
+                                .into_dyn()
                             } else {
                                 PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                                     .into_dyn()

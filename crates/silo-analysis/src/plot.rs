@@ -228,10 +228,11 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
         let hmax = f.points.iter().map(|p| p.height).fold(0.0, f64::max) * 1.05;
         // The law as a smooth curve (400 samples of H, the series' mean ρ_b): ours solid, the
         // paper's Table I fit for the same L, μ, R_ave, ΔR dashed in the same colour.
-        let curve = |k: f64, alpha: f64| -> Vec<(f64, f64, f64)> {
-            (0..=400)
+        // (a dashed line restarts its pattern on every segment: 50 segments keep the dashes)
+        let curve = |k: f64, alpha: f64, n: usize| -> Vec<(f64, f64, f64)> {
+            (0..=n)
                 .map(|j| {
-                    let h = hmax * j as f64 / 400.0;
+                    let h = hmax * j as f64 / n as f64;
                     let s = janssen(h, k, alpha, f.rho_b, f.gravity, f.width, f.wall_friction);
                     (h / l, s / l, f64::NAN)
                 })
@@ -240,7 +241,7 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
         let k = if f.free.k.is_finite() { f.free.k } else { 0.0 };
         xy.series.push(Series {
             name: String::new(),
-            pts: curve(k, f.free.alpha),
+            pts: curve(k, f.free.alpha, 400),
             style: Style::Line,
             color: i,
         });
@@ -249,7 +250,7 @@ pub fn stress_vs_height(dir: &Path, o: &PlotOptions, normalise: bool) -> Result<
         {
             xy.series.push(Series {
                 name: format!("paper: K = {:.2}, α = {:.2}", p.k, p.alpha),
-                pts: curve(p.k, p.alpha),
+                pts: curve(p.k, p.alpha, 50),
                 style: Style::Dashed,
                 color: i,
             });
@@ -273,15 +274,15 @@ pub fn stress_vs_width(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     let (g, mu) = (rows[0].gravity, rows[0].wall_friction);
     let (l0, l1) = (pts[0].width, pts[pts.len() - 1].width);
     let hbar = pts.iter().map(|q| q.height).sum::<f64>() / pts.len() as f64;
-    let curve_of = |k: f64| -> Vec<(f64, f64, f64)> {
-        (0..=400)
+    let curve_of = |k: f64, n: usize| -> Vec<(f64, f64, f64)> {
+        (0..=n)
             .map(|j| {
-                let l = l0 + (l1 - l0) * j as f64 / 400.0;
+                let l = l0 + (l1 - l0) * j as f64 / n as f64;
                 (l, janssen(hbar, k, 1.0, rho, g, l, mu), f64::NAN)
             })
             .collect()
     };
-    let curve = curve_of(p.k);
+    let curve = curve_of(p.k, 400);
     let main = Xy {
         title: "σ_zz at the base vs width, fixed weight per width".into(),
         x_label: "silo width L [cm]".into(),
@@ -311,7 +312,7 @@ pub fn stress_vs_width(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
                     crate::paper::FIG6.k,
                     crate::paper::FIG6.k_err
                 ),
-                pts: curve_of(crate::paper::FIG6.k),
+                pts: curve_of(crate::paper::FIG6.k, 50),
                 style: Style::Dashed,
                 color: 1,
             },
