@@ -140,6 +140,65 @@ fn range(v: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The legend's corner: the one whose box (estimated from the named series' count and longest
+/// name) covers the fewest data points, upper left on a tie.
+fn legend_corner(
+    xy: &Xy,
+    (w, h): (u32, u32),
+    font: u32,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> SeriesLabelPosition {
+    let named: Vec<&Series> = xy.series.iter().filter(|s| !s.name.is_empty()).collect();
+    if named.is_empty() {
+        return SeriesLabelPosition::UpperLeft;
+    }
+    let longest = named
+        .iter()
+        .map(|s| s.name.chars().count())
+        .max()
+        .unwrap_or(0);
+    // The plotting area is about the image less the label areas and margins.
+    let (pw, ph) = (
+        w.saturating_sub(font * 4 + 40).max(1) as f64,
+        h.saturating_sub(font * 6 + 40).max(1) as f64,
+    );
+    let fw = ((longest as f64 * 0.6 * font as f64 + 50.0) / pw).min(1.0);
+    let fh = ((named.len() as f64 * (font as f64 + 6.0) + 12.0) / ph).min(1.0);
+    let frac = |v: f64, lo: f64, hi: f64, log: bool| {
+        if log {
+            (v.max(1e-300).ln() - lo.max(1e-300).ln()) / (hi.max(1e-300).ln() - lo.max(1e-300).ln())
+        } else {
+            (v - lo) / (hi - lo)
+        }
+    };
+    let pts: Vec<(f64, f64)> = xy
+        .series
+        .iter()
+        .flat_map(|s| s.pts.iter())
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .map(|p| (frac(p.0, x0, x1, xy.log_x), frac(p.1, y0, y1, xy.log_y)))
+        .collect();
+    let count = |left: bool, top: bool| {
+        pts.iter()
+            .filter(|&&(u, v)| {
+                (if left { u <= fw } else { u >= 1.0 - fw })
+                    && (if top { v >= 1.0 - fh } else { v <= fh })
+            })
+            .count()
+    };
+    [
+        (SeriesLabelPosition::UpperLeft, count(true, true)),
+        (SeriesLabelPosition::UpperRight, count(false, true)),
+        (SeriesLabelPosition::LowerRight, count(false, false)),
+        (SeriesLabelPosition::LowerLeft, count(true, false)),
+    ]
+    .into_iter()
+    .min_by_key(|c| c.1)
+    .map(|c| c.0)
+    .unwrap_or(SeriesLabelPosition::UpperLeft)
+}
+
 /// Draws `xy` on `area`.
 pub fn draw_xy<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -157,6 +216,7 @@ pub fn draw_xy<DB: DrawingBackend>(
         }),
         xy.log_y,
     );
+    let corner = legend_corner(xy, area.dim_in_pixel(), font, (x0, x1), (y0, y1));
     let mut b = ChartBuilder::on(area);
     b.caption(&xy.title, ("sans-serif", font + 4))
         .margin(12)
@@ -255,7 +315,7 @@ pub fn draw_xy<DB: DrawingBackend>(
                     .label_font(("sans-serif", font))
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK.mix(0.5))
-                    .position(SeriesLabelPosition::UpperLeft)
+                    .position(corner)
                     .draw()
                     .map_err(e)?;
             }
@@ -562,6 +622,28 @@ mod tests {
             style: Style::Line,
             color: 0,
         }
+    }
+
+    /// The legend goes to the corner its box leaves free of data: a curve falling from the upper
+    /// left sends it upper right; a rising one (upper right and lower left taken) upper left.
+    #[test]
+    fn legend_avoids_the_data() {
+        let mut xy = Xy {
+            series: vec![line(|x| 100.0 - x)],
+            ..Default::default()
+        };
+        xy.series[0].name = "falling".into();
+        let r = ((0.0, 100.0), (0.0, 100.0));
+        assert!(matches!(
+            legend_corner(&xy, (1000, 700), 16, r.0, r.1),
+            SeriesLabelPosition::UpperRight | SeriesLabelPosition::LowerLeft
+        ));
+        xy.series[0] = line(|x| x);
+        xy.series[0].name = "rising".into();
+        assert!(matches!(
+            legend_corner(&xy, (1000, 700), 16, r.0, r.1),
+            SeriesLabelPosition::UpperLeft
+        ));
     }
 
     /// Pixel rows [top, bottom) of the inset for `margins` on a canvas `h` tall.
