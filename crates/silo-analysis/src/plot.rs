@@ -59,27 +59,12 @@ pub struct PlotOptions {
     pub with: Vec<PathBuf>,
 }
 
-/// The completed runs of `dir` and of `o.with`; each folder's name becomes its runs' data set
-/// when there are several, so series of different folders are never merged.
+/// The completed runs of `dir` and of `o.with` (each folder its own data set when there are
+/// several, [`points::load_sets`]).
 fn load_rows(dir: &Path, o: &PlotOptions) -> Result<Vec<PointRow>> {
-    let mut rows = Vec::new();
-    let all: Vec<&Path> = std::iter::once(dir)
-        .chain(o.with.iter().map(|p| p.as_path()))
-        .collect();
-    for d in &all {
-        let mut r = points::completed(points::load(d)?).0;
-        if all.len() > 1 {
-            let name = d
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            for x in &mut r {
-                x.dataset = name.clone();
-            }
-        }
-        rows.extend(r);
-    }
-    Ok(rows)
+    let mut all = vec![dir.to_path_buf()];
+    all.extend(o.with.iter().cloned());
+    Ok(points::completed(points::load_sets(&all)?).0)
 }
 
 fn ext(f: Format) -> &'static str {

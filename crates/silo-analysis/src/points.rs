@@ -250,6 +250,27 @@ pub fn load(path: &Path) -> Result<Vec<PointRow>> {
     ))
 }
 
+/// [`load`] of each path; when there are several, each path's name (its file stem) becomes its
+/// rows' data set, so runs of different paths never share a series (their protocols may differ).
+pub fn load_sets<P: AsRef<Path>>(paths: &[P]) -> Result<Vec<PointRow>> {
+    let mut rows = Vec::new();
+    for p in paths {
+        let p = p.as_ref();
+        let mut r = load(p)?;
+        if paths.len() > 1 {
+            let name = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            for row in &mut r {
+                row.dataset = name.clone();
+            }
+        }
+        rows.extend(r);
+    }
+    Ok(rows)
+}
+
 /// The rows that completed, and a note per row left out.
 pub fn completed(rows: Vec<PointRow>) -> (Vec<PointRow>, Vec<String>) {
     let mut notes = Vec::new();

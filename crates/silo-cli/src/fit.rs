@@ -65,27 +65,13 @@ impl FitArgs {
 }
 
 pub fn fit_cmd(a: FitArgs) -> ExitCode {
-    let mut rows = Vec::new();
-    for p in &a.paths {
-        match points::load(p) {
-            Ok(mut r) => {
-                if a.paths.len() > 1 {
-                    let name = p
-                        .file_stem()
-                        .map(|s| s.to_string_lossy().into_owned())
-                        .unwrap_or_default();
-                    for row in &mut r {
-                        row.dataset = name.clone();
-                    }
-                }
-                rows.extend(r)
-            }
-            Err(e) => {
-                errln!("error: {e}");
-                return ExitCode::from(2);
-            }
+    let rows = match points::load_sets(&a.paths) {
+        Ok(r) => r,
+        Err(e) => {
+            errln!("error: {e}");
+            return ExitCode::from(2);
         }
-    }
+    };
     let (rows, mut notes) = points::completed(rows);
     for n in &notes {
         errln!("note: {n}");
