@@ -7,6 +7,8 @@ use silo_lang::{FsLoader, check};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+mod text;
+
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()

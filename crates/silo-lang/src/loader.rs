@@ -155,3 +155,40 @@ impl Loader for MemLoader {
             .ok_or_else(|| format!("no file `{path}`"))
     }
 }
+
+/// The text as an editor shows it, with every line terminator a `\n`: a bare CR (classic Mac
+/// OS), U+2028 LINE SEPARATOR and U+2029 PARAGRAPH SEPARATOR end a line (and so a comment)
+/// exactly where the editor breaks it, instead of hiding the line after them inside the
+/// comment. CRLF is kept (its `\n` ends the line). Byte offsets do not move: a CR becomes
+/// one `\n`, and each three-byte separator two spaces and a `\n`.
+pub fn normalize_line_ends(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.contains(['\r', '\u{2028}', '\u{2029}']) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '\r' if chars.peek() != Some(&'\n') => out.push('\n'),
+            '\u{2028}' | '\u{2029}' => out.push_str("  \n"),
+            c => out.push(c),
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
+/// A loader whose texts come back with [`normalize_line_ends`] applied: the one view of every
+/// file that the checker, the hooks and the run share.
+pub(crate) struct LineEnds<'a>(pub &'a dyn Loader);
+
+impl Loader for LineEnds<'_> {
+    fn load(&self, path: &str, from: Option<&str>) -> Result<(String, String), String> {
+        self.0.load(path, from).map(|(name, text)| {
+            let text = match normalize_line_ends(&text) {
+                std::borrow::Cow::Borrowed(_) => text,
+                std::borrow::Cow::Owned(t) => t,
+            };
+            (name, text)
+        })
+    }
+}

@@ -211,7 +211,12 @@ fn syntax_error(e: pest::error::Error<Rule>, file: usize, text: &str) -> Diagnos
         InputLocation::Pos(p) => (p, next_char(text, p)),
         InputLocation::Span((s, e)) => (s, e),
     };
-    if let Some(d) = likely_mistake(text, file, start) {
+    if let Some(d) = odd_char(text, file, start).or_else(|| likely_mistake(text, file, start)) {
+        return d;
+    }
+    if start >= text.trim_end().len()
+        && let Some(d) = unclosed_brace(text, file)
+    {
         return d;
     }
     let message = match &e.variant {
@@ -639,4 +644,226 @@ impl Builder {
 /// Severity helper for callers that only need to know whether parsing failed.
 pub fn is_error(d: &Diagnostic) -> bool {
     d.severity == Severity::Error
+}
+
+/// What to type instead of a character that looks like ASCII, or does not show at all, but is
+/// not what the grammar reads: (the fix, whether the character is invisible).
+fn lookalike(c: char) -> Option<(String, bool)> {
+    let plain = |s: &str| Some((format!("`{s}`"), false));
+    match c {
+        '\u{00A0}' | '\u{2000}'..='\u{200A}' | '\u{202F}' | '\u{205F}' | '\u{3000}' => {
+            Some(("a plain space".into(), true))
+        }
+        '\u{200B}'..='\u{200F}'
+        | '\u{00AD}'
+        | '\u{2060}'..='\u{2064}'
+        | '\u{FEFF}'
+        | '\u{202A}'..='\u{202E}'
+        | '\u{2066}'..='\u{2069}' => Some(("nothing: delete it".into(), true)),
+        '\u{2010}'..='\u{2015}' | '\u{2212}' | '\u{FE63}' => plain("-"),
+        '\u{201C}' | '\u{201D}' | '\u{201E}' | '\u{201F}' | '\u{00AB}' | '\u{00BB}' => plain("\""),
+        '\u{2018}' | '\u{2019}' | '\u{201A}' | '\u{2032}' => plain("\""),
+        '\u{00D7}' | '\u{2217}' | '\u{2715}' => plain("*"),
+        '\u{00F7}' | '\u{2215}' | '\u{2044}' => plain("/"),
+        '\u{FF01}'..='\u{FF5E}' => {
+            let a = char::from_u32(c as u32 - 0xFEE0).unwrap_or('?');
+            Some((format!("`{a}`"), false))
+        }
+        _ => latin_twin(c).map(|l| (format!("the Latin letter `{l}`"), false)),
+    }
+}
+
+/// The Latin letter a Cyrillic or Greek letter is drawn like (in most fonts, identically).
+fn latin_twin(c: char) -> Option<char> {
+    const TWINS: &[(char, char)] = &[
+        ('а', 'a'),
+        ('е', 'e'),
+        ('о', 'o'),
+        ('р', 'p'),
+        ('с', 'c'),
+        ('у', 'y'),
+        ('х', 'x'),
+        ('і', 'i'),
+        ('ј', 'j'),
+        ('ѕ', 's'),
+        ('ԁ', 'd'),
+        ('һ', 'h'),
+        ('ԛ', 'q'),
+        ('ԝ', 'w'),
+        ('А', 'A'),
+        ('В', 'B'),
+        ('Е', 'E'),
+        ('К', 'K'),
+        ('М', 'M'),
+        ('Н', 'H'),
+        ('О', 'O'),
+        ('Р', 'P'),
+        ('С', 'C'),
+        ('Т', 'T'),
+        ('Х', 'X'),
+        ('У', 'Y'),
+        ('І', 'I'),
+        ('Ј', 'J'),
+        ('Ѕ', 'S'),
+        ('ο', 'o'),
+        ('ν', 'v'),
+        ('α', 'a'),
+        ('ι', 'i'),
+        ('κ', 'k'),
+        ('ρ', 'p'),
+        ('Ο', 'O'),
+        ('Α', 'A'),
+        ('Β', 'B'),
+        ('Ε', 'E'),
+        ('Ζ', 'Z'),
+        ('Η', 'H'),
+        ('Ι', 'I'),
+        ('Κ', 'K'),
+        ('Μ', 'M'),
+        ('Ν', 'N'),
+        ('Ρ', 'P'),
+        ('Τ', 'T'),
+        ('Χ', 'X'),
+        ('Υ', 'Y'),
+    ];
+    TWINS.iter().find(|(t, _)| *t == c).map(|(_, l)| *l)
+}
+
+/// `U+00A0 NO-BREAK SPACE`.
+pub(crate) fn code_point(c: char) -> String {
+    match unicode_names2::name(c) {
+        Some(n) => format!("U+{:04X} {n}", c as u32),
+        None => format!("U+{:04X}", c as u32),
+    }
+}
+
+/// A syntax error caused by a character that is invisible or looks like another: the first
+/// such character on the error's line (outside comments and strings), or a non-ASCII character
+/// exactly where the parse stopped, named by its code point, with what to type instead.
+fn odd_char(text: &str, file: usize, at: usize) -> Option<Diagnostic> {
+    let at = at.min(text.len());
+    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
+    let mut chars = text[line_start..line_end].char_indices().peekable();
+    let mut found = None;
+    while let Some((i, c)) = chars.next() {
+        let i = line_start + i;
+        match c {
+            '/' if chars.peek().is_some_and(|(_, n)| *n == '/') => break,
+            '#' => break,
+            '"' => {
+                while chars.next_if(|(_, n)| *n != '"').is_some() {}
+                chars.next();
+            }
+            c if !c.is_ascii() && (lookalike(c).is_some() || i == at) => {
+                found = Some((i, c));
+                break;
+            }
+            _ => {}
+        }
+    }
+    let (i, c) = found?;
+    let (message, help) = match lookalike(c) {
+        Some((fix, invisible)) => (
+            format!(
+                "{} is not allowed here ({})",
+                code_point(c),
+                match (invisible, fix.as_str()) {
+                    (true, "a plain space") => "it looks like a space".to_string(),
+                    (true, _) => "it does not show in most editors".to_string(),
+                    (false, f) => format!("it looks like {f}"),
+                }
+            ),
+            format!(
+                "replace it with {fix}; such characters come in when text is pasted from a PDF, \
+                 a web page or a word processor"
+            ),
+        ),
+        None => (
+            format!("unexpected character {}", code_point(c)),
+            "names, keys and units are ASCII; non-ASCII text belongs in comments and strings \
+             (`±`, `·`, `µs` are the exceptions)"
+                .into(),
+        ),
+    };
+    Some(lints::diag(
+        lints::SYNTAX,
+        Span::new(file, i, i + c.len_utf8()),
+        message,
+        Some(help),
+    ))
+}
+
+/// At a syntax error at the end of the file: the `{` that is never closed. Braces in comments
+/// and strings do not count. Where a `}` closes a `{` whose line is indented differently, that
+/// `{` is the likely culprit (the `}` was meant for an outer one); otherwise the innermost
+/// unclosed `{`.
+fn unclosed_brace(text: &str, file: usize) -> Option<Diagnostic> {
+    let indent = |at: usize| {
+        let start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+        let line = &text[start..];
+        (
+            line.len() - line.trim_start_matches([' ', '\t']).len(),
+            start,
+        )
+    };
+    let mut open: Vec<usize> = Vec::new();
+    let mut suspect = None;
+    let mut chars = text.char_indices().peekable();
+    while let Some((i, c)) = chars.next() {
+        match c {
+            '/' if chars.peek().is_some_and(|(_, n)| *n == '/') => {
+                while chars.next_if(|(_, n)| *n != '\n').is_some() {}
+            }
+            '/' if chars.peek().is_some_and(|(_, n)| *n == '*') => {
+                chars.next();
+                let mut prev = ' ';
+                while let Some((_, n)) = chars.next() {
+                    if prev == '*' && n == '/' {
+                        break;
+                    }
+                    prev = n;
+                }
+            }
+            '#' if chars.peek().is_none_or(|(_, n)| *n != '{') => {
+                while chars.next_if(|(_, n)| *n != '\n').is_some() {}
+            }
+            '"' => {
+                while chars.next_if(|(_, n)| *n != '"' && *n != '\n').is_some() {}
+                chars.next();
+            }
+            '{' => open.push(i),
+            '}' => {
+                if let Some(o) = open.pop() {
+                    let (close_indent, close_line) = indent(i);
+                    let first_on_line = text[close_line..i].trim().is_empty();
+                    if suspect.is_none() && first_on_line && indent(o).0 != close_indent {
+                        suspect = Some((o, i));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    let innermost = *open.last()?;
+    let (at, help) = match suspect {
+        Some((o, close)) => {
+            let line = |b: usize| text[..b].matches('\n').count() + 1;
+            (
+                o,
+                format!(
+                    "the `}}` on line {} is indented like an outer block, not like this line: \
+                     close this `{{` before it",
+                    line(close)
+                ),
+            )
+        }
+        None => (innermost, "add the matching `}`".to_string()),
+    };
+    Some(lints::diag(
+        lints::SYNTAX,
+        Span::new(file, at, at + 1),
+        "this `{` is never closed".to_string(),
+        Some(help),
+    ))
 }

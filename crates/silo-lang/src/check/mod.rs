@@ -82,6 +82,7 @@ pub fn check(root: &str, loader: &dyn Loader) -> Checked {
 /// Checks the file `root` with command-line overrides (`--set KEY=VALUE`, see
 /// [`crate::overrides`]) applied to every experiment after its own members.
 pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Checked {
+    let loader = &crate::loader::LineEnds(loader);
     let mut out = Checked::default();
     let mut diags = Vec::new();
     let text = match loader.load(root, None) {
