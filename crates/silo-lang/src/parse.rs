@@ -818,7 +818,7 @@ fn unclosed_brace(text: &str, file: usize) -> Option<Diagnostic> {
             '/' if chars.peek().is_some_and(|(_, n)| *n == '*') => {
                 chars.next();
                 let mut prev = ' ';
-                while let Some((_, n)) = chars.next() {
+                for (_, n) in chars.by_ref() {
                     if prev == '*' && n == '/' {
                         break;
                     }
