@@ -49,6 +49,9 @@ lints! {
     EMPTY_SWEEP = "E0403", "empty-sweep-range", Error, "A sweep axis with no values.";
     IMPORT_MISSING = "E0501", "import-missing", Error, "An imported file does not exist.";
     IMPORT_CYCLE = "E0502", "import-cycle", Error, "Files import each other in a cycle.";
+    IMPORT_OVERRIDE = "W0503", "import-overrides-import", Warning, "Two imports set the same key (or `let`, or stage) and the later one, which does not import the earlier, wins; the checked file does not set it.";
+    IMPORTED_EXPERIMENT = "W0504", "imported-experiment-ignored", Warning, "An imported file defines experiments: an import brings in only its top-level settings.";
+    DUPLICATE_IMPORT = "W0505", "duplicate-import", Warning, "A file imports the same file twice.";
     RHAI = "E0601", "rhai-syntax", Error, "A hook's rhai code does not compile.";
     HOOK_API = "E0602", "hook-outside-host-api", Error, "A hook names a variable, function or module the host does not provide, calls a host function with the wrong number or type of arguments, mixes strings and numbers where that fails or is never true, reads a hook variable inside a function, or holds a literal over the sandbox's limits.";
     UNUSED = "W0701", "unused-binding", Warning, "A `let` binding that nothing uses.";

@@ -144,7 +144,7 @@ const UNIT_ALIASES: &[(&str, &str)] = &[
     ("ergs", "erg"),
 ];
 /// Block names the grammar knows (`block_name` in silo.pest).
-const BLOCK_NAMES: &[&str] = &["silo", "grains", "contact", "integrator", "neighbor"];
+pub(crate) const BLOCK_NAMES: &[&str] = &["silo", "grains", "contact", "integrator", "neighbor"];
 
 /// The identifier that ends `text[..at]` (spaces skipped), its start, and the character
 /// before it (spaces skipped).

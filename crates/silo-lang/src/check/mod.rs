@@ -135,6 +135,7 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
     let mut defaults: Vec<(Member, bool)> = Vec::new();
     let mut stack = vec![out.sources.files[0].0.clone()];
     let mut loaded = HashSet::new();
+    let mut graph = ImportGraph::default();
     load_imports(
         &root_ast,
         0,
@@ -142,9 +143,11 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
         &mut out.sources,
         &mut stack,
         &mut loaded,
+        &mut graph,
         &mut defaults,
         &mut diags,
     );
+    import_conflicts(&defaults, &root_ast, &graph, &out.sources, &mut diags);
     defaults.extend(root_ast.defaults.iter().cloned().map(|m| (m, true)));
 
     let mut names = HashSet::new();

@@ -105,17 +105,45 @@ pub(super) fn apply_overrides(
     }
 }
 
+/// Who imports whom: file index → the files it imports directly, and each file's first
+/// importer with the span of that `import`.
+#[derive(Default)]
+pub(super) struct ImportGraph {
+    edges: HashMap<usize, Vec<usize>>,
+    parent: HashMap<usize, (usize, Span)>,
+    index_of: HashMap<String, usize>,
+}
+
+impl ImportGraph {
+    /// Whether `from` imports `to`, directly or through other files (or is it).
+    fn reaches(&self, from: usize, to: usize) -> bool {
+        let mut todo = vec![from];
+        let mut seen = HashSet::new();
+        while let Some(f) = todo.pop() {
+            if f == to {
+                return true;
+            }
+            if seen.insert(f) {
+                todo.extend(self.edges.get(&f).into_iter().flatten().copied());
+            }
+        }
+        false
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(super) fn load_imports(
     file: &ast::File,
-    _file_index: usize,
+    file_index: usize,
     loader: &dyn Loader,
     sources: &mut Sources,
     stack: &mut Vec<String>,
     loaded: &mut HashSet<String>,
+    graph: &mut ImportGraph,
     defaults: &mut Vec<(Member, bool)>,
     diags: &mut Vec<Diagnostic>,
 ) {
+    let mut here: HashMap<String, Span> = HashMap::new();
     for imp in &file.imports {
         let from = stack.last().cloned();
         match loader.load(&imp.path, from.as_deref()) {
@@ -141,15 +169,57 @@ pub(super) fn load_imports(
                     ));
                     continue;
                 }
+                if let Some(first) = here.insert(name.clone(), imp.span) {
+                    let (line, _) = sources.line_col(first.file, first.start);
+                    diags.push(lints::diag(
+                        lints::DUPLICATE_IMPORT,
+                        imp.span,
+                        format!("`{}` is already imported on line {line}", imp.path),
+                        Some("remove this import: a file is read once".into()),
+                    ));
+                    continue;
+                }
                 if !loaded.insert(name.clone()) {
-                    continue; // already imported elsewhere: its defaults are in place
+                    // Already imported elsewhere: its defaults are in place.
+                    if let Some(&idx) = graph.index_of.get(&name) {
+                        graph.edges.entry(file_index).or_default().push(idx);
+                    }
+                    continue;
                 }
                 let idx = sources.add(name.clone(), text.clone());
+                graph.index_of.insert(name.clone(), idx);
+                graph.parent.insert(idx, (file_index, imp.span));
+                graph.edges.entry(file_index).or_default().push(idx);
                 match crate::parse::parse(&text, idx) {
                     Err(d) => diags.push(d),
                     Ok(ast) => {
+                        if !ast.experiments.is_empty() {
+                            let names: Vec<String> = ast
+                                .experiments
+                                .iter()
+                                .map(|e| format!("`{}`", e.name))
+                                .collect();
+                            diags.push(lints::diag(
+                                lints::IMPORTED_EXPERIMENT,
+                                imp.span,
+                                format!(
+                                    "`{}` defines experiment{} {}, which an import does not bring \
+                                     in: only the file's top-level settings are used",
+                                    imp.path,
+                                    if names.len() == 1 { "" } else { "s" },
+                                    names.join(", ")
+                                ),
+                                Some(format!(
+                                    "run `silo run {}` for its experiments, or copy the one you \
+                                     want into this file",
+                                    imp.path
+                                )),
+                            ));
+                        }
                         stack.push(name);
-                        load_imports(&ast, idx, loader, sources, stack, loaded, defaults, diags);
+                        load_imports(
+                            &ast, idx, loader, sources, stack, loaded, graph, defaults, diags,
+                        );
                         stack.pop();
                         defaults.extend(ast.defaults.into_iter().map(|m| (m, false)));
                     }
@@ -217,6 +287,37 @@ pub(super) fn add_member(
         }
         Member::Assign(a) => set_key(scope, canonical(&a.key), a, diags),
         Member::Let(a) => {
+            // A top-level key (`gravity`, `seed`) or a block's name: expressions would see the
+            // `let` while the engine uses the key (`let gravity = 500 cm/s^2` changes nothing
+            // but what `sqrt(4 * gravity * r)` computes).
+            if let Some(k) = spec(&a.key).filter(|k| !k.key.contains('.')) {
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    a.key_span,
+                    format!(
+                        "`let {}` takes the name of the key `{}`: expressions would see this \
+                         value while the engine uses the key's",
+                        a.key, k.key
+                    ),
+                    Some(format!(
+                        "to change the key, write `{} = …` (without `let`); otherwise use another name",
+                        k.key
+                    )),
+                ));
+                return;
+            }
+            if crate::parse::BLOCK_NAMES.contains(&a.key.as_str()) {
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    a.key_span,
+                    format!("`let {}` takes the name of the block `{}`", a.key, a.key),
+                    Some(format!(
+                        "use another name; the block's keys are written `{}.KEY`",
+                        a.key
+                    )),
+                ));
+                return;
+            }
             if NAMES.contains(&a.key.as_str()) {
                 let what = match a.key.as_str() {
                     "g" => "set `gravity = …` to change it",
@@ -288,5 +389,105 @@ pub(super) fn add_member(
             seen.insert("sweep".into(), s.span);
             scope.sweep = Some(s.clone());
         }
+    }
+}
+
+/// The keys, `let`s and stages a member sets, each with its span.
+fn member_sets(m: &Member) -> Vec<(String, Span)> {
+    match m {
+        Member::Block(b) => b
+            .assigns
+            .iter()
+            .map(|a| (format!("{}.{}", b.name, a.key), a.key_span))
+            .collect(),
+        Member::Assign(a) => vec![(canonical(&a.key), a.key_span)],
+        Member::Let(a) => vec![(format!("let {}", a.key), a.key_span)],
+        Member::Stage(s) => vec![(format!("stage {}", s.name), s.span)],
+        _ => vec![],
+    }
+}
+
+/// Two imports that set the same key, where the later one does not import the earlier (siblings,
+/// or a library imported after the user's material): the earlier value is lost without a word.
+/// Reported at the `import` that brings the winner in, in the file that imports both, unless the
+/// checked file sets the key itself (then its own value decides).
+pub(super) fn import_conflicts(
+    defaults: &[(Member, bool)],
+    root: &ast::File,
+    graph: &ImportGraph,
+    sources: &Sources,
+    diags: &mut Vec<Diagnostic>,
+) {
+    let mut root_sets: HashSet<String> = HashSet::new();
+    for m in root
+        .defaults
+        .iter()
+        .chain(root.experiments.iter().flat_map(|e| e.members.iter()))
+    {
+        root_sets.extend(member_sets(m).into_iter().map(|(k, _)| k));
+    }
+    let mut setters: Vec<(String, Vec<Span>)> = Vec::new();
+    for (m, _) in defaults {
+        for (key, span) in member_sets(m) {
+            if span.file == 0 {
+                continue;
+            }
+            match setters.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, v)) => v.push(span),
+                None => setters.push((key, vec![span])),
+            }
+        }
+    }
+    for (key, spans) in setters {
+        if root_sets.contains(&key) {
+            continue;
+        }
+        let Some(winner) = spans.last().copied() else {
+            continue;
+        };
+        let Some(lost) = spans
+            .iter()
+            .rev()
+            .find(|s| s.file != winner.file && !graph.reaches(winner.file, s.file))
+        else {
+            continue;
+        };
+        // The import that brings the winner in, in the nearest file that also reaches the loser.
+        let mut x = winner.file;
+        let at = loop {
+            match graph.parent.get(&x) {
+                Some(&(p, span)) if graph.reaches(p, lost.file) => break Some(span),
+                Some(&(p, _)) => x = p,
+                None => break None,
+            }
+        };
+        let Some(at) = at else { continue };
+        let place = |s: &Span| {
+            let (line, _) = sources.line_col(s.file, s.start);
+            format!("`{}` line {line}", sources.files[s.file].0)
+        };
+        let (what, fix) = match key
+            .strip_prefix("let ")
+            .map(|n| ("let", n))
+            .or_else(|| key.strip_prefix("stage ").map(|n| ("stage", n)))
+        {
+            Some(("let", n)) => (format!("`let {n}`"), format!("`let {n} = …`")),
+            Some((_, n)) => (format!("stage `{n}`"), format!("`stage {n} {{ … }}`")),
+            None => (format!("`{key}`"), format!("`{key} = …`")),
+        };
+        diags.push(lints::diag(
+            lints::IMPORT_OVERRIDE,
+            at,
+            format!(
+                "{what} set in {} is overridden by {}, imported after it",
+                place(lost),
+                place(&winner)
+            ),
+            Some(format!(
+                "write {fix} in this file to say which value you mean, or import `{}` from `{}` \
+                 so that the later file overrides it knowingly",
+                sources.files[lost.file].0, sources.files[winner.file].0
+            )),
+        ));
     }
 }
