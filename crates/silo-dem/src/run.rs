@@ -257,15 +257,15 @@ pub fn run_from(
                 status = "interrupted".into();
                 return Ok(());
             }
-            let (limit, ke_below, v_start) = match &stage.kind {
+            let limit = stage.max_steps(dt);
+            let (ke_below, v_start) = match &stage.kind {
                 StageKind::Settle(s) => (
-                    steps_for(s.max_time, dt),
                     s.kinetic_energy_below.map(|e| (e, s.check_every.max(1))),
                     0.0,
                 ),
-                StageKind::Lower(l) => (steps_for(l.duration, dt), None, l.base_velocity),
-                StageKind::Custom(c) => (steps_for(c.duration, dt), None, c.base_velocity),
-                StageKind::Fill(_) => (0, None, 0.0),
+                StageKind::Lower(l) => (None, l.base_velocity),
+                StageKind::Custom(c) => (None, c.base_velocity),
+                StageKind::Fill(_) => (None, 0.0),
             };
             match resumed {
                 Some(r) => base_samples = r.base_samples.clone(),
@@ -550,12 +550,7 @@ fn blame_hook(e: DemError, set_by: &Option<(f64, String)>, dt: f64) -> DemError 
 
 /// The most steps `stage` can take (its duration or time limit in steps; the fill: 0).
 pub fn stage_steps(stage: &silo_plan::Stage, dt: f64) -> u64 {
-    match &stage.kind {
-        StageKind::Settle(s) => steps_for(s.max_time, dt),
-        StageKind::Lower(l) => steps_for(l.duration, dt),
-        StageKind::Custom(c) => steps_for(c.duration, dt),
-        StageKind::Fill(_) => 0,
-    }
+    stage.max_steps(dt)
 }
 
 /// Checks that a checkpoint's driver state and snapshot can belong to `plan`: the stage index
@@ -654,16 +649,6 @@ pub fn validate_resume(
         }
     }
     Ok(())
-}
-
-fn steps_for(t: f64, dt: f64) -> u64 {
-    if t.is_finite() && t > 0.0 {
-        (t / dt).round() as u64
-    } else if t.is_infinite() {
-        u64::MAX / 4
-    } else {
-        0
-    }
 }
 
 /// What an observation must include for a probe.

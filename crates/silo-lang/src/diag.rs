@@ -225,3 +225,51 @@ pub fn did_you_mean<'a>(
         .min()
         .map(|(_, c)| format!("did you mean `{c}`?"))
 }
+
+/// A number for a message, to six significant digits with trailing zeros dropped (`3.6`, not
+/// `3.5999999999999996`; `1.5e-7`; `12000`).
+pub fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    let trim = |s: String| {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
+    if (1e6..1e9).contains(&a) {
+        let scale = 10f64.powi(a.log10().floor() as i32 - 5);
+        format!("{:.0}", (v / scale).round() * scale)
+    } else if (1e-4..1e6).contains(&a) {
+        let digits = (5 - a.log10().floor() as i32).max(0) as usize;
+        trim(format!("{v:.digits$}"))
+    } else {
+        let s = format!("{v:.5e}");
+        match s.split_once('e') {
+            Some((m, e)) => format!("{}e{e}", trim(m.to_string())),
+            None => s,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn numbers_are_rounded_for_messages() {
+        for (v, s) in [
+            (3.5999999999999996, "3.6"),
+            (0.1 + 0.2, "0.3"),
+            (12000.0, "12000"),
+            (6.666666666666667e-7, "6.66667e-7"),
+            (-0.044271887242357, "-0.0442719"),
+            (1e12, "1e12"),
+            (123456789.0, "123457000"),
+            (0.0, "0"),
+        ] {
+            assert_eq!(super::num(v), s, "{v}");
+        }
+    }
+}

@@ -15,6 +15,8 @@ use std::collections::{BTreeMap, BTreeSet};
 pub struct Problem {
     /// The code does not compile (E0601), rather than naming what is not there (E0602).
     pub syntax: bool,
+    /// The code runs, but likely not as meant (W0603): integer division, `log` of a number.
+    pub warning: bool,
     /// What is wrong.
     pub message: String,
     /// How to fix it, when there is something to say.
@@ -155,6 +157,7 @@ pub fn check(src: &str) -> Vec<Problem> {
             let p = match &*err.0 {
                 rhai::ParseErrorType::VariableUndefined(v) => Problem {
                     syntax: false,
+                    warning: false,
                     message: format!("hook: unknown variable `{v}`"),
                     help: Some(
                         crate::diag::did_you_mean(v, hook_api::VARIABLES.iter().map(|x| x.0))
@@ -174,6 +177,7 @@ pub fn check(src: &str) -> Vec<Problem> {
                 },
                 rhai::ParseErrorType::ModuleUndefined(m) => Problem {
                     syntax: false,
+                    warning: false,
                     message: format!("hook: `{m}::…` names a module; hooks have none"),
                     help: Some("rhai's standard functions are called without a module: `sin(x)`".into()),
                     line,
@@ -181,6 +185,7 @@ pub fn check(src: &str) -> Vec<Problem> {
                 },
                 other => Problem {
                     syntax: true,
+                    warning: false,
                     message: format!("rhai: {other}"),
                     help: Some(
                         "the hook's code is rhai (https://rhai.rs); fix it or move it to a .rhai file"
@@ -197,9 +202,11 @@ pub fn check(src: &str) -> Vec<Problem> {
     // Names the code declares (`let`, `const`, `for`, function parameters): not the host's. A
     // name declared once by `let` and never assigned keeps the type of its first value.
     let mut declared: BTreeSet<String> = BTreeSet::new();
+    let mut bound: BTreeSet<String> = BTreeSet::new();
     let mut times: BTreeMap<String, usize> = BTreeMap::new();
     for f in ast.iter_functions() {
         for p in f.params.iter() {
+            bound.insert(p.to_string());
             declared.insert(p.to_string());
             *times.entry(p.to_string()).or_default() += 2;
         }
@@ -210,10 +217,15 @@ pub fn check(src: &str) -> Vec<Problem> {
             *times.entry(name.to_string()).or_default() += n;
         };
         match path.last() {
-            Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) => add(x.0.name.as_str(), 1),
+            Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) => {
+                bound.insert(x.0.name.to_string());
+                add(x.0.name.as_str(), 1)
+            }
             Some(rhai::ASTNode::Stmt(rhai::Stmt::For(x, _))) => {
+                bound.insert(x.0.name.to_string());
                 add(x.0.name.as_str(), 2);
                 if let Some(c) = &x.1 {
+                    bound.insert(c.name.to_string());
                     add(c.name.as_str(), 2);
                 }
             }
@@ -262,6 +274,7 @@ pub fn check(src: &str) -> Vec<Problem> {
             let (line, col) = pos(*p);
             out.push(Problem {
                 syntax: false,
+                warning: false,
                 message: format!("hook: `{}` is not visible inside a function (`fn`)", v.1),
                 help: Some(format!(
                     "rhai functions see only their parameters: pass it in, e.g. `fn f({0}) {{ … }}` called as `f({0})`",
@@ -274,10 +287,12 @@ pub fn check(src: &str) -> Vec<Problem> {
         true
     });
     let host = |n: &str| hook_api::FUNCTIONS.iter().find(|f| f.0 == n);
+    let mut warnings = Vec::new();
     let mut report = |p: rhai::Position, message: String, help: Option<String>| {
         let (line, col) = pos(p);
         out.push(Problem {
             syntax: false,
+            warning: false,
             message,
             help,
             line,
@@ -290,6 +305,74 @@ pub fn check(src: &str) -> Vec<Problem> {
             return true;
         };
         match node {
+            // rhai's `log` of a number is the base-10 logarithm, not a line in the run log.
+            rhai::ASTNode::Expr(rhai::Expr::FnCall(x, p)) | rhai::ASTNode::Stmt(rhai::Stmt::FnCall(x, p))
+                if x.op_token.is_none()
+                    && x.name == "log"
+                    && x.args.len() == 1
+                    && !own.contains("log")
+                    && (ty_of(&x.args[0], &declared) == Some(Ty::Num) || is_int(&x.args[0], &bound)) =>
+            {
+                warnings.push((
+                    *p,
+                    "hook: `log` of a number is rhai's base-10 logarithm (`log(100.0)` is 2), not a line in the run log".into(),
+                    Some("to write the value to the run log: `log(`x = ${x}`)` or `log(\"x = \" + x)`; for the natural logarithm: `ln(x)`".into()),
+                ));
+            }
+            // The hook variables are the engine's state, read-only: assigning one stops the run
+            // ("cannot modify constant") when the line runs.
+            rhai::ASTNode::Stmt(rhai::Stmt::Assignment(x)) => {
+                if let rhai::Expr::Variable(v, _, p) = &x.1.lhs
+                    && variable_ty(v.1.as_str()).is_some()
+                    && !bound.contains(v.1.as_str())
+                {
+                    report(
+                        *p,
+                        format!(
+                            "hook: `{}` is read-only (the engine's value, given to the hook): assigning it stops the run",
+                            v.1
+                        ),
+                        Some(match v.1.as_str() {
+                            "base_z" | "base_velocity" => "move the base with `set_base_velocity(v)`".into(),
+                            _ => format!("keep your own value in a `let`: `let my_{0} = {0};`", v.1),
+                        }),
+                    );
+                }
+            }
+            // A host function in method form: the object is its first argument.
+            rhai::ASTNode::Expr(rhai::Expr::MethodCall(x, p))
+                if host(x.name.as_str()).is_some() && !own.contains(x.name.as_str()) =>
+            {
+                let name = x.name.as_str();
+                let (_, arities) = host(name).expect("guarded");
+                let n = x.args.len() + 1;
+                if !arities.contains(&n) {
+                    report(
+                        *p,
+                        format!(
+                            "hook: `obj.{name}(…)` is `{name}(obj, …)`, {n} argument{}; `{name}` takes {}",
+                            if n == 1 { "" } else { "s" },
+                            arities.iter().map(|a| a.to_string()).collect::<Vec<_>>().join(" or ")
+                        ),
+                        Some(format!("call it as a function: `{name}(…)`")),
+                    );
+                } else if let Some(rhai::ASTNode::Expr(rhai::Expr::Dot(d, ..))) =
+                    path.len().checked_sub(2).map(|i| &path[i])
+                    && let Some(want) = host_args(name).first()
+                    && let Some(got) = ty_of(&d.lhs, &declared)
+                    && got != *want
+                {
+                    report(
+                        d.lhs.start_position(),
+                        format!(
+                            "hook: `obj.{name}(…)` passes `obj` as the first argument of `{name}`, which takes {}, given {}",
+                            want.name(),
+                            got.name()
+                        ),
+                        Some(format!("call it as a function: `{name}(…)`")),
+                    );
+                }
+            }
             rhai::ASTNode::Stmt(rhai::Stmt::Import(_, p)) => report(
                 *p,
                 "hook: `import` is not available (hooks have no modules)".into(),
@@ -373,7 +456,42 @@ pub fn check(src: &str) -> Vec<Problem> {
                         ),
                         None,
                     );
+                } else if host(name).is_none()
+                    && !method
+                    && !own.contains(name)
+                    && !x.args.is_empty()
+                    && x.args.iter().any(|a| is_int(a, &bound))
+                    && lacks_int_overload(name, &x.args, &bound)
+                {
+                    report(
+                        *p,
+                        format!(
+                            "hook: `{name}` has no integer version: given an integer, it stops the run (\"function not found: {name} (i64)\")"
+                        ),
+                        Some("give it a float: `sqrt(4.0 * 981.0)`, or `to_float(n)`".into()),
+                    );
                 }
+            }
+            // Integer division, silently rounded toward zero (`1 / 5` is 0).
+            rhai::ASTNode::Expr(rhai::Expr::FnCall(x, p))
+                if x.op_token.is_some()
+                    && x.name == "/"
+                    && x.args.len() == 2
+                    && is_int(&x.args[0], &bound)
+                    && is_int(&x.args[1], &bound)
+                    && int_value(&x.args[0])
+                        .zip(int_value(&x.args[1]))
+                        .is_none_or(|(a, b)| b != 0 && a % b != 0) =>
+            {
+                let shown = match (int_value(&x.args[0]), int_value(&x.args[1])) {
+                    (Some(a), Some(b)) => format!(" (`{a} / {b}` is {})", a / b),
+                    _ => String::new(),
+                };
+                warnings.push((
+                    *p,
+                    format!("hook: `/` between integers rounds toward zero{shown}"),
+                    Some("write a float to get a fraction: `1.0 / 5.0`, or `to_float(n) / 5.0`".into()),
+                ));
             }
             // Arithmetic between a string and a number stops the run when the line first runs;
             // a comparison between them is never true (rhai compares values of one type only).
@@ -431,7 +549,91 @@ pub fn check(src: &str) -> Vec<Problem> {
         }
         true
     });
+    for (p, message, help) in warnings {
+        let (line, col) = pos(p);
+        out.push(Problem {
+            syntax: false,
+            warning: true,
+            message,
+            help,
+            line,
+            col,
+        });
+    }
     out
+}
+
+/// Whether `e` is certainly an integer: an integer literal, `step` or `grains` (unless the code
+/// binds the name itself), or integer arithmetic of those.
+fn is_int(e: &rhai::Expr, bound: &BTreeSet<String>) -> bool {
+    use rhai::Expr;
+    match e {
+        Expr::IntegerConstant(..) => true,
+        Expr::Variable(v, ..) => {
+            matches!(v.1.as_str(), "step" | "grains") && !bound.contains(v.1.as_str())
+        }
+        Expr::FnCall(x, _) if x.op_token.is_some() => {
+            matches!(x.name.as_str(), "+" | "-" | "*" | "/" | "%")
+                && !x.args.is_empty()
+                && x.args.iter().all(|a| is_int(a, bound))
+        }
+        _ => false,
+    }
+}
+
+/// The value of an integer literal (or of `-literal`).
+fn int_value(e: &rhai::Expr) -> Option<i64> {
+    match e {
+        rhai::Expr::IntegerConstant(v, _) => Some(*v),
+        rhai::Expr::FnCall(x, _) if x.op_token.is_some() && x.name == "-" && x.args.len() == 1 => {
+            int_value(&x.args[0]).map(|v| -v)
+        }
+        _ => None,
+    }
+}
+
+/// Whether rhai's standard function `name` has signatures of this arity, none of which takes an
+/// integer where `args` certainly are integers (`sqrt`, `exp`, `ln`, `sin`, … take floats only).
+fn lacks_int_overload(name: &str, args: &[rhai::Expr], bound: &BTreeSet<String>) -> bool {
+    static SIGS: std::sync::OnceLock<BTreeMap<String, Vec<Vec<String>>>> =
+        std::sync::OnceLock::new();
+    let sigs = SIGS.get_or_init(|| {
+        let mut m: BTreeMap<String, Vec<Vec<String>>> = BTreeMap::new();
+        for s in engine().gen_fn_signatures(true) {
+            let Some((head, rest)) = s.split_once('(') else {
+                continue;
+            };
+            let Some((params, _)) = rest.split_once(')') else {
+                continue;
+            };
+            let n = head.trim().rsplit(' ').next().unwrap_or("").to_string();
+            let types = params
+                .split(',')
+                .filter(|p| !p.trim().is_empty())
+                .map(|p| p.rsplit(':').next().unwrap_or("").trim().to_string())
+                .collect();
+            m.entry(n).or_default().push(types);
+        }
+        m
+    });
+    let Some(all) = sigs.get(name) else {
+        return false;
+    };
+    let same_arity: Vec<&Vec<String>> = all.iter().filter(|t| t.len() == args.len()).collect();
+    let takes_int = |t: &str| {
+        t.contains("i64")
+            || t.contains("INT")
+            || t.contains("Dynamic")
+            || t == "?"
+            || t == "_"
+            || t.is_empty()
+    };
+    !same_arity.is_empty()
+        && !same_arity.iter().any(|t| {
+            t.iter()
+                .zip(args)
+                .all(|(ty, a)| !is_int(a, bound) || takes_int(ty))
+        })
 }
 
 #[cfg(test)]
@@ -600,4 +802,193 @@ mod tests {
             assert!(messages(ok).is_empty(), "{ok}: {:?}", messages(ok));
         }
     }
+}
+
+#[cfg(test)]
+mod round_two {
+    use super::*;
+
+    fn found(src: &str) -> Vec<(String, bool, (usize, usize))> {
+        check(src)
+            .into_iter()
+            .map(|p| (p.message, p.warning, (p.line, p.col)))
+            .collect()
+    }
+
+    /// The hook variables are read-only, in every assignment form; a name the code binds is its own.
+    #[test]
+    fn read_only_quantities_cannot_be_assigned() {
+        for (src, at) in [
+            ("time = 1.0;", (1, 1)),
+            ("let a = 1;\nbase_z += 0.5;", (2, 1)),
+            ("kinetic_energy *= 2.0;", (1, 1)),
+            ("if time > 1.0 { step = 3; }", (1, 17)),
+        ] {
+            let f = found(src);
+            assert!(
+                f.len() == 1 && f[0].0.contains("is read-only") && !f[0].1,
+                "{src}: {f:?}"
+            );
+            assert_eq!(f[0].2, at, "{src}");
+        }
+        for ok in [
+            "let time = 1.0; time = 2.0;",
+            "fn f(base_z) { base_z = 1.0; base_z } let x = f(1.0);",
+        ] {
+            assert!(found(ok).is_empty(), "{ok}: {:?}", found(ok));
+        }
+    }
+
+    /// A host function in method form has the object as its first argument.
+    #[test]
+    fn host_functions_in_method_form() {
+        for (src, want) in [
+            ("let x = 1.0; x.end_stage();", "`end_stage` takes 0"),
+            (
+                "let v = -0.1; v.set_base_velocity(2.0);",
+                "`set_base_velocity` takes 1",
+            ),
+            (
+                "let n = 3.0; n.mark();",
+                "which takes a string, given a number",
+            ),
+            (
+                "\"a\".set_base_velocity();",
+                "which takes a number, given a string",
+            ),
+        ] {
+            let f = found(src);
+            assert!(f.len() == 1 && f[0].0.contains(want), "{src}: {f:?}");
+        }
+        for ok in [
+            "\"avalanche\".mark();",
+            "let v = -0.1; v.set_base_velocity();",
+        ] {
+            assert!(found(ok).is_empty(), "{ok}: {:?}", found(ok));
+        }
+    }
+
+    /// rhai's float-only functions given an integer stop the run: found here, at the call.
+    #[test]
+    fn float_only_functions_given_integers() {
+        for src in [
+            "let v = sqrt(4 * 981);",
+            "let e = exp(2);",
+            "let s = sin(-1);",
+            "let r = sqrt(grains);",
+        ] {
+            let f = found(src);
+            assert!(
+                f.len() == 1 && f[0].0.contains("has no integer version") && !f[0].1,
+                "{src}: {f:?}"
+            );
+        }
+        for ok in [
+            "let v = sqrt(4.0 * 981.0);",
+            "let a = abs(-3);",
+            "let m = max(1, 2);",
+            "let v = sqrt(time);",
+            "let s = sqrt(to_float(grains));",
+        ] {
+            assert!(found(ok).is_empty(), "{ok}: {:?}", found(ok));
+        }
+    }
+
+    /// Integer division and `log` of a number run, but rarely as meant: warnings.
+    #[test]
+    fn surprising_builtins_warn() {
+        let f = found("let t = 1 / 5;");
+        assert!(
+            f.len() == 1 && f[0].1 && f[0].0.contains("`1 / 5` is 0"),
+            "{f:?}"
+        );
+        let f = found("let k = step / 1000;");
+        assert!(f.len() == 1 && f[0].1, "{f:?}");
+        let f = found("log(kinetic_energy);");
+        assert!(
+            f.len() == 1 && f[0].1 && f[0].0.contains("base-10"),
+            "{f:?}"
+        );
+        for ok in [
+            "let t = 10 / 5;",
+            "let t = 1.0 / 5.0;",
+            "let t = time / 5;",
+            "log(\"ke = \" + kinetic_energy);",
+            "log(`t = ${time}`);",
+        ] {
+            assert!(found(ok).is_empty(), "{ok}: {:?}", found(ok));
+        }
+    }
+}
+
+/// What a hook's code does, where the code says so: for the checks that need the plan (which
+/// stage the hook runs in, at which point, whether the stage has the probe it reads).
+#[derive(Debug, Default)]
+pub struct Effects {
+    /// Where it calls `end_stage()` (line, column), if it does.
+    pub ends_stage: Option<(usize, usize)>,
+    /// Where it calls `set_base_velocity(…)`, if it does.
+    pub sets_velocity: Option<(usize, usize)>,
+    /// Where it reads `base_normal_mean` (the running mean of the stage's `wall_forces` samples).
+    pub reads_base_mean: Option<(usize, usize)>,
+    /// String literals compared with `stage` (`stage == "lowr"`), with their positions.
+    pub stage_names: Vec<(String, (usize, usize))>,
+}
+
+/// The [`Effects`] of `src` (empty when it does not compile: E0601 says so).
+pub fn effects(src: &str) -> Effects {
+    let mut out = Effects::default();
+    let mut scope = rhai::Scope::new();
+    for (name, _) in hook_api::VARIABLES {
+        scope.push_constant(*name, 0.0_f64);
+    }
+    let Ok(ast) = engine().compile_with_scope(&scope, src) else {
+        return out;
+    };
+    let mut bound: BTreeSet<String> = BTreeSet::new();
+    ast.walk(&mut |path: &[rhai::ASTNode]| {
+        if let Some(rhai::ASTNode::Stmt(rhai::Stmt::Var(x, ..))) = path.last() {
+            bound.insert(x.0.name.to_string());
+        }
+        true
+    });
+    let own: BTreeSet<String> = ast.iter_functions().map(|f| f.name.to_string()).collect();
+    let is_stage = |e: &rhai::Expr| matches!(e, rhai::Expr::Variable(v, ..) if v.1 == "stage" && !bound.contains("stage"));
+    ast.walk(&mut |path: &[rhai::ASTNode]| {
+        match path.last() {
+            Some(
+                rhai::ASTNode::Expr(rhai::Expr::FnCall(x, p))
+                | rhai::ASTNode::Stmt(rhai::Stmt::FnCall(x, p)),
+            ) if x.op_token.is_none() && !own.contains(x.name.as_str()) => match x.name.as_str() {
+                "end_stage" => {
+                    out.ends_stage.get_or_insert(pos(*p));
+                }
+                "set_base_velocity" => {
+                    out.sets_velocity.get_or_insert(pos(*p));
+                }
+                _ => {}
+            },
+            Some(rhai::ASTNode::Expr(rhai::Expr::FnCall(x, _)))
+                if x.op_token.is_some()
+                    && matches!(x.name.as_str(), "==" | "!=")
+                    && x.args.len() == 2 =>
+            {
+                for (a, b) in [(&x.args[0], &x.args[1]), (&x.args[1], &x.args[0])] {
+                    if is_stage(a)
+                        && let rhai::Expr::StringConstant(s, p) = b
+                    {
+                        out.stage_names.push((s.to_string(), pos(*p)));
+                    }
+                }
+            }
+            Some(rhai::ASTNode::Expr(rhai::Expr::Variable(v, _, p)))
+                if v.1 == "base_normal_mean" && !bound.contains("base_normal_mean") =>
+            {
+                out.reads_base_mean.get_or_insert(pos(*p));
+            }
+            _ => {}
+        }
+        true
+    });
+    out
 }

@@ -44,9 +44,20 @@ lints! {
     NARROW_SILO = "E0303", "silo-narrower-than-three-grains", Error, "The silo is narrower than three maximum grain diameters.";
     LATTICE_OVERLAPS = "E0304", "lattice-overlaps", Error, "The lattice spacing is below one maximum diameter: grains would overlap.";
     LARGE_MEMORY = "W0305", "large-memory", Warning, "A run that needs more than 4 GiB of memory (its estimate is in the message), or a wall-profile bin so fine that its bins alone would.";
+    LARGE_OUTPUT = "W0306", "large-output", Warning, "The probes of one stage would write more than 20 GiB for one point (stress-field cells × frames, snapshots × grains, …; the estimate is in the message).";
     PROBE_STAGE = "E0401", "probe-on-unknown-stage", Error, "A probe or hook names a stage that does not exist.";
     NEVER_ENDS = "E0402", "stage-never-ends", Error, "A stage with no time limit is followed by other stages that could never run.";
     EMPTY_SWEEP = "E0403", "empty-sweep-range", Error, "A sweep axis with no values.";
+    HOOK_SCOPE = "E0404", "hook-stage-conflict", Error, "A hook written inside one stage says `in` another.";
+    NEVER_RUNS = "E0405", "never-runs", Error, "A hook or probe that never runs: on the fill stage, or with a cadence longer than every stage it runs in.";
+    CADENCE_IGNORED = "W0406", "cadence-ignored", Warning, "`every` on an `on_stage_start` or `on_stage_end` hook, which runs once per stage.";
+    ENDS_AT_START = "W0407", "stage-skipped-at-start", Warning, "`end_stage()` in an `on_stage_start` hook: the stage ends before its first step.";
+    UNSCOPED_HOOK = "W0408", "unscoped-hook", Warning, "A hook with no stage that ends stages or moves the base runs in every stage, and its code does not test `stage`.";
+    UNSAMPLED_MEAN = "E0409", "unsampled-mean", Error, "A hook reads `base_normal_mean` in a stage with no `wall_forces` probe: it stays 0.";
+    VELOCITY_RESET = "W0410", "velocity-reset", Warning, "`set_base_velocity()` at `on_stage_end`: the next stage sets its own base velocity.";
+    STAGE_NAME = "E0411", "unknown-stage-name", Error, "Hook code compares `stage` with a name that is not a stage it runs in: never true.";
+    SMALL_CELLS = "W0412", "cells-smaller-than-grain", Warning, "Stress-field cells smaller than one mean grain diameter.";
+    SHORT_CADENCE = "W0413", "short-cadence", Warning, "A probe every fewer than 10 steps (a bare number) in a stage of at least 100 000 steps: seconds may have been meant.";
     IMPORT_MISSING = "E0501", "import-missing", Error, "An imported file does not exist.";
     IMPORT_CYCLE = "E0502", "import-cycle", Error, "Files import each other in a cycle.";
     IMPORT_OVERRIDE = "W0503", "import-overrides-import", Warning, "Two imports set the same key (or `let`, or stage) and the later one, which does not import the earlier, wins; the checked file does not set it.";
@@ -54,7 +65,17 @@ lints! {
     DUPLICATE_IMPORT = "W0505", "duplicate-import", Warning, "A file imports the same file twice.";
     RHAI = "E0601", "rhai-syntax", Error, "A hook's rhai code does not compile.";
     HOOK_API = "E0602", "hook-outside-host-api", Error, "A hook names a variable, function or module the host does not provide, calls a host function with the wrong number or type of arguments, mixes strings and numbers where that fails or is never true, reads a hook variable inside a function, or holds a literal over the sandbox's limits.";
+    HOOK_SURPRISE = "W0603", "hook-surprise", Warning, "Hook code that runs, but likely not as meant: integer division (`1 / 5` is 0), `log` of a number (rhai's base-10 logarithm, not the run log).";
     UNUSED = "W0701", "unused-binding", Warning, "A `let` binding that nothing uses.";
+}
+
+/// The lint of one problem in hook code.
+pub fn of_hook_problem(p: &crate::hooks::Problem) -> Lint {
+    match (p.syntax, p.warning) {
+        (true, _) => RHAI,
+        (false, true) => HOOK_SURPRISE,
+        (false, false) => HOOK_API,
+    }
 }
 
 /// Builds a diagnostic of `lint`.

@@ -13,6 +13,28 @@ pub struct Stage {
     pub probes: Vec<Probe>,
 }
 
+impl Stage {
+    /// The most steps this stage can take at time step `dt` [s]: a settle stage at its time
+    /// limit, a lower or custom stage at its duration, rounded to the nearest step; a fill stage
+    /// takes none; an unbounded limit is `u64::MAX / 4`. The engine runs exactly this many
+    /// (a settle stage fewer when its condition holds first); the checker and the price use it.
+    pub fn max_steps(&self, dt: f64) -> u64 {
+        let t = match &self.kind {
+            StageKind::Fill(_) => 0.0,
+            StageKind::Settle(s) => s.max_time,
+            StageKind::Lower(l) => l.duration,
+            StageKind::Custom(c) => c.duration,
+        };
+        if t.is_infinite() && t > 0.0 {
+            u64::MAX / 4
+        } else if t > 0.0 && dt > 0.0 {
+            (t / dt).round() as u64
+        } else {
+            0
+        }
+    }
+}
+
 /// What a stage does.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]

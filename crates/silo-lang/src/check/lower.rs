@@ -287,11 +287,28 @@ pub(super) fn lower_point(
             .iter()
             .flat_map(|s| s.hooks.iter().map(move |h| (h, Some(s.name.clone())))),
     );
+    let mut placed = Vec::new();
     for (h, in_stage) in all_hooks {
-        if let Some(hook) = lower_hook(ev, h, in_stage, &stage_names, dt, loader, sources) {
+        if let Some(hook) = lower_hook(ev, h, in_stage.clone(), &stage_names, dt, loader, sources) {
+            placed.push(PlacedHook {
+                ast: h,
+                in_stage,
+                lowered: hook.clone(),
+            });
             hooks.push(hook);
         }
     }
+    check_hooks(ev, &stages, &placed, dt.map(|d| d.value));
+    check_probes(
+        ev,
+        scope,
+        sources,
+        &stages,
+        dt.map(|d| d.value),
+        width.map(|w| w.value),
+        count.map(|c| c.value),
+        r,
+    );
     let (
         Some(width),
         Some(count),

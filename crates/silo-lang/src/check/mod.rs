@@ -46,6 +46,7 @@ pub struct Lowered {
 mod eval;
 mod keys;
 mod lower;
+mod placement;
 mod rhai;
 mod scope;
 mod stage;
@@ -54,6 +55,7 @@ mod sweep;
 use eval::*;
 use keys::*;
 use lower::*;
+use placement::*;
 use rhai::*;
 use scope::*;
 use stage::*;
@@ -112,11 +114,7 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
             let start = byte_offset(&text, p.line, p.col);
             let end = (start + 1).min(text.len()).max(start);
             out.diagnostics.push(lints::diag(
-                if p.syntax {
-                    lints::RHAI
-                } else {
-                    lints::HOOK_API
-                },
+                lints::of_hook_problem(&p),
                 Span::new(0, start, end),
                 p.message,
                 p.help,

@@ -22,11 +22,7 @@ pub(super) fn compile_rhai(ev: &Eval, src: &str, body: Span, sources: &Sources) 
         }
         let end = (offset + 1).min(body.end.max(offset));
         ev.err(
-            if p.syntax {
-                lints::RHAI
-            } else {
-                lints::HOOK_API
-            },
+            lints::of_hook_problem(&p),
             Span::new(body.file, offset, end),
             p.message,
             p.help,
@@ -96,11 +92,7 @@ pub(super) fn lower_hook(
                 Ok((fname, text)) => {
                     for p in crate::hooks::check(&text) {
                         ev.err(
-                            if p.syntax {
-                                lints::RHAI
-                            } else {
-                                lints::HOOK_API
-                            },
+                            lints::of_hook_problem(&p),
                             *span,
                             format!("{fname}:{}:{}: {}", p.line, p.col, p.message),
                             p.help,
