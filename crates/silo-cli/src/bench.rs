@@ -13,13 +13,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Particle-steps per second of one CPU thread when nothing is cached (the paper's law, 4 000
-/// settled grains; measured on this project's 2-core development machine, docs/performance.md).
-pub const CPU_RATE_PER_THREAD: f64 = 1.5e7;
-/// A lone small silo on one H100 (4 000 grains, docs/performance.md).
-pub const GPU_RATE_ALONE: f64 = 5.0e8;
-/// A full ensemble on one H100 (the reproduction campaign, docs/reproduction.md).
-pub const GPU_RATE_ENSEMBLE: f64 = 3.6e9;
+pub use silo_plan::{CPU_RATE_PER_THREAD, GPU_RATE_ALONE, GPU_RATE_ENSEMBLE};
 
 /// Options of `silo bench`.
 #[derive(clap::Args)]

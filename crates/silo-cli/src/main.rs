@@ -243,19 +243,7 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
 /// Steps of one stage of a plan: a settle stage counted at its time limit (an upper bound), a
 /// lower or custom stage at its duration, a fill stage as 0.
 fn stage_steps(p: &silo_plan::Plan, s: &silo_plan::Stage) -> u64 {
-    use silo_plan::StageKind;
-    let dt = p.integrator.dt;
-    let t = match &s.kind {
-        StageKind::Fill(_) => 0.0,
-        StageKind::Settle(x) => x.max_time,
-        StageKind::Lower(x) => x.duration,
-        StageKind::Custom(x) => x.duration,
-    };
-    if t.is_finite() && t > 0.0 && dt > 0.0 {
-        (t / dt).round() as u64
-    } else {
-        0
-    }
+    silo_plan::priced_steps(s, p.integrator.dt)
 }
 
 /// Upper bounds of the steps (all points) and particle-steps of `plans` ([`stage_steps`]).

@@ -25,12 +25,6 @@ pub fn hex_lattice(
     let Lattice::Hex = fill.lattice;
     let n = grains.count;
     let r_max = grains.radius_max();
-    if !(fill.spacing_factor >= 1.0 && fill.spacing_factor.is_finite()) {
-        return Err(DemError::Placement(format!(
-            "lattice spacing factor {} is below 1: neighbouring grains of the maximum diameter would overlap",
-            fill.spacing_factor
-        )));
-    }
     if !(fill.speed >= 0.0 && fill.speed.is_finite()) {
         return Err(DemError::InvalidParameter {
             name: "fill.speed",
@@ -38,28 +32,10 @@ pub fn hex_lattice(
             reason: "must be a finite number ≥ 0".into(),
         });
     }
-    let s = fill.spacing_factor * 2.0 * r_max;
+    // The lattice's geometry (the one test of whether it fits, which `silo check` runs too).
+    let (s, n_even, n_odd) = fill.rows(width, r_max, n).map_err(DemError::Placement)?;
     let usable = width - 2.0 * r_max;
-    if usable < 0.0 {
-        return Err(DemError::Placement(format!(
-            "silo width {width} cm is smaller than the maximum grain diameter {} cm",
-            2.0 * r_max
-        )));
-    }
-    // Even rows hold n_even grains, centred in the silo; odd rows are shifted by s/2 and
-    // drop their last grain when it would touch the right wall.
-    let n_even = (usable / s).floor() as usize + 1;
     let x_even = r_max + 0.5 * (usable - (n_even - 1) as f64 * s);
-    let n_odd = if x_even + 0.5 * s + (n_even - 1) as f64 * s <= width - r_max + 1e-12 {
-        n_even
-    } else {
-        n_even - 1
-    };
-    if n_odd == 0 && n > n_even {
-        return Err(DemError::Placement(
-            "the silo is too narrow for a hexagonal lattice of two rows".into(),
-        ));
-    }
     let row_dz = s * 3f64.sqrt() / 2.0;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut st = GrainState::default();

@@ -23,14 +23,21 @@ impl ContactLaw {
     /// Constants from collision time and restitution, with m_ave = ρπR_ave² (eqs. 6–7):
     /// γ_n = −m_ave ln(e_n)/t_coll, γ_s = 5γ_n, k_n = k_s = (m_ave/2)(π²/t_coll² + γ_n²/m_ave²).
     pub fn from_collision(m_ave: f64, t_coll: f64, restitution: f64) -> ContactLaw {
-        let gamma_n = -m_ave * restitution.ln() / t_coll; // eq. 6
-        let pi = std::f64::consts::PI;
-        let k = 0.5 * m_ave * (pi * pi / (t_coll * t_coll) + gamma_n * gamma_n / (m_ave * m_ave)); // eq. 7
+        let c = silo_plan::Contact {
+            t_coll,
+            restitution,
+            k_n: None,
+            k_s: None,
+            gamma_n: None,
+            gamma_s: None,
+            cap: CapRule::Stop,
+        };
+        let [k_n, k_s, gamma_n, gamma_s] = c.law(m_ave); // eqs. 6–7, one home (silo-plan)
         ContactLaw {
-            k_n: k,
-            k_s: k,
+            k_n,
+            k_s,
             gamma_n,
-            gamma_s: 5.0 * gamma_n,
+            gamma_s,
             cap: CapRule::Stop,
         }
     }

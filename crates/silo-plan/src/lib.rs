@@ -174,6 +174,77 @@ pub struct Contact {
     pub cap: CapRule,
 }
 
+/// Particle-steps per second of one CPU thread when nothing is measured (the paper's law, 4 000
+/// settled grains; measured on this project's 2-core development machine, docs/performance.md).
+/// `silo plan` prices runs with it (or with `silo bench`'s cached measurement).
+pub const CPU_RATE_PER_THREAD: f64 = 1.5e7;
+/// A lone small silo on one H100 (4 000 grains, docs/performance.md) [particle-steps/s].
+pub const GPU_RATE_ALONE: f64 = 5.0e8;
+/// A full ensemble on one H100 (the reproduction campaign, docs/reproduction.md)
+/// [particle-steps/s].
+pub const GPU_RATE_ENSEMBLE: f64 = 3.6e9;
+
+/// The most steps of a stage as a price counts them: [`Stage::max_steps`], but 0 for a stage
+/// with no time limit (a settle stage that only ends on its condition: no bound to price).
+pub fn priced_steps(stage: &Stage, dt: f64) -> u64 {
+    match stage.max_steps(dt) {
+        n if n >= u64::MAX / 4 => 0,
+        n => n,
+    }
+}
+
+/// Upper bound of a plan's particle-steps: grains × the [`priced_steps`] of each stage.
+pub fn particle_steps(plan: &Plan) -> f64 {
+    plan.stages
+        .iter()
+        .map(|s| priced_steps(s, plan.integrator.dt) as f64)
+        .sum::<f64>()
+        * plan.grains.count as f64
+}
+
+/// Seconds `plans` take on one GPU at the documented rates: the whole at the ensemble rate,
+/// but never less than the longest point alone.
+pub fn gpu_seconds(plans: &[Plan]) -> f64 {
+    let ps: Vec<f64> = plans.iter().map(particle_steps).collect();
+    let total: f64 = ps.iter().sum();
+    let longest = ps.iter().cloned().fold(0.0, f64::max);
+    (total / GPU_RATE_ENSEMBLE).max(longest / GPU_RATE_ALONE)
+}
+
+/// Earth's standard gravity [cm/s²], the default of `gravity`.
+pub const EARTH_GRAVITY: f64 = 981.0;
+
+impl Contact {
+    /// The normal stiffness of eq. 7 with this law's restitution and another `t_coll` [g/s²].
+    pub fn law_for_t_coll(&self, m_ave: f64, t_coll: f64) -> f64 {
+        let c = Contact {
+            t_coll,
+            k_n: None,
+            ..self.clone()
+        };
+        c.law(m_ave)[0]
+    }
+
+    /// The spring–dashpot constants `[k_n, k_s, γ_n, γ_s]` the engine builds for mean mass
+    /// `m_ave` = ρπR_ave² [g]: eqs. 6–7 of the paper, γ_n = −m_ave ln(e_n)/t_coll, γ_s = 5γ_n,
+    /// k_n = k_s = (m_ave/2)(π²/t_coll² + γ_n²/m_ave²), then each of `k_n`, `k_s`, `gamma_n`,
+    /// `gamma_s` that the plan sets replaces its value. The one home of eqs. 6–7: the engine's
+    /// `ContactLaw` and the checker's time-step and restitution lints read it.
+    pub fn law(&self, m_ave: f64) -> [f64; 4] {
+        let gamma_n = -m_ave * self.restitution.ln() / self.t_coll; // eq. 6
+        let pi = std::f64::consts::PI;
+        let k = 0.5
+            * m_ave
+            * (pi * pi / (self.t_coll * self.t_coll) + gamma_n * gamma_n / (m_ave * m_ave)); // eq. 7
+        [
+            self.k_n.unwrap_or(k),
+            self.k_s.unwrap_or(k),
+            self.gamma_n.unwrap_or(gamma_n),
+            self.gamma_s.unwrap_or(5.0 * gamma_n),
+        ]
+    }
+}
+
 /// How the tangential spring ζ meets the Coulomb cap |ζ| = μ f_n / k_s of the paper's eq. 4,
 /// ζ = ∫ v_s Θ[μ f_n/k_s − |ζ|] dt. The readings differ only once a contact has reached the
 /// cap (docs/model.md, "The Coulomb cap").

@@ -69,6 +69,49 @@ pub struct Fill {
     pub speed: f64,
 }
 
+impl Fill {
+    /// The hexagonal lattice's geometry in a silo of `width` for grains of largest radius
+    /// `r_max` [cm]: (centre spacing s [cm], grains in an even row, grains in an odd row). Even
+    /// rows are centred; odd rows are shifted by s/2 and drop their last grain where it would
+    /// touch the right wall. `Err` says why no lattice fits (the engine places none, and
+    /// `silo check` reports the same sentence).
+    pub fn rows(
+        &self,
+        width: f64,
+        r_max: f64,
+        count: usize,
+    ) -> Result<(f64, usize, usize), String> {
+        if !(self.spacing_factor >= 1.0 && self.spacing_factor.is_finite()) {
+            return Err(format!(
+                "lattice spacing factor {} is below 1: neighbouring grains of the maximum diameter would overlap",
+                self.spacing_factor
+            ));
+        }
+        let s = self.spacing_factor * 2.0 * r_max;
+        let usable = width - 2.0 * r_max;
+        if usable < 0.0 || usable.is_nan() {
+            return Err(format!(
+                "silo width {width} cm is smaller than the maximum grain diameter {} cm",
+                2.0 * r_max
+            ));
+        }
+        let n_even = (usable / s).floor() as usize + 1;
+        let x_even = r_max + 0.5 * (usable - (n_even - 1) as f64 * s);
+        let n_odd = if x_even + 0.5 * s + (n_even - 1) as f64 * s <= width - r_max + 1e-12 {
+            n_even
+        } else {
+            n_even - 1
+        };
+        if n_odd == 0 && count > n_even {
+            return Err(format!(
+                "the lattice spacing ({s} cm) leaves room for one grain a row and none in the shifted rows: \
+                 the silo is too narrow for a hexagonal lattice of two rows"
+            ));
+        }
+        Ok((s, n_even, n_odd))
+    }
+}
+
 /// Settle stage: run with the base at rest until a condition holds or a time limit passes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Settle {

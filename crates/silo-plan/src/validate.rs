@@ -168,7 +168,15 @@ impl Plan {
         for s in &self.stages {
             let at = format!("stage {}", s.name);
             match &s.kind {
-                StageKind::Fill(_) => {}
+                StageKind::Fill(f) => {
+                    rule("fill.speed", &at, f.speed, nonneg(f.speed), NONNEG);
+                    if pos(self.silo.width)
+                        && pos(g.radius_mean)
+                        && let Err(why) = f.rows(self.silo.width, g.radius_max(), g.count)
+                    {
+                        rule("fill.spacing_factor", &at, f.spacing_factor, false, &why);
+                    }
+                }
                 StageKind::Settle(x) => {
                     rule(
                         "stage.max_time",
@@ -193,6 +201,27 @@ impl Plan {
                 StageKind::Custom(x) => Some((x.duration, x.base_velocity)),
                 _ => None,
             };
+            let limit = match &s.kind {
+                StageKind::Settle(x) => Some(x.max_time),
+                StageKind::Lower(x) => Some(x.duration),
+                StageKind::Custom(x) => Some(x.duration),
+                StageKind::Fill(_) => None,
+            };
+            if let Some(t) = limit
+                && pos(t)
+                && pos(self.integrator.dt)
+            {
+                rule(
+                    "stage.duration",
+                    &at,
+                    t,
+                    s.max_steps(self.integrator.dt) >= 1,
+                    &format!(
+                        "is shorter than one time step (dt = {:e} s): the stage would take no step",
+                        self.integrator.dt
+                    ),
+                );
+            }
             if let Some((duration, velocity)) = motion {
                 rule("stage.duration", &at, duration, pos(duration), POS);
                 rule(

@@ -372,6 +372,9 @@ pub(super) fn lower_point(
         .iter()
         .any(|d| d.severity == crate::diag::Severity::Error);
     if !has_error {
+        sanity(ev, scope, &plan, &at);
+    }
+    if !has_error {
         for v in plan.validate() {
             let span = match v.silo_key.strip_prefix("stage ") {
                 Some(stage) => scope
@@ -385,7 +388,7 @@ pub(super) fn lower_point(
             ev.err(
                 lints::OUT_OF_RANGE,
                 span,
-                format!("`{}` = {} {}", v.key, v.value, v.rule),
+                format!("`{}` = {} {}", v.key, crate::diag::num(v.value), v.rule),
                 None,
             );
         }
@@ -632,4 +635,137 @@ pub(super) fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<
         _ => plan::ProbeKind::Snapshot,
     };
     Some(plan::Probe { kind, every })
+}
+
+/// Physics sanity of a valid plan: located warnings with the number that triggered them, and
+/// the one restitution rule for a law written with γ_n instead of e_n.
+fn sanity(ev: &Eval, scope: &Scope, plan: &plan::Plan, at: &dyn Fn(&str) -> Span) {
+    use crate::diag::num;
+    let g = plan.gravity;
+    let r = plan.grains.radius_mean;
+    let m = plan.grains.mass_ave();
+    let [k_n, _, gamma_n, _] = plan.contact.law(m);
+    let law_key = if plan.contact.k_n.is_some() {
+        "contact.k_n"
+    } else {
+        "contact.t_coll"
+    };
+    // Static overlap under one grain's own weight, δ = m g / k_n (a column presses more).
+    let delta = m * g / k_n;
+    if delta > 0.01 * r {
+        ev.err(
+            lints::SOFT_CONTACT,
+            at(law_key),
+            format!(
+                "contacts this soft let a grain's own weight press it {} cm into its support \
+                 (m g / k_n, {} % of R_ave = {} cm, with k_n = {} g/s²); under a column the \
+                 overlaps are larger still",
+                num(delta),
+                num(100.0 * delta / r),
+                num(r),
+                num(k_n)
+            ),
+            Some(format!(
+                "stiffen the contact: a shorter `contact.t_coll` (the paper's is 1e-4 s, an overlap of {} cm here) or a larger `contact.k_n`",
+                num(m * g / plan.contact.law_for_t_coll(m, 1e-4))
+            )),
+        );
+    }
+    // One restitution rule, e_n ∈ (0, 1], whichever way the law is written: with k_n or γ_n
+    // set, the normal contact of two average grains (m_red = m_ave/2) must still rebound.
+    if plan.contact.k_n.is_some() || plan.contact.gamma_n.is_some() {
+        let m_red = 0.5 * m;
+        let w0 = (k_n / m_red).sqrt();
+        let beta = gamma_n / (2.0 * m_red);
+        if beta >= w0 {
+            let key = if plan.contact.gamma_n.is_some() {
+                "contact.gamma_n"
+            } else {
+                "contact.k_n"
+            };
+            ev.err(
+                lints::OUT_OF_RANGE,
+                at(key),
+                format!(
+                    "with k_n = {} g/s² and γ_n = {} g/s the normal contact of two average grains \
+                     is overdamped (critical damping 2√(k_n m_red) = {} g/s): it never rebounds, \
+                     a restitution of 0, outside the (0, 1] that `contact.restitution` must lie in",
+                    num(k_n),
+                    num(gamma_n),
+                    num(2.0 * (k_n * m_red).sqrt())
+                ),
+                Some("lower `contact.gamma_n`, or give `contact.restitution` and let eqs. 6–7 derive the law".into()),
+            );
+        }
+    }
+    // Quasi-static lowering: the paper's base speed is 10⁻³ √(4 g R_ave).
+    let v_ref = (4.0 * g * r).sqrt();
+    for st in &plan.stages {
+        let v = match &st.kind {
+            plan::StageKind::Lower(l) => l.base_velocity,
+            plan::StageKind::Custom(c) => c.base_velocity,
+            _ => continue,
+        };
+        if v.abs() > 1e-2 * v_ref && v_ref > 0.0 {
+            let span = scope
+                .stages
+                .iter()
+                .find(|s| s.name == st.name)
+                .and_then(|s| s.assigns.iter().find(|a| a.key == "base_velocity"))
+                .map(|a| a.value.span)
+                .unwrap_or_else(|| at("stage"));
+            ev.err(
+                lints::NOT_QUASI_STATIC,
+                span,
+                format!(
+                    "stage `{}` moves the base at {} cm/s, {} × √(4 g R_ave): far from quasi-static \
+                     (the paper lowers at 10⁻³ √(4 g R_ave) = {} cm/s); the column is sheared \
+                     dynamically and Janssen's static picture does not apply",
+                    st.name,
+                    num(v),
+                    num(v.abs() / v_ref),
+                    num(1e-3 * v_ref)
+                ),
+                Some("`base_velocity = -0.001 * sqrt(4 * g * grains.radius.mean)` is the paper's".into()),
+            );
+        }
+    }
+    if scope.keys.contains_key("gravity") && (g / silo_plan::EARTH_GRAVITY - 1.0).abs() > 0.2 {
+        let percent = (g / silo_plan::EARTH_GRAVITY * 100.0 - 1.0).abs() < 0.05;
+        ev.err(
+            lints::UNUSUAL_GRAVITY,
+            at("gravity"),
+            format!(
+                "gravity = {} cm/s² is {} × Earth's {} cm/s²",
+                num(g),
+                num(g / silo_plan::EARTH_GRAVITY),
+                silo_plan::EARTH_GRAVITY
+            ),
+            Some(if percent {
+                "9.81 is Earth's gravity in m/s²: write `gravity = 9.81 m/s^2` (the unit converts) or `981 cm/s^2`".into()
+            } else {
+                "give the unit you mean (`gravity = 9.81 m/s^2`); a value this far from Earth's is a deliberate choice".into()
+            }),
+        );
+    }
+    for (key, mu) in [
+        ("grains.friction", plan.grains.friction),
+        ("silo.wall_friction", plan.silo.wall_friction),
+    ] {
+        if mu > 1.5 && scope.keys.contains_key(key) {
+            ev.err(
+                lints::UNUSUAL_FRICTION,
+                at(key),
+                format!(
+                    "`{key}` = {} is far outside granular experience (measured coefficients lie in 0 … ~1.2; the paper's in 0.1 … 0.8)",
+                    num(mu)
+                ),
+                Some(if mu >= 5.0 {
+                    format!("a coefficient, not a percentage: did you mean {}?", num(mu / 100.0))
+                } else {
+                    "check the value; a coefficient above 1.5 is a deliberate choice".into()
+                }),
+            );
+        }
+    }
 }

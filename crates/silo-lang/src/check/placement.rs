@@ -124,7 +124,7 @@ pub(super) fn check_hooks(
                 .max_by_key(|s| s.max_steps(dt))
                 .expect("not empty");
             ev.err(
-                lints::NEVER_RUNS,
+                lints::LONG_CADENCE,
                 h.every.as_ref().map_or(h.span, |e| e.span()),
                 format!(
                     "this hook never runs: every {} steps, but stage `{}` lasts at most {}",
@@ -311,7 +311,7 @@ pub(super) fn check_probes(
                 && every > steps
             {
                 ev.err(
-                    lints::NEVER_RUNS,
+                    lints::LONG_CADENCE,
                     p.every.as_ref().map_or(p.span, |e| e.span()),
                     format!(
                         "probe `{}` never samples: every {every} steps, but stage `{}` lasts at \

@@ -224,8 +224,41 @@ pub(super) fn lower(
         !(d.code == lints::UNUSED.code
             && sources.files[d.span.file].1[d.span.start..d.span.end].starts_with('_'))
     });
+    // A campaign of days: said where the sweep (or the experiment) is written.
+    let gpu_s = silo_plan::gpu_seconds(&plans);
+    if !library && gpu_s > 86_400.0 && plans.len() == total.max(1) {
+        let cpu_s: f64 = plans.iter().map(silo_plan::particle_steps).sum::<f64>()
+            / (silo_plan::CPU_RATE_PER_THREAD * 8f64.powf(0.8));
+        diags.push(lints::diag(
+            lints::LONG_RUN,
+            scope.sweep.as_ref().map(|s| s.span).unwrap_or(span),
+            format!(
+                "`{name}` is priced at {} on one GPU and {} on 8 CPU threads ({} point{}, {:.2e} particle-steps at most)",
+                days(gpu_s),
+                days(cpu_s),
+                plans.len(),
+                if plans.len() == 1 { "" } else { "s" },
+                plans.iter().map(silo_plan::particle_steps).sum::<f64>()
+            ),
+            Some("`silo plan FILE` gives the price per stage (with this machine's measured rate after `silo bench`); run a slice first (`--set seed=1..=3`), or split the sweep into runs that fit your allocation".into()),
+        ));
+    }
     Some(Lowered {
         name: name.to_string(),
         plans,
     })
+}
+
+fn days(s: f64) -> String {
+    if s >= 86_400.0 {
+        format!(
+            "≈ {} days",
+            crate::diag::num((s / 86_400.0 * 10.0).round() / 10.0)
+        )
+    } else {
+        format!(
+            "≈ {} h",
+            crate::diag::num((s / 3600.0 * 10.0).round() / 10.0)
+        )
+    }
 }
