@@ -281,6 +281,32 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         &out.join("fwl"),
         "fig6_cpu.txt",
     );
+    // The second half, part 1 (GPU, 12e6 steps): the L = 40 cm and R_ave = 0.25 cm rows, their
+    // window tables, and fig. 6 over L = 10 … 80 cm (CPU and GPU widths merged).
+    fit_reproduces(
+        &[
+            "docs/reproduction/data/gpu_width40",
+            "docs/reproduction/data/gpu_radius025",
+        ],
+        &out.join("wr"),
+        "table1_width_radius.txt",
+    );
+    for row in ["width40", "radius025"] {
+        let windows: Vec<String> = (1..=7)
+            .map(|t| format!("docs/reproduction/data/windows/{row}/T={t}s.parquet"))
+            .collect();
+        let refs: Vec<&str> = windows.iter().map(String::as_str).collect();
+        fit_reproduces(
+            &refs,
+            &out.join(format!("w_{row}")),
+            &format!("windows_{row}.txt"),
+        );
+    }
+    fit_reproduces(
+        &["docs/reproduction/data/fixed_wl_10_80.parquet"],
+        &out.join("fwl80"),
+        "fig6_10_80.txt",
+    );
     // And the figures that need only committed data render.
     let figs = out.join("figs");
     let (code, _, err) = silo(&[
@@ -303,6 +329,31 @@ fn reproduction_table_is_regenerated_from_committed_data() {
     ]);
     assert_eq!(code, 0, "{err}");
     not_blank(&figs.join("fig6.png"));
+    // Fig. 12 from the two new rows (their tallest columns' wall profiles), and figs. 5, 11.
+    let (code, _, err) = silo(&[
+        "plot",
+        "docs/reproduction/data/gpu_radius025",
+        "--with",
+        "docs/reproduction/data/gpu_width40",
+        "--figure",
+        "12",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    not_blank(&figs.join("fig12.png"));
+    let (code, _, err) = silo(&[
+        "plot",
+        "docs/reproduction/data/gpu_mu06_long.parquet",
+        "--with",
+        "docs/reproduction/data/gpu_width40",
+        "--figure",
+        "5",
+        "--out",
+        figs.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    not_blank(&figs.join("fig5.png"));
     let _ = std::fs::remove_dir_all(&out);
 }
 
