@@ -217,7 +217,7 @@ impl Plan {
                     t,
                     s.max_steps(self.integrator.dt) >= 1,
                     &format!(
-                        "is shorter than one time step (dt = {:e} s): the stage would take no step",
+                        "is shorter than one time step (dt = {:.3e} s): the stage would take no step",
                         self.integrator.dt
                     ),
                 );
