@@ -64,6 +64,11 @@ lints! {
     STAGE_NAME = "E0411", "unknown-stage-name", Error, "Hook code compares `stage` with a name that is not a stage it runs in: never true.";
     SMALL_CELLS = "W0412", "cells-smaller-than-grain", Warning, "Stress-field cells smaller than one mean grain diameter.";
     SHORT_CADENCE = "W0413", "short-cadence", Warning, "A probe every fewer than 10 steps (a bare number) in a stage of at least 100 000 steps: seconds may have been meant.";
+    DECIMAL_COMMA = "E0414", "decimal-comma", Error, "A sweep list written with decimal commas (`[0,2, 0,4]` is four values).";
+    RANGE_END = "W0415", "range-misses-end", Warning, "A sweep range whose step does not land on its written end (`0.1..=0.8 step 0.3` stops at 0.7).";
+    AXIS_NO_EFFECT = "W0416", "axis-changes-nothing", Warning, "A sweep axis whose values give identical plans (a seed where nothing is random, a `let` nothing depends on).";
+    SET_AND_SWEPT = "W0417", "set-and-swept", Warning, "A key or `let` set in the file that the sweep also sets: the set value is never used.";
+    SWEEP_REPLACED = "W0418", "sweep-replaces-import", Warning, "A sweep that replaces an imported file's sweep (and its axes) whole.";
     IMPORT_MISSING = "E0501", "import-missing", Error, "An imported file does not exist.";
     IMPORT_CYCLE = "E0502", "import-cycle", Error, "Files import each other in a cycle.";
     IMPORT_OVERRIDE = "W0503", "import-overrides-import", Warning, "Two imports set the same key (or `let`, or stage) and the later one, which does not import the earlier, wins; the checked file does not set it.";

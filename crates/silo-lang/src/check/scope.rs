@@ -386,6 +386,21 @@ pub(super) fn add_member(
                     Some("put all axes in one sweep".into()),
                 ));
             }
+            if let Some(prev) = &scope.sweep
+                && prev.span.file != s.span.file
+                && !prev.axes.is_empty()
+            {
+                let names: Vec<String> = prev.axes.iter().map(|a| format!("`{}`", a.key)).collect();
+                diags.push(lints::diag(
+                    lints::SWEEP_REPLACED,
+                    s.span,
+                    format!(
+                        "this sweep replaces the imported sweep over {} whole: those axes are no longer swept",
+                        names.join(", ")
+                    ),
+                    Some("repeat the imported axes here to keep them, or set them to one value to mean it".into()),
+                ));
+            }
             seen.insert("sweep".into(), s.span);
             scope.sweep = Some(s.clone());
         }

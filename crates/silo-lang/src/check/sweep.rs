@@ -142,6 +142,68 @@ pub(super) fn lower(
                 ));
                 continue;
             }
+            // `[0,2, 0,4]`: decimal commas read as four values.
+            let text = &sources.files[ax.span.file].1[ax.span.start.min(ax.span.end)..ax.span.end];
+            if matches!(ax.values, AxisValues::List(_))
+                && let Some(i) = decimal_comma(text)
+            {
+                let at = ax.span.start + i;
+                diags.push(lints::diag(
+                    lints::DECIMAL_COMMA,
+                    Span::new(ax.span.file, at, at + 1),
+                    format!(
+                        "`{}` lists {} values; `{}` reads as two numbers, not a decimal comma",
+                        ax.key,
+                        values.len(),
+                        decimal_pair(text, i)
+                    ),
+                    Some(format!(
+                        "write decimals with a point and separate values with `, `: `{}`",
+                        decimal_pair(text, i).replace(',', ".")
+                    )),
+                ));
+                continue;
+            }
+            // The same value twice, also after unit conversion (`2 mm` and `0.2 cm`).
+            if let Some((a, b)) = (0..values.len())
+                .flat_map(|i| (i + 1..values.len()).map(move |j| (i, j)))
+                .find(|&(i, j)| {
+                    let (x, y) = (values[i].value, values[j].value);
+                    (x - y).abs() <= 1e-12 * x.abs().max(y.abs())
+                })
+            {
+                diags.push(lints::diag(
+                    lints::DUPLICATE,
+                    ax.span,
+                    format!(
+                        "`{}` has the value {} twice (values {} and {}{}): the same point would run twice",
+                        ax.key,
+                        crate::diag::num(values[a].value),
+                        a + 1,
+                        b + 1,
+                        if values[a].dim == Dim::ONE { String::new() } else { format!(", in {}", values[a].dim.cgs_unit()) }
+                    ),
+                    Some("remove the repeated value".into()),
+                ));
+                continue;
+            }
+            // A range whose step does not land on its written end.
+            if let AxisValues::Range(_, b, Some(_)) = &ax.values
+                && let (Some(last), Some(end)) = (values.last(), base.expr(b))
+                && (last.value - end.value).abs() > 1e-9 * end.value.abs().max(1e-300)
+            {
+                diags.push(lints::diag(
+                    lints::RANGE_END,
+                    ax.span,
+                    format!(
+                        "the range of `{}` stops at {}: its end {} is not a whole number of steps from its start",
+                        ax.key,
+                        crate::diag::num(last.value),
+                        crate::diag::num(end.value)
+                    ),
+                    Some("change the step or the end so that the end is reached, or write the values as a list".into()),
+                ));
+            }
             axes.push((key, values));
         }
     }
@@ -224,6 +286,106 @@ pub(super) fn lower(
         !(d.code == lints::UNUSED.code
             && sources.files[d.span.file].1[d.span.start..d.span.end].starts_with('_'))
     });
+    // Axes that change nothing: the seed where nothing is random, any axis whose values give
+    // identical plans (a `let` that nothing the engine sees depends on).
+    if !library && plans.len() == total.max(1) && plans.len() > 1 {
+        let mut stride = 1usize;
+        let strides: Vec<usize> = axes
+            .iter()
+            .rev()
+            .map(|(_, v)| {
+                let s = stride;
+                stride *= v.len();
+                s
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        let strip = |p: &plan::Plan| {
+            let mut q = p.clone();
+            q.point.clear();
+            q.point_meta.clear();
+            q
+        };
+        for (k, (key, values)) in axes.iter().enumerate() {
+            if values.len() < 2 || strides[k] >= plans.len() {
+                continue;
+            }
+            let same = strip(&plans[0]) == strip(&plans[strides[k]]);
+            let ax_span = scope
+                .sweep
+                .as_ref()
+                .and_then(|s| {
+                    s.axes.iter().find(|a| {
+                        let c = canonical(&a.key);
+                        c == *key || (c == "grains.radius" && key == "grains.radius.mean")
+                    })
+                })
+                .map(|a| a.span)
+                .unwrap_or(span);
+            if key == "seed" {
+                let random = plans.iter().any(|p| {
+                    p.grains.radius_half_width > 0.0
+                        || p.stages
+                            .iter()
+                            .any(|s| matches!(&s.kind, plan::StageKind::Fill(f) if f.speed > 0.0))
+                });
+                if !random {
+                    diags.push(lints::diag(
+                        lints::AXIS_NO_EFFECT,
+                        ax_span,
+                        "the seed draws the radii and the fill's velocity directions, but here the \
+                         radii are all equal (ΔR = 0) and the fill speed is 0: every seed runs the \
+                         same experiment",
+                        Some("drop the seed axis, or give the radius a spread (`radius = 0.5 cm ± 0.1 cm`) or the fill a speed".into()),
+                    ));
+                }
+                continue;
+            }
+            if same {
+                let hint = if key == "grains.radius.mean"
+                    && scope
+                        .keys
+                        .get("grains.count")
+                        .is_some_and(|d| uses_length_let(&d.value.expr, scope, &base))
+                {
+                    "`grains.count` is computed from a `let` length, which the sweep over `grains.radius` does not change: sweep that `let` instead".to_string()
+                } else {
+                    "nothing the engine reads depends on it; sweep the key itself, or use the value where it matters".to_string()
+                };
+                diags.push(lints::diag(
+                    lints::AXIS_NO_EFFECT,
+                    ax_span,
+                    format!(
+                        "the axis `{key}` changes nothing in the plan: its points are the same experiment"
+                    ),
+                    Some(hint),
+                ));
+            }
+        }
+    }
+    // A key set as a scalar in this file and swept: the scalar is never used.
+    if let Some(sw) = &scope.sweep {
+        for ax in &sw.axes {
+            let key = canonical(&ax.key);
+            // (A swept `let` must be declared with a default; a key need not be set.)
+            if let Some(d) = scope.keys.get(&key)
+                && d.span.file == ax.span.file
+            {
+                let (line, _) = sources.line_col(ax.span.file, ax.span.start);
+                diags.push(lints::diag(
+                    lints::SET_AND_SWEPT,
+                    d.span,
+                    format!(
+                        "`{}` is set here and swept on line {line}: this value is never used",
+                        ax.key
+                    ),
+                    Some("remove the assignment, or the axis".into()),
+                ));
+            }
+        }
+    }
     // A campaign of days: said where the sweep (or the experiment) is written.
     let gpu_s = silo_plan::gpu_seconds(&plans);
     if !library && gpu_s > 86_400.0 && plans.len() == total.max(1) {
@@ -260,5 +422,64 @@ fn days(s: f64) -> String {
             "≈ {} h",
             crate::diag::num((s / 3600.0 * 10.0).round() / 10.0)
         )
+    }
+}
+
+/// The offset in `text` (a list axis as written) of a comma between two digits with no space,
+/// outside comments: `[0,2, 0,4]`.
+fn decimal_comma(text: &str) -> Option<usize> {
+    let open = text.find('[')?;
+    let b = text.as_bytes();
+    let mut i = open;
+    while i < b.len() {
+        match b[i] {
+            b'/' if b.get(i + 1) == Some(&b'/') => {
+                while i < b.len() && b[i] != b'\n' {
+                    i += 1;
+                }
+            }
+            b'#' => {
+                while i < b.len() && b[i] != b'\n' {
+                    i += 1;
+                }
+            }
+            b',' if i > 0
+                && b[i - 1].is_ascii_digit()
+                && b.get(i + 1).is_some_and(|c| c.is_ascii_digit()) =>
+            {
+                return Some(i);
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    None
+}
+
+/// The number pair around the comma at `i` (`0,2`).
+fn decimal_pair(text: &str, i: usize) -> String {
+    let b = text.as_bytes();
+    let mut s = i;
+    while s > 0 && (b[s - 1].is_ascii_digit() || b[s - 1] == b'.') {
+        s -= 1;
+    }
+    let mut e = i + 1;
+    while e < b.len() && (b[e].is_ascii_digit() || b[e] == b'.') {
+        e += 1;
+    }
+    text[s..e].to_string()
+}
+
+/// Whether `e` names a `let` whose value is a length.
+fn uses_length_let(e: &Expr, scope: &Scope, ev: &Eval) -> bool {
+    match e {
+        Expr::Path(p, _) => scope.lets.get(p).is_some_and(|d| {
+            ev.expr(&d.value.expr).is_some_and(|q| q.dim == Dim::LENGTH)
+                || uses_length_let(&d.value.expr, scope, ev)
+        }),
+        Expr::Binary(_, a, b, _) => uses_length_let(a, scope, ev) || uses_length_let(b, scope, ev),
+        Expr::Neg(a, _) => uses_length_let(a, scope, ev),
+        Expr::Call(_, args, _) => args.iter().any(|a| uses_length_let(a, scope, ev)),
+        _ => false,
     }
 }
