@@ -10,6 +10,8 @@ pub(super) struct Eval<'a> {
     pub(super) visiting: RefCell<Vec<String>>,
     pub(super) diags: RefCell<Vec<Diagnostic>>,
     pub(super) used: &'a RefCell<HashSet<String>>,
+    /// Where the experiment is written: the place of a diagnostic with no key of its own.
+    pub(super) exp_span: Span,
 }
 
 impl Eval<'_> {

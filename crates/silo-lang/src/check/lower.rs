@@ -12,17 +12,50 @@ pub(super) fn lower_point(
     sources: &mut Sources,
     point: Vec<(String, f64)>,
 ) -> Option<plan::Plan> {
-    let k = |key: &str| ev.key(key, scope.keys.get(key).map(|d| d.span).unwrap_or_default());
-    let at = |key: &str| {
-        scope
-            .keys
-            .get(key)
-            .map(|d| d.value.span)
-            .unwrap_or_default()
+    let k = |key: &str| ev.key(key, scope.keys.get(key).map_or(ev.exp_span, |d| d.span));
+    // A swept key's value comes from its sweep axis: reported there, with the point named,
+    // not at the line (perhaps in a library) that set its default.
+    let axis = |key: &str| {
+        scope.sweep.as_ref().and_then(|sw| {
+            sw.axes.iter().find(|a| {
+                let c = canonical(&a.key);
+                c == key || (key == "grains.radius" && c.starts_with("grains.radius"))
+            })
+        })
+    };
+    let at = |key: &str| match axis(key) {
+        Some(a) => a.span,
+        None => scope.keys.get(key).map_or(ev.exp_span, |d| d.value.span),
+    };
+    let point_note = |key: &str| match axis(key) {
+        Some(a) => {
+            let c = canonical(&a.key);
+            let c = if c == "grains.radius" {
+                "grains.radius.mean".to_string()
+            } else {
+                c
+            };
+            ev.overrides
+                .get(&c)
+                .map(|q| {
+                    format!(
+                        " (at the sweep point `{} = {}`)",
+                        a.key,
+                        crate::diag::num(q.value)
+                    )
+                })
+                .unwrap_or_default()
+        }
+        None => String::new(),
     };
     let range = |key: &str, ok: bool, why: &str| {
         if !ok {
-            ev.err(lints::OUT_OF_RANGE, at(key), format!("`{key}` {why}"), None);
+            ev.err(
+                lints::OUT_OF_RANGE,
+                at(key),
+                format!("`{key}` {why}{}", point_note(key)),
+                None,
+            );
         }
     };
     let width = k("silo.width");
@@ -249,7 +282,7 @@ pub(super) fn lower_point(
     if stages.is_empty() && !library {
         ev.err(
             lints::MISSING_REQUIRED,
-            Span::default(),
+            ev.exp_span,
             format!("experiment `{name}` has no stages"),
             Some("add at least `stage fill { … }` (or import \"std/paper2018.silo\")".into()),
         );
@@ -381,8 +414,7 @@ pub(super) fn lower_point(
                     .stages
                     .iter()
                     .find(|s| s.name == stage)
-                    .map(|s| s.span)
-                    .unwrap_or_default(),
+                    .map_or(ev.exp_span, |s| s.span),
                 None => at(&v.silo_key),
             };
             ev.err(

@@ -146,6 +146,9 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
         &mut diags,
     );
     import_conflicts(&defaults, &root_ast, &graph, &out.sources, &mut diags);
+    let import_failed = diags
+        .iter()
+        .any(|d| d.code == lints::IMPORT_MISSING.code || d.code == lints::SYNTAX.code);
     defaults.extend(root_ast.defaults.iter().cloned().map(|m| (m, true)));
 
     let mut names = HashSet::new();
@@ -204,6 +207,10 @@ pub fn check_with(root: &str, loader: &dyn Loader, overrides: &[String]) -> Chec
         // Per experiment: one experiment's mistake never hides another's diagnostic.
         let mut own = diags.split_off(first);
         drop_consequences(&mut own);
+        if import_failed {
+            // What a file that could not be imported would have set is not missing twice.
+            own.retain(|d| d.code != lints::MISSING_REQUIRED.code);
+        }
         diags.extend(own);
     }
     dedup(&mut diags);

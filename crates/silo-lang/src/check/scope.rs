@@ -149,8 +149,15 @@ pub(super) fn load_imports(
         match loader.load(&imp.path, from.as_deref()) {
             Err(why) => {
                 // A file found but not read (not UTF-8, too large) has its fix in the message.
-                let help = (why.starts_with("cannot read") || why.starts_with("the standard library"))
-                    .then(|| "standard-library modules start with `std/`; other paths are relative to the importing file".into());
+                let help = did_you_mean(
+                    &imp.path,
+                    crate::loader::STDLIB.iter().map(|(p, _)| *p),
+                )
+                .filter(|_| imp.path.starts_with("std/"))
+                .or_else(|| {
+                    (why.starts_with("cannot read") || why.starts_with("the standard library"))
+                        .then(|| "standard-library modules start with `std/`; other paths are relative to the importing file".into())
+                });
                 diags.push(lints::diag(lints::IMPORT_MISSING, imp.span, why, help))
             }
             Ok((name, text)) => {

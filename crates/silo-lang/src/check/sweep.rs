@@ -20,6 +20,7 @@ pub(super) fn lower(
         visiting: Default::default(),
         diags: Default::default(),
         used: &used,
+        exp_span: span,
     };
     // Required keys.
     if !library {
@@ -252,6 +253,7 @@ pub(super) fn lower(
             visiting: Default::default(),
             diags: Default::default(),
             used: &used,
+            exp_span: span,
         };
         let p = lower_point(name, &ev, scope, library, loader, sources, point).map(|mut p| {
             p.point_meta = point_meta.clone();
