@@ -106,7 +106,7 @@ pub(super) fn lower_point(
                 &format!(
                     "must be a whole number, not {}: write `round(…)`, `floor(…)` or `ceil(…)` \
                      around the expression to say how it is rounded",
-                    c.value
+                    crate::diag::num(c.value)
                 ),
             );
         } else {
@@ -543,7 +543,10 @@ pub(super) fn cadence(ev: &Eval, e: &Expr, dt: Option<f64>) -> Option<u64> {
         ev.err(
             lints::OUT_OF_RANGE,
             e.span(),
-            format!("a cadence must be a whole number of steps ≥ 1, not {steps}"),
+            format!(
+                "a cadence must be a whole number of steps ≥ 1, not {}",
+                crate::diag::num(steps)
+            ),
             None,
         );
         return None;
@@ -637,7 +640,10 @@ pub(super) fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<
                 ev.err(
                     lints::OUT_OF_RANGE,
                     p.span,
-                    format!("cells_across must be a whole number in 1..=10000, not {n}"),
+                    format!(
+                        "cells_across must be a whole number in 1..=10000, not {}",
+                        crate::diag::num(n)
+                    ),
                     None,
                 );
             }

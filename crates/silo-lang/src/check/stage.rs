@@ -317,8 +317,9 @@ pub(super) fn lower_stage(
                     lints::OUT_OF_RANGE,
                     st.span,
                     format!(
-                        "lower stage `{}` moves the base up (base_velocity = +{v} cm/s), into the column",
-                        st.name
+                        "lower stage `{}` moves the base up (base_velocity = +{} cm/s), into the column",
+                        st.name,
+                        crate::diag::num(v)
                     ),
                     Some("lowering needs a negative velocity, e.g. `base_velocity = -0.001 * sqrt(4 * g * grains.radius.mean)`; a base pushed up belongs in a `custom` stage".into()),
                 );
