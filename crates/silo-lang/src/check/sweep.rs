@@ -345,17 +345,23 @@ pub(super) fn lower(
                 }
                 continue;
             }
+            // `grains.count = round(4000 * (0.5 cm / r)^2)` with `let r`: sweeping the radius
+            // leaves the count where `r` put it (the mass per height is not kept).
+            if key == "grains.radius.mean"
+                && let Some(d) = scope.keys.get("grains.count")
+                && uses_length_let(&d.value.expr, scope, &base)
+            {
+                diags.push(lints::diag(
+                    lints::AXIS_NO_EFFECT,
+                    ax_span,
+                    "the sweep over `grains.radius` does not reach `grains.count`, which is \
+                     computed from a `let` length: every point keeps the count of the `let`'s value",
+                    Some("sweep the `let` instead (`sweep { r = [0.5 cm, 0.25 cm] }` with `radius = r ± 0.2 * r`)".into()),
+                ));
+                continue;
+            }
             if same {
-                let hint = if key == "grains.radius.mean"
-                    && scope
-                        .keys
-                        .get("grains.count")
-                        .is_some_and(|d| uses_length_let(&d.value.expr, scope, &base))
-                {
-                    "`grains.count` is computed from a `let` length, which the sweep over `grains.radius` does not change: sweep that `let` instead".to_string()
-                } else {
-                    "nothing the engine reads depends on it; sweep the key itself, or use the value where it matters".to_string()
-                };
+                let hint = "nothing the engine reads depends on it; sweep the key itself, or use the value where it matters".to_string();
                 diags.push(lints::diag(
                     lints::AXIS_NO_EFFECT,
                     ax_span,
