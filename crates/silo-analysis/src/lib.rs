@@ -16,6 +16,7 @@ pub mod plot;
 pub mod points;
 pub mod report;
 pub mod table;
+pub mod table1;
 
 /// What can go wrong in an analysis; every message says what is missing and how to get it.
 #[derive(Debug, thiserror::Error)]

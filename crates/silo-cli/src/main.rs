@@ -1,5 +1,6 @@
-//! The `silo` command line: `silo check` lints `.silo` files, `silo plan` prints the lowered
-//! plan. The only crate that prints.
+//! The `silo` command line: arguments, terminal output and exit codes over silo-lang (check,
+//! plan), silo-runner (run, submit, status, collect, bench) and silo-analysis (fit, plot). The
+//! only crate that prints.
 
 use clap::{Parser, Subcommand, ValueEnum};
 use silo_lang::{Checked, FsLoader, Severity, check_with};
@@ -59,7 +60,6 @@ fn stdout_failed(e: std::io::Error) -> ! {
 mod bench;
 mod cluster;
 mod fit;
-mod lock;
 mod plot;
 mod run;
 mod signals;
@@ -164,49 +164,8 @@ fn main() -> ExitCode {
     }
 }
 
-/// The .silo files of `paths` (files as given, folders recursively, sorted); a folder reached
-/// twice (a symlink loop, or a link to a folder already listed) is read once.
-fn collect(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
-    collect_from(paths, &mut std::collections::HashSet::new())
-}
-
-fn collect_from(
-    paths: &[PathBuf],
-    seen: &mut std::collections::HashSet<PathBuf>,
-) -> Result<Vec<PathBuf>, String> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let real = std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
-            if !seen.insert(real) {
-                continue;
-            }
-            let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
-                .map_err(|e| format!("cannot read folder {}: {e}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .collect();
-            entries.sort();
-            let files: Vec<PathBuf> = entries
-                .iter()
-                .filter(|e| {
-                    e.is_file() && e.extension().is_some_and(|x| x == "silo" || x == "rhai")
-                })
-                .cloned()
-                .collect();
-            out.extend(files);
-            let dirs: Vec<PathBuf> = entries.into_iter().filter(|e| e.is_dir()).collect();
-            out.extend(collect_from(&dirs, seen)?);
-        } else if p.exists() {
-            out.push(p.clone());
-        } else {
-            return Err(format!("no such file or folder: {}", p.display()));
-        }
-    }
-    Ok(out)
-}
-
 fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[String]) -> ExitCode {
-    let files = match collect(paths) {
+    let files = match silo_lang::loader::source_files(paths) {
         Ok(f) => f,
         Err(e) => {
             errln!("error: {e}");
@@ -238,50 +197,6 @@ fn run_check(paths: &[PathBuf], format: Format, deny_warnings: bool, sets: &[Str
     } else {
         ExitCode::SUCCESS
     }
-}
-
-/// Steps of one stage of a plan: a settle stage counted at its time limit (an upper bound), a
-/// lower or custom stage at its duration, a fill stage as 0.
-fn stage_steps(p: &silo_plan::Plan, s: &silo_plan::Stage) -> u64 {
-    silo_plan::priced_steps(s, p.integrator.dt)
-}
-
-/// Upper bounds of the steps (all points) and particle-steps of `plans` ([`stage_steps`]).
-fn cost(plans: &[silo_plan::Plan]) -> (u64, f64) {
-    let (mut steps, mut psteps) = (0u64, 0.0f64);
-    for p in plans {
-        let n: u64 = p.stages.iter().map(|s| stage_steps(p, s)).sum();
-        steps = steps.saturating_add(n);
-        psteps += n as f64 * p.grains.count as f64;
-    }
-    (steps, psteps)
-}
-
-/// Per stage (by name, in order): kind, steps over all points, particle-steps, and whether
-/// that is an upper bound (a settle stage ends on its condition).
-fn stage_costs(plans: &[silo_plan::Plan]) -> Vec<(String, &'static str, u64, f64, bool)> {
-    use silo_plan::StageKind;
-    let mut out: Vec<(String, &'static str, u64, f64, bool)> = Vec::new();
-    for p in plans {
-        for s in &p.stages {
-            let (kind, upper) = match &s.kind {
-                StageKind::Fill(_) => ("fill", false),
-                StageKind::Settle(_) => ("settle", true),
-                StageKind::Lower(_) => ("lower", false),
-                StageKind::Custom(_) => ("custom", false),
-            };
-            let n = stage_steps(p, s);
-            let ps = n as f64 * p.grains.count as f64;
-            match out.iter_mut().find(|r| r.0 == s.name) {
-                Some(r) => {
-                    r.2 = r.2.saturating_add(n);
-                    r.3 += ps;
-                }
-                None => out.push((s.name.clone(), kind, n, ps, upper)),
-            }
-        }
-    }
-    out
 }
 
 fn run_plan(
@@ -322,59 +237,11 @@ fn run_plan(
             },
             None => e.plans.clone(),
         };
-        let (steps, psteps) = cost(&plans);
-        let stages = stage_costs(&plans);
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let ((cpu_s, cpu_src), (gpu_s, gpu_src)) = bench::estimate(&plans, cores);
-        let mut text = format!(
-            "{}: {} point{}, {:.3e} particle-steps and {:.3e} steps at most (settle stages at their time limit)\n",
-            e.name,
-            plans.len(),
-            if plans.len() == 1 { "" } else { "s" },
-            psteps,
-            steps as f64,
-        );
-        text += &format!(
-            "  {:<14} {:<7} {:>16} {:>16}\n",
-            "stage", "kind", "steps", "particle-steps"
-        );
-        for (name, kind, n, ps, upper) in &stages {
-            let show = |x: f64| match (x == 0.0, *upper) {
-                (true, _) => "0".to_string(),
-                (false, true) => format!("≤ {x:.3e}"),
-                (false, false) => format!("{x:.3e}"),
-            };
-            text += &format!(
-                "  {:<14} {:<7} {:>16} {:>16}\n",
-                name,
-                kind,
-                show(*n as f64),
-                show(*ps)
-            );
-        }
-        text += &format!(
-            "  estimated wall time: ≈ {} on this CPU ({cores} thread{}; rate: {cpu_src}), ≈ {} on one GPU ({gpu_src}); settle stages may end sooner\n",
-            bench::human(cpu_s),
-            if cores == 1 { "" } else { "s" },
-            bench::human(gpu_s),
-        );
-        human.push_str(&text);
-        exps.push(serde_json::json!({
-            "experiment": e.name,
-            "points": e.plans.len(),
-            "cost": {
-                "steps_max": steps,
-                "particle_steps_max": psteps,
-                "stages": stages.iter().map(|(name, kind, n, ps, upper)| serde_json::json!({
-                    "stage": name, "kind": kind, "steps": n, "particle_steps": ps, "upper_bound": upper,
-                })).collect::<Vec<_>>(),
-                "estimated_seconds": {
-                    "cpu": cpu_s, "cpu_threads": cores, "cpu_rate_from": cpu_src,
-                    "gpu": gpu_s, "gpu_rate_from": gpu_src,
-                },
-            },
-            "plans": plans,
-        }));
+        let price = silo_runner::bench::Price::of(&e.name, e.plans.len(), &plans);
+        human.push_str(&price.human());
+        let mut j = price.json();
+        j["plans"] = serde_json::json!(plans);
+        exps.push(j);
     }
     if exps.is_empty() {
         errln!(

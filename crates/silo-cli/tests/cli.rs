@@ -194,16 +194,20 @@ fn a_point_too_large_for_memory_is_refused() {
                     .ok()
             })
     };
+    // SILO_REQUIRE_MEMORY_REFUSAL=1 (set by .ci/run): a skip is a failure.
+    let required = std::env::var("SILO_REQUIRE_MEMORY_REFUSAL").is_ok_and(|v| v == "1");
+    let skip = |why: String| {
+        assert!(!required, "SILO_REQUIRE_MEMORY_REFUSAL=1, but {why}");
+        eprintln!("SKIPPED: {why}");
+    };
     let (Some(mem), swap) = (kib("MemTotal"), kib("SwapTotal").unwrap_or(0.0)) else {
-        eprintln!("SKIPPED: no /proc/meminfo here");
-        return;
+        return skip("no /proc/meminfo here".into());
     };
     if (mem + swap) * 1024.0 > 70e9 {
-        eprintln!(
-            "SKIPPED: this machine may hold 1e8 grains ({:.0} GiB)",
+        return skip(format!(
+            "this machine may hold 1e8 grains ({:.0} GiB)",
             (mem + swap) / 1048576.0
-        );
-        return;
+        ));
     }
     let d = std::env::temp_dir().join(format!("silo-oom-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);

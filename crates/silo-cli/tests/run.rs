@@ -723,6 +723,11 @@ fn full_disk_fails_honestly() {
         .status()
         .is_ok_and(|s| s.success());
     if !mounted {
+        // SILO_REQUIRE_TMPFS=1 (set by .ci/run): a skip is a failure.
+        assert!(
+            !std::env::var("SILO_REQUIRE_TMPFS").is_ok_and(|v| v == "1"),
+            "SILO_REQUIRE_TMPFS=1, but a small tmpfs cannot be mounted here (needs root)"
+        );
         eprintln!("-- skipped: cannot mount a small tmpfs here (needs root)");
         return;
     }

@@ -43,19 +43,11 @@ pub fn compile_ptx_with(arch: &str, step_maxreg: u32) -> Result<String, String> 
         fmad: Some(false),
         prec_div: Some(true),
         prec_sqrt: Some(true),
-        options: vec![
-            format!("--gpu-architecture={arch}"),
-            "--std=c++17".into(),
-            // The constants both sides rely on, from their Rust definitions.
-            format!("-DSLOTS={}", silo_dem::neighbor::SLOTS),
-            format!("-DCELL_CAP={}", crate::ensemble::CELL_CAP),
-            format!("-DMAX_CUTS={}", crate::ensemble::MAX_CUTS),
-            format!(
-                "-DSILO_PARAMS_SIZE={}",
-                std::mem::size_of::<crate::ensemble::SiloParams>()
-            ),
-            format!("-DSTEP_MAXNREG={step_maxreg}"),
-        ],
+        options: [
+            vec![format!("--gpu-architecture={arch}"), "--std=c++17".into()],
+            crate::abi::nvrtc_defines(step_maxreg),
+        ]
+        .concat(),
         name: Some("dem.cu".into()),
         ..Default::default()
     };

@@ -9,6 +9,7 @@
 //! [`CudaBackend`] is an ensemble of one and implements [`silo_dem::Backend`].
 //! This is the only crate of the workspace with `unsafe` code; each block says why it is sound.
 
+mod abi;
 mod ensemble;
 mod kernels;
 pub mod parity;

@@ -148,8 +148,8 @@ pub enum DemError {
 
 impl DemError {
     /// What kind of failure this is, for the exit code and for a reader of the manifest.
-    pub fn class(&self) -> crate::run::FailureClass {
-        use crate::run::FailureClass as C;
+    pub fn class(&self) -> FailureClass {
+        use FailureClass as C;
         match self {
             DemError::Output(_) | DemError::Checkpoint(_) => C::Output,
             DemError::Hook(_) | DemError::HookBase { .. } | DemError::TooFastHookBase { .. } => {
@@ -221,10 +221,26 @@ pub fn report(e: &(dyn std::error::Error + 'static)) -> String {
 /// Result alias for the engine.
 pub type Result<T, E = DemError> = std::result::Result<T, E>;
 
+/// The kinds of error that end a run, each with its own exit code of `silo run`
+/// (docs/outputs.md; the codes themselves are the command line's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FailureClass {
+    /// The simulation itself: a non-finite state, an escaped or too fast grain, a neighbour
+    /// overflow, an invalid parameter (exit 1).
+    Simulation,
+    /// A hook failed, or drove the base into one of the above (exit 3).
+    Hook,
+    /// A table, manifest, snapshot or checkpoint could not be written (exit 4).
+    Output,
+    /// The backend's device failed (exit 5).
+    Device,
+}
+
 #[cfg(test)]
 mod tests {
+    use super::FailureClass;
     use super::*;
-    use crate::run::FailureClass;
 
     #[derive(Debug, thiserror::Error)]
     #[error("{path}: disk full (writing 10 bytes)")]
@@ -242,7 +258,6 @@ mod tests {
             source: io(),
         }));
         assert_eq!(out.class(), FailureClass::Output);
-        assert_eq!(out.class().exit_code(), 4);
         // The cause is kept whole and can be downcast; the one-line report says each thing once.
         match &out {
             DemError::Output(c) => assert!(c.get().downcast_ref::<Outer>().is_some()),
@@ -253,7 +268,6 @@ mod tests {
             "output: a/forces.parquet: disk full (writing 10 bytes)"
         );
         let hook = DemError::Hook(Cause::new(io()));
-        assert_eq!(hook.class().exit_code(), 3);
         let blamed = DemError::HookBase {
             source: Box::new(DemError::Escaped {
                 step: 1,
@@ -270,19 +284,23 @@ mod tests {
             grain: 1,
             what: "x".into(),
         };
-        assert_eq!(physics.class().exit_code(), 1);
         let device = DemError::Backend {
             backend: "cuda",
             message: "lost".into(),
         };
-        assert_eq!(device.class().exit_code(), 5);
-        assert_eq!(DemError::Device(Cause::new(io())).class().exit_code(), 5);
         let full = DemError::CellOverflow {
             step: 9,
             grain: 2,
             cap: 8,
         };
         assert_eq!(full.class(), FailureClass::Simulation);
+        assert_eq!(hook.class(), FailureClass::Hook);
+        assert_eq!(physics.class(), FailureClass::Simulation);
+        assert_eq!(device.class(), FailureClass::Device);
+        assert_eq!(
+            DemError::Device(Cause::new(io())).class(),
+            FailureClass::Device
+        );
         assert_eq!(
             Cause::new(io()),
             Cause::new(io()),

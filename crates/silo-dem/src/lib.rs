@@ -41,8 +41,9 @@ pub mod stats;
 
 pub use backend::Backend;
 pub use cpu::CpuBackend;
-pub use error::{Cause, DemError, Result, report};
+pub use error::{Cause, DemError, FailureClass, Result, report};
 pub use group::{CpuGroup, Group, Lockstep, Member};
 pub use measure::{Observation, ObserveRequest};
 pub use params::{ContactLaw, Model};
+pub use run::RunStatus;
 pub use state::{BaseMotion, ContactHistory, GrainState, Snapshot};

@@ -3,7 +3,7 @@
 //! no scripting language: those live behind the [`Sink`] and [`Hooks`] traits.
 
 use crate::backend::Backend;
-use crate::error::{DemError, Result};
+use crate::error::{DemError, FailureClass, Result};
 use crate::measure::{Observation, ObserveRequest};
 use silo_plan::{HookPoint, Plan, ProbeKind, StageKind};
 
@@ -126,38 +126,86 @@ pub struct Summary {
     /// Total grain mass Σm [g] (the weight is Σm·g).
     #[serde(deserialize_with = "f64_or_nan")]
     pub mass: f64,
-    /// How the run ended: "completed", "interrupted", or the error.
-    pub status: String,
+    /// How the run ended.
+    pub status: RunStatus,
     /// What kind of error ended the run, when one did (sets `silo run`'s exit code).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure: Option<FailureClass>,
 }
 
-/// The kinds of error that end a run, each with its own exit code of `silo run`
-/// (docs/outputs.md).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FailureClass {
-    /// The simulation itself: a non-finite state, an escaped or too fast grain, a neighbour
-    /// overflow, an invalid parameter (exit 1).
-    Simulation,
-    /// A hook failed, or drove the base into one of the above (exit 3).
-    Hook,
-    /// A table, manifest, snapshot or checkpoint could not be written (exit 4).
-    Output,
-    /// The backend's device failed (exit 5).
-    Device,
+/// How a run stands or ended, as `manifest.json` and the summary tables spell it:
+/// `running`, `completed`, `interrupted` (stopped by a signal, resumable) or `failed: WHY`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum RunStatus {
+    /// Stepping now (or killed without a chance to say otherwise).
+    #[default]
+    Running,
+    /// Every stage ran to its end.
+    Completed,
+    /// Stopped on request after a checkpoint; `silo run --resume` continues it.
+    Interrupted,
+    /// Ended by an error (its one-line report).
+    Failed(String),
 }
 
-impl FailureClass {
-    /// The exit code of `silo run` for a point that failed so.
-    pub fn exit_code(self) -> u8 {
-        match self {
-            FailureClass::Simulation => 1,
-            FailureClass::Hook => 3,
-            FailureClass::Output => 4,
-            FailureClass::Device => 5,
+impl RunStatus {
+    /// Reads the written form; anything that is not one of the three words is a failure
+    /// (its text with a leading `failed: ` dropped).
+    pub fn parse(s: &str) -> RunStatus {
+        match s {
+            "running" => RunStatus::Running,
+            "completed" => RunStatus::Completed,
+            "interrupted" => RunStatus::Interrupted,
+            other => RunStatus::Failed(
+                other
+                    .strip_prefix("failed: ")
+                    .or_else(|| other.strip_prefix("failed"))
+                    .unwrap_or(other)
+                    .to_string(),
+            ),
         }
+    }
+
+    /// The one word of the state: `running`, `completed`, `interrupted` or `failed`.
+    pub fn word(&self) -> &'static str {
+        match self {
+            RunStatus::Running => "running",
+            RunStatus::Completed => "completed",
+            RunStatus::Interrupted => "interrupted",
+            RunStatus::Failed(_) => "failed",
+        }
+    }
+
+    /// Whether the run ended with every stage done.
+    pub fn is_completed(&self) -> bool {
+        *self == RunStatus::Completed
+    }
+
+    /// Whether the run ended in an error.
+    pub fn is_failed(&self) -> bool {
+        matches!(self, RunStatus::Failed(_))
+    }
+}
+
+impl std::fmt::Display for RunStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunStatus::Failed(why) => write!(f, "failed: {why}"),
+            s => f.write_str(s.word()),
+        }
+    }
+}
+
+impl serde::Serialize for RunStatus {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for RunStatus {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Ok(RunStatus::parse(&s))
     }
 }
 
@@ -244,7 +292,7 @@ pub fn run_from(
 ) -> Result<Summary> {
     let dt = plan.integrator.dt;
     let mut base_samples: Vec<f64> = Vec::new();
-    let mut status = "completed".to_string();
+    let mut status = RunStatus::Completed;
     let result = (|| -> Result<()> {
         for (si, stage) in plan.stages.iter().enumerate() {
             if matches!(stage.kind, StageKind::Fill(_))
@@ -254,7 +302,7 @@ pub fn run_from(
             }
             let resumed = resume.as_ref().filter(|r| r.stage == si);
             if progress.interrupted() {
-                status = "interrupted".into();
+                status = RunStatus::Interrupted;
                 return Ok(());
             }
             let limit = stage.max_steps(dt);
@@ -439,7 +487,7 @@ pub fn run_from(
                     ckpt.save(&state, backend, sink)?;
                 }
                 if stop {
-                    status = "interrupted".into();
+                    status = RunStatus::Interrupted;
                     return Ok(());
                 }
             }
@@ -457,7 +505,7 @@ pub fn run_from(
         Ok(())
     })();
     if let Err(e) = &result {
-        status = format!("failed: {e}");
+        status = RunStatus::Failed(e.to_string());
         ckpt.failed(e, backend)?;
     }
     let o = backend.observe(&ObserveRequest {
@@ -497,7 +545,7 @@ pub fn run_from(
         failure: result.as_ref().err().map(DemError::class),
     };
     sink.finish(&summary, backend)?;
-    if result.is_ok() && summary.status == "completed" {
+    if result.is_ok() && summary.status.is_completed() {
         let state = RunState {
             stage: plan.stages.len(),
             done: 0,
@@ -548,11 +596,6 @@ fn blame_hook(e: DemError, set_by: &Option<(f64, String)>, dt: f64) -> DemError 
     }
 }
 
-/// The most steps `stage` can take (its duration or time limit in steps; the fill: 0).
-pub fn stage_steps(stage: &silo_plan::Stage, dt: f64) -> u64 {
-    stage.max_steps(dt)
-}
-
 /// Checks that a checkpoint's driver state and snapshot can belong to `plan`: the stage index
 /// is one the driver checkpoints in, its steps fit the stage, the snapshot's step, time, grain
 /// count and (for plans without hooks, whose base follows the stages alone) base motion agree.
@@ -576,7 +619,7 @@ pub fn validate_resume(
             state.stage, stage.name
         ));
     }
-    let limit = stage_steps(stage, dt);
+    let limit = stage.max_steps(dt);
     if state.done > limit {
         return Err(format!(
             "state.done = {} exceeds the {limit} steps of stage `{}`",
@@ -591,7 +634,7 @@ pub fn validate_resume(
     }
     let earlier: u64 = plan.stages[..state.stage]
         .iter()
-        .map(|s| stage_steps(s, dt))
+        .map(|s| s.max_steps(dt))
         .fold(0u64, |a, b| a.saturating_add(b));
     if snap.step - state.done > earlier {
         return Err(format!(
@@ -629,7 +672,7 @@ pub fn validate_resume(
         };
         let mut z = plan.silo.base_height;
         for s in &plan.stages[..state.stage] {
-            z += velocity(s) * (stage_steps(s, dt) as f64 * dt);
+            z += velocity(s) * (s.max_steps(dt) as f64 * dt);
         }
         let v = velocity(stage);
         z += v * (state.done as f64 * dt);
@@ -720,7 +763,7 @@ mod tests {
         let s = Summary {
             kinetic_energy: f64::NAN,
             base_stress: 2.5,
-            status: "failed: x".into(),
+            status: RunStatus::Failed("x".into()),
             failure: Some(FailureClass::Simulation),
             ..Summary::default()
         };

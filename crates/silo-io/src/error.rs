@@ -63,6 +63,7 @@ pub enum OutputError {
     State(String),
 }
 
+#[cfg(feature = "engine")]
 impl From<OutputError> for silo_dem::DemError {
     fn from(e: OutputError) -> silo_dem::DemError {
         silo_dem::DemError::Output(silo_dem::Cause::new(e))

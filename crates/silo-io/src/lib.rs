@@ -8,13 +8,18 @@
 //! `summary.parquet`.
 
 mod atomic;
+#[cfg(feature = "engine")]
 pub mod dump;
 mod error;
+#[cfg(feature = "engine")]
 pub mod sink;
+#[cfg(feature = "engine")]
 pub mod summary;
 pub mod table;
 
 pub use atomic::write_atomic;
 pub use error::OutputError;
+#[cfg(feature = "engine")]
 pub use sink::ParquetSink;
+#[cfg(feature = "engine")]
 pub use summary::{write_sweep_summary, write_sweep_summary_json};

@@ -8,7 +8,7 @@ use crate::{OutputError, write_atomic};
 use silo_dem::Result;
 use silo_dem::backend::Backend;
 use silo_dem::measure::Observation;
-use silo_dem::run::{Sink, Summary};
+use silo_dem::run::{RunStatus, Sink, Summary};
 use silo_plan::{Plan, ProbeKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -175,16 +175,15 @@ impl ParquetSink {
     }
 
     /// Writes every table and the manifest now (atomically).
-    pub fn flush(&mut self, status: &str) -> Result<()> {
+    pub fn flush(&mut self, status: &RunStatus) -> Result<()> {
         let written = self.write_tables();
         // A table that cannot be written fails the run; the manifest (small) still says so.
         let status = match &written {
-            Err(e) if !status.starts_with("failed") => {
-                format!("failed: {}", silo_dem::report(e))
-            }
-            _ => status.to_string(),
+            Err(e) if !status.is_failed() => RunStatus::Failed(silo_dem::report(e)),
+            _ => status.clone(),
         };
-        self.manifest.insert("status".into(), status.into());
+        self.manifest
+            .insert("status".into(), status.to_string().into());
         let manifest = serde_json::to_vec_pretty(&self.manifest)
             .map_err(|source| OutputError::Json {
                 what: "manifest",
@@ -444,7 +443,7 @@ impl Sink for ParquetSink {
             ProbeKind::Snapshot => self.snapshot(o, backend)?,
         }
         if self.last_flush.elapsed() >= self.flush_every {
-            self.flush("running")?;
+            self.flush(&RunStatus::Running)?;
         }
         Ok(())
     }
@@ -476,9 +475,7 @@ impl Sink for ParquetSink {
         self.manifest
             .insert("snapshots".into(), self.snapshots.into());
         let status = match &written {
-            Err(e) if !s.status.starts_with("failed") => {
-                format!("failed: {}", silo_dem::report(e))
-            }
+            Err(e) if !s.status.is_failed() => RunStatus::Failed(silo_dem::report(e)),
             _ => s.status.clone(),
         };
         let flushed = self.flush(&status);

@@ -103,7 +103,7 @@ pub fn summary_table(rows: &[(Plan, Summary)]) -> Result<Table, OutputError> {
             ("psi6", measured(s.psi6)),
             ("kinetic_energy", measured(s.kinetic_energy)),
             ("mass", s.mass.into()),
-            ("status", s.status.as_str().into()),
+            ("status", Value::Str(s.status.to_string())),
             ("column_top", measured(s.column_top)),
             ("gravity", p.gravity.into()),
             ("base_stress_n_eff", stat(s.base_stress_n_eff)),
@@ -192,13 +192,13 @@ mod tests {
             base_stress_n_eff: 4.0,
             column_height: 10.0,
             kinetic_energy: f64::NAN,
-            status: "completed".into(),
+            status: silo_dem::RunStatus::Completed,
             ..Summary::default()
         };
         let unsampled = Summary {
             base_stress: 81471.0,
             base_stress_samples: 0,
-            status: "interrupted".into(),
+            status: silo_dem::RunStatus::Interrupted,
             ..sampled.clone()
         };
         let rows = vec![

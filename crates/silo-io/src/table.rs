@@ -119,6 +119,7 @@ impl Col {
             Col::Str(_) => Kind::Str,
         }
     }
+    #[cfg(feature = "engine")]
     fn len(&self) -> usize {
         match self {
             Col::F64(v) => v.len(),
@@ -292,11 +293,13 @@ impl Table {
     }
 
     /// The columns' data, for a checkpoint.
+    #[cfg(feature = "engine")]
     pub(crate) fn data(&self) -> Vec<Col> {
         self.cols.iter().map(|(_, _, c)| c.clone()).collect()
     }
 
     /// Restores [`Table::data`]: the same columns, types and lengths, or an error.
+    #[cfg(feature = "engine")]
     pub(crate) fn restore(&mut self, data: Vec<Col>) -> Result<(), OutputError> {
         let bad = |m: String| OutputError::State(format!("table {}: {m}", self.name));
         if data.len() != self.cols.len() {

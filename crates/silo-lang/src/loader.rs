@@ -192,3 +192,45 @@ impl Loader for LineEnds<'_> {
         })
     }
 }
+
+/// The `.silo` and `.rhai` files of `paths` (files as given, folders recursively, sorted), as
+/// `silo check` reads them; a folder reached twice (a symlink loop, or a link to a folder
+/// already listed) is read once.
+pub fn source_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
+    collect_from(paths, &mut std::collections::HashSet::new())
+}
+
+fn collect_from(
+    paths: &[PathBuf],
+    seen: &mut std::collections::HashSet<PathBuf>,
+) -> Result<Vec<PathBuf>, String> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let real = std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
+            if !seen.insert(real) {
+                continue;
+            }
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| format!("cannot read folder {}: {e}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .collect();
+            entries.sort();
+            let files: Vec<PathBuf> = entries
+                .iter()
+                .filter(|e| {
+                    e.is_file() && e.extension().is_some_and(|x| x == "silo" || x == "rhai")
+                })
+                .cloned()
+                .collect();
+            out.extend(files);
+            let dirs: Vec<PathBuf> = entries.into_iter().filter(|e| e.is_dir()).collect();
+            out.extend(collect_from(&dirs, seen)?);
+        } else if p.exists() {
+            out.push(p.clone());
+        } else {
+            return Err(format!("no such file or folder: {}", p.display()));
+        }
+    }
+    Ok(out)
+}

@@ -202,6 +202,68 @@ pub fn particle_steps(plan: &Plan) -> f64 {
         * plan.grains.count as f64
 }
 
+/// Upper bounds of the steps (all points) and particle-steps of `plans`, each stage at its
+/// [`priced_steps`].
+pub fn cost(plans: &[Plan]) -> (u64, f64) {
+    let (mut steps, mut psteps) = (0u64, 0.0f64);
+    for p in plans {
+        let n: u64 = p
+            .stages
+            .iter()
+            .map(|s| priced_steps(s, p.integrator.dt))
+            .sum();
+        steps = steps.saturating_add(n);
+        psteps += n as f64 * p.grains.count as f64;
+    }
+    (steps, psteps)
+}
+
+/// The price of one stage (by name) over a sweep's points, as `silo plan` prints it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageCost {
+    /// The stage's name.
+    pub name: String,
+    /// `fill`, `settle`, `lower` or `custom`.
+    pub kind: &'static str,
+    /// Steps over all points ([`priced_steps`]).
+    pub steps: u64,
+    /// Particle-steps over all points.
+    pub particle_steps: f64,
+    /// Whether that is an upper bound (a settle stage ends on its condition).
+    pub upper_bound: bool,
+}
+
+/// Per stage (by name, in order), its [`StageCost`] over `plans`.
+pub fn stage_costs(plans: &[Plan]) -> Vec<StageCost> {
+    let mut out: Vec<StageCost> = Vec::new();
+    for p in plans {
+        for s in &p.stages {
+            let (kind, upper_bound) = match &s.kind {
+                StageKind::Fill(_) => ("fill", false),
+                StageKind::Settle(_) => ("settle", true),
+                StageKind::Lower(_) => ("lower", false),
+                StageKind::Custom(_) => ("custom", false),
+            };
+            let n = priced_steps(s, p.integrator.dt);
+            let ps = n as f64 * p.grains.count as f64;
+            match out.iter_mut().find(|r| r.name == s.name) {
+                Some(r) => {
+                    r.steps = r.steps.saturating_add(n);
+                    r.particle_steps += ps;
+                }
+                None => out.push(StageCost {
+                    name: s.name.clone(),
+                    kind,
+                    steps: n,
+                    particle_steps: ps,
+                    upper_bound,
+                }),
+            }
+        }
+    }
+    out
+}
+
 /// Seconds `plans` take on one GPU at the documented rates: the whole at the ensemble rate,
 /// but never less than the longest point alone.
 pub fn gpu_seconds(plans: &[Plan]) -> f64 {

@@ -1,10 +1,10 @@
 //! Many independent silos in one set of device arrays, stepped by one CUDA graph.
 
 use crate::CudaError;
+pub(crate) use crate::abi::{CELL_CAP, MAX_CUTS, SiloParams};
 use crate::kernels::compile_ptx_with;
 use cudarc::driver::{
-    CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, DeviceRepr, LaunchConfig,
-    PushKernelArg, sys,
+    CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, LaunchConfig, PushKernelArg, sys,
 };
 use settings::*;
 use silo_dem::contact::ContactForce;
@@ -23,12 +23,6 @@ use std::sync::Arc;
 const GRAPH_STEPS: usize = 100;
 const BLOCK: u32 = 128;
 const NO_ERROR: i32 = i32::MAX;
-/// Cell capacity (`CELL_CAP` in dem.cu, passed to NVRTC by kernels.rs).
-pub(crate) const CELL_CAP: usize = 8;
-/// Branch cuts one contact may have in obs_stress (`MAX_CUTS` in measure.cu, passed to NVRTC by
-/// kernels.rs).
-pub(crate) const MAX_CUTS: usize = 64;
-
 /// The captured step graph, movable to another thread.
 struct SendGraph(CudaGraph);
 
@@ -48,45 +42,6 @@ struct WallList {
     tangential: CudaSlice<f64>,
     count: CudaSlice<i32>,
 }
-
-/// Per-silo constants, laid out as `struct Silo` in dem.cu.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct SiloParams {
-    width: f64,
-    base_z0: f64,
-    base_v: f64,
-    gravity: f64,
-    k_n: f64,
-    k_s: f64,
-    gamma_n: f64,
-    gamma_s: f64,
-    mu: f64,
-    mu_w: f64,
-    cell_w: f64,
-    cell_h: f64,
-    z_lo: f64,
-    skin: f64,
-    half_skin2: f64,
-    base_step0: i64,
-    nx: i32,
-    nz: i32,
-    cell0: i32,
-    grain0: i32,
-    count: i32,
-    /// 1 while the silo is stepped; 0 once it left its ensemble.
-    active: i32,
-    /// The Coulomb-cap rule, `silo_plan::CapRule::code()`.
-    cap: i32,
-    /// Explicit padding to the 8-byte alignment (always 0).
-    pad: i32,
-}
-
-// SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
-// dem.cu field for field (f64 ×15, i64, i32 ×8: 160 bytes, 8-byte aligned; asserted here and,
-// against the size passed as -DSILO_PARAMS_SIZE, by a static_assert in dem.cu).
-unsafe impl DeviceRepr for SiloParams {}
-const _: () = assert!(size_of::<SiloParams>() == 160 && align_of::<SiloParams>() == 8);
 
 /// Enough blocks of `block` threads for `threads` threads (at least one block).
 fn grid(threads: usize, block: u32) -> LaunchConfig {

@@ -488,12 +488,17 @@ pub(super) fn fastest_contact(
     if !(m_min > 0.0 && t_coll > 0.0 && e_n > 0.0) {
         return None;
     }
-    let g = -m_ave * e_n.ln() / t_coll;
-    let k = 0.5 * m_ave * (pi * pi / (t_coll * t_coll) + g * g / (m_ave * m_ave));
-    let k_n = over[0].unwrap_or(k);
-    let k_s = over[1].unwrap_or(k);
-    let g_n = over[2].unwrap_or(g);
-    let g_s = over[3].unwrap_or(5.0 * g);
+    // Eqs. 6–7 and the overrides, from their one home.
+    let [k_n, k_s, g_n, g_s] = silo_plan::Contact {
+        t_coll,
+        restitution: e_n,
+        k_n: over[0],
+        k_s: over[1],
+        gamma_n: over[2],
+        gamma_s: over[3],
+        cap: silo_plan::CapRule::default(),
+    }
+    .law(m_ave);
     let (mn, ms) = (0.5 * m_min, m_min / 6.0);
     // Damped half-periods. An overdamped contact (the paper's tangential one is) has none; its
     // explicit integration is stable while dt·γ/m_red < 2, so it counts as a "contact time" of

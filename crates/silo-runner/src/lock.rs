@@ -17,6 +17,8 @@ pub const LOCK_FILE: &str = ".silo-lock";
 /// A held lock; released (and its record cleared) when dropped.
 pub struct FolderLock {
     file: File,
+    /// A note when the lock file was left by a process that died holding it.
+    pub taken_over: Option<String>,
 }
 
 /// Exclusive (one writer) or shared (writers of different points).
@@ -82,13 +84,13 @@ impl FolderLock {
                 return Err(format!("cannot lock {}: {e}", path.display()));
             }
         }
-        if mode == Mode::Exclusive && !previous.trim().is_empty() {
-            errln!(
+        let taken_over = (mode == Mode::Exclusive && !previous.trim().is_empty()).then(|| {
+            format!(
                 "note: {} was left by a run that no longer holds it ({}); taking it over",
                 path.display(),
                 previous.lines().last().unwrap_or("").trim()
-            );
-        }
+            )
+        });
         let mine = record();
         let write = |file: &mut File| -> std::io::Result<()> {
             if mode == Mode::Exclusive {
@@ -101,7 +103,7 @@ impl FolderLock {
             file.flush()
         };
         write(&mut file).map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(FolderLock { file })
+        Ok(FolderLock { file, taken_over })
     }
 }
 

@@ -1,0 +1,63 @@
+//! The ABI between the Rust host code and the kernels: the per-silo constants as the kernels
+//! lay them out, the capacities both sides size arrays with, and the `-D` options that hand
+//! those values to NVRTC (so `dem.cu` never holds a number of its own; it refuses to compile
+//! without them). The kernels loader (`kernels.rs`) and the ensemble (`ensemble/`) both use it.
+
+use cudarc::driver::DeviceRepr;
+
+/// Cell capacity (`CELL_CAP` in dem.cu, passed to NVRTC by [`nvrtc_defines`]).
+pub(crate) const CELL_CAP: usize = 8;
+/// Branch cuts one contact may have in obs_stress (`MAX_CUTS` in measure.cu, passed to NVRTC by
+/// [`nvrtc_defines`]).
+pub(crate) const MAX_CUTS: usize = 64;
+
+/// Per-silo constants, laid out as `struct Silo` in dem.cu.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SiloParams {
+    pub(crate) width: f64,
+    pub(crate) base_z0: f64,
+    pub(crate) base_v: f64,
+    pub(crate) gravity: f64,
+    pub(crate) k_n: f64,
+    pub(crate) k_s: f64,
+    pub(crate) gamma_n: f64,
+    pub(crate) gamma_s: f64,
+    pub(crate) mu: f64,
+    pub(crate) mu_w: f64,
+    pub(crate) cell_w: f64,
+    pub(crate) cell_h: f64,
+    pub(crate) z_lo: f64,
+    pub(crate) skin: f64,
+    pub(crate) half_skin2: f64,
+    pub(crate) base_step0: i64,
+    pub(crate) nx: i32,
+    pub(crate) nz: i32,
+    pub(crate) cell0: i32,
+    pub(crate) grain0: i32,
+    pub(crate) count: i32,
+    /// 1 while the silo is stepped; 0 once it left its ensemble.
+    pub(crate) active: i32,
+    /// The Coulomb-cap rule, `silo_plan::CapRule::code()`.
+    pub(crate) cap: i32,
+    /// Explicit padding to the 8-byte alignment (always 0).
+    pub(crate) pad: i32,
+}
+
+// SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in
+// dem.cu field for field (f64 ×15, i64, i32 ×8: 160 bytes, 8-byte aligned; asserted here and,
+// against the size passed as -DSILO_PARAMS_SIZE, by a static_assert in dem.cu).
+unsafe impl DeviceRepr for SiloParams {}
+const _: () = assert!(size_of::<SiloParams>() == 160 && align_of::<SiloParams>() == 8);
+
+/// The `-D` options of every kernel compilation: the constants both sides rely on, from their
+/// Rust definitions, and the register cap of the step kernels (0: none).
+pub(crate) fn nvrtc_defines(step_maxreg: u32) -> Vec<String> {
+    vec![
+        format!("-DSLOTS={}", silo_dem::neighbor::SLOTS),
+        format!("-DCELL_CAP={CELL_CAP}"),
+        format!("-DMAX_CUTS={MAX_CUTS}"),
+        format!("-DSILO_PARAMS_SIZE={}", std::mem::size_of::<SiloParams>()),
+        format!("-DSTEP_MAXNREG={step_maxreg}"),
+    ]
+}
