@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Shows that two builds of `silo` write the same results: every example of examples/ (and
-# examples/paper/), shrunk to its first point of 200 grains, run on the CPU by both, and every
-# file of the two results folders compared byte for byte — Parquet tables, snapshots,
+# examples/paper/), shrunk to its first point of 200 grains and 0.05 s of lowering, run on the
+# CPU by both, and every file of the two results folders compared byte for byte — Parquet tables, snapshots,
 # checkpoints, summaries — except what records the invocation itself: run.log, and in
 # manifest.json the wall-clock fields (times, rate, source/out paths).
 #
@@ -21,7 +21,7 @@ for ex in "${examples[@]}"; do
   for which in old new; do
     bin=$old; [ $which = new ] && bin=$new
     "$bin" run "$ex" --backend cpu --threads 1 --progress never --points 0 \
-      --set grains.count=200 --out "$work/$which/$name" >"$work/$which-$name.out" 2>&1 \
+      --set grains.count=200 --set stage.lower.duration=0.05s --out "$work/$which/$name" >"$work/$which-$name.out" 2>&1 \
       || { echo "$ex: the $which build failed:"; tail -5 "$work/$which-$name.out"; status=1; continue 2; }
   done
   diffs=0

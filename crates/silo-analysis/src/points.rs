@@ -98,48 +98,91 @@ fn file_err(path: &Path, e: impl std::fmt::Display) -> AnalysisError {
     }
 }
 
+/// The parts of a `manifest.json` the analysis reads (docs/outputs.md), typed: a field the
+/// analysis needs that is missing is an error naming it, never a silent 0. Numbers written as
+/// `null` (a measurement with no samples) read as NaN.
+#[derive(serde::Deserialize)]
+struct ManifestView {
+    #[serde(default)]
+    status: Option<String>,
+    plan: PlanView,
+    summary: Option<SummaryView>,
+}
+
+#[derive(serde::Deserialize)]
+struct PlanView {
+    name: String,
+    seed: u64,
+    #[serde(default)]
+    point: Vec<(String, f64)>,
+    silo: SiloView,
+    grains: GrainsView,
+    #[serde(default = "default_gravity")]
+    gravity: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct SiloView {
+    width: f64,
+    wall_friction: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct GrainsView {
+    friction: f64,
+    radius_mean: f64,
+    radius_half_width: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct SummaryView {
+    grains: usize,
+    base_stress: Option<f64>,
+    column_height: Option<f64>,
+    bulk_density: Option<f64>,
+    mass: Option<f64>,
+    #[serde(default = "one")]
+    base_stress_samples: u64,
+    #[serde(default)]
+    status: Option<String>,
+}
+
+fn default_gravity() -> f64 {
+    DEFAULT_GRAVITY
+}
+
 /// Reads one point's `manifest.json` (plan + summary).
 pub fn from_manifest(path: &Path) -> Result<PointRow> {
     let bytes = std::fs::read(path).map_err(|e| file_err(path, e))?;
-    let m: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| file_err(path, e))?;
-    let plan = &m["plan"];
-    let s = &m["summary"];
-    if s.is_null() {
+    let m: ManifestView = serde_json::from_slice(&bytes).map_err(|e| file_err(path, e))?;
+    let Some(s) = m.summary else {
         return Err(file_err(
             path,
             "has no summary yet (the run is still going, or was killed before its first flush): finish it with `silo run DIR --resume`",
         ));
-    }
-    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-    let coords = plan["point"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|kv| Some((kv[0].as_str()?.to_string(), kv[1].as_f64()?)))
-                .collect()
-        })
-        .unwrap_or_default();
+    };
+    let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+    let plan = m.plan;
     Ok(PointRow {
-        experiment: plan["name"].as_str().unwrap_or("").to_string(),
-        coords,
-        seed: plan["seed"].as_u64().unwrap_or(0),
-        grains: s["grains"].as_u64().unwrap_or(0) as usize,
-        width: f(&plan["silo"]["width"]),
-        friction: f(&plan["grains"]["friction"]),
-        wall_friction: f(&plan["silo"]["wall_friction"]),
-        radius_mean: f(&plan["grains"]["radius_mean"]),
-        radius_half_width: f(&plan["grains"]["radius_half_width"]),
-        gravity: plan["gravity"].as_f64().unwrap_or(DEFAULT_GRAVITY),
-        base_stress: f(&s["base_stress"]),
-        column_height: f(&s["column_height"]),
-        bulk_density: f(&s["bulk_density"]),
-        mass: f(&s["mass"]),
-        base_stress_samples: s["base_stress_samples"].as_u64().unwrap_or(1),
-        status: m["status"]
-            .as_str()
-            .or(s["status"].as_str())
-            .unwrap_or("unknown")
-            .to_string(),
+        experiment: plan.name,
+        coords: plan.point,
+        seed: plan.seed,
+        grains: s.grains,
+        width: plan.silo.width,
+        friction: plan.grains.friction,
+        wall_friction: plan.silo.wall_friction,
+        radius_mean: plan.grains.radius_mean,
+        radius_half_width: plan.grains.radius_half_width,
+        gravity: plan.gravity,
+        base_stress: nan(s.base_stress),
+        column_height: nan(s.column_height),
+        bulk_density: nan(s.bulk_density),
+        mass: nan(s.mass),
+        base_stress_samples: s.base_stress_samples,
+        status: m
+            .status
+            .or(s.status)
+            .unwrap_or_else(|| "unknown".to_string()),
         source: path.display().to_string(),
         dataset: String::new(),
     })
