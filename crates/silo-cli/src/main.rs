@@ -3,7 +3,7 @@
 //! only crate that prints.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use silo_lang::{Checked, FsLoader, Severity, check_with};
+use silo_lang::{FsLoader, Severity, check_with};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -206,68 +206,35 @@ fn run_plan(
     experiment: Option<&str>,
     sets: &[String],
 ) -> ExitCode {
-    let out: Checked = check_with(&file.to_string_lossy(), &FsLoader, sets);
-    if out.has_errors() {
-        for d in &out.diagnostics {
-            errln!("{}", out.sources.render_human(d));
+    let report = match silo_runner::bench::price_file(file, sets, point, experiment) {
+        Ok(r) => r,
+        Err(silo_runner::bench::PriceError::Check(diagnostics)) => {
+            for d in &diagnostics {
+                errln!("{d}");
+            }
+            errln!(
+                "error: {} has errors; run `silo check` for details",
+                file.display()
+            );
+            return ExitCode::from(1);
         }
-        errln!(
-            "error: {} has errors; run `silo check` for details",
-            file.display()
-        );
-        return ExitCode::from(1);
-    }
-    let mut exps = Vec::new();
-    let mut human = String::new();
-    for e in &out.experiments {
-        if experiment.is_some_and(|x| x != e.name) {
-            continue;
+        Err(e) => {
+            errln!("error: {e}");
+            return ExitCode::from(2);
         }
-        let plans: Vec<_> = match point {
-            Some(k) => match e.plans.get(k) {
-                Some(p) => vec![p.clone()],
-                None => {
-                    errln!(
-                        "error: experiment `{}` has {} sweep points; --point {k} is out of range",
-                        e.name,
-                        e.plans.len()
-                    );
-                    return ExitCode::from(2);
-                }
-            },
-            None => e.plans.clone(),
-        };
-        let price = silo_runner::bench::Price::of(&e.name, e.plans.len(), &plans);
-        human.push_str(&price.human());
-        let mut j = price.json();
-        j["plans"] = serde_json::json!(plans);
-        exps.push(j);
-    }
-    if exps.is_empty() {
-        errln!(
-            "error: no experiment{} in {}",
-            experiment
-                .map(|x| format!(" named `{x}`"))
-                .unwrap_or_default(),
-            file.display()
-        );
-        return ExitCode::from(2);
-    }
+    };
     // At a terminal without --json: the price only. Otherwise the price on stderr and the
     // plans as JSON on stdout (for scripts and pipes).
     use std::io::IsTerminal;
     if !json && std::io::stdout().is_terminal() {
-        out!("{human}");
+        out!("{}", report.human);
         outln!("(the plans themselves: `silo plan FILE --json`)");
-        return ExitCode::SUCCESS;
+    } else {
+        err!("{}", report.human);
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&report.json).unwrap_or_default()
+        );
     }
-    err!("{human}");
-    outln!(
-        "{}",
-        serde_json::to_string_pretty(
-            &serde_json::json!({"units": "CGS (cm, g, s; dyn, erg)", "experiments": exps})
-        )
-        .unwrap_or_default()
-    );
     ExitCode::SUCCESS
 }

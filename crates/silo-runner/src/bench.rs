@@ -303,3 +303,88 @@ impl Price {
         })
     }
 }
+
+/// What `silo plan FILE` reports: the price of each experiment (text for people), and the
+/// prices with the plans as JSON.
+#[derive(Debug, Clone)]
+pub struct PriceReport {
+    /// Each experiment's [`Price::human`], in file order.
+    pub human: String,
+    /// `{"units": …, "experiments": [price + "plans"]}`.
+    pub json: serde_json::Value,
+}
+
+/// Why [`price_file`] priced nothing.
+#[derive(Debug, thiserror::Error)]
+pub enum PriceError {
+    /// The file has errors (each diagnostic rendered for a terminal).
+    #[error("the file has errors")]
+    Check(Vec<String>),
+    /// `point` is not a point of the experiment.
+    #[error("experiment `{experiment}` has {points} sweep points; --point {point} is out of range")]
+    Point {
+        /// The experiment.
+        experiment: String,
+        /// Its points.
+        points: usize,
+        /// The point asked for.
+        point: usize,
+    },
+    /// No experiment (of that name) in the file.
+    #[error("no experiment{} in {}", .name.as_ref().map(|x| format!(" named `{x}`")).unwrap_or_default(), .file.display())]
+    NoExperiment {
+        /// The file.
+        file: PathBuf,
+        /// The name asked for.
+        name: Option<String>,
+    },
+}
+
+/// Checks `file` (with `sets`) and prices its experiments (or `experiment`), all points or
+/// `point`, as `silo plan` does.
+pub fn price_file(
+    file: &std::path::Path,
+    sets: &[String],
+    point: Option<usize>,
+    experiment: Option<&str>,
+) -> Result<PriceReport, PriceError> {
+    let out = silo_lang::check_with(&file.to_string_lossy(), &silo_lang::FsLoader, sets);
+    if out.has_errors() {
+        return Err(PriceError::Check(
+            out.diagnostics
+                .iter()
+                .map(|d| out.sources.render_human(d))
+                .collect(),
+        ));
+    }
+    let mut exps = Vec::new();
+    let mut human = String::new();
+    for e in &out.experiments {
+        if experiment.is_some_and(|x| x != e.name) {
+            continue;
+        }
+        let plans: Vec<Plan> = match point {
+            Some(k) => vec![e.plans.get(k).cloned().ok_or_else(|| PriceError::Point {
+                experiment: e.name.clone(),
+                points: e.plans.len(),
+                point: k,
+            })?],
+            None => e.plans.clone(),
+        };
+        let price = Price::of(&e.name, e.plans.len(), &plans);
+        human.push_str(&price.human());
+        let mut j = price.json();
+        j["plans"] = serde_json::json!(plans);
+        exps.push(j);
+    }
+    if exps.is_empty() {
+        return Err(PriceError::NoExperiment {
+            file: file.to_path_buf(),
+            name: experiment.map(String::from),
+        });
+    }
+    Ok(PriceReport {
+        human,
+        json: serde_json::json!({"units": "CGS (cm, g, s; dyn, erg)", "experiments": exps}),
+    })
+}
