@@ -284,3 +284,77 @@ fn a_dry_run_submission_writes_the_slices_and_nothing_else() {
         "nothing written"
     );
 }
+
+/// Counts what a front end is told.
+#[derive(Default)]
+struct Counting {
+    stages: std::sync::Mutex<Vec<(String, u64, bool)>>,
+    progress: AtomicUsize,
+    stepped: AtomicUsize,
+    sweeps: AtomicUsize,
+    done: std::sync::Mutex<Vec<(usize, usize)>>,
+}
+
+impl Reporter for Counting {
+    fn say(&self, _line: &str) {}
+    fn sweep_started(&self, points: usize, particle_steps: u64) {
+        assert_eq!(points, 2);
+        assert!(particle_steps > 0);
+        self.sweeps.fetch_add(1, Ordering::Relaxed);
+    }
+    fn point_done(&self, _particle_steps: u64, done: usize, points: usize) {
+        self.done.lock().unwrap().push((done, points));
+    }
+    fn stage_started(&self, stage: &str, total: u64, open_ended: bool) {
+        self.stages
+            .lock()
+            .unwrap()
+            .push((stage.to_string(), total, open_ended));
+    }
+    fn stage_progress(&self, _done: u64, time: f64, rate: f64) {
+        assert!(time >= 0.0 && rate >= 0.0);
+        self.progress.fetch_add(1, Ordering::Relaxed);
+    }
+    fn point_stepped(&self) {
+        self.stepped.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+#[test]
+fn a_reporter_hears_each_stage_and_point() {
+    let d = tempfile::tempdir().unwrap();
+    let r = Counting::default();
+    run_experiment(&fixture("small_sweep.silo"), &opts(d.path()), &r).unwrap();
+    assert_eq!(r.sweeps.load(Ordering::Relaxed), 1);
+    assert_eq!(*r.done.lock().unwrap(), [(1, 2), (2, 2)]);
+    let stages = r.stages.lock().unwrap().clone();
+    let names: Vec<&str> = stages.iter().map(|s| s.0.as_str()).collect();
+    assert_eq!(names, ["settle", "lower", "settle", "lower"]);
+    // A settle stage is open-ended (it ends on its condition); the lowering has a length.
+    assert!(stages[0].2 && !stages[1].2, "{stages:?}");
+    assert!(stages[1].1 > 0);
+    assert!(r.progress.load(Ordering::Relaxed) >= 4);
+    assert_eq!(r.stepped.load(Ordering::Relaxed), 2);
+}
+
+#[test]
+fn a_point_too_large_for_this_machine_is_refused_before_anything_runs() {
+    let d = tempfile::tempdir().unwrap();
+    let Some((limit, _)) = silo_runner::memory::memory_limit() else {
+        return eprintln!("SKIPPED: no memory limit can be read here");
+    };
+    // Enough grains to need more than this process may use (800 B a grain, rounded up).
+    let n = (limit / silo_plan::RESIDENT_BYTES_PER_GRAIN * 2.0) as u64 + 1;
+    let o = RunOptions {
+        sets: vec![format!("grains.count=[120, {n}]")],
+        ..opts(&d.path().join("out"))
+    };
+    match run_experiment(&fixture("small_sweep.silo"), &o, &Quiet) {
+        Err(RunError::TooLarge(msg)) => {
+            assert!(msg.contains(&format!("{n} grains")), "{msg}");
+            assert!(msg.contains("nothing was run"), "{msg}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(!d.path().join("out").exists());
+}
