@@ -32,7 +32,7 @@ macro_rules! out {
 
 /// `eprintln!` that never panics: a diagnostic that cannot be written (stderr piped into a
 /// reader that went away, `silo run … 2>&1 | tee log` with `tee` killed) is dropped, and the
-/// run goes on to write its tables (the run log keeps the lines, see `run::say!`).
+/// run goes on to write its tables (the runner's run.log keeps the lines).
 macro_rules! errln {
     ($($t:tt)*) => {{
         use std::io::Write as _;
