@@ -663,15 +663,7 @@ pub fn submit(a: &SubmitRequest, reporter: &dyn Reporter) -> Result<SubmitOutcom
             reporter,
         )?;
         let root = Path::new(&rec.root);
-        if root.join(RECORD).exists()
-            || root.join("manifest.json").exists()
-            || std::fs::read_dir(root).is_ok_and(|r| {
-                r.filter_map(|e| e.ok()).any(|e| {
-                    e.file_name().to_string_lossy().starts_with("point_")
-                        && e.path().join("manifest.json").exists()
-                })
-            })
-        {
+        if crate::layout::is_experiment(root) {
             return Err(format!(
                 "{} already holds results: `silo submit --resume {}` completes them; \
                  or give another --out",

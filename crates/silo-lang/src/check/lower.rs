@@ -528,23 +528,41 @@ pub(super) fn fastest_contact(
     .map(|(t, why)| (t, format!("{why} ({t:.3e} s)")))
 }
 
+/// The steps of a cadence expression — a plain number, or a time converted with dt — not yet
+/// range-checked; `Err(dim)` for another dimension; `None` when it cannot be evaluated (the
+/// evaluator reported why) or dt is unknown.
+pub(super) fn cadence_steps(ev: &Eval, e: &Expr, dt: Option<f64>) -> Option<Result<f64, Dim>> {
+    let q = ev.expr(e)?;
+    Some(if q.dim == Dim::ONE {
+        Ok(q.value)
+    } else if q.dim == Dim::TIME {
+        Ok((q.value / dt?).round())
+    } else {
+        Err(q.dim)
+    })
+}
+
+/// `steps` as a cadence: a whole number ≥ 1 (and below 1e15), or `None`.
+pub(super) fn whole_steps(steps: f64) -> Option<u64> {
+    (steps >= 1.0 && steps.fract() == 0.0 && steps < 1e15).then_some(steps as u64)
+}
+
 /// A cadence: a plain number of steps, or a time converted with dt.
 pub(super) fn cadence(ev: &Eval, e: &Expr, dt: Option<f64>) -> Option<u64> {
-    let q = ev.expr(e)?;
-    let steps = if q.dim == Dim::ONE {
-        q.value
-    } else if q.dim == Dim::TIME {
-        (q.value / dt?).round()
-    } else {
-        ev.err(
-            lints::DIMENSION,
-            e.span(),
-            format!("a cadence is a number of steps or a time, not {}", q.dim),
-            Some("write `every 100 steps` or `every 1 ms`".into()),
-        );
-        return None;
+    let steps = match cadence_steps(ev, e, dt)? {
+        Ok(s) => s,
+        Err(dim) => {
+            ev.err(
+                lints::DIMENSION,
+                e.span(),
+                format!("a cadence is a number of steps or a time, not {dim}"),
+                Some("write `every 100 steps` or `every 1 ms`".into()),
+            );
+            return None;
+        }
     };
-    if !(steps >= 1.0 && steps.fract() == 0.0 && steps < 1e15) {
+    let whole = whole_steps(steps);
+    if whole.is_none() {
         ev.err(
             lints::OUT_OF_RANGE,
             e.span(),
@@ -554,9 +572,8 @@ pub(super) fn cadence(ev: &Eval, e: &Expr, dt: Option<f64>) -> Option<u64> {
             ),
             None,
         );
-        return None;
     }
-    Some(steps as u64)
+    whole
 }
 
 pub(super) fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<plan::Probe> {

@@ -24,22 +24,9 @@ fn steps_text(n: u64, dt: f64) -> String {
 
 /// The span of (`line`, `col`) of a hook's code: inside an inline body, that character; in a
 /// `.rhai` file, the file's name in the `.silo` (where the hook is written).
-fn code_span(h: &ast::Hook, (line, col): (usize, usize)) -> Span {
+fn code_span(h: &ast::Hook, pos: (usize, usize)) -> Span {
     match &h.code {
-        HookCode::Inline(src, body) => {
-            let mut offset = body.start;
-            for (i, l) in src.split_inclusive('\n').enumerate() {
-                if i + 1 == line {
-                    offset += l
-                        .char_indices()
-                        .nth(col.saturating_sub(1))
-                        .map_or(0, |(b, _)| b);
-                    break;
-                }
-                offset += l.len();
-            }
-            Span::new(body.file, offset, (offset + 1).min(body.end.max(offset)))
-        }
+        HookCode::Inline(src, body) => super::rhai::inline_span(src, *body, pos),
         HookCode::File(_, span) => *span,
     }
 }
@@ -426,13 +413,7 @@ pub(super) const MAX_OUTPUT_GIB: f64 = 20.0;
 
 /// A cadence in steps without reporting again what `lower_probe` reported.
 fn cadence_quiet(ev: &Eval, e: &Expr, dt: Option<f64>) -> Option<u64> {
-    let q = ev.expr(e)?;
-    let steps = if q.dim == Dim::ONE {
-        q.value
-    } else if q.dim == Dim::TIME {
-        (q.value / dt?).round()
-    } else {
-        return None;
-    };
-    (steps >= 1.0 && steps.fract() == 0.0 && steps <= u64::MAX as f64).then_some(steps as u64)
+    super::lower::cadence_steps(ev, e, dt)?
+        .ok()
+        .and_then(super::lower::whole_steps)
 }

@@ -3,27 +3,30 @@
 
 use super::*;
 
+/// The one-character span of (`line`, `col`) (1-based, in characters) of inline rhai `src`,
+/// whose body sits at `body` in the `.silo` file.
+pub(super) fn inline_span(src: &str, body: Span, (line, col): (usize, usize)) -> Span {
+    let mut offset = body.start;
+    for (i, l) in src.split_inclusive('\n').enumerate() {
+        if i + 1 == line {
+            offset += l
+                .char_indices()
+                .nth(col.saturating_sub(1))
+                .map_or(0, |(b, _)| b);
+            break;
+        }
+        offset += l.len();
+    }
+    Span::new(body.file, offset, (offset + 1).min(body.end.max(offset)))
+}
+
 /// Compiles inline rhai and reports errors at the `.silo` position of the offending line.
 pub(super) fn compile_rhai(ev: &Eval, src: &str, body: Span, sources: &Sources) {
     let _ = sources;
     for p in crate::hooks::check(src) {
-        let (line, col) = (p.line, p.col);
-        let mut offset = body.start;
-        for (i, l) in src.split_inclusive('\n').enumerate() {
-            if i + 1 == line {
-                offset += l
-                    .char_indices()
-                    .nth(col.saturating_sub(1))
-                    .map(|(b, _)| b)
-                    .unwrap_or(0);
-                break;
-            }
-            offset += l.len();
-        }
-        let end = (offset + 1).min(body.end.max(offset));
         ev.err(
             lints::of_hook_problem(&p),
-            Span::new(body.file, offset, end),
+            inline_span(src, body, (p.line, p.col)),
             p.message,
             p.help,
         );
