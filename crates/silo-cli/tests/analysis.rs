@@ -291,8 +291,22 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         &out.join("wr"),
         "table1_width_radius.txt",
     );
-    for row in ["width40", "radius025"] {
-        let windows: Vec<String> = (1..=7)
+    // Part 2 (GPU, 15e6 steps): the L = 60 cm and R_ave = 0.167 cm rows and their windows.
+    fit_reproduces(
+        &[
+            "docs/reproduction/data/gpu_width60",
+            "docs/reproduction/data/gpu_radius0167",
+        ],
+        &out.join("36k"),
+        "table1_36k.txt",
+    );
+    for (row, longest) in [
+        ("width40", 7),
+        ("radius025", 7),
+        ("width60", 9),
+        ("radius0167", 9),
+    ] {
+        let windows: Vec<String> = (1..=longest)
             .map(|t| format!("docs/reproduction/data/windows/{row}/T={t}s.parquet"))
             .collect();
         let refs: Vec<&str> = windows.iter().map(String::as_str).collect();
