@@ -1,7 +1,8 @@
 //! `silo-analysis`: reads the tables `silo run` writes and turns them into the paper's results —
 //! the modified-Janssen fit of σ_zz(H) with parameter errors ([`fit`]), internal-avalanche
 //! detection in the wall-force series ([`avalanche`]), the wall friction's mobilisation
-//! ([`mobilisation`]) — and the Parquet/JSON files that carry
+//! ([`mobilisation`]), the tallest column's hydrostatic ratio and internal stress peaks
+//! ([`column`]) — and the Parquet/JSON files that carry
 //! them. Knows no engine: it reads only the documented tables (docs/outputs.md).
 #![forbid(unsafe_code)]
 // `!(x > 0.0)` is meant: it is true for NaN too, which is how bad data are refused here.
@@ -9,6 +10,7 @@
 
 pub mod avalanche;
 pub mod chart;
+pub mod column;
 pub mod fit;
 pub mod mobilisation;
 pub mod paper;

@@ -624,14 +624,17 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
     Ok(vec![a, b])
 }
 
-/// Stress cells of the tallest point, seed-averaged: (i, j) → (x, z, sxx, sxz, szx, szz).
-/// Fig. 12 across folders (`silo plot DIR --with DIR2 … --figure 12`): the wall normal stress
-/// (both walls and the seeds averaged, `lower` stage) of each folder's tallest column against the
-/// height above the base, with standard errors, smoothed as fig. 7, and each column's
-/// hydrostatic ρ_b g (H − z) dashed. When the folders' widths differ both axes are divided by
-/// L (z/L; σ_n / (ρ_b g L)), so that silos of the same R_ave/L and H/L can be laid over each
-/// other (the paper's §IV.D claim).
-pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
+/// Fig. 12 across folders (`silo plot DIR --with DIR2 … --figure 12`): the wall normal (fig12a)
+/// and tangential (fig12b) stress (both walls and the seeds averaged, `lower` stage) of each
+/// folder's tallest column against the height above the base, with standard errors, smoothed as
+/// fig. 7, and each column's hydrostatic ρ_b g (H − z) dashed beside the normal stress. When the
+/// folders' widths differ both axes are divided by L (z/L; σ / (ρ_b g L)), so that silos of the
+/// same R_ave/L and H/L can be laid over each other (the paper's §IV.D claim), and the profiles
+/// are re-binned to a common Δ(z/L) = 0.1 (the mean of the bins inside, errors combined), so
+/// that the wide silo's grain-scale bins are smoothed over the same fraction of its width as
+/// the narrow one's.
+pub fn wall_compare(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
+    const SCALED_BIN: f64 = 0.1;
     let mut groups = Vec::new();
     for d in std::iter::once(dir).chain(o.with.iter().map(|p| p.as_path())) {
         let pts = point_dirs(d)?;
@@ -641,11 +644,11 @@ pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
     }
     let widths: Vec<f64> = groups.iter().map(|g| g.1[0].1.width).collect();
     let scaled = widths.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-9);
-    let mut xy = Xy {
+    let panel = |what: &str, sym: &str| Xy {
         title: if scaled {
-            "Wall normal stress, scaled by the width".into()
+            format!("Wall {what} stress, scaled by the width")
         } else {
-            "Wall normal stress".into()
+            format!("Wall {what} stress")
         },
         x_label: if scaled {
             "z / L".into()
@@ -653,12 +656,14 @@ pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
             "height above the base z [cm]".into()
         },
         y_label: if scaled {
-            "σ_n / (ρ_b g L)".into()
+            format!("{sym} / (ρ_b g L)")
         } else {
-            "σ_n [dyn/cm]".into()
+            format!("{sym} [dyn/cm]")
         },
         ..Default::default()
     };
+    let mut normal = panel("normal", "σ_n");
+    let mut tang = panel("tangential", "σ_t");
     for (c, (d, g)) in groups.iter().enumerate() {
         let r = &g[0].1;
         let rho = g.iter().map(|p| p.1.bulk_density).sum::<f64>() / g.len() as f64;
@@ -672,7 +677,7 @@ pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
             g,
             "wall_profile.parquet",
             &["bin"],
-            &["z_low", "z_high", "normal_stress"],
+            &["z_low", "z_high", "normal_stress", "tangential_stress"],
             &|t, i| t.text.get("stage").map(|s| s[i] == "lower").unwrap_or(true),
         )?;
         if m.is_empty() {
@@ -682,36 +687,47 @@ pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
                 d,
             ));
         }
-        let mut pts: Vec<(f64, f64, f64)> = m
+        let bin = m
             .values()
-            .map(|(v, s, _)| (0.5 * (v[0] + v[1]) / sx, v[2] / sy, s[2] / sy))
-            .collect();
-        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let bw = 2.0
-            * m.values()
-                .next()
-                .map(|(v, _, _)| (v[1] - v[0]) / sx)
-                .unwrap_or(1.0);
-        xy.series.push(Series {
-            name: format!(
-                "L = {} cm, R = {} ± {} cm, N = {} ({} seeds)",
-                num(r.width),
-                num(r.radius_mean),
-                num(r.radius_half_width),
-                r.grains,
-                g.len()
-            ),
-            pts: pts.clone(),
-            style: Style::Points,
-            color: c,
-        });
-        xy.series.push(Series {
-            name: String::new(),
-            pts: smooth(&pts, bw),
-            style: Style::Line,
-            color: c,
-        });
-        xy.series.push(Series {
+            .next()
+            .map(|(v, _, _)| (v[1] - v[0]) / sx)
+            .unwrap_or(1.0);
+        let profile = |col: usize| {
+            let mut pts: Vec<(f64, f64, f64)> = m
+                .values()
+                .map(|(v, s, _)| (0.5 * (v[0] + v[1]) / sx, v[col] / sy, s[col] / sy))
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if scaled && bin < SCALED_BIN {
+                rebin(&pts, SCALED_BIN)
+            } else {
+                pts
+            }
+        };
+        let bw = 2.0 * if scaled { bin.max(SCALED_BIN) } else { bin };
+        let name = format!(
+            "L = {} cm, R = {} ± {} cm, N = {} ({} seeds)",
+            num(r.width),
+            num(r.radius_mean),
+            num(r.radius_half_width),
+            r.grains,
+            g.len()
+        );
+        for (xy, pts) in [(&mut normal, profile(2)), (&mut tang, profile(3))] {
+            xy.series.push(Series {
+                name: name.clone(),
+                pts: pts.clone(),
+                style: Style::Points,
+                color: c,
+            });
+            xy.series.push(Series {
+                name: String::new(),
+                pts: smooth(&pts, bw),
+                style: Style::Line,
+                color: c,
+            });
+        }
+        normal.series.push(Series {
             name: if c == 0 {
                 "hydrostatic ρ_b g (H − z)".into()
             } else {
@@ -725,11 +741,35 @@ pub fn wall_normal_compare(dir: &Path, o: &PlotOptions) -> Result<PathBuf> {
             color: c,
         });
     }
-    let path = o.out.join(format!("fig12.{}", ext(o.format)));
-    save_xy(&path, o, &xy)?;
-    Ok(path)
+    let a = o.out.join(format!("fig12a.{}", ext(o.format)));
+    let b = o.out.join(format!("fig12b.{}", ext(o.format)));
+    save_xy(&a, o, &normal)?;
+    save_xy(&b, o, &tang)?;
+    Ok(vec![a, b])
 }
 
+/// Profile points (x, y, sem) re-binned to bins of width `w` in x (starting at 0): the mean x
+/// and y of the points inside, the sem combined as √(Σ sem²) / n (NaN if any is).
+fn rebin(pts: &[(f64, f64, f64)], w: f64) -> Vec<(f64, f64, f64)> {
+    let mut acc: BTreeMap<i64, (f64, f64, f64, usize)> = BTreeMap::new();
+    for &(x, y, s) in pts {
+        let e = acc
+            .entry((x / w).floor() as i64)
+            .or_insert((0.0, 0.0, 0.0, 0));
+        e.0 += x;
+        e.1 += y;
+        e.2 += s * s;
+        e.3 += 1;
+    }
+    acc.into_values()
+        .map(|(x, y, s2, n)| {
+            let n = n as f64;
+            (x / n, y / n, s2.sqrt() / n)
+        })
+        .collect()
+}
+
+/// Stress cells of the tallest point, seed-averaged: (i, j) → (x, z, sxx, sxz, szx, szz).
 fn stress_cells(dir: &Path) -> Result<Cells> {
     let pts = point_dirs(dir)?;
     let groups = pick_groups(&pts, 1000);
@@ -1141,7 +1181,7 @@ pub fn plot(dir: &Path, figure: Option<u32>, o: &PlotOptions) -> (Vec<PathBuf>, 
             5 => stress_vs_height(dir, o, true).map(|p| vec![p]),
             6 => stress_vs_width(dir, o).map(|p| vec![p]),
             7 => wall_stress(dir, o),
-            12 => wall_normal_compare(dir, o).map(|p| vec![p]),
+            12 => wall_compare(dir, o),
             8 => stress_maps(dir, o),
             9 => stress_quintiles(dir, o),
             10 => force_distribution(dir, o),
@@ -1160,4 +1200,24 @@ pub fn plot(dir: &Path, figure: Option<u32>, o: &PlotOptions) -> (Vec<PathBuf>, 
         }
     }
     (files, errs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rebin;
+
+    /// Six 1/60-wide bins into bins of 0.1: the means of x and y, the errors combined as the
+    /// error of a mean (√Σσ² / n); a lone point keeps its own.
+    #[test]
+    fn rebin_averages_the_bins_inside() {
+        let pts: Vec<(f64, f64, f64)> = (0..7)
+            .map(|i| ((i as f64 + 0.5) / 60.0, i as f64, 2.0))
+            .collect();
+        let r = rebin(&pts, 0.1);
+        assert_eq!(r.len(), 2);
+        assert!((r[0].0 - 3.0 / 60.0).abs() < 1e-12, "{r:?}");
+        assert!((r[0].1 - 2.5).abs() < 1e-12);
+        assert!((r[0].2 - 2.0 * 6f64.sqrt() / 6.0).abs() < 1e-12);
+        assert_eq!(r[1], pts[6]);
+    }
 }

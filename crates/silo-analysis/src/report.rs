@@ -136,6 +136,7 @@ pub fn write(
     widths: &[WidthFit],
     avalanches: &[AvalancheSummary],
     mobilisation: &[crate::mobilisation::SeriesMobilisation],
+    columns: &[crate::column::TallestColumn],
     notes: &[String],
 ) -> Result<()> {
     if !mobilisation.is_empty() {
@@ -148,6 +149,7 @@ pub fn write(
         "width_sweeps": widths,
         "avalanches": avalanches,
         "mobilisation": mobilisation,
+        "tallest_columns": columns,
         "notes": notes,
     });
     let bytes = serde_json::to_vec_pretty(&json).unwrap_or_default();

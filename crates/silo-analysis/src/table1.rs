@@ -4,6 +4,7 @@
 //! fit_points.parquet.
 
 use crate::avalanche::{self, Detector};
+use crate::column::{self, TallestColumn};
 use crate::fit::{FitOptions, RhoB, SeriesFit, WidthFit, fit_all, fit_width_sweep, width_sweeps};
 use crate::mobilisation::{self, SeriesMobilisation};
 use crate::points;
@@ -56,6 +57,8 @@ pub struct Table1 {
     pub avalanches: Vec<AvalancheSummary>,
     /// Wall friction mobilisation per series.
     pub mobilisation: Vec<SeriesMobilisation>,
+    /// The tallest column of each series over the height: σ_zz / ρ_b g H, internal stress peaks.
+    pub columns: Vec<TallestColumn>,
     /// Notes (points left out, fits that failed).
     pub notes: Vec<String>,
     /// Fits that failed.
@@ -167,6 +170,7 @@ pub fn table1(a: &Table1Request, say: &dyn Fn(&str)) -> Result<Table1, Table1Err
     // Wall friction mobilisation, per series, from the points' wall_forces.parquet (the
     // `wall_force_distribution` probe); series whose points have none are left out.
     let mut mobil = Vec::new();
+    let mut columns = Vec::new();
     let mut groups: std::collections::BTreeMap<(String, String), Vec<&points::PointRow>> =
         Default::default();
     for r in &rows {
@@ -204,6 +208,8 @@ pub fn table1(a: &Table1Request, say: &dyn Fn(&str)) -> Result<Table1, Table1Err
                 )),
             }
         }
+        // (A width sweep's rows are not here: its columns are one per width.)
+        columns.extend(column::tallest(&label, runs, say));
         if !per_point.is_empty() {
             mobil.push(mobilisation::SeriesMobilisation {
                 label,
@@ -223,8 +229,8 @@ pub fn table1(a: &Table1Request, say: &dyn Fn(&str)) -> Result<Table1, Table1Err
         }
     });
     let fitted = !fits.is_empty() || !widths.is_empty();
-    if fitted || !mobil.is_empty() {
-        report::write(&out, &fits, &widths, &aval, &mobil, &notes)
+    if fitted || !mobil.is_empty() || !columns.is_empty() {
+        report::write(&out, &fits, &widths, &aval, &mobil, &columns, &notes)
             .map_err(|e| Table1Error::Write(e.to_string()))?;
     }
     Ok(Table1 {
@@ -232,6 +238,7 @@ pub fn table1(a: &Table1Request, say: &dyn Fn(&str)) -> Result<Table1, Table1Err
         widths,
         avalanches: aval,
         mobilisation: mobil,
+        columns,
         notes,
         errors,
         out,
@@ -240,7 +247,8 @@ pub fn table1(a: &Table1Request, say: &dyn Fn(&str)) -> Result<Table1, Table1Err
 
 impl Table1 {
     /// The fits as `silo fit` prints them: Table I, the details per series, the width sweeps,
-    /// the avalanche lines and the mobilisation table (`bootstrap`: the draws behind "boot").
+    /// the tallest columns, the avalanche lines and the mobilisation table (`bootstrap`: the
+    /// draws behind "boot").
     pub fn human(&self, bootstrap: usize) -> String {
         use std::fmt::Write as _;
         let (fits, widths, aval, mobil) = (
@@ -260,6 +268,12 @@ impl Table1 {
             o.push_str(&report::table_text(fits));
             o.push('\n');
             o.push_str(&report::details(fits));
+        }
+        if !self.columns.is_empty() {
+            if !fits.is_empty() {
+                o.push('\n');
+            }
+            o.push_str(&column::text(&self.columns));
         }
         if !widths.is_empty() {
             if !fits.is_empty() {

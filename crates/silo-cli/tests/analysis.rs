@@ -355,7 +355,8 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         figs.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    not_blank(&figs.join("fig12.png"));
+    not_blank(&figs.join("fig12a.png"));
+    not_blank(&figs.join("fig12b.png"));
     let (code, _, err) = silo(&[
         "plot",
         "docs/reproduction/data/gpu_mu06_long.parquet",
@@ -561,7 +562,8 @@ fn mobilisation_and_figures_from_several_folders() {
         figs.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    not_blank(&figs.join("fig12.png"));
+    not_blank(&figs.join("fig12a.png"));
+    not_blank(&figs.join("fig12b.png"));
     let (code, _, err) = silo(&[
         "plot",
         "docs/reproduction/data/gpu_mu_long.parquet",
