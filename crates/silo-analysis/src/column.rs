@@ -113,6 +113,17 @@ pub fn tallest(label: &str, runs: &[&PointRow], say: &dyn Fn(&str)) -> Option<Ta
     })
 }
 
+/// One cell of a stress map: its centre [cm] and its normal and tangential stress [dyn/cm]
+/// (summed over the runs while reading, then their mean).
+#[derive(Debug, Clone, Copy)]
+struct Cell {
+    x: f64,
+    z: f64,
+    normal: f64,
+    tangential: f64,
+    runs: usize,
+}
+
 /// The seed-averaged stress map of the points in `dirs` (their `stress_field.parquet`, rows of
 /// the `lower` stage) and where it peaks; None when no point wrote one.
 pub fn internal_stress(
@@ -120,8 +131,7 @@ pub fn internal_stress(
     width: f64,
     height: f64,
 ) -> crate::Result<Option<InternalStress>> {
-    // (i, j) → (x, z, Σ normal, Σ tangential, runs)
-    let mut cells: BTreeMap<(i64, i64), (f64, f64, f64, f64, usize)> = BTreeMap::new();
+    let mut cells: BTreeMap<(i64, i64), Cell> = BTreeMap::new();
     let mut runs = 0;
     for d in dirs {
         let path = d.join("stress_field.parquet");
@@ -140,12 +150,16 @@ pub fn internal_stress(
                 continue;
             }
             any = true;
-            let e = cells
-                .entry((i[r] as i64, j[r] as i64))
-                .or_insert((x[r], z[r], 0.0, 0.0, 0));
-            e.2 += 0.5 * (sxx[r] + szz[r]);
-            e.3 += 0.5 * (sxz[r] + szx[r]);
-            e.4 += 1;
+            let e = cells.entry((i[r] as i64, j[r] as i64)).or_insert(Cell {
+                x: x[r],
+                z: z[r],
+                normal: 0.0,
+                tangential: 0.0,
+                runs: 0,
+            });
+            e.normal += 0.5 * (sxx[r] + szz[r]);
+            e.tangential += 0.5 * (sxz[r] + szx[r]);
+            e.runs += 1;
         }
         runs += usize::from(any);
     }
@@ -154,17 +168,27 @@ pub fn internal_stress(
     }
     // Only the cells inside the column (the map's grid reaches above the free surface).
     let dz = {
-        let mut zs: Vec<f64> = cells.values().map(|c| c.1).collect();
+        let mut zs: Vec<f64> = cells.values().map(|c| c.z).collect();
         zs.sort_by(f64::total_cmp);
         zs.dedup();
         if zs.len() > 1 { zs[1] - zs[0] } else { width }
     };
-    let mean: BTreeMap<(i64, i64), (f64, f64, f64, f64)> = cells
+    let mean: BTreeMap<(i64, i64), Cell> = cells
         .into_iter()
-        .filter(|(_, c)| c.1 <= height + dz)
-        .map(|(k, c)| (k, (c.0, c.1, c.2 / c.4 as f64, c.3 / c.4 as f64)))
+        .filter(|(_, c)| c.z <= height + dz)
+        .map(|(k, c)| {
+            let n = c.runs as f64;
+            (
+                k,
+                Cell {
+                    normal: c.normal / n,
+                    tangential: c.tangential / n,
+                    ..c
+                },
+            )
+        })
         .collect();
-    let peak = |val: &dyn Fn(&(f64, f64, f64, f64)) -> f64| -> Peak {
+    let peak = |val: &dyn Fn(&Cell) -> f64| -> Peak {
         let max = mean.values().map(|c| val(c).abs()).fold(0.0, f64::max);
         // The 3 × 3-cell box mean of |value| at each cell; its argmax.
         let mut best = (f64::NEG_INFINITY, 0.0, 0.0);
@@ -180,7 +204,7 @@ pub fn internal_stress(
             }
             let m = (s / n as f64).abs();
             if m > best.0 {
-                best = (m, c.0, c.1);
+                best = (m, c.x, c.z);
             }
         }
         Peak {
@@ -190,8 +214,8 @@ pub fn internal_stress(
         }
     };
     Ok(Some(InternalStress {
-        normal: peak(&|c| c.2),
-        tangential: peak(&|c| c.3),
+        normal: peak(&|c| c.normal),
+        tangential: peak(&|c| c.tangential),
         runs,
     }))
 }

@@ -433,12 +433,15 @@ fn days(s: f64) -> String {
     }
 }
 
-/// The offset in `text` (a list axis as written) of a comma between two digits with no space,
-/// outside comments: `[0,2, 0,4]`.
+/// The offset in `text` (a list axis as written) of a comma that reads as a decimal comma,
+/// outside comments: a comma between two digits with no space in a list that also separates
+/// values with `, ` (`[0,2, 0,4]`), or one followed by a leading zero (`[1,05]`). A list written
+/// tight throughout (`[1,2,3]`, `[4500,9000]`) is a list.
 fn decimal_comma(text: &str) -> Option<usize> {
     let open = text.find('[')?;
     let b = text.as_bytes();
     let mut i = open;
+    let (mut tight, mut spaced) = (None, false);
     while i < b.len() {
         match b[i] {
             b'/' if b.get(i + 1) == Some(&b'/') => {
@@ -455,13 +458,19 @@ fn decimal_comma(text: &str) -> Option<usize> {
                 && b[i - 1].is_ascii_digit()
                 && b.get(i + 1).is_some_and(|c| c.is_ascii_digit()) =>
             {
-                return Some(i);
+                let leading_zero =
+                    b[i + 1] == b'0' && b.get(i + 2).is_some_and(|c| c.is_ascii_digit());
+                if leading_zero {
+                    return Some(i);
+                }
+                tight = tight.or(Some(i));
             }
+            b',' if b.get(i + 1).is_some_and(|c| c.is_ascii_whitespace()) => spaced = true,
             _ => {}
         }
         i += 1;
     }
-    None
+    tight.filter(|_| spaced)
 }
 
 /// The number pair around the comma at `i` (`0,2`).
