@@ -7,6 +7,7 @@ use silo_lang::{FsLoader, check};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+mod fmt;
 mod promise;
 mod text;
 

@@ -60,6 +60,7 @@ fn stdout_failed(e: std::io::Error) -> ! {
 mod bench;
 mod cluster;
 mod fit;
+mod format;
 mod plot;
 mod run;
 mod signals;
@@ -93,6 +94,9 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Rewrite .silo files (or folders, recursively) in the canonical layout; `--check` only
+    /// lists the files that are not in it (exit 1).
+    Fmt(format::FmtArgs),
     /// Run every sweep point of a file (or one) and write Parquet tables.
     Run(run::RunArgs),
     /// Fit Janssen's law to a sweep's results (the paper's Table I), with errors and avalanches.
@@ -154,6 +158,7 @@ fn main() -> ExitCode {
             experiment,
             sets,
         } => run_plan(&file, json, point, experiment.as_deref(), &sets),
+        Command::Fmt(args) => format::fmt_cmd(args),
         Command::Run(args) => run::run_file(args),
         Command::Fit(args) => fit::fit_cmd(args),
         Command::Plot(args) => plot::plot_cmd(args),

@@ -1,4 +1,4 @@
-//! A fuzz loop for parse → check → lower (and the three renderers), seeded from every fixture,
+//! A fuzz loop for parse → check → lower (and the three renderers, and `silo fmt`), seeded from every fixture,
 //! example and standard-library file: random edits, splices between files and byte noise,
 //! each input run under `catch_unwind`. Deterministic for a given `--seed`.
 //!
@@ -145,6 +145,13 @@ fn run(text: &str) {
         let _ = out.sources.render_human(d);
         let _ = out.sources.render_github(d);
         let _ = out.sources.to_json(d);
+    }
+    // `silo fmt`: a file that parses formats without changing a token, and a second pass
+    // changes nothing (an internal error or a second change is a crash).
+    match silo_lang::fmt::format(text) {
+        Ok(f) => assert_eq!(silo_lang::fmt::format(&f).ok().as_deref(), Some(f.as_str())),
+        Err(silo_lang::fmt::FormatError::Internal(m)) => panic!("fmt: {m}"),
+        Err(silo_lang::fmt::FormatError::Parse(_)) => {}
     }
 }
 

@@ -16,6 +16,7 @@
 pub mod ast;
 pub mod check;
 pub mod diag;
+pub mod fmt;
 pub mod hooks;
 pub mod lints;
 pub mod loader;
