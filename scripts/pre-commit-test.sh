@@ -6,9 +6,9 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 export PATH="$root/target/release:$PATH"
-command -v pre-commit >/dev/null || python3 -m pip install --quiet --disable-pip-version-check pre-commit
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
+command -v pre-commit >/dev/null || python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore pre-commit
+tmp=$(mktemp -d) cache=$(mktemp -d)
+trap 'rm -rf "$tmp" "$cache"' EXIT
 cd "$tmp"
 git init -q . && git config user.email ci@example.invalid && git config user.name ci
 cat > .pre-commit-config.yaml <<YAML
@@ -19,7 +19,7 @@ repos:
 YAML
 printf 'import "std/paper2018.silo"\nexperiment  demo{\ngrains{count=300}\n}\n' > messy.silo
 git add -A
-export PRE_COMMIT_HOME="$tmp/.cache"
+export PRE_COMMIT_HOME="$cache"
 if pre-commit run --all-files > first.log 2>&1; then
   cat first.log; echo "pre-commit-test: a messy file passed silo fmt"; exit 1
 fi

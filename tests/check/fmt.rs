@@ -151,7 +151,7 @@ fn respace(text: &str, picks: &[u8]) -> String {
         } else if c == '\n' && !in_str {
             let p = picks[k % picks.len()];
             k += 1;
-            out.push_str(if p % 7 == 0 { "  \n" } else { "\n" });
+            out.push_str(if p.is_multiple_of(7) { "  \n" } else { "\n" });
         } else {
             out.push(c);
         }
