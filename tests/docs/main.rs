@@ -103,6 +103,7 @@ fn the_crates_depend_as_the_architecture_says() {
         "silo-script",
         "silo-cuda",
         "silo-analysis",
+        "silo-lsp",
     ] {
         assert!(
             !deps(c)
@@ -113,4 +114,6 @@ fn the_crates_depend_as_the_architecture_says() {
         );
     }
     assert!(deps("silo-cli").iter().any(|d| d == "silo-runner"));
+    // The language server knows only the language.
+    assert_eq!(deps("silo-lsp"), ["silo-lang"]);
 }

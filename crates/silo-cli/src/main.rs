@@ -97,6 +97,9 @@ enum Command {
     /// Rewrite .silo files (or folders, recursively) in the canonical layout; `--check` only
     /// lists the files that are not in it (exit 1).
     Fmt(format::FmtArgs),
+    /// A language server for .silo files over stdio (diagnostics as you type, hover, completion,
+    /// go to definition, symbols, formatting): point your editor at `silo lsp` (docs/editors.md).
+    Lsp,
     /// Run every sweep point of a file (or one) and write Parquet tables.
     Run(run::RunArgs),
     /// Fit Janssen's law to a sweep's results (the paper's Table I), with errors and avalanches.
@@ -159,6 +162,13 @@ fn main() -> ExitCode {
             sets,
         } => run_plan(&file, json, point, experiment.as_deref(), &sets),
         Command::Fmt(args) => format::fmt_cmd(args),
+        Command::Lsp => match silo_lsp::run_stdio() {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                errln!("error: silo lsp: {e}");
+                ExitCode::from(2)
+            }
+        },
         Command::Run(args) => run::run_file(args),
         Command::Fit(args) => fit::fit_cmd(args),
         Command::Plot(args) => plot::plot_cmd(args),

@@ -53,12 +53,7 @@ impl Loader for FsLoader {
                 )
             });
         }
-        let full: PathBuf = match from.filter(|f| !f.starts_with("std/")) {
-            // An import: relative to the importing file, with `.` and `..` resolved, so that a
-            // cycle through `sub/a.silo` and `../b.silo` is seen as one file each time.
-            Some(f) => normalize(&Path::new(f).parent().unwrap_or(Path::new("")).join(path)),
-            None => PathBuf::from(path),
-        };
+        let full = resolve(path, from);
         let ext = full.extension().and_then(|e| e.to_str()).unwrap_or("");
         if from.is_some() && !matches!(ext, "silo" | "rhai") {
             // Never read (and so never quote in a diagnostic) what is not ours to read.
@@ -99,6 +94,16 @@ impl Loader for FsLoader {
             None => text,
         };
         Ok((full.to_string_lossy().into_owned(), text))
+    }
+}
+
+/// Where [`FsLoader`] looks for `path` as written in `from` (a resolved name; `None` for the
+/// root): relative to the importing file, with `.` and `..` resolved, so that a cycle through
+/// `sub/a.silo` and `../b.silo` is seen as one file each time. (`std/…` is embedded, not here.)
+pub fn resolve(path: &str, from: Option<&str>) -> PathBuf {
+    match from.filter(|f| !f.starts_with("std/")) {
+        Some(f) => normalize(&Path::new(f).parent().unwrap_or(Path::new("")).join(path)),
+        None => PathBuf::from(path),
     }
 }
 

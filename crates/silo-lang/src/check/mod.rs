@@ -253,3 +253,29 @@ fn dedup(diags: &mut Vec<Diagnostic>) {
     diags.retain(|d| seen.insert((d.code, d.span, d.message.clone())));
     diags.sort_by_key(|d| (d.span.file, d.span.start));
 }
+
+/// What the language knows by name, for editors (`silo lsp`'s completion and hover): the
+/// settable keys with their dimension, stage kinds and their settings, probe kinds, hook points
+/// and the units.
+pub mod vocabulary {
+    use crate::units::Dim;
+
+    /// Every settable key (full name) and its dimension.
+    pub fn keys() -> impl Iterator<Item = (&'static str, Dim)> {
+        super::keys::KEYS.iter().map(|k| (k.key, k.dim))
+    }
+    /// Stage kinds.
+    pub const STAGE_KINDS: &[&str] = super::keys::STAGE_KINDS;
+    /// The settings of a stage of `kind`.
+    pub fn stage_keys(kind: &str) -> &'static [&'static str] {
+        super::keys::stage_keys(kind)
+    }
+    /// Probe kinds.
+    pub const PROBES: &[&str] = super::keys::PROBES;
+    /// Hook points.
+    pub const HOOK_POINTS: &[&str] = super::keys::HOOK_POINTS;
+    /// The unit names the grammar knows.
+    pub const UNITS: &[&str] = &[
+        "µs", "us", "ms", "s", "mm", "cm", "m", "g", "kg", "dyn", "erg", "N", "J", "rad",
+    ];
+}

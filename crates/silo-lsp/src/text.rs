@@ -1,0 +1,499 @@
+//! What the server reads from a document's text: positions (LSP counts UTF-16 code units),
+//! the word and the block at the cursor, hover text, completions, definitions, symbols.
+
+use lsp_types::*;
+use silo_lang::check::vocabulary;
+
+/// The byte offset of an LSP position (line, UTF-16 column) in `text`, clamped to the text.
+pub fn position_to_offset(text: &str, p: Position) -> usize {
+    let mut line = 0u32;
+    let mut start = 0usize;
+    if p.line > 0 {
+        for (i, b) in text.bytes().enumerate() {
+            if b == b'\n' {
+                line += 1;
+                if line == p.line {
+                    start = i + 1;
+                    break;
+                }
+            }
+        }
+        if line < p.line {
+            return text.len();
+        }
+    }
+    let mut units = 0u32;
+    for (i, c) in text[start..].char_indices() {
+        if units >= p.character || c == '\n' {
+            return start + i;
+        }
+        units += c.len_utf16() as u32;
+    }
+    text.len()
+}
+
+/// The LSP position of byte `offset` in `text`.
+pub fn offset_to_position(text: &str, offset: usize) -> Position {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line = before.matches('\n').count() as u32;
+    let col = before
+        .rsplit('\n')
+        .next()
+        .unwrap_or("")
+        .chars()
+        .map(|c| c.len_utf16() as u32)
+        .sum();
+    Position::new(line, col)
+}
+
+fn is_word(c: char) -> bool {
+    c.is_alphanumeric() || c == '_' || c == '.'
+}
+
+/// The word (a key path or name) around byte `at`, and its byte range.
+fn word_at(text: &str, at: usize) -> Option<(&str, usize, usize)> {
+    let mut s = at.min(text.len());
+    while s > 0 {
+        let c = text[..s].chars().next_back()?;
+        if !is_word(c) {
+            break;
+        }
+        s -= c.len_utf8();
+    }
+    let mut e = at.min(text.len());
+    while let Some(c) = text[e..].chars().next() {
+        if !is_word(c) {
+            break;
+        }
+        e += c.len_utf8();
+    }
+    (e > s).then(|| (&text[s..e], s, e))
+}
+
+/// The text before byte `at` with comments and strings blanked out (so that braces in them
+/// do not count), one byte per byte.
+fn code_before(text: &str, at: usize) -> String {
+    let mut out = String::with_capacity(at);
+    let (mut in_str, mut in_comment) = (false, false);
+    let b = text.as_bytes();
+    let mut i = 0;
+    while i < at.min(b.len()) {
+        let c = b[i];
+        if c == b'\n' {
+            in_comment = false;
+            in_str = false;
+        } else if !in_str && (c == b'#' || (c == b'/' && b.get(i + 1) == Some(&b'/'))) {
+            in_comment = true;
+        } else if !in_comment && c == b'"' {
+            in_str = !in_str;
+            out.push('"');
+            i += 1;
+            continue;
+        }
+        out.push(if in_comment || (in_str && c != b'\n') || !c.is_ascii() {
+            ' '
+        } else {
+            c as char
+        });
+        i += 1;
+    }
+    out
+}
+
+/// The blocks open at byte `at`, outermost first: the words before each unclosed `{`
+/// (`["experiment", "demo"]`, `["stage", "lower"]`, `["grains"]`, `["sweep"]`, …).
+fn open_blocks(text: &str, at: usize) -> Vec<Vec<String>> {
+    let code = code_before(text, at);
+    let mut stack: Vec<Vec<String>> = Vec::new();
+    let b = code.as_bytes();
+    for (i, &c) in b.iter().enumerate() {
+        match c {
+            b'{' => {
+                // The words on this line before the brace (`stage fill`, `grains`, `rhai`).
+                let line_start = code[..i]
+                    .rfind(['\n', ';', '}'])
+                    .map(|k| k + 1)
+                    .unwrap_or(0);
+                let head: Vec<String> = code[line_start..i]
+                    .split(|c: char| !is_word(c))
+                    .filter(|w| !w.is_empty())
+                    .map(str::to_string)
+                    .collect();
+                stack.push(head);
+            }
+            b'}' => {
+                stack.pop();
+            }
+            _ => {}
+        }
+    }
+    stack
+}
+
+const BLOCKS: [&str; 5] = ["silo", "grains", "contact", "integrator", "neighbor"];
+
+/// The block name (`silo`, …) or stage head at the innermost open brace.
+fn context(text: &str, at: usize) -> Option<Vec<String>> {
+    open_blocks(text, at).pop()
+}
+
+/// One row of docs/language.md's key table: unit, default, meaning.
+struct KeyDoc {
+    unit: String,
+    default: String,
+    meaning: String,
+}
+
+/// docs/language.md's "### Keys" table, the one source of the keys' documentation: a key's
+/// hover is its row.
+const LANGUAGE_MD: &str = include_str!("../../../docs/language.md");
+
+fn key_docs() -> Vec<(String, KeyDoc)> {
+    let mut out = Vec::new();
+    let Some(start) = LANGUAGE_MD.find("### Keys") else {
+        return out;
+    };
+    for line in LANGUAGE_MD[start..].lines().skip(1) {
+        if line.starts_with("###") {
+            break;
+        }
+        let cells: Vec<&str> = line
+            .trim()
+            .trim_matches('|')
+            .split('|')
+            .map(str::trim)
+            .collect();
+        if cells.len() < 4 || cells[0] == "key" || cells[0].starts_with("---") {
+            continue;
+        }
+        for key in cells[0].split('`').skip(1).step_by(2) {
+            let key = key.split_whitespace().next().unwrap_or(key);
+            out.push((
+                key.to_string(),
+                KeyDoc {
+                    unit: cells[1].to_string(),
+                    default: cells[2].to_string(),
+                    meaning: cells[3].to_string(),
+                },
+            ));
+        }
+    }
+    out
+}
+
+/// The documented keys (full names), for the test that every key has its row.
+#[cfg(test)]
+fn documented_keys() -> Vec<String> {
+    key_docs().into_iter().map(|(k, _)| k).collect()
+}
+
+/// Hover at `p`: a key's documentation, a `let`'s definition.
+pub fn hover(text: &str, p: Position) -> Option<Hover> {
+    let at = position_to_offset(text, p);
+    let (word, s, e) = word_at(text, at)?;
+    let range = Some(Range {
+        start: offset_to_position(text, s),
+        end: offset_to_position(text, e),
+    });
+    let ctx = context(text, at).unwrap_or_default();
+    let mut candidates = vec![word.to_string()];
+    if let Some(b) = ctx.first().filter(|b| BLOCKS.contains(&b.as_str())) {
+        candidates.insert(0, format!("{b}.{word}"));
+    }
+    if word == "dt" {
+        candidates.push("integrator.dt".into());
+    }
+    let docs = key_docs();
+    for c in &candidates {
+        if let Some((k, d)) = docs.iter().find(|(k, _)| k == c) {
+            let dim = vocabulary::keys()
+                .find(|(n, _)| n == k)
+                .map(|(_, d)| format!(" — {}", d.cgs_unit()))
+                .unwrap_or_default();
+            let value = format!(
+                "**`{k}`**{dim}\n\nunit: {} · default: {}\n\n{}",
+                d.unit, d.default, d.meaning
+            );
+            return Some(Hover {
+                contents: HoverContents::Markup(MarkupContent {
+                    kind: MarkupKind::Markdown,
+                    value,
+                }),
+                range,
+            });
+        }
+    }
+    // A `let` name: its definition line.
+    if let Some(def) = let_definition(text, word) {
+        let line = text[def..].lines().next().unwrap_or("").trim();
+        return Some(Hover {
+            contents: HoverContents::Markup(MarkupContent {
+                kind: MarkupKind::Markdown,
+                value: format!("```silo\n{line}\n```"),
+            }),
+            range,
+        });
+    }
+    if vocabulary::PROBES.contains(&word) {
+        return Some(Hover {
+            contents: HoverContents::Markup(MarkupContent {
+                kind: MarkupKind::Markdown,
+                value: format!("probe **`{word}`** (docs/outputs.md lists its table)"),
+            }),
+            range,
+        });
+    }
+    None
+}
+
+/// The byte offset of `let NAME` in `text`, if defined there.
+fn let_definition(text: &str, name: &str) -> Option<usize> {
+    let code = code_before(text, text.len());
+    let mut from = 0;
+    while let Some(k) = code[from..].find("let ") {
+        let at = from + k;
+        let rest = code[at + 4..].trim_start();
+        let off = at + 4 + (code[at + 4..].len() - rest.len());
+        let word: String = rest.chars().take_while(|c| is_word(*c)).collect();
+        let boundary = at == 0 || !is_word(code[..at].chars().next_back().unwrap_or(' '));
+        if boundary && word == name {
+            return Some(off);
+        }
+        from = at + 4;
+    }
+    None
+}
+
+/// Go to definition: a `let` name → its `let`; an import string → the file.
+pub fn definition(path: &str, text: &str, p: Position) -> Option<(String, Range)> {
+    let at = position_to_offset(text, p);
+    // Inside `import "…"`?
+    let line_start = text[..at].rfind('\n').map(|k| k + 1).unwrap_or(0);
+    let line_end = text[at..].find('\n').map(|k| at + k).unwrap_or(text.len());
+    let line = &text[line_start..line_end];
+    if line.trim_start().starts_with("import")
+        && let (Some(a), Some(b)) = (line.find('"'), line.rfind('"'))
+        && b > a
+    {
+        let target = &line[a + 1..b];
+        if target.starts_with("std/") {
+            return None;
+        }
+        let full = silo_lang::loader::resolve(target, Some(path))
+            .to_string_lossy()
+            .into_owned();
+        return Some((full, Range::default()));
+    }
+    let (word, _, _) = word_at(text, at)?;
+    let def = let_definition(text, word)?;
+    Some((
+        path.to_string(),
+        Range {
+            start: offset_to_position(text, def),
+            end: offset_to_position(text, def + word.len()),
+        },
+    ))
+}
+
+fn item(label: &str, kind: CompletionItemKind, detail: Option<String>) -> CompletionItem {
+    CompletionItem {
+        label: label.to_string(),
+        kind: Some(kind),
+        detail,
+        ..Default::default()
+    }
+}
+
+/// Completions at `p`.
+pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
+    let at = position_to_offset(text, p);
+    let line_start = text[..at].rfind('\n').map(|k| k + 1).unwrap_or(0);
+    let prefix = &text[line_start..at];
+    let docs = key_docs();
+    let detail = |k: &str| {
+        docs.iter()
+            .find(|(n, _)| n == k)
+            .map(|(_, d)| format!("{} — {}", d.unit, d.meaning))
+    };
+    // `import "…`: the standard library.
+    if prefix.trim_start().starts_with("import") && prefix.matches('"').count() == 1 {
+        return silo_lang::loader::STDLIB
+            .iter()
+            .map(|(n, _)| item(n, CompletionItemKind::FILE, None))
+            .collect();
+    }
+    let words: Vec<&str> = prefix.split_whitespace().collect();
+    // `probe …`: the probe kinds.
+    if words.first() == Some(&"probe") && words.len() <= 2 && !prefix.ends_with("  ") {
+        return vocabulary::PROBES
+            .iter()
+            .map(|k| item(k, CompletionItemKind::ENUM_MEMBER, Some("probe".into())))
+            .collect();
+    }
+    // After a number: the units.
+    let before_word = prefix.trim_end_matches(|c: char| c.is_alphabetic());
+    if before_word.ends_with(' ')
+        && before_word
+            .trim_end()
+            .chars()
+            .next_back()
+            .is_some_and(|c| c.is_ascii_digit())
+    {
+        return vocabulary::UNITS
+            .iter()
+            .map(|u| item(u, CompletionItemKind::UNIT, None))
+            .collect();
+    }
+    let ctx = context(text, at).unwrap_or_default();
+    let head = ctx.first().map(String::as_str).unwrap_or("");
+    if BLOCKS.contains(&head) {
+        let pre = format!("{head}.");
+        return vocabulary::keys()
+            .filter_map(|(k, _)| k.strip_prefix(pre.as_str()).map(|s| (k, s)))
+            .map(|(k, s)| item(s, CompletionItemKind::FIELD, detail(k)))
+            .collect();
+    }
+    if head == "stage" {
+        let name = ctx.get(1).map(String::as_str).unwrap_or("custom");
+        let kind = ctx
+            .get(2)
+            .map(String::as_str)
+            .filter(|k| vocabulary::STAGE_KINDS.contains(k))
+            .unwrap_or(name);
+        let mut v: Vec<CompletionItem> = vocabulary::stage_keys(kind)
+            .iter()
+            .map(|k| item(k, CompletionItemKind::FIELD, Some(format!("{kind} stage"))))
+            .collect();
+        for k in ["until", "check", "probe", "hook"] {
+            v.push(item(k, CompletionItemKind::KEYWORD, None));
+        }
+        return v;
+    }
+    let mut v: Vec<CompletionItem> = vocabulary::keys()
+        .map(|(k, _)| item(k, CompletionItemKind::FIELD, detail(k)))
+        .collect();
+    v.push(item("seed", CompletionItemKind::FIELD, detail("seed")));
+    if head != "sweep" {
+        for k in BLOCKS.iter().chain(&[
+            "stage",
+            "sweep",
+            "let",
+            "probe",
+            "hook",
+            "experiment",
+            "import",
+        ]) {
+            v.push(item(k, CompletionItemKind::KEYWORD, None));
+        }
+    }
+    v
+}
+
+/// Experiments, their blocks, stages and sweeps.
+pub fn symbols(text: &str) -> Vec<DocumentSymbol> {
+    let Ok(file) = silo_lang::parse::parse(text, 0) else {
+        return Vec::new();
+    };
+    let range = |s: silo_lang::Span| Range {
+        start: offset_to_position(text, s.start),
+        end: offset_to_position(text, s.end.max(s.start)),
+    };
+    #[allow(deprecated)]
+    let sym = |name: String, kind: SymbolKind, r: Range, children| DocumentSymbol {
+        name,
+        detail: None,
+        kind,
+        tags: None,
+        deprecated: None,
+        range: r,
+        selection_range: r,
+        children,
+    };
+    let members = |ms: &[silo_lang::ast::Member]| -> Vec<DocumentSymbol> {
+        use silo_lang::ast::Member;
+        ms.iter()
+            .filter_map(|m| match m {
+                Member::Block(b) => {
+                    Some(sym(b.name.clone(), SymbolKind::STRUCT, range(b.span), None))
+                }
+                Member::Stage(s) => Some(sym(
+                    format!("stage {}", s.name),
+                    SymbolKind::FUNCTION,
+                    range(s.span),
+                    None,
+                )),
+                Member::Sweep(s) => {
+                    Some(sym("sweep".into(), SymbolKind::ARRAY, range(s.span), None))
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    let mut out = members(&file.defaults);
+    for e in &file.experiments {
+        out.push(sym(
+            e.name.clone(),
+            SymbolKind::MODULE,
+            range(e.span),
+            Some(members(&e.members)),
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn positions_count_utf16_units() {
+        let t = "a ± b\nµs x\n";
+        for (off, line, col) in [(0, 0, 0), (2, 0, 2), (4, 0, 3), (7, 1, 0), (10, 1, 2)] {
+            assert_eq!(
+                offset_to_position(t, off),
+                Position::new(line, col),
+                "{off}"
+            );
+            assert_eq!(position_to_offset(t, Position::new(line, col)), off);
+        }
+        assert_eq!(position_to_offset(t, Position::new(9, 0)), t.len());
+    }
+
+    #[test]
+    fn every_key_has_its_docs_row() {
+        let docs = documented_keys();
+        for (k, _) in vocabulary::keys() {
+            assert!(
+                docs.iter().any(|d| d == k),
+                "docs/language.md's key table lacks `{k}`"
+            );
+        }
+    }
+
+    #[test]
+    fn hover_completion_and_definition() {
+        let t = "experiment e {\n  grains { friction = 0.6 }\n  let n = 4\n  stage lower { duration = n * 1 s }\n}\n";
+        let h = hover(t, Position::new(1, 12)).unwrap();
+        let HoverContents::Markup(m) = h.contents else {
+            panic!()
+        };
+        assert!(
+            m.value.contains("grains.friction") && m.value.contains("μ"),
+            "{}",
+            m.value
+        );
+        let c = complete(t, Position::new(1, 11));
+        assert!(c.iter().any(|i| i.label == "count"), "{c:?}");
+        let c = complete(t, Position::new(3, 16));
+        assert!(c.iter().any(|i| i.label == "base_velocity"));
+        let (_, r) = definition("/x/e.silo", t, Position::new(3, 27)).unwrap();
+        assert_eq!(r.start, Position::new(2, 6));
+        let s = symbols(t);
+        assert_eq!(s[0].name, "e");
+        assert_eq!(s[0].children.as_ref().unwrap().len(), 2);
+    }
+}
