@@ -1,6 +1,7 @@
 //! `silo lsp` over its real stdio, as an editor drives it: initialize, open a file with a
 //! misspelt unit (its diagnostic arrives, with the code), change it incrementally into a
-//! half-typed line (the server answers, never dies), hover a key, complete in a block, format,
+//! half-typed line (the server answers, never dies), a quick fix, hover a key, complete in a
+//! block, format,
 //! every checker fixture through the server, shutdown and exit.
 
 use serde_json::{Value, json};
@@ -122,6 +123,14 @@ fn an_editor_session() {
         "{d:?}"
     );
     assert!(d[0]["code"].as_str().unwrap().starts_with('E'), "{d:?}");
+    // The checker's "did you mean `cm`?" as a quick fix.
+    let actions = c.request(
+        "textDocument/codeAction",
+        json!({"textDocument": {"uri": uri}, "range": d[0]["range"], "context": {"diagnostics": [d[0]]}}),
+    );
+    let edit = &actions[0]["edit"]["changes"][&uri][0];
+    assert_eq!(edit["newText"], "cm", "{actions}");
+    assert_eq!(edit["range"], d[0]["range"], "{actions}");
 
     // Fix the unit (an incremental edit), then half-type a new line.
     c.notify(

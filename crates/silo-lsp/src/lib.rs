@@ -11,7 +11,9 @@
 //! - completion of the keys of the block at the cursor, stage settings, probe kinds, units
 //!   after a number, `std/…` imports;
 //! - go to definition of `let` names and imported files; document symbols (experiments,
-//!   blocks, stages, sweeps); formatting (`silo fmt`).
+//!   blocks, stages, sweeps); formatting (`silo fmt`);
+//! - code actions for the fixes the checker suggests: its "did you mean `X`?" (a key, a unit,
+//!   a name) and `round(…)`/`floor(…)`/`ceil(…)` around a computed grain count.
 //!
 //! A file mid-edit never stops the server: the checker runs under `catch_unwind`, and a
 //! request it cannot answer gets an empty answer.
@@ -24,7 +26,8 @@ use lsp_types::notification::{
     PublishDiagnostics,
 };
 use lsp_types::request::{
-    Completion, DocumentSymbolRequest, Formatting, GotoDefinition, HoverRequest, Request as _,
+    CodeActionRequest, Completion, DocumentSymbolRequest, Formatting, GotoDefinition, HoverRequest,
+    Request as _,
 };
 use lsp_types::*;
 use silo_lang::loader::{FsLoader, Loader};
@@ -61,6 +64,7 @@ pub fn capabilities() -> ServerCapabilities {
         definition_provider: Some(OneOf::Left(true)),
         document_symbol_provider: Some(OneOf::Left(true)),
         document_formatting_provider: Some(OneOf::Left(true)),
+        code_action_provider: Some(CodeActionProviderCapability::Simple(true)),
         ..Default::default()
     }
 }
@@ -340,6 +344,39 @@ impl State {
                 };
                 serde_json::to_value(DocumentSymbolResponse::Nested(text::symbols(&d.text)))
                     .unwrap_or(null)
+            }
+            CodeActionRequest::METHOD => {
+                let Ok((_, p)) = cast::<CodeActionRequest>(req) else {
+                    return null;
+                };
+                let Some(d) = doc_of(&p.text_document.uri) else {
+                    return null;
+                };
+                let actions: Vec<CodeActionOrCommand> = p
+                    .context
+                    .diagnostics
+                    .iter()
+                    .flat_map(|diag| text::fixes(&d.text, diag))
+                    .map(|(title, range, new_text, diag)| {
+                        let mut changes = HashMap::new();
+                        changes.insert(
+                            p.text_document.uri.clone(),
+                            vec![TextEdit { range, new_text }],
+                        );
+                        CodeActionOrCommand::CodeAction(CodeAction {
+                            title,
+                            kind: Some(CodeActionKind::QUICKFIX),
+                            diagnostics: Some(vec![diag]),
+                            edit: Some(WorkspaceEdit {
+                                changes: Some(changes),
+                                ..Default::default()
+                            }),
+                            is_preferred: Some(true),
+                            ..Default::default()
+                        })
+                    })
+                    .collect();
+                serde_json::to_value(actions).unwrap_or(null)
             }
             Formatting::METHOD => {
                 let Ok((_, p)) = cast::<Formatting>(req) else {

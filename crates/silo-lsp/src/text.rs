@@ -393,6 +393,51 @@ pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
     v
 }
 
+/// The quick fixes of a diagnostic (as the server published it: the checker's help is in the
+/// message after `help:`): (title, range, replacement, the diagnostic).
+pub fn fixes(text: &str, d: &Diagnostic) -> Vec<(String, Range, String, Diagnostic)> {
+    let mut out = Vec::new();
+    let (a, b) = (
+        position_to_offset(text, d.range.start),
+        position_to_offset(text, d.range.end),
+    );
+    let Some(at) = text.get(a..b.max(a)) else {
+        return out;
+    };
+    // "did you mean `X`?": X in place of the word the diagnostic points at (the last segment
+    // of a path when X is a short name).
+    if let Some(rest) = d.message.split("did you mean `").nth(1)
+        && let Some(x) = rest.split('`').next()
+        && !at.is_empty()
+        && !at.contains(char::is_whitespace)
+        && at != x
+    {
+        let (range, new) = match at.rfind('.') {
+            Some(k) if !x.contains('.') => (
+                Range {
+                    start: offset_to_position(text, a + k + 1),
+                    end: d.range.end,
+                },
+                x.to_string(),
+            ),
+            _ => (d.range, x.to_string()),
+        };
+        out.push((format!("replace `{at}` with `{x}`"), range, new, d.clone()));
+    }
+    // A grain count that is not whole: round, floor or ceil around the expression.
+    if d.message.contains("write `round(…)`") && !at.is_empty() {
+        for f in ["round", "floor", "ceil"] {
+            out.push((
+                format!("write `{f}({at})`"),
+                d.range,
+                format!("{f}({at})"),
+                d.clone(),
+            ));
+        }
+    }
+    out
+}
+
 /// Experiments, their blocks, stages and sweeps.
 pub fn symbols(text: &str) -> Vec<DocumentSymbol> {
     let Ok(file) = silo_lang::parse::parse(text, 0) else {
@@ -495,5 +540,42 @@ mod tests {
         let s = symbols(t);
         assert_eq!(s[0].name, "e");
         assert_eq!(s[0].children.as_ref().unwrap().len(), 2);
+    }
+
+    #[test]
+    fn quick_fixes_from_the_checkers_help() {
+        let t = "grains { count = 20 cm / r; frction = 0.5 }\nsilo { width = 20 cms }\n";
+        let d = |l, a, b, m: &str| Diagnostic {
+            range: Range::new(Position::new(l, a), Position::new(l, b)),
+            message: m.into(),
+            ..Default::default()
+        };
+        let f = fixes(
+            t,
+            &d(
+                1,
+                18,
+                21,
+                "unknown unit `cms`\nhelp: did you mean `cm`? (units: …)",
+            ),
+        );
+        assert_eq!((f[0].1.start.character, f[0].2.as_str()), (18, "cm"));
+        let f = fixes(
+            t,
+            &d(0, 28, 35, "unknown key\nhelp: did you mean `friction`?"),
+        );
+        assert_eq!(f[0].2, "friction");
+        let f = fixes(
+            t,
+            &d(
+                0,
+                17,
+                26,
+                "must be a whole number, not 3.5: write `round(…)`, …",
+            ),
+        );
+        assert_eq!(f.len(), 3);
+        assert_eq!(f[0].2, "round(20 cm / r)");
+        assert!(fixes(t, &d(0, 0, 6, "no help here")).is_empty());
     }
 }
