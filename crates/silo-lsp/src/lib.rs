@@ -358,6 +358,9 @@ impl State {
                     .iter()
                     .flat_map(|diag| text::fixes(&d.text, diag))
                     .map(|(title, range, new_text, diag)| {
+                        // `WorkspaceEdit::changes` is lsp-types' own `HashMap<Uri, _>`; `Uri`
+                        // caches parts of itself, which its hash and equality do not read.
+                        #[allow(clippy::mutable_key_type)]
                         let mut changes = HashMap::new();
                         changes.insert(
                             p.text_document.uri.clone(),
