@@ -1,7 +1,7 @@
 //! `silo lsp` over its real stdio, as an editor drives it: initialize, open a file with a
 //! misspelt unit (its diagnostic arrives, with the code), change it incrementally into a
 //! half-typed line (the server answers, never dies), a quick fix, hover a key, complete in a
-//! block, format,
+//! block, format, semantic tokens,
 //! every checker fixture through the server, shutdown and exit.
 
 use serde_json::{Value, json};

@@ -12,6 +12,8 @@
 //!   after a number, `std/…` imports;
 //! - go to definition of `let` names and imported files; document symbols (experiments,
 //!   blocks, stages, sweeps); formatting (`silo fmt`);
+//! - semantic tokens (keywords, keys, numbers, units, strings, comments, names), so that any
+//!   LSP editor highlights `.silo` without a grammar;
 //! - code actions for the fixes the checker suggests: its "did you mean `X`?" (a key, a unit,
 //!   a name) and `round(…)`/`floor(…)`/`ceil(…)` around a computed grain count.
 //!
@@ -27,7 +29,7 @@ use lsp_types::notification::{
 };
 use lsp_types::request::{
     CodeActionRequest, Completion, DocumentSymbolRequest, Formatting, GotoDefinition, HoverRequest,
-    Request as _,
+    Request as _, SemanticTokensFullRequest,
 };
 use lsp_types::*;
 use silo_lang::loader::{FsLoader, Loader};
@@ -65,6 +67,16 @@ pub fn capabilities() -> ServerCapabilities {
         document_symbol_provider: Some(OneOf::Left(true)),
         document_formatting_provider: Some(OneOf::Left(true)),
         code_action_provider: Some(CodeActionProviderCapability::Simple(true)),
+        semantic_tokens_provider: Some(SemanticTokensServerCapabilities::SemanticTokensOptions(
+            SemanticTokensOptions {
+                legend: SemanticTokensLegend {
+                    token_types: text::TOKEN_TYPES.to_vec(),
+                    token_modifiers: Vec::new(),
+                },
+                full: Some(SemanticTokensFullOptions::Bool(true)),
+                ..Default::default()
+            },
+        )),
         ..Default::default()
     }
 }
@@ -344,6 +356,19 @@ impl State {
                 };
                 serde_json::to_value(DocumentSymbolResponse::Nested(text::symbols(&d.text)))
                     .unwrap_or(null)
+            }
+            SemanticTokensFullRequest::METHOD => {
+                let Ok((_, p)) = cast::<SemanticTokensFullRequest>(req) else {
+                    return null;
+                };
+                let Some(d) = doc_of(&p.text_document.uri) else {
+                    return null;
+                };
+                serde_json::to_value(SemanticTokensResult::Tokens(SemanticTokens {
+                    result_id: None,
+                    data: text::semantic_tokens(&d.text),
+                }))
+                .unwrap_or(null)
             }
             CodeActionRequest::METHOD => {
                 let Ok((_, p)) = cast::<CodeActionRequest>(req) else {

@@ -579,3 +579,196 @@ mod tests {
         assert!(fixes(t, &d(0, 0, 6, "no help here")).is_empty());
     }
 }
+
+/// The semantic token types the server uses, in legend order.
+pub const TOKEN_TYPES: [SemanticTokenType; 9] = [
+    SemanticTokenType::KEYWORD,
+    SemanticTokenType::PROPERTY,
+    SemanticTokenType::NUMBER,
+    SemanticTokenType::STRING,
+    SemanticTokenType::COMMENT,
+    SemanticTokenType::OPERATOR,
+    SemanticTokenType::VARIABLE,
+    SemanticTokenType::FUNCTION,
+    SemanticTokenType::TYPE,
+];
+
+const KEYWORDS: &[&str] = &[
+    "import",
+    "experiment",
+    "stage",
+    "sweep",
+    "let",
+    "probe",
+    "hook",
+    "until",
+    "check",
+    "every",
+    "steps",
+    "step",
+    "on",
+    "in",
+    "rhai",
+    "or",
+    "and",
+];
+
+/// Semantic tokens of `text` (so that any LSP editor highlights `.silo` without a grammar):
+/// keywords and block names, keys (a word before `=`), numbers, units (a word after a number),
+/// strings, comments, operators, names and function calls; an embedded rhai block is left to
+/// the editor. Encoded as LSP's relative 5-tuples (UTF-16 columns).
+pub fn semantic_tokens(text: &str) -> Vec<SemanticToken> {
+    // (offset, length in bytes, type)
+    let mut toks: Vec<(usize, usize, u32)> = Vec::new();
+    let b = text.as_bytes();
+    let mut i = 0;
+    let mut after_number = false;
+    while i < b.len() {
+        let c = text[i..].chars().next().unwrap_or(' ');
+        let start = i;
+        if c.is_whitespace() {
+            i += c.len_utf8();
+            continue;
+        }
+        let (len, ty) = if c == '#' || text[i..].starts_with("//") {
+            (text[i..].find('\n').unwrap_or(text.len() - i), 4)
+        } else if c == '"' {
+            let end = text[i + 1..]
+                .find(['"', '\n'])
+                .map(|k| k + 2)
+                .unwrap_or(text.len() - i);
+            (end.min(text.len() - i), 3)
+        } else if c.is_ascii_digit() {
+            let mut k = i;
+            while k < b.len()
+                && (b[k].is_ascii_digit()
+                    || (b[k] == b'.' && !text[k..].starts_with(".."))
+                    || b[k] == b'e'
+                    || b[k] == b'E'
+                    || ((b[k] == b'-' || b[k] == b'+') && k > i && matches!(b[k - 1], b'e' | b'E')))
+            {
+                k += 1;
+            }
+            (k - i, 2)
+        } else if is_word(c) && !text[i..].starts_with("..") {
+            let mut k = i;
+            while let Some(d) = text[k..].chars().next() {
+                if !is_word(d) || text[k..].starts_with("..") {
+                    break;
+                }
+                k += d.len_utf8();
+            }
+            let w = &text[i..k];
+            let next = text[k..].trim_start();
+            let ty = if KEYWORDS.contains(&w) || BLOCKS.contains(&w) {
+                0
+            } else if after_number && vocabulary::UNITS.contains(&w) {
+                8
+            } else if next.starts_with('(') {
+                7
+            } else if next.starts_with('=') && !next.starts_with("==") {
+                1
+            } else {
+                6
+            };
+            (k - i, ty)
+        } else {
+            (c.len_utf8(), 5)
+        };
+        // `rhai {`: skip the block (its braces balanced as the grammar counts them).
+        if ty == 0 && &text[i..i + len] == "rhai" {
+            toks.push((i, len, 0));
+            let mut k = i + len;
+            while k < b.len() && b[k].is_ascii_whitespace() {
+                k += 1;
+            }
+            if b.get(k) == Some(&b'{') {
+                let mut depth = 0;
+                while k < b.len() {
+                    match b[k] {
+                        b'{' => depth += 1,
+                        b'}' => {
+                            depth -= 1;
+                            if depth == 0 {
+                                k += 1;
+                                break;
+                            }
+                        }
+                        _ => {}
+                    }
+                    k += 1;
+                }
+            }
+            i = k;
+            after_number = false;
+            continue;
+        }
+        after_number = ty == 2;
+        toks.push((start, len, ty));
+        i = start + len.max(1);
+    }
+    let mut out = Vec::new();
+    let mut prev = Position::new(0, 0);
+    for (off, len, ty) in toks {
+        let p = offset_to_position(text, off);
+        let units: u32 = text[off..off + len]
+            .chars()
+            .map(|c| c.len_utf16() as u32)
+            .sum();
+        out.push(SemanticToken {
+            delta_line: p.line - prev.line,
+            delta_start: if p.line == prev.line {
+                p.character - prev.character
+            } else {
+                p.character
+            },
+            length: units,
+            token_type: ty,
+            token_modifiers_bitset: 0,
+        });
+        prev = p;
+    }
+    out
+}
+
+#[cfg(test)]
+mod semantic {
+    use super::*;
+
+    #[test]
+    fn tokens_are_classified_and_relative() {
+        let t =
+            "silo { width = 20 cm } // L\nlet r = sqrt(4) * 1e-4 s\nhook h = rhai { let x = 1; }\n";
+        let got: Vec<(u32, u32, u32, u32)> = semantic_tokens(t)
+            .iter()
+            .map(|s| (s.delta_line, s.delta_start, s.length, s.token_type))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (0, 0, 4, 0), // silo
+                (0, 5, 1, 5), // {
+                (0, 2, 5, 1), // width
+                (0, 6, 1, 5), // =
+                (0, 2, 2, 2), // 20
+                (0, 3, 2, 8), // cm
+                (0, 3, 1, 5), // }
+                (0, 2, 4, 4), // // L
+                (1, 0, 3, 0), // let
+                (0, 4, 1, 1), // r
+                (0, 2, 1, 5), // =
+                (0, 2, 4, 7), // sqrt
+                (0, 4, 1, 5), // (
+                (0, 1, 1, 2), // 4
+                (0, 1, 1, 5), // )
+                (0, 2, 1, 5), // *
+                (0, 2, 4, 2), // 1e-4
+                (0, 5, 1, 8), // s
+                (1, 0, 4, 0), // hook
+                (0, 5, 1, 1), // h
+                (0, 2, 1, 5), // =
+                (0, 2, 4, 0), // rhai, its block skipped
+            ]
+        );
+    }
+}
