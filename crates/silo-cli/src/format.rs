@@ -110,27 +110,20 @@ pub fn fmt_cmd(a: FmtArgs) -> ExitCode {
     }
     let n = files.len();
     let s = |k: usize| if k == 1 { "" } else { "s" };
-    if a.check {
-        errln!(
-            "{n} file{}: {changed} to reformat{}",
-            s(n),
-            if failed > 0 {
-                format!(", {failed} that cannot be formatted")
-            } else {
-                String::new()
-            }
-        );
-    } else {
-        errln!(
-            "{n} file{}: {changed} reformatted{}",
-            s(n),
-            if failed > 0 {
-                format!(", {failed} that cannot be formatted")
-            } else {
-                String::new()
-            }
-        );
-    }
+    errln!(
+        "{n} file{}: {changed} {}{}",
+        s(n),
+        if a.check {
+            "to reformat"
+        } else {
+            "reformatted"
+        },
+        if failed > 0 {
+            format!(", {failed} that cannot be formatted")
+        } else {
+            String::new()
+        }
+    );
     if failed > 0 {
         ExitCode::from(2)
     } else if a.check && changed > 0 {

@@ -117,7 +117,7 @@ fn lex(src: &str) -> Vec<Tok<'_>> {
                 .last()
                 .is_some_and(|t| t.kind == Kind::Word && t.text == "rhai")
         {
-            i = rhai_end(src, i);
+            i = rhai_block_end(src, i);
             kind = Kind::Rhai;
         } else if is_word(c) && !src[i..].starts_with("..") {
             while i < src.len() {
@@ -175,8 +175,9 @@ fn lex(src: &str) -> Vec<Tok<'_>> {
 }
 
 /// The end (exclusive) of the rhai block opening at `i` (its `{`): braces in rhai comments,
-/// strings and character literals do not count (as in the grammar's `rhai_body`).
-fn rhai_end(src: &str, mut i: usize) -> usize {
+/// strings and character literals do not count (as in the grammar's `rhai_body`). Also what
+/// `silo lsp` skips when it colours a file.
+pub fn rhai_block_end(src: &str, mut i: usize) -> usize {
     let b = src.as_bytes();
     let mut depth = 0usize;
     while i < b.len() {

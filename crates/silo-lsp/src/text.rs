@@ -675,7 +675,7 @@ pub fn semantic_tokens(text: &str) -> Vec<SemanticToken> {
         } else {
             (c.len_utf8(), 5)
         };
-        // `rhai {`: skip the block (its braces balanced as the grammar counts them).
+        // `rhai {`: skip the block (its braces counted as the grammar counts them).
         if ty == 0 && &text[i..i + len] == "rhai" {
             toks.push((i, len, 0));
             let mut k = i + len;
@@ -683,21 +683,7 @@ pub fn semantic_tokens(text: &str) -> Vec<SemanticToken> {
                 k += 1;
             }
             if b.get(k) == Some(&b'{') {
-                let mut depth = 0;
-                while k < b.len() {
-                    match b[k] {
-                        b'{' => depth += 1,
-                        b'}' => {
-                            depth -= 1;
-                            if depth == 0 {
-                                k += 1;
-                                break;
-                            }
-                        }
-                        _ => {}
-                    }
-                    k += 1;
-                }
+                k = silo_lang::fmt::rhai_block_end(text, k);
             }
             i = k;
             after_number = false;
@@ -737,8 +723,7 @@ mod semantic {
 
     #[test]
     fn tokens_are_classified_and_relative() {
-        let t =
-            "silo { width = 20 cm } // L\nlet r = sqrt(4) * 1e-4 s\nhook h = rhai { let x = 1; }\n";
+        let t = "silo { width = 20 cm } // L\nlet r = sqrt(4) * 1e-4 s\nhook h = rhai { let x = \"}\"; }\n";
         let got: Vec<(u32, u32, u32, u32)> = semantic_tokens(t)
             .iter()
             .map(|s| (s.delta_line, s.delta_start, s.length, s.token_type))
