@@ -19,13 +19,17 @@ out=${OUT:-gpu-out}; mkdir -p "$out" runs
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$out/$name.card"
 export SILO_REQUIRE_CUDA=1 CI=1
 SECONDS=0
-{ cat "$out/$name.card"; timeout -s INT -k 30 "$secs" ./.gpu/silo run "$file" --backend cuda --progress never --out "runs/$name" "$@"; } > "$out/$name.log" 2>&1
+{ cat "$out/$name.card"; timeout -s INT -k 30 "$secs" ./.gpu/silo run "$file" --backend cuda --progress never --out "runs/$name" ${RESUME:+--resume} "$@"; } > "$out/$name.log" 2>&1
 rc=$?
 rm -f "$out/$name.card"
 echo "rc=$rc wall_s=$SECONDS" | tee -a "$out/$name.log"
 grep -E "ensemble|sweep summary|error" "$out/$name.log" | head -20
 tail -3 "$out/$name.log"
-ex=(--exclude checkpoint.json --exclude snapshots --exclude '*.tmp*')
+# A slice that was cut (rc ≠ 0: SIGINT at SECONDS, a failure) keeps its checkpoints (≈ 1 KB a grain)
+# so that it can go on on a later machine: unpack it into runs/, carry it with
+# .gpu and run the same command with RESUME=1 (silo run --resume; docs/reproduction.md).
+ex=(--exclude snapshots --exclude '*.tmp*')
+[ "$rc" = 0 ] && ex+=(--exclude checkpoint.json)
 for f in ${EXCLUDE:-}; do ex+=(--exclude "$f"); done
 tar czf - -C runs "${ex[@]}" "$name" | split -b 15000000 - "$out/$name.part."
 ls -la "$out"
