@@ -1,7 +1,9 @@
 //! The tallest column of each series: how close its base is to hydrostatic (σ_zz / ρ_b g H,
 //! the paper's §IV.D remark that below R_ave/L ≈ 0.008 Janssen's model loses relevance), and
 //! where its internal stress peaks (fig. 8: the paper's maxima, and "the maximum normal stress
-//! appears at the center … around a depth of ~2/3 z").
+//! appears at the center … around a depth of ~2/3 z"), and where the stress on its walls peaks
+//! (fig. 7: the normal-stress maximum near 2/3 of the height from the top, the tangential stress
+//! largest near the base and negative near the surface).
 //!
 //! Units: CGS (cm, g, s; 2-D stress in dyn/cm; 1 N/cm = 1e5 dyn/cm).
 
@@ -22,6 +24,20 @@ pub struct Peak {
     pub depth_over_h: f64,
 }
 
+/// One fifth of the column's height (fig. 9): how the internal stress lies across the width.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Quintile {
+    /// The normal stress (σ_xx + σ_zz) / 2 of the cells in the middle fifth of the width over
+    /// that of all the quintile's cells (1: flat across the width; > 1: concentrated at the
+    /// centre).
+    pub centre_over_mean: f64,
+    /// The mean tangential stress (σ_xz + σ_zx) / 2 of the left half of the width [dyn/cm] …
+    pub tangential_left: f64,
+    /// … and of the right half: opposite signs are the antisymmetric shear of a column held by
+    /// its walls; fig. 9b's inversion is these signs flipping between quintiles.
+    pub tangential_right: f64,
+}
+
 /// The internal stress of the tallest column (`stress_field.parquet`, lower stage).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct InternalStress {
@@ -29,6 +45,36 @@ pub struct InternalStress {
     pub normal: Peak,
     /// (σ_xz + σ_zx) / 2, by |value|.
     pub tangential: Peak,
+    /// Per fifth of the height H, bottom (cells with z in [0, H/5)) to top.
+    pub quintiles: [Quintile; 5],
+    /// Runs averaged.
+    pub runs: usize,
+}
+
+/// The stress on the walls of the tallest column (`wall_profile.parquet`, lower stage, both walls
+/// and the runs averaged bin by bin, then a running mean over 5 % of H; the 5 % next to the base
+/// and to the top are left out: the base corners and the loose surface).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct WallStress {
+    /// The smoothed normal stress's maximum [dyn/cm] …
+    pub normal_max: f64,
+    /// … and its depth below the top, (H − z) / H (the paper: ≈ 2/3).
+    pub normal_depth_over_h: f64,
+    /// The smoothed tangential stress's maximum [dyn/cm] (upward on the grains: positive) …
+    pub tangential_max: f64,
+    /// … and its depth below the top / H.
+    pub tangential_max_depth_over_h: f64,
+    /// The smoothed tangential stress's minimum [dyn/cm] (negative: the walls pull the grains
+    /// up, the base sliding down) …
+    pub tangential_min: f64,
+    /// … and its depth below the top / H.
+    pub tangential_min_depth_over_h: f64,
+    /// The normal stress over the hydrostatic pressure, Σ σ_n / Σ ρ_b g (H − z) over the bins
+    /// of the upper half (z/H in [0.5, 0.9], unsmoothed): 1 where the upper half is hydrostatic
+    /// (the paper's fig. 7a, "similar to hydrostatic pressures", for L = 60 and 80 cm).
+    pub upper_half_over_hydrostatic: f64,
+    /// The running mean's length [cm].
+    pub smoothing: f64,
     /// Runs averaged.
     pub runs: usize,
 }
@@ -58,6 +104,8 @@ pub struct TallestColumn {
     pub hydrostatic_sem: f64,
     /// The internal stress peaks, where the runs wrote a stress field.
     pub internal: Option<InternalStress>,
+    /// The wall stress extremes, where the runs wrote a wall profile.
+    pub walls: Option<WallStress>,
 }
 
 fn mean_sem(v: &[f64]) -> (f64, f64) {
@@ -98,6 +146,16 @@ pub fn tallest(label: &str, runs: &[&PointRow], say: &dyn Fn(&str)) -> Option<Ta
             None
         }
     };
+    let rho_g = tall.iter().map(|r| r.bulk_density * r.gravity).sum::<f64>() / tall.len() as f64;
+    let walls = match wall_stress(&dirs, height, rho_g) {
+        Ok(w) => w,
+        Err(e) => {
+            say(&format!(
+                "note: wall stress of {label}'s tallest column: {e}"
+            ));
+            None
+        }
+    };
     Some(TallestColumn {
         label: label.to_string(),
         grains: top,
@@ -110,7 +168,109 @@ pub fn tallest(label: &str, runs: &[&PointRow], say: &dyn Fn(&str)) -> Option<Ta
         hydrostatic,
         hydrostatic_sem,
         internal,
+        walls,
     })
+}
+
+/// The wall stress extremes of the points in `dirs` (their `wall_profile.parquet`, rows of the
+/// `lower` stage) in a column of height `height` [cm] and weight density `rho_g` = ρ_b g
+/// [dyn/cm³ in 2-D: g/cm² × cm/s² / cm]; None when no point wrote a profile or the column spans
+/// too few bins to smooth.
+pub fn wall_stress(dirs: &[&Path], height: f64, rho_g: f64) -> crate::Result<Option<WallStress>> {
+    // bin index → (z centre, Σ normal, Σ tangential, count) over walls and runs.
+    let mut bins: BTreeMap<i64, (f64, f64, f64, usize)> = BTreeMap::new();
+    let mut runs = 0;
+    let mut dz = f64::NAN;
+    for d in dirs {
+        let path = d.join("wall_profile.parquet");
+        if !path.is_file() {
+            continue;
+        }
+        let t = table::read(&path)?;
+        let bin = t.f("bin", &path)?;
+        let (lo, hi) = (t.f("z_low", &path)?, t.f("z_high", &path)?);
+        let (sn, st) = (
+            t.f("normal_stress", &path)?,
+            t.f("tangential_stress", &path)?,
+        );
+        let stage = t.text.get("stage");
+        let mut any = false;
+        for r in 0..t.rows {
+            if stage.is_some_and(|s| s[r] != "lower") {
+                continue;
+            }
+            any = true;
+            dz = hi[r] - lo[r];
+            let e = bins
+                .entry(bin[r] as i64)
+                .or_insert((0.5 * (lo[r] + hi[r]), 0.0, 0.0, 0));
+            e.1 += sn[r];
+            e.2 += st[r];
+            e.3 += 1;
+        }
+        runs += usize::from(any);
+    }
+    if bins.is_empty() || !(dz > 0.0) || !(height > 0.0) {
+        return Ok(None);
+    }
+    // Consecutive bins inside the column, as (z, normal, tangential) means.
+    let prof: Vec<(f64, f64, f64)> = bins
+        .values()
+        .filter(|b| b.0 < height)
+        .map(|&(z, n, t, c)| (z, n / c as f64, t / c as f64))
+        .collect();
+    let w = ((0.05 * height / dz).round() as usize).max(1) | 1; // odd, ≥ 5 % of H
+    if prof.len() < 3 * w {
+        return Ok(None);
+    }
+    let half = w / 2;
+    let smooth: Vec<(f64, f64, f64)> = (w..prof.len() - w)
+        .map(|i| {
+            let win = &prof[i - half..=i + half];
+            let k = win.len() as f64;
+            (
+                prof[i].0,
+                win.iter().map(|p| p.1).sum::<f64>() / k,
+                win.iter().map(|p| p.2).sum::<f64>() / k,
+            )
+        })
+        .collect();
+    let depth = |z: f64| ((height - z) / height).clamp(0.0, 1.0);
+    let arg = |key: &dyn Fn(&(f64, f64, f64)) -> f64, most: bool| -> (f64, f64) {
+        let p = smooth
+            .iter()
+            .copied()
+            .reduce(|a, b| {
+                let better = if most {
+                    key(&b) > key(&a)
+                } else {
+                    key(&b) < key(&a)
+                };
+                if better { b } else { a }
+            })
+            .expect("at least one smoothed bin");
+        (key(&p), depth(p.0))
+    };
+    let (normal_max, normal_depth_over_h) = arg(&|p| p.1, true);
+    let (tangential_max, tangential_max_depth_over_h) = arg(&|p| p.2, true);
+    let (tangential_min, tangential_min_depth_over_h) = arg(&|p| p.2, false);
+    let upper = prof
+        .iter()
+        .filter(|p| p.0 >= 0.5 * height && p.0 <= 0.9 * height);
+    let (sn, hyd) = upper.fold((0.0, 0.0), |(a, b), p| {
+        (a + p.1, b + rho_g * (height - p.0))
+    });
+    Ok(Some(WallStress {
+        upper_half_over_hydrostatic: sn / hyd,
+        normal_max,
+        normal_depth_over_h,
+        tangential_max,
+        tangential_max_depth_over_h,
+        tangential_min,
+        tangential_min_depth_over_h,
+        smoothing: w as f64 * dz,
+        runs,
+    }))
 }
 
 /// One cell of a stress map: its centre [cm] and its normal and tangential stress [dyn/cm]
@@ -213,9 +373,25 @@ pub fn internal_stress(
             depth_over_h: ((height - best.2) / height).clamp(0.0, 1.0),
         }
     };
+    let quintile = |q: usize| -> Quintile {
+        let band = |c: &&Cell| {
+            c.z >= height * q as f64 / 5.0 && (c.z < height * (q + 1) as f64 / 5.0 || q == 4)
+        };
+        let avg = |f: &dyn Fn(&Cell) -> Option<f64>| -> f64 {
+            let v: Vec<f64> = mean.values().filter(band).filter_map(f).collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        let centre = |c: &Cell| (c.x - 0.5 * width).abs() < 0.1 * width;
+        Quintile {
+            centre_over_mean: avg(&|c| centre(c).then_some(c.normal)) / avg(&|c| Some(c.normal)),
+            tangential_left: avg(&|c| (c.x < 0.5 * width).then_some(c.tangential)),
+            tangential_right: avg(&|c| (c.x > 0.5 * width).then_some(c.tangential)),
+        }
+    };
     Ok(Some(InternalStress {
         normal: peak(&|c| c.normal),
         tangential: peak(&|c| c.tangential),
+        quintiles: [0, 1, 2, 3, 4].map(quintile),
         runs,
     }))
 }
@@ -289,6 +465,75 @@ pub fn text(cols: &[TallestColumn]) -> String {
             ta,
         );
     }
+    if cols.iter().any(|c| c.internal.is_some()) {
+        o.push_str(
+            "across the width of the tallest column, per fifth of its height (stress_field.parquet): normal stress of the middle fifth of the width / the width's mean (1: flat); tangential stress of the left half | right half [dyn/cm]:\n",
+        );
+        let _ = writeln!(
+            o,
+            "{:<w$}  {:>6}  {:>31}  tangential left | right, bottom → top",
+            "series", "N", "centre/mean, bottom → top",
+        );
+        for c in cols {
+            let Some(i) = &c.internal else { continue };
+            let centre: Vec<String> = i
+                .quintiles
+                .iter()
+                .map(|q| format!("{:.2}", q.centre_over_mean))
+                .collect();
+            let tang: Vec<String> = i
+                .quintiles
+                .iter()
+                .map(|q| format!("{:+.1e} | {:+.1e}", q.tangential_left, q.tangential_right))
+                .collect();
+            let _ = writeln!(
+                o,
+                "{:<w$}  {:>6}  {:>31}  {}",
+                c.label,
+                c.grains,
+                centre.join(" "),
+                tang.join("  "),
+            );
+        }
+    }
+    if cols.iter().any(|c| c.walls.is_some()) {
+        o.push_str(
+            "walls of the tallest column (wall_profile.parquet, lower stage, both walls and the runs averaged, a running mean over 5 % of H, the 5 % next to base and top left out; upper/hydro.: Σ σ_n / Σ ρ_b g (H − z) over z/H 0.5–0.9, 1 = hydrostatic; at: depth below the top / H):\n",
+        );
+        let _ = writeln!(
+            o,
+            "{:<w$}  {:>6}  {:>4}  {:>9}  {:>12}  {:>11}  {:>5}  {:>12}  {:>5}  {:>12}  {:>5}",
+            "series",
+            "N",
+            "runs",
+            "mean [cm]",
+            "upper/hydro.",
+            "normal max",
+            "at",
+            "tangent. max",
+            "at",
+            "tangent. min",
+            "at",
+        );
+        for c in cols {
+            let Some(s) = &c.walls else { continue };
+            let _ = writeln!(
+                o,
+                "{:<w$}  {:>6}  {:>4}  {:>9.1}  {:>12.2}  {:>11.3e}  {:>5.2}  {:>12.3e}  {:>5.2}  {:>12.3e}  {:>5.2}",
+                c.label,
+                c.grains,
+                s.runs,
+                s.smoothing,
+                s.upper_half_over_hydrostatic,
+                s.normal_max,
+                s.normal_depth_over_h,
+                s.tangential_max,
+                s.tangential_max_depth_over_h,
+                s.tangential_min,
+                s.tangential_min_depth_over_h,
+            );
+        }
+    }
     o
 }
 
@@ -334,8 +579,10 @@ mod tests {
         assert_eq!((c.grains, c.runs), (2000, 2));
         assert!((c.hydrostatic - 0.75).abs() < 1e-12, "{}", c.hydrostatic);
         assert!((c.hydrostatic_sem - 0.25).abs() < 1e-12);
-        assert!(c.internal.is_none());
-        assert!(text(&[c]).contains("0.750 ± 0.250"));
+        assert!(c.internal.is_none() && c.walls.is_none());
+        let t = text(&[c]);
+        assert!(t.contains("0.750 ± 0.250"));
+        assert!(!t.contains("walls of the tallest"), "{t}");
     }
 
     /// A map with one smooth bump (normal) and an antisymmetric pair (tangential): the peaks are
@@ -409,5 +656,115 @@ mod tests {
         );
         let near_wall = s.tangential.x_over_l < 0.25 || s.tangential.x_over_l > 0.75;
         assert!(near_wall, "{s:?}");
+        // Quintiles (H/5 = 60 cm): the normal bump (z = 100) lies in the second, where the
+        // middle fifth of the width reads above the mean; in the fourth and fifth the map is
+        // flat (1e5 and the bump's far tail); the tangential pair (z = 40.5) is in the first,
+        // + on the left, − on the right, by symmetry equal and opposite.
+        let q = s.quintiles;
+        assert!(q[1].centre_over_mean > 1.5, "{q:?}");
+        assert!((q[4].centre_over_mean - 1.0).abs() < 1e-6, "{q:?}");
+        assert!(
+            q[0].tangential_left > 1e4 && q[0].tangential_right < -1e4,
+            "{q:?}"
+        );
+        assert!((q[0].tangential_left + q[0].tangential_right).abs() < 1e-6 * q[0].tangential_left);
+        assert!(q[4].tangential_left.abs() < 1.0, "{q:?}");
+    }
+
+    /// A wall profile with a normal-stress bump at depth 2/3, a tangential stress largest at
+    /// depth 0.8 and negative at depth 0.2, 1 cm bins, two walls (the right one's values the
+    /// left's plus and minus a constant, which the wall mean cancels), spikes in the base
+    /// corner and at the top (left out), and other stages' rows (ignored): every extreme is
+    /// found where it was put, within the running mean's half-length, with its smoothed value.
+    #[test]
+    fn wall_extremes_where_they_were_put() {
+        use crate::table::{Column, write};
+        let dir = std::env::temp_dir().join(format!("silo-walls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let h = 400.0;
+        let bump = |z: f64, z0: f64, s: f64| (-(z - z0).powi(2) / (2.0 * s * s)).exp();
+        let (mut st, mut wall, mut bin, mut lo, mut hi, mut sn, mut tg) =
+            (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+        for stage in ["settle", "lower"] {
+            for (side, off) in [("left", 1e4), ("right", -1e4)] {
+                for b in 0..410 {
+                    let z = b as f64 + 0.5;
+                    let junk = if stage == "settle" { 1e9 } else { 0.0 };
+                    let spike = if b == 0 || b > 395 { 1e8 } else { 0.0 };
+                    st.push(stage.to_string());
+                    wall.push(side.to_string());
+                    bin.push(b as f64);
+                    lo.push(b as f64);
+                    hi.push(b as f64 + 1.0);
+                    // depth 2/3 ↔ z = H/3; depth 0.8 ↔ z = 80; depth 0.2 ↔ z = 320.
+                    sn.push(5e5 * bump(z, h / 3.0, 40.0) + 1e5 + off + junk + spike);
+                    tg.push(
+                        2e5 * bump(z, 80.0, 20.0) - 5e4 * bump(z, 320.0, 20.0) + off + junk + spike,
+                    );
+                }
+            }
+        }
+        write(
+            &dir.join("wall_profile.parquet"),
+            vec![
+                Column::Str("stage", st),
+                Column::Str("wall", wall),
+                Column::F64("bin", "", bin),
+                Column::F64("z_low", "cm", lo),
+                Column::F64("z_high", "cm", hi),
+                Column::F64("normal_stress", "dyn/cm", sn),
+                Column::F64("tangential_stress", "dyn/cm", tg),
+            ],
+        )
+        .unwrap();
+        let rho_g = 3.2 * 981.0;
+        let s = wall_stress(&[dir.as_path()], h, rho_g).unwrap().unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!((s.runs, s.smoothing), (1, 21.0), "{s:?}");
+        let tol = 0.5 * s.smoothing / h;
+        assert!((s.normal_depth_over_h - 2.0 / 3.0).abs() <= tol, "{s:?}");
+        assert!((s.tangential_max_depth_over_h - 0.8).abs() <= tol, "{s:?}");
+        assert!((s.tangential_min_depth_over_h - 0.2).abs() <= tol, "{s:?}");
+        // A 21-bin mean of a Gaussian of σ = 40 (20) bins at its top: ≈ 0.989 (0.957) of it.
+        assert!(
+            (s.normal_max - 1e5 - 5e5 * 0.989).abs() < 5e5 * 0.005,
+            "{s:?}"
+        );
+        assert!((s.tangential_max - 2e5 * 0.957).abs() < 2e5 * 0.01, "{s:?}");
+        assert!((s.tangential_min + 5e4 * 0.957).abs() < 5e4 * 0.01, "{s:?}");
+        // No profile: none.
+        assert!(wall_stress(&[], h, rho_g).unwrap().is_none());
+        // A wall pressing at 0.8 of hydrostatic in its upper half reads 0.8 there (and a
+        // column of too few bins to smooth and trim reads none).
+        let (mut z0, mut z1, mut n) = (vec![], vec![], vec![]);
+        for b in 0..100 {
+            let z = b as f64 + 0.5;
+            z0.push(b as f64);
+            z1.push(b as f64 + 1.0);
+            n.push(if z > 50.0 {
+                0.8 * rho_g * (100.0 - z)
+            } else {
+                7e5
+            });
+        }
+        let k = z0.len();
+        write(
+            &dir.join("wall_profile.parquet"),
+            vec![
+                Column::Str("stage", vec!["lower".to_string(); k]),
+                Column::F64("bin", "", (0..k).map(|b| b as f64).collect()),
+                Column::F64("z_low", "cm", z0),
+                Column::F64("z_high", "cm", z1),
+                Column::F64("normal_stress", "dyn/cm", n),
+                Column::F64("tangential_stress", "dyn/cm", vec![0.0; k]),
+            ],
+        )
+        .unwrap();
+        let s = wall_stress(&[dir.as_path()], 100.0, rho_g)
+            .unwrap()
+            .unwrap();
+        assert!((s.upper_half_over_hydrostatic - 0.8).abs() < 1e-12, "{s:?}");
+        assert!(wall_stress(&[dir.as_path()], 2.0, rho_g).unwrap().is_none());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -300,11 +300,18 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         &out.join("36k"),
         "table1_36k.txt",
     );
+    // Part 3 (GPU, 18e6 steps): the L = 80 cm row (64 000 grains) and its windows.
+    fit_reproduces(
+        &["docs/reproduction/data/gpu_width80"],
+        &out.join("64k"),
+        "table1_64k.txt",
+    );
     for (row, longest) in [
         ("width40", 7),
         ("radius025", 7),
         ("width60", 9),
         ("radius0167", 9),
+        ("width80", 11),
     ] {
         let windows: Vec<String> = (1..=longest)
             .map(|t| format!("docs/reproduction/data/windows/{row}/T={t}s.parquet"))
