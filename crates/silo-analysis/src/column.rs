@@ -39,12 +39,17 @@ pub struct Quintile {
 }
 
 /// The internal stress of the tallest column (`stress_field.parquet`, lower stage).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct InternalStress {
     /// (σ_xx + σ_zz) / 2.
     pub normal: Peak,
     /// (σ_xz + σ_zx) / 2, by |value|.
     pub tangential: Peak,
+    /// Each run's own map maximum of |normal| [dyn/cm] (a run's map is noisier than the mean,
+    /// so these lie above `normal.max`; their spread is the seeds').
+    pub normal_max_runs: Vec<f64>,
+    /// … and of |tangential|.
+    pub tangential_max_runs: Vec<f64>,
     /// Per fifth of the height H, bottom (cells with z in [0, H/5)) to top.
     pub quintiles: [Quintile; 5],
     /// Runs averaged.
@@ -292,6 +297,8 @@ pub fn internal_stress(
     height: f64,
 ) -> crate::Result<Option<InternalStress>> {
     let mut cells: BTreeMap<(i64, i64), Cell> = BTreeMap::new();
+    // Each run's own map, for the spread of the maxima over the runs.
+    let mut own_maps: Vec<BTreeMap<(i64, i64), Cell>> = Vec::new();
     let mut runs = 0;
     for d in dirs {
         let path = d.join("stress_field.parquet");
@@ -304,13 +311,12 @@ pub fn internal_stress(
         let (sxx, szz) = (t.f("sxx", &path)?, t.f("szz", &path)?);
         let (sxz, szx) = (t.f("sxz", &path)?, t.f("szx", &path)?);
         let stage = t.text.get("stage");
-        let mut any = false;
+        let mut own: BTreeMap<(i64, i64), Cell> = BTreeMap::new();
         for r in 0..t.rows {
             if stage.is_some_and(|s| s[r] != "lower") {
                 continue;
             }
-            any = true;
-            let e = cells.entry((i[r] as i64, j[r] as i64)).or_insert(Cell {
+            let e = own.entry((i[r] as i64, j[r] as i64)).or_insert(Cell {
                 x: x[r],
                 z: z[r],
                 normal: 0.0,
@@ -321,7 +327,22 @@ pub fn internal_stress(
             e.tangential += 0.5 * (sxz[r] + szx[r]);
             e.runs += 1;
         }
-        runs += usize::from(any);
+        if own.is_empty() {
+            continue;
+        }
+        runs += 1;
+        for (k, c) in &own {
+            let e = cells.entry(*k).or_insert(Cell {
+                normal: 0.0,
+                tangential: 0.0,
+                runs: 0,
+                ..*c
+            });
+            e.normal += c.normal;
+            e.tangential += c.tangential;
+            e.runs += c.runs;
+        }
+        own_maps.push(own);
     }
     if cells.is_empty() {
         return Ok(None);
@@ -348,6 +369,18 @@ pub fn internal_stress(
             )
         })
         .collect();
+    // Each run's largest |cell| inside the column, normal and tangential.
+    let run_maxima = |val: &dyn Fn(&Cell) -> f64| -> Vec<f64> {
+        own_maps
+            .iter()
+            .map(|m| {
+                m.values()
+                    .filter(|c| c.z <= height + dz)
+                    .map(|c| (val(c) / c.runs as f64).abs())
+                    .fold(0.0, f64::max)
+            })
+            .collect()
+    };
     let peak = |val: &dyn Fn(&Cell) -> f64| -> Peak {
         let max = mean.values().map(|c| val(c).abs()).fold(0.0, f64::max);
         // The 3 × 3-cell box mean of |value| at each cell; its argmax.
@@ -391,6 +424,8 @@ pub fn internal_stress(
     Ok(Some(InternalStress {
         normal: peak(&|c| c.normal),
         tangential: peak(&|c| c.tangential),
+        normal_max_runs: run_maxima(&|c| c.normal),
+        tangential_max_runs: run_maxima(&|c| c.tangential),
         quintiles: [0, 1, 2, 3, 4].map(quintile),
         runs,
     }))
@@ -400,7 +435,7 @@ pub fn internal_stress(
 pub fn text(cols: &[TallestColumn]) -> String {
     use std::fmt::Write as _;
     let mut o = String::from(
-        "tallest column of each series (σ_zz / ρ_b g H: 1 = hydrostatic; internal stress: stress_field.parquet, lower stage, runs averaged; peak at: the 3 × 3-cell smoothed map's maximum, x/L across, depth below the top / H):\n",
+        "tallest column of each series (σ_zz / ρ_b g H: 1 = hydrostatic; internal stress: stress_field.parquet, lower stage, runs averaged; each run's: the lowest and highest of the runs' own map maxima; peak at: the 3 × 3-cell smoothed map's maximum, x/L across, depth below the top / H):\n",
     );
     let w = cols
         .iter()
@@ -409,7 +444,7 @@ pub fn text(cols: &[TallestColumn]) -> String {
         .unwrap_or(6);
     let _ = writeln!(
         o,
-        "{:<w$}  {:>6}  {:>4}  {:>7}  {:>5}  {:>7}  {:>20}  {:>15}  {:>13}  {:>11}  {:>13}  {:>11}",
+        "{:<w$}  {:>6}  {:>4}  {:>7}  {:>5}  {:>7}  {:>20}  {:>15}  {:>13}  {:>15}  {:>11}  {:>13}  {:>15}  {:>11}",
         "series",
         "N",
         "runs",
@@ -419,10 +454,21 @@ pub fn text(cols: &[TallestColumn]) -> String {
         "σ_zz [dyn/cm]",
         "σ_zz/(ρ_b g H)",
         "normal max",
+        "each run's",
         "at x/L, d/H",
         "tangent. max",
+        "each run's",
         "at x/L, d/H",
     );
+    let range = |v: &[f64]| -> String {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        match v.len() {
+            0 => "—".into(),
+            1 => format!("{lo:.2e}"),
+            _ => format!("{lo:.2e}–{hi:.2e}"),
+        }
+    };
     let pm = |m: f64, s: f64, p: usize| {
         if s.is_finite() {
             format!("{m:.p$} ± {s:.p$}")
@@ -436,21 +482,26 @@ pub fn text(cols: &[TallestColumn]) -> String {
         } else {
             format!("{:.4e}", c.base_stress)
         };
-        let (nm, na, tm, ta) = match &c.internal {
+        let (nm, nr, na, tm, tr, ta) = match &c.internal {
             Some(i) => (
                 format!("{:.3e}", i.normal.max),
+                range(&i.normal_max_runs),
                 format!("{:.2}, {:.2}", i.normal.x_over_l, i.normal.depth_over_h),
                 format!("{:.3e}", i.tangential.max),
+                range(&i.tangential_max_runs),
                 format!(
                     "{:.2}, {:.2}",
                     i.tangential.x_over_l, i.tangential.depth_over_h
                 ),
             ),
-            None => ("—".into(), "—".into(), "—".into(), "—".into()),
+            None => {
+                let d = || "—".to_string();
+                (d(), d(), d(), d(), d(), d())
+            }
         };
         let _ = writeln!(
             o,
-            "{:<w$}  {:>6}  {:>4}  {:>7.1}  {:>5.2}  {:>7.4}  {:>20}  {:>15}  {:>13}  {:>11}  {:>13}  {:>11}",
+            "{:<w$}  {:>6}  {:>4}  {:>7.1}  {:>5.2}  {:>7.4}  {:>20}  {:>15}  {:>13}  {:>15}  {:>11}  {:>13}  {:>15}  {:>11}",
             c.label,
             c.grains,
             c.runs,
@@ -460,8 +511,10 @@ pub fn text(cols: &[TallestColumn]) -> String {
             stress,
             pm(c.hydrostatic, c.hydrostatic_sem, 3),
             nm,
+            nr,
             na,
             tm,
+            tr,
             ta,
         );
     }
@@ -639,7 +692,44 @@ mod tests {
         )
         .unwrap();
         let s = internal_stress(&[dir.as_path()], l, h).unwrap().unwrap();
+        // A second run: the same map, every stress doubled. The mean map is 1.5× the first,
+        // the runs' own maxima 1× and 2×.
+        let dir2 = dir.with_extension("second");
+        std::fs::create_dir_all(&dir2).unwrap();
+        let t = crate::table::read(&dir.join("stress_field.parquet")).unwrap();
+        let num = |n: &'static str, unit: &'static str, k: f64| {
+            Column::F64(n, unit, t.num[n].iter().map(|v| k * v).collect())
+        };
+        write(
+            &dir2.join("stress_field.parquet"),
+            vec![
+                Column::Str("stage", t.text["stage"].clone()),
+                num("i", "", 1.0),
+                num("j", "", 1.0),
+                num("x", "cm", 1.0),
+                num("z", "cm", 1.0),
+                num("sxx", "dyn/cm", 2.0),
+                num("sxz", "dyn/cm", 2.0),
+                num("szx", "dyn/cm", 2.0),
+                num("szz", "dyn/cm", 2.0),
+            ],
+        )
+        .unwrap();
+        let two = internal_stress(&[dir.as_path(), dir2.as_path()], l, h)
+            .unwrap()
+            .unwrap();
         let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::remove_dir_all(&dir2);
+        assert_eq!(two.runs, 2);
+        assert!((two.normal.max - 1.5 * s.normal.max).abs() < 1e-6 * s.normal.max);
+        assert_eq!(two.normal_max_runs, vec![s.normal.max, 2.0 * s.normal.max]);
+        assert_eq!(
+            two.tangential_max_runs,
+            vec![s.tangential.max, 2.0 * s.tangential.max]
+        );
+        // (the bump is symmetric about the centre: either of its two middle cells may win.)
+        assert!((two.normal.x_over_l - 0.5).abs() <= d / l, "{two:?}");
+        assert_eq!(two.normal.depth_over_h, s.normal.depth_over_h);
         assert_eq!(s.runs, 1);
         // The bump's centre cell is at x = 28.5 or 31.5, z = 100.5: its value 1e6·e^(−0.0625…)+1e5.
         assert!(
@@ -650,6 +740,9 @@ mod tests {
         assert!((s.normal.x_over_l - 0.5).abs() <= d / l, "{s:?}");
         assert!((s.normal.depth_over_h - 2.0 / 3.0).abs() <= d / h, "{s:?}");
         assert!((s.tangential.max - 4e5).abs() < 4e5 * 1e-3, "{s:?}");
+        // One run: its own maxima are the mean map's.
+        assert_eq!(s.normal_max_runs, vec![s.normal.max]);
+        assert_eq!(s.tangential_max_runs, vec![s.tangential.max]);
         assert!(
             s.tangential.depth_over_h > 0.8 && s.tangential.depth_over_h < 0.9,
             "{s:?}"
