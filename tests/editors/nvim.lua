@@ -87,6 +87,13 @@ local function run()
     "the diagnostic stayed after the fix: " .. vim.inspect(vim.diagnostic.get(0)))
   print("code action: " .. actions[1].title .. "; no diagnostics left")
 
+  -- With the file free of errors the hover also says what `width` lowers to (CGS).
+  vim.api.nvim_win_set_cursor(0, { 3, 11 })
+  local h2 = request("textDocument/hover", vim.lsp.util.make_position_params())
+  local hv2 = type(h2.contents) == "table" and (h2.contents.value or "") or tostring(h2.contents)
+  check(hv2:find("lowers to `20 cm`", 1, true), "hover after the fix: " .. hv2)
+  print("hover: lowers to `20 cm`")
+
   -- Formatting (silo fmt's layout) applied to the buffer.
   local edits = request("textDocument/formatting", {
     textDocument = vim.lsp.util.make_text_document_params(),

@@ -181,6 +181,20 @@ fn an_editor_session() {
     );
     let new = edits[0]["newText"].as_str().unwrap();
     assert!(new.contains("  grains { count = 300 }\n"), "{new}");
+    // With the file free of errors, a hover also says what the key lowers to.
+    let h = c.request(
+        "textDocument/hover",
+        json!({"textDocument": {"uri": uri}, "position": {"line": 2, "character": 11}}),
+    );
+    let hv = h["contents"]["value"].as_str().unwrap();
+    assert!(hv.contains("lowers to `20 cm`"), "{hv}");
+    // References of a `let` (none in this file: an empty answer, not an error).
+    let refs = c.request(
+        "textDocument/references",
+        json!({"textDocument": {"uri": uri}, "position": {"line": 2, "character": 11},
+               "context": {"includeDeclaration": true}}),
+    );
+    assert_eq!(refs, json!([]), "{refs}");
     let syms = c.request(
         "textDocument/documentSymbol",
         json!({"textDocument": {"uri": uri}}),

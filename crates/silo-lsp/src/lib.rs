@@ -29,7 +29,7 @@ use lsp_types::notification::{
 };
 use lsp_types::request::{
     CodeActionRequest, Completion, DocumentSymbolRequest, Formatting, GotoDefinition, HoverRequest,
-    Request as _, SemanticTokensFullRequest,
+    References, Request as _, SemanticTokensFullRequest,
 };
 use lsp_types::*;
 use silo_lang::loader::{FsLoader, Loader};
@@ -64,6 +64,7 @@ pub fn capabilities() -> ServerCapabilities {
             ..Default::default()
         }),
         definition_provider: Some(OneOf::Left(true)),
+        references_provider: Some(OneOf::Left(true)),
         document_symbol_provider: Some(OneOf::Left(true)),
         document_formatting_provider: Some(OneOf::Left(true)),
         code_action_provider: Some(CodeActionProviderCapability::Simple(true)),
@@ -306,10 +307,15 @@ impl State {
                     return null;
                 };
                 let tp = p.text_document_position_params;
+                let path = uri_to_path(tp.text_document.uri.as_str());
                 let Some(d) = doc_of(&tp.text_document.uri) else {
                     return null;
                 };
-                serde_json::to_value(text::hover(&d.text, tp.position)).unwrap_or(null)
+                // Lowered values (CGS), probe cadences, sweep prices: from the file as checked
+                // now (milliseconds); none while it has errors.
+                let checked = check_open(&path, &d.text, &self.docs);
+                serde_json::to_value(text::hover(&d.text, tp.position, Some(&checked)))
+                    .unwrap_or(null)
             }
             Completion::METHOD => {
                 let Ok((_, p)) = cast::<Completion>(req) else {
@@ -324,6 +330,25 @@ impl State {
                     tp.position,
                 )))
                 .unwrap_or(null)
+            }
+            References::METHOD => {
+                let Ok((_, p)) = cast::<References>(req) else {
+                    return null;
+                };
+                let tp = p.text_document_position;
+                let Some(d) = doc_of(&tp.text_document.uri) else {
+                    return null;
+                };
+                let u = tp.text_document.uri.clone();
+                let locations: Vec<Location> =
+                    text::references(&d.text, tp.position, p.context.include_declaration)
+                        .into_iter()
+                        .map(|range| Location {
+                            uri: u.clone(),
+                            range,
+                        })
+                        .collect();
+                serde_json::to_value(locations).unwrap_or(null)
             }
             GotoDefinition::METHOD => {
                 let Ok((_, p)) = cast::<GotoDefinition>(req) else {
@@ -431,9 +456,9 @@ impl State {
     }
 }
 
-/// The checker's diagnostics of the open file `path` (text `text`) as LSP diagnostics; a
-/// problem in an imported file is shown at the import of it as well.
-fn diagnostics(path: &str, text: &str, docs: &HashMap<String, Doc>) -> Vec<lsp_types::Diagnostic> {
+/// The checker's result for the open file `path` (text `text`), other open files read from
+/// the editor's buffers.
+fn check_open(path: &str, text: &str, docs: &HashMap<String, Doc>) -> silo_lang::Checked {
     let mut all = docs
         .iter()
         .map(|(k, d)| {
@@ -453,7 +478,13 @@ fn diagnostics(path: &str, text: &str, docs: &HashMap<String, Doc>) -> Vec<lsp_t
             version: 0,
         },
     );
-    let out = silo_lang::check(path, &Overlay { docs: &all });
+    silo_lang::check(path, &Overlay { docs: &all })
+}
+
+/// The checker's diagnostics of the open file `path` (text `text`) as LSP diagnostics; a
+/// problem in an imported file is shown at the import of it as well.
+fn diagnostics(path: &str, text: &str, docs: &HashMap<String, Doc>) -> Vec<lsp_types::Diagnostic> {
+    let out = check_open(path, text, docs);
     let root = out
         .sources
         .files

@@ -3,6 +3,7 @@
 
 use lsp_types::*;
 use silo_lang::check::vocabulary;
+use silo_lang::{Checked, Lowered};
 
 /// The byte offset of an LSP position (line, UTF-16 column) in `text`, clamped to the text.
 pub fn position_to_offset(text: &str, p: Position) -> usize {
@@ -191,14 +192,206 @@ fn documented_keys() -> Vec<String> {
     key_docs().into_iter().map(|(k, _)| k).collect()
 }
 
-/// Hover at `p`: a key's documentation, a `let`'s definition.
-pub fn hover(text: &str, p: Position) -> Option<Hover> {
+/// A number as a hover shows it: whole numbers whole, four significant digits otherwise,
+/// scientific outside 1e-3 … 1e5 (`6.667e-7`, `-0.04429`, `80`).
+fn num(x: f64) -> String {
+    if !x.is_finite() {
+        return format!("{x}");
+    }
+    if x == x.round() && x.abs() < 1e12 {
+        return format!("{x:.0}");
+    }
+    let exp = x.abs().log10().floor() as i32;
+    if (-3..5).contains(&exp) {
+        let s = format!("{x:.*}", (3 - exp).max(0) as usize);
+        let s = if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        };
+        return s;
+    }
+    format!("{x:.3e}")
+}
+
+/// The lowered experiment the cursor is in: the one whose `experiment NAME {` is open at `at`,
+/// else the file's only one.
+fn experiment_at<'a>(text: &str, at: usize, lowered: &'a [Lowered]) -> Option<&'a Lowered> {
+    let blocks = open_blocks(text, at);
+    let named = blocks
+        .iter()
+        .find(|b| b.first().is_some_and(|w| w == "experiment"))
+        .and_then(|b| b.get(1));
+    match named {
+        Some(n) => lowered.iter().find(|l| &l.name == n),
+        None if lowered.len() == 1 => lowered.first(),
+        None => None,
+    }
+}
+
+/// The stage whose block is open at `at` (`stage NAME [: KIND] {`), by name.
+fn stage_at(text: &str, at: usize) -> Option<String> {
+    open_blocks(text, at)
+        .into_iter()
+        .rev()
+        .find(|b| b.first().is_some_and(|w| w == "stage"))
+        .and_then(|b| b.get(1).cloned())
+}
+
+/// What `key` (a full key, or a stage setting inside `stage`) lowers to in each sweep point
+/// (CGS, with its unit), as the hover's line: one value, or the values over the points.
+fn lowered_line(ex: &Lowered, key: &str, stage: Option<&str>) -> Option<String> {
+    let key = if key == "dt" && stage.is_none() {
+        "integrator.dt"
+    } else {
+        key
+    };
+    let stage_units = [
+        ("duration", "s"),
+        ("base_velocity", "cm/s"),
+        ("speed", "cm/s"),
+        ("max_time", "s"),
+        ("kinetic_energy_below", "erg"),
+        ("check_every", "steps"),
+        ("spacing_factor", "× max_diameter"),
+    ];
+    let unit = match stage {
+        Some(_) => stage_units
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|(_, u)| u.to_string()),
+        None => vocabulary::keys()
+            .find(|(n, _)| *n == key)
+            .map(|(_, d)| d.cgs_unit()),
+    }
+    .unwrap_or_default();
+    let with_unit = |v: String| {
+        if unit.is_empty() {
+            v
+        } else {
+            format!("{v} {unit}")
+        }
+    };
+    let mut values: Vec<String> = Vec::new();
+    for plan in &ex.plans {
+        let j = serde_json::to_value(plan).ok()?;
+        let v = match (stage, key) {
+            (Some(st), k) => {
+                let s = j["stages"].as_array()?.iter().find(|s| s["name"] == st)?;
+                s["kind"][k].as_f64().map(|x| with_unit(num(x)))
+            }
+            (None, "grains.radius") => Some(format!(
+                "{} ± {} cm",
+                num(j["grains"]["radius_mean"].as_f64()?),
+                num(j["grains"]["radius_half_width"].as_f64()?)
+            )),
+            (None, k) => {
+                let v = match k.split_once('.') {
+                    Some((block, field)) => j.get(block).and_then(|b| b.get(field)),
+                    None => j.get(k),
+                }?;
+                match v {
+                    serde_json::Value::Number(n) => n.as_f64().map(|x| with_unit(num(x))),
+                    serde_json::Value::String(s) => Some(s.clone()),
+                    serde_json::Value::Null => Some("derived (not set)".into()),
+                    _ => None,
+                }
+            }
+        }?;
+        if !values.contains(&v) {
+            values.push(v);
+        }
+    }
+    let n = ex.plans.len();
+    match values.as_slice() {
+        [] => None,
+        [one] if n <= 1 => Some(format!("lowers to `{one}`")),
+        [one] => Some(format!("lowers to `{one}` in all {n} sweep points")),
+        many => Some(format!(
+            "lowers to {} values over the {n} sweep points: `{}` … `{}`",
+            many.len(),
+            many[0],
+            many[many.len() - 1]
+        )),
+    }
+}
+
+/// A probe's cadence in the stage at the cursor (or every stage that has it): steps and model
+/// seconds, and how many samples the stage's steps give.
+fn probe_line(ex: &Lowered, kind: &str, stage: Option<&str>) -> Option<String> {
+    let plan = ex.plans.first()?;
+    let dt = plan.integrator.dt;
+    let j = serde_json::to_value(plan).ok()?;
+    let mut lines = Vec::new();
+    for (st, s) in j["stages"].as_array()?.iter().zip(&plan.stages) {
+        if stage.is_some_and(|n| st["name"] != n) {
+            continue;
+        }
+        for p in st["probes"].as_array()? {
+            if p["kind"]["type"] != kind {
+                continue;
+            }
+            let every = p["every"].as_f64()?;
+            let steps = silo_plan::priced_steps(s, dt);
+            let samples = if steps > 0 {
+                format!(", {} samples in its {} steps", steps / every as u64, steps)
+            } else {
+                String::new()
+            };
+            lines.push(format!(
+                "in `{}`: every {} steps = {} s of model time (dt = {} s){samples}",
+                st["name"].as_str().unwrap_or(""),
+                num(every),
+                num(every * dt),
+                num(dt)
+            ));
+        }
+    }
+    (!lines.is_empty()).then(|| lines.join("\n\n"))
+}
+
+/// A sweep's size and `silo plan`'s price.
+fn sweep_line(ex: &Lowered) -> String {
+    let (steps, psteps) = silo_plan::cost(&ex.plans);
+    let n = ex.plans.len();
+    format!(
+        "**sweep** of `{}`: {n} point{}; at most {:.3e} particle-steps and {:.3e} steps (settle stages at their time limit); ≈ {} s on one GPU at the ensemble rate (`silo plan` gives the price per stage)",
+        ex.name,
+        if n == 1 { "" } else { "s" },
+        psteps,
+        steps as f64,
+        num(silo_plan::gpu_seconds(&ex.plans).round())
+    )
+}
+
+fn markdown(value: String, range: Option<Range>) -> Hover {
+    Hover {
+        contents: HoverContents::Markup(MarkupContent {
+            kind: MarkupKind::Markdown,
+            value,
+        }),
+        range,
+    }
+}
+
+/// Hover at `p`: a key's documentation and what it lowers to, a `let`'s definition and value,
+/// a probe's cadence, a sweep's price, where an imported key was set (`checked`: the file as
+/// checked now; while it has errors, or without it, only the documentation is shown).
+pub fn hover(text: &str, p: Position, checked: Option<&Checked>) -> Option<Hover> {
+    let lowered = checked.map_or(&[][..], |c| c.experiments.as_slice());
     let at = position_to_offset(text, p);
     let (word, s, e) = word_at(text, at)?;
     let range = Some(Range {
         start: offset_to_position(text, s),
         end: offset_to_position(text, e),
     });
+    let ex = experiment_at(text, at, lowered);
+    let stage = stage_at(text, at);
+    if word == "sweep"
+        && let Some(ex) = ex
+    {
+        return Some(markdown(sweep_line(ex), range));
+    }
     let ctx = context(text, at).unwrap_or_default();
     let mut candidates = vec![word.to_string()];
     if let Some(b) = ctx.first().filter(|b| BLOCKS.contains(&b.as_str())) {
@@ -210,42 +403,64 @@ pub fn hover(text: &str, p: Position) -> Option<Hover> {
     let docs = key_docs();
     for c in &candidates {
         if let Some((k, d)) = docs.iter().find(|(k, _)| k == c) {
+            let vk = if k == "dt" {
+                "integrator.dt"
+            } else {
+                k.as_str()
+            };
             let dim = vocabulary::keys()
-                .find(|(n, _)| n == k)
+                .find(|(n, _)| *n == vk)
                 .map(|(_, d)| format!(" — {}", d.cgs_unit()))
                 .unwrap_or_default();
-            let value = format!(
+            let mut value = format!(
                 "**`{k}`**{dim}\n\nunit: {} · default: {}\n\n{}",
                 d.unit, d.default, d.meaning
             );
-            return Some(Hover {
-                contents: HoverContents::Markup(MarkupContent {
-                    kind: MarkupKind::Markdown,
-                    value,
-                }),
-                range,
-            });
+            if let Some(l) = ex.and_then(|ex| lowered_line(ex, k, None)) {
+                value += &format!("\n\n{l}");
+            }
+            // Set in an imported file: which, and where.
+            if let (Some(ex), Some(c)) = (ex, checked)
+                && let Some((_, span)) = ex.keys.iter().find(|(n, _)| n == vk)
+                && span.file != 0
+                && let Some((name, src)) = c.sources.files.get(span.file)
+            {
+                let line = src[..span.start.min(src.len())].matches('\n').count() + 1;
+                value += &format!("\n\nset in `{name}`, line {line}");
+            }
+            return Some(markdown(value, range));
         }
     }
-    // A `let` name: its definition line.
+    // A stage setting (`duration`, `base_velocity`, …) inside a stage: its lowered value.
+    if let (Some(ex), Some(st)) = (ex, stage.as_deref())
+        && ctx.first().is_some_and(|w| w == "stage")
+        && let Some(l) = lowered_line(ex, word, Some(st))
+    {
+        return Some(markdown(
+            format!("**`{word}`** of stage `{st}`\n\n{l}"),
+            range,
+        ));
+    }
+    // A `let` name: its definition line and its value.
     if let Some(def) = let_definition(text, word) {
         let line = text[def..].lines().next().unwrap_or("").trim();
-        return Some(Hover {
-            contents: HoverContents::Markup(MarkupContent {
-                kind: MarkupKind::Markdown,
-                value: format!("```silo\n{line}\n```"),
-            }),
-            range,
-        });
+        let mut value = format!("```silo\nlet {line}\n```");
+        if let Some((_, v, u)) = ex.and_then(|ex| ex.lets.iter().find(|l| l.0 == word)) {
+            let v = if u.is_empty() {
+                num(*v)
+            } else {
+                format!("{} {u}", num(*v))
+            };
+            value += &format!("\n\n= `{v}` (CGS, at the first sweep point)");
+        }
+        return Some(markdown(value, range));
     }
     if vocabulary::PROBES.contains(&word) {
-        return Some(Hover {
-            contents: HoverContents::Markup(MarkupContent {
-                kind: MarkupKind::Markdown,
-                value: format!("probe **`{word}`** (docs/outputs.md lists its table)"),
-            }),
-            range,
-        });
+        let mut value = format!("probe **`{word}`** (docs/outputs.md lists its table)");
+        if let Some(l) = ex.and_then(|ex| probe_line(ex, word, stage.as_deref())) {
+            value += &format!("\n\n{l}");
+        }
+        return Some(markdown(value, range));
     }
     None
 }
@@ -266,6 +481,61 @@ fn let_definition(text: &str, name: &str) -> Option<usize> {
         from = at + 4;
     }
     None
+}
+
+/// The byte ranges of the file's rhai blocks (`rhai { … }`), whose names are rhai's own.
+fn rhai_spans(text: &str, code: &str) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut from = 0;
+    while let Some(k) = code[from..].find("rhai") {
+        let at = from + k;
+        from = at + 4;
+        let before = code[..at].chars().next_back().unwrap_or(' ');
+        let rest = &code[at + 4..];
+        let open = at + 4 + (rest.len() - rest.trim_start().len());
+        if is_word(before) || code.as_bytes().get(open) != Some(&b'{') {
+            continue;
+        }
+        let end = silo_lang::fmt::rhai_block_end(text, open);
+        out.push((open, end));
+        from = end.max(from);
+    }
+    out
+}
+
+/// References of the `let` name at `p`: every use of it in the file's silo code (not in
+/// comments, strings, rhai blocks or as a segment of a dotted key), its `let` included when
+/// `declaration` is set; empty when the word is not a `let` of this file.
+pub fn references(text: &str, p: Position, declaration: bool) -> Vec<Range> {
+    let at = position_to_offset(text, p);
+    let Some((word, _, _)) = word_at(text, at) else {
+        return Vec::new();
+    };
+    let Some(def) = let_definition(text, word) else {
+        return Vec::new();
+    };
+    let code = code_before(text, text.len());
+    let rhai = rhai_spans(text, &code);
+    let mut out = Vec::new();
+    let mut from = 0;
+    while let Some(k) = code[from..].find(word) {
+        let s = from + k;
+        let e = s + word.len();
+        from = e;
+        let before = code[..s].chars().next_back().unwrap_or(' ');
+        let after = code[e..].chars().next().unwrap_or(' ');
+        if is_word(before) || is_word(after) || before == '.' || after == '.' {
+            continue;
+        }
+        if rhai.iter().any(|&(a, b)| s >= a && s < b) || (s == def && !declaration) {
+            continue;
+        }
+        out.push(Range {
+            start: offset_to_position(text, s),
+            end: offset_to_position(text, e),
+        });
+    }
+    out
 }
 
 /// Go to definition: a `let` name → its `let`; an import string → the file.
@@ -522,7 +792,7 @@ mod tests {
     #[test]
     fn hover_completion_and_definition() {
         let t = "experiment e {\n  grains { friction = 0.6 }\n  let n = 4\n  stage lower { duration = n * 1 s }\n}\n";
-        let h = hover(t, Position::new(1, 12)).unwrap();
+        let h = hover(t, Position::new(1, 12), None).unwrap();
         let HoverContents::Markup(m) = h.contents else {
             panic!()
         };
@@ -540,6 +810,113 @@ mod tests {
         let s = symbols(t);
         assert_eq!(s[0].name, "e");
         assert_eq!(s[0].children.as_ref().unwrap().len(), 2);
+    }
+
+    /// With the file checked, a hover adds what it lowers to: a key's CGS value (one, or the
+    /// range over the sweep), a `let`'s value, a stage setting's value, a probe's cadence in
+    /// steps and model seconds with its sample count, a sweep's size and price.
+    #[test]
+    fn hover_shows_what_the_file_lowers_to() {
+        let t = "import \"std/paper2018.silo\"\nexperiment e {\n  grains { count = 400 }\n  let n = 100\n  stage lower {\n    duration = 0.5 s\n    base_velocity = -0.01 cm/s\n    probe wall_forces every n steps\n  }\n  sweep { silo.width = [20 cm, 40 cm]; seed = 1..=3 }\n}\n";
+        let checked = silo_lang::check_source("e.silo", t, &silo_lang::MemLoader::default());
+        assert!(!checked.has_errors(), "{:?}", checked.diagnostics);
+        let h = |l: u32, c: u32| -> String {
+            let h = hover(t, Position::new(l, c), Some(&checked)).unwrap();
+            let HoverContents::Markup(m) = h.contents else {
+                panic!()
+            };
+            m.value
+        };
+        let count = h(2, 12);
+        assert!(
+            count.contains("lowers to `400` in all 6 sweep points"),
+            "{count}"
+        );
+        let n = h(3, 6);
+        assert!(n.contains("let n = 100") && n.contains("= `100`"), "{n}");
+        let d = h(5, 6);
+        assert!(d.contains("lowers to `0.5 s`"), "{d}");
+        // dt = 1e-4 s / 150: 100 steps = 6.667e-5 s; 0.5 s = 750 000 steps → 7 500 samples.
+        let p = h(7, 12);
+        assert!(
+            p.contains("every 100 steps = 6.667e-5 s")
+                && p.contains("7500 samples in its 750000 steps"),
+            "{p}"
+        );
+        let sw = h(9, 3);
+        assert!(sw.contains("6 points"), "{sw}");
+        // A key the sweep varies reads as its range.
+        let w = h(9, 13);
+        assert!(
+            w.contains("2 values over the 6 sweep points: `20 cm` … `40 cm`"),
+            "{w}"
+        );
+        // The issue's own example: `dt = t_coll / 150` → 6.667e-7 s.
+        let t2 = "import \"std/paper2018.silo\"\nexperiment e {\n  dt = t_coll / 150\n  grains { count = 10 }\n}\n";
+        let c2 = silo_lang::check_source("e.silo", t2, &silo_lang::MemLoader::default());
+        let h2 = hover(t2, Position::new(2, 3), Some(&c2)).unwrap();
+        let HoverContents::Markup(m2) = h2.contents else {
+            panic!()
+        };
+        assert!(m2.value.contains("lowers to `6.667e-7 s`"), "{}", m2.value);
+        assert!(
+            !m2.value.contains("set in"),
+            "set here, not imported: {}",
+            m2.value
+        );
+        // A key set only in an imported file: which file, which line.
+        let lib = "import \"std/paper2018.silo\"\n\nsilo { width = 30 cm }\n";
+        let main = "import \"lib.silo\"\nexperiment e {\n  let w = silo.width\n  grains { count = w / 1 cm }\n}\n";
+        let c3 = silo_lang::check_source(
+            "main.silo",
+            main,
+            &silo_lang::MemLoader::new(&[("lib.silo", lib)]),
+        );
+        assert!(!c3.has_errors(), "{:?}", c3.diagnostics);
+        let h3 = hover(main, Position::new(2, 12), Some(&c3)).unwrap();
+        let HoverContents::Markup(m3) = h3.contents else {
+            panic!()
+        };
+        assert!(
+            m3.value.contains("lowers to `30 cm`")
+                && m3.value.contains("set in `lib.silo`, line 3"),
+            "{}",
+            m3.value
+        );
+        // Without a checked file, the documentation alone.
+        let bare = hover(t, Position::new(2, 12), None).unwrap();
+        let HoverContents::Markup(m) = bare.contents else {
+            panic!()
+        };
+        assert!(!m.value.contains("lowers to"), "{}", m.value);
+    }
+
+    /// References of a `let`: its uses in silo code, with or without the `let` itself; not in
+    /// comments, strings, rhai blocks, other names or dotted keys.
+    #[test]
+    fn references_of_a_let() {
+        let t = "experiment e {\n  let n = 4 // n here is a comment\n  let nn = n * 2\n  grains { count = n * 100 }\n  hook on_sample = rhai { let n = 1; log(\"n\"); }\n  stage lower { duration = n * 1 s; x.n = 1 }\n}\n";
+        let refs = references(t, Position::new(3, 19), true);
+        let lines: Vec<(u32, u32)> = refs
+            .iter()
+            .map(|r| (r.start.line, r.start.character))
+            .collect();
+        assert_eq!(lines, vec![(1, 6), (2, 11), (3, 19), (5, 27)], "{refs:?}");
+        let without = references(t, Position::new(1, 6), false);
+        assert_eq!(without.len(), 3, "{without:?}");
+        // Not a `let`: nothing.
+        assert!(references(t, Position::new(3, 5), true).is_empty());
+    }
+
+    #[test]
+    fn num_prints_like_a_physicist() {
+        assert_eq!(num(80.0), "80");
+        assert_eq!(num(6.666666666666667e-7), "6.667e-7");
+        assert_eq!(num(-0.04429446918070021), "-0.04429");
+        assert_eq!(num(0.6), "0.6");
+        assert_eq!(num(12345.678), "12346");
+        assert_eq!(num(123456.7), "1.235e5");
+        assert_eq!(num(3.25), "3.25");
     }
 
     #[test]

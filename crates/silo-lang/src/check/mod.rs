@@ -41,6 +41,13 @@ pub struct Lowered {
     pub name: String,
     /// One plan per sweep point, in sweep order (the last axis varies fastest).
     pub plans: Vec<plan::Plan>,
+    /// The value of every `let` in scope at the first sweep point, in definition order: name,
+    /// value in CGS, unit (`""` for a number), for editors; a `let` that does not evaluate is
+    /// left out.
+    pub lets: Vec<(String, f64, String)>,
+    /// Where each key in scope was last set (its value's place in [`Checked::sources`]: the
+    /// experiment's file, an import, or a `--set`), sorted by key, for editors.
+    pub keys: Vec<(String, Span)>,
 }
 
 mod eval;

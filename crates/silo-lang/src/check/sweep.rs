@@ -234,6 +234,7 @@ pub(super) fn lower(
         })
         .collect();
     let mut plans = Vec::new();
+    let mut lets = Vec::new();
     let mut idx = vec![0usize; axes.len()];
     for _ in 0..total.max(1) {
         let overrides: HashMap<String, Quantity> = axes
@@ -260,6 +261,25 @@ pub(super) fn lower(
             p
         });
         diags.extend(ev.diags.take());
+        if plans.is_empty() && p.is_some() {
+            // The `let` values of the first point, for editors (hover): evaluated apart, so
+            // that neither the diagnostics nor the unused-name lint change.
+            let quiet = RefCell::new(HashSet::new());
+            let probe = Eval {
+                scope,
+                overrides: ev.overrides.clone(),
+                memo: Default::default(),
+                visiting: Default::default(),
+                diags: Default::default(),
+                used: &quiet,
+                exp_span: span,
+            };
+            for (let_name, let_span, _) in &scope.let_order {
+                if let Some(q) = probe.name(let_name, *let_span) {
+                    lets.push((let_name.clone(), q.value, q.dim.cgs_unit()));
+                }
+            }
+        }
         if let Some(p) = p {
             plans.push(p);
         }
@@ -413,9 +433,17 @@ pub(super) fn lower(
             Some("`silo plan FILE` gives the price per stage (with this machine's measured rate after `silo bench`); run a slice first (`--set seed=1..=3`), or split the sweep into runs that fit your allocation".into()),
         ));
     }
+    let mut keys: Vec<(String, Span)> = scope
+        .keys
+        .iter()
+        .map(|(k, d)| (k.clone(), d.span))
+        .collect();
+    keys.sort_by(|a, b| a.0.cmp(&b.0));
     Some(Lowered {
         name: name.to_string(),
         plans,
+        lets,
+        keys,
     })
 }
 
