@@ -3,6 +3,7 @@
 
 use lsp_types::*;
 use silo_lang::check::vocabulary;
+use silo_lang::units::Dim;
 use silo_lang::{Checked, Lowered};
 
 /// The byte offset of an LSP position (line, UTF-16 column) in `text`, clamped to the text.
@@ -598,13 +599,40 @@ pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
     }
     let words: Vec<&str> = prefix.split_whitespace().collect();
     // `probe …`: the probe kinds.
-    if words.first() == Some(&"probe") && words.len() <= 2 && !prefix.ends_with("  ") {
+    if words.first() == Some(&"probe")
+        && (words.len() == 1 || (words.len() == 2 && !prefix.ends_with(' ')))
+    {
         return vocabulary::PROBES
             .iter()
             .map(|k| item(k, CompletionItemKind::ENUM_MEMBER, Some("probe".into())))
             .collect();
     }
-    // After a number: the units.
+    let blocks = open_blocks(text, at);
+    // Inside a hook's `rhai { … }`: the host API (silo_plan::hook_api, the one list).
+    if blocks.iter().any(|b| b.iter().any(|w| w == "rhai")) {
+        let mut v: Vec<CompletionItem> = silo_plan::hook_api::VARIABLES
+            .iter()
+            .map(|(n, u)| {
+                let detail = if u.is_empty() {
+                    "hook variable".to_string()
+                } else {
+                    format!("hook variable [{u}]")
+                };
+                item(n, CompletionItemKind::VARIABLE, Some(detail))
+            })
+            .collect();
+        v.extend(silo_plan::hook_api::FUNCTIONS.iter().map(|(n, args)| {
+            item(
+                n,
+                CompletionItemKind::FUNCTION,
+                Some(format!("host function, {} argument(s)", args[0])),
+            )
+        }));
+        return v;
+    }
+    let ctx = blocks.last().cloned().unwrap_or_default();
+    let head = ctx.first().map(String::as_str).unwrap_or("");
+    // After a number: the units, those of the dimension the key expects first.
     let before_word = prefix.trim_end_matches(|c: char| c.is_alphabetic());
     if before_word.ends_with(' ')
         && before_word
@@ -613,13 +641,45 @@ pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
             .next_back()
             .is_some_and(|c| c.is_ascii_digit())
     {
-        return vocabulary::UNITS
+        return units_for(expected_dim(prefix, &ctx));
+    }
+    // `stage NAME :` → the stage kinds; `hook ` → the hook points.
+    if words.first() == Some(&"stage") && prefix.contains(':') && !prefix.contains('{') {
+        return vocabulary::STAGE_KINDS
             .iter()
-            .map(|u| item(u, CompletionItemKind::UNIT, None))
+            .map(|k| {
+                item(
+                    k,
+                    CompletionItemKind::ENUM_MEMBER,
+                    Some("stage kind".into()),
+                )
+            })
             .collect();
     }
-    let ctx = context(text, at).unwrap_or_default();
-    let head = ctx.first().map(String::as_str).unwrap_or("");
+    if words.first() == Some(&"hook") && words.len() <= 2 && !prefix.ends_with("  ") {
+        return vocabulary::HOOK_POINTS
+            .iter()
+            .map(|k| item(k, CompletionItemKind::EVENT, Some("hook point".into())))
+            .collect();
+    }
+    // `probe KIND …` → its settings, `every`, `on`.
+    if words.first() == Some(&"probe") && words.len() >= 2 {
+        let kind = words[1];
+        let mut v: Vec<CompletionItem> = vocabulary::probe_args(kind)
+            .iter()
+            .map(|k| {
+                item(
+                    k,
+                    CompletionItemKind::FIELD,
+                    Some(format!("{kind} setting")),
+                )
+            })
+            .collect();
+        for k in ["every", "on", "steps"] {
+            v.push(item(k, CompletionItemKind::KEYWORD, None));
+        }
+        return v;
+    }
     if BLOCKS.contains(&head) {
         let pre = format!("{head}.");
         return vocabulary::keys()
@@ -661,6 +721,86 @@ pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
         }
     }
     v
+}
+
+/// The dimension the value being typed on this line should have: the key before its `=`
+/// (in its block or stage), or the name before `<`/`>` in an `until`; None when unknown.
+fn expected_dim(prefix: &str, ctx: &[String]) -> Option<Dim> {
+    let code = prefix.rsplit(['{', ';']).next().unwrap_or(prefix);
+    let (lhs, op) = if let Some(k) = code.rfind(['<', '>']) {
+        (&code[..k], '<')
+    } else {
+        let k = code.find('=')?;
+        (&code[..k], '=')
+    };
+    let name = lhs
+        .trim_end_matches(['<', '>', '='])
+        .split_whitespace()
+        .next_back()?;
+    let head = ctx.first().map(String::as_str).unwrap_or("");
+    if op == '<' || head == "stage" {
+        let d = match name {
+            "kinetic_energy" => Dim::ENERGY,
+            "time" | "duration" | "max_time" => Dim::TIME,
+            "base_velocity" | "speed" => Dim::VELOCITY,
+            "distance" | "spacing" | "bin" => Dim::LENGTH,
+            _ => return None,
+        };
+        return Some(d);
+    }
+    let full = if BLOCKS.contains(&head) && !name.contains('.') {
+        format!("{head}.{name}")
+    } else if name == "dt" {
+        "integrator.dt".to_string()
+    } else {
+        name.to_string()
+    };
+    let full = full.strip_suffix(".mean").unwrap_or(&full).to_string();
+    vocabulary::keys().find(|(k, _)| *k == full).map(|(_, d)| d)
+}
+
+/// Unit completions: with an expected dimension, the unit expressions of it (`cm/s` for a
+/// velocity, the CGS one first); without, every unit name.
+fn units_for(dim: Option<Dim>) -> Vec<CompletionItem> {
+    let Some(dim) = dim.filter(|d| *d != Dim::ONE) else {
+        return vocabulary::UNITS
+            .iter()
+            .map(|u| item(u, CompletionItemKind::UNIT, None))
+            .collect();
+    };
+    let dim_of = |f: &[(&str, i32)]| {
+        let f: Vec<(String, i32)> = f.iter().map(|(n, e)| (n.to_string(), *e)).collect();
+        silo_lang::units::quantity(1.0, &f).map(|q| q.dim)
+    };
+    let mut names: Vec<String> = Vec::new();
+    for a in vocabulary::UNITS {
+        if dim_of(&[(a, 1)]) == Some(dim) {
+            names.push(a.to_string());
+        }
+        for b in ["s", "ms", "us", "mm", "cm", "m"] {
+            for (e, sfx) in [(1, ""), (2, "^2")] {
+                if a != &b && dim_of(&[(a, 1), (b, -e)]) == Some(dim) {
+                    names.push(format!("{a}/{b}{sfx}"));
+                }
+            }
+        }
+    }
+    let cgs = dim.cgs_unit();
+    names.sort_by_key(|n| (n != &cgs, n.len()));
+    names.dedup();
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let mut it = item(
+                n,
+                CompletionItemKind::UNIT,
+                Some(format!("{cgs}-dimension unit")),
+            );
+            it.sort_text = Some(format!("{i:03}"));
+            it
+        })
+        .collect()
 }
 
 /// The quick fixes of a diagnostic (as the server published it: the checker's help is in the
@@ -906,6 +1046,131 @@ mod tests {
         assert_eq!(without.len(), 3, "{without:?}");
         // Not a `let`: nothing.
         assert!(references(t, Position::new(3, 5), true).is_empty());
+    }
+
+    /// Completion by place: the host API inside a hook's rhai, stage kinds after `stage NAME :`,
+    /// hook points after `hook`, a probe's settings after its kind, units of the dimension the
+    /// key expects (CGS first), every unit where none is known.
+    #[test]
+    fn completion_by_place() {
+        let labels = |t: &str, l: u32, c: u32| -> Vec<String> {
+            complete(t, Position::new(l, c))
+                .into_iter()
+                .map(|i| i.label)
+                .collect()
+        };
+        let t = "experiment e {\n  hook on_sample = rhai { if base_normal > 1.0 {  } }\n  stage go:  \n}\n";
+        let r = labels(t, 1, 47);
+        assert!(
+            r.contains(&"base_normal".to_string()) && r.contains(&"end_stage".to_string()),
+            "{r:?}"
+        );
+        assert!(!r.contains(&"grains.count".to_string()), "{r:?}");
+        let k = labels(t, 2, 11);
+        assert_eq!(k, vec!["fill", "settle", "lower", "custom"]);
+        let h = labels("hook ", 0, 5);
+        assert!(h.contains(&"on_sample".to_string()), "{h:?}");
+        let p = labels("stage lower {\n  probe wall_profile ", 1, 21);
+        assert!(
+            p.contains(&"bin".to_string()) && p.contains(&"every".to_string()),
+            "{p:?}"
+        );
+        let v = labels("stage lower {\n  base_velocity = -0.01 ", 1, 24);
+        assert_eq!(v.first().map(String::as_str), Some("cm/s"), "{v:?}");
+        assert!(
+            v.contains(&"mm/s".to_string()) && !v.contains(&"cm".to_string()),
+            "{v:?}"
+        );
+        let d = labels("grains { density = 4 ", 0, 21);
+        assert_eq!(d.first().map(String::as_str), Some("g/cm^2"), "{d:?}");
+        let w = labels("silo { width = 20 ", 0, 18);
+        assert_eq!(w.first().map(String::as_str), Some("cm"), "{w:?}");
+        assert!(
+            w.contains(&"mm".to_string()) && !w.contains(&"s".to_string()),
+            "{w:?}"
+        );
+        let e = labels("stage s { until kinetic_energy < 1e-6 ", 0, 38);
+        assert!(
+            e.contains(&"erg".to_string()) && e.contains(&"J".to_string()),
+            "{e:?}"
+        );
+        let any = labels("let x = 3 ", 0, 10);
+        assert!(
+            any.contains(&"s".to_string()) && any.contains(&"cm".to_string()),
+            "{any:?}"
+        );
+    }
+
+    /// A file mid-edit never breaks a request: every example, standard-library file and checker
+    /// fixture, cut at many places (as while typing), is checked, and hover, completion,
+    /// definition, references, symbols, semantic tokens and the quick fixes of its diagnostics
+    /// are asked at many cursor positions; none may panic.
+    #[test]
+    fn requests_survive_files_cut_anywhere() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let mut files = Vec::new();
+        for dir in [
+            "examples",
+            "examples/paper",
+            "stdlib",
+            "tests/check/fixtures",
+        ] {
+            for e in std::fs::read_dir(root.join(dir)).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "silo") {
+                    files.push(std::fs::read_to_string(&p).unwrap());
+                }
+            }
+        }
+        assert!(files.len() > 40, "{}", files.len());
+        let mut asked = 0usize;
+        for full in &files {
+            let cuts: Vec<usize> = (0..=full.len())
+                .step_by(41)
+                .chain([full.len()])
+                .filter(|&k| full.is_char_boundary(k))
+                .collect();
+            for cut in cuts {
+                let t = &full[..cut];
+                let checked =
+                    silo_lang::check_source("cut.silo", t, &silo_lang::MemLoader::default());
+                let lines = t.lines().count() as u32 + 1;
+                for l in (0..lines).step_by(3) {
+                    for c in [0u32, 2, 5, 9, 14, 22, 40] {
+                        let p = Position::new(l, c);
+                        let _ = hover(t, p, Some(&checked));
+                        let _ = complete(t, p);
+                        let _ = definition("/x/cut.silo", t, p);
+                        let _ = references(t, p, true);
+                        asked += 1;
+                    }
+                }
+                let _ = symbols(t);
+                let _ = semantic_tokens(t);
+                for d in &checked.diagnostics {
+                    let (n, sources) = (d.span.file, &checked.sources);
+                    if n != 0 || sources.files.is_empty() {
+                        continue;
+                    }
+                    let start = offset_to_position(t, d.span.start.min(t.len()));
+                    let end = offset_to_position(t, d.span.end.min(t.len()));
+                    let lsp = Diagnostic {
+                        range: Range::new(start, end),
+                        message: format!(
+                            "{}{}",
+                            d.message,
+                            d.help
+                                .as_deref()
+                                .map(|h| format!("\nhelp: {h}"))
+                                .unwrap_or_default()
+                        ),
+                        ..Default::default()
+                    };
+                    let _ = fixes(t, &lsp);
+                }
+            }
+        }
+        assert!(asked > 10_000, "{asked}");
     }
 
     #[test]

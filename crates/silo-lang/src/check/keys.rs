@@ -153,6 +153,15 @@ pub(super) fn stage_keys(kind: &str) -> &'static [&'static str] {
     }
 }
 
+/// The settings a probe of `kind` takes (besides `every` and `on`).
+pub(super) fn probe_args(kind: &str) -> &'static [&'static str] {
+    match kind {
+        "wall_profile" => &["bin"],
+        "stress_field" => &["cells_across", "assignment"],
+        _ => &[],
+    }
+}
+
 pub(super) const STAGE_KINDS: &[&str] = &["fill", "settle", "lower", "custom"];
 pub(super) const PROBES: &[&str] = &[
     "wall_forces",

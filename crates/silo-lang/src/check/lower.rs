@@ -583,9 +583,7 @@ pub(super) fn lower_probe(ev: &Eval, p: &ast::Probe, dt: Option<f64>) -> Option<
         .map(|e| cadence(ev, e, dt))
         .unwrap_or(Some(100))?;
     let arg_keys: &[&str] = match p.kind.as_str() {
-        "wall_profile" => &["bin"],
-        "stress_field" => &["cells_across", "assignment"],
-        k if PROBES.contains(&k) => &[],
+        k if PROBES.contains(&k) => probe_args(k),
         other => {
             ev.err(
                 lints::UNKNOWN_KIND,

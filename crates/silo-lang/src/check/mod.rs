@@ -279,6 +279,10 @@ pub mod vocabulary {
     }
     /// Probe kinds.
     pub const PROBES: &[&str] = super::keys::PROBES;
+    /// The settings a probe of `kind` takes (besides `every` and `on`).
+    pub fn probe_args(kind: &str) -> &'static [&'static str] {
+        super::keys::probe_args(kind)
+    }
     /// Hook points.
     pub const HOOK_POINTS: &[&str] = super::keys::HOOK_POINTS;
     /// The unit names the grammar knows.
