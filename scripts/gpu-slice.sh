@@ -6,6 +6,8 @@
 #          | width60_sS | radius0167_sS (one seed S of the 36 000-grain rows, 15e6 steps)
 #          | width80_sSa | width80_sSb (seed S of the 64 000-grain L = 80 cm row, 18e6 steps: part a
 #            N = 8 000, 16 000, 64 000, part b N = 32 000, 48 000; ≈ 1.5e12 particle-steps each)
+#          | radius0125_sSa | radius0125_sSb (seed S of the R_ave = 0.125 cm row at L = 20 cm, the same
+#            grain counts and steps as width80_sS*: the R = 0.5 cm series' mass per height × 16)
 #          | tests-only
 #   (width40_4n / _3n: four / three grain counts instead of five, ≈ 70 % / 33 % of width40's cost;
 #    fixed_wl_wide: fig. 6 at L = 50 … 80 cm, fixed_wl_6080 the three widths the CPU has not run;
@@ -36,7 +38,7 @@ ns=(--set 'grains.count=[500,1000,2000,3000,4000]')
 # the width and R_ave rows keep them: the wall-friction mobilisation (wall_forces.parquet) and
 # figs. 8 and 12 (stress_field.parquet, wall_profile.parquet) are read from them.
 export EXCLUDE="wall_forces.parquet stress_field.parquet"
-case $slice in width40*|radius025|width60_s*|radius0167_s*|width80_s*) export EXCLUDE="" ;; esac
+case $slice in width40*|radius025|width60_s*|radius0167_s*|width80_s*|radius0125_s*) export EXCLUDE="" ;; esac
 if [ -n "${TESTS_FIRST:-}" ]; then
   timeout 240 bash scripts/gpu-run.sh tests 2>&1 | tail -25
   secs=$(( ${TOTAL:-570} - SECONDS - 40 ))
@@ -52,10 +54,10 @@ case $slice in
   radius025)   bash scripts/campaign.sh "$slice" "$secs" examples/paper/radius025.silo --set 'grains.count=[2000,4000,8000,12000,16000]' --set seed=1..=3 "${long12[@]}" ;;
   width60_s*)  bash scripts/campaign.sh "$slice" "$secs" examples/paper/width60.silo "${n36[@]}" --set "seed=[${slice#width60_s}]" "${long15[@]}" ;;
   radius0167_s*) bash scripts/campaign.sh "$slice" "$secs" examples/paper/radius0167.silo "${n36[@]}" --set "seed=[${slice#radius0167_s}]" "${long15[@]}" ;;
-  width80_s*[ab])
-               part=${slice: -1} seed=${slice#width80_s}; seed=${seed%?}
+  width80_s*[ab]|radius0125_s*[ab])
+               row=${slice%_s*} part=${slice: -1} seed=${slice##*_s}; seed=${seed%?}
                if [ "$part" = a ]; then counts=("${n64a[@]}"); else counts=("${n64b[@]}"); fi
-               bash scripts/campaign.sh "$slice" "$secs" examples/paper/width80.silo "${counts[@]}" --set "seed=[$seed]" "${long18[@]}" ;;
+               bash scripts/campaign.sh "$slice" "$secs" "examples/paper/$row.silo" "${counts[@]}" --set "seed=[$seed]" "${long18[@]}" ;;
   fixed_wl)    bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set seed=1..=3 --set force_every=1000 \
                  --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=5.3 s' ;;
   fixed_wl_wide) bash scripts/campaign.sh "$slice" "$secs" examples/paper/fixed_wl.silo --set 'silo.width=[50 cm, 60 cm, 70 cm, 80 cm]' \
