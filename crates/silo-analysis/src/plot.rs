@@ -502,6 +502,24 @@ fn seed_mean(
         .collect())
 }
 
+/// A profile drawn as figs. 7 and 12 draw it: its points with their errors (named `name` in the
+/// legend) and, in the same colour, their [`smooth`]ing with bandwidth `bw`.
+fn points_and_smooth(xy: &mut Xy, name: &str, pts: Vec<(f64, f64, f64)>, bw: f64, color: usize) {
+    let line = smooth(&pts, bw);
+    xy.series.push(Series {
+        name: name.to_string(),
+        pts,
+        style: Style::Points,
+        color,
+    });
+    xy.series.push(Series {
+        name: String::new(),
+        pts: line,
+        style: Style::Line,
+        color,
+    });
+}
+
 /// Weighted Gaussian smoother (bandwidth `bw` in x units), weights 1/(sem² + s̃²) with s̃ the
 /// median sem (so that a bin whose error happens to be tiny does not dominate; 1 where unknown).
 pub fn smooth(pts: &[(f64, f64, f64)], bw: f64) -> Vec<(f64, f64, f64)> {
@@ -572,30 +590,8 @@ pub fn wall_stress(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
                 .next()
                 .map(|(v, _, _)| v[1] - v[0])
                 .unwrap_or(1.0);
-        normal.series.push(Series {
-            name: label.clone(),
-            pts: n_pts.clone(),
-            style: Style::Points,
-            color: c,
-        });
-        normal.series.push(Series {
-            name: String::new(),
-            pts: smooth(&n_pts, bw),
-            style: Style::Line,
-            color: c,
-        });
-        tang.series.push(Series {
-            name: label.clone(),
-            pts: t_pts.clone(),
-            style: Style::Points,
-            color: c,
-        });
-        tang.series.push(Series {
-            name: String::new(),
-            pts: smooth(&t_pts, bw),
-            style: Style::Line,
-            color: c,
-        });
+        points_and_smooth(&mut normal, label, n_pts, bw, c);
+        points_and_smooth(&mut tang, label, t_pts, bw, c);
         let h = g.iter().map(|p| p.1.column_height).sum::<f64>() / g.len() as f64;
         let rho = g.iter().map(|p| p.1.bulk_density).sum::<f64>() / g.len() as f64;
         let gr = g[0].1.gravity;
@@ -713,20 +709,8 @@ pub fn wall_compare(dir: &Path, o: &PlotOptions) -> Result<Vec<PathBuf>> {
             r.grains,
             g.len()
         );
-        for (xy, pts) in [(&mut normal, profile(2)), (&mut tang, profile(3))] {
-            xy.series.push(Series {
-                name: name.clone(),
-                pts: pts.clone(),
-                style: Style::Points,
-                color: c,
-            });
-            xy.series.push(Series {
-                name: String::new(),
-                pts: smooth(&pts, bw),
-                style: Style::Line,
-                color: c,
-            });
-        }
+        points_and_smooth(&mut normal, &name, profile(2), bw, c);
+        points_and_smooth(&mut tang, &name, profile(3), bw, c);
         normal.series.push(Series {
             name: if c == 0 {
                 "hydrostatic ρ_b g (H − z)".into()
