@@ -1,8 +1,8 @@
 //! The editor files stay true to the language: the VS Code grammar
 //! (editors/vscode/syntaxes/silo.tmLanguage.json) names exactly the units of the parser
 //! (silo.pest's `unit_name`) and exactly the hook host API (silo_plan::hook_api), and
-//! docs/editors.md shows the Neovim configuration that CI's Neovim test runs
-//! (editors/nvim/silo.lua) verbatim.
+//! docs/editors.md shows the Neovim and Emacs configurations that CI's editor tests run
+//! (editors/nvim/silo.lua, editors/emacs/silo.el) verbatim.
 
 use std::collections::BTreeSet;
 
@@ -63,11 +63,16 @@ fn the_grammar_names_the_parsers_units_and_the_hook_api() {
 }
 
 #[test]
-fn the_docs_show_the_tested_neovim_configuration() {
+fn the_docs_show_the_tested_editor_configurations() {
     let docs = read("docs/editors.md");
-    let lua = read("editors/nvim/silo.lua");
-    assert!(
-        docs.contains(&format!("```lua\n{lua}```")),
-        "docs/editors.md must show editors/nvim/silo.lua verbatim in a ```lua block"
-    );
+    for (file, lang) in [
+        ("editors/nvim/silo.lua", "lua"),
+        ("editors/emacs/silo.el", "elisp"),
+    ] {
+        let text = read(file);
+        assert!(
+            docs.contains(&format!("```{lang}\n{text}```")),
+            "docs/editors.md must show {file} verbatim in a ```{lang} block"
+        );
+    }
 }
