@@ -135,6 +135,10 @@ enum Command {
         /// Override a key, `let`, stage setting or sweep axis (repeatable), as in `silo run`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// Price the GPU time for this many GPUs, the points spread over them by cost
+        /// (longest first to the least-loaded card).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+        gpus: u32,
     },
 }
 
@@ -160,7 +164,15 @@ fn main() -> ExitCode {
             point,
             experiment,
             sets,
-        } => run_plan(&file, json, point, experiment.as_deref(), &sets),
+            gpus,
+        } => run_plan(
+            &file,
+            json,
+            point,
+            experiment.as_deref(),
+            &sets,
+            gpus as usize,
+        ),
         Command::Fmt(args) => format::fmt_cmd(args),
         Command::Lsp => match silo_lsp::run_stdio() {
             Ok(()) => ExitCode::SUCCESS,
@@ -220,8 +232,9 @@ fn run_plan(
     point: Option<usize>,
     experiment: Option<&str>,
     sets: &[String],
+    gpus: usize,
 ) -> ExitCode {
-    let report = match silo_runner::bench::price_file(file, sets, point, experiment) {
+    let report = match silo_runner::bench::price_file(file, sets, point, experiment, gpus) {
         Ok(r) => r,
         Err(silo_runner::bench::PriceError::Check(diagnostics)) => {
             for d in &diagnostics {

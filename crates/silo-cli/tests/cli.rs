@@ -322,6 +322,47 @@ fn cuda_without_a_gpu_is_refused_before_writing() {
     assert!(!out.exists(), "{} was made", out.display());
 }
 
+/// `silo plan --gpus N` prices the GPU time for N cards, the points spread by cost: about a
+/// quarter of one card's for a sweep of many similar points on four, and says so.
+#[test]
+fn plan_prices_several_gpus() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let cache = std::env::temp_dir().join(format!("silo-gpus-cache-{}", std::process::id()));
+    let price = |gpus: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+            .args(["plan", "examples/table1_mu06.silo", "--gpus", gpus])
+            .current_dir(root)
+            .env("XDG_CACHE_HOME", &cache)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let est = j["experiments"][0]["cost"]["estimated_seconds"].clone();
+        (String::from_utf8_lossy(&out.stderr).into_owned(), est)
+    };
+    let (_, one) = price("1");
+    let (text, four) = price("4");
+    assert_eq!(four["gpus"], 4, "{four}");
+    assert!(
+        text.contains("on 4 GPUs, the points spread over them by cost"),
+        "{text}"
+    );
+    let (g1, g4) = (one["gpu"].as_f64().unwrap(), four["gpu"].as_f64().unwrap());
+    assert!(g4 >= g1 / 4.0 * 0.999 && g4 < g1 / 3.5, "{g1} {g4}");
+    // 0 GPUs is refused by the argument parser (exit 2), not priced.
+    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .args(["plan", "examples/table1_mu06.silo", "--gpus", "0"])
+        .current_dir(root)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&cache);
+}
+
 /// `silo plan` prices a run before it starts — points, particle-steps per stage, and wall time
 /// on this CPU and on one GPU — from documented rates, or from `silo bench` once it has
 /// measured this machine (cached per backend under XDG_CACHE_HOME).

@@ -273,6 +273,44 @@ pub fn gpu_seconds(plans: &[Plan]) -> f64 {
     (total / GPU_RATE_ENSEMBLE).max(longest / GPU_RATE_ALONE)
 }
 
+/// The points of a sweep spread over `devices` GPUs by cost (`costs[k]`: point k's
+/// particle-steps, [`particle_steps`]): longest first, each to the device with the least cost so
+/// far (the lowest-numbered on a tie), so that the slowest device's share is within the largest
+/// point of the best split. Each device's points are in point order; a device may get none
+/// (fewer points than devices); `devices` 0 counts as 1. Deterministic: the same costs give the
+/// same split.
+pub fn partition_by_cost(costs: &[f64], devices: usize) -> Vec<Vec<usize>> {
+    let n = devices.max(1);
+    let mut order: Vec<usize> = (0..costs.len()).collect();
+    order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]).then(a.cmp(&b)));
+    let mut load = vec![0.0f64; n];
+    let mut out = vec![Vec::new(); n];
+    for k in order {
+        let d = (0..n)
+            .min_by(|&a, &b| load[a].total_cmp(&load[b]).then(a.cmp(&b)))
+            .unwrap_or(0);
+        load[d] += costs[k].max(0.0);
+        out[d].push(k);
+    }
+    for v in &mut out {
+        v.sort_unstable();
+    }
+    out
+}
+
+/// Seconds `plans` take on `gpus` GPUs at the documented rates: the points spread by
+/// [`partition_by_cost`], each device's share priced by [`gpu_seconds`]; the slowest device's.
+pub fn gpu_seconds_on(plans: &[Plan], gpus: usize) -> f64 {
+    let costs: Vec<f64> = plans.iter().map(particle_steps).collect();
+    partition_by_cost(&costs, gpus)
+        .iter()
+        .map(|share| {
+            let p: Vec<Plan> = share.iter().map(|&k| plans[k].clone()).collect();
+            gpu_seconds(&p)
+        })
+        .fold(0.0, f64::max)
+}
+
 /// Earth's standard gravity [cm/s²], the default of `gravity`.
 pub const EARTH_GRAVITY: f64 = 981.0;
 
@@ -447,6 +485,60 @@ mod tests {
         let text = serde_json::to_string(&plan).unwrap();
         let back: Plan = serde_json::from_str(&text).unwrap();
         assert_eq!(plan, back);
+    }
+
+    /// The cost split: every point on exactly one device, in point order there; longest first
+    /// to the least-loaded device (the width80 row's five heights on two GPUs: the tallest with
+    /// the two shortest against the middle two, 88 against 80 — the split its slices used by
+    /// hand); no device above the best split by more than one point;
+    /// as many empty devices as there are devices beyond the points; 0 devices as 1.
+    #[test]
+    fn points_spread_over_devices_by_cost() {
+        let costs = [8.0, 16.0, 32.0, 48.0, 64.0];
+        assert_eq!(
+            partition_by_cost(&costs, 2),
+            vec![vec![0, 1, 4], vec![2, 3]]
+        );
+        assert_eq!(
+            partition_by_cost(&costs, 4),
+            vec![vec![4], vec![3], vec![2], vec![0, 1]]
+        );
+        assert_eq!(partition_by_cost(&costs, 1), vec![vec![0, 1, 2, 3, 4]]);
+        assert_eq!(partition_by_cost(&costs, 0), vec![vec![0, 1, 2, 3, 4]]);
+        assert_eq!(partition_by_cost(&[1.0], 3), vec![vec![0], vec![], vec![]]);
+        assert_eq!(partition_by_cost(&[], 2), vec![Vec::<usize>::new(), vec![]]);
+        // Many random-ish costs: a partition, and LPT's bound (max ≤ mean + largest).
+        let costs: Vec<f64> = (0..97).map(|k| ((k * 7919) % 101) as f64 + 1.0).collect();
+        for n in 1..=8 {
+            let parts = partition_by_cost(&costs, n);
+            let mut all: Vec<usize> = parts.iter().flatten().copied().collect();
+            all.sort_unstable();
+            assert_eq!(all, (0..97).collect::<Vec<_>>());
+            for p in &parts {
+                assert!(p.windows(2).all(|w| w[0] < w[1]));
+            }
+            let loads: Vec<f64> = parts
+                .iter()
+                .map(|p| p.iter().map(|&k| costs[k]).sum())
+                .collect();
+            let total: f64 = costs.iter().sum();
+            let top = loads.iter().cloned().fold(0.0, f64::max);
+            assert!(top <= total / n as f64 + 101.0, "{n}: {loads:?}");
+            assert_eq!(parts, partition_by_cost(&costs, n), "deterministic");
+        }
+    }
+
+    /// On N GPUs a sweep takes the slowest device's share: never more than on one, about 1/N
+    /// of it for many equal points, and never less than its longest point alone.
+    #[test]
+    fn gpu_seconds_shrink_with_gpus_to_the_longest_point() {
+        let plans: Vec<Plan> = (0..64).map(|k| Plan::paper(4000, k + 1)).collect();
+        let one = gpu_seconds_on(&plans, 1);
+        assert!((one - gpu_seconds(&plans)).abs() < 1e-9 * one);
+        let four = gpu_seconds_on(&plans, 4);
+        assert!((four - one / 4.0).abs() < 1e-9 * one, "{one} {four}");
+        let longest = particle_steps(&plans[0]) / GPU_RATE_ALONE;
+        assert!((gpu_seconds_on(&plans, 1000) - longest).abs() < 1e-9 * longest);
     }
 
     #[test]

@@ -87,9 +87,9 @@ pub fn store(m: &Measured) -> Result<PathBuf, String> {
     Ok(p)
 }
 
-/// Estimated wall time [s] of `plans` on the CPU with `threads`, and on one GPU, with where
-/// each rate came from.
-pub fn estimate(plans: &[Plan], threads: usize) -> ((f64, String), (f64, String)) {
+/// Estimated wall time [s] of `plans` on the CPU with `threads`, and on `gpus` GPUs (the points
+/// spread over them by cost; 1: one GPU), with where each rate came from.
+pub fn estimate(plans: &[Plan], threads: usize, gpus: usize) -> ((f64, String), (f64, String)) {
     let ps: Vec<f64> = plans.iter().map(silo_plan::particle_steps).collect();
     let total: f64 = ps.iter().sum();
     let cpu = match cached("cpu") {
@@ -117,8 +117,16 @@ pub fn estimate(plans: &[Plan], threads: usize) -> ((f64, String), (f64, String)
         ),
     };
     let ensemble = GPU_RATE_ENSEMBLE.max(alone);
-    let longest = ps.iter().cloned().fold(0.0, f64::max);
-    let gpu = (total / ensemble).max(longest / alone);
+    // On several GPUs the points are spread by cost (silo_plan::partition_by_cost); the run
+    // takes the slowest device's share.
+    let gpu = silo_plan::partition_by_cost(&ps, gpus)
+        .iter()
+        .map(|share| {
+            let total: f64 = share.iter().map(|&k| ps[k]).sum();
+            let longest = share.iter().map(|&k| ps[k]).fold(0.0, f64::max);
+            (total / ensemble).max(longest / alone)
+        })
+        .fold(0.0, f64::max);
     ((total / cpu.0, cpu.1), (gpu, src))
 }
 
@@ -219,17 +227,22 @@ pub struct Price {
     pub cores: usize,
     /// Estimated seconds on this CPU, and where the rate came from.
     pub cpu: (f64, String),
-    /// Estimated seconds on one GPU, and where the rate came from.
+    /// Estimated seconds on `gpus` GPUs (the points spread over them by cost), and where the
+    /// rate came from.
     pub gpu: (f64, String),
+    /// GPUs of the GPU estimate (`silo plan --gpus`, default 1).
+    pub gpus: usize,
 }
 
 impl Price {
     /// The price of `plans`, points of experiment `experiment` (of `points` in all).
-    pub fn of(experiment: &str, points: usize, plans: &[Plan]) -> Price {
+    pub fn of(experiment: &str, points: usize, plans: &[Plan], gpus: usize) -> Price {
         let (steps, particle_steps) = silo_plan::cost(plans);
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let (cpu, gpu) = estimate(plans, cores);
+        let gpus = gpus.max(1);
+        let (cpu, gpu) = estimate(plans, cores, gpus);
         Price {
+            gpus,
             experiment: experiment.to_string(),
             points,
             priced: plans.len(),
@@ -272,12 +285,17 @@ impl Price {
             );
         }
         text += &format!(
-            "  estimated wall time: ≈ {} on this CPU ({} thread{}; rate: {}), ≈ {} on one GPU ({}); settle stages may end sooner\n",
+            "  estimated wall time: ≈ {} on this CPU ({} thread{}; rate: {}), ≈ {} on {} ({}); settle stages may end sooner\n",
             human(self.cpu.0),
             self.cores,
             if self.cores == 1 { "" } else { "s" },
             self.cpu.1,
             human(self.gpu.0),
+            if self.gpus == 1 {
+                "one GPU".to_string()
+            } else {
+                format!("{} GPUs, the points spread over them by cost", self.gpus)
+            },
             self.gpu.1,
         );
         text
@@ -297,7 +315,7 @@ impl Price {
                 })).collect::<Vec<_>>(),
                 "estimated_seconds": {
                     "cpu": self.cpu.0, "cpu_threads": self.cores, "cpu_rate_from": self.cpu.1,
-                    "gpu": self.gpu.0, "gpu_rate_from": self.gpu.1,
+                    "gpu": self.gpu.0, "gpus": self.gpus, "gpu_rate_from": self.gpu.1,
                 },
             },
         })
@@ -347,6 +365,7 @@ pub fn price_file(
     sets: &[String],
     point: Option<usize>,
     experiment: Option<&str>,
+    gpus: usize,
 ) -> Result<PriceReport, PriceError> {
     let out = silo_lang::check_with(&file.to_string_lossy(), &silo_lang::FsLoader, sets);
     if out.has_errors() {
@@ -371,7 +390,7 @@ pub fn price_file(
             })?],
             None => e.plans.clone(),
         };
-        let price = Price::of(&e.name, e.plans.len(), &plans);
+        let price = Price::of(&e.name, e.plans.len(), &plans, gpus);
         human.push_str(&price.human());
         let mut j = price.json();
         j["plans"] = serde_json::json!(plans);
