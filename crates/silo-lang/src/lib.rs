@@ -27,6 +27,9 @@ pub mod units;
 pub use check::{Checked, Lowered, check, check_with};
 pub use diag::{Diagnostic, Severity, Sources, Span};
 pub use loader::{FsLoader, Loader, MemLoader};
+/// The plan the checker lowers to (the `silo-plan` crate), for users of the language alone
+/// (the language server prices sweeps and reads the hook API through it).
+pub use silo_plan as plan;
 
 /// Checks in-memory source `text` named `name` (imports resolve through `loader`).
 pub fn check_source(name: &str, text: &str, loader: &MemLoader) -> Checked {

@@ -333,7 +333,7 @@ fn probe_line(ex: &Lowered, kind: &str, stage: Option<&str>) -> Option<String> {
                 continue;
             }
             let every = p["every"].as_f64()?;
-            let steps = silo_plan::priced_steps(s, dt);
+            let steps = silo_lang::plan::priced_steps(s, dt);
             let samples = if steps > 0 {
                 format!(", {} samples in its {} steps", steps / every as u64, steps)
             } else {
@@ -353,7 +353,7 @@ fn probe_line(ex: &Lowered, kind: &str, stage: Option<&str>) -> Option<String> {
 
 /// A sweep's size and `silo plan`'s price.
 fn sweep_line(ex: &Lowered) -> String {
-    let (steps, psteps) = silo_plan::cost(&ex.plans);
+    let (steps, psteps) = silo_lang::plan::cost(&ex.plans);
     let n = ex.plans.len();
     format!(
         "**sweep** of `{}`: {n} point{}; at most {:.3e} particle-steps and {:.3e} steps (settle stages at their time limit); ≈ {} s on one GPU at the ensemble rate (`silo plan` gives the price per stage)",
@@ -361,7 +361,7 @@ fn sweep_line(ex: &Lowered) -> String {
         if n == 1 { "" } else { "s" },
         psteps,
         steps as f64,
-        num(silo_plan::gpu_seconds(&ex.plans).round())
+        num(silo_lang::plan::gpu_seconds(&ex.plans).round())
     )
 }
 
@@ -608,9 +608,9 @@ pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
             .collect();
     }
     let blocks = open_blocks(text, at);
-    // Inside a hook's `rhai { … }`: the host API (silo_plan::hook_api, the one list).
+    // Inside a hook's `rhai { … }`: the host API (silo_lang::plan::hook_api, the one list).
     if blocks.iter().any(|b| b.iter().any(|w| w == "rhai")) {
-        let mut v: Vec<CompletionItem> = silo_plan::hook_api::VARIABLES
+        let mut v: Vec<CompletionItem> = silo_lang::plan::hook_api::VARIABLES
             .iter()
             .map(|(n, u)| {
                 let detail = if u.is_empty() {
@@ -621,13 +621,17 @@ pub fn complete(text: &str, p: Position) -> Vec<CompletionItem> {
                 item(n, CompletionItemKind::VARIABLE, Some(detail))
             })
             .collect();
-        v.extend(silo_plan::hook_api::FUNCTIONS.iter().map(|(n, args)| {
-            item(
-                n,
-                CompletionItemKind::FUNCTION,
-                Some(format!("host function, {} argument(s)", args[0])),
-            )
-        }));
+        v.extend(
+            silo_lang::plan::hook_api::FUNCTIONS
+                .iter()
+                .map(|(n, args)| {
+                    item(
+                        n,
+                        CompletionItemKind::FUNCTION,
+                        Some(format!("host function, {} argument(s)", args[0])),
+                    )
+                }),
+        );
         return v;
     }
     let ctx = blocks.last().cloned().unwrap_or_default();

@@ -1,6 +1,6 @@
 //! The editor files stay true to the language: the VS Code grammar
 //! (editors/vscode/syntaxes/silo.tmLanguage.json) names exactly the units of the parser
-//! (silo.pest's `unit_name`) and exactly the hook host API (silo_plan::hook_api), and
+//! (silo.pest's `unit_name`) and exactly the hook host API (silo_lang::plan::hook_api), and
 //! docs/editors.md shows the Neovim and Emacs configurations that CI's editor tests run
 //! (editors/nvim/silo.lua, editors/emacs/silo.el) verbatim.
 
@@ -50,11 +50,11 @@ fn the_grammar_names_the_parsers_units_and_the_hook_api() {
             .unwrap_or_else(|| panic!("no rhai pattern {n}"));
         alternatives(m["match"].as_str().unwrap(), "\\b")
     };
-    let vars: BTreeSet<String> = silo_plan::hook_api::VARIABLES
+    let vars: BTreeSet<String> = silo_lang::plan::hook_api::VARIABLES
         .iter()
         .map(|v| v.0.to_string())
         .collect();
-    let funs: BTreeSet<String> = silo_plan::hook_api::FUNCTIONS
+    let funs: BTreeSet<String> = silo_lang::plan::hook_api::FUNCTIONS
         .iter()
         .map(|f| f.0.to_string())
         .collect();
