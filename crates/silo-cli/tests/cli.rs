@@ -322,6 +322,26 @@ fn cuda_without_a_gpu_is_refused_before_writing() {
     assert!(!out.exists(), "{} was made", out.display());
 }
 
+/// `silo plan ARGS` at the repository root with the bench cache in `cache`: its stderr (the
+/// price) and its stdout (the plans and price as JSON); it must succeed.
+fn plan_json(args: &[&str], cache: &std::path::Path) -> (String, serde_json::Value) {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let out = Command::new(env!("CARGO_BIN_EXE_silo"))
+        .arg("plan")
+        .args(args)
+        .current_dir(root)
+        .env("XDG_CACHE_HOME", cache)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    (String::from_utf8_lossy(&out.stderr).into_owned(), j)
+}
+
 /// `silo plan --gpus N` prices the GPU time for N cards, the points spread by cost: about a
 /// quarter of one card's for a sweep of many similar points on four, and says so.
 #[test]
@@ -329,20 +349,11 @@ fn plan_prices_several_gpus() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
     let cache = std::env::temp_dir().join(format!("silo-gpus-cache-{}", std::process::id()));
     let price = |gpus: &str| {
-        let out = Command::new(env!("CARGO_BIN_EXE_silo"))
-            .args(["plan", "examples/table1_mu06.silo", "--gpus", gpus])
-            .current_dir(root)
-            .env("XDG_CACHE_HOME", &cache)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        let est = j["experiments"][0]["cost"]["estimated_seconds"].clone();
-        (String::from_utf8_lossy(&out.stderr).into_owned(), est)
+        let (text, j) = plan_json(&["examples/table1_mu06.silo", "--gpus", gpus], &cache);
+        (
+            text,
+            j["experiments"][0]["cost"]["estimated_seconds"].clone(),
+        )
     };
     let (_, one) = price("1");
     let (text, four) = price("4");
@@ -370,18 +381,7 @@ fn plan_prices_several_gpus() {
 fn plan_prices_runs_and_bench_measures_the_rate() {
     let cache = std::env::temp_dir().join(format!("silo-bench-cache-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&cache);
-    let plan = || {
-        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
-        let out = Command::new(env!("CARGO_BIN_EXE_silo"))
-            .args(["plan", "examples/table1_mu06.silo"])
-            .current_dir(root)
-            .env("XDG_CACHE_HOME", &cache)
-            .output()
-            .unwrap();
-        assert!(out.status.success());
-        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        (String::from_utf8_lossy(&out.stderr).into_owned(), j)
-    };
+    let plan = || plan_json(&["examples/table1_mu06.silo"], &cache);
     let (err, j) = plan();
     assert!(
         err.contains("table1_mu06: 320 points, 6.048e12 particle-steps"),

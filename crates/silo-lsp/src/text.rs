@@ -138,11 +138,6 @@ fn open_blocks(text: &str, at: usize) -> Vec<Vec<String>> {
 
 const BLOCKS: [&str; 5] = ["silo", "grains", "contact", "integrator", "neighbor"];
 
-/// The block name (`silo`, …) or stage head at the innermost open brace.
-fn context(text: &str, at: usize) -> Option<Vec<String>> {
-    open_blocks(text, at).pop()
-}
-
 /// One row of docs/language.md's key table: unit, default, meaning.
 struct KeyDoc {
     unit: String,
@@ -215,10 +210,9 @@ fn num(x: f64) -> String {
     format!("{x:.3e}")
 }
 
-/// The lowered experiment the cursor is in: the one whose `experiment NAME {` is open at `at`,
-/// else the file's only one.
-fn experiment_at<'a>(text: &str, at: usize, lowered: &'a [Lowered]) -> Option<&'a Lowered> {
-    let blocks = open_blocks(text, at);
+/// The lowered experiment the cursor is in (`blocks`: those open there, [`open_blocks`]): the
+/// one whose `experiment NAME {` is open, else the file's only one.
+fn experiment_at<'a>(blocks: &[Vec<String>], lowered: &'a [Lowered]) -> Option<&'a Lowered> {
     let named = blocks
         .iter()
         .find(|b| b.first().is_some_and(|w| w == "experiment"))
@@ -230,13 +224,25 @@ fn experiment_at<'a>(text: &str, at: usize, lowered: &'a [Lowered]) -> Option<&'
     }
 }
 
-/// The stage whose block is open at `at` (`stage NAME [: KIND] {`), by name.
-fn stage_at(text: &str, at: usize) -> Option<String> {
-    open_blocks(text, at)
-        .into_iter()
+/// The stage whose block is open among `blocks` (`stage NAME [: KIND] {`), by name.
+fn stage_at(blocks: &[Vec<String>]) -> Option<String> {
+    blocks
+        .iter()
         .rev()
         .find(|b| b.first().is_some_and(|w| w == "stage"))
         .and_then(|b| b.get(1).cloned())
+}
+
+/// The dimension of a stage setting or `until` quantity, by its name in the source or in the
+/// lowered plan (`kinetic_energy_below` is `until kinetic_energy < …`); None for others.
+fn stage_dim(name: &str) -> Option<Dim> {
+    Some(match name {
+        "kinetic_energy" | "kinetic_energy_below" => Dim::ENERGY,
+        "time" | "duration" | "max_time" => Dim::TIME,
+        "base_velocity" | "speed" => Dim::VELOCITY,
+        "distance" | "spacing" | "bin" => Dim::LENGTH,
+        _ => return None,
+    })
 }
 
 /// What `key` (a full key, or a stage setting inside `stage`) lowers to in each sweep point
@@ -247,21 +253,11 @@ fn lowered_line(ex: &Lowered, key: &str, stage: Option<&str>) -> Option<String> 
     } else {
         key
     };
-    let stage_units = [
-        ("duration", "s"),
-        ("base_velocity", "cm/s"),
-        ("speed", "cm/s"),
-        ("max_time", "s"),
-        ("kinetic_energy_below", "erg"),
-        ("check_every", "steps"),
-        ("spacing_factor", "× max_diameter"),
-    ];
-    let unit = match stage {
-        Some(_) => stage_units
-            .iter()
-            .find(|(k, _)| *k == key)
-            .map(|(_, u)| u.to_string()),
-        None => vocabulary::keys()
+    let unit = match (stage, key) {
+        (Some(_), "check_every") => Some("steps".to_string()),
+        (Some(_), "spacing_factor") => Some("× max_diameter".to_string()),
+        (Some(_), k) => stage_dim(k).map(|d| d.cgs_unit()),
+        (None, _) => vocabulary::keys()
             .find(|(n, _)| *n == key)
             .map(|(_, d)| d.cgs_unit()),
     }
@@ -386,14 +382,15 @@ pub fn hover(text: &str, p: Position, checked: Option<&Checked>) -> Option<Hover
         start: offset_to_position(text, s),
         end: offset_to_position(text, e),
     });
-    let ex = experiment_at(text, at, lowered);
-    let stage = stage_at(text, at);
+    let blocks = open_blocks(text, at);
+    let ex = experiment_at(&blocks, lowered);
+    let stage = stage_at(&blocks);
     if word == "sweep"
         && let Some(ex) = ex
     {
         return Some(markdown(sweep_line(ex), range));
     }
-    let ctx = context(text, at).unwrap_or_default();
+    let ctx = blocks.last().cloned().unwrap_or_default();
     let mut candidates = vec![word.to_string()];
     if let Some(b) = ctx.first().filter(|b| BLOCKS.contains(&b.as_str())) {
         candidates.insert(0, format!("{b}.{word}"));
@@ -743,14 +740,7 @@ fn expected_dim(prefix: &str, ctx: &[String]) -> Option<Dim> {
         .next_back()?;
     let head = ctx.first().map(String::as_str).unwrap_or("");
     if op == '<' || head == "stage" {
-        let d = match name {
-            "kinetic_energy" => Dim::ENERGY,
-            "time" | "duration" | "max_time" => Dim::TIME,
-            "base_velocity" | "speed" => Dim::VELOCITY,
-            "distance" | "spacing" | "bin" => Dim::LENGTH,
-            _ => return None,
-        };
-        return Some(d);
+        return stage_dim(name);
     }
     let full = if BLOCKS.contains(&head) && !name.contains('.') {
         format!("{head}.{name}")

@@ -267,10 +267,22 @@ pub fn stage_costs(plans: &[Plan]) -> Vec<StageCost> {
 /// Seconds `plans` take on one GPU at the documented rates: the whole at the ensemble rate,
 /// but never less than the longest point alone.
 pub fn gpu_seconds(plans: &[Plan]) -> f64 {
+    gpu_seconds_at(plans, 1, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE)
+}
+
+/// Seconds `plans` take on `gpus` GPUs at an ensemble rate and a lone-point rate
+/// [particle-steps/s]: the points spread by [`partition_by_cost`], each device's share at the
+/// ensemble rate but never faster than its longest point alone; the slowest device's share.
+pub fn gpu_seconds_at(plans: &[Plan], gpus: usize, ensemble_rate: f64, alone_rate: f64) -> f64 {
     let ps: Vec<f64> = plans.iter().map(particle_steps).collect();
-    let total: f64 = ps.iter().sum();
-    let longest = ps.iter().cloned().fold(0.0, f64::max);
-    (total / GPU_RATE_ENSEMBLE).max(longest / GPU_RATE_ALONE)
+    partition_by_cost(&ps, gpus)
+        .iter()
+        .map(|share| {
+            let total: f64 = share.iter().map(|&k| ps[k]).sum();
+            let longest = share.iter().map(|&k| ps[k]).fold(0.0, f64::max);
+            (total / ensemble_rate).max(longest / alone_rate)
+        })
+        .fold(0.0, f64::max)
 }
 
 /// The points of a sweep spread over `devices` GPUs by cost (`costs[k]`: point k's
@@ -296,19 +308,6 @@ pub fn partition_by_cost(costs: &[f64], devices: usize) -> Vec<Vec<usize>> {
         v.sort_unstable();
     }
     out
-}
-
-/// Seconds `plans` take on `gpus` GPUs at the documented rates: the points spread by
-/// [`partition_by_cost`], each device's share priced by [`gpu_seconds`]; the slowest device's.
-pub fn gpu_seconds_on(plans: &[Plan], gpus: usize) -> f64 {
-    let costs: Vec<f64> = plans.iter().map(particle_steps).collect();
-    partition_by_cost(&costs, gpus)
-        .iter()
-        .map(|share| {
-            let p: Vec<Plan> = share.iter().map(|&k| plans[k].clone()).collect();
-            gpu_seconds(&p)
-        })
-        .fold(0.0, f64::max)
 }
 
 /// Earth's standard gravity [cm/s²], the default of `gravity`.
@@ -533,12 +532,15 @@ mod tests {
     #[test]
     fn gpu_seconds_shrink_with_gpus_to_the_longest_point() {
         let plans: Vec<Plan> = (0..64).map(|k| Plan::paper(4000, k + 1)).collect();
-        let one = gpu_seconds_on(&plans, 1);
+        let one = gpu_seconds_at(&plans, 1, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE);
         assert!((one - gpu_seconds(&plans)).abs() < 1e-9 * one);
-        let four = gpu_seconds_on(&plans, 4);
+        let four = gpu_seconds_at(&plans, 4, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE);
         assert!((four - one / 4.0).abs() < 1e-9 * one, "{one} {four}");
         let longest = particle_steps(&plans[0]) / GPU_RATE_ALONE;
-        assert!((gpu_seconds_on(&plans, 1000) - longest).abs() < 1e-9 * longest);
+        assert!(
+            (gpu_seconds_at(&plans, 1000, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE) - longest).abs()
+                < 1e-9 * longest
+        );
     }
 
     #[test]

@@ -90,8 +90,7 @@ pub fn store(m: &Measured) -> Result<PathBuf, String> {
 /// Estimated wall time [s] of `plans` on the CPU with `threads`, and on `gpus` GPUs (the points
 /// spread over them by cost; 1: one GPU), with where each rate came from.
 pub fn estimate(plans: &[Plan], threads: usize, gpus: usize) -> ((f64, String), (f64, String)) {
-    let ps: Vec<f64> = plans.iter().map(silo_plan::particle_steps).collect();
-    let total: f64 = ps.iter().sum();
+    let total: f64 = plans.iter().map(silo_plan::particle_steps).sum();
     let cpu = match cached("cpu") {
         // Measured with m.threads; scale to `threads` as the fallback does.
         Some(m) => (
@@ -116,17 +115,8 @@ pub fn estimate(plans: &[Plan], threads: usize, gpus: usize) -> ((f64, String), 
             "one H100, documented: 5e8 alone, 3.6e9 as an ensemble".to_string(),
         ),
     };
-    let ensemble = GPU_RATE_ENSEMBLE.max(alone);
-    // On several GPUs the points are spread by cost (silo_plan::partition_by_cost); the run
-    // takes the slowest device's share.
-    let gpu = silo_plan::partition_by_cost(&ps, gpus)
-        .iter()
-        .map(|share| {
-            let total: f64 = share.iter().map(|&k| ps[k]).sum();
-            let longest = share.iter().map(|&k| ps[k]).fold(0.0, f64::max);
-            (total / ensemble).max(longest / alone)
-        })
-        .fold(0.0, f64::max);
+    // On several GPUs the points are spread by cost; the run takes the slowest device's share.
+    let gpu = silo_plan::gpu_seconds_at(plans, gpus, GPU_RATE_ENSEMBLE.max(alone), alone);
     ((total / cpu.0, cpu.1), (gpu, src))
 }
 
