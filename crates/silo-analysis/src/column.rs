@@ -78,6 +78,24 @@ pub struct WallStress {
     /// of the upper half (z/H in [0.5, 0.9], unsmoothed): 1 where the upper half is hydrostatic
     /// (the paper's fig. 7a, "similar to hydrostatic pressures", for L = 60 and 80 cm).
     pub upper_half_over_hydrostatic: f64,
+    /// The mean wall normal stress of the lower half (z < H/2, both walls, unsmoothed) in units
+    /// of ρ_b g L, per run, averaged over the runs (the paper's fig. 12: smaller grains press
+    /// less) …
+    pub lower_normal: f64,
+    /// … and its standard error over the runs (NaN with one run).
+    pub lower_normal_sem: f64,
+    /// The same for the tangential stress [ρ_b g L] (fig. 12's "the tangential stress
+    /// saturates") …
+    pub lower_tangential: f64,
+    /// … and its standard error over the runs.
+    pub lower_tangential_sem: f64,
+    /// The share of the column's weight the two walls carry, Σ σ_t Δz / (ρ_b g H L) over every
+    /// bin of both walls, per run, averaged (the rest rests on the base; the profile averages
+    /// the whole lowering, the summary's base stress its late part, so the two need not sum to
+    /// 1 while the walls are still mobilising) …
+    pub walls_carry: f64,
+    /// … and its standard error over the runs.
+    pub walls_carry_sem: f64,
     /// The running mean's length [cm].
     pub smoothing: f64,
     /// Runs averaged.
@@ -152,7 +170,7 @@ pub fn tallest(label: &str, runs: &[&PointRow], say: &dyn Fn(&str)) -> Option<Ta
         }
     };
     let rho_g = tall.iter().map(|r| r.bulk_density * r.gravity).sum::<f64>() / tall.len() as f64;
-    let walls = match wall_stress(&dirs, height, rho_g) {
+    let walls = match wall_stress(&dirs, height, tall[0].width, rho_g) {
         Ok(w) => w,
         Err(e) => {
             say(&format!(
@@ -178,14 +196,22 @@ pub fn tallest(label: &str, runs: &[&PointRow], say: &dyn Fn(&str)) -> Option<Ta
 }
 
 /// The wall stress extremes of the points in `dirs` (their `wall_profile.parquet`, rows of the
-/// `lower` stage) in a column of height `height` [cm] and weight density `rho_g` = ρ_b g
-/// [dyn/cm³ in 2-D: g/cm² × cm/s² / cm]; None when no point wrote a profile or the column spans
-/// too few bins to smooth.
-pub fn wall_stress(dirs: &[&Path], height: f64, rho_g: f64) -> crate::Result<Option<WallStress>> {
+/// `lower` stage) in a column of height `height` [cm], width `width` [cm] and weight density
+/// `rho_g` = ρ_b g [dyn/cm³ in 2-D: g/cm² × cm/s² / cm]; None when no point wrote a profile or
+/// the column spans too few bins to smooth.
+pub fn wall_stress(
+    dirs: &[&Path],
+    height: f64,
+    width: f64,
+    rho_g: f64,
+) -> crate::Result<Option<WallStress>> {
     // bin index → (z centre, Σ normal, Σ tangential, count) over walls and runs.
     let mut bins: BTreeMap<i64, (f64, f64, f64, usize)> = BTreeMap::new();
     let mut runs = 0;
     let mut dz = f64::NAN;
+    // Per run: (lower-half normal, lower-half tangential) [ρ_b g L], the walls' share of the weight.
+    let (mut lower_n, mut lower_t, mut carry) = (vec![], vec![], vec![]);
+    let unit = rho_g * width;
     for d in dirs {
         let path = d.join("wall_profile.parquet");
         if !path.is_file() {
@@ -200,12 +226,19 @@ pub fn wall_stress(dirs: &[&Path], height: f64, rho_g: f64) -> crate::Result<Opt
         );
         let stage = t.text.get("stage");
         let mut any = false;
+        let (mut sn_low, mut st_low, mut n_low, mut force) = (0.0, 0.0, 0usize, 0.0);
         for r in 0..t.rows {
             if stage.is_some_and(|s| s[r] != "lower") {
                 continue;
             }
             any = true;
             dz = hi[r] - lo[r];
+            force += st[r] * dz;
+            if 0.5 * (lo[r] + hi[r]) < 0.5 * height {
+                sn_low += sn[r];
+                st_low += st[r];
+                n_low += 1;
+            }
             let e = bins
                 .entry(bin[r] as i64)
                 .or_insert((0.5 * (lo[r] + hi[r]), 0.0, 0.0, 0));
@@ -214,8 +247,13 @@ pub fn wall_stress(dirs: &[&Path], height: f64, rho_g: f64) -> crate::Result<Opt
             e.3 += 1;
         }
         runs += usize::from(any);
+        if n_low > 0 {
+            lower_n.push(sn_low / n_low as f64 / unit);
+            lower_t.push(st_low / n_low as f64 / unit);
+            carry.push(force / (unit * height));
+        }
     }
-    if bins.is_empty() || !(dz > 0.0) || !(height > 0.0) {
+    if bins.is_empty() || lower_n.is_empty() || !(dz > 0.0) || !(height > 0.0) {
         return Ok(None);
     }
     // Consecutive bins inside the column, as (z, normal, tangential) means.
@@ -265,8 +303,17 @@ pub fn wall_stress(dirs: &[&Path], height: f64, rho_g: f64) -> crate::Result<Opt
     let (sn, hyd) = upper.fold((0.0, 0.0), |(a, b), p| {
         (a + p.1, b + rho_g * (height - p.0))
     });
+    let (lower_normal, lower_normal_sem) = mean_sem(&lower_n);
+    let (lower_tangential, lower_tangential_sem) = mean_sem(&lower_t);
+    let (walls_carry, walls_carry_sem) = mean_sem(&carry);
     Ok(Some(WallStress {
         upper_half_over_hydrostatic: sn / hyd,
+        lower_normal,
+        lower_normal_sem,
+        lower_tangential,
+        lower_tangential_sem,
+        walls_carry,
+        walls_carry_sem,
         normal_max,
         normal_depth_over_h,
         tangential_max,
@@ -551,11 +598,11 @@ pub fn text(cols: &[TallestColumn]) -> String {
     }
     if cols.iter().any(|c| c.walls.is_some()) {
         o.push_str(
-            "walls of the tallest column (wall_profile.parquet, lower stage, both walls and the runs averaged, a running mean over 5 % of H, the 5 % next to base and top left out; upper/hydro.: Σ σ_n / Σ ρ_b g (H − z) over z/H 0.5–0.9, 1 = hydrostatic; at: depth below the top / H):\n",
+            "walls of the tallest column (wall_profile.parquet, lower stage, both walls and the runs averaged, a running mean over 5 % of H, the 5 % next to base and top left out; upper/hydro.: Σ σ_n / Σ ρ_b g (H − z) over z/H 0.5–0.9, 1 = hydrostatic; at: depth below the top / H; lower σ_n, σ_t: the mean over z < H/2 [ρ_b g L], ± over the runs; walls carry: Σ σ_t Δz / ρ_b g H L, the share of the weight on the walls over the whole lowering):\n",
         );
         let _ = writeln!(
             o,
-            "{:<w$}  {:>6}  {:>4}  {:>9}  {:>12}  {:>11}  {:>5}  {:>12}  {:>5}  {:>12}  {:>5}",
+            "{:<w$}  {:>6}  {:>4}  {:>9}  {:>12}  {:>11}  {:>5}  {:>12}  {:>5}  {:>12}  {:>5}  {:>13}  {:>13}  {:>15}",
             "series",
             "N",
             "runs",
@@ -567,12 +614,15 @@ pub fn text(cols: &[TallestColumn]) -> String {
             "at",
             "tangent. min",
             "at",
+            "lower σ_n",
+            "lower σ_t",
+            "walls carry",
         );
         for c in cols {
             let Some(s) = &c.walls else { continue };
             let _ = writeln!(
                 o,
-                "{:<w$}  {:>6}  {:>4}  {:>9.1}  {:>12.2}  {:>11.3e}  {:>5.2}  {:>12.3e}  {:>5.2}  {:>12.3e}  {:>5.2}",
+                "{:<w$}  {:>6}  {:>4}  {:>9.1}  {:>12.2}  {:>11.3e}  {:>5.2}  {:>12.3e}  {:>5.2}  {:>12.3e}  {:>5.2}  {:>13}  {:>13}  {:>15}",
                 c.label,
                 c.grains,
                 s.runs,
@@ -584,6 +634,9 @@ pub fn text(cols: &[TallestColumn]) -> String {
                 s.tangential_max_depth_over_h,
                 s.tangential_min,
                 s.tangential_min_depth_over_h,
+                pm(s.lower_normal, s.lower_normal_sem, 2),
+                pm(s.lower_tangential, s.lower_tangential_sem, 2),
+                pm(s.walls_carry, s.walls_carry_sem, 3),
             );
         }
     }
@@ -811,7 +864,9 @@ mod tests {
         )
         .unwrap();
         let rho_g = 3.2 * 981.0;
-        let s = wall_stress(&[dir.as_path()], h, rho_g).unwrap().unwrap();
+        let s = wall_stress(&[dir.as_path()], h, 20.0, rho_g)
+            .unwrap()
+            .unwrap();
         let _ = std::fs::remove_dir_all(&dir);
         assert_eq!((s.runs, s.smoothing), (1, 21.0), "{s:?}");
         let tol = 0.5 * s.smoothing / h;
@@ -826,38 +881,64 @@ mod tests {
         assert!((s.tangential_max - 2e5 * 0.957).abs() < 2e5 * 0.01, "{s:?}");
         assert!((s.tangential_min + 5e4 * 0.957).abs() < 5e4 * 0.01, "{s:?}");
         // No profile: none.
-        assert!(wall_stress(&[], h, rho_g).unwrap().is_none());
-        // A wall pressing at 0.8 of hydrostatic in its upper half reads 0.8 there (and a
-        // column of too few bins to smooth and trim reads none).
-        let (mut z0, mut z1, mut n) = (vec![], vec![], vec![]);
-        for b in 0..100 {
-            let z = b as f64 + 0.5;
-            z0.push(b as f64);
-            z1.push(b as f64 + 1.0);
-            n.push(if z > 50.0 {
-                0.8 * rho_g * (100.0 - z)
-            } else {
-                7e5
-            });
+        assert!(wall_stress(&[], h, 20.0, rho_g).unwrap().is_none());
+        // A wall pressing at 0.8 of hydrostatic in its upper half reads 0.8 there; two runs
+        // pressing 7e5 and 9e5 dyn/cm below mid-height and rubbing 3e4 dyn/cm there (nothing
+        // above) read their mean ± standard error in ρ_b g L, and the walls carry
+        // 3e4 × 50 cm / (ρ_b g H L) of the weight; a column of too few bins to smooth and trim
+        // reads none.
+        let (width, hh) = (20.0, 100.0);
+        let other = dir.with_extension("second");
+        for (d, lower) in [(&dir, 7e5), (&other, 9e5)] {
+            std::fs::create_dir_all(d).unwrap();
+            let (mut z0, mut z1, mut n, mut t) = (vec![], vec![], vec![], vec![]);
+            for b in 0..100 {
+                let z = b as f64 + 0.5;
+                z0.push(b as f64);
+                z1.push(b as f64 + 1.0);
+                n.push(if z > 50.0 {
+                    0.8 * rho_g * (hh - z)
+                } else {
+                    lower
+                });
+                t.push(if z > 50.0 { 0.0 } else { 3e4 });
+            }
+            let k = z0.len();
+            write(
+                &d.join("wall_profile.parquet"),
+                vec![
+                    Column::Str("stage", vec!["lower".to_string(); k]),
+                    Column::F64("bin", "", (0..k).map(|b| b as f64).collect()),
+                    Column::F64("z_low", "cm", z0),
+                    Column::F64("z_high", "cm", z1),
+                    Column::F64("normal_stress", "dyn/cm", n),
+                    Column::F64("tangential_stress", "dyn/cm", t),
+                ],
+            )
+            .unwrap();
         }
-        let k = z0.len();
-        write(
-            &dir.join("wall_profile.parquet"),
-            vec![
-                Column::Str("stage", vec!["lower".to_string(); k]),
-                Column::F64("bin", "", (0..k).map(|b| b as f64).collect()),
-                Column::F64("z_low", "cm", z0),
-                Column::F64("z_high", "cm", z1),
-                Column::F64("normal_stress", "dyn/cm", n),
-                Column::F64("tangential_stress", "dyn/cm", vec![0.0; k]),
-            ],
-        )
-        .unwrap();
-        let s = wall_stress(&[dir.as_path()], 100.0, rho_g)
+        let s = wall_stress(&[dir.as_path(), other.as_path()], hh, width, rho_g)
             .unwrap()
             .unwrap();
-        assert!((s.upper_half_over_hydrostatic - 0.8).abs() < 1e-12, "{s:?}");
-        assert!(wall_stress(&[dir.as_path()], 2.0, rho_g).unwrap().is_none());
+        let _ = std::fs::remove_dir_all(&other);
+        let unit = rho_g * width;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs();
+        assert_eq!(s.runs, 2, "{s:?}");
+        assert!(close(s.upper_half_over_hydrostatic, 0.8), "{s:?}");
+        assert!(close(s.lower_normal, 8e5 / unit), "{s:?}");
+        assert!(close(s.lower_normal_sem, 1e5 / unit), "{s:?}");
+        assert!(close(s.lower_tangential, 3e4 / unit), "{s:?}");
+        assert!(s.lower_tangential_sem.abs() < 1e-12, "{s:?}");
+        assert!(close(s.walls_carry, 3e4 * 50.0 / (unit * hh)), "{s:?}");
+        let one = wall_stress(&[dir.as_path()], hh, width, rho_g)
+            .unwrap()
+            .unwrap();
+        assert!(close(one.lower_normal, 7e5 / unit) && one.lower_normal_sem.is_nan());
+        assert!(
+            wall_stress(&[dir.as_path()], 2.0, width, rho_g)
+                .unwrap()
+                .is_none()
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

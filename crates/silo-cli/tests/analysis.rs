@@ -300,9 +300,13 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         &out.join("36k"),
         "table1_36k.txt",
     );
-    // Part 3 (GPU, 18e6 steps): the L = 80 cm row (64 000 grains) and its windows.
+    // Parts 3 and 4 (GPU, 18e6 steps, 64 000 grains): the L = 80 cm and R_ave = 0.125 cm rows
+    // and their windows.
     fit_reproduces(
-        &["docs/reproduction/data/gpu_width80"],
+        &[
+            "docs/reproduction/data/gpu_width80",
+            "docs/reproduction/data/gpu_radius0125",
+        ],
         &out.join("64k"),
         "table1_64k.txt",
     );
@@ -312,6 +316,7 @@ fn reproduction_table_is_regenerated_from_committed_data() {
         ("width60", 9),
         ("radius0167", 9),
         ("width80", 11),
+        ("radius0125", 11),
     ] {
         let windows: Vec<String> = (1..=longest)
             .map(|t| format!("docs/reproduction/data/windows/{row}/T={t}s.parquet"))
