@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue15] [tests] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue15] [tests] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -34,6 +34,21 @@ for what in "$@"; do
       # The quick per-function parity test first, so a short lease still runs it.
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib
       SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee -a "$out/tests.log"; check physics ;;
+    multi)
+      # Several GPUs on one card: the sweep run with --gpus 0,0 (two ensembles on the card at
+      # once, as if two devices) against --gpus 1; every Parquet table byte for byte, and the
+      # manifests naming the device.
+      m=$(mktemp -d)
+      margs=(crates/silo-runner/tests/fixtures/small_sweep.silo --backend cuda --progress never --ensemble 2
+             --set 'grains.count=[120, 160]' --set 'seed=[1, 2, 3]')
+      ./.gpu/silo run "${margs[@]}" --gpus 1 --out "$m/one" > "$out/multi.log" 2>&1; check "multi: --gpus 1"
+      ./.gpu/silo run "${margs[@]}" --gpus 0,0 --out "$m/two" >> "$out/multi.log" 2>&1; check "multi: --gpus 0,0"
+      n=0; for f in $(cd "$m/one" && find . -name '*.parquet' | sort); do
+        n=$((n+1)); cmp -s "$m/one/$f" "$m/two/$f" || { echo "multi: $f differs" | tee -a "$out/multi.log"; false; }; check "multi: $f"
+      done
+      echo "multi: $n Parquet files compared" | tee -a "$out/multi.log"
+      grep -h '"device"' "$m"/two/small/point_*/manifest.json | sort | uniq -c | tee -a "$out/multi.log"
+      grep -E "over 2 GPUs|GPU 0:" "$out/multi.log" | head -5 ;;
     tests-coop|tests-lazy)
       # The physics tests (CUDA against the CPU, bitwise) on one launch path whatever the
       # defaults: tests-coop with every system on the cooperative kernel, tests-lazy on the

@@ -42,11 +42,14 @@ pub struct SubmitArgs {
     /// task's particle-steps (settle stages at their time limit) over --rate, doubled, + 10 min.
     #[arg(long)]
     pub time: Option<String>,
-    /// Particle-steps per second one task sustains, for the default time limit (default: the
+    /// Particle-steps per second one task sustains (one of its GPUs, with --gpus-per-task:
+    /// the task's time is its slowest GPU's share), for the default time limit (default: the
     /// slowest rate measured by completed points of this sweep, else a documented figure).
     #[arg(long)]
     pub rate: Option<f64>,
-    /// GPUs per task; the tasks then run on CUDA (unless --backend says otherwise).
+    /// GPUs per task; the tasks then run on CUDA (unless --backend says otherwise), and each
+    /// task's `silo run` spreads its points over all of them (Slurm binds them through
+    /// CUDA_VISIBLE_DEVICES).
     #[arg(long, value_name = "G")]
     pub gpus_per_task: Option<u32>,
     /// CPU threads per task (`--cpus-per-task` and `silo run --threads`; default 1).

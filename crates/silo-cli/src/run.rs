@@ -81,6 +81,13 @@ pub struct RunArgs {
     /// the file itself and recorded in each manifest (`overrides`); `--resume DIR` reapplies them.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// GPUs to spread the sweep over on CUDA (default: every visible one; `CUDA_VISIBLE_DEVICES`
+    /// applies first): a count (`--gpus 2`: the first two) or device ordinals (`--gpus 0,2`;
+    /// one alone: `--gpus 1,`). Each GPU runs its own ensembles, the longest first to whichever
+    /// is free; a point's results are the same whichever GPU ran it. A GPU that fails takes
+    /// no more points and the others finish the sweep.
+    #[arg(long, value_name = "N|LIST", value_parser = silo_runner::Gpus::parse)]
+    pub gpus: Option<silo_runner::Gpus>,
 }
 
 impl RunArgs {
@@ -103,6 +110,7 @@ impl RunArgs {
             checkpoint_every: self.checkpoint_every,
             ensemble: self.ensemble,
             sets: self.sets.clone(),
+            gpus: self.gpus.clone().unwrap_or_default(),
         }
     }
 }

@@ -59,3 +59,15 @@ pub fn device_available() -> Result<String, String> {
         Err(e) => Err(format!("the CUDA driver reports no usable device: {e}")),
     }
 }
+
+/// How many devices the driver makes visible (`CUDA_VISIBLE_DEVICES` applies); an error where
+/// there is no driver (never panics).
+pub fn device_count() -> Result<usize, String> {
+    // SAFETY: only probes whether the driver library can be loaded.
+    if !unsafe { cudarc::driver::sys::is_culib_present() } {
+        return Err("no CUDA driver (libcuda) found on this machine".into());
+    }
+    cudarc::driver::CudaContext::device_count()
+        .map(|n| n.max(0) as usize)
+        .map_err(|e| format!("the CUDA driver reports no usable device: {e}"))
+}

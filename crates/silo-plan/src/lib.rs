@@ -180,6 +180,12 @@ pub struct Contact {
 pub const CPU_RATE_PER_THREAD: f64 = 1.5e7;
 /// A lone small silo on one H100 (4 000 grains, docs/performance.md) [particle-steps/s].
 pub const GPU_RATE_ALONE: f64 = 5.0e8;
+/// The grains of the lone silo [`GPU_RATE_ALONE`] was measured on.
+pub const GPU_ALONE_GRAINS: usize = 4000;
+/// The least wall time of one step of a lone silo on one H100 [s]: a small silo's step is
+/// bound by its launches, not its grains (8 µs for 4 000 to 16 000 grains, docs/performance.md),
+/// so a lone point takes at least its steps × this however few grains it has.
+pub const GPU_STEP_SECONDS: f64 = GPU_ALONE_GRAINS as f64 / GPU_RATE_ALONE;
 /// A full ensemble on one H100 (the reproduction campaign, docs/reproduction.md)
 /// [particle-steps/s].
 pub const GPU_RATE_ENSEMBLE: f64 = 3.6e9;
@@ -267,20 +273,27 @@ pub fn stage_costs(plans: &[Plan]) -> Vec<StageCost> {
 /// Seconds `plans` take on one GPU at the documented rates: the whole at the ensemble rate,
 /// but never less than the longest point alone.
 pub fn gpu_seconds(plans: &[Plan]) -> f64 {
-    gpu_seconds_at(plans, 1, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE)
+    gpu_seconds_at(plans, 1, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS)
 }
 
-/// Seconds `plans` take on `gpus` GPUs at an ensemble rate and a lone-point rate
-/// [particle-steps/s]: the points spread by [`partition_by_cost`], each device's share at the
-/// ensemble rate but never faster than its longest point alone; the slowest device's share.
-pub fn gpu_seconds_at(plans: &[Plan], gpus: usize, ensemble_rate: f64, alone_rate: f64) -> f64 {
+/// Seconds `plans` take on `gpus` GPUs at an ensemble rate [particle-steps/s] and a lone step's
+/// least wall time `step_seconds` [s]: the points spread by [`partition_by_cost`], each
+/// device's share at the ensemble rate but never faster than its slowest point alone (its
+/// steps × `step_seconds`, or its particle-steps at the ensemble rate for a point big enough to
+/// fill the card); the slowest device's share.
+pub fn gpu_seconds_at(plans: &[Plan], gpus: usize, ensemble_rate: f64, step_seconds: f64) -> f64 {
     let ps: Vec<f64> = plans.iter().map(particle_steps).collect();
+    let alone: Vec<f64> = plans
+        .iter()
+        .zip(&ps)
+        .map(|(p, &c)| (c / p.grains.count.max(1) as f64 * step_seconds).max(c / ensemble_rate))
+        .collect();
     partition_by_cost(&ps, gpus)
         .iter()
         .map(|share| {
             let total: f64 = share.iter().map(|&k| ps[k]).sum();
-            let longest = share.iter().map(|&k| ps[k]).fold(0.0, f64::max);
-            (total / ensemble_rate).max(longest / alone_rate)
+            let slowest = share.iter().map(|&k| alone[k]).fold(0.0, f64::max);
+            (total / ensemble_rate).max(slowest)
         })
         .fold(0.0, f64::max)
 }
@@ -532,15 +545,21 @@ mod tests {
     #[test]
     fn gpu_seconds_shrink_with_gpus_to_the_longest_point() {
         let plans: Vec<Plan> = (0..64).map(|k| Plan::paper(4000, k + 1)).collect();
-        let one = gpu_seconds_at(&plans, 1, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE);
+        let one = gpu_seconds_at(&plans, 1, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS);
         assert!((one - gpu_seconds(&plans)).abs() < 1e-9 * one);
-        let four = gpu_seconds_at(&plans, 4, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE);
+        let four = gpu_seconds_at(&plans, 4, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS);
         assert!((four - one / 4.0).abs() < 1e-9 * one, "{one} {four}");
         let longest = particle_steps(&plans[0]) / GPU_RATE_ALONE;
         assert!(
-            (gpu_seconds_at(&plans, 1000, GPU_RATE_ENSEMBLE, GPU_RATE_ALONE) - longest).abs()
+            (gpu_seconds_at(&plans, 1000, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS) - longest).abs()
                 < 1e-9 * longest
         );
+        // A point big enough to fill the card alone runs at the ensemble rate, not at the
+        // lone small silo's: 64 000 grains alone are their particle-steps / 3.6e9, far less
+        // than / 5e8.
+        let big = vec![Plan::paper(64_000, 1)];
+        let t = gpu_seconds_at(&big, 1, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS);
+        assert!((t - particle_steps(&big[0]) / GPU_RATE_ENSEMBLE).abs() < 1e-9 * t);
     }
 
     #[test]

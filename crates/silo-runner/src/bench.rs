@@ -9,7 +9,7 @@
 use crate::report::Reporter;
 use serde::{Deserialize, Serialize};
 use silo_dem::{Backend, CpuBackend, Model, init};
-use silo_plan::{CPU_RATE_PER_THREAD, GPU_RATE_ALONE, GPU_RATE_ENSEMBLE, Plan};
+use silo_plan::{CPU_RATE_PER_THREAD, GPU_ALONE_GRAINS, GPU_RATE_ALONE, GPU_RATE_ENSEMBLE, Plan};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -105,18 +105,26 @@ pub fn estimate(plans: &[Plan], threads: usize, gpus: usize) -> ((f64, String), 
             ),
         ),
     };
-    let (alone, src) = match cached("cuda") {
+    // A lone silo's rate gives a step's least wall time (its grains / its rate).
+    let (alone, grains, src) = match cached("cuda") {
         Some(m) => (
             m.particle_steps_per_second,
+            m.grains.max(1),
             format!("`silo bench --backend cuda` on {}", m.device),
         ),
         None => (
             GPU_RATE_ALONE,
-            "one H100, documented: 5e8 alone, 3.6e9 as an ensemble".to_string(),
+            GPU_ALONE_GRAINS,
+            "one H100, documented: 5e8 alone (4 000 grains), 3.6e9 as an ensemble".to_string(),
         ),
     };
     // On several GPUs the points are spread by cost; the run takes the slowest device's share.
-    let gpu = silo_plan::gpu_seconds_at(plans, gpus, GPU_RATE_ENSEMBLE.max(alone), alone);
+    let gpu = silo_plan::gpu_seconds_at(
+        plans,
+        gpus,
+        GPU_RATE_ENSEMBLE.max(alone),
+        grains as f64 / alone,
+    );
     ((total / cpu.0, cpu.1), (gpu, src))
 }
 

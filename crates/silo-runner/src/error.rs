@@ -74,6 +74,9 @@ pub enum RunError {
     /// Another run holds the results folder.
     #[error("{0}")]
     Locked(String),
+    /// `--gpus` that this machine or this backend cannot honour.
+    #[error("{0}; nothing was run")]
+    Gpus(String),
 }
 
 /// Why one point gave no summary: the message for the terminal and, when the engine failed,

@@ -126,22 +126,23 @@ fn make_backend(
     model: Model,
     start: &Snapshot,
     threads: usize,
+    device: usize,
 ) -> Result<Box<dyn Backend>, String> {
     match kind {
         Choice::Cpu => Ok(Box::new(
             CpuBackend::new(model, start, threads).map_err(|e| e.to_string())?,
         )),
         Choice::Cuda => Ok(Box::new(
-            silo_cuda::CudaBackend::new(model, start)
+            silo_cuda::CudaBackend::on_device(model, start, device)
                 .map_err(|e| format!("{e} (use --backend cpu to run without a GPU)"))?,
         )),
         Choice::Auto => match silo_cuda::device_available() {
-            Ok(_) => make_backend(ctx, Choice::Cuda, model, start, threads),
+            Ok(_) => make_backend(ctx, Choice::Cuda, model, start, threads, device),
             Err(why) => {
                 if ctx.first_cpu_note() {
                     ctx.say(&format!("note: running on the CPU ({why})"));
                 }
-                make_backend(ctx, Choice::Cpu, model, start, threads)
+                make_backend(ctx, Choice::Cpu, model, start, threads, device)
             }
         },
     }
@@ -153,13 +154,19 @@ pub(crate) struct Job<'a> {
     pub opts: &'a RunOptions,
     /// Whether the points go to CUDA.
     pub gpu: bool,
+    /// The GPU ordinals the points spread over (`[0]` on the CPU: no device).
+    pub devices: Vec<usize>,
 }
 
+/// Runs one point alone, on GPU `device` where it goes to CUDA; `bar`: whether it drives the
+/// progress bar (one device's points do when several devices run at once).
 pub(crate) fn run_point(
     ctx: &Ctx,
     job: &Job,
     plan: &Plan,
     dir: &Path,
+    device: usize,
+    bar: bool,
 ) -> Result<Summary, PointError> {
     let prep = prepare(ctx, plan, dir, job.opts.resume)?;
     if let Some(done) = prep.done {
@@ -171,18 +178,21 @@ pub(crate) fn run_point(
         prep.model,
         &prep.start,
         job.opts.threads,
+        device,
     )?;
-    let progress = PointProgress::new(ctx, plan, dir, false);
+    let progress = PointProgress::new(ctx, plan, dir, !bar);
     execute(ctx, job, plan, dir, prep, backend.as_mut(), progress, None)
 }
 
-/// Runs the points of one group together: one silo each in one ensemble, one thread each
-/// driving its own point. Results in the order of `plans`.
+/// Runs the points of one group together: one silo each in one ensemble (on GPU `device` where
+/// they go to CUDA), one thread each driving its own point. Results in the order of `plans`.
 pub(crate) fn run_group(
     ctx: &Ctx,
     job: &Job,
     plans: &[&Plan],
     dirs: &[PathBuf],
+    device: usize,
+    bar: bool,
 ) -> Vec<Result<Summary, PointError>> {
     let mut preps = Vec::new();
     for (plan, dir) in plans.iter().zip(dirs) {
@@ -194,7 +204,7 @@ pub(crate) fn run_group(
                 return plans
                     .iter()
                     .zip(dirs)
-                    .map(|(p, d)| run_point(ctx, job, p, d))
+                    .map(|(p, d)| run_point(ctx, job, p, d, device, bar))
                     .collect();
             }
         }
@@ -206,7 +216,7 @@ pub(crate) fn run_group(
             .map(|g| Box::new(g) as Box<dyn Group>)
             .map_err(|e| PointError::dem(&e, e.to_string()))
     } else {
-        silo_cuda::CudaEnsemble::new(&models, &starts)
+        silo_cuda::CudaEnsemble::on_device(&models, &starts, device)
             .map(|g| Box::new(g) as Box<dyn Group>)
             .map_err(|e| {
                 PointError::dem(&e, format!("{e} (use --backend cpu to run without a GPU)"))
@@ -218,9 +228,14 @@ pub(crate) fn run_group(
     };
     let size = plans.len();
     ctx.say(&format!(
-        "  {size} points as one ensemble of {} grains on {} (the bar shows the first point)",
+        "  {size} points as one ensemble of {} grains on {}{}",
         starts.iter().map(|s| s.grains.len()).sum::<usize>(),
-        group.device()
+        group.device(),
+        if bar {
+            " (the bar shows the first point)"
+        } else {
+            ""
+        }
     ));
     let members = Lockstep::members(group);
     std::thread::scope(|scope| {
@@ -230,7 +245,7 @@ pub(crate) fn run_group(
             .enumerate()
             .map(|(k, (mut member, prep))| {
                 let (plan, dir) = (plans[k], &dirs[k]);
-                let progress = PointProgress::new(ctx, plan, dir, k > 0);
+                let progress = PointProgress::new(ctx, plan, dir, k > 0 || !bar);
                 scope.spawn(move || {
                     let r = execute(
                         ctx,

@@ -25,6 +25,7 @@
 
 pub mod bench;
 pub mod collect;
+mod devices;
 pub mod ensemble;
 mod error;
 mod execute;
@@ -43,7 +44,7 @@ pub mod status;
 pub use error::{PointError, RunError};
 pub use layout::point_dir;
 pub use manifest::Manifest;
-pub use options::{Backend, RunOptions};
+pub use options::{Backend, Gpus, RunOptions};
 pub use report::{Collect, Quiet, Reporter};
 pub use run::{ExperimentOutcome, PointOutcome, SweepOutcome, describe, run_experiment};
 pub use silo_dem::RunStatus;

@@ -1,5 +1,6 @@
 //! [`run_experiment`]: every sweep point of a checked file, stage after stage, into Parquet.
 
+use crate::devices::{Work, share_out};
 use crate::ensemble::ensemble_groups;
 use crate::error::{PointError, RunError};
 use crate::execute::{Job, run_group, run_point};
@@ -9,6 +10,7 @@ use crate::options::{Backend, RunOptions};
 use crate::points::parse_points;
 use crate::report::{Ctx, Reporter};
 use crate::resume::resume_target;
+use silo_dem::FailureClass;
 use silo_dem::run::Summary;
 use silo_io::write_sweep_summary;
 use silo_lang::{FsLoader, check_with};
@@ -133,6 +135,23 @@ pub fn run_experiment(
         Backend::Auto => silo_cuda::device_available().is_ok(),
         Backend::Cpu => false,
     };
+    // The devices the points spread over (one entry a CPU run: no device).
+    let devices = if gpu {
+        let visible = silo_cuda::device_count().map_err(RunError::NoGpu)?;
+        opts.gpus.resolve(visible).map_err(RunError::Gpus)?
+    } else if opts.gpus != crate::Gpus::All {
+        return Err(RunError::Gpus(format!(
+            "--gpus chooses GPUs, but this run steps on the CPU ({}): use --backend cuda on a machine with a GPU, or leave --gpus out",
+            match opts.backend {
+                Backend::Cpu => "--backend cpu".to_string(),
+                _ => silo_cuda::device_available()
+                    .err()
+                    .unwrap_or_else(|| "no GPU".into()),
+            }
+        )));
+    } else {
+        vec![0]
+    };
     if checked.library {
         return Err(RunError::Library(file.display().to_string()));
     }
@@ -164,6 +183,7 @@ pub fn run_experiment(
         file: &file,
         opts: &opts,
         gpu,
+        devices,
     };
     let mut outcome = SweepOutcome {
         experiments: Vec::new(),
@@ -283,29 +303,94 @@ fn run_one(ctx: &Ctx, job: &Job, e: &silo_lang::Lowered) -> Result<ExperimentOut
     // With resume, a point with a checkpoint continues alone; fresh ones may group.
     let fresh = |k: usize| !(opts.resume && dir_of(k).join("checkpoint.json").exists());
     let groups = ensemble_groups(&e.plans, &points, opts.ensemble, job.gpu, &fresh);
-    let mut n = 0;
-    for group in groups {
-        if group.len() == 1 {
-            let k = group[0];
-            announce(n, k);
-            n += 1;
-            report(k, run_point(ctx, job, &e.plans[k], &dir_of(k)));
-        } else {
-            for &k in &group {
-                announce(n, k);
-                n += 1;
+    let devices = &job.devices;
+    let several = devices.len() > 1;
+    let costs: Vec<u64> = groups
+        .iter()
+        .map(|g| g.iter().map(|&k| price(k)).sum())
+        .collect();
+    if several {
+        ctx.say(&format!(
+            "  {} ensemble group{} over {} GPUs ({}), longest first",
+            groups.len(),
+            if groups.len() == 1 { "" } else { "s" },
+            devices.len(),
+            devices
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    let work = Work {
+        groups: &groups,
+        costs: &costs,
+        devices,
+        stop: &|| ctx.reporter.interrupted(),
+        start: &|first, group| {
+            for (i, &k) in group.iter().enumerate() {
+                announce(first + i, k);
             }
-            let dirs: Vec<PathBuf> = group.iter().map(|&k| dir_of(k)).collect();
-            let plans: Vec<&Plan> = group.iter().map(|&k| &e.plans[k]).collect();
-            let results = run_group(ctx, job, &plans, &dirs);
-            for (&k, result) in group.iter().zip(results) {
-                report(k, result);
+        },
+        run: &|lane, device, group| {
+            let bar = lane == 0;
+            if group.len() == 1 {
+                let k = group[0];
+                vec![run_point(ctx, job, &e.plans[k], &dir_of(k), device, bar)]
+            } else {
+                let dirs: Vec<PathBuf> = group.iter().map(|&k| dir_of(k)).collect();
+                let plans: Vec<&Plan> = group.iter().map(|&k| &e.plans[k]).collect();
+                run_group(ctx, job, &plans, &dirs, device, bar)
             }
-        }
-        if ctx.reporter.interrupted() {
-            break;
+        },
+    };
+    let (lanes, left) = share_out(&work, &mut report);
+    if several {
+        for l in &lanes {
+            if l.failed {
+                ctx.say(&format!(
+                    "error: GPU {} failed and took no more points; the other GPUs ran the rest (`silo run --resume` reruns the failed ones)",
+                    l.device
+                ));
+            }
+            if l.points > 0 {
+                ctx.say(&format!(
+                    "  GPU {}: {} point{} ({:.3e} particle-steps at most) in {:.0} s, {:.2e} particle-steps/s",
+                    l.device,
+                    l.points,
+                    if l.points == 1 { "" } else { "s" },
+                    l.work as f64,
+                    l.seconds,
+                    l.work as f64 / l.seconds.max(1e-9)
+                ));
+            }
         }
     }
+    // Every device failed with groups still to run: those points fail too, honestly.
+    if !ctx.reporter.interrupted() {
+        let lost: Vec<String> = lanes
+            .iter()
+            .filter(|l| l.failed)
+            .map(|l| l.device.to_string())
+            .collect();
+        for g in left {
+            for &k in &groups[g] {
+                report(
+                    k,
+                    Err(PointError {
+                        message: format!(
+                            "{}: not run: every GPU of this run failed (GPU {}); `silo run --resume` runs it",
+                            dir_of(k).display(),
+                            lost.join(", ")
+                        ),
+                        class: Some(FailureClass::Device),
+                    }),
+                );
+            }
+        }
+    }
+    // In point order, whichever device finished first (as `silo collect` writes them).
+    done.sort_by_key(|p| p.point);
     ctx.reporter.sweep_ended();
     let mut summary = Ok(None);
     let rows: Vec<(Plan, Summary)> = done

@@ -13,7 +13,7 @@ use crate::report::Reporter;
 use crate::status::{PointState, experiment_sweep, status_rows};
 use serde::{Deserialize, Serialize};
 use silo_lang::{FsLoader, check_with};
-use silo_plan::{CPU_RATE_PER_THREAD, GPU_RATE_ALONE, GPU_RATE_ENSEMBLE, Plan};
+use silo_plan::{CPU_RATE_PER_THREAD, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS, Plan};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -210,16 +210,26 @@ fn slurm_time(secs: f64) -> String {
 }
 
 /// The default time limit of a task of `plans`: its particle-steps at `rate` (or the documented
-/// rates), twice over plus 10 minutes.
+/// rates), twice over plus 10 minutes. A CUDA task of G GPUs (`--gpus-per-task`) spreads its
+/// points over them as `silo run` does (`silo_plan::partition_by_cost`): its time is that of
+/// the slowest GPU's share, `rate` then being one GPU's.
 fn time_limit(plans: &[&Plan], o: &Options, measured: Option<f64>) -> String {
     let ps: Vec<f64> = plans.iter().map(|p| silo_plan::particle_steps(p)).collect();
-    let total: f64 = ps.iter().sum();
+    let gpus = match o.backend.as_str() {
+        "cuda" => o.gpus_per_task.unwrap_or(1).max(1) as usize,
+        _ => 1,
+    };
+    let slowest_share = silo_plan::partition_by_cost(&ps, gpus)
+        .iter()
+        .map(|share| share.iter().map(|&k| ps[k]).sum::<f64>())
+        .fold(0.0, f64::max);
     let secs = if let Some(r) = o.rate.or(measured) {
-        total / r
+        slowest_share / r
     } else if o.backend == "cuda" {
-        (total / GPU_RATE_ENSEMBLE).max(ps.iter().cloned().fold(0.0, f64::max) / GPU_RATE_ALONE)
+        let owned: Vec<Plan> = plans.iter().map(|&p| p.clone()).collect();
+        silo_plan::gpu_seconds_at(&owned, gpus, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS)
     } else {
-        total / (CPU_RATE_PER_THREAD * (o.threads.max(1) as f64).powf(0.8))
+        slowest_share / (CPU_RATE_PER_THREAD * (o.threads.max(1) as f64).powf(0.8))
     };
     slurm_time(2.0 * secs + 600.0)
 }
@@ -911,6 +921,38 @@ mod tests {
         assert_eq!(v.iter().map(|t| t.task).collect::<Vec<_>>(), [1, 2, 3, 4]);
         assert_eq!(v[3].reason, "JobArrayTaskLimit");
         assert_eq!(task_ids("1,3-4"), [1, 3, 4]);
+    }
+
+    /// A CUDA task of two GPUs gets about half the time of one for the same points (its
+    /// slowest GPU's share), at the documented rates and at a given rate; the CPU ignores
+    /// GPUs.
+    #[test]
+    fn a_task_of_several_gpus_is_timed_by_its_slowest_share() {
+        // Many small points: the ensemble rate, not the longest point alone, sets the time.
+        let plans: Vec<Plan> = (0..400).map(|k| Plan::paper(2_000, k + 1)).collect();
+        let refs: Vec<&Plan> = plans.iter().collect();
+        let o = |backend: &str, gpus: Option<u32>, rate: Option<f64>| Options {
+            backend: backend.into(),
+            gpus_per_task: gpus,
+            rate,
+            threads: 1,
+            ..Options::default()
+        };
+        let minutes = |o: &Options| slurm_minutes(&time_limit(&refs, o, None)) as f64 - 10.0;
+        for rate in [None, Some(1e9)] {
+            let (one, two) = (
+                minutes(&o("cuda", Some(1), rate)),
+                minutes(&o("cuda", Some(2), rate)),
+            );
+            assert!(
+                (two / one - 0.5).abs() < 0.05,
+                "{rate:?}: {one} and {two} min"
+            );
+        }
+        assert_eq!(
+            time_limit(&refs, &o("cpu", Some(2), None), None),
+            time_limit(&refs, &o("cpu", None, None), None)
+        );
     }
 
     #[test]

@@ -206,7 +206,80 @@ fn what_cannot_run_is_refused_with_a_typed_error_and_no_folder() {
     let e = err(&fixture("small_sweep.silo"), &points);
     assert!(matches!(e, RunError::Points { points: 2, .. }), "{e}");
     assert!(e.to_string().contains("has 2 sweep points"), "{e}");
+    // GPUs asked of a CPU run: refused, saying why and what to do.
+    let gpus = RunOptions {
+        gpus: silo_runner::Gpus::Count(2),
+        ..o.clone()
+    };
+    let e = err(&fixture("small_sweep.silo"), &gpus);
+    assert!(matches!(e, RunError::Gpus(_)), "{e}");
+    assert!(
+        e.to_string().contains("--backend cpu") && e.to_string().contains("nothing was run"),
+        "{e}"
+    );
     assert!(!out.exists(), "a refused run made {}", out.display());
+}
+
+/// Several GPUs (here: one card named twice, two ensembles on it at once, as if two devices)
+/// give every point the tables one GPU gives it, and the manifests name the device. Needs a
+/// GPU: skipped without one, failed under SILO_REQUIRE_CUDA=1.
+#[test]
+fn several_gpus_give_the_results_of_one() {
+    if let Err(why) = silo_cuda::device_available() {
+        assert!(
+            std::env::var("SILO_REQUIRE_CUDA").as_deref() != Ok("1"),
+            "SILO_REQUIRE_CUDA=1 but no GPU: {why}"
+        );
+        eprintln!("-- skipped: no GPU ({why})");
+        return;
+    }
+    let run = |gpus: silo_runner::Gpus| {
+        let d = tempfile::tempdir().unwrap();
+        let o = RunOptions {
+            backend: Backend::Cuda,
+            ensemble: 2,
+            gpus,
+            sets: vec!["grains.count=[120, 160]".into()],
+            ..opts(d.path())
+        };
+        let said = Collect::default();
+        let outcome = run_experiment(&fixture("small_sweep.silo"), &o, &said).unwrap();
+        assert!(
+            outcome.experiments[0]
+                .points
+                .iter()
+                .all(|p| p.result.is_ok())
+        );
+        (d, said.text())
+    };
+    let (one, _) = run(silo_runner::Gpus::Count(1));
+    let (two, said) = run(silo_runner::Gpus::List(vec![0, 0]));
+    assert!(said.contains("over 2 GPUs"), "{said}");
+    assert_eq!(
+        summaries(&two.path().join("small"), 4),
+        summaries(&one.path().join("small"), 4)
+    );
+    for k in 0..4 {
+        let dir = |d: &tempfile::TempDir| silo_runner::point_dir(&d.path().join("small"), 4, k);
+        for t in ["wall_forces.parquet", "forces.parquet"] {
+            let (a, b) = (dir(&one).join(t), dir(&two).join(t));
+            if a.exists() {
+                assert_eq!(
+                    std::fs::read(&a).unwrap(),
+                    std::fs::read(&b).unwrap(),
+                    "{}",
+                    b.display()
+                );
+            }
+        }
+        let m = Manifest::read(&dir(&two)).unwrap().unwrap();
+        let device = m
+            .rest
+            .get("device")
+            .and_then(|d| d.as_str())
+            .unwrap_or_default();
+        assert!(device.contains("GPU 0"), "{device}");
+    }
 }
 
 #[test]

@@ -51,8 +51,13 @@ pub struct CudaBackend {
 impl CudaBackend {
     /// A backend holding `snapshot` on GPU 0. Fails cleanly without a driver or device.
     pub fn new(model: Model, snapshot: &Snapshot) -> Result<CudaBackend> {
+        Self::on_device(model, snapshot, 0)
+    }
+
+    /// The same on GPU `ordinal`.
+    pub fn on_device(model: Model, snapshot: &Snapshot, ordinal: usize) -> Result<CudaBackend> {
         Ok(CudaBackend {
-            e: CudaEnsemble::new(&[model], std::slice::from_ref(snapshot))?,
+            e: CudaEnsemble::on_device(&[model], std::slice::from_ref(snapshot), ordinal)?,
             model,
         })
     }
@@ -95,7 +100,11 @@ impl Backend for CudaBackend {
         self.e.download(0)
     }
     fn upload(&mut self, snapshot: &Snapshot) -> Result<()> {
-        self.e = CudaEnsemble::new(&[self.model], std::slice::from_ref(snapshot))?;
+        self.e = CudaEnsemble::on_device(
+            &[self.model],
+            std::slice::from_ref(snapshot),
+            self.e.ordinal,
+        )?;
         Ok(())
     }
 }

@@ -81,6 +81,8 @@ pub struct CudaEnsemble {
     stream: Arc<CudaStream>,
     k: Kernels,
     device: String,
+    /// The device's ordinal (the driver's numbering of the visible devices).
+    ordinal: usize,
     n: usize,
     dt: f64,
     models: Vec<Model>,

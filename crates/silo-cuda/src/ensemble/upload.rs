@@ -6,7 +6,23 @@ use super::*;
 impl CudaEnsemble {
     /// Uploads one snapshot per silo (all at the same step, with the same dt) to GPU 0.
     pub fn new(models: &[Model], snapshots: &[Snapshot]) -> Result<CudaEnsemble> {
+        Self::on_device(models, snapshots, 0)
+    }
+
+    /// The same on GPU `ordinal` (as the driver numbers the visible devices:
+    /// `CUDA_VISIBLE_DEVICES` applies). The trajectories do not depend on the device.
+    pub fn on_device(
+        models: &[Model],
+        snapshots: &[Snapshot],
+        ordinal: usize,
+    ) -> Result<CudaEnsemble> {
         crate::device_available().map_err(|m| gpu_err(CudaError::NoDevice(m)))?;
+        let count = crate::device_count().map_err(|m| gpu_err(CudaError::NoDevice(m)))?;
+        if ordinal >= count {
+            return Err(gpu_err(CudaError::NoDevice(format!(
+                "there is no GPU {ordinal}: {count} visible (numbered from 0)"
+            ))));
+        }
         if models.is_empty() || models.len() != snapshots.len() {
             return Err(DemError::StateMismatch(
                 "an ensemble needs one model per snapshot".into(),
@@ -40,7 +56,7 @@ impl CudaEnsemble {
         let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(gpu_err)?;
         let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
         let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
-        let ctx = CudaContext::new(0).map_err(gpu_err)?;
+        let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
         unsafe { ctx.disable_event_tracking() };
@@ -69,7 +85,10 @@ impl CudaEnsemble {
             psi6_grain: f("obs_psi6_grain")?,
             psi6_sum: f("obs_psi6_sum")?,
         };
-        let device = format!("{} (sm_{major}{minor})", ctx.name().map_err(gpu_err)?);
+        let device = format!(
+            "{} (sm_{major}{minor}, GPU {ordinal})",
+            ctx.name().map_err(gpu_err)?
+        );
 
         // Host-side layout of all silos.
         let n: usize = snapshots.iter().map(|s| s.grains.len()).sum();
@@ -198,6 +217,7 @@ impl CudaEnsemble {
             stream: stream.clone(),
             k,
             device,
+            ordinal,
             n,
             dt,
             models: models.to_vec(),
