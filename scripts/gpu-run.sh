@@ -33,7 +33,9 @@ for what in "$@"; do
     tests)
       # The quick per-function parity test first, so a short lease still runs it.
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib
-      SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee -a "$out/tests.log"; check physics ;;
+      SILO_TEST_BACKENDS=cuda timeout 400 ./.gpu/physics --test-threads 4 --nocapture 2>&1 | tail -60 | tee -a "$out/tests.log"; check physics
+      # The runner on CUDA: several GPUs (one card named twice) give the tables of one.
+      if [ -x ./.gpu/runner ]; then timeout 120 ./.gpu/runner several_gpus --nocapture 2>&1 | tail -8 | tee -a "$out/tests.log"; check runner; fi ;;
     multi)
       # Several GPUs on one card: the sweep run with --gpus 0,0 (two ensembles on the card at
       # once, as if two devices) against --gpus 1; every Parquet table byte for byte, and the

@@ -11,9 +11,14 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    // On the GPU machine the test binary runs from the root of a copy of the tree, elsewhere.
+    let dir = if built.is_dir() {
+        built
+    } else {
+        Path::new("crates/silo-runner/tests/fixtures").to_path_buf()
+    };
+    dir.join(name)
 }
 
 fn opts(out: &Path) -> RunOptions {
