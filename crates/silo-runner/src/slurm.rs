@@ -214,22 +214,22 @@ fn slurm_time(secs: f64) -> String {
 /// points over them as `silo run` does (`silo_plan::partition_by_cost`): its time is that of
 /// the slowest GPU's share, `rate` then being one GPU's.
 fn time_limit(plans: &[&Plan], o: &Options, measured: Option<f64>) -> String {
-    let ps: Vec<f64> = plans.iter().map(|p| silo_plan::particle_steps(p)).collect();
-    let gpus = match o.backend.as_str() {
-        "cuda" => o.gpus_per_task.unwrap_or(1).max(1) as usize,
-        _ => 1,
+    let owned: Vec<Plan> = plans.iter().map(|&p| p.clone()).collect();
+    let cuda = o.backend == "cuda";
+    let gpus = if cuda {
+        o.gpus_per_task.unwrap_or(1).max(1) as usize
+    } else {
+        1
     };
-    let slowest_share = silo_plan::partition_by_cost(&ps, gpus)
-        .iter()
-        .map(|share| share.iter().map(|&k| ps[k]).sum::<f64>())
-        .fold(0.0, f64::max);
+    // One GPU-time rule for every case: a given rate (no lone-step bound: the rate is what a
+    // task sustains) is the slowest share at that rate; the CPU is one "device" at its rate.
     let secs = if let Some(r) = o.rate.or(measured) {
-        slowest_share / r
-    } else if o.backend == "cuda" {
-        let owned: Vec<Plan> = plans.iter().map(|&p| p.clone()).collect();
+        silo_plan::gpu_seconds_at(&owned, gpus, r, 0.0)
+    } else if cuda {
         silo_plan::gpu_seconds_at(&owned, gpus, GPU_RATE_ENSEMBLE, GPU_STEP_SECONDS)
     } else {
-        slowest_share / (CPU_RATE_PER_THREAD * (o.threads.max(1) as f64).powf(0.8))
+        let rate = CPU_RATE_PER_THREAD * (o.threads.max(1) as f64).powf(0.8);
+        silo_plan::gpu_seconds_at(&owned, 1, rate, 0.0)
     };
     slurm_time(2.0 * secs + 600.0)
 }

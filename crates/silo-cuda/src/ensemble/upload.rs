@@ -16,8 +16,13 @@ impl CudaEnsemble {
         snapshots: &[Snapshot],
         ordinal: usize,
     ) -> Result<CudaEnsemble> {
-        crate::device_available().map_err(|m| gpu_err(CudaError::NoDevice(m)))?;
+        // Counting the devices opens no context (device_available would open GPU 0's).
         let count = crate::device_count().map_err(|m| gpu_err(CudaError::NoDevice(m)))?;
+        if count == 0 {
+            return Err(gpu_err(CudaError::NoDevice(
+                "the CUDA driver reports no device".into(),
+            )));
+        }
         if ordinal >= count {
             return Err(gpu_err(CudaError::NoDevice(format!(
                 "there is no GPU {ordinal}: {count} visible (numbered from 0)"
