@@ -55,6 +55,11 @@ struct Args {
     /// `ncu --profile-from-start off gpu-bench --profile ...`.
     #[arg(long)]
     profile: bool,
+    /// The settled column (one silo, before tiling) is read from this JSON file if it exists,
+    /// instead of settling; otherwise it is settled and written there. Two builds given the same
+    /// file time the same state (equal kinetic energies at the end: the same trajectory).
+    #[arg(long)]
+    state: Option<std::path::PathBuf>,
     /// CPU threads (cpu only; 0 = all).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -80,6 +85,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .iter()
         .map(init::initial_snapshot)
         .collect::<Result<Vec<_>, _>>()?;
+    if a.state.is_some() && (a.ensemble > 1 || a.backend != "cuda") {
+        return Err("--state holds one silo on cuda: leave out --ensemble and --backend cpu".into());
+    }
     if a.ab.is_some() && (a.ensemble > 1 || a.backend != "cuda") {
         return Err("--ab times one silo on cuda: leave out --ensemble and --backend cpu".into());
     }
@@ -105,8 +113,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             e.cells(),
             e.stepping()
         );
+        let saved = match &a.state {
+            Some(path) if path.exists() => {
+                let text = std::fs::read_to_string(path)?;
+                let snap: silo_dem::Snapshot = serde_json::from_str(&text)
+                    .map_err(|err| format!("{}: {err}", path.display()))?;
+                drop(e);
+                e = silo_cuda::CudaEnsemble::new(&models, std::slice::from_ref(&snap))?;
+                eprintln!(
+                    "state read from {} (t = {:.3} s): not settled again",
+                    path.display(),
+                    e.step() as f64 * dt
+                );
+                true
+            }
+            _ => false,
+        };
         let chunk = 100_000;
-        let mut done = 0;
+        let mut done = if saved { settle_steps } else { 0 };
         while done < settle_steps {
             let k = chunk.min(settle_steps - done);
             e.advance(k)?;
@@ -119,6 +143,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 o.walls.base_normal,
                 t0.elapsed().as_secs_f64()
             );
+        }
+        if let (Some(path), false) = (&a.state, saved) {
+            std::fs::write(path, serde_json::to_string(&e.download(0)?)?)?;
+            eprintln!("state written to {}", path.display());
         }
         if a.tile > 1 {
             let one = e.download(0)?;
