@@ -86,7 +86,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(init::initial_snapshot)
         .collect::<Result<Vec<_>, _>>()?;
     if a.state.is_some() && (a.ensemble > 1 || a.backend != "cuda") {
-        return Err("--state holds one silo on cuda: leave out --ensemble and --backend cpu".into());
+        return Err(
+            "--state holds one silo on cuda: leave out --ensemble and --backend cpu".into(),
+        );
     }
     if a.ab.is_some() && (a.ensemble > 1 || a.backend != "cuda") {
         return Err("--ab times one silo on cuda: leave out --ensemble and --backend cpu".into());
@@ -111,7 +113,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             a.ensemble,
             a.grains,
             e.cells(),
-            e.stepping()
+            e.path()
         );
         let saved = match &a.state {
             Some(path) if path.exists() => {
@@ -203,7 +205,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         a.steps,
                         s / a.steps as f64 * 1e6,
                         n as f64 * a.steps as f64 / s,
-                        e.stepping()
+                        e.path()
                     );
                     println!(
                         "{}",
@@ -211,14 +213,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             "ab": var, "value": v, "round": round, "device": e.device(), "grains": n,
                             "steps": a.steps, "seconds": s, "us_per_step": s / a.steps as f64 * 1e6,
                             "particle_steps_per_second": n as f64 * a.steps as f64 / s,
-                            "kinetic_energy_erg": ke, "stepping": e.stepping().to_string(),
+                            "kinetic_energy_erg": ke, "stepping": e.path(),
                         })
                     );
                 }
             }
             return Ok(());
         }
-        stepping = e.stepping().to_string();
+        stepping = e.path();
         e.advance(1000)?; // warm-up (the graph is captured on first use)
         e.synchronize()?;
         if a.profile {

@@ -50,14 +50,26 @@ pub(crate) struct SiloParams {
 unsafe impl DeviceRepr for SiloParams {}
 const _: () = assert!(size_of::<SiloParams>() == 160 && align_of::<SiloParams>() == 8);
 
+/// How the step kernels are built (a compilation of the module each; the arithmetic is the same
+/// in every one, only registers and the order of loads differ).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Variant {
+    /// Register cap of `dem_step` and `dem_build` (0: the compiler's choice).
+    pub maxreg: u32,
+    /// Whether `dem_step` loads the next list slot's partner row and ζ before evaluating the
+    /// current one (latency hidden at the price of registers).
+    pub gather_ahead: bool,
+}
+
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
-/// Rust definitions, and the register cap of the step kernels (0: none).
-pub(crate) fn nvrtc_defines(step_maxreg: u32) -> Vec<String> {
+/// Rust definitions, and the step kernels' variant.
+pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
     vec![
         format!("-DSLOTS={}", silo_dem::neighbor::SLOTS),
         format!("-DCELL_CAP={CELL_CAP}"),
         format!("-DMAX_CUTS={MAX_CUTS}"),
         format!("-DSILO_PARAMS_SIZE={}", std::mem::size_of::<SiloParams>()),
-        format!("-DSTEP_MAXNREG={step_maxreg}"),
+        format!("-DSTEP_MAXNREG={}", v.maxreg),
+        format!("-DGATHER_AHEAD={}", v.gather_ahead as u32),
     ]
 }

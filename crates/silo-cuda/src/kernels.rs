@@ -1,5 +1,6 @@
 //! The kernel source and its NVRTC compilation (cached per process).
 
+pub use crate::abi::Variant;
 use cudarc::nvrtc::{CompileOptions, Ptx, compile_ptx_with_opts};
 use std::sync::Mutex;
 
@@ -20,22 +21,23 @@ pub fn nvrtc_available() -> bool {
     unsafe { cudarc::nvrtc::sys::is_culib_present() }
 }
 
-static CACHE: Mutex<Vec<((String, u32), String)>> = Mutex::new(Vec::new());
+static CACHE: Mutex<Vec<((String, Variant), String)>> = Mutex::new(Vec::new());
 
 /// Compiles [`KERNEL_SOURCE`] to PTX for `arch` (e.g. "compute_90"), with the options the
-/// backend uses, and caches the result per architecture. Errors carry NVRTC's log.
+/// backend uses (the default [`Variant`]: no register cap, plain gathers), and caches the
+/// result per architecture. Errors carry NVRTC's log.
 pub fn compile_ptx(arch: &str) -> Result<String, String> {
-    compile_ptx_with(arch, 0)
+    compile_ptx_with(arch, Variant::default())
 }
 
-/// [`compile_ptx`] with the registers of the step kernels capped at `step_maxreg`
-/// (SILO_CUDA_MAXREG; 0: no cap), cached per architecture and cap.
-pub fn compile_ptx_with(arch: &str, step_maxreg: u32) -> Result<String, String> {
+/// [`compile_ptx`] for one variant of the step kernels (SILO_CUDA_MAXREG, SILO_CUDA_GATHER),
+/// cached per architecture and variant.
+pub fn compile_ptx_with(arch: &str, variant: Variant) -> Result<String, String> {
     if !nvrtc_available() {
         return Err("libnvrtc is not available (install the CUDA toolkit or the nvidia-cuda-nvrtc wheel and put its lib folder on LD_LIBRARY_PATH)".into());
     }
     let mut cache = CACHE.lock().map_err(|_| "PTX cache poisoned".to_string())?;
-    let key = (arch.to_string(), step_maxreg);
+    let key = (arch.to_string(), variant);
     if let Some((_, ptx)) = cache.iter().find(|(k, _)| *k == key) {
         return Ok(ptx.clone());
     }
@@ -45,7 +47,7 @@ pub fn compile_ptx_with(arch: &str, step_maxreg: u32) -> Result<String, String> 
         prec_sqrt: Some(true),
         options: [
             vec![format!("--gpu-architecture={arch}"), "--std=c++17".into()],
-            crate::abi::nvrtc_defines(step_maxreg),
+            crate::abi::nvrtc_defines(variant),
         ]
         .concat(),
         name: Some("dem.cu".into()),
@@ -146,7 +148,14 @@ mod tests {
             !ptx.contains(".maxnreg"),
             "a register cap without SILO_CUDA_MAXREG"
         );
-        let capped = compile_ptx_with("compute_90", 80).unwrap_or_else(|e| panic!("{e}"));
+        let capped = compile_ptx_with(
+            "compute_90",
+            Variant {
+                maxreg: 80,
+                gather_ahead: false,
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         let capped_entry = |name: &str| entry_of(&capped, name);
         for k in ["dem_step", "dem_build"] {
             assert!(capped_entry(k).contains(".maxnreg 80"), "{k} is not capped");
@@ -158,5 +167,42 @@ mod tests {
             );
         }
         assert!(!capped_entry("dem_steps_coop").contains(".maxnreg"));
+        // SILO_CUDA_GATHER=ahead changes the order of dem_step's loads, not its operations: the
+        // same kinds of floating-point instruction (their static counts differ with the loop's
+        // shape), none contracted; that the results are the same bits is the GPU tests' job
+        // (scripts/gpu-run.sh). SILO_PTX_AHEAD_OUT=FILE keeps the PTX.
+        let ahead = compile_ptx_with(
+            "compute_90",
+            Variant {
+                maxreg: 0,
+                gather_ahead: true,
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        if let Ok(path) = std::env::var("SILO_PTX_AHEAD_OUT") {
+            std::fs::write(&path, &ahead).unwrap_or_else(|e| panic!("writing {path}: {e}"));
+        }
+        fn flops(e: &str) -> Vec<&str> {
+            let mut ops: Vec<&str> = e
+                .split_whitespace()
+                .filter(|w| w.ends_with(".f64") && !w.starts_with("ld.") && !w.starts_with("st."))
+                .filter(|w| {
+                    !w.starts_with("mov.") && !w.starts_with("selp.") && !w.starts_with("setp.")
+                })
+                .collect();
+            ops.sort_unstable();
+            ops.dedup();
+            ops
+        }
+        let ahead_step = entry_of(&ahead, "dem_step");
+        assert!(
+            !ahead_step.contains("fma.rn.f64"),
+            "a multiply-add in the ahead gathers"
+        );
+        assert_eq!(
+            flops(&ahead_step),
+            flops(&entry("dem_step")),
+            "the ahead gathers changed dem_step's arithmetic"
+        );
     }
 }

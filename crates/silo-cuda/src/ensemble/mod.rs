@@ -2,7 +2,7 @@
 
 use crate::CudaError;
 pub(crate) use crate::abi::{CELL_CAP, MAX_CUTS, SiloParams};
-use crate::kernels::compile_ptx_with;
+use crate::kernels::{Variant, compile_ptx_with};
 use cudarc::driver::{
     CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, LaunchConfig, PushKernelArg, sys,
 };
@@ -131,8 +131,10 @@ pub struct CudaEnsemble {
     /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
     block: u32,
     /// Whether the graph path bins the centres only when a rebuild is due (`dem_bin_due`)
-    /// rather than at every step (large systems; see [`LAZY_BIN_ABOVE`]).
+    /// rather than at every step (large systems; see [`LARGE_ABOVE`]).
     lazy_bin: bool,
+    /// How the step kernels were compiled (register cap, gathers; by size, see [`LARGE_ABOVE`]).
+    variant: Variant,
 }
 
 /// How an ensemble's steps are launched.
@@ -246,7 +248,33 @@ impl CudaEnsemble {
         if self.lazy_bin {
             s += "; lazy binning";
         }
+        if self.variant.maxreg > 0 {
+            s += &format!("; {} registers", self.variant.maxreg);
+        }
         s
+    }
+
+    /// The launch path and the step kernels' variant in one line (benchmarks' diagnostics):
+    /// e.g. `graph (two kernels a step), lazy binning, 80 registers, plain gathers`.
+    pub fn path(&self) -> String {
+        format!(
+            "{}, {}, {}, {} gathers",
+            self.stepping(),
+            if self.lazy_bin {
+                "lazy binning"
+            } else {
+                "binning every step"
+            },
+            match self.variant.maxreg {
+                0 => "registers uncapped".to_string(),
+                r => format!("{r} registers"),
+            },
+            if self.variant.gather_ahead {
+                "ahead"
+            } else {
+                "plain"
+            }
+        )
     }
 
     /// Number of cells in all grids (diagnostics).

@@ -1,16 +1,28 @@
 //! The CUDA backend's tuning variables (SILO_CUDA_*), read when an ensemble is built: launch
-//! shapes, the cooperative kernel, lazy binning. A value outside the documented ones is an
-//! error that names the values it can take.
+//! shapes, the cooperative kernel, lazy binning, the step kernels' variant (register cap,
+//! gathers). A value outside the documented ones is an error that names the values it can take.
+//!
+//! Where a variable is unset, the choice is made by the system's size (grains of all silos):
+//! up to [`LARGE_ABOVE`] a step is latency-bound (gathers loaded ahead, centres binned in the
+//! step, the compiler's registers); above it bandwidth-bound (plain gathers, lazy binning, the
+//! register cap [`LARGE_MAXREG`]). docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
 
 /// Largest system (grains, all silos) stepped by the cooperative kernel unless SILO_CUDA_COOP=1:
 /// below it a step is latency-bound and one launch per advance beats two graph nodes per step.
 pub(super) const COOP_MAX_GRAINS: usize = 32_768;
-/// Smallest system (grains, all silos) whose centres are binned only when a rebuild is due
-/// (unless SILO_CUDA_BIN=every): there the binning's atomics and scattered stores are a
-/// noticeable share of a step's memory traffic, and most steps rebuild nothing.
-pub(super) const LAZY_BIN_ABOVE: usize = 32_768;
+/// Above this many grains (all silos) a system is "large": its centres are binned only when a
+/// rebuild is due (SILO_CUDA_BIN=auto), its step kernels capped at [`LARGE_MAXREG`] registers
+/// (SILO_CUDA_MAXREG=auto) and its gathers plain (SILO_CUDA_GATHER=auto). There the binning's
+/// atomics and scattered stores are a noticeable share of a step's memory traffic and most
+/// steps rebuild nothing, and more resident warps hide more of the gathers' latency; below it
+/// the third kernel node a step (dem_bin_due) costs more than it saves (64 000 grains on an
+/// H200: 10.72 µs lazy against 10.27–10.41 every step).
+pub(super) const LARGE_ABOVE: usize = 131_072;
+/// Register cap of the step kernels of a large system (SILO_CUDA_MAXREG=auto): 1 024 000 grains
+/// on an H200, lazy binning: 163.2 µs a step uncapped, 148.0 at 96, 146.5 at 80, 168.8 at 64.
+pub(super) const LARGE_MAXREG: u32 = 80;
 /// Most steps in one cooperative launch (longer advances are split).
 pub(super) const COOP_STEPS: u64 = 20_000;
 /// Threads per block of the cooperative kernel (SILO_CUDA_COOP_BLOCK overrides, for tuning).
@@ -46,7 +58,7 @@ pub(super) enum BinSetting {
     Every,
     /// Only when a rebuild is due, in dem_bin_due.
     Due,
-    /// Due above [`LAZY_BIN_ABOVE`] grains, every step below.
+    /// Due above [`LARGE_ABOVE`] grains, every step below.
     Auto,
 }
 
@@ -56,7 +68,49 @@ impl BinSetting {
         match self {
             BinSetting::Every => false,
             BinSetting::Due => true,
-            BinSetting::Auto => grains > LAZY_BIN_ABOVE,
+            BinSetting::Auto => grains > LARGE_ABOVE,
+        }
+    }
+}
+
+/// The step kernels' register cap (SILO_CUDA_MAXREG: 0, a multiple of 8 from 32 to 248, or auto).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum MaxRegSetting {
+    /// This cap for every system (0: none).
+    Fixed(u32),
+    /// [`LARGE_MAXREG`] above [`LARGE_ABOVE`] grains, none below.
+    Auto,
+}
+
+impl MaxRegSetting {
+    /// The cap for an ensemble of `grains` (0: none).
+    pub(super) fn cap(self, grains: usize) -> u32 {
+        match self {
+            MaxRegSetting::Fixed(r) => r,
+            MaxRegSetting::Auto if grains > LARGE_ABOVE => LARGE_MAXREG,
+            MaxRegSetting::Auto => 0,
+        }
+    }
+}
+
+/// How dem_step gathers its partners (SILO_CUDA_GATHER: plain, ahead or auto).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum GatherSetting {
+    /// One slot at a time.
+    Plain,
+    /// The next slot's row and ζ loaded before the current slot is evaluated.
+    Ahead,
+    /// Ahead up to [`LARGE_ABOVE`] grains, plain above.
+    Auto,
+}
+
+impl GatherSetting {
+    /// Whether an ensemble of `grains` loads its gathers ahead.
+    pub(super) fn ahead(self, grains: usize) -> bool {
+        match self {
+            GatherSetting::Plain => false,
+            GatherSetting::Ahead => true,
+            GatherSetting::Auto => grains <= LARGE_ABOVE,
         }
     }
 }
@@ -64,9 +118,9 @@ impl BinSetting {
 /// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
 const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
-/// The setting used where SILO_CUDA_BIN is unset: every step until lazy binning has passed the
-/// GPU tests on a card (scripts/gpu-run.sh tests-lazy); then Auto.
-const BIN_DEFAULT: BinSetting = BinSetting::Every;
+/// The setting used where SILO_CUDA_BIN is unset (lazy binning passed the GPU tests on a card:
+/// scripts/gpu-run.sh tests-lazy).
+const BIN_DEFAULT: BinSetting = BinSetting::Auto;
 
 /// Reads SILO_CUDA_COOP's value (None: unset).
 pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, CudaError> {
@@ -112,16 +166,31 @@ pub(super) fn block_setting(
     }
 }
 
-/// Reads SILO_CUDA_MAXREG (None: unset): the register cap of the step kernels, 0 (the
-/// compiler's choice, the default) or a multiple of 8 from 32 to 248.
-pub(super) fn maxreg_setting(v: Option<&str>) -> std::result::Result<u32, CudaError> {
+/// Reads SILO_CUDA_MAXREG (None: unset, auto): the register cap of the step kernels, 0 (the
+/// compiler's choice), a multiple of 8 from 32 to 248, or auto (by size).
+pub(super) fn maxreg_setting(v: Option<&str>) -> std::result::Result<MaxRegSetting, CudaError> {
     let Some(v) = v.map(str::trim).filter(|v| !v.is_empty()) else {
-        return Ok(0);
+        return Ok(MaxRegSetting::Auto);
     };
+    if v == "auto" {
+        return Ok(MaxRegSetting::Auto);
+    }
     match v.parse::<u32>() {
-        Ok(r) if r == 0 || ((32..=248).contains(&r) && r % 8 == 0) => Ok(r),
+        Ok(r) if r == 0 || ((32..=248).contains(&r) && r % 8 == 0) => Ok(MaxRegSetting::Fixed(r)),
         _ => Err(CudaError::Setting(format!(
-            "SILO_CUDA_MAXREG={v}: use 0 (no cap) or a multiple of 8 from 32 to 248 (registers per thread of dem_step and dem_build)"
+            "SILO_CUDA_MAXREG={v}: use auto (a cap for large systems), 0 (no cap) or a multiple of 8 from 32 to 248 (registers per thread of dem_step and dem_build)"
+        ))),
+    }
+}
+
+/// Reads SILO_CUDA_GATHER (None: unset, auto).
+pub(super) fn gather_setting(v: Option<&str>) -> std::result::Result<GatherSetting, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("auto") => Ok(GatherSetting::Auto),
+        Some("plain") => Ok(GatherSetting::Plain),
+        Some("ahead") => Ok(GatherSetting::Ahead),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_GATHER={other}: use plain (one list slot at a time), ahead (the next slot loaded while one is evaluated) or auto (ahead for small systems)"
         ))),
     }
 }
@@ -155,12 +224,33 @@ mod tests {
                 && !CoopSetting::Auto.wanted(COOP_MAX_GRAINS + 1)
         );
         assert!(CoopSetting::On.wanted(usize::MAX) && !CoopSetting::Off.wanted(1));
-        assert!(
-            BinSetting::Auto.lazy(LAZY_BIN_ABOVE + 1) && !BinSetting::Auto.lazy(LAZY_BIN_ABOVE)
-        );
+        assert!(BinSetting::Auto.lazy(LARGE_ABOVE + 1) && !BinSetting::Auto.lazy(LARGE_ABOVE));
         assert!(BinSetting::Due.lazy(1) && !BinSetting::Every.lazy(usize::MAX));
-        assert_eq!(maxreg_setting(None).unwrap(), 0);
-        assert_eq!(maxreg_setting(Some(" 80")).unwrap(), 80);
+        assert_eq!(maxreg_setting(None).unwrap(), MaxRegSetting::Auto);
+        assert_eq!(maxreg_setting(Some("auto")).unwrap(), MaxRegSetting::Auto);
+        assert_eq!(
+            maxreg_setting(Some(" 80")).unwrap(),
+            MaxRegSetting::Fixed(80)
+        );
+        assert_eq!(maxreg_setting(Some("0")).unwrap(), MaxRegSetting::Fixed(0));
+        assert_eq!(MaxRegSetting::Auto.cap(LARGE_ABOVE), 0);
+        assert_eq!(MaxRegSetting::Auto.cap(LARGE_ABOVE + 1), LARGE_MAXREG);
+        assert_eq!(MaxRegSetting::Fixed(96).cap(1), 96);
+        assert_eq!(gather_setting(None).unwrap(), GatherSetting::Auto);
+        assert_eq!(gather_setting(Some("plain")).unwrap(), GatherSetting::Plain);
+        assert_eq!(
+            gather_setting(Some(" ahead")).unwrap(),
+            GatherSetting::Ahead
+        );
+        let e = gather_setting(Some("fast")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_GATHER=fast") && e.contains("ahead"),
+            "{e}"
+        );
+        assert!(
+            GatherSetting::Auto.ahead(LARGE_ABOVE) && !GatherSetting::Auto.ahead(LARGE_ABOVE + 1)
+        );
+        assert!(GatherSetting::Ahead.ahead(usize::MAX) && !GatherSetting::Plain.ahead(1));
         for bad in ["81", "24", "256", "many"] {
             let e = maxreg_setting(Some(bad)).unwrap_err().to_string();
             assert!(e.contains(&format!("SILO_CUDA_MAXREG={bad}")), "{e}");

@@ -61,14 +61,20 @@ impl CudaEnsemble {
         let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(gpu_err)?;
         let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
         let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
+        let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
+        let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
+        let variant = Variant {
+            maxreg: maxreg.cap(grains),
+            gather_ahead: gather.ahead(grains),
+        };
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.new_stream().map_err(gpu_err)?;
         let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
-        let ptx = compile_ptx_with("compute_90", maxreg)
-            .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), maxreg));
+        let ptx = compile_ptx_with("compute_90", variant)
+            .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), variant));
         let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
         let module = ctx
             .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
@@ -235,6 +241,7 @@ impl CudaEnsemble {
             graph: None,
             block,
             lazy_bin: bin.lazy(n),
+            variant,
         };
         e.coop = e.coop_config(coop, coop_block)?;
         // Bin and build the lists at the predicted centres, then place the history.

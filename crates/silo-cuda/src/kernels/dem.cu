@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -58,6 +58,18 @@ template <bool CG> __device__ __forceinline__ double ldd(const double* p) {
 template <bool CG> __device__ __forceinline__ int ldi(const int* p) {
     if constexpr (CG) return __ldcg(p);
     else return *p;
+}
+
+// A grain's 48-byte predictor row (x, z, v_x, v_z, ω, R) as three 16-byte loads (rows start
+// 16-byte aligned: 6 doubles each from an allocation's start). Half the load instructions of six
+// scalar loads, the same values.
+struct Row { double x, z, vx, vz, w, r; };
+template <bool CG> __device__ __forceinline__ Row ldrow(const double* p) {
+    const double2* q = reinterpret_cast<const double2*>(p);
+    double2 a, b, c;
+    if constexpr (CG) { a = __ldcg(q); b = __ldcg(q + 1); c = __ldcg(q + 2); }
+    else { a = q[0]; b = q[1]; c = q[2]; }
+    return Row{a.x, a.y, b.x, b.y, c.x, c.y};
 }
 
 // mirrors silo_dem::contact::normal_force
@@ -143,20 +155,39 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
                                              double* wall_zeta, double base_z, double dt_hist, bool update,
                                              bool record, double* slot_force, double* wall_force,
                                              double* out) {
-    const double* p = pred + 6 * (size_t)i;
-    double px = ldd<CG>(p), pz = ldd<CG>(p + 1), vx = ldd<CG>(p + 2), vz = ldd<CG>(p + 3), w = ldd<CG>(p + 4),
-           ri = ldd<CG>(p + 5);
+    const Row me = ldrow<CG>(pred + 6 * (size_t)i);
+    const double px = me.x, pz = me.z, vx = me.vx, vz = me.vz, w = me.w, ri = me.r;
     double fx = 0.0, fz = 0.0, tq = 0.0;
     unsigned l = len[i];
+#if GATHER_AHEAD
+    // The next slot's partner row and ζ are loaded before this slot is evaluated, so that their
+    // latency overlaps the arithmetic (more registers a thread: small systems, where latency
+    // rather than bandwidth limits; SILO_CUDA_GATHER).
+    Row q_next;
+    double z_next = 0.0;
+    if (l > 0) {
+        q_next = ldrow<CG>(pred + 6 * (size_t)ids[i]);
+        z_next = zeta[i];
+    }
+#endif
     for (unsigned k = 0; k < l; ++k) {
         size_t slot = (size_t)k * n + i;
-        const double* q = pred + 6 * (size_t)ids[slot];
-        double z = zeta[slot];
+#if GATHER_AHEAD
+        const Row q = q_next;
+        const double z_old = z_next;
+        if (k + 1 < l) {
+            size_t next = slot + n;
+            q_next = ldrow<CG>(pred + 6 * (size_t)ids[next]);
+            z_next = zeta[next];
+        }
+#else
+        const Row q = ldrow<CG>(pred + 6 * (size_t)ids[slot]);
+        const double z_old = zeta[slot];
+#endif
+        double z = z_old;
         double f_n, f_s, nx, nz;
-        double qx = ldd<CG>(q), qz = ldd<CG>(q + 1), qvx = ldd<CG>(q + 2), qvz = ldd<CG>(q + 3),
-               qw = ldd<CG>(q + 4), qr = ldd<CG>(q + 5);
-        if (grain_contact(s, dt_hist, qx - px, qz - pz, vx - qvx, vz - qvz, w, qw, ri, qr, &z, &f_n, &f_s, &nx,
-                          &nz)) {
+        if (grain_contact(s, dt_hist, q.x - px, q.z - pz, vx - q.vx, vz - q.vz, w, q.w, ri, q.r, &z, &f_n, &f_s,
+                          &nx, &nz)) {
             double cfx = -f_n * nx - f_s * nz;
             double cfz = -f_n * nz + f_s * nx;
             fx += cfx;
@@ -167,7 +198,7 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
             z = 0.0;
             if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
         }
-        if (update && z != zeta[slot]) zeta[slot] = z;  // most open slots stay 0: skip the store
+        if (update && z != z_old) zeta[slot] = z;  // most open slots stay 0: skip the store
     }
     // (gap, v·n − v_wall·n, v·t − v_wall·t) for left (n = −x), right (n = +x), base (n = −z)
     double gaps[3] = {px, s.width - px, pz - base_z};
@@ -184,7 +215,8 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
             if (record) { wall_force[2 * slot] = 0.0; wall_force[2 * slot + 1] = 0.0; }
             continue;
         }
-        double z = wall_zeta[slot];
+        const double z_wall = wall_zeta[slot];
+        double z = z_wall;
         if (wall_contact(s, dt_hist, gaps[k], vns[k], vts[k], w, ri, &z, &f_n, &f_s)) {
             // mirrors silo_dem::contact::wall_force_vector
             double wx = k == 0 ? f_n : (k == 1 ? -f_n : f_s);
@@ -195,7 +227,7 @@ __device__ __forceinline__ void grain_forces(const Silo& s, int n, int i, const 
         } else {
             z = 0.0;
         }
-        if (update && z != wall_zeta[slot]) wall_zeta[slot] = z;
+        if (update && z != z_wall) wall_zeta[slot] = z;
         if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
     }
     out[0] = fx;
@@ -278,13 +310,21 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
 // One step for every grain; `step` = counter + k + 1 is the step being completed. bin = 0
 // (lazy binning, large systems): the new centres are binned by dem_bin_due, only when a rebuild
 // is due, instead of at every step.
-extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* silos, const int* silo_of, const long long* counter,
-                                    int k_in_batch, double dt, const double* pred_in, double* pred_out,
-                                    double* vel, double* acc, double* theta,
-                                    const double* inv_mass, const double* inv_inertia, const double* ref_pos,
-                                    const unsigned* ids, const unsigned* len, double* zeta, double* wall_zeta,
-                                    int* cell_count_out, int* cell_items_out, int* rebuild_flag, int* errors,
-                                    int record, int bin, double* slot_force, double* wall_force) {
+//
+// Every pointer is __restrict__: no two of them overlap, and what is read here is written by
+// no other thread of the launch (the rows read are pred_in, the rows written pred_out), so the
+// compiler may load ahead of stores and through the read-only cache. Only the order of memory
+// operations changes, never the arithmetic. (dem_steps_coop, which writes in one step what it
+// reads in the next, keeps plain pointers.)
+#define RS __restrict__
+extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const int* RS silo_of,
+                                    const long long* RS counter, int k_in_batch, double dt,
+                                    const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc,
+                                    double* RS theta, const double* RS inv_mass, const double* RS inv_inertia,
+                                    const double* RS ref_pos, const unsigned* RS ids, const unsigned* RS len,
+                                    double* RS zeta, double* RS wall_zeta, int* RS cell_count_out,
+                                    int* RS cell_items_out, int* RS rebuild_flag, int* RS errors, int record, int bin,
+                                    double* RS slot_force, double* RS wall_force) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
@@ -388,11 +428,13 @@ __device__ __forceinline__ void build_grain(const Silo& s, int n, int i, long lo
 
 // Rebuilds the Verlet lists from the cells of `pred`'s centres when `flag` is set, and clears
 // the other cell grid and flag for the next step.
-extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* silos, const int* silo_of, const long long* counter,
-                                     int k_in_batch, double dt, const double* pred, const int* cell_count,
-                                     const int* cell_items, int* other_cell_count, int total_cells,
-                                     const int* flag, int* other_flag, unsigned* ids, unsigned* len,
-                                     double* zeta, double* ref_pos, int* errors) {
+// (Pointers __restrict__ as in dem_step: the grid and flag read are not the ones cleared.)
+extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, const int* RS silo_of,
+                                     const long long* RS counter, int k_in_batch, double dt,
+                                     const double* RS pred, const int* RS cell_count, const int* RS cell_items,
+                                     int* RS other_cell_count, int total_cells, const int* RS flag,
+                                     int* RS other_flag, unsigned* RS ids, unsigned* RS len, double* RS zeta,
+                                     double* RS ref_pos, int* RS errors) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
     if (i == 0) *other_flag = 0;
