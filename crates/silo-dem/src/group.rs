@@ -14,6 +14,7 @@ use crate::error::{DemError, Result};
 use crate::measure::{Observation, ObserveRequest};
 use crate::state::{BaseMotion, Snapshot};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::Instant;
 
 /// An engine holding several independent silos that advance together.
 pub trait Group: Send {
@@ -53,12 +54,68 @@ struct State {
     live: Vec<bool>,
     /// An error for a member, handed over at its next call.
     failed: Vec<Option<DemError>>,
+    timing: Timing,
+}
+
+/// Where an ensemble's wall time went, from its members' start: stepping (the group's advances,
+/// each ending with the device's error check, so the GPU time of those steps), observations,
+/// and the rest (host work of the points between batches: writing tables, hooks, waiting for
+/// the slowest point to ask for its next batch).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Time inside the group's advances [s].
+    pub stepping_s: f64,
+    /// Time inside observations and downloads [s].
+    pub observing_s: f64,
+    /// Wall time since the members were made [s].
+    pub wall_s: f64,
+    /// Advances of the whole group (each a stop of every point).
+    pub advances: u64,
+    /// Steps advanced in all.
+    pub steps: u64,
+}
+
+impl Timing {
+    /// The wall time in neither stepping nor observing [s].
+    pub fn between_s(&self) -> f64 {
+        (self.wall_s - self.stepping_s - self.observing_s).max(0.0)
+    }
+
+    /// One line for a run's log, e.g. `stepping 71 % of 175.2 s (…)`.
+    pub fn summary(&self) -> String {
+        let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
+        format!(
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average)",
+            pct(self.stepping_s),
+            self.wall_s,
+            pct(self.observing_s),
+            pct(self.between_s()),
+            self.advances,
+            self.steps as f64 / self.advances.max(1) as f64
+        )
+    }
 }
 
 /// A group shared by its members.
 pub struct Lockstep {
     state: Mutex<State>,
     turn: Condvar,
+    born: Instant,
+}
+
+/// A handle on an ensemble's [`Timing`], valid after its members are gone.
+#[derive(Clone)]
+pub struct TimingHandle(Arc<Lockstep>);
+
+impl TimingHandle {
+    /// The ensemble's timing so far (None if a member panicked holding it).
+    pub fn timing(&self) -> Option<Timing> {
+        let st = self.0.state.lock().ok()?;
+        Some(Timing {
+            wall_s: self.0.born.elapsed().as_secs_f64(),
+            ..st.timing
+        })
+    }
 }
 
 impl Lockstep {
@@ -76,8 +133,16 @@ impl Lockstep {
                 want: vec![0; n],
                 live: vec![true; n],
                 failed: (0..n).map(|_| None).collect(),
+                timing: Timing {
+                    stepping_s: 0.0,
+                    observing_s: 0.0,
+                    wall_s: 0.0,
+                    advances: 0,
+                    steps: 0,
+                },
             }),
             turn: Condvar::new(),
+            born: Instant::now(),
         });
         (0..n)
             .map(|silo| Member {
@@ -134,6 +199,11 @@ impl Member {
     /// This member's silo index in the group.
     pub fn silo(&self) -> usize {
         self.silo
+    }
+
+    /// A handle on the ensemble's timing, to read once the members are done.
+    pub fn timing(&self) -> TimingHandle {
+        TimingHandle(self.shared.clone())
     }
 }
 
@@ -204,7 +274,11 @@ impl Backend for Member {
                     .map(|(_, &w)| w)
                     .min()
                     .unwrap_or(steps);
+                let t = Instant::now();
                 let result = st.group.advance(m);
+                st.timing.stepping_s += t.elapsed().as_secs_f64();
+                st.timing.advances += 1;
+                st.timing.steps += m;
                 let n = st.want.len();
                 for k in 0..n {
                     if st.live[k] {
@@ -243,10 +317,18 @@ impl Backend for Member {
         }
     }
     fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
-        self.shared.lock()?.group.observe(self.silo, req)
+        let mut st = self.shared.lock()?;
+        let t = Instant::now();
+        let o = st.group.observe(self.silo, req);
+        st.timing.observing_s += t.elapsed().as_secs_f64();
+        o
     }
     fn download(&self) -> Result<Snapshot> {
-        self.shared.lock()?.group.download(self.silo)
+        let mut st = self.shared.lock()?;
+        let t = Instant::now();
+        let d = st.group.download(self.silo);
+        st.timing.observing_s += t.elapsed().as_secs_f64();
+        d
     }
     fn upload(&mut self, _snapshot: &Snapshot) -> Result<()> {
         Err(DemError::StateMismatch(
@@ -347,5 +429,44 @@ impl Group for CpuGroup {
     fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
         self.silos[silo].set_base_velocity(velocity)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Model, init};
+
+    /// The timing counts every advance of the group once (not once per member), the steps
+    /// advanced, and the time spent stepping and observing, within the wall time.
+    #[test]
+    fn timing_counts_the_group_advances_and_observations() {
+        let plans: Vec<silo_plan::Plan> =
+            (0..2).map(|k| silo_plan::Plan::paper(60, 1 + k)).collect();
+        let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+        let starts: Vec<Snapshot> = plans
+            .iter()
+            .map(|p| init::initial_snapshot(p).unwrap())
+            .collect();
+        let group = CpuGroup::new(&models, &starts, 1).unwrap();
+        let members = Lockstep::members(Box::new(group));
+        let handle = members[0].timing();
+        std::thread::scope(|scope| {
+            for mut m in members {
+                scope.spawn(move || {
+                    for _ in 0..3 {
+                        m.advance(40).unwrap();
+                        m.observe(&Default::default()).unwrap();
+                    }
+                    m.leave();
+                });
+            }
+        });
+        let t = handle.timing().unwrap();
+        assert_eq!((t.advances, t.steps), (3, 120), "{t:?}");
+        assert!(t.stepping_s > 0.0 && t.observing_s > 0.0, "{t:?}");
+        assert!(t.stepping_s + t.observing_s <= t.wall_s + 1e-9, "{t:?}");
+        let line = t.summary();
+        assert!(line.contains("3 advances, 40 steps each"), "{line}");
     }
 }

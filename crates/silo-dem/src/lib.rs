@@ -42,7 +42,7 @@ pub mod stats;
 pub use backend::Backend;
 pub use cpu::CpuBackend;
 pub use error::{Cause, DemError, FailureClass, Result, report};
-pub use group::{CpuGroup, Group, Lockstep, Member};
+pub use group::{CpuGroup, Group, Lockstep, Member, Timing, TimingHandle};
 pub use measure::{Observation, ObserveRequest};
 pub use params::{ContactLaw, Model};
 pub use run::RunStatus;

@@ -227,10 +227,11 @@ pub(crate) fn run_group(
         Err(e) => return plans.iter().map(|_| Err(e.clone())).collect(),
     };
     let size = plans.len();
+    let device_name = group.device();
     ctx.say(&format!(
         "  {size} points as one ensemble of {} grains on {}{}",
         starts.iter().map(|s| s.grains.len()).sum::<usize>(),
-        group.device(),
+        device_name,
         if bar {
             " (the bar shows the first point)"
         } else {
@@ -238,7 +239,8 @@ pub(crate) fn run_group(
         }
     ));
     let members = Lockstep::members(group);
-    std::thread::scope(|scope| {
+    let timing = members.first().map(|m| m.timing());
+    let results = std::thread::scope(|scope| {
         let handles: Vec<_> = members
             .into_iter()
             .zip(preps)
@@ -270,7 +272,15 @@ pub(crate) fn run_group(
                 })
             })
             .collect()
-    })
+    });
+    // Where the ensemble's wall time went (docs/performance.md, "The reproduction campaign").
+    if let Some(t) = timing.and_then(|h| h.timing()) {
+        ctx.log(&format!(
+            "  ensemble of {size} on {device_name}: {}",
+            t.summary()
+        ));
+    }
+    results
 }
 
 /// Runs one prepared point on `backend` into `dir`; `ensemble` = (index, size) of its group.
