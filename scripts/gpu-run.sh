@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue15] [tests] [tests-large] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [campaign-ab] [issue15] [tests] [tests-large] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -77,6 +77,32 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27.tgz" -C "$out" issue27 && rm -rf "$w" ;;
+    campaign-ab)
+      # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
+      # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
+      # previous build) when it is there: wall time each, the ensemble's own timing line
+      # (stepping / observing / between batches), and every table compared byte for byte.
+      m=$(mktemp -d)
+      cargs=(examples/paper/mu.silo --backend cuda --progress never --set 'grains.friction=[0.2,0.4,0.8]'
+             --set 'grains.count=[500,1000,2000,3000,4000]' --set seed=1..=3 --set force_every=1000
+             --set field_every=20000 --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s'
+             --set 'stage.lower.duration=1 s')
+      for b in silo silo-old; do
+        [ -x ./.gpu/$b ] || continue
+        t0=$(date +%s.%N)
+        timeout ${CAMPAIGN_TIMEOUT:-280} ./.gpu/$b run "${cargs[@]}" --out "$m/$b" > "$out/campaign-$b.log" 2>&1; check "campaign $b"
+        echo "campaign $b: $(awk "BEGIN{print $(date +%s.%N) - $t0}") s" | tee -a "$out/campaign.log"
+        grep -hE "ensemble of|stepping [0-9]+ %" "$out/campaign-$b.log" | cut -c1-250 | tee -a "$out/campaign.log"
+        [ -f "$m/$b/paper_mu/run.log" ] && cp "$m/$b/paper_mu/run.log" "$out/campaign-$b-run.log"
+      done
+      if [ -d "$m/silo-old" ] && [ -d "$m/silo" ]; then
+        n=0; d=0; for f in $(cd "$m/silo" && find . -name '*.parquet' | sort); do
+          n=$((n+1)); cmp -s "$m/silo/$f" "$m/silo-old/$f" || { d=$((d+1)); echo "campaign: $f differs" >> "$out/campaign.log"; }
+        done
+        echo "campaign: $n Parquet files compared, $d differ" | tee -a "$out/campaign.log"
+        [ $d -eq 0 ] || { echo "FAILED (campaign): tables differ" | tee -a "$out/failures.log"; fail=1; }
+      fi
+      rm -rf "$m" ;;
     tests-large)
       # The physics tests (CUDA against the CPU, bitwise) on the large systems' path, forced
       # for every system: lazy binning, the register cap, plain gathers.
