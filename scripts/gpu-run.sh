@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [campaign-ab] [issue15] [tests] [tests-large] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -60,10 +60,10 @@ for what in "$@"; do
         for v in "$@"; do
           timeout 150 $B --grains $g --width $wd --steps $k --tile $t --relax 20000 --state "$w/state-$g.json" --ab "$v" >> "$w/ab-settings.json" 2>> "$w/ab-settings.log"; check "issue27 --ab $v at $g×$t"
         done; }
-      ab 4000 20 20000 1 SILO_CUDA_GATHER=ahead,plain
-      ab 64000 80 20000 1 SILO_CUDA_GATHER=ahead,plain SILO_CUDA_BIN=every,due SILO_CUDA_MAXREG=0,80
+      ab 4000 20 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,plain
+      ab 64000 80 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,plain SILO_CUDA_BIN=every,due SILO_CUDA_MAXREG=0,80
       ab 64000 80 5000 4 SILO_CUDA_BIN=due,every SILO_CUDA_MAXREG=80,0 SILO_CUDA_GATHER=plain,ahead
-      ab 64000 80 2000 16 SILO_CUDA_MAXREG=80,0,96,64 SILO_CUDA_GATHER=plain,ahead SILO_CUDA_BIN=due,every
+      ab 64000 80 2000 16 SILO_CUDA_LANES=1,2,4 SILO_CUDA_MAXREG=80,0,96,64 SILO_CUDA_GATHER=plain,ahead SILO_CUDA_BIN=due,every
       grep -hE "particle-steps" "$w/ab27.log" | cut -c1-160 | tail -8
       grep -hE "^ab " "$w/ab-settings.log" | cut -c1-200
       # Nsight Compute: four launches of each step kernel, the default path at 1 024 000 grains.
@@ -103,6 +103,10 @@ for what in "$@"; do
         [ $d -eq 0 ] || { echo "FAILED (campaign): tables differ" | tee -a "$out/failures.log"; fail=1; }
       fi
       rm -rf "$m" ;;
+    tests-lanes)
+      # The per-function parity and the physics tests with 4 threads a grain (SILO_CUDA_LANES=4).
+      SILO_CUDA_LANES=4 timeout 60 ./.gpu/silo_cuda-lib 2>&1 | tail -5 | tee -a "$out/tests-lanes.log"; check "silo_cuda-lib (tests-lanes)"
+      env SILO_CUDA_LANES=4 SILO_TEST_BACKENDS=cuda timeout ${TEST_TIMEOUT:-400} ./.gpu/physics --test-threads 8 2>&1 | tail -30 | tee -a "$out/tests-lanes.log"; check "physics (tests-lanes)" ;;
     tests-large)
       # The physics tests (CUDA against the CPU, bitwise) on the large systems' path, forced
       # for every system: lazy binning, the register cap, plain gathers.

@@ -93,6 +93,8 @@ mod tests {
         }
         for k in [
             "dem_step",
+            "dem_step_l2",
+            "dem_step_l4",
             "dem_steps_coop",
             "dem_bin",
             "dem_bin_due",
@@ -130,7 +132,7 @@ mod tests {
             coop.contains("ld.acquire.gpu"),
             "the grid barrier's acquire load is missing"
         );
-        for k in ["dem_step", "dem_build"] {
+        for k in ["dem_step", "dem_step_l2", "dem_step_l4", "dem_build"] {
             assert!(!entry(k).contains(".cg."), "{k} bypasses L1 without need");
         }
         // No multiply-add anywhere but in ψ6, whose atan2 and sincos come from CUDA's math

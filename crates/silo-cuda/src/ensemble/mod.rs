@@ -58,6 +58,8 @@ fn gpu_err(e: impl Into<CudaError>) -> DemError {
 
 struct Kernels {
     step: CudaFunction,
+    step_l2: CudaFunction,
+    step_l4: CudaFunction,
     coop: CudaFunction,
     bin: CudaFunction,
     bin_due: CudaFunction,
@@ -135,6 +137,8 @@ pub struct CudaEnsemble {
     lazy_bin: bool,
     /// How the step kernels were compiled (register cap, gathers; by size, see [`LARGE_ABOVE`]).
     variant: Variant,
+    /// Threads per grain of the force kernel (1: dem_step; 2, 4: dem_step_l2, _l4).
+    lanes: u32,
 }
 
 /// How an ensemble's steps are launched.
@@ -251,6 +255,9 @@ impl CudaEnsemble {
         if self.variant.maxreg > 0 {
             s += &format!("; {} registers", self.variant.maxreg);
         }
+        if self.lanes > 1 {
+            s += &format!("; {} threads a grain", self.lanes);
+        }
         s
     }
 
@@ -274,7 +281,11 @@ impl CudaEnsemble {
             } else {
                 "plain"
             }
-        )
+        ) + &if self.lanes > 1 {
+            format!(", {} threads a grain", self.lanes)
+        } else {
+            String::new()
+        }
     }
 
     /// Number of cells in all grids (diagnostics).

@@ -195,6 +195,18 @@ pub(super) fn gather_setting(v: Option<&str>) -> std::result::Result<GatherSetti
     }
 }
 
+/// Reads SILO_CUDA_LANES (None: unset, 1): threads per grain of the force kernel, 1, 2 or 4.
+pub(super) fn lanes_setting(v: Option<&str>) -> std::result::Result<u32, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("1") => Ok(1),
+        Some("2") => Ok(2),
+        Some("4") => Ok(4),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_LANES={other}: use 1 (a thread a grain), 2 or 4 (threads a grain, the list slots shared among them)"
+        ))),
+    }
+}
+
 /// An environment variable's value, if it is set.
 pub(super) fn env(name: &str) -> Option<String> {
     std::env::var(name).ok()
@@ -251,6 +263,10 @@ mod tests {
             GatherSetting::Auto.ahead(LARGE_ABOVE) && !GatherSetting::Auto.ahead(LARGE_ABOVE + 1)
         );
         assert!(GatherSetting::Ahead.ahead(usize::MAX) && !GatherSetting::Plain.ahead(1));
+        assert_eq!(lanes_setting(None).unwrap(), 1);
+        assert_eq!(lanes_setting(Some("4")).unwrap(), 4);
+        let e = lanes_setting(Some("3")).unwrap_err().to_string();
+        assert!(e.contains("SILO_CUDA_LANES=3"), "{e}");
         for bad in ["81", "24", "256", "many"] {
             let e = maxreg_setting(Some(bad)).unwrap_err().to_string();
             assert!(e.contains(&format!("SILO_CUDA_MAXREG={bad}")), "{e}");

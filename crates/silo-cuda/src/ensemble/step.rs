@@ -69,7 +69,12 @@ impl CudaEnsemble {
         let rec = record as i32;
         let bin = (!self.lazy_bin) as i32;
         {
-            let mut b = self.stream.launch_builder(&self.k.step);
+            let (f, cfg) = match self.lanes {
+                2 => (&self.k.step_l2, grid(2 * self.n, self.block)),
+                4 => (&self.k.step_l4, grid(4 * self.n, self.block)),
+                _ => (&self.k.step, self.cfg()),
+            };
+            let mut b = self.stream.launch_builder(f);
             b.arg(&n)
                 .arg(&self.d_params)
                 .arg(&self.silo_of)
@@ -96,8 +101,9 @@ impl CudaEnsemble {
                 .arg(&bin)
                 .arg(&self.slot_force)
                 .arg(&self.wall_force);
-            // SAFETY: argument list matches dem_step's signature; sizes as allocated in `new`.
-            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+            // SAFETY: argument list matches dem_step's signature (dem_step_l2 and _l4 have the
+            // same); sizes as allocated in `new`; LANES × n threads for the lanes kernels.
+            unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         }
         if self.lazy_bin {
             let mut b = self.stream.launch_builder(&self.k.bin_due);

@@ -62,6 +62,7 @@ impl CudaEnsemble {
         let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
         let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
         let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
+        let lanes = lanes_setting(env("SILO_CUDA_LANES").as_deref()).map_err(gpu_err)?;
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
         let variant = Variant {
             maxreg: maxreg.cap(grains),
@@ -82,6 +83,8 @@ impl CudaEnsemble {
         let f = |name: &str| module.load_function(name).map_err(gpu_err);
         let k = Kernels {
             step: f("dem_step")?,
+            step_l2: f("dem_step_l2")?,
+            step_l4: f("dem_step_l4")?,
             coop: f("dem_steps_coop")?,
             bin: f("dem_bin")?,
             bin_due: f("dem_bin_due")?,
@@ -242,6 +245,7 @@ impl CudaEnsemble {
             block,
             lazy_bin: bin.lazy(n),
             variant,
+            lanes,
         };
         e.coop = e.coop_config(coop, coop_block)?;
         // Bin and build the lists at the predicted centres, then place the history.

@@ -41,6 +41,9 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 #define STEP_REGS
 #endif
 
+// __restrict__, for the per-step kernels' pointers (see dem_step).
+#define RS __restrict__
+
 // Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
 // [3] escaped grain, [5] grain that moved more than half the skin in one step; each INT_MAX
 // when clear. [4] step of the first error.
@@ -255,21 +258,15 @@ __device__ __forceinline__ void bin_grain(const Silo& s, int i, double x, double
     else atomicMin(&errors[2], i);
 }
 
-// One step of eq. 8 for grain i (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
-// (r(t+dt), v_p), corrector, then the predictor of the following step into pred_out, which is
-// also binned into the next cell grid. `step` is the step being completed.
+// The rest of a step of grain i once its force and torque f are known (mirrors the end of
+// silo_dem::cpu::CpuBackend::fused_pass): corrector, then the predictor of the following step
+// into pred_out, which is also binned into the next cell grid when `bin`.
 template <bool CG>
-__device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long long step, double dt,
-                                           const double* pred_in, double* pred_out, double* vel, double* acc,
-                                           double* theta, const double* inv_mass, const double* inv_inertia,
-                                           const double* ref_pos, const unsigned* ids, const unsigned* len,
-                                           double* zeta, double* wall_zeta, int* cell_count_out,
-                                           int* cell_items_out, int* rebuild_flag, int* errors, bool record,
-                                           bool bin, double* slot_force, double* wall_force) {
-    double base_z = base_height(s, step, dt);
-    double f[3];
-    grain_forces<CG>(s, n, i, pred_in, ids, len, zeta, wall_zeta, base_z, dt, true, record, slot_force,
-                     wall_force, f);
+__device__ __forceinline__ void finish_grain(const Silo& s, int i, long long step, double dt, const double f[3],
+                                             const double* pred_in, double* pred_out, double* vel, double* acc,
+                                             double* theta, const double* inv_mass, const double* inv_inertia,
+                                             const double* ref_pos, int* cell_count_out, int* cell_items_out,
+                                             int* rebuild_flag, int* errors, bool bin) {
     double im = inv_mass[i];
     double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * inv_inertia[i]};
     double v[3] = {vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]};
@@ -307,6 +304,173 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
     }
 }
 
+// One step of eq. 8 for grain i (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
+// (r(t+dt), v_p), corrector, then the predictor of the following step into pred_out, which is
+// also binned into the next cell grid. `step` is the step being completed.
+template <bool CG>
+__device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long long step, double dt,
+                                           const double* pred_in, double* pred_out, double* vel, double* acc,
+                                           double* theta, const double* inv_mass, const double* inv_inertia,
+                                           const double* ref_pos, const unsigned* ids, const unsigned* len,
+                                           double* zeta, double* wall_zeta, int* cell_count_out,
+                                           int* cell_items_out, int* rebuild_flag, int* errors, bool record,
+                                           bool bin, double* slot_force, double* wall_force) {
+    double base_z = base_height(s, step, dt);
+    double f[3];
+    grain_forces<CG>(s, n, i, pred_in, ids, len, zeta, wall_zeta, base_z, dt, true, record, slot_force,
+                     wall_force, f);
+    finish_grain<CG>(s, i, step, dt, f, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
+                     cell_count_out, cell_items_out, rebuild_flag, errors, bin);
+}
+
+// grain_forces with LANES threads per grain (a group of LANES consecutive lanes of one warp;
+// `lane` its rank): slot k is evaluated by lane k % LANES, wall w by lane w % LANES, all at
+// once; then every lane of the group adds the contributions in grain_forces' order (slots in
+// ascending order, then left wall, right wall, base), passed round the group by warp shuffles,
+// and only those of real contacts, as grain_forces does. The same operations on the same
+// values in the same order: the same bits. Each slot's and wall's history and records are
+// written by the lane that evaluated it.
+template <int LANES>
+__device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int lane, unsigned gmask,
+                                             const double* pred, const unsigned* ids, const unsigned* len,
+                                             double* zeta, double* wall_zeta, double base_z, double dt_hist,
+                                             bool record, double* slot_force, double* wall_force, double* out) {
+    constexpr int R = (SLOTS + LANES - 1) / LANES;
+    const Row me = ldrow<false>(pred + 6 * (size_t)i);
+    const double px = me.x, pz = me.z, vx = me.vx, vz = me.vz, w = me.w, ri = me.r;
+    const unsigned l = len[i];
+    double cx[R], cz[R], ct[R];
+    bool hit[R];
+#pragma unroll
+    for (int r = 0; r < R; ++r) {
+        const unsigned k = (unsigned)(r * LANES + lane);
+        hit[r] = false;
+        cx[r] = cz[r] = ct[r] = 0.0;
+        if (k < l) {
+            const size_t slot = (size_t)k * n + i;
+            const Row q = ldrow<false>(pred + 6 * (size_t)ids[slot]);
+            const double z_old = zeta[slot];
+            double z = z_old;
+            double f_n, f_s, nx, nz;
+            if (grain_contact(s, dt_hist, q.x - px, q.z - pz, vx - q.vx, vz - q.vz, w, q.w, ri, q.r, &z, &f_n,
+                              &f_s, &nx, &nz)) {
+                cx[r] = -f_n * nx - f_s * nz;
+                cz[r] = -f_n * nz + f_s * nx;
+                ct[r] = ri * f_s;
+                hit[r] = true;
+                if (record) { slot_force[2 * slot] = cx[r]; slot_force[2 * slot + 1] = cz[r]; }
+            } else {
+                z = 0.0;
+                if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
+            }
+            if (z != z_old) zeta[slot] = z;
+        }
+    }
+    // Walls, as in grain_forces, wall k by lane k % LANES.
+    constexpr int RW = (3 + LANES - 1) / LANES;
+    double wxs[RW], wzs[RW], wts[RW];
+    bool whit[RW];
+#pragma unroll
+    for (int r = 0; r < RW; ++r) {
+        const int k = r * LANES + lane;
+        whit[r] = false;
+        wxs[r] = wzs[r] = wts[r] = 0.0;
+        if (k < 3) {
+            const size_t slot = (size_t)k * n + i;
+            // grain_forces' gaps[k], vns[k], vts[k], selected (k is not known at compile time)
+            const double gap = k == 0 ? px : (k == 1 ? s.width - px : pz - base_z);
+            const double vn = k == 0 ? -vx : (k == 1 ? vx : -(vz - s.base_v));
+            const double vt = k == 0 ? -vz : (k == 1 ? vz : vx);
+            double f_n = 0.0, f_s = 0.0;
+            if (gap >= ri + s.skin) {
+                if (record) { wall_force[2 * slot] = 0.0; wall_force[2 * slot + 1] = 0.0; }
+            } else {
+                const double z_wall = wall_zeta[slot];
+                double z = z_wall;
+                if (wall_contact(s, dt_hist, gap, vn, vt, w, ri, &z, &f_n, &f_s)) {
+                    wxs[r] = k == 0 ? f_n : (k == 1 ? -f_n : f_s);
+                    wzs[r] = k == 0 ? -f_s : (k == 1 ? f_s : f_n);
+                    wts[r] = ri * f_s;
+                    whit[r] = true;
+                } else {
+                    z = 0.0;
+                }
+                if (z != z_wall) wall_zeta[slot] = z;
+                if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
+            }
+        }
+    }
+    // The sums, in grain_forces' order, by every lane of the group.
+    double fx = 0.0, fz = 0.0, tq = 0.0;
+#pragma unroll
+    for (int r = 0; r < R; ++r) {
+        if ((unsigned)(r * LANES) >= l) break;  // the same for the whole group
+#pragma unroll
+        for (int j = 0; j < LANES; ++j) {
+            const double a = __shfl_sync(gmask, cx[r], j, LANES);
+            const double b = __shfl_sync(gmask, cz[r], j, LANES);
+            const double c = __shfl_sync(gmask, ct[r], j, LANES);
+            const bool h = __shfl_sync(gmask, (int)hit[r], j, LANES) != 0;
+            if ((unsigned)(r * LANES + j) < l && h) { fx += a; fz += b; tq += c; }
+        }
+    }
+#pragma unroll
+    for (int k = 0; k < 3; ++k) {
+        const int r = k / LANES, j = k % LANES;
+        const double a = __shfl_sync(gmask, wxs[r], j, LANES);
+        const double b = __shfl_sync(gmask, wzs[r], j, LANES);
+        const double c = __shfl_sync(gmask, wts[r], j, LANES);
+        const bool h = __shfl_sync(gmask, (int)whit[r], j, LANES) != 0;
+        if (h) { fx += a; fz += b; tq += c; }
+    }
+    out[0] = fx;
+    out[1] = fz;
+    out[2] = tq;
+}
+
+// dem_step with LANES threads per grain (SILO_CUDA_LANES): the forces by lanes_forces, the rest
+// of the step by the group's first lane. Launched with LANES × n threads.
+template <int LANES>
+__device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const int* RS silo_of,
+                                           const long long* RS counter, int k_in_batch, double dt,
+                                           const double* RS pred_in, double* RS pred_out, double* RS vel,
+                                           double* RS acc, double* RS theta, const double* RS inv_mass,
+                                           const double* RS inv_inertia, const double* RS ref_pos,
+                                           const unsigned* RS ids, const unsigned* RS len, double* RS zeta,
+                                           double* RS wall_zeta, int* RS cell_count_out, int* RS cell_items_out,
+                                           int* RS rebuild_flag, int* RS errors, int record, int bin,
+                                           double* RS slot_force, double* RS wall_force) {
+    const int t = blockIdx.x * blockDim.x + threadIdx.x;
+    const int i = t / LANES, lane = t % LANES;
+    // Whole groups leave together (blockDim is a multiple of 32, so a group never straddles a
+    // warp), so the shuffles' groups are always complete.
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
+    const unsigned gmask = ((1u << LANES) - 1u) << ((threadIdx.x % 32) / LANES * LANES);
+    const long long step = *counter + k_in_batch + 1;
+    const double base_z = base_height(s, step, dt);
+    double f[3];
+    lanes_forces<LANES>(s, n, i, lane, gmask, pred_in, ids, len, zeta, wall_zeta, base_z, dt, record != 0,
+                        slot_force, wall_force, f);
+    if (lane != 0) return;
+    finish_grain<false>(s, i, step, dt, f, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
+                        cell_count_out, cell_items_out, rebuild_flag, errors, bin != 0);
+}
+
+#define DEM_STEP_LANES(NAME, LANES)                                                                              \
+    extern "C" __global__ void STEP_REGS NAME(                                                                  \
+        int n, const Silo* RS silos, const int* RS silo_of, const long long* RS counter, int k_in_batch,       \
+        double dt, const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc,              \
+        double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, const double* RS ref_pos,   \
+        const unsigned* RS ids, const unsigned* RS len, double* RS zeta, double* RS wall_zeta,                 \
+        int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, int* RS errors, int record,      \
+        int bin, double* RS slot_force, double* RS wall_force) {                                               \
+        step_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta,      \
+                          inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out,           \
+                          cell_items_out, rebuild_flag, errors, record, bin, slot_force, wall_force);          \
+    }
+
 // One step for every grain; `step` = counter + k + 1 is the step being completed. bin = 0
 // (lazy binning, large systems): the new centres are binned by dem_bin_due, only when a rebuild
 // is due, instead of at every step.
@@ -316,7 +480,6 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
 // compiler may load ahead of stores and through the read-only cache. Only the order of memory
 // operations changes, never the arithmetic. (dem_steps_coop, which writes in one step what it
 // reads in the next, keeps plain pointers.)
-#define RS __restrict__
 extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const int* RS silo_of,
                                     const long long* RS counter, int k_in_batch, double dt,
                                     const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc,
@@ -334,6 +497,9 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
                       len, zeta, wall_zeta, cell_count_out, cell_items_out, rebuild_flag, errors, record != 0,
                       bin != 0, slot_force, wall_force);
 }
+
+DEM_STEP_LANES(dem_step_l2, 2)
+DEM_STEP_LANES(dem_step_l4, 4)
 
 // Bins the centres in `pred` (used after an upload).
 extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of, const double* pred,
