@@ -31,17 +31,24 @@ for what in "$@"; do
       grep -hE "^ab|tiled|test result|FAILED|passed|ncu:" "$w"/part-*.txt | cut -c1-200
       tar czf "$out/issue15.tgz" -C "$out" issue15 && rm -rf "$w" ;;
     issue27)
-      # Everything issue 27 needs from one lease, returned as $OUT/issue27.tgz: the staged build
-      # against the previous one (.gpu/gpu-bench-old) on the same settled states, alternated
-      # three rounds (ab27.json: one line a run; same kinetic energy = same trajectory), the
-      # new build's settings by size (ab-settings.json, gpu-bench --ab), and Nsight Compute on
-      # four launches of each step kernel of the 1 024 000-grain system (ncu27.txt).
+      # Everything issue 27 needs from one lease, most valuable first, each part bounded by what
+      # is left of ISSUE27_SECONDS (default 560) so the archive is always written, returned as
+      # $OUT/issue27.tgz: the staged build against the previous one (.gpu/gpu-bench-old) on the
+      # same settled states, alternated three rounds (ab27.json: one line a run; the same
+      # kinetic energy = the same trajectory); the physics tests on the default paths and on the
+      # large systems' path (tests.log, tests-large.log); the new build's settings by size
+      # (ab-settings.json, gpu-bench --ab); Nsight Compute on four launches of each step kernel
+      # of the 1 024 000-grain system (ncu27.txt); the tests with 4 threads a grain if time is left.
       w="$out/issue27"; mkdir -p "$w"
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
+      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
+      # bound T: T seconds, or what is left before the deadline (at least 1).
+      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
+      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
       # The states, settled once by the staged build: grains, width [cm], settle [s].
       for g in "4000 20 0.5" "16000 40 0.5" "64000 80 1.0"; do
         set -- $g
-        timeout 120 $B --grains $1 --width $2 --settle $3 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27 settle $1"
+        timeout $(bound 120) $B --grains $1 --width $2 --settle $3 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27 settle $1"
       done
       # grains, width, timed steps, tiles (64 000 × 16 = 1 024 000 grains, relaxed 20 000 steps).
       systems=("4000 20 20000 1" "16000 40 20000 1" "64000 80 20000 1" "64000 80 2000 16")
@@ -49,31 +56,43 @@ for what in "$@"; do
         for b in $O $B; do
           for g in "${systems[@]}"; do
             set -- $g
+            enough 30 || continue
             printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27.json"
-            timeout 120 $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27.json" 2>> "$w/ab27.log"; check "issue27 ab $b $1×$4"
+            timeout $(bound 120) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27.json" 2>> "$w/ab27.log"; check "issue27 ab $b $1×$4"
             echo "}" >> "$w/ab27.json"
           done
         done
       done
+      grep -hE "particle-steps" "$w/ab27.log" | cut -c1-160 | tail -8
+      # The physics tests (CUDA against the CPU, bitwise) on the default paths, then on the
+      # large systems' path forced for every system.
+      SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27 physics (defaults)"
+      grep -E "test result|FAILED|panicked" "$w/tests.log" | head -5
+      env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=plain SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27 physics (large path)"
+      grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -5
       # The new build's choices by size, each against the alternatives (three rounds each).
       ab() { local g=$1 wd=$2 k=$3 t=$4; shift 4
         for v in "$@"; do
-          timeout 150 $B --grains $g --width $wd --steps $k --tile $t --relax 20000 --state "$w/state-$g.json" --ab "$v" >> "$w/ab-settings.json" 2>> "$w/ab-settings.log"; check "issue27 --ab $v at $g×$t"
+          enough 40 || continue
+          timeout $(bound 150) $B --grains $g --width $wd --steps $k --tile $t --relax 20000 --state "$w/state-$g.json" --ab "$v" >> "$w/ab-settings.json" 2>> "$w/ab-settings.log"; check "issue27 --ab $v at $g×$t"
         done; }
+      ab 64000 80 2000 16 SILO_CUDA_LANES=1,2,4 SILO_CUDA_MAXREG=80,0,96 SILO_CUDA_GATHER=plain,ahead SILO_CUDA_BIN=due,every
       ab 4000 20 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,plain
       ab 64000 80 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,plain SILO_CUDA_BIN=every,due SILO_CUDA_MAXREG=0,80
-      ab 64000 80 5000 4 SILO_CUDA_BIN=due,every SILO_CUDA_MAXREG=80,0 SILO_CUDA_GATHER=plain,ahead
-      ab 64000 80 2000 16 SILO_CUDA_LANES=1,2,4 SILO_CUDA_MAXREG=80,0,96,64 SILO_CUDA_GATHER=plain,ahead SILO_CUDA_BIN=due,every
-      grep -hE "particle-steps" "$w/ab27.log" | cut -c1-160 | tail -8
+      ab 64000 80 5000 4 SILO_CUDA_BIN=due,every SILO_CUDA_MAXREG=80,0
       grep -hE "^ab " "$w/ab-settings.log" | cut -c1-200
       # Nsight Compute: four launches of each step kernel, the default path at 1 024 000 grains.
       N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
-      if [ -z "$N" ]; then echo "ncu: not found" | tee "$w/ncu27.txt"; else
-        timeout 200 "$N" --clock-control none --profile-from-start off -k regex:"dem_step|dem_build|dem_bin_due" --launch-count 12 \
+      if [ -z "$N" ]; then echo "ncu: not found" | tee "$w/ncu27.txt"; elif enough 60; then
+        timeout $(bound 150) "$N" --clock-control none --profile-from-start off -k regex:"dem_step|dem_build|dem_bin_due" --launch-count 12 \
           --section SpeedOfLight --section MemoryWorkloadAnalysis --section Occupancy --section WarpStateStats --section LaunchStats \
           --metrics dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,gpu__time_duration.sum,l1tex__t_sectors_pipe_lsu_mem_global_op_ld.sum,l1tex__t_requests_pipe_lsu_mem_global_op_ld.sum,l1tex__t_sector_hit_rate.pct \
           $B --grains 64000 --width 80 --tile 16 --relax 2000 --steps 20 --state "$w/state-64000.json" --profile > "$w/ncu27.txt" 2>&1; check "issue27 ncu"
-        grep -E "^  dem_[a-z_]+|dram__bytes|gpu__time|DRAM Throughput|Achieved Occupancy|Registers Per|==PROF==|==ERR" "$w/ncu27.txt" | cut -c1-150 | head -60
+        grep -E "^  dem_[a-z_0-9]+|dram__bytes|gpu__time|DRAM Throughput|Achieved Occupancy|Registers Per|==PROF==|==ERR" "$w/ncu27.txt" | cut -c1-150 | head -60
+      fi
+      if enough 100; then
+        env SILO_CUDA_LANES=4 SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-lanes.log"; check "issue27 physics (4 threads a grain)"
+        grep -E "test result|FAILED|panicked" "$w/tests-lanes.log" | head -5
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27.tgz" -C "$out" issue27 && rm -rf "$w" ;;
