@@ -41,6 +41,9 @@ for what in "$@"; do
       # of the 1 024 000-grain system (ncu27.txt); the tests with 4 threads a grain if time is left.
       w="$out/issue27"; mkdir -p "$w"
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
+      # The new build runs with the by-size choices (auto), which become the defaults once
+      # their tests below pass on a card; the old one with its defaults.
+      export SILO_CUDA_BIN=auto SILO_CUDA_MAXREG=auto SILO_CUDA_GATHER=auto
       deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
       # bound T: T seconds, or what is left before the deadline (at least 1).
       bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
@@ -64,11 +67,11 @@ for what in "$@"; do
         done
       done
       grep -hE "particle-steps" "$w/ab27.log" | cut -c1-160 | tail -8
-      # The physics tests (CUDA against the CPU, bitwise) on the default paths, then on the
-      # large systems' path forced for every system.
-      SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27 physics (defaults)"
+      # The physics tests (CUDA against the CPU, bitwise) on the by-size paths (their systems are
+      # small: ahead gathers), then on the large systems' path forced for every system.
+      SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27 physics (auto: ahead gathers for these sizes)"
       grep -E "test result|FAILED|panicked" "$w/tests.log" | head -5
-      env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=plain SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27 physics (large path)"
+      env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27 physics (large path)"
       grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -5
       # The new build's choices by size, each against the alternatives (three rounds each).
       ab() { local g=$1 wd=$2 k=$3 t=$4; shift 4
@@ -76,9 +79,9 @@ for what in "$@"; do
           enough 40 || continue
           timeout $(bound 150) $B --grains $g --width $wd --steps $k --tile $t --relax 20000 --state "$w/state-$g.json" --ab "$v" >> "$w/ab-settings.json" 2>> "$w/ab-settings.log"; check "issue27 --ab $v at $g×$t"
         done; }
-      ab 64000 80 2000 16 SILO_CUDA_LANES=1,2,4 SILO_CUDA_MAXREG=80,0,96 SILO_CUDA_GATHER=plain,ahead SILO_CUDA_BIN=due,every
-      ab 4000 20 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,plain
-      ab 64000 80 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,plain SILO_CUDA_BIN=every,due SILO_CUDA_MAXREG=0,80
+      ab 64000 80 2000 16 SILO_CUDA_LANES=1,2,4 SILO_CUDA_MAXREG=80,0,96 SILO_CUDA_GATHER=vector,ahead,scalar SILO_CUDA_BIN=due,every
+      ab 4000 20 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,vector,scalar
+      ab 64000 80 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,vector,scalar SILO_CUDA_BIN=every,due SILO_CUDA_MAXREG=0,80
       ab 64000 80 5000 4 SILO_CUDA_BIN=due,every SILO_CUDA_MAXREG=80,0
       grep -hE "^ab " "$w/ab-settings.log" | cut -c1-200
       # Nsight Compute: four launches of each step kernel, the default path at 1 024 000 grains.
@@ -129,7 +132,7 @@ for what in "$@"; do
     tests-large)
       # The physics tests (CUDA against the CPU, bitwise) on the large systems' path, forced
       # for every system: lazy binning, the register cap, plain gathers.
-      env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=plain SILO_TEST_BACKENDS=cuda timeout ${TEST_TIMEOUT:-400} ./.gpu/physics --test-threads 8 2>&1 | tail -30 | tee -a "$out/tests-large.log"; check "physics (tests-large)" ;;
+      env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout ${TEST_TIMEOUT:-400} ./.gpu/physics --test-threads 8 2>&1 | tail -30 | tee -a "$out/tests-large.log"; check "physics (tests-large)" ;;
     tests)
       # The quick per-function parity test first, so a short lease still runs it.
       timeout 60 ./.gpu/silo_cuda-lib --nocapture 2>&1 | tail -40 | tee "$out/tests.log"; check silo_cuda-lib

@@ -50,15 +50,28 @@ pub(crate) struct SiloParams {
 unsafe impl DeviceRepr for SiloParams {}
 const _: () = assert!(size_of::<SiloParams>() == 160 && align_of::<SiloParams>() == 8);
 
+/// How `dem_step` gathers its partners (SILO_CUDA_GATHER).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Gather {
+    /// Plain pointers, six scalar loads a predictor row, one list slot at a time.
+    #[default]
+    Scalar,
+    /// Pointers `__restrict__` (loads may move ahead of stores and go through the read-only
+    /// cache) and a row as three 16-byte loads.
+    Vector,
+    /// Vector, and the next slot's row and ζ loaded before the current slot is evaluated
+    /// (latency hidden at the price of registers).
+    Ahead,
+}
+
 /// How the step kernels are built (a compilation of the module each; the arithmetic is the same
-/// in every one, only registers and the order of loads differ).
+/// in every one, only registers and the order and width of loads differ).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Variant {
     /// Register cap of `dem_step` and `dem_build` (0: the compiler's choice).
     pub maxreg: u32,
-    /// Whether `dem_step` loads the next list slot's partner row and ζ before evaluating the
-    /// current one (latency hidden at the price of registers).
-    pub gather_ahead: bool,
+    /// How `dem_step` gathers.
+    pub gather: Gather,
 }
 
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
@@ -70,6 +83,7 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DMAX_CUTS={MAX_CUTS}"),
         format!("-DSILO_PARAMS_SIZE={}", std::mem::size_of::<SiloParams>()),
         format!("-DSTEP_MAXNREG={}", v.maxreg),
-        format!("-DGATHER_AHEAD={}", v.gather_ahead as u32),
+        format!("-DSTEP_VECTOR={}", (v.gather != Gather::Scalar) as u32),
+        format!("-DGATHER_AHEAD={}", (v.gather == Gather::Ahead) as u32),
     ]
 }

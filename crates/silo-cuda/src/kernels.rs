@@ -1,6 +1,6 @@
 //! The kernel source and its NVRTC compilation (cached per process).
 
-pub use crate::abi::Variant;
+pub use crate::abi::{Gather, Variant};
 use cudarc::nvrtc::{CompileOptions, Ptx, compile_ptx_with_opts};
 use std::sync::Mutex;
 
@@ -24,7 +24,7 @@ pub fn nvrtc_available() -> bool {
 static CACHE: Mutex<Vec<((String, Variant), String)>> = Mutex::new(Vec::new());
 
 /// Compiles [`KERNEL_SOURCE`] to PTX for `arch` (e.g. "compute_90"), with the options the
-/// backend uses (the default [`Variant`]: no register cap, plain gathers), and caches the
+/// backend uses (the default [`Variant`]: no register cap, scalar gathers), and caches the
 /// result per architecture. Errors carry NVRTC's log.
 pub fn compile_ptx(arch: &str) -> Result<String, String> {
     compile_ptx_with(arch, Variant::default())
@@ -154,7 +154,7 @@ mod tests {
             "compute_90",
             Variant {
                 maxreg: 80,
-                gather_ahead: false,
+                gather: Gather::Scalar,
             },
         )
         .unwrap_or_else(|e| panic!("{e}"));
@@ -169,21 +169,12 @@ mod tests {
             );
         }
         assert!(!capped_entry("dem_steps_coop").contains(".maxnreg"));
-        // SILO_CUDA_GATHER=ahead changes the order of dem_step's loads, not its operations: the
-        // same kinds of floating-point instruction (their static counts differ with the loop's
-        // shape), none contracted; that the results are the same bits is the GPU tests' job
-        // (scripts/gpu-run.sh). SILO_PTX_AHEAD_OUT=FILE keeps the PTX.
-        let ahead = compile_ptx_with(
-            "compute_90",
-            Variant {
-                maxreg: 0,
-                gather_ahead: true,
-            },
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
-        if let Ok(path) = std::env::var("SILO_PTX_AHEAD_OUT") {
-            std::fs::write(&path, &ahead).unwrap_or_else(|e| panic!("writing {path}: {e}"));
-        }
+        // SILO_CUDA_GATHER=vector and =ahead change the order and width of dem_step's loads, not
+        // its operations: the same kinds of floating-point instruction (their static counts
+        // differ with the loop's shape), none contracted; that the results are the same bits is
+        // the GPU tests' job (scripts/gpu-run.sh). Scalar (the default) has neither restricted
+        // pointers (read-only-cache loads) nor 16-byte loads. SILO_PTX_AHEAD_OUT=FILE keeps the
+        // ahead PTX.
         fn flops(e: &str) -> Vec<&str> {
             let mut ops: Vec<&str> = e
                 .split_whitespace()
@@ -196,15 +187,36 @@ mod tests {
             ops.dedup();
             ops
         }
-        let ahead_step = entry_of(&ahead, "dem_step");
+        let scalar_step = entry("dem_step");
         assert!(
-            !ahead_step.contains("fma.rn.f64"),
-            "a multiply-add in the ahead gathers"
+            !scalar_step.contains("ld.global.nc") && !scalar_step.contains(".v2.f64"),
+            "the default gathers are not the scalar ones"
         );
-        assert_eq!(
-            flops(&ahead_step),
-            flops(&entry("dem_step")),
-            "the ahead gathers changed dem_step's arithmetic"
-        );
+        for (gather, path) in [
+            (Gather::Vector, None),
+            (Gather::Ahead, std::env::var("SILO_PTX_AHEAD_OUT").ok()),
+        ] {
+            let ptx = compile_ptx_with("compute_90", Variant { maxreg: 0, gather })
+                .unwrap_or_else(|e| panic!("{e}"));
+            if let Some(path) = path {
+                std::fs::write(&path, &ptx).unwrap_or_else(|e| panic!("writing {path}: {e}"));
+            }
+            for k in ["dem_step", "dem_step_l2", "dem_step_l4"] {
+                let e = entry_of(&ptx, k);
+                assert!(
+                    !e.contains("fma.rn.f64"),
+                    "a multiply-add in {k} ({gather:?})"
+                );
+                assert!(
+                    e.contains("ld.global.nc.v2.f64"),
+                    "{k} ({gather:?}) reads rows without 16-byte read-only loads"
+                );
+                assert_eq!(
+                    flops(&e),
+                    flops(&entry(k)),
+                    "{gather:?} changed {k}'s arithmetic"
+                );
+            }
+        }
     }
 }

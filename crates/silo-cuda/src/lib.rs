@@ -15,7 +15,7 @@ mod kernels;
 pub mod parity;
 
 pub use ensemble::{CudaBackend, CudaEnsemble, Stepping};
-pub use kernels::{KERNEL_SOURCE, Variant, compile_ptx, compile_ptx_with, nvrtc_available};
+pub use kernels::{Gather, KERNEL_SOURCE, Variant, compile_ptx, compile_ptx_with, nvrtc_available};
 
 /// What can go wrong on the GPU. Travels through the engine as `DemError::Device`, whole.
 #[derive(Debug, thiserror::Error)]

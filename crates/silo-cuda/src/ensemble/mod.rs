@@ -262,7 +262,7 @@ impl CudaEnsemble {
     }
 
     /// The launch path and the step kernels' variant in one line (benchmarks' diagnostics):
-    /// e.g. `graph (two kernels a step), lazy binning, 80 registers, plain gathers`.
+    /// e.g. `graph (two kernels a step), lazy binning, 80 registers, vector gathers`.
     pub fn path(&self) -> String {
         format!(
             "{}, {}, {}, {} gathers",
@@ -276,10 +276,10 @@ impl CudaEnsemble {
                 0 => "registers uncapped".to_string(),
                 r => format!("{r} registers"),
             },
-            if self.variant.gather_ahead {
-                "ahead"
-            } else {
-                "plain"
+            match self.variant.gather {
+                crate::kernels::Gather::Scalar => "scalar",
+                crate::kernels::Gather::Vector => "vector",
+                crate::kernels::Gather::Ahead => "ahead",
             }
         ) + &if self.lanes > 1 {
             format!(", {} threads a grain", self.lanes)

@@ -8,6 +8,7 @@
 //! register cap [`LARGE_MAXREG`]). docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
+use crate::kernels::Gather;
 
 /// Largest system (grains, all silos) stepped by the cooperative kernel unless SILO_CUDA_COOP=1:
 /// below it a step is latency-bound and one launch per advance beats two graph nodes per step.
@@ -93,24 +94,22 @@ impl MaxRegSetting {
     }
 }
 
-/// How dem_step gathers its partners (SILO_CUDA_GATHER: plain, ahead or auto).
+/// How dem_step gathers its partners (SILO_CUDA_GATHER: scalar, vector, ahead or auto).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum GatherSetting {
-    /// One slot at a time.
-    Plain,
-    /// The next slot's row and ζ loaded before the current slot is evaluated.
-    Ahead,
-    /// Ahead up to [`LARGE_ABOVE`] grains, plain above.
+    /// This way for every system.
+    Fixed(Gather),
+    /// Ahead up to [`LARGE_ABOVE`] grains, vector above.
     Auto,
 }
 
 impl GatherSetting {
-    /// Whether an ensemble of `grains` loads its gathers ahead.
-    pub(super) fn ahead(self, grains: usize) -> bool {
+    /// How an ensemble of `grains` gathers.
+    pub(super) fn gather(self, grains: usize) -> Gather {
         match self {
-            GatherSetting::Plain => false,
-            GatherSetting::Ahead => true,
-            GatherSetting::Auto => grains <= LARGE_ABOVE,
+            GatherSetting::Fixed(g) => g,
+            GatherSetting::Auto if grains <= LARGE_ABOVE => Gather::Ahead,
+            GatherSetting::Auto => Gather::Vector,
         }
     }
 }
@@ -118,9 +117,13 @@ impl GatherSetting {
 /// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
 const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
-/// The setting used where SILO_CUDA_BIN is unset (lazy binning passed the GPU tests on a card:
-/// scripts/gpu-run.sh tests-lazy).
-const BIN_DEFAULT: BinSetting = BinSetting::Auto;
+/// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
+/// the paths that have passed the GPU tests on a card (every-step binning, no register cap,
+/// scalar gathers) until the by-size choices (auto) have too (scripts/gpu-run.sh issue27
+/// runs the physics tests on both; docs/performance.md says which ran).
+const BIN_DEFAULT: BinSetting = BinSetting::Every;
+const MAXREG_DEFAULT: MaxRegSetting = MaxRegSetting::Fixed(0);
+const GATHER_DEFAULT: GatherSetting = GatherSetting::Fixed(Gather::Scalar);
 
 /// Reads SILO_CUDA_COOP's value (None: unset).
 pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, CudaError> {
@@ -166,11 +169,11 @@ pub(super) fn block_setting(
     }
 }
 
-/// Reads SILO_CUDA_MAXREG (None: unset, auto): the register cap of the step kernels, 0 (the
+/// Reads SILO_CUDA_MAXREG (None: unset): the register cap of the step kernels, 0 (the
 /// compiler's choice), a multiple of 8 from 32 to 248, or auto (by size).
 pub(super) fn maxreg_setting(v: Option<&str>) -> std::result::Result<MaxRegSetting, CudaError> {
     let Some(v) = v.map(str::trim).filter(|v| !v.is_empty()) else {
-        return Ok(MaxRegSetting::Auto);
+        return Ok(MAXREG_DEFAULT);
     };
     if v == "auto" {
         return Ok(MaxRegSetting::Auto);
@@ -183,14 +186,16 @@ pub(super) fn maxreg_setting(v: Option<&str>) -> std::result::Result<MaxRegSetti
     }
 }
 
-/// Reads SILO_CUDA_GATHER (None: unset, auto).
+/// Reads SILO_CUDA_GATHER (None: unset).
 pub(super) fn gather_setting(v: Option<&str>) -> std::result::Result<GatherSetting, CudaError> {
     match v.map(str::trim) {
-        None | Some("") | Some("auto") => Ok(GatherSetting::Auto),
-        Some("plain") => Ok(GatherSetting::Plain),
-        Some("ahead") => Ok(GatherSetting::Ahead),
+        None | Some("") => Ok(GATHER_DEFAULT),
+        Some("auto") => Ok(GatherSetting::Auto),
+        Some("scalar") => Ok(GatherSetting::Fixed(Gather::Scalar)),
+        Some("vector") => Ok(GatherSetting::Fixed(Gather::Vector)),
+        Some("ahead") => Ok(GatherSetting::Fixed(Gather::Ahead)),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_GATHER={other}: use plain (one list slot at a time), ahead (the next slot loaded while one is evaluated) or auto (ahead for small systems)"
+            "SILO_CUDA_GATHER={other}: use scalar (plain pointers, scalar loads), vector (restricted pointers, 16-byte row loads), ahead (vector, the next list slot loaded while one is evaluated) or auto (ahead for small systems, vector for large)"
         ))),
     }
 }
@@ -238,7 +243,7 @@ mod tests {
         assert!(CoopSetting::On.wanted(usize::MAX) && !CoopSetting::Off.wanted(1));
         assert!(BinSetting::Auto.lazy(LARGE_ABOVE + 1) && !BinSetting::Auto.lazy(LARGE_ABOVE));
         assert!(BinSetting::Due.lazy(1) && !BinSetting::Every.lazy(usize::MAX));
-        assert_eq!(maxreg_setting(None).unwrap(), MaxRegSetting::Auto);
+        assert_eq!(maxreg_setting(None).unwrap(), MAXREG_DEFAULT);
         assert_eq!(maxreg_setting(Some("auto")).unwrap(), MaxRegSetting::Auto);
         assert_eq!(
             maxreg_setting(Some(" 80")).unwrap(),
@@ -248,21 +253,27 @@ mod tests {
         assert_eq!(MaxRegSetting::Auto.cap(LARGE_ABOVE), 0);
         assert_eq!(MaxRegSetting::Auto.cap(LARGE_ABOVE + 1), LARGE_MAXREG);
         assert_eq!(MaxRegSetting::Fixed(96).cap(1), 96);
-        assert_eq!(gather_setting(None).unwrap(), GatherSetting::Auto);
-        assert_eq!(gather_setting(Some("plain")).unwrap(), GatherSetting::Plain);
+        assert_eq!(gather_setting(None).unwrap(), GATHER_DEFAULT);
+        assert_eq!(gather_setting(Some("auto")).unwrap(), GatherSetting::Auto);
+        assert_eq!(
+            gather_setting(Some("scalar")).unwrap(),
+            GatherSetting::Fixed(Gather::Scalar)
+        );
         assert_eq!(
             gather_setting(Some(" ahead")).unwrap(),
-            GatherSetting::Ahead
+            GatherSetting::Fixed(Gather::Ahead)
         );
         let e = gather_setting(Some("fast")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_GATHER=fast") && e.contains("ahead"),
             "{e}"
         );
-        assert!(
-            GatherSetting::Auto.ahead(LARGE_ABOVE) && !GatherSetting::Auto.ahead(LARGE_ABOVE + 1)
+        assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE), Gather::Ahead);
+        assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE + 1), Gather::Vector);
+        assert_eq!(
+            GatherSetting::Fixed(Gather::Vector).gather(1),
+            Gather::Vector
         );
-        assert!(GatherSetting::Ahead.ahead(usize::MAX) && !GatherSetting::Plain.ahead(1));
         assert_eq!(lanes_setting(None).unwrap(), 1);
         assert_eq!(lanes_setting(Some("4")).unwrap(), 4);
         let e = lanes_setting(Some("3")).unwrap_err().to_string();

@@ -66,7 +66,7 @@ impl CudaEnsemble {
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
         let variant = Variant {
             maxreg: maxreg.cap(grains),
-            gather_ahead: gather.ahead(grains),
+            gather: gather.gather(grains),
         };
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not

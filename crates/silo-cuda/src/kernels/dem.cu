@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -41,8 +41,14 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 #define STEP_REGS
 #endif
 
-// __restrict__, for the per-step kernels' pointers (see dem_step).
+// STEP_VECTOR (SILO_CUDA_GATHER=vector, ahead; -D from the Rust side): the per-step kernels'
+// pointers __restrict__ (see dem_step) and predictor rows read as 16-byte loads (ldrow). 0: plain
+// pointers and scalar loads. Only the order and width of memory operations change.
+#if STEP_VECTOR
 #define RS __restrict__
+#else
+#define RS
+#endif
 
 // Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
 // [3] escaped grain, [5] grain that moved more than half the skin in one step; each INT_MAX
@@ -63,16 +69,20 @@ template <bool CG> __device__ __forceinline__ int ldi(const int* p) {
     else return *p;
 }
 
-// A grain's 48-byte predictor row (x, z, v_x, v_z, ω, R) as three 16-byte loads (rows start
-// 16-byte aligned: 6 doubles each from an allocation's start). Half the load instructions of six
-// scalar loads, the same values.
+// A grain's 48-byte predictor row (x, z, v_x, v_z, ω, R): with STEP_VECTOR three 16-byte loads
+// (rows start 16-byte aligned: 6 doubles each from an allocation's start), half the load
+// instructions of six scalar loads; the same values either way.
 struct Row { double x, z, vx, vz, w, r; };
 template <bool CG> __device__ __forceinline__ Row ldrow(const double* p) {
+#if STEP_VECTOR
     const double2* q = reinterpret_cast<const double2*>(p);
     double2 a, b, c;
     if constexpr (CG) { a = __ldcg(q); b = __ldcg(q + 1); c = __ldcg(q + 2); }
     else { a = q[0]; b = q[1]; c = q[2]; }
     return Row{a.x, a.y, b.x, b.y, c.x, c.y};
+#else
+    return Row{ldd<CG>(p), ldd<CG>(p + 1), ldd<CG>(p + 2), ldd<CG>(p + 3), ldd<CG>(p + 4), ldd<CG>(p + 5)};
+#endif
 }
 
 // mirrors silo_dem::contact::normal_force
@@ -475,7 +485,7 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
 // (lazy binning, large systems): the new centres are binned by dem_bin_due, only when a rebuild
 // is due, instead of at every step.
 //
-// Every pointer is __restrict__: no two of them overlap, and what is read here is written by
+// With STEP_VECTOR every pointer is __restrict__ (RS): no two of them overlap, and what is read here is written by
 // no other thread of the launch (the rows read are pred_in, the rows written pred_out), so the
 // compiler may load ahead of stores and through the read-only cache. Only the order of memory
 // operations changes, never the arithmetic. (dem_steps_coop, which writes in one step what it
