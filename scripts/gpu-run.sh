@@ -43,7 +43,7 @@ for what in "$@"; do
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
       # The new build runs with the by-size choices (auto), which become the defaults once
       # their tests below pass on a card; the old one with its defaults.
-      export SILO_CUDA_BIN=auto SILO_CUDA_MAXREG=auto SILO_CUDA_GATHER=auto
+      auto=(SILO_CUDA_BIN=auto SILO_CUDA_MAXREG=auto SILO_CUDA_GATHER=auto)
       deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
       # bound T: T seconds, or what is left before the deadline (at least 1).
       bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
@@ -61,7 +61,8 @@ for what in "$@"; do
             set -- $g
             enough 30 || continue
             printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27.json"
-            timeout $(bound 120) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27.json" 2>> "$w/ab27.log"; check "issue27 ab $b $1×$4"
+            if [ $b = $B ]; then e=("${auto[@]}"); else e=(SILO_CUDA_BIN=); fi
+            env "${e[@]}" timeout $(bound 120) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27.json" 2>> "$w/ab27.log"; check "issue27 ab $b $1×$4"
             echo "}" >> "$w/ab27.json"
           done
         done
@@ -69,7 +70,7 @@ for what in "$@"; do
       grep -hE "particle-steps" "$w/ab27.log" | cut -c1-160 | tail -8
       # The physics tests (CUDA against the CPU, bitwise) on the by-size paths (their systems are
       # small: ahead gathers), then on the large systems' path forced for every system.
-      SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27 physics (auto: ahead gathers for these sizes)"
+      env "${auto[@]}" SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27 physics (auto: ahead gathers for these sizes)"
       grep -E "test result|FAILED|panicked" "$w/tests.log" | head -5
       env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27 physics (large path)"
       grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -5
@@ -77,7 +78,7 @@ for what in "$@"; do
       ab() { local g=$1 wd=$2 k=$3 t=$4; shift 4
         for v in "$@"; do
           enough 40 || continue
-          timeout $(bound 150) $B --grains $g --width $wd --steps $k --tile $t --relax 20000 --state "$w/state-$g.json" --ab "$v" >> "$w/ab-settings.json" 2>> "$w/ab-settings.log"; check "issue27 --ab $v at $g×$t"
+          env "${auto[@]}" timeout $(bound 150) $B --grains $g --width $wd --steps $k --tile $t --relax 20000 --state "$w/state-$g.json" --ab "$v" >> "$w/ab-settings.json" 2>> "$w/ab-settings.log"; check "issue27 --ab $v at $g×$t"
         done; }
       ab 64000 80 2000 16 SILO_CUDA_LANES=1,2,4 SILO_CUDA_MAXREG=80,0,96 SILO_CUDA_GATHER=vector,ahead,scalar SILO_CUDA_BIN=due,every
       ab 4000 20 20000 1 SILO_CUDA_LANES=1,2,4 SILO_CUDA_GATHER=ahead,vector,scalar
@@ -87,14 +88,14 @@ for what in "$@"; do
       # Nsight Compute: four launches of each step kernel, the default path at 1 024 000 grains.
       N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
       if [ -z "$N" ]; then echo "ncu: not found" | tee "$w/ncu27.txt"; elif enough 60; then
-        timeout $(bound 150) "$N" --clock-control none --profile-from-start off -k regex:"dem_step|dem_build|dem_bin_due" --launch-count 12 \
+        env "${auto[@]}" timeout $(bound 150) "$N" --clock-control none --profile-from-start off -k regex:"dem_step|dem_build|dem_bin_due" --launch-count 12 \
           --section SpeedOfLight --section MemoryWorkloadAnalysis --section Occupancy --section WarpStateStats --section LaunchStats \
           --metrics dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,gpu__time_duration.sum,l1tex__t_sectors_pipe_lsu_mem_global_op_ld.sum,l1tex__t_requests_pipe_lsu_mem_global_op_ld.sum,l1tex__t_sector_hit_rate.pct \
           $B --grains 64000 --width 80 --tile 16 --relax 2000 --steps 20 --state "$w/state-64000.json" --profile > "$w/ncu27.txt" 2>&1; check "issue27 ncu"
         grep -E "^  dem_[a-z_0-9]+|dram__bytes|gpu__time|DRAM Throughput|Achieved Occupancy|Registers Per|==PROF==|==ERR" "$w/ncu27.txt" | cut -c1-150 | head -60
       fi
       if enough 100; then
-        env SILO_CUDA_LANES=4 SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-lanes.log"; check "issue27 physics (4 threads a grain)"
+        env SILO_CUDA_LANES=4 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 200) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-lanes.log"; check "issue27 physics (4 threads a grain)"
         grep -E "test result|FAILED|panicked" "$w/tests-lanes.log" | head -5
       fi
       rm -f "$w"/state-*.json
