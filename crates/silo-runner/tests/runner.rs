@@ -174,6 +174,16 @@ fn an_ensemble_on_the_cpu_ends_as_the_points_alone() {
         .unwrap()
         .unwrap();
     assert_eq!(m.ensemble.unwrap()["silos"], 2);
+    // The run log says where the ensemble's wall time went.
+    let log = std::fs::read_to_string(together.path().join("small/run.log")).unwrap();
+    let line = log
+        .lines()
+        .find(|l| l.contains("ensemble of 2 on"))
+        .unwrap_or_else(|| panic!("no timing line in {log}"));
+    assert!(
+        line.contains("stepping ") && line.contains("between batches") && line.contains("advances"),
+        "{line}"
+    );
 }
 
 #[test]
