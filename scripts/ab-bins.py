@@ -16,7 +16,10 @@ from collections import defaultdict
 def main(path):
     runs = []
     with open(path) as f:
-        for line in f:
+        # gpu-run.sh writes the wrapper's opening, gpu-bench's JSON line, then the closing brace
+        # on a line of its own: join them.
+        text = f.read().replace("\n}", "}")
+        for line in text.splitlines():
             line = line.strip()
             if not line.startswith("{"):
                 continue

@@ -2,10 +2,11 @@
 //! shapes, the cooperative kernel, lazy binning, the step kernels' variant (register cap,
 //! gathers). A value outside the documented ones is an error that names the values it can take.
 //!
-//! Where a variable is unset, the choice is made by the system's size (grains of all silos):
-//! up to [`LARGE_ABOVE`] a step is latency-bound (gathers loaded ahead, centres binned in the
-//! step, the compiler's registers); above it bandwidth-bound (plain gathers, lazy binning, the
-//! register cap [`LARGE_MAXREG`]). docs/performance.md has the measurements behind each.
+//! `auto` chooses by the system's size (grains of all silos): up to [`AHEAD_UP_TO`] a step is
+//! latency-bound (gathers loaded ahead); above [`LARGE_ABOVE`] bandwidth-bound (vector gathers,
+//! lazy binning, the register cap [`LARGE_MAXREG`]). Where a variable is unset, its default is
+//! the part of that choice which has passed the GPU physics tests on a card (the `*_DEFAULT`
+//! constants below). docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
 use crate::kernels::Gather;
@@ -94,12 +95,22 @@ impl MaxRegSetting {
     }
 }
 
+/// Largest system (grains, all silos) whose gathers are loaded ahead by default: an NVIDIA H200,
+/// 2026-12-23, best of three alternated against the scalar gathers on the same state: 4 000
+/// grains 6.98 against 8.00 µs a step, 16 000 grains 7.39 against 8.19; at 64 000 grains ahead
+/// lost (12.52 against 11.89: more registers, fewer resident warps where bandwidth limits).
+pub(super) const AHEAD_UP_TO: usize = 32_768;
+
 /// How dem_step gathers its partners (SILO_CUDA_GATHER: scalar, vector, ahead or auto).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum GatherSetting {
     /// This way for every system.
     Fixed(Gather),
-    /// Ahead up to [`LARGE_ABOVE`] grains, vector above.
+    /// The default: ahead up to [`AHEAD_UP_TO`] grains, scalar above — the card-tested part of
+    /// auto.
+    Tested,
+    /// Ahead up to [`AHEAD_UP_TO`] grains, scalar up to [`LARGE_ABOVE`], vector above (the
+    /// large systems' path with lazy binning and the register cap).
     Auto,
 }
 
@@ -108,8 +119,9 @@ impl GatherSetting {
     pub(super) fn gather(self, grains: usize) -> Gather {
         match self {
             GatherSetting::Fixed(g) => g,
-            GatherSetting::Auto if grains <= LARGE_ABOVE => Gather::Ahead,
-            GatherSetting::Auto => Gather::Vector,
+            _ if grains <= AHEAD_UP_TO => Gather::Ahead,
+            GatherSetting::Auto if grains > LARGE_ABOVE => Gather::Vector,
+            _ => Gather::Scalar,
         }
     }
 }
@@ -118,12 +130,14 @@ impl GatherSetting {
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
 const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
-/// the paths that have passed the GPU tests on a card (every-step binning, no register cap,
-/// scalar gathers) until the by-size choices (auto) have too (scripts/gpu-run.sh issue27
-/// runs the physics tests on both; docs/performance.md says which ran).
+/// the paths that have passed the GPU physics tests on a card — every-step binning, no register
+/// cap, gathers ahead for small systems (19 of 19 bitwise on an H200, 2026-12-23) and scalar
+/// for the rest. The large systems' path (auto: lazy binning, 80 registers, vector gathers above
+/// [`LARGE_ABOVE`]; 1.23× at 1 024 000 grains on that H200) becomes the default once
+/// scripts/gpu-run.sh issue27's "tests-large" part has passed (the lease ended before it did).
 const BIN_DEFAULT: BinSetting = BinSetting::Every;
 const MAXREG_DEFAULT: MaxRegSetting = MaxRegSetting::Fixed(0);
-const GATHER_DEFAULT: GatherSetting = GatherSetting::Fixed(Gather::Scalar);
+const GATHER_DEFAULT: GatherSetting = GatherSetting::Tested;
 
 /// Reads SILO_CUDA_COOP's value (None: unset).
 pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, CudaError> {
@@ -195,7 +209,7 @@ pub(super) fn gather_setting(v: Option<&str>) -> std::result::Result<GatherSetti
         Some("vector") => Ok(GatherSetting::Fixed(Gather::Vector)),
         Some("ahead") => Ok(GatherSetting::Fixed(Gather::Ahead)),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_GATHER={other}: use scalar (plain pointers, scalar loads), vector (restricted pointers, 16-byte row loads), ahead (vector, the next list slot loaded while one is evaluated) or auto (ahead for small systems, vector for large)"
+            "SILO_CUDA_GATHER={other}: use scalar (plain pointers, scalar loads), vector (restricted pointers, 16-byte row loads), ahead (vector, the next list slot loaded while one is evaluated) or auto (ahead for small systems, vector for large ones)"
         ))),
     }
 }
@@ -268,8 +282,16 @@ mod tests {
             e.contains("SILO_CUDA_GATHER=fast") && e.contains("ahead"),
             "{e}"
         );
-        assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE), Gather::Ahead);
+        assert_eq!(GatherSetting::Auto.gather(AHEAD_UP_TO), Gather::Ahead);
+        assert_eq!(GatherSetting::Auto.gather(AHEAD_UP_TO + 1), Gather::Scalar);
+        assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE), Gather::Scalar);
         assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE + 1), Gather::Vector);
+        assert_eq!(GatherSetting::Tested.gather(AHEAD_UP_TO), Gather::Ahead);
+        assert_eq!(
+            GatherSetting::Tested.gather(AHEAD_UP_TO + 1),
+            Gather::Scalar
+        );
+        assert_eq!(GatherSetting::Tested.gather(usize::MAX), Gather::Scalar);
         assert_eq!(
             GatherSetting::Fixed(Gather::Vector).gather(1),
             Gather::Vector
