@@ -106,31 +106,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t0 = Instant::now();
     let mut stepping = String::from("cpu");
     let (seconds, ke, device) = if a.backend == "cuda" {
-        let mut e = silo_cuda::CudaEnsemble::new(&models, &starts)?;
-        eprintln!(
-            "{}: {} silo(s) × {} grains, L = {width} cm, {} cells; stepping: {}; settling {settle_steps} steps",
-            e.device(),
-            a.ensemble,
-            a.grains,
-            e.cells(),
-            e.path()
-        );
-        let saved = match &a.state {
+        // The settled state of --state, when its file exists, replaces the fresh fill.
+        let saved: Option<Vec<silo_dem::Snapshot>> = match &a.state {
             Some(path) if path.exists() => {
                 let text = std::fs::read_to_string(path)?;
                 let snap: silo_dem::Snapshot = serde_json::from_str(&text)
                     .map_err(|err| format!("{}: {err}", path.display()))?;
-                drop(e);
-                e = silo_cuda::CudaEnsemble::new(&models, std::slice::from_ref(&snap))?;
                 eprintln!(
                     "state read from {} (t = {:.3} s): not settled again",
                     path.display(),
-                    e.step() as f64 * dt
+                    snap.time
                 );
-                true
+                Some(vec![snap])
             }
-            _ => false,
+            _ => None,
         };
+        let mut e = silo_cuda::CudaEnsemble::new(&models, saved.as_deref().unwrap_or(&starts))?;
+        let saved = saved.is_some();
+        eprintln!(
+            "{}: {} silo(s) × {} grains, L = {width} cm, {} cells; stepping: {}; settling {} steps",
+            e.device(),
+            a.ensemble,
+            a.grains,
+            e.cells(),
+            e.path(),
+            if saved { 0 } else { settle_steps }
+        );
         let chunk = 100_000;
         let mut done = if saved { settle_steps } else { 0 };
         while done < settle_steps {

@@ -61,7 +61,7 @@ struct State {
 /// each ending with the device's error check, so the GPU time of those steps), observations,
 /// and the rest (host work of the points between batches: writing tables, hooks, waiting for
 /// the slowest point to ask for its next batch).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Timing {
     /// Time inside the group's advances [s].
     pub stepping_s: f64,
@@ -133,13 +133,7 @@ impl Lockstep {
                 want: vec![0; n],
                 live: vec![true; n],
                 failed: (0..n).map(|_| None).collect(),
-                timing: Timing {
-                    stepping_s: 0.0,
-                    observing_s: 0.0,
-                    wall_s: 0.0,
-                    advances: 0,
-                    steps: 0,
-                },
+                timing: Timing::default(),
             }),
             turn: Condvar::new(),
             born: Instant::now(),
