@@ -38,6 +38,10 @@ struct Args {
     /// system without simulating its whole fall.
     #[arg(long, default_value_t = 1)]
     tile: usize,
+    /// After settling (and tiling), time an ensemble of this many copies of silo 0, each its own
+    /// silo (cuda; with --ab and --state too): a sweep's ensemble of equal-size points.
+    #[arg(long, default_value_t = 1)]
+    copies: usize,
     /// Relaxation steps after tiling.
     #[arg(long, default_value_t = 20_000)]
     relax: u64,
@@ -102,7 +106,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let dt = models[0].dt;
     let settle_steps = (a.settle / dt).round() as u64;
-    let total = a.grains * a.ensemble * a.tile;
+    if a.copies > 1 && a.ensemble > 1 {
+        return Err(
+            "--copies replaces the ensemble by copies of silo 0: leave out --ensemble".into(),
+        );
+    }
+    let total = a.grains * a.ensemble * a.tile * a.copies;
     let t0 = Instant::now();
     let mut stepping = String::from("cpu");
     let (seconds, ke, device) = if a.backend == "cuda" {
@@ -182,17 +191,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 a.tile, model.width, a.relax, o.kinetic_energy
             );
         }
+        if a.copies > 1 {
+            let one = e.download(0)?;
+            let model = wide_model(one.grains.len())?;
+            drop(e);
+            e = silo_cuda::CudaEnsemble::new(&vec![model; a.copies], &vec![one; a.copies])?;
+            eprintln!(
+                "{} copies of silo 0 as an ensemble; stepping: {}",
+                a.copies,
+                e.path()
+            );
+        }
         if let Some(ab) = &a.ab {
             let (var, values) = ab.split_once('=').ok_or("--ab wants NAME=V1,V2,...")?;
             let snap = e.download(0)?;
             let model = wide_model(snap.grains.len())?;
+            let models = vec![model; a.copies];
+            let snaps = vec![snap; a.copies];
             drop(e);
             for round in 1..=3 {
                 for v in values.split(',') {
                     // SAFETY: single-threaded here; the variable is read by CudaEnsemble::new.
                     unsafe { std::env::set_var(var, v) };
-                    let mut e =
-                        silo_cuda::CudaEnsemble::new(&[model], std::slice::from_ref(&snap))?;
+                    let mut e = silo_cuda::CudaEnsemble::new(&models, &snaps)?;
                     e.advance(1000)?;
                     e.synchronize()?;
                     let t = Instant::now();
@@ -200,7 +221,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     e.synchronize()?;
                     let s = t.elapsed().as_secs_f64();
                     let ke = e.observe(0, &Default::default())?.kinetic_energy;
-                    let n = snap.grains.len();
+                    let n = snaps[0].grains.len() * a.copies;
                     eprintln!(
                         "ab {var}={v} round {round}: {n} grains, {} steps, {:.3} µs/step, {:.3e} particle-steps/s, KE {ke:e} erg; stepping: {}",
                         a.steps,
@@ -211,7 +232,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     println!(
                         "{}",
                         serde_json::json!({
-                            "ab": var, "value": v, "round": round, "device": e.device(), "grains": n,
+                            "ab": var, "value": v, "round": round, "device": e.device(), "grains": n, "silos": a.copies,
                             "steps": a.steps, "seconds": s, "us_per_step": s / a.steps as f64 * 1e6,
                             "particle_steps_per_second": n as f64 * a.steps as f64 / s,
                             "kinetic_energy_erg": ke, "stepping": e.path(),
@@ -275,7 +296,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
         let mut ke = 0.0;
-        for k in 0..a.ensemble {
+        for k in 0..e.silos() {
             ke += e.observe(k, &Default::default())?.kinetic_energy;
         }
         (s, ke, e.device().to_string())
@@ -295,7 +316,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let rate = total as f64 * a.steps as f64 / seconds;
     eprintln!(
         "{total} grains ({} × {}), {} steps in {seconds:.3} s: {rate:.3e} particle-steps/s, {:.2} µs/step, KE {ke:.3e} erg",
-        a.ensemble,
+        a.ensemble * a.copies,
         a.grains,
         a.steps,
         seconds / a.steps as f64 * 1e6
@@ -304,7 +325,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{}",
         serde_json::json!({
             "backend": a.backend, "device": device, "grains": total, "grains_per_silo": a.grains,
-            "silos": a.ensemble, "width_cm": width, "steps": a.steps, "seconds": seconds,
+            "silos": a.ensemble * a.copies, "width_cm": width, "steps": a.steps, "seconds": seconds,
             "us_per_step": seconds / a.steps as f64 * 1e6, "particle_steps_per_second": rate,
             "kinetic_energy_erg": ke, "settle_s": a.settle, "tiled": a.tile, "stepping": stepping,
         })

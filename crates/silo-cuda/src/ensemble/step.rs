@@ -174,6 +174,68 @@ impl CudaEnsemble {
         }
     }
 
+    /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cluster kernel, one cluster a silo;
+    /// false (nothing launched) where the driver refuses the clusters (another context holds
+    /// part of the GPU).
+    pub(super) fn launch_cluster(&mut self, cfg: LaunchConfig, steps: u64) -> Result<bool> {
+        let Some(f) = self.k.cluster.as_ref() else {
+            return Ok(false);
+        };
+        let n = self.n as i32;
+        let steps_i = steps as i32;
+        let nsilo = self.params.len() as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let dt = self.dt;
+        let mut b = self.stream.launch_builder(f);
+        b.arg(&n)
+            .arg(&steps_i)
+            .arg(&nsilo)
+            .arg(&self.d_params)
+            .arg(&self.counter)
+            .arg(&dt);
+        b.arg(&self.pred[p])
+            .arg(&self.pred[q])
+            .arg(&self.vel)
+            .arg(&self.acc)
+            .arg(&self.theta)
+            .arg(&self.inv_mass)
+            .arg(&self.inv_inertia)
+            .arg(&self.ref_pos);
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.wall_zeta);
+        b.arg(&self.cell_count[p])
+            .arg(&self.cell_items[p])
+            .arg(&self.cell_count[q])
+            .arg(&self.cell_items[q])
+            .arg(&self.cell_count[2])
+            .arg(&self.cell_items[2]);
+        b.arg(&self.cluster_flags)
+            .arg(&self.flags[0])
+            .arg(&self.flags[1])
+            .arg(&self.errors)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        // SAFETY: argument list matches dem_steps_cluster's signature; sizes as allocated in
+        // `new` (cluster_flags: 3 per silo); `cfg` has CLUSTER_BLOCKS blocks a silo, the
+        // kernel's compiled cluster shape, of at most CLUSTER_THREADS threads (its launch bound).
+        match unsafe { b.launch(cfg) } {
+            Ok(_) => Ok(true),
+            Err(e)
+                if matches!(
+                    e.0,
+                    sys::CUresult::CUDA_ERROR_LAUNCH_OUT_OF_RESOURCES
+                        | sys::CUresult::CUDA_ERROR_INVALID_CLUSTER_SIZE
+                ) =>
+            {
+                Ok(false)
+            }
+            Err(e) => Err(gpu_err(e)),
+        }
+    }
+
     pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {
         let mut b = self.stream.launch_builder(&self.k.counter);
         b.arg(&self.counter).arg(&add);
@@ -213,7 +275,18 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
-            if let Some(cfg) = self.coop {
+            if let Some(cfg) = self.cluster {
+                let k = left.min(COOP_STEPS);
+                if !self.launch_cluster(cfg, k)? {
+                    // The driver refused the clusters: step with the graph instead.
+                    self.cluster = None;
+                    continue;
+                }
+                self.launch_counter(k as i64)?;
+                left -= k;
+                self.step += k;
+                self.parity ^= (k & 1) as usize;
+            } else if let Some(cfg) = self.coop {
                 let k = left.min(COOP_STEPS);
                 if !self.launch_coop(cfg, k)? {
                     // Another context holds part of the GPU: step with the graph instead.
