@@ -75,6 +75,74 @@ fn cuda_matches_cpu() {
     measurements_agree(&mut cpu, &mut gpu, identical);
 }
 
+/// What an observation reports of the contacts is what the last step computed, each force
+/// paired with the partner it was computed for — also when that step flagged a neighbour-list
+/// rebuild, which both backends leave to the start of the next step (a rebuild reorders a
+/// grain's list slots, and the records are per slot). A column filled at 300 cm/s, landing, is
+/// observed after every one of 3 000 single steps, its lists rebuilt every few hundred steps or
+/// sooner: the contact list (assembled on the host from the GPU's records) and the stress field
+/// (reduced on the GPU) equal the CPU's bitwise at every step.
+#[test]
+fn observations_pair_each_force_with_its_partner_at_every_step() {
+    const BULK: u64 = 4000;
+    if let Err(why) = cuda_device() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let mut plan = falling_column(400, 24);
+    if let silo_plan::StageKind::Fill(f) = &mut plan.stages[0].kind {
+        f.speed = 300.0;
+    }
+    let model = Model::from_plan(&plan).unwrap();
+    let start = init::initial_snapshot(&plan).unwrap();
+    let mut cpu = CpuBackend::new(model, &start, 1).unwrap();
+    let mut gpu = silo_cuda::CudaBackend::new(model, &start).unwrap();
+    let contacts = ObserveRequest {
+        contacts: true,
+        ..Default::default()
+    };
+    let stress = ObserveRequest {
+        stress: Some((8, StressAssignment::Branch)),
+        ..Default::default()
+    };
+    // Until the first grains land and press on one another.
+    cpu.advance(BULK).unwrap();
+    gpu.advance(BULK).unwrap();
+    let before = cpu.download().unwrap().grains;
+    let mut touching = 0;
+    for step in 1..=3000 {
+        cpu.advance(1).unwrap();
+        gpu.advance(1).unwrap();
+        let (a, b) = (
+            cpu.observe(&contacts).unwrap(),
+            gpu.observe(&contacts).unwrap(),
+        );
+        assert_eq!(a.contacts, b.contacts, "contacts after step {step}");
+        let pairs = a.contacts.as_ref().map_or(0, |c| {
+            c.iter()
+                .filter(|r| matches!(r.partner, silo_dem::measure::Partner::Grain(_)))
+                .count()
+        });
+        touching = touching.max(pairs);
+        let (a, b) = (cpu.observe(&stress).unwrap(), gpu.observe(&stress).unwrap());
+        assert_eq!(a.stress, b.stress, "stress field after step {step}");
+    }
+    // The lists were rebuilt many times: the fastest grain moved many half skins.
+    let (a, end) = (before, cpu.download().unwrap().grains);
+    let moved = (0..a.len())
+        .map(|i| ((end.x[i] - a.x[i]).powi(2) + (end.z[i] - a.z[i]).powi(2)).sqrt())
+        .fold(0.0f64, f64::max);
+    let half_skin = 0.5 * model.skin;
+    assert!(
+        moved > 10.0 * half_skin && touching > 20,
+        "moved {moved} cm (half skin {half_skin} cm), {touching} grain pairs touching"
+    );
+    eprintln!(
+        "3 000 single steps: contacts and stress equal at every step; fastest grain moved {:.1} half skins; up to {touching} grain pairs touching",
+        moved / half_skin
+    );
+}
+
 /// The other Coulomb-cap rules (`contact.cap = clamp | freeze`, docs/model.md) reach the
 /// kernels through the per-silo parameters: CPU and CUDA stay bitwise equal under each, and
 /// the rule changes the trajectory (contacts do reach their cap while the column lands).

@@ -11,14 +11,6 @@ pub(crate) const CELL_CAP: usize = 8;
 /// [`nvrtc_defines`]).
 pub(crate) const MAX_CUTS: usize = 64;
 
-/// Blocks of a thread-block cluster of `dem_steps_cluster` (`CLUSTER_BLOCKS` in dem.cu, passed by
-/// [`nvrtc_defines`]): one cluster steps one silo. 8 is the portable cluster size (every sm_90
-/// part schedules it).
-pub(crate) const CLUSTER_BLOCKS: u32 = 8;
-/// Most threads a block of `dem_steps_cluster` (`CLUSTER_THREADS`, its `__launch_bounds__`):
-/// a cluster has up to 8 × 512 = 4 096 threads, one grain each; larger silos loop.
-pub(crate) const CLUSTER_THREADS: u32 = 512;
-
 /// Per-silo constants, laid out as `struct Silo` in dem.cu.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default)]
@@ -90,8 +82,6 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DCELL_CAP={CELL_CAP}"),
         format!("-DMAX_CUTS={MAX_CUTS}"),
         format!("-DSILO_PARAMS_SIZE={}", std::mem::size_of::<SiloParams>()),
-        format!("-DCLUSTER_BLOCKS={CLUSTER_BLOCKS}"),
-        format!("-DCLUSTER_THREADS={CLUSTER_THREADS}"),
         format!("-DSTEP_MAXNREG={}", v.maxreg),
         format!("-DSTEP_VECTOR={}", (v.gather != Gather::Scalar) as u32),
         format!("-DGATHER_AHEAD={}", (v.gather == Gather::Ahead) as u32),

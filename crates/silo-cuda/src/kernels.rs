@@ -96,7 +96,6 @@ mod tests {
             "dem_step_l2",
             "dem_step_l4",
             "dem_steps_coop",
-            "dem_steps_cluster",
             "dem_bin",
             "dem_bin_due",
             "dem_build",
@@ -132,26 +131,6 @@ mod tests {
         assert!(
             coop.contains("ld.acquire.gpu"),
             "the grid barrier's acquire load is missing"
-        );
-        // The cluster kernel: the cluster shape the host launches (CLUSTER_BLOCKS blocks, at most
-        // CLUSTER_THREADS threads), a releasing arrive and an acquiring wait at each barrier,
-        // and what other blocks of the cluster wrote read past L1, as in dem_steps_coop.
-        let cluster = entry("dem_steps_cluster");
-        let shape = format!(".reqnctapercluster {}, 1, 1", crate::abi::CLUSTER_BLOCKS);
-        let bound = format!(".maxntid {}, 1, 1", crate::abi::CLUSTER_THREADS);
-        assert!(
-            cluster.contains(&shape) && cluster.contains(&bound),
-            "dem_steps_cluster's launch shape"
-        );
-        assert!(
-            cluster.contains("barrier.cluster.arrive.release")
-                && cluster.contains("barrier.cluster.wait.acquire"),
-            "the cluster barrier lacks its memory order"
-        );
-        assert!(
-            cluster.contains("ld.global.cg.f64")
-                && (cluster.contains("ld.global.cg.s32") || cluster.contains("ld.global.cg.u32")),
-            "dem_steps_cluster reads rows, cells or flags through L1"
         );
         for k in ["dem_step", "dem_step_l2", "dem_step_l4", "dem_build"] {
             assert!(!entry(k).contains(".cg."), "{k} bypasses L1 without need");

@@ -1,7 +1,7 @@
 //! Many independent silos in one set of device arrays, stepped by one CUDA graph.
 
 use crate::CudaError;
-pub(crate) use crate::abi::{CELL_CAP, CLUSTER_BLOCKS, CLUSTER_THREADS, MAX_CUTS, SiloParams};
+pub(crate) use crate::abi::{CELL_CAP, MAX_CUTS, SiloParams};
 use crate::kernels::{Variant, compile_ptx_with};
 use cudarc::driver::{
     CudaContext, CudaFunction, CudaGraph, CudaSlice, CudaStream, LaunchConfig, PushKernelArg, sys,
@@ -61,8 +61,6 @@ struct Kernels {
     step_l2: CudaFunction,
     step_l4: CudaFunction,
     coop: CudaFunction,
-    /// `dem_steps_cluster` (None where the PTX was built for a GPU before sm_90).
-    cluster: Option<CudaFunction>,
     bin: CudaFunction,
     bin_due: CudaFunction,
     build: CudaFunction,
@@ -118,12 +116,6 @@ pub struct CudaEnsemble {
     barrier: CudaSlice<u32>,
     /// Launch shape of the cooperative kernel, when it steps this ensemble (see [`Stepping`]).
     coop: Option<LaunchConfig>,
-    /// Launch shape of the cluster kernel (one cluster a silo), when it steps this ensemble;
-    /// it comes before `coop`.
-    cluster: Option<LaunchConfig>,
-    /// The cluster kernel's rebuild flags, per grid and silo ([k · silos + silo]); all 0
-    /// between its launches.
-    cluster_flags: CudaSlice<i32>,
     errors: CudaSlice<i32>,
     counter: CudaSlice<i64>,
     slot_force: CudaSlice<f64>,
@@ -164,15 +156,6 @@ pub enum Stepping {
         /// Threads a block.
         threads: u32,
     },
-    /// One launch of `dem_steps_cluster` per advance (up to 20 000 steps): each silo stepped by
-    /// its own thread-block cluster of [`crate::abi::CLUSTER_BLOCKS`] blocks, a cluster barrier
-    /// between steps and no grid-wide one; for ensembles of small silos (Hopper and later).
-    Clusters {
-        /// Clusters (one a silo).
-        clusters: u32,
-        /// Threads a block.
-        threads: u32,
-    },
 }
 
 impl std::fmt::Display for Stepping {
@@ -185,11 +168,6 @@ impl std::fmt::Display for Stepping {
                     "cooperative ({blocks} blocks × {threads} threads, one launch an advance)"
                 )
             }
-            Stepping::Clusters { clusters, threads } => write!(
-                f,
-                "clusters ({clusters} of {} blocks × {threads} threads, one a silo, one launch an advance)",
-                crate::abi::CLUSTER_BLOCKS
-            ),
         }
     }
 }
@@ -254,24 +232,13 @@ impl CudaEnsemble {
 
     /// How the steps are launched (diagnostics).
     pub fn stepping(&self) -> Stepping {
-        match (self.cluster, self.coop) {
-            (Some(c), _) => Stepping::Clusters {
-                clusters: c.grid_dim.0 / crate::abi::CLUSTER_BLOCKS,
-                threads: c.block_dim.0,
-            },
-            (None, Some(c)) => Stepping::Cooperative {
+        match self.coop {
+            Some(c) => Stepping::Cooperative {
                 blocks: c.grid_dim.0,
                 threads: c.block_dim.0,
             },
-            (None, None) => Stepping::Graph,
+            None => Stepping::Graph,
         }
-    }
-
-    /// Whether the graph (per-step kernels) steps this ensemble: binning lazily, the register cap
-    /// and threads a grain are its settings; the cluster and cooperative kernels bin at every
-    /// step with one thread a grain.
-    fn graph_path(&self) -> bool {
-        self.cluster.is_none() && self.coop.is_none()
     }
 
     /// The GPU and, where it is not the graph with per-step binning, how this ensemble is
@@ -279,16 +246,16 @@ impl CudaEnsemble {
     /// the launch path its numbers came from.
     pub(super) fn device_and_stepping(&self) -> String {
         let mut s = self.device.clone();
-        if self.coop.is_some() || self.cluster.is_some() {
+        if self.coop.is_some() {
             s += &format!("; {}", self.stepping());
         }
-        if self.graph_path() && self.lazy_bin {
+        if self.lazy_bin {
             s += "; lazy binning";
         }
-        if self.graph_path() && self.variant.maxreg > 0 {
+        if self.variant.maxreg > 0 {
             s += &format!("; {} registers", self.variant.maxreg);
         }
-        if self.graph_path() && self.lanes > 1 {
+        if self.lanes > 1 {
             s += &format!("; {} threads a grain", self.lanes);
         }
         s
@@ -300,14 +267,12 @@ impl CudaEnsemble {
         format!(
             "{}, {}, {}, {} gathers",
             self.stepping(),
-            if self.graph_path() && self.lazy_bin {
+            if self.lazy_bin {
                 "lazy binning"
             } else {
                 "binning every step"
             },
             match self.variant.maxreg {
-                r if r > 0 && !self.graph_path() =>
-                    "registers uncapped (the cap is the graph's)".to_string(),
                 0 => "registers uncapped".to_string(),
                 r => format!("{r} registers"),
             },
@@ -316,7 +281,7 @@ impl CudaEnsemble {
                 crate::kernels::Gather::Vector => "vector",
                 crate::kernels::Gather::Ahead => "ahead",
             }
-        ) + &if self.graph_path() && self.lanes > 1 {
+        ) + &if self.lanes > 1 {
             format!(", {} threads a grain", self.lanes)
         } else {
             String::new()

@@ -1,5 +1,5 @@
 //! The CUDA backend's tuning variables (SILO_CUDA_*), read when an ensemble is built: launch
-//! shapes, the cluster and cooperative kernels, lazy binning, the step kernels' variant (register cap,
+//! shapes, the cooperative kernel, lazy binning, the step kernels' variant (register cap,
 //! gathers). A value outside the documented ones is an error that names the values it can take.
 //!
 //! `auto` chooses by the system's size (grains of all silos): up to [`AHEAD_UP_TO`] a step is
@@ -49,37 +49,6 @@ impl CoopSetting {
             CoopSetting::Off => false,
             CoopSetting::On => true,
             CoopSetting::Auto => grains <= COOP_MAX_GRAINS,
-        }
-    }
-}
-
-/// Largest silo (grains) stepped by the cluster kernel under SILO_CUDA_CLUSTER=auto: one grain a
-/// thread of its cluster (8 blocks × 512 threads). Above it a cluster loops over its grains on
-/// 8 multiprocessors, where the graph spreads a large silo over the whole GPU.
-pub(super) const CLUSTER_MAX_SILO: usize =
-    (crate::abi::CLUSTER_BLOCKS * crate::abi::CLUSTER_THREADS) as usize;
-
-/// When the cluster kernel (one thread-block cluster a silo, `dem_steps_cluster`, sm_90 and
-/// later) steps an ensemble (SILO_CUDA_CLUSTER: 0, 1 or auto). It comes before the cooperative
-/// kernel and the graph.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum ClusterSetting {
-    /// Never (0).
-    Off,
-    /// Whenever the GPU has clusters and one fits (1).
-    On,
-    /// Where every silo has at most [`CLUSTER_MAX_SILO`] grains (auto).
-    Auto,
-}
-
-impl ClusterSetting {
-    /// Whether an ensemble whose largest silo has `largest` grains should be stepped by
-    /// clusters (where the GPU has them).
-    pub(super) fn wanted(self, largest: usize) -> bool {
-        match self {
-            ClusterSetting::Off => false,
-            ClusterSetting::On => true,
-            ClusterSetting::Auto => largest <= CLUSTER_MAX_SILO,
         }
     }
 }
@@ -160,9 +129,6 @@ impl GatherSetting {
 /// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
 const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
-/// The setting used where SILO_CUDA_CLUSTER is unset: off until the cluster kernel has passed the
-/// GPU physics tests on a card (scripts/gpu-run.sh tests-cluster); then Auto.
-const CLUSTER_DEFAULT: ClusterSetting = ClusterSetting::Off;
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
 /// the paths that have passed the GPU physics tests on a card — every-step binning, no register
 /// cap, gathers ahead for small systems (19 of 19 bitwise on an H200, 2026-12-23) and scalar
@@ -182,19 +148,6 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, 
         Some("auto") => Ok(CoopSetting::Auto),
         Some(other) => Err(CudaError::Setting(format!(
             "SILO_CUDA_COOP={other}: use 0 (never the cooperative kernel), 1 (whenever it fits) or auto (small systems)"
-        ))),
-    }
-}
-
-/// Reads SILO_CUDA_CLUSTER's value (None: unset).
-pub(super) fn cluster_setting(v: Option<&str>) -> std::result::Result<ClusterSetting, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(CLUSTER_DEFAULT),
-        Some("0") | Some("off") => Ok(ClusterSetting::Off),
-        Some("1") | Some("on") => Ok(ClusterSetting::On),
-        Some("auto") => Ok(ClusterSetting::Auto),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_CLUSTER={other}: use 0 (never the cluster kernel), 1 (whenever the GPU has thread-block clusters) or auto (silos of at most {CLUSTER_MAX_SILO} grains)"
         ))),
     }
 }
@@ -293,23 +246,6 @@ mod tests {
             e.contains("SILO_CUDA_COOP=yes") && e.contains("auto"),
             "{e}"
         );
-        assert_eq!(cluster_setting(None).unwrap(), CLUSTER_DEFAULT);
-        assert_eq!(cluster_setting(Some("off")).unwrap(), ClusterSetting::Off);
-        assert_eq!(cluster_setting(Some("1")).unwrap(), ClusterSetting::On);
-        assert_eq!(
-            cluster_setting(Some("auto ")).unwrap(),
-            ClusterSetting::Auto
-        );
-        let e = cluster_setting(Some("2")).unwrap_err().to_string();
-        assert!(
-            e.contains("SILO_CUDA_CLUSTER=2") && e.contains("4096 grains"),
-            "{e}"
-        );
-        assert!(
-            ClusterSetting::Auto.wanted(CLUSTER_MAX_SILO)
-                && !ClusterSetting::Auto.wanted(CLUSTER_MAX_SILO + 1)
-        );
-        assert!(ClusterSetting::On.wanted(usize::MAX) && !ClusterSetting::Off.wanted(1));
         assert_eq!(bin_setting(Some("")).unwrap(), BIN_DEFAULT);
         assert_eq!(bin_setting(Some("due")).unwrap(), BinSetting::Due);
         assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);

@@ -29,7 +29,10 @@ impl CudaEnsemble {
         Ok(())
     }
 
-    /// Launches dem_build for the predictor buffer of the current parity.
+    /// Launches dem_build for the predictor buffer of the current parity: rebuilds the lists
+    /// from its cells if its flag is set, and clears the other grid and flag, which the next
+    /// dem_step bins into. `k_in_batch` + 1 is the offset of the step after which the rebuild
+    /// happens (-1: the counter's own step).
     pub(super) fn launch_build(&mut self, k_in_batch: i32) -> Result<()> {
         let n = self.n as i32;
         let p = self.parity;
@@ -60,8 +63,14 @@ impl CudaEnsemble {
         Ok(())
     }
 
-    /// Launches one step (dem_step then dem_build) at offset `k` within a batch.
+    /// Launches one step at offset `k` within a batch: dem_build (the rebuild the previous step
+    /// flagged, if any), then dem_step. The rebuild comes at the start of the step rather than
+    /// at the end of the one that flagged it, as on the CPU (silo_dem::cpu::CpuBackend::step_once),
+    /// so that between advances the lists are those the last step used and recorded its contact
+    /// forces with: observations pair every recorded force with its own partner.
     pub(super) fn launch_step(&mut self, k_in_batch: i32, record: bool) -> Result<()> {
+        // The rebuild after the last completed step, counter + k.
+        self.launch_build(k_in_batch - 1)?;
         let n = self.n as i32;
         let p = self.parity;
         let q = 1 - p;
@@ -119,7 +128,7 @@ impl CudaEnsemble {
             unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
         }
         self.parity = q;
-        self.launch_build(k_in_batch)
+        Ok(())
     }
 
     /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cooperative kernel; false (nothing
@@ -168,70 +177,20 @@ impl CudaEnsemble {
         // `new`; `cfg` has one thread per grain in blocks that fit on the GPU at once
         // (coop_config checked the occupancy), as the kernel's grid barrier requires.
         match unsafe { b.launch_cooperative(cfg) } {
-            Ok(_) => Ok(true),
-            Err(e) if e.0 == sys::CUresult::CUDA_ERROR_COOPERATIVE_LAUNCH_TOO_LARGE => Ok(false),
-            Err(e) => Err(gpu_err(e)),
-        }
-    }
-
-    /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cluster kernel, one cluster a silo;
-    /// false (nothing launched) where the driver refuses the clusters (another context holds
-    /// part of the GPU).
-    pub(super) fn launch_cluster(&mut self, cfg: LaunchConfig, steps: u64) -> Result<bool> {
-        let Some(f) = self.k.cluster.as_ref() else {
-            return Ok(false);
-        };
-        let n = self.n as i32;
-        let steps_i = steps as i32;
-        let nsilo = self.params.len() as i32;
-        let p = self.parity;
-        let q = 1 - p;
-        let dt = self.dt;
-        let mut b = self.stream.launch_builder(f);
-        b.arg(&n)
-            .arg(&steps_i)
-            .arg(&nsilo)
-            .arg(&self.d_params)
-            .arg(&self.counter)
-            .arg(&dt);
-        b.arg(&self.pred[p])
-            .arg(&self.pred[q])
-            .arg(&self.vel)
-            .arg(&self.acc)
-            .arg(&self.theta)
-            .arg(&self.inv_mass)
-            .arg(&self.inv_inertia)
-            .arg(&self.ref_pos);
-        b.arg(&self.ids)
-            .arg(&self.len)
-            .arg(&self.zeta)
-            .arg(&self.wall_zeta);
-        b.arg(&self.cell_count[p])
-            .arg(&self.cell_items[p])
-            .arg(&self.cell_count[q])
-            .arg(&self.cell_items[q])
-            .arg(&self.cell_count[2])
-            .arg(&self.cell_items[2]);
-        b.arg(&self.cluster_flags)
-            .arg(&self.flags[0])
-            .arg(&self.flags[1])
-            .arg(&self.errors)
-            .arg(&self.slot_force)
-            .arg(&self.wall_force);
-        // SAFETY: argument list matches dem_steps_cluster's signature; sizes as allocated in
-        // `new` (cluster_flags: 3 per silo); `cfg` has CLUSTER_BLOCKS blocks a silo, the
-        // kernel's compiled cluster shape, of at most CLUSTER_THREADS threads (its launch bound).
-        match unsafe { b.launch(cfg) } {
-            Ok(_) => Ok(true),
-            Err(e)
-                if matches!(
-                    e.0,
-                    sys::CUresult::CUDA_ERROR_LAUNCH_OUT_OF_RESOURCES
-                        | sys::CUresult::CUDA_ERROR_INVALID_CLUSTER_SIZE
-                ) =>
-            {
-                Ok(false)
+            Ok(_) => {
+                // The launch left the rebuild its last step flagged pending in grid steps % 3:
+                // rename the three grids (and flags) to the per-step kernels' places.
+                let (from, _) = coop_renaming(p, steps);
+                if from != [0, 1, 2] {
+                    rename(&mut self.cell_count, from);
+                    rename(&mut self.cell_items, from);
+                    rename(&mut self.flags, from);
+                    // The captured graph holds the old buffers.
+                    self.graph = None;
+                }
+                Ok(true)
             }
+            Err(e) if e.0 == sys::CUresult::CUDA_ERROR_COOPERATIVE_LAUNCH_TOO_LARGE => Ok(false),
             Err(e) => Err(gpu_err(e)),
         }
     }
@@ -275,18 +234,7 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
-            if let Some(cfg) = self.cluster {
-                let k = left.min(COOP_STEPS);
-                if !self.launch_cluster(cfg, k)? {
-                    // The driver refused the clusters: step with the graph instead.
-                    self.cluster = None;
-                    continue;
-                }
-                self.launch_counter(k as i64)?;
-                left -= k;
-                self.step += k;
-                self.parity ^= (k & 1) as usize;
-            } else if let Some(cfg) = self.coop {
+            if let Some(cfg) = self.coop {
                 let k = left.min(COOP_STEPS);
                 if !self.launch_coop(cfg, k)? {
                     // Another context holds part of the GPU: step with the graph instead.
@@ -468,5 +416,108 @@ impl CudaEnsemble {
         self.stale[silo] = true;
         self.sums_cache = None;
         Ok(())
+    }
+}
+
+/// Where the cooperative kernel leaves the cell grids of a launch of `steps` steps begun at
+/// `parity`: `from[slot]` is the slot (index into `cell_count`, `cell_items`, `flags`) whose
+/// buffer must move to `slot` so that the per-step kernels find, at the new parity p', the
+/// pending rebuild in slot p' and a clear grid in slot 1 − p' (the third, slot 2, may be dirty:
+/// the next cooperative launch clears it before use). Returns (from, p').
+pub(super) fn coop_renaming(parity: usize, steps: u64) -> ([usize; 3], usize) {
+    // The kernel's grid x is slot [parity, 1 - parity, 2][x].
+    let slot_of_grid = [parity, 1 - parity, 2];
+    let pending = (steps % 3) as usize;
+    let clear = ((steps + 1) % 3) as usize;
+    let dirty = ((steps + 2) % 3) as usize;
+    let p2 = parity ^ (steps & 1) as usize;
+    let mut from = [0; 3];
+    from[p2] = slot_of_grid[pending];
+    from[1 - p2] = slot_of_grid[clear];
+    from[2] = slot_of_grid[dirty];
+    (from, p2)
+}
+
+/// Moves `a[from[i]]` to `a[i]` for every i (`from` a permutation of 0, 1, 2), by swaps.
+pub(super) fn rename<T>(a: &mut [T; 3], from: [usize; 3]) {
+    // held[i]: the original index of the element now at i.
+    let mut held = [0, 1, 2];
+    for (i, &want) in from.iter().enumerate() {
+        let at = (i..3)
+            .find(|&j| held[j] == want)
+            .expect("`from` is a permutation");
+        a.swap(i, at);
+        held.swap(i, at);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Grid {
+        /// Binned by the last step, its rebuild (if flagged) not done yet.
+        Pending,
+        Clear,
+        /// Read by a rebuild, not cleared.
+        Dirty,
+    }
+
+    /// The per-step protocol and the cooperative kernel's rotation, followed grid by grid:
+    /// after any launch of any length from either parity, the renamed grids are where the next
+    /// per-step launch (dem_build at parity p': reads slot p', clears slot 1 − p'; then
+    /// dem_step bins into slot 1 − p') and the next cooperative launch (grid 0 = slot p',
+    /// grid 1 = slot 1 − p' clear, grid 2 cleared at its first step) expect them.
+    #[test]
+    fn the_cooperative_launch_leaves_the_grids_where_the_step_kernels_look() {
+        for parity in 0..2 {
+            for steps in 1..=12u64 {
+                // Before the launch (between per-step launches at `parity`): the pending rebuild
+                // in slot parity, slot 1 − parity clear, slot 2 whatever a launch left.
+                let mut slots = [Grid::Dirty; 3];
+                slots[parity] = Grid::Pending;
+                slots[1 - parity] = Grid::Clear;
+                let slot_of_grid = [parity, 1 - parity, 2];
+                let mut grid: [Grid; 3] = std::array::from_fn(|x| slots[slot_of_grid[x]]);
+                for j in 0..steps as usize {
+                    let (g, gn, gc) = (j % 3, (j + 1) % 3, (j + 2) % 3);
+                    assert_eq!(
+                        grid[g],
+                        Grid::Pending,
+                        "step {j} reads what it must rebuild from"
+                    );
+                    grid[g] = Grid::Dirty;
+                    grid[gc] = Grid::Clear;
+                    assert_eq!(grid[gn], Grid::Clear, "step {j} bins into a clear grid");
+                    grid[gn] = Grid::Pending;
+                }
+                let mut after: [Grid; 3] = std::array::from_fn(|s| {
+                    grid[slot_of_grid.iter().position(|&x| x == s).unwrap()]
+                });
+                let (from, p2) = coop_renaming(parity, steps);
+                rename(&mut after, from);
+                assert_eq!(p2, parity ^ (steps as usize & 1));
+                assert_eq!(after[p2], Grid::Pending, "parity {parity}, {steps} steps");
+                assert_eq!(after[1 - p2], Grid::Clear, "parity {parity}, {steps} steps");
+            }
+        }
+    }
+
+    #[test]
+    fn rename_moves_each_element_to_its_place() {
+        for from in [
+            [0, 1, 2],
+            [1, 0, 2],
+            [2, 1, 0],
+            [1, 2, 0],
+            [2, 0, 1],
+            [0, 2, 1],
+        ] {
+            let mut a = ['a', 'b', 'c'];
+            rename(&mut a, from);
+            let want: Vec<char> = from.iter().map(|&i| ['a', 'b', 'c'][i]).collect();
+            assert_eq!(a.to_vec(), want, "{from:?}");
+        }
     }
 }

@@ -59,16 +59,6 @@ impl CudaEnsemble {
         )
         .map_err(gpu_err)?;
         let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(gpu_err)?;
-        let cluster = cluster_setting(env("SILO_CUDA_CLUSTER").as_deref()).map_err(gpu_err)?;
-        // At most this many threads a block of the cluster kernel (tests: fewer threads than
-        // grains make each thread step several).
-        let cluster_block = block_setting(
-            "SILO_CUDA_CLUSTER_BLOCK",
-            env("SILO_CUDA_CLUSTER_BLOCK").as_deref(),
-            CLUSTER_THREADS,
-            &[32, 64, 128, 256, 512],
-        )
-        .map_err(gpu_err)?;
         let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
         let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
         let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
@@ -96,7 +86,6 @@ impl CudaEnsemble {
             step_l2: f("dem_step_l2")?,
             step_l4: f("dem_step_l4")?,
             coop: f("dem_steps_coop")?,
-            cluster: module.load_function("dem_steps_cluster").ok(),
             bin: f("dem_bin")?,
             bin_due: f("dem_bin_due")?,
             build: f("dem_build")?,
@@ -231,8 +220,6 @@ impl CudaEnsemble {
             ],
             barrier: st.alloc_zeros::<u32>(2).map_err(gpu_err)?,
             coop: None,
-            cluster: None,
-            cluster_flags: zeros_i(3 * params.len())?,
             errors: st
                 .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR])
                 .map_err(gpu_err)?,
@@ -260,13 +247,14 @@ impl CudaEnsemble {
             variant,
             lanes,
         };
-        e.cluster = e.cluster_config(cluster, cluster_block, major)?;
-        if e.cluster.is_none() {
-            e.coop = e.coop_config(coop, coop_block)?;
-        }
+        e.coop = e.coop_config(coop, coop_block)?;
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
         e.launch_build(-1)?;
+        // The lists are fresh: no rebuild is pending before the first step.
+        e.stream
+            .memcpy_htod(&[0i32], &mut e.flags[0])
+            .map_err(gpu_err)?;
         e.check_errors()?;
         e.load_history(snapshots)?;
         Ok(e)
@@ -290,44 +278,6 @@ impl CudaEnsemble {
             .map_err(gpu_err)?;
         let cfg = grid(self.n, threads);
         Ok((cfg.grid_dim.0 <= per_sm * sms).then_some(cfg))
-    }
-
-    /// The cluster kernel's launch shape (one cluster of [`CLUSTER_BLOCKS`] blocks a silo, enough
-    /// threads a block for one grain a thread of the largest silo, at most `most` ≤
-    /// [`CLUSTER_THREADS`]), where `setting` wants it, the GPU (compute capability `major`) has
-    /// clusters and the driver finds that at least one such cluster fits.
-    fn cluster_config(
-        &self,
-        setting: ClusterSetting,
-        most: u32,
-        major: i32,
-    ) -> Result<Option<LaunchConfig>> {
-        let largest = self
-            .params
-            .iter()
-            .map(|p| p.count as usize)
-            .max()
-            .unwrap_or(0);
-        let Some(f) = self.k.cluster.as_ref() else {
-            return Ok(None);
-        };
-        if !setting.wanted(largest) || major < 9 {
-            return Ok(None);
-        }
-        let threads = (largest as u32)
-            .div_ceil(CLUSTER_BLOCKS)
-            .next_multiple_of(32)
-            .clamp(32, most.min(CLUSTER_THREADS));
-        let cfg = LaunchConfig {
-            grid_dim: (self.params.len() as u32 * CLUSTER_BLOCKS, 1, 1),
-            block_dim: (threads, 1, 1),
-            shared_mem_bytes: 0,
-        };
-        // Zero (or an error: no cluster support) means no cluster of this shape can be resident.
-        let fits = f
-            .occupancy_max_active_clusters(cfg, &self.stream)
-            .unwrap_or(0);
-        Ok((fits > 0).then_some(cfg))
     }
 
     pub(super) fn load_history(&mut self, snapshots: &[Snapshot]) -> Result<()> {

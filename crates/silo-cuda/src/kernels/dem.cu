@@ -14,9 +14,9 @@
 //   cells: per silo a grid of nx*nz cells from cell0; cell_count [cells], cell_items [cells*CAP]
 //   records: slot_force [2*SLOTS*n] ((k*n+i)*2: F_x, F_z), wall_force [6n] ((w*n+i)*2: f_n, f_s)
 
-// SLOTS, CELL_CAP, MAX_CUTS, SILO_PARAMS_SIZE, CLUSTER_BLOCKS and CLUSTER_THREADS come from the Rust side as -D options
+// SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(CLUSTER_BLOCKS) || !defined(CLUSTER_THREADS)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -603,7 +603,9 @@ __device__ __forceinline__ void build_grain(const Silo& s, int n, int i, long lo
 }
 
 // Rebuilds the Verlet lists from the cells of `pred`'s centres when `flag` is set, and clears
-// the other cell grid and flag for the next step.
+// the other cell grid and flag for the step that follows (launched just before it: the rebuild a
+// step flags happens at the start of the next, as on the CPU, so that until then the lists stay
+// those the step recorded its forces with).
 // (Pointers __restrict__ as in dem_step: the grid and flag read are not the ones cleared.)
 extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, const int* RS silo_of,
                                      const long long* RS counter, int k_in_batch, double dt,
@@ -648,15 +650,18 @@ __device__ __forceinline__ void grid_barrier(unsigned* bar) {
 }
 
 // `steps` steps in one cooperative launch, one thread per grain and one grid barrier per step
-// (the same arithmetic as dem_step + dem_build, in the same order: trajectories are bitwise
-// those of the per-step kernels). The rebuild that dem_build does after step j runs here at
-// the start of step j + 1, in the thread of the grain whose list it is; so the cell grids
-// rotate over three buffers: step j reads grid j % 3 (the centres it starts from), bins its
+// (the same arithmetic as dem_build + dem_step, in the same order: trajectories are bitwise
+// those of the per-step kernels). Step j starts, as a per-step launch does, with the rebuild
+// the previous step flagged, in the thread of the grain whose list it is; as that rebuild and
+// the binning of step j's predictor share one launch, the cell grids rotate over three buffers:
+// step j reads grid j % 3 (the centres it starts from, binned by the step before), bins its
 // predictor into grid (j + 1) % 3 and clears grid (j + 2) % 3, which step j - 1 read. Grid 0 /
-// flag 0 are cells[parity] / flags[parity] (already used by the last build), grid 1 / flag 1
-// cells[1 - parity] / flags[1 - parity] (clear), grid 2 / flag 2 the third pair. The launch
-// ends with the rebuild after its last step and leaves cells[1 - parity'] and flags[1 - parity']
-// clear for the per-step kernels (parity' = parity ^ (steps & 1)).
+// flag 0 are cells[parity] / flags[parity] (the pending rebuild of the step before the launch),
+// grid 1 / flag 1 cells[1 - parity] / flags[1 - parity] (clear), grid 2 / flag 2 the third
+// pair. The launch ends with the rebuild its last step flagged pending in grid steps % 3 and
+// grid (steps + 1) % 3 clear; the host then renames the three buffers so that they are
+// cells[parity'], cells[1 - parity'] and the third, as the per-step kernels expect
+// (CudaEnsemble::launch_coop).
 extern "C" __global__ void dem_steps_coop(int n, int steps, const Silo* silos, const int* silo_of,
                                           const long long* counter, double dt, double* pred_a, double* pred_b,
                                           double* vel, double* acc, double* theta, const double* inv_mass,
@@ -682,7 +687,7 @@ extern "C" __global__ void dem_steps_coop(int n, int steps, const Silo* silos, c
         double* pout = (j & 1) ? pred_a : pred_b;
         long long step = c0 + j + 1;
         int g = j % 3, gn = (j + 1) % 3, gc = (j + 2) % 3;
-        if (j > 0 && on && ldi<true>(fl[g]) != 0)
+        if (on && ldi<true>(fl[g]) != 0)
             build_grain<true>(s, n, i, step - 1, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
         for (int c = i; c < total_cells; c += threads) cc[gc][c] = 0;
         if (i == 0) *fl[gc] = 0;
@@ -692,101 +697,7 @@ extern "C" __global__ void dem_steps_coop(int n, int steps, const Silo* silos, c
                              slot_force, wall_force);
         grid_barrier(bar);
     }
-    int g = steps % 3;
-    const double* pin = (steps & 1) ? pred_b : pred_a;
-    if (on && ldi<true>(fl[g]) != 0)
-        build_grain<true>(s, n, i, c0 + steps, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
-    grid_barrier(bar);
-    int last = (steps & 1) ? 0 : 1;
-    for (int c = i; c < total_cells; c += threads) cc[last][c] = 0;
-    if (i == 0) *fl[last] = 0;
 }
-
-// One silo a thread-block cluster (Hopper, sm_90: CLUSTER_BLOCKS blocks that run at once on
-// one GPC and synchronise with a hardware cluster barrier): `steps` steps in one launch with
-// no grid-wide barrier at all. Silo si is stepped by cluster si alone (the grid is
-// nsilo × CLUSTER_BLOCKS blocks); its grains are spread over the cluster's threads (grain
-// grain0 + t + m·T for thread t of T), and a cluster barrier ends each step. Everything else is
-// dem_steps_coop's: the same device functions (step_grain, build_grain) with the loads of what
-// other blocks wrote in the launch past L1 (CG), the rebuild after step j done at the start of
-// step j + 1 by the grain's own thread, and the three rotating cell grids (g, gn, gc) — here
-// only the silo's own cells (cell0 .. cell0 + nx·nz) of each grid. The rebuild flags are the
-// silo's own (flags[k·nsilo + si], grid k), so a silo rebuilds its lists exactly when its own
-// grains have moved half the skin, as the CPU backend does; the graph path rebuilds every
-// silo when one needs it. Neither changes a force: a list holds every touching pair whenever it
-// is rebuilt, ζ is carried over with the pair, and the sums run over touching partners in
-// ascending order. The launch leaves the state the per-step kernels expect: lists rebuilt where
-// due, cells[1 - parity'] clear, both global flags clear (gflag0, gflag1) and its own flags clear.
-#if __CUDA_ARCH__ >= 900
-__device__ __forceinline__ unsigned cluster_rank() {
-    unsigned r;
-    asm volatile("mov.u32 %0, %%cluster_ctarank;" : "=r"(r));
-    return r;
-}
-__device__ __forceinline__ unsigned cluster_index() {
-    unsigned r;
-    asm volatile("mov.u32 %0, %%clusterid.x;" : "=r"(r));
-    return r;
-}
-// Every thread of the cluster arrives (release: its writes, global memory included, are
-// ordered before) and waits for all the others (acquire).
-__device__ __forceinline__ void cluster_sync() {
-    asm volatile("barrier.cluster.arrive.release;\n\tbarrier.cluster.wait.acquire;" ::: "memory");
-}
-
-extern "C" __global__ void __cluster_dims__(CLUSTER_BLOCKS, 1, 1) __launch_bounds__(CLUSTER_THREADS)
-dem_steps_cluster(int n, int steps, int nsilo, const Silo* silos, const long long* counter, double dt,
-                  double* pred_a, double* pred_b, double* vel, double* acc, double* theta, const double* inv_mass,
-                  const double* inv_inertia, double* ref_pos, unsigned* ids, unsigned* len, double* zeta,
-                  double* wall_zeta, int* cc0, int* ci0, int* cc1, int* ci1, int* cc2, int* ci2, int* flags,
-                  int* gflag0, int* gflag1, int* errors, double* slot_force, double* wall_force) {
-    const int si = (int)cluster_index();
-    if (si >= nsilo) return;  // the whole cluster (the host launches exactly nsilo clusters)
-    const Silo s = silos[si];
-    const int t = (int)cluster_rank() * blockDim.x + threadIdx.x;
-    const int T = CLUSTER_BLOCKS * blockDim.x;
-    int* cc[3] = {cc0, cc1, cc2};
-    int* ci[3] = {ci0, ci1, ci2};
-    int* fl[3] = {flags + si, flags + nsilo + si, flags + 2 * nsilo + si};
-    const int cells = s.nx * s.nz;
-    const int end = s.grain0 + s.count;
-    const long long c0 = *counter;
-    if (s.active) {  // the same for the whole cluster: every thread meets every barrier
-        for (int j = 0; j < steps; ++j) {
-            double* pin = (j & 1) ? pred_b : pred_a;
-            double* pout = (j & 1) ? pred_a : pred_b;
-            const long long step = c0 + j + 1;
-            const int g = j % 3, gn = (j + 1) % 3, gc = (j + 2) % 3;
-            const bool rebuild = j > 0 && ldi<true>(fl[g]) != 0;
-            for (int c = t; c < cells; c += T) cc[gc][s.cell0 + c] = 0;
-            if (t == 0) *fl[gc] = 0;
-            for (int i = s.grain0 + t; i < end; i += T) {
-                if (rebuild)
-                    build_grain<true>(s, n, i, step - 1, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
-                step_grain<true>(s, n, i, step, dt, pin, pout, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
-                                 ids, len, zeta, wall_zeta, cc[gn], ci[gn], fl[gn], errors, j == steps - 1, true,
-                                 slot_force, wall_force);
-            }
-            cluster_sync();
-        }
-        const int g = steps % 3;
-        const double* pin = (steps & 1) ? pred_b : pred_a;
-        if (ldi<true>(fl[g]) != 0)
-            for (int i = s.grain0 + t; i < end; i += T)
-                build_grain<true>(s, n, i, c0 + steps, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
-    }
-    cluster_sync();
-    const int last = (steps & 1) ? 0 : 1;
-    for (int c = t; c < cells; c += T) cc[last][s.cell0 + c] = 0;
-    if (t == 0) {
-        *fl[0] = 0;
-        *fl[1] = 0;
-        *fl[2] = 0;
-        *gflag0 = 0;
-        *gflag1 = 0;
-    }
-}
-#endif
 
 // Adds `add` to the step counter (the last node of a captured batch).
 extern "C" __global__ void dem_counter(long long* counter, long long add) {
