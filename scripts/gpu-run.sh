@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27c] [campaign-cluster] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -100,74 +100,57 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27.tgz" -C "$out" issue27 && rm -rf "$w" ;;
-    issue27c)
-      # The cluster kernel (SILO_CUDA_CLUSTER: one thread-block cluster a silo, many steps a
-      # launch) from one lease, most valuable first, each part bounded by what is left of
-      # ISSUE27_SECONDS (default 560); returned as $OUT/issue27c.tgz: its physics tests (CUDA
-      # against the CPU, bitwise: tests-cluster.log), the same state timed on the graph and on
-      # clusters, alternated three rounds (ab-cluster.json, .log: a lone silo of 4 000 and of
-      # 16 000 grains, ensembles of copies), the tests again with several grains a thread
-      # (SILO_CUDA_CLUSTER_BLOCK=32: tests-cluster32.log), then the large systems' path
-      # (tests-large.log) if time is left.
-      w="$out/issue27c"; mkdir -p "$w"
-      B=./.gpu/gpu-bench
+    issue27d)
+      # The rebuild at the start of a step (a step's flagged rebuild deferred, as on the CPU),
+      # from one lease, each part bounded by what is left of ISSUE27_SECONDS (default 560);
+      # returned as $OUT/issue27d.tgz: the physics suite on the default path (tests.log, the new
+      # observations_pair test included), that test on the previous build (.gpu/physics-old: it
+      # must fail there — the mismatch it catches; tests-old.log, not a failure of this run),
+      # the large systems' path (tests-large.log), the cooperative kernel's parity and ensemble
+      # tests (tests-coop.log), and the previous gpu-bench against this one on the same states,
+      # alternated three rounds (ab27d.json).
+      w="$out/issue27d"; mkdir -p "$w"
+      B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
       deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
       bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
       enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
-      SILO_CUDA_CLUSTER=1 timeout $(bound 60) ./.gpu/silo_cuda-lib 2>&1 | tail -5 > "$w/tests-cluster.log"; check "issue27c silo_cuda-lib (clusters)"
-      env SILO_CUDA_CLUSTER=1 SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 >> "$w/tests-cluster.log"; check "issue27c physics (clusters)"
-      grep -E "test result|FAILED|panicked" "$w/tests-cluster.log" | head -8
-      for g in "4000 20" "16000 40"; do
-        set -- $g
-        timeout $(bound 120) $B --grains $1 --width $2 --settle 0.5 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27c settle $1"
-      done
-      # grains, width, timed steps, copies (one silo each)
-      for g in "4000 20 20000 1" "16000 40 20000 1" "4000 20 10000 16" "4000 20 5000 32" "16000 40 5000 8"; do
-        set -- $g
-        enough 40 || continue
-        timeout $(bound 150) $B --grains $1 --width $2 --steps $3 --copies $4 --state "$w/state-$1.json" --ab SILO_CUDA_CLUSTER=0,1 >> "$w/ab-cluster.json" 2>> "$w/ab-cluster.log"; check "issue27c --ab clusters $1×$4"
-      done
-      # Threads a block of the clusters (fewer: several grains a thread).
-      for g in "4000 20 20000" "16000 40 10000"; do
-        set -- $g
-        enough 40 || continue
-        SILO_CUDA_CLUSTER=1 timeout $(bound 100) $B --grains $1 --width $2 --steps $3 --state "$w/state-$1.json" --ab SILO_CUDA_CLUSTER_BLOCK=512,256,128 >> "$w/ab-cluster.json" 2>> "$w/ab-cluster.log"; check "issue27c --ab cluster block $1"
-      done
-      grep -hE "^ab " "$w/ab-cluster.log" | cut -c1-230
-      if enough 120; then
-        env SILO_CUDA_CLUSTER=1 SILO_CUDA_CLUSTER_BLOCK=32 SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-cluster32.log"; check "issue27c physics (clusters, 32 threads a block)"
-        grep -E "test result|FAILED|panicked" "$w/tests-cluster32.log" | head -8
+      SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27d physics (default path)"
+      grep -E "test result|FAILED|panicked" "$w/tests.log" | head -8
+      if [ -x ./.gpu/physics-old ]; then
+        SILO_TEST_BACKENDS=cuda timeout $(bound 60) ./.gpu/physics-old observations_pair --nocapture > "$w/tests-old.log" 2>&1
+        echo "previous build, observations_pair: exit $?" | tee -a "$w/tests-old.log"
+        grep -E "panicked|left:|right:|after step" "$w/tests-old.log" | head -4 | cut -c1-300
       fi
-      if enough 120; then
-        env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27c physics (large path)"
+      if enough 150; then
+        env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27d physics (large path)"
         grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -8
       fi
-      rm -f "$w"/state-*.json
-      tar czf "$out/issue27c.tgz" -C "$out" issue27c && rm -rf "$w" ;;
-    campaign-cluster)
-      # The reproduction ensemble of campaign-ab end to end by the staged silo, on the graph
-      # (SILO_CUDA_CLUSTER=0) and on clusters (=1): wall time each, the ensemble's timing line,
-      # and every table compared byte for byte.
-      m=$(mktemp -d)
-      cargs=(examples/paper/mu.silo --backend cuda --progress never --set 'grains.friction=[0.2,0.4,0.8]'
-             --set 'grains.count=[500,1000,2000,3000,4000]' --set seed=1..=3 --set force_every=1000
-             --set field_every=20000 --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s'
-             --set 'stage.lower.duration=1 s')
-      for c in ${CAMPAIGN_ORDER:-1 0}; do
-        t0=$(date +%s.%N)
-        SILO_CUDA_CLUSTER=$c timeout ${CAMPAIGN_TIMEOUT:-280} ./.gpu/silo run "${cargs[@]}" --out "$m/c$c" > "$out/campaign-c$c.log" 2>&1; check "campaign clusters=$c"
-        echo "campaign SILO_CUDA_CLUSTER=$c: $(awk "BEGIN{print $(date +%s.%N) - $t0}") s" | tee -a "$out/campaign.log"
-        grep -hE "ensemble of|stepping [0-9]+ %" "$out/campaign-c$c.log" | cut -c1-250 | tee -a "$out/campaign.log"
-        [ -f "$m/c$c/paper_mu/run.log" ] && cp "$m/c$c/paper_mu/run.log" "$out/campaign-c$c-run.log"
-      done
-      if [ -d "$m/c0" ] && [ -d "$m/c1" ]; then
-        n=0; d=0; for f in $(cd "$m/c1" && find . -name '*.parquet' | sort); do
-          n=$((n+1)); cmp -s "$m/c1/$f" "$m/c0/$f" || { d=$((d+1)); echo "campaign: $f differs" >> "$out/campaign.log"; }
-        done
-        echo "campaign: $n Parquet files compared, $d differ" | tee -a "$out/campaign.log"
-        [ $d -eq 0 ] || { echo "FAILED (campaign): tables differ" | tee -a "$out/failures.log"; fail=1; }
+      if enough 60; then
+        env SILO_CUDA_COOP=1 SILO_TEST_BACKENDS=cuda timeout $(bound 120) ./.gpu/physics --test-threads 8 parity:: ensemble:: 2>&1 | tail -20 > "$w/tests-coop.log"; check "issue27d physics parity, ensemble (cooperative)"
+        grep -E "test result|FAILED|panicked" "$w/tests-coop.log" | head -8
       fi
-      rm -rf "$m" ;;
+      if [ -x $O ]; then
+        for g in "4000 20 0.5" "64000 80 1.0"; do
+          set -- $g
+          enough 60 || continue
+          timeout $(bound 90) $B --grains $1 --width $2 --settle $3 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27d settle $1"
+        done
+        for r in 1 2 3; do
+          for b in $O $B; do
+            for g in "4000 20 20000 1" "64000 80 2000 16"; do
+              set -- $g
+              [ -f "$w/state-$1.json" ] || continue
+              enough 25 || continue
+              printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27d.json"
+              timeout $(bound 90) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27d.json" 2>> "$w/ab27d.log"; check "issue27d ab $b $1×$4"
+              echo "}" >> "$w/ab27d.json"
+            done
+          done
+        done
+        grep -hE "particle-steps" "$w/ab27d.log" | cut -c1-160 | tail -12
+      fi
+      rm -f "$w"/state-*.json
+      tar czf "$out/issue27d.tgz" -C "$out" issue27d && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the

@@ -13,5 +13,5 @@ for t in physics silo_cuda runner; do
   cp "$f" .gpu/$name && strip .gpu/$name
 done
 # Only what gpu-run.sh uses travels (stage-gpu copies every example it finds).
-find .gpu -type f ! -name gpu-bench ! -name gpu-bench-old ! -name silo ! -name silo-old ! -name physics ! -name silo_cuda-lib ! -name runner -delete
+find .gpu -type f ! -name gpu-bench ! -name gpu-bench-old ! -name silo ! -name silo-old ! -name physics ! -name physics-old ! -name silo_cuda-lib ! -name runner -delete
 ls -la .gpu
