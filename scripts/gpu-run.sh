@@ -106,7 +106,7 @@ for what in "$@"; do
       # returned as $OUT/issue27d.tgz: the physics suite on the default path (tests.log, the new
       # observations_pair test included), that test on the previous build (.gpu/physics-old: it
       # must fail there — the mismatch it catches; tests-old.log, not a failure of this run),
-      # the large systems' path (tests-large.log), the cooperative kernel's parity and ensemble
+      # one kernel a step (SILO_CUDA_FUSED=1: tests-fused.log, ab-fused.json), the large systems' path (tests-large.log), the cooperative kernel's parity and ensemble
       # tests (tests-coop.log), and the previous gpu-bench against this one on the same states,
       # alternated three rounds (ab27d.json).
       w="$out/issue27d"; mkdir -p "$w"
@@ -121,6 +121,23 @@ for what in "$@"; do
         echo "previous build, observations_pair: exit $?" | tee -a "$w/tests-old.log"
         grep -E "panicked|left:|right:|after step" "$w/tests-old.log" | head -4 | cut -c1-300
       fi
+      # One kernel a step (SILO_CUDA_FUSED=1): its physics tests, then timed against two kernels
+      # a step on the same states (a lone 4 000- and 16 000-grain silo, 16 copies of the first).
+      if enough 150; then
+        env SILO_CUDA_FUSED=1 SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-fused.log"; check "issue27d physics (fused)"
+        grep -E "test result|FAILED|panicked" "$w/tests-fused.log" | head -8
+      fi
+      for g in "4000 20" "16000 40"; do
+        set -- $g
+        enough 60 || continue
+        timeout $(bound 60) $B --grains $1 --width $2 --settle 0.5 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27d settle $1"
+      done
+      for g in "4000 20 20000 1" "16000 40 20000 1" "4000 20 10000 16"; do
+        set -- $g
+        [ -f "$w/state-$1.json" ] && enough 30 || continue
+        timeout $(bound 90) $B --grains $1 --width $2 --steps $3 --copies $4 --state "$w/state-$1.json" --ab SILO_CUDA_FUSED=0,1 >> "$w/ab-fused.json" 2>> "$w/ab-fused.log"; check "issue27d --ab fused $1×$4"
+      done
+      grep -hE "^ab " "$w/ab-fused.log" | cut -c1-200
       if enough 150; then
         env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27d physics (large path)"
         grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -8
@@ -132,6 +149,7 @@ for what in "$@"; do
       if [ -x $O ]; then
         for g in "4000 20 0.5" "64000 80 1.0"; do
           set -- $g
+          [ -f "$w/state-$1.json" ] && continue
           enough 60 || continue
           timeout $(bound 90) $B --grains $1 --width $2 --settle $3 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27d settle $1"
         done

@@ -95,6 +95,7 @@ mod tests {
             "dem_step",
             "dem_step_l2",
             "dem_step_l4",
+            "dem_step_fused",
             "dem_steps_coop",
             "dem_bin",
             "dem_bin_due",
@@ -132,9 +133,31 @@ mod tests {
             coop.contains("ld.acquire.gpu"),
             "the grid barrier's acquire load is missing"
         );
-        for k in ["dem_step", "dem_step_l2", "dem_step_l4", "dem_build"] {
+        for k in [
+            "dem_step",
+            "dem_step_l2",
+            "dem_step_l4",
+            "dem_step_fused",
+            "dem_build",
+        ] {
             assert!(!entry(k).contains(".cg."), "{k} bypasses L1 without need");
         }
+        // The fused kernel is dem_build's and dem_step's device functions in one launch: the
+        // same kinds of floating-point instruction as the two together.
+        let (step_e, build_e, fused_e) = (
+            entry("dem_step"),
+            entry("dem_build"),
+            entry("dem_step_fused"),
+        );
+        let mut both = flops(&step_e);
+        both.extend(flops(&build_e));
+        both.sort_unstable();
+        both.dedup();
+        assert_eq!(
+            flops(&fused_e),
+            both,
+            "dem_step_fused's arithmetic is not dem_build's and dem_step's"
+        );
         // No multiply-add anywhere but in ψ6, whose atan2 and sincos come from CUDA's math
         // library (which uses fma by design; ψ6 is compared with a tolerance, not bitwise).
         for entry in ptx.split(".entry ").skip(1) {
@@ -159,7 +182,7 @@ mod tests {
         )
         .unwrap_or_else(|e| panic!("{e}"));
         let capped_entry = |name: &str| entry_of(&capped, name);
-        for k in ["dem_step", "dem_build"] {
+        for k in ["dem_step", "dem_step_fused", "dem_build"] {
             assert!(capped_entry(k).contains(".maxnreg 80"), "{k} is not capped");
             let body = |e: &str| e[e.find('{').expect("a body")..].to_string();
             assert_eq!(
@@ -201,7 +224,7 @@ mod tests {
             if let Some(path) = path {
                 std::fs::write(&path, &ptx).unwrap_or_else(|e| panic!("writing {path}: {e}"));
             }
-            for k in ["dem_step", "dem_step_l2", "dem_step_l4"] {
+            for k in ["dem_step", "dem_step_l2", "dem_step_l4", "dem_step_fused"] {
                 let e = entry_of(&ptx, k);
                 assert!(
                     !e.contains("fma.rn.f64"),

@@ -21,6 +21,9 @@ use std::sync::Arc;
 
 /// Steps captured in one CUDA graph (even: the predictor buffers ping-pong).
 const GRAPH_STEPS: usize = 100;
+/// Steps captured in one graph of the fused kernel: a multiple of 6, so that both the predictor
+/// buffers (period 2) and the cell grids (period 3) are back where they started.
+const FUSED_GRAPH_STEPS: usize = 96;
 const BLOCK: u32 = 128;
 const NO_ERROR: i32 = i32::MAX;
 /// The captured step graph, movable to another thread.
@@ -60,6 +63,7 @@ struct Kernels {
     step: CudaFunction,
     step_l2: CudaFunction,
     step_l4: CudaFunction,
+    step_fused: CudaFunction,
     coop: CudaFunction,
     bin: CudaFunction,
     bin_due: CudaFunction,
@@ -130,6 +134,15 @@ pub struct CudaEnsemble {
     /// every silo's observation of a batch); cleared whenever the state or the base changes.
     sums_cache: Option<Vec<f64>>,
     graph: Option<SendGraph>,
+    /// Whether `dem_step_fused` steps this ensemble (one kernel a step; SILO_CUDA_FUSED).
+    fused: bool,
+    /// With `fused`: the cell grid (index into `cell_count`, `cell_items`, `flags`) holding the
+    /// centres the next step starts from and its pending rebuild flag; grid (rot + 1) % 3 is
+    /// clear.
+    rot: usize,
+    /// With `fused`: one captured graph of [`FUSED_GRAPH_STEPS`] steps per starting grid (at
+    /// parity 0).
+    fused_graphs: [Option<SendGraph>; 3],
     /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
     block: u32,
     /// Whether the graph path bins the centres only when a rebuild is due (`dem_bin_due`)
@@ -144,9 +157,12 @@ pub struct CudaEnsemble {
 /// How an ensemble's steps are launched.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stepping {
-    /// Two kernels a step (forces and integration; list rebuild), replayed from a CUDA graph
+    /// Two kernels a step (list rebuild; forces and integration), replayed from a CUDA graph
     /// of 100 steps.
     Graph,
+    /// One kernel a step (`dem_step_fused`: the rebuild and the step in one launch), replayed
+    /// from a CUDA graph of 96 steps.
+    Fused,
     /// One cooperative launch of `dem_steps_coop` per advance (up to 20 000 steps), one
     /// thread per grain and a grid barrier between steps; for small systems, whose steps are
     /// launch-latency-bound. `blocks` × `threads` threads.
@@ -162,6 +178,7 @@ impl std::fmt::Display for Stepping {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Stepping::Graph => write!(f, "graph (two kernels a step)"),
+            Stepping::Fused => write!(f, "graph (one kernel a step)"),
             Stepping::Cooperative { blocks, threads } => {
                 write!(
                     f,
@@ -237,6 +254,7 @@ impl CudaEnsemble {
                 blocks: c.grid_dim.0,
                 threads: c.block_dim.0,
             },
+            None if self.fused => Stepping::Fused,
             None => Stepping::Graph,
         }
     }
@@ -246,7 +264,7 @@ impl CudaEnsemble {
     /// the launch path its numbers came from.
     pub(super) fn device_and_stepping(&self) -> String {
         let mut s = self.device.clone();
-        if self.coop.is_some() {
+        if self.coop.is_some() || self.fused {
             s += &format!("; {}", self.stepping());
         }
         if self.lazy_bin {

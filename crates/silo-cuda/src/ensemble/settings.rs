@@ -53,6 +53,29 @@ impl CoopSetting {
     }
 }
 
+/// When one kernel a step (`dem_step_fused`: the rebuild and the step in one launch) replaces
+/// dem_build + dem_step on the graph path (SILO_CUDA_FUSED: 0, 1 or auto).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum FusedSetting {
+    /// Never (0).
+    Off,
+    /// For every system (1).
+    On,
+    /// Up to [`AHEAD_UP_TO`] grains, where launches are a large part of a step (auto).
+    Auto,
+}
+
+impl FusedSetting {
+    /// Whether an ensemble of `grains` is stepped by the fused kernel.
+    pub(super) fn wanted(self, grains: usize) -> bool {
+        match self {
+            FusedSetting::Off => false,
+            FusedSetting::On => true,
+            FusedSetting::Auto => grains <= AHEAD_UP_TO,
+        }
+    }
+}
+
 /// When the graph path bins the centres (SILO_CUDA_BIN: every, due or auto).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum BinSetting {
@@ -129,6 +152,9 @@ impl GatherSetting {
 /// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
 const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
+/// The setting used where SILO_CUDA_FUSED is unset: off until the fused kernel has passed the
+/// GPU physics tests on a card (scripts/gpu-run.sh issue27d); then Auto if it is faster.
+const FUSED_DEFAULT: FusedSetting = FusedSetting::Off;
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
 /// the paths that have passed the GPU physics tests on a card — every-step binning, no register
 /// cap, gathers ahead for small systems (19 of 19 bitwise on an H200, 2026-12-23) and scalar
@@ -148,6 +174,19 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, 
         Some("auto") => Ok(CoopSetting::Auto),
         Some(other) => Err(CudaError::Setting(format!(
             "SILO_CUDA_COOP={other}: use 0 (never the cooperative kernel), 1 (whenever it fits) or auto (small systems)"
+        ))),
+    }
+}
+
+/// Reads SILO_CUDA_FUSED's value (None: unset).
+pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<FusedSetting, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(FUSED_DEFAULT),
+        Some("0") | Some("off") => Ok(FusedSetting::Off),
+        Some("1") | Some("on") => Ok(FusedSetting::On),
+        Some("auto") => Ok(FusedSetting::Auto),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_FUSED={other}: use 0 (two kernels a step), 1 (one kernel a step, dem_step_fused) or auto (one kernel a step up to {AHEAD_UP_TO} grains)"
         ))),
     }
 }
@@ -246,6 +285,19 @@ mod tests {
             e.contains("SILO_CUDA_COOP=yes") && e.contains("auto"),
             "{e}"
         );
+        assert_eq!(fused_setting(None).unwrap(), FUSED_DEFAULT);
+        assert_eq!(fused_setting(Some("1")).unwrap(), FusedSetting::On);
+        assert_eq!(fused_setting(Some(" off")).unwrap(), FusedSetting::Off);
+        assert_eq!(fused_setting(Some("auto")).unwrap(), FusedSetting::Auto);
+        let e = fused_setting(Some("yes")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_FUSED=yes") && e.contains("auto"),
+            "{e}"
+        );
+        assert!(
+            FusedSetting::Auto.wanted(AHEAD_UP_TO) && !FusedSetting::Auto.wanted(AHEAD_UP_TO + 1)
+        );
+        assert!(FusedSetting::On.wanted(usize::MAX) && !FusedSetting::Off.wanted(1));
         assert_eq!(bin_setting(Some("")).unwrap(), BIN_DEFAULT);
         assert_eq!(bin_setting(Some("due")).unwrap(), BinSetting::Due);
         assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);

@@ -195,6 +195,84 @@ impl CudaEnsemble {
         }
     }
 
+    /// Launches one step of the fused kernel at offset `k` within a batch: the rebuild the
+    /// previous step flagged (grid `rot`) and the step, binning into grid rot + 1 and clearing
+    /// grid rot + 2 (mod 3), which the previous step's rebuild read.
+    pub(super) fn launch_fused(&mut self, k_in_batch: i32, record: bool) -> Result<()> {
+        let n = self.n as i32;
+        let p = self.parity;
+        let q = 1 - p;
+        let (g, gn, gc) = fused_grids(self.rot);
+        let cells = self.total_cells as i32;
+        let dt = self.dt;
+        let rec = record as i32;
+        let mut b = self.stream.launch_builder(&self.k.step_fused);
+        b.arg(&n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&k_in_batch)
+            .arg(&dt);
+        b.arg(&self.pred[p])
+            .arg(&self.pred[q])
+            .arg(&self.vel)
+            .arg(&self.acc)
+            .arg(&self.theta)
+            .arg(&self.inv_mass)
+            .arg(&self.inv_inertia)
+            .arg(&self.ref_pos);
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.wall_zeta);
+        b.arg(&self.cell_count[g])
+            .arg(&self.cell_items[g])
+            .arg(&self.flags[g])
+            .arg(&self.cell_count[gn])
+            .arg(&self.cell_items[gn])
+            .arg(&self.flags[gn])
+            .arg(&self.cell_count[gc])
+            .arg(&self.flags[gc])
+            .arg(&cells);
+        b.arg(&self.errors)
+            .arg(&rec)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        // SAFETY: argument list matches dem_step_fused's signature; sizes as allocated in `new`;
+        // the three grids are distinct buffers.
+        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        self.parity = q;
+        self.rot = gn;
+        Ok(())
+    }
+
+    /// Captures [`FUSED_GRAPH_STEPS`] fused steps and the counter's update from the current
+    /// state (parity 0, grid `rot`), which the graph returns to.
+    pub(super) fn capture_fused_graph(&mut self) -> Result<()> {
+        let rot = self.rot;
+        self.stream
+            .begin_capture(sys::CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_THREAD_LOCAL)
+            .map_err(gpu_err)?;
+        let mut res = Ok(());
+        for k in 0..FUSED_GRAPH_STEPS {
+            res = res.and_then(|_| self.launch_fused(k as i32, k + 1 == FUSED_GRAPH_STEPS));
+        }
+        res = res.and_then(|_| self.launch_counter(FUSED_GRAPH_STEPS as i64));
+        let graph = self
+            .stream
+            .end_capture(sys::CUgraphInstantiate_flags(0))
+            .map_err(gpu_err)?;
+        res?;
+        // Capturing launched nothing: the state is where it was.
+        self.parity = 0;
+        self.rot = rot;
+        self.fused_graphs[rot] =
+            Some(SendGraph(graph.ok_or_else(|| {
+                gpu_err(CudaError::Graph("stream capture produced no graph"))
+            })?));
+        Ok(())
+    }
+
     pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {
         let mut b = self.stream.launch_builder(&self.k.counter);
         b.arg(&self.counter).arg(&add);
@@ -234,7 +312,26 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
-            if let Some(cfg) = self.coop {
+            if self.fused {
+                if self.parity == 0 && left >= FUSED_GRAPH_STEPS as u64 {
+                    if self.fused_graphs[self.rot].is_none() {
+                        self.capture_fused_graph()?;
+                    }
+                    self.fused_graphs[self.rot]
+                        .as_ref()
+                        .expect("captured")
+                        .0
+                        .launch()
+                        .map_err(gpu_err)?;
+                    left -= FUSED_GRAPH_STEPS as u64;
+                    self.step += FUSED_GRAPH_STEPS as u64;
+                } else {
+                    self.launch_fused(0, left == 1)?;
+                    self.launch_counter(1)?;
+                    left -= 1;
+                    self.step += 1;
+                }
+            } else if let Some(cfg) = self.coop {
                 let k = left.min(COOP_STEPS);
                 if !self.launch_coop(cfg, k)? {
                     // Another context holds part of the GPU: step with the graph instead.
@@ -419,6 +516,12 @@ impl CudaEnsemble {
     }
 }
 
+/// The fused kernel's grids from the one holding the pending rebuild (`rot`): (read by the
+/// rebuild, binned into by the step, cleared for the next step).
+pub(super) fn fused_grids(rot: usize) -> (usize, usize, usize) {
+    (rot % 3, (rot + 1) % 3, (rot + 2) % 3)
+}
+
 /// Where the cooperative kernel leaves the cell grids of a launch of `steps` steps begun at
 /// `parity`: `from[slot]` is the slot (index into `cell_count`, `cell_items`, `flags`) whose
 /// buffer must move to `slot` so that the per-step kernels find, at the new parity p', the
@@ -502,6 +605,27 @@ mod tests {
                 assert_eq!(after[1 - p2], Grid::Clear, "parity {parity}, {steps} steps");
             }
         }
+    }
+
+    /// The fused kernel's rotation from the upload's state (grid 0 binned, its flag cleared;
+    /// grids 1 and 2 clear): every launch rebuilds from a grid the step before binned, bins into
+    /// a clear one, and a captured graph of FUSED_GRAPH_STEPS returns to its starting grid and
+    /// parity, so it can be replayed.
+    #[test]
+    fn the_fused_rotation_reads_binned_grids_and_bins_into_clear_ones() {
+        let mut grids = [Grid::Pending, Grid::Clear, Grid::Clear];
+        let mut rot = 0;
+        for step in 0..(3 * FUSED_GRAPH_STEPS) {
+            let (g, gn, gc) = fused_grids(rot);
+            assert_eq!(grids[g], Grid::Pending, "step {step}");
+            grids[g] = Grid::Dirty;
+            grids[gc] = Grid::Clear;
+            assert_eq!(grids[gn], Grid::Clear, "step {step}");
+            grids[gn] = Grid::Pending;
+            rot = gn;
+        }
+        assert_eq!(rot, 0);
+        assert!(FUSED_GRAPH_STEPS.is_multiple_of(6));
     }
 
     #[test]

@@ -63,6 +63,7 @@ impl CudaEnsemble {
         let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
         let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
         let lanes = lanes_setting(env("SILO_CUDA_LANES").as_deref()).map_err(gpu_err)?;
+        let fused = fused_setting(env("SILO_CUDA_FUSED").as_deref()).map_err(gpu_err)?;
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
         let variant = Variant {
             maxreg: maxreg.cap(grains),
@@ -85,6 +86,7 @@ impl CudaEnsemble {
             step: f("dem_step")?,
             step_l2: f("dem_step_l2")?,
             step_l4: f("dem_step_l4")?,
+            step_fused: f("dem_step_fused")?,
             coop: f("dem_steps_coop")?,
             bin: f("dem_bin")?,
             bin_due: f("dem_bin_due")?,
@@ -242,16 +244,23 @@ impl CudaEnsemble {
             stale: vec![true; snapshots.len()],
             sums_cache: None,
             graph: None,
+            fused: fused.wanted(n),
+            rot: 0,
+            fused_graphs: [None, None, None],
             block,
-            lazy_bin: bin.lazy(n),
+            // The fused kernel bins at every step with one thread a grain.
+            lazy_bin: bin.lazy(n) && !fused.wanted(n),
             variant,
-            lanes,
+            lanes: if fused.wanted(n) { 1 } else { lanes },
         };
-        e.coop = e.coop_config(coop, coop_block)?;
+        if !e.fused {
+            e.coop = e.coop_config(coop, coop_block)?;
+        }
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
         e.launch_build(-1)?;
-        // The lists are fresh: no rebuild is pending before the first step.
+        // The lists are fresh: no rebuild is pending before the first step. (The fused kernel
+        // starts from grid 0 too, `rot` = 0: grid 1 was cleared by the build, grid 2 never used.)
         e.stream
             .memcpy_htod(&[0i32], &mut e.flags[0])
             .map_err(gpu_err)?;

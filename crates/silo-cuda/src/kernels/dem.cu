@@ -623,6 +623,37 @@ extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, cons
     build_grain<false>(s, n, i, step, dt, pred, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
 }
 
+// dem_build and dem_step of one step in one launch (SILO_CUDA_FUSED): one graph node a step
+// instead of two. Grain i's thread first rebuilds i's list if the previous step flagged it (from
+// cell grid `cell_count` / `cell_items`, binned by the previous launch), then steps i, binning
+// its new centre into grid `cell_count_out` and flagging `flag_out`, and clears a third grid and
+// flag (`clear_count`, `clear_flag`, read by the previous launch) for the next launch to bin
+// into: the three grids rotate as in dem_steps_coop, across launches instead of grid barriers.
+// The rebuild reads only what the previous launch wrote (centres, cells, the flag), the step
+// only grain i's own list besides the rows of pred_in, so one launch holds both. The same
+// device functions as dem_build + dem_step, in the same order: the same bits.
+extern "C" __global__ void STEP_REGS dem_step_fused(
+    int n, const Silo* RS silos, const int* RS silo_of, const long long* RS counter, int k_in_batch, double dt,
+    const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc, double* RS theta,
+    const double* RS inv_mass, const double* RS inv_inertia, double* RS ref_pos, unsigned* RS ids,
+    unsigned* RS len, double* RS zeta, double* RS wall_zeta, const int* RS cell_count, const int* RS cell_items,
+    const int* RS flag, int* RS cell_count_out, int* RS cell_items_out, int* RS flag_out, int* RS clear_count,
+    int* RS clear_flag, int total_cells, int* RS errors, int record, double* RS slot_force,
+    double* RS wall_force) {
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) clear_count[c] = 0;
+    if (i == 0) *clear_flag = 0;
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
+    long long step = *counter + k_in_batch + 1;
+    if (*flag != 0)
+        build_grain<false>(s, n, i, step - 1, dt, pred_in, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
+    step_grain<false>(s, n, i, step, dt, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos, ids,
+                      len, zeta, wall_zeta, cell_count_out, cell_items_out, flag_out, errors, record != 0, true,
+                      slot_force, wall_force);
+}
+
 // A barrier across all blocks of a cooperative launch (every block resident: the host checks
 // the occupancy before it launches). bar[0] counts arrivals, bar[1] is the generation; the
 // last block to arrive resets the count and starts the next generation. The fences make every
