@@ -134,6 +134,15 @@ impl CudaEnsemble {
     /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cooperative kernel; false (nothing
     /// launched) where the driver finds the grid too large to be resident at once.
     pub(super) fn launch_coop(&mut self, cfg: LaunchConfig, steps: u64) -> Result<bool> {
+        // The kernel's first step bins into grid 1 (slot 1 − parity), which a per-step launch
+        // leaves as its rebuild read it: clear it (and its flag) first.
+        let q0 = 1 - self.parity;
+        self.stream
+            .memset_zeros(&mut self.cell_count[q0])
+            .map_err(gpu_err)?;
+        self.stream
+            .memset_zeros(&mut self.flags[q0])
+            .map_err(gpu_err)?;
         let n = self.n as i32;
         let steps_i = steps as i32;
         let p = self.parity;
@@ -576,8 +585,8 @@ mod tests {
     fn the_cooperative_launch_leaves_the_grids_where_the_step_kernels_look() {
         for parity in 0..2 {
             for steps in 1..=12u64 {
-                // Before the launch (between per-step launches at `parity`): the pending rebuild
-                // in slot parity, slot 1 − parity clear, slot 2 whatever a launch left.
+                // Before the kernel: the pending rebuild in slot parity, slot 1 − parity clear
+                // (launch_coop clears it), slot 2 whatever a launch left.
                 let mut slots = [Grid::Dirty; 3];
                 slots[parity] = Grid::Pending;
                 slots[1 - parity] = Grid::Clear;
@@ -626,6 +635,54 @@ mod tests {
         }
         assert_eq!(rot, 0);
         assert!(FUSED_GRAPH_STEPS.is_multiple_of(6));
+    }
+
+    /// The per-step launches (`launch_step`: dem_build at parity p reads slot p and clears
+    /// slot 1 − p, then dem_step bins into slot 1 − p; slot p is left as the rebuild read it)
+    /// and cooperative launches (`launch_coop`: slot 1 − p cleared, the kernel, then
+    /// `coop_renaming`), mixed in every order from the upload's state (slot 0 binned, slot 1
+    /// cleared by the upload's build, slot 2 never used): a rebuild always reads the grid of the
+    /// centres it starts from, and a step always bins into a clear grid.
+    #[test]
+    fn per_step_and_cooperative_launches_follow_one_another() {
+        // Each pattern: true = a cooperative launch of `len` steps, false = one per-step launch.
+        for pattern in 0u32..64 {
+            let mut slots = [Grid::Pending, Grid::Clear, Grid::Clear];
+            let mut parity = 0;
+            for bit in 0..6 {
+                if pattern >> bit & 1 == 0 {
+                    assert_eq!(
+                        slots[parity],
+                        Grid::Pending,
+                        "pattern {pattern:b}, launch {bit}"
+                    );
+                    slots[parity] = Grid::Dirty;
+                    slots[1 - parity] = Grid::Clear;
+                    slots[1 - parity] = Grid::Pending;
+                    parity = 1 - parity;
+                } else {
+                    let steps = 1 + (pattern as u64 + bit) % 5;
+                    // launch_coop clears slot 1 − parity first.
+                    slots[1 - parity] = Grid::Clear;
+                    let slot_of_grid = [parity, 1 - parity, 2];
+                    let mut grid: [Grid; 3] = std::array::from_fn(|x| slots[slot_of_grid[x]]);
+                    for j in 0..steps as usize {
+                        let (g, gn, gc) = (j % 3, (j + 1) % 3, (j + 2) % 3);
+                        assert_eq!(grid[g], Grid::Pending, "pattern {pattern:b}, launch {bit}");
+                        grid[g] = Grid::Dirty;
+                        grid[gc] = Grid::Clear;
+                        assert_eq!(grid[gn], Grid::Clear, "pattern {pattern:b}, launch {bit}");
+                        grid[gn] = Grid::Pending;
+                    }
+                    for (x, &s) in slot_of_grid.iter().enumerate() {
+                        slots[s] = grid[x];
+                    }
+                    let (from, p2) = coop_renaming(parity, steps);
+                    rename(&mut slots, from);
+                    parity = p2;
+                }
+            }
+        }
     }
 
     #[test]

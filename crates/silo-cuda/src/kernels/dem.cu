@@ -688,7 +688,8 @@ __device__ __forceinline__ void grid_barrier(unsigned* bar) {
 // step j reads grid j % 3 (the centres it starts from, binned by the step before), bins its
 // predictor into grid (j + 1) % 3 and clears grid (j + 2) % 3, which step j - 1 read. Grid 0 /
 // flag 0 are cells[parity] / flags[parity] (the pending rebuild of the step before the launch),
-// grid 1 / flag 1 cells[1 - parity] / flags[1 - parity] (clear), grid 2 / flag 2 the third
+// grid 1 / flag 1 cells[1 - parity] / flags[1 - parity] (cleared by the host just before the
+// launch: a per-step launch leaves it as its rebuild read it), grid 2 / flag 2 the third
 // pair. The launch ends with the rebuild its last step flagged pending in grid steps % 3 and
 // grid (steps + 1) % 3 clear; the host then renames the three buffers so that they are
 // cells[parity'], cells[1 - parity'] and the third, as the per-step kernels expect
