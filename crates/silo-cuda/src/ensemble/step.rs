@@ -29,6 +29,25 @@ impl CudaEnsemble {
         Ok(())
     }
 
+    /// Pushes the per-grain arrays every step kernel takes after its scalars, in their order:
+    /// predictor in (current parity) and out, velocities, accelerations, θ, inverse masses and
+    /// inertias, reference positions, then the lists and histories (ids, len, ζ, wall ζ).
+    fn push_grain_arrays<'a>(&'a self, b: &mut cudarc::driver::LaunchArgs<'a>) {
+        let p = self.parity;
+        b.arg(&self.pred[p])
+            .arg(&self.pred[1 - p])
+            .arg(&self.vel)
+            .arg(&self.acc)
+            .arg(&self.theta)
+            .arg(&self.inv_mass)
+            .arg(&self.inv_inertia)
+            .arg(&self.ref_pos);
+        b.arg(&self.ids)
+            .arg(&self.len)
+            .arg(&self.zeta)
+            .arg(&self.wall_zeta);
+    }
+
     /// Launches dem_build for the predictor buffer of the current parity: rebuilds the lists
     /// from its cells if its flag is set, and clears the other grid and flag, which the next
     /// dem_step bins into. `k_in_batch` + 1 is the offset of the step after which the rebuild
@@ -90,20 +109,8 @@ impl CudaEnsemble {
                 .arg(&self.counter)
                 .arg(&k_in_batch)
                 .arg(&dt);
-            b.arg(&self.pred[p])
-                .arg(&self.pred[q])
-                .arg(&self.vel)
-                .arg(&self.acc)
-                .arg(&self.theta);
-            b.arg(&self.inv_mass)
-                .arg(&self.inv_inertia)
-                .arg(&self.ref_pos)
-                .arg(&self.ids)
-                .arg(&self.len);
-            b.arg(&self.zeta)
-                .arg(&self.wall_zeta)
-                .arg(&self.cell_count[q])
-                .arg(&self.cell_items[q]);
+            self.push_grain_arrays(&mut b);
+            b.arg(&self.cell_count[q]).arg(&self.cell_items[q]);
             b.arg(&self.flags[q])
                 .arg(&self.errors)
                 .arg(&rec)
@@ -156,18 +163,7 @@ impl CudaEnsemble {
             .arg(&self.silo_of)
             .arg(&self.counter)
             .arg(&dt);
-        b.arg(&self.pred[p])
-            .arg(&self.pred[q])
-            .arg(&self.vel)
-            .arg(&self.acc)
-            .arg(&self.theta)
-            .arg(&self.inv_mass)
-            .arg(&self.inv_inertia)
-            .arg(&self.ref_pos);
-        b.arg(&self.ids)
-            .arg(&self.len)
-            .arg(&self.zeta)
-            .arg(&self.wall_zeta);
+        self.push_grain_arrays(&mut b);
         b.arg(&self.cell_count[p])
             .arg(&self.cell_items[p])
             .arg(&self.cell_count[q])
@@ -222,18 +218,7 @@ impl CudaEnsemble {
             .arg(&self.counter)
             .arg(&k_in_batch)
             .arg(&dt);
-        b.arg(&self.pred[p])
-            .arg(&self.pred[q])
-            .arg(&self.vel)
-            .arg(&self.acc)
-            .arg(&self.theta)
-            .arg(&self.inv_mass)
-            .arg(&self.inv_inertia)
-            .arg(&self.ref_pos);
-        b.arg(&self.ids)
-            .arg(&self.len)
-            .arg(&self.zeta)
-            .arg(&self.wall_zeta);
+        self.push_grain_arrays(&mut b);
         b.arg(&self.cell_count[g])
             .arg(&self.cell_items[g])
             .arg(&self.flags[g])
