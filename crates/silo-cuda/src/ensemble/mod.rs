@@ -133,16 +133,16 @@ pub struct CudaEnsemble {
     /// `dem_reduce`'s per-silo sums of the current recorded forces (one reduction serves
     /// every silo's observation of a batch); cleared whenever the state or the base changes.
     sums_cache: Option<Vec<f64>>,
-    graph: Option<SendGraph>,
+    /// The captured step graphs, one per starting grid `rot` (at parity 0): [`GRAPH_STEPS`]
+    /// steps of the per-step kernels (always from grid 0), or [`FUSED_GRAPH_STEPS`] of the fused
+    /// kernel.
+    graphs: [Option<SendGraph>; 3],
     /// Whether `dem_step_fused` steps this ensemble (one kernel a step; SILO_CUDA_FUSED).
     fused: bool,
     /// With `fused`: the cell grid (index into `cell_count`, `cell_items`, `flags`) holding the
     /// centres the next step starts from and its pending rebuild flag; grid (rot + 1) % 3 is
-    /// clear.
+    /// clear. 0 on the other paths.
     rot: usize,
-    /// With `fused`: one captured graph of [`FUSED_GRAPH_STEPS`] steps per starting grid (at
-    /// parity 0).
-    fused_graphs: [Option<SendGraph>; 3],
     /// Threads per block of the per-grain kernels (SILO_CUDA_BLOCK overrides, for tuning).
     block: u32,
     /// Whether the graph path bins the centres only when a rebuild is due (`dem_bin_due`)

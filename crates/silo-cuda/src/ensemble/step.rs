@@ -190,8 +190,8 @@ impl CudaEnsemble {
                     rename(&mut self.cell_count, from);
                     rename(&mut self.cell_items, from);
                     rename(&mut self.flags, from);
-                    // The captured graph holds the old buffers.
-                    self.graph = None;
+                    // The captured graphs hold the old buffers.
+                    self.graphs = [None, None, None];
                 }
                 Ok(true)
             }
@@ -240,33 +240,6 @@ impl CudaEnsemble {
         Ok(())
     }
 
-    /// Captures [`FUSED_GRAPH_STEPS`] fused steps and the counter's update from the current
-    /// state (parity 0, grid `rot`), which the graph returns to.
-    pub(super) fn capture_fused_graph(&mut self) -> Result<()> {
-        let rot = self.rot;
-        self.stream
-            .begin_capture(sys::CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_THREAD_LOCAL)
-            .map_err(gpu_err)?;
-        let mut res = Ok(());
-        for k in 0..FUSED_GRAPH_STEPS {
-            res = res.and_then(|_| self.launch_fused(k as i32, k + 1 == FUSED_GRAPH_STEPS));
-        }
-        res = res.and_then(|_| self.launch_counter(FUSED_GRAPH_STEPS as i64));
-        let graph = self
-            .stream
-            .end_capture(sys::CUgraphInstantiate_flags(0))
-            .map_err(gpu_err)?;
-        res?;
-        // Capturing launched nothing: the state is where it was.
-        self.parity = 0;
-        self.rot = rot;
-        self.fused_graphs[rot] =
-            Some(SendGraph(graph.ok_or_else(|| {
-                gpu_err(CudaError::Graph("stream capture produced no graph"))
-            })?));
-        Ok(())
-    }
-
     pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {
         let mut b = self.stream.launch_builder(&self.k.counter);
         b.arg(&self.counter).arg(&add);
@@ -276,24 +249,37 @@ impl CudaEnsemble {
         Ok(())
     }
 
-    pub(super) fn capture_graph(&mut self) -> Result<()> {
+    /// Captures `steps` steps (`fused`: of dem_step_fused, else dem_build + dem_step) and the
+    /// counter's update into a graph. Capturing launches nothing, so the parity and grid the
+    /// launch functions stepped through are restored: the graph starts from the current state,
+    /// and returns to it (`steps` is a multiple of both buffer periods).
+    pub(super) fn capture(&mut self, steps: usize, fused: bool) -> Result<SendGraph> {
+        let (parity, rot) = (self.parity, self.rot);
         self.stream
             .begin_capture(sys::CUstreamCaptureMode::CU_STREAM_CAPTURE_MODE_THREAD_LOCAL)
             .map_err(gpu_err)?;
         let mut res = Ok(());
-        for k in 0..GRAPH_STEPS {
-            res = res.and_then(|_| self.launch_step(k as i32, k + 1 == GRAPH_STEPS));
+        for k in 0..steps {
+            let last = k + 1 == steps;
+            res = res.and_then(|_| {
+                if fused {
+                    self.launch_fused(k as i32, last)
+                } else {
+                    self.launch_step(k as i32, last)
+                }
+            });
         }
-        res = res.and_then(|_| self.launch_counter(GRAPH_STEPS as i64));
+        res = res.and_then(|_| self.launch_counter(steps as i64));
         let graph = self
             .stream
             .end_capture(sys::CUgraphInstantiate_flags(0))
             .map_err(gpu_err)?;
         res?;
-        self.graph = Some(SendGraph(graph.ok_or_else(|| {
+        self.parity = parity;
+        self.rot = rot;
+        Ok(SendGraph(graph.ok_or_else(|| {
             gpu_err(CudaError::Graph("stream capture produced no graph"))
-        })?));
-        Ok(())
+        })?))
     }
 
     /// Advances every silo by `steps` steps: whole batches replay the CUDA graph, the rest
@@ -306,26 +292,7 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
-            if self.fused {
-                if self.parity == 0 && left >= FUSED_GRAPH_STEPS as u64 {
-                    if self.fused_graphs[self.rot].is_none() {
-                        self.capture_fused_graph()?;
-                    }
-                    self.fused_graphs[self.rot]
-                        .as_ref()
-                        .expect("captured")
-                        .0
-                        .launch()
-                        .map_err(gpu_err)?;
-                    left -= FUSED_GRAPH_STEPS as u64;
-                    self.step += FUSED_GRAPH_STEPS as u64;
-                } else {
-                    self.launch_fused(0, left == 1)?;
-                    self.launch_counter(1)?;
-                    left -= 1;
-                    self.step += 1;
-                }
-            } else if let Some(cfg) = self.coop {
+            if let Some(cfg) = self.coop {
                 let k = left.min(COOP_STEPS);
                 if !self.launch_coop(cfg, k)? {
                     // Another context holds part of the GPU: step with the graph instead.
@@ -336,20 +303,33 @@ impl CudaEnsemble {
                 left -= k;
                 self.step += k;
                 self.parity ^= (k & 1) as usize;
-            } else if self.parity == 0 && left >= GRAPH_STEPS as u64 {
-                if self.graph.is_none() {
-                    self.capture_graph()?;
+                continue;
+            }
+            let (batch, fused) = if self.fused {
+                (FUSED_GRAPH_STEPS, true)
+            } else {
+                (GRAPH_STEPS, false)
+            };
+            if self.parity == 0 && left >= batch as u64 {
+                // One graph per starting grid (the per-step kernels always start from grid 0).
+                let key = self.rot;
+                if self.graphs[key].is_none() {
+                    self.graphs[key] = Some(self.capture(batch, fused)?);
                 }
-                self.graph
+                self.graphs[key]
                     .as_ref()
                     .expect("captured")
                     .0
                     .launch()
                     .map_err(gpu_err)?;
-                left -= GRAPH_STEPS as u64;
-                self.step += GRAPH_STEPS as u64;
+                left -= batch as u64;
+                self.step += batch as u64;
             } else {
-                self.launch_step(0, left == 1)?;
+                if fused {
+                    self.launch_fused(0, left == 1)?;
+                } else {
+                    self.launch_step(0, left == 1)?;
+                }
                 self.launch_counter(1)?;
                 left -= 1;
                 self.step += 1;

@@ -243,10 +243,9 @@ impl CudaEnsemble {
             step,
             stale: vec![true; snapshots.len()],
             sums_cache: None,
-            graph: None,
+            graphs: [None, None, None],
             fused: fused.wanted(n),
             rot: 0,
-            fused_graphs: [None, None, None],
             block,
             // The fused kernel bins at every step with one thread a grain.
             lazy_bin: bin.lazy(n) && !fused.wanted(n),
