@@ -29,6 +29,24 @@ impl CudaEnsemble {
         Ok(())
     }
 
+    /// Pushes the scalars and per-silo arrays dem_build, dem_step (and its lanes variants) and
+    /// dem_step_fused take first: grains, silo constants, silo of each grain, the step counter,
+    /// the offset within the batch, dt.
+    fn push_step_head<'a>(
+        &'a self,
+        b: &mut cudarc::driver::LaunchArgs<'a>,
+        n: &'a i32,
+        k_in_batch: &'a i32,
+        dt: &'a f64,
+    ) {
+        b.arg(n)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(k_in_batch)
+            .arg(dt);
+    }
+
     /// Pushes the per-grain arrays every step kernel takes after its scalars, in their order:
     /// predictor in (current parity) and out, velocities, accelerations, θ, inverse masses and
     /// inertias, reference positions, then the lists and histories (ids, len, ζ, wall ζ).
@@ -59,12 +77,7 @@ impl CudaEnsemble {
         let cells = self.total_cells as i32;
         let dt = self.dt;
         let mut b = self.stream.launch_builder(&self.k.build);
-        b.arg(&n)
-            .arg(&self.d_params)
-            .arg(&self.silo_of)
-            .arg(&self.counter)
-            .arg(&k_in_batch)
-            .arg(&dt);
+        self.push_step_head(&mut b, &n, &k_in_batch, &dt);
         b.arg(&self.pred[p])
             .arg(&self.cell_count[p])
             .arg(&self.cell_items[p])
@@ -103,12 +116,7 @@ impl CudaEnsemble {
                 _ => (&self.k.step, self.cfg()),
             };
             let mut b = self.stream.launch_builder(f);
-            b.arg(&n)
-                .arg(&self.d_params)
-                .arg(&self.silo_of)
-                .arg(&self.counter)
-                .arg(&k_in_batch)
-                .arg(&dt);
+            self.push_step_head(&mut b, &n, &k_in_batch, &dt);
             self.push_grain_arrays(&mut b);
             b.arg(&self.cell_count[q]).arg(&self.cell_items[q]);
             b.arg(&self.flags[q])
@@ -212,12 +220,7 @@ impl CudaEnsemble {
         let dt = self.dt;
         let rec = record as i32;
         let mut b = self.stream.launch_builder(&self.k.step_fused);
-        b.arg(&n)
-            .arg(&self.d_params)
-            .arg(&self.silo_of)
-            .arg(&self.counter)
-            .arg(&k_in_batch)
-            .arg(&dt);
+        self.push_step_head(&mut b, &n, &k_in_batch, &dt);
         self.push_grain_arrays(&mut b);
         b.arg(&self.cell_count[g])
             .arg(&self.cell_items[g])
