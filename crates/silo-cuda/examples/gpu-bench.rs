@@ -106,6 +106,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let dt = models[0].dt;
     let settle_steps = (a.settle / dt).round() as u64;
+    if a.copies == 0 {
+        return Err("--copies 0: give at least 1 (the number of copies of silo 0 timed)".into());
+    }
     if a.copies > 1 && a.ensemble > 1 {
         return Err(
             "--copies replaces the ensemble by copies of silo 0: leave out --ensemble".into(),

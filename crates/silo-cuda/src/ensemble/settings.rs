@@ -30,48 +30,29 @@ pub(super) const COOP_STEPS: u64 = 20_000;
 /// Threads per block of the cooperative kernel (SILO_CUDA_COOP_BLOCK overrides, for tuning).
 pub(super) const COOP_BLOCK: u32 = 64;
 
-/// When the cooperative kernel steps an ensemble (SILO_CUDA_COOP: 0, 1 or auto).
+/// A launch path that is never, always, or by size taken (SILO_CUDA_COOP, SILO_CUDA_FUSED: 0, 1
+/// or auto).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum CoopSetting {
+pub(super) enum Switch {
     /// Never (0).
     Off,
-    /// Whenever all its blocks fit on the GPU at once (1).
+    /// Always (1; the cooperative kernel where all its blocks fit on the GPU at once).
     On,
-    /// For systems of at most [`COOP_MAX_GRAINS`] grains that fit (auto).
-    Auto,
+    /// For systems of at most `up_to` grains (auto): [`COOP_MAX_GRAINS`] for the cooperative
+    /// kernel, [`AHEAD_UP_TO`] for the fused one.
+    Auto {
+        /// Largest system (grains, all silos) that takes the path.
+        up_to: usize,
+    },
 }
 
-impl CoopSetting {
-    /// Whether an ensemble of `grains` should be stepped by the cooperative kernel (where its
-    /// blocks fit on the GPU at once).
+impl Switch {
+    /// Whether an ensemble of `grains` takes the path.
     pub(super) fn wanted(self, grains: usize) -> bool {
         match self {
-            CoopSetting::Off => false,
-            CoopSetting::On => true,
-            CoopSetting::Auto => grains <= COOP_MAX_GRAINS,
-        }
-    }
-}
-
-/// When one kernel a step (`dem_step_fused`: the rebuild and the step in one launch) replaces
-/// dem_build + dem_step on the graph path (SILO_CUDA_FUSED: 0, 1 or auto).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum FusedSetting {
-    /// Never (0).
-    Off,
-    /// For every system (1).
-    On,
-    /// Up to [`AHEAD_UP_TO`] grains, where launches are a large part of a step (auto).
-    Auto,
-}
-
-impl FusedSetting {
-    /// Whether an ensemble of `grains` is stepped by the fused kernel.
-    pub(super) fn wanted(self, grains: usize) -> bool {
-        match self {
-            FusedSetting::Off => false,
-            FusedSetting::On => true,
-            FusedSetting::Auto => grains <= AHEAD_UP_TO,
+            Switch::Off => false,
+            Switch::On => true,
+            Switch::Auto { up_to } => grains <= up_to,
         }
     }
 }
@@ -151,10 +132,10 @@ impl GatherSetting {
 
 /// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
-const COOP_DEFAULT: CoopSetting = CoopSetting::Off;
+const COOP_DEFAULT: Switch = Switch::Off;
 /// The setting used where SILO_CUDA_FUSED is unset: off until the fused kernel has passed the
 /// GPU physics tests on a card (scripts/gpu-run.sh issue27d); then Auto if it is faster.
-const FUSED_DEFAULT: FusedSetting = FusedSetting::Off;
+const FUSED_DEFAULT: Switch = Switch::Off;
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
 /// the paths that have passed the GPU physics tests on a card — every-step binning, no register
 /// cap, gathers ahead for small systems (19 of 19 bitwise on an H200, 2026-12-23) and scalar
@@ -165,30 +146,46 @@ const BIN_DEFAULT: BinSetting = BinSetting::Every;
 const MAXREG_DEFAULT: MaxRegSetting = MaxRegSetting::Fixed(0);
 const GATHER_DEFAULT: GatherSetting = GatherSetting::Tested;
 
-/// Reads SILO_CUDA_COOP's value (None: unset).
-pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<CoopSetting, CudaError> {
+/// Reads a [`Switch`] variable `name` (None: unset, `default`); `auto` takes the path up to
+/// `up_to` grains; `values` describes 0, 1 and auto in the error for any other value.
+fn switch_setting(
+    name: &str,
+    v: Option<&str>,
+    default: Switch,
+    up_to: usize,
+    values: &str,
+) -> std::result::Result<Switch, CudaError> {
     match v.map(str::trim) {
-        None | Some("") => Ok(COOP_DEFAULT),
-        Some("0") | Some("off") => Ok(CoopSetting::Off),
-        Some("1") | Some("on") => Ok(CoopSetting::On),
-        Some("auto") => Ok(CoopSetting::Auto),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_COOP={other}: use 0 (never the cooperative kernel), 1 (whenever it fits) or auto (small systems)"
-        ))),
+        None | Some("") => Ok(default),
+        Some("0") | Some("off") => Ok(Switch::Off),
+        Some("1") | Some("on") => Ok(Switch::On),
+        Some("auto") => Ok(Switch::Auto { up_to }),
+        Some(other) => Err(CudaError::Setting(format!("{name}={other}: use {values}"))),
     }
 }
 
+/// Reads SILO_CUDA_COOP's value (None: unset).
+pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    switch_setting(
+        "SILO_CUDA_COOP",
+        v,
+        COOP_DEFAULT,
+        COOP_MAX_GRAINS,
+        "0 (never the cooperative kernel), 1 (whenever it fits) or auto (small systems)",
+    )
+}
+
 /// Reads SILO_CUDA_FUSED's value (None: unset).
-pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<FusedSetting, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(FUSED_DEFAULT),
-        Some("0") | Some("off") => Ok(FusedSetting::Off),
-        Some("1") | Some("on") => Ok(FusedSetting::On),
-        Some("auto") => Ok(FusedSetting::Auto),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_FUSED={other}: use 0 (two kernels a step), 1 (one kernel a step, dem_step_fused) or auto (one kernel a step up to {AHEAD_UP_TO} grains)"
-        ))),
-    }
+pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    switch_setting(
+        "SILO_CUDA_FUSED",
+        v,
+        FUSED_DEFAULT,
+        AHEAD_UP_TO,
+        &format!(
+            "0 (two kernels a step), 1 (one kernel a step, dem_step_fused) or auto (one kernel a step up to {AHEAD_UP_TO} grains)"
+        ),
+    )
 }
 
 /// Reads SILO_CUDA_BIN's value (None: unset).
@@ -277,36 +274,37 @@ mod tests {
     #[test]
     fn settings_read_every_documented_value_and_reject_others() {
         assert_eq!(coop_setting(None).unwrap(), COOP_DEFAULT);
-        assert_eq!(coop_setting(Some("0")).unwrap(), CoopSetting::Off);
-        assert_eq!(coop_setting(Some("on")).unwrap(), CoopSetting::On);
-        assert_eq!(coop_setting(Some(" auto ")).unwrap(), CoopSetting::Auto);
+        assert_eq!(coop_setting(Some("0")).unwrap(), Switch::Off);
+        assert_eq!(coop_setting(Some("on")).unwrap(), Switch::On);
+        let coop_auto = coop_setting(Some(" auto ")).unwrap();
+        assert_eq!(
+            coop_auto,
+            Switch::Auto {
+                up_to: COOP_MAX_GRAINS
+            }
+        );
         let e = coop_setting(Some("yes")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_COOP=yes") && e.contains("auto"),
             "{e}"
         );
         assert_eq!(fused_setting(None).unwrap(), FUSED_DEFAULT);
-        assert_eq!(fused_setting(Some("1")).unwrap(), FusedSetting::On);
-        assert_eq!(fused_setting(Some(" off")).unwrap(), FusedSetting::Off);
-        assert_eq!(fused_setting(Some("auto")).unwrap(), FusedSetting::Auto);
+        assert_eq!(fused_setting(Some("1")).unwrap(), Switch::On);
+        assert_eq!(fused_setting(Some(" off")).unwrap(), Switch::Off);
+        let fused_auto = fused_setting(Some("auto")).unwrap();
+        assert_eq!(fused_auto, Switch::Auto { up_to: AHEAD_UP_TO });
         let e = fused_setting(Some("yes")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_FUSED=yes") && e.contains("auto"),
             "{e}"
         );
-        assert!(
-            FusedSetting::Auto.wanted(AHEAD_UP_TO) && !FusedSetting::Auto.wanted(AHEAD_UP_TO + 1)
-        );
-        assert!(FusedSetting::On.wanted(usize::MAX) && !FusedSetting::Off.wanted(1));
+        assert!(fused_auto.wanted(AHEAD_UP_TO) && !fused_auto.wanted(AHEAD_UP_TO + 1));
+        assert!(Switch::On.wanted(usize::MAX) && !Switch::Off.wanted(1));
         assert_eq!(bin_setting(Some("")).unwrap(), BIN_DEFAULT);
         assert_eq!(bin_setting(Some("due")).unwrap(), BinSetting::Due);
         assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);
         assert!(bin_setting(Some("lazy")).is_err());
-        assert!(
-            CoopSetting::Auto.wanted(COOP_MAX_GRAINS)
-                && !CoopSetting::Auto.wanted(COOP_MAX_GRAINS + 1)
-        );
-        assert!(CoopSetting::On.wanted(usize::MAX) && !CoopSetting::Off.wanted(1));
+        assert!(coop_auto.wanted(COOP_MAX_GRAINS) && !coop_auto.wanted(COOP_MAX_GRAINS + 1));
         assert!(BinSetting::Auto.lazy(LARGE_ABOVE + 1) && !BinSetting::Auto.lazy(LARGE_ABOVE));
         assert!(BinSetting::Due.lazy(1) && !BinSetting::Every.lazy(usize::MAX));
         assert_eq!(maxreg_setting(None).unwrap(), MAXREG_DEFAULT);

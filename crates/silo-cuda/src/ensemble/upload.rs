@@ -63,8 +63,10 @@ impl CudaEnsemble {
         let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
         let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
         let lanes = lanes_setting(env("SILO_CUDA_LANES").as_deref()).map_err(gpu_err)?;
-        let fused = fused_setting(env("SILO_CUDA_FUSED").as_deref()).map_err(gpu_err)?;
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
+        let fused = fused_setting(env("SILO_CUDA_FUSED").as_deref())
+            .map_err(gpu_err)?
+            .wanted(grains);
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
@@ -107,7 +109,7 @@ impl CudaEnsemble {
         );
 
         // Host-side layout of all silos.
-        let n: usize = snapshots.iter().map(|s| s.grains.len()).sum();
+        let n = grains;
         let mut params = Vec::new();
         let mut silo_of = Vec::with_capacity(n);
         let mut cells = 0usize;
@@ -244,13 +246,13 @@ impl CudaEnsemble {
             stale: vec![true; snapshots.len()],
             sums_cache: None,
             graphs: [None, None, None],
-            fused: fused.wanted(n),
+            fused,
             rot: 0,
             block,
             // The fused kernel bins at every step with one thread a grain.
-            lazy_bin: bin.lazy(n) && !fused.wanted(n),
+            lazy_bin: bin.lazy(n) && !fused,
             variant,
-            lanes: if fused.wanted(n) { 1 } else { lanes },
+            lanes: if fused { 1 } else { lanes },
         };
         if !e.fused {
             e.coop = e.coop_config(coop, coop_block)?;
@@ -270,7 +272,7 @@ impl CudaEnsemble {
 
     /// The cooperative kernel's launch shape (`threads` a block), where `setting` wants it for
     /// this ensemble and every block fits on the GPU at once.
-    fn coop_config(&self, setting: CoopSetting, threads: u32) -> Result<Option<LaunchConfig>> {
+    fn coop_config(&self, setting: Switch, threads: u32) -> Result<Option<LaunchConfig>> {
         if !setting.wanted(self.n) {
             return Ok(None);
         }
