@@ -103,12 +103,13 @@ for what in "$@"; do
     issue27d)
       # The rebuild at the start of a step (a step's flagged rebuild deferred, as on the CPU),
       # from one lease, each part bounded by what is left of ISSUE27_SECONDS (default 560);
-      # returned as $OUT/issue27d.tgz: the physics suite on the default path (tests.log, the new
-      # observations_pair test included), that test on the previous build (.gpu/physics-old: it
-      # must fail there — the mismatch it catches; tests-old.log, not a failure of this run),
-      # one kernel a step (SILO_CUDA_FUSED=1: tests-fused.log, ab-fused.json), the large systems' path (tests-large.log), the cooperative kernel's parity and ensemble
-      # tests (tests-coop.log), and the previous gpu-bench against this one on the same states,
-      # alternated three rounds (ab27d.json).
+      # returned as $OUT/issue27d.tgz. In order: the physics suite on the default path
+      # (tests.log, the new observations_pair test included); that test on the previous build
+      # (.gpu/physics-old: it must fail there — the mismatch it catches; tests-old.log, not a
+      # failure of this run); the large systems' path (tests-large.log); one kernel a step
+      # (SILO_CUDA_FUSED=1: tests-fused.log, ab-fused.json); the previous gpu-bench against this
+      # one on the same states, alternated three rounds (ab27d.json); the cooperative kernel's
+      # parity and ensemble tests (tests-coop.log).
       w="$out/issue27d"; mkdir -p "$w"
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
       deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
@@ -120,6 +121,11 @@ for what in "$@"; do
         SILO_TEST_BACKENDS=cuda timeout $(bound 60) ./.gpu/physics-old observations_pair --nocapture > "$w/tests-old.log" 2>&1
         echo "previous build, observations_pair: exit $?" | tee -a "$w/tests-old.log"
         grep -E "panicked|left:|right:|after step" "$w/tests-old.log" | head -4 | cut -c1-300
+      fi
+      # The large systems' path forced on every system (its defaults by size wait on this).
+      if enough 150; then
+        env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27d physics (large path)"
+        grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -8
       fi
       # One kernel a step (SILO_CUDA_FUSED=1): its physics tests, then timed against two kernels
       # a step on the same states (a lone 4 000- and 16 000-grain silo, 16 copies of the first).
@@ -138,14 +144,6 @@ for what in "$@"; do
         timeout $(bound 90) $B --grains $1 --width $2 --steps $3 --copies $4 --state "$w/state-$1.json" --ab SILO_CUDA_FUSED=0,1 >> "$w/ab-fused.json" 2>> "$w/ab-fused.log"; check "issue27d --ab fused $1×$4"
       done
       grep -hE "^ab " "$w/ab-fused.log" | cut -c1-200
-      if enough 150; then
-        env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests-large.log"; check "issue27d physics (large path)"
-        grep -E "test result|FAILED|panicked" "$w/tests-large.log" | head -8
-      fi
-      if enough 60; then
-        env SILO_CUDA_COOP=1 SILO_TEST_BACKENDS=cuda timeout $(bound 120) ./.gpu/physics --test-threads 8 parity:: ensemble:: 2>&1 | tail -20 > "$w/tests-coop.log"; check "issue27d physics parity, ensemble (cooperative)"
-        grep -E "test result|FAILED|panicked" "$w/tests-coop.log" | head -8
-      fi
       if [ -x $O ]; then
         for g in "4000 20 0.5" "64000 80 1.0"; do
           set -- $g
@@ -166,6 +164,11 @@ for what in "$@"; do
           done
         done
         grep -hE "particle-steps" "$w/ab27d.log" | cut -c1-160 | tail -12
+      fi
+      # The cooperative kernel (opt-in) last.
+      if enough 60; then
+        env SILO_CUDA_COOP=1 SILO_TEST_BACKENDS=cuda timeout $(bound 120) ./.gpu/physics --test-threads 8 parity:: ensemble:: 2>&1 | tail -20 > "$w/tests-coop.log"; check "issue27d physics parity, ensemble (cooperative)"
+        grep -E "test result|FAILED|panicked" "$w/tests-coop.log" | head -8
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27d.tgz" -C "$out" issue27d && rm -rf "$w" ;;
