@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -172,17 +172,84 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27d.tgz" -C "$out" issue27d && rm -rf "$w" ;;
+    issue27e)
+      # issue27d's parts in one lease of at most ISSUE27_SECONDS (default 570), the three
+      # physics suites at once on the one card (each its own process; they are small systems,
+      # bound by launches and the CPU reference, so they share the card well): the default path
+      # (tests.log), the large systems' path (tests-large.log), one kernel a step (tests-fused.log),
+      # and the new observations_pair test on the previous build (tests-old.log: it must fail
+      # there). Then the campaign end to end by this build (its timing line: issue 27's
+      # unmeasured target), --ab SILO_CUDA_FUSED=0,1, the previous gpu-bench against this one
+      # alternated, and the campaign by the previous silo (every table compared byte for byte),
+      # each only if it fits. Returned as $OUT/issue27e.tgz.
+      w="$out/issue27e"; mkdir -p "$w"
+      B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
+      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-570} ))
+      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
+      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+      t0=$(date +%s)
+      SILO_TEST_BACKENDS=cuda timeout $(bound 330) ./.gpu/physics --test-threads 6 > "$w/tests.log" 2>&1 & p1=$!
+      env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 330) ./.gpu/physics --test-threads 5 > "$w/tests-large.log" 2>&1 & p2=$!
+      env SILO_CUDA_FUSED=1 SILO_TEST_BACKENDS=cuda timeout $(bound 330) ./.gpu/physics --test-threads 5 > "$w/tests-fused.log" 2>&1 & p3=$!
+      if [ -x ./.gpu/physics-old ]; then
+        SILO_TEST_BACKENDS=cuda timeout $(bound 120) ./.gpu/physics-old observations_pair --nocapture > "$w/tests-old.log" 2>&1
+        echo "previous build, observations_pair: exit $?" | tee -a "$w/tests-old.log"
+        grep -E "panicked|left:|right:|after step" "$w/tests-old.log" | head -4 | cut -c1-300
+      fi
+      wait $p1; check "issue27e physics (default path)"
+      wait $p2; check "issue27e physics (large path)"
+      wait $p3; check "issue27e physics (fused)"
+      echo "three suites at once: $(( $(date +%s) - t0 )) s" | tee "$w/suites.txt"
+      for f in tests tests-large tests-fused; do echo "$f: $(grep -E '^test result' "$w/$f.log" | tail -1)"; grep -E "FAILED|panicked" "$w/$f.log" | head -4; done | tee -a "$w/suites.txt"
+      if enough 120; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS=silo CAMPAIGN_TIMEOUT=$(bound 240) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27e campaign"
+        grep -E "campaign|stepping" "$w/part-campaign.txt" | cut -c1-400
+      fi
+      for g in "4000 20" "64000 80"; do
+        set -- $g
+        enough 60 || continue
+        timeout $(bound 60) $B --grains $1 --width $2 --settle 0.5 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27e settle $1"
+      done
+      for g in "4000 20 20000 1" "4000 20 10000 16"; do
+        set -- $g
+        [ -f "$w/state-$1.json" ] && enough 30 || continue
+        timeout $(bound 90) $B --grains $1 --width $2 --steps $3 --copies $4 --state "$w/state-$1.json" --ab SILO_CUDA_FUSED=0,1 >> "$w/ab-fused.json" 2>> "$w/ab-fused.log"; check "issue27e --ab fused $1×$4"
+      done
+      grep -hE "^ab " "$w/ab-fused.log" | cut -c1-200
+      if [ -x $O ]; then
+        for r in 1 2 3; do
+          for b in $O $B; do
+            for g in "4000 20 20000 1" "64000 80 2000 16"; do
+              set -- $g
+              [ -f "$w/state-$1.json" ] || continue
+              enough 25 || continue
+              printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27e.json"
+              timeout $(bound 90) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27e.json" 2>> "$w/ab27e.log"; check "issue27e ab $b $1×$4"
+              echo "}" >> "$w/ab27e.json"
+            done
+          done
+        done
+        grep -hE "particle-steps" "$w/ab27e.log" | cut -c1-160 | tail -12
+      fi
+      if [ -x ./.gpu/silo-old ] && [ -d "$w/camp/silo" ] && enough 150; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS=silo-old CAMPAIGN_TIMEOUT=$(bound 240) bash "$0" campaign-ab > "$w/part-campaign-ab.txt" 2>&1; check "issue27e campaign-ab"
+        grep -E "campaign" "$w/part-campaign-ab.txt" | cut -c1-300
+      fi
+      rm -rf "$w"/state-*.json "$w/camp"
+      tar czf "$out/issue27e.tgz" -C "$out" issue27e && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
       # previous build) when it is there: wall time each, the ensemble's own timing line
       # (stepping / observing / between batches), and every table compared byte for byte.
-      m=$(mktemp -d)
+      # CAMPAIGN_BINS (default "silo silo-old") picks the builds, CAMPAIGN_TIMEOUT bounds each;
+      # CAMPAIGN_DIR keeps the results there (a later call with the other build compares them).
+      m=${CAMPAIGN_DIR:-$(mktemp -d)}; mkdir -p "$m"
       cargs=(examples/paper/mu.silo --backend cuda --progress never --set 'grains.friction=[0.2,0.4,0.8]'
              --set 'grains.count=[500,1000,2000,3000,4000]' --set seed=1..=3 --set force_every=1000
              --set field_every=20000 --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s'
              --set 'stage.lower.duration=1 s')
-      for b in silo silo-old; do
+      for b in ${CAMPAIGN_BINS:-silo silo-old}; do
         [ -x ./.gpu/$b ] || continue
         t0=$(date +%s.%N)
         timeout ${CAMPAIGN_TIMEOUT:-280} ./.gpu/$b run "${cargs[@]}" --out "$m/$b" > "$out/campaign-$b.log" 2>&1; check "campaign $b"
@@ -197,7 +264,7 @@ for what in "$@"; do
         echo "campaign: $n Parquet files compared, $d differ" | tee -a "$out/campaign.log"
         [ $d -eq 0 ] || { echo "FAILED (campaign): tables differ" | tee -a "$out/failures.log"; fail=1; }
       fi
-      rm -rf "$m" ;;
+      [ -n "${CAMPAIGN_DIR:-}" ] || rm -rf "$m" ;;
     tests-lanes)
       # The per-function parity and the physics tests with 4 threads a grain (SILO_CUDA_LANES=4).
       SILO_CUDA_LANES=4 timeout 60 ./.gpu/silo_cuda-lib 2>&1 | tail -5 | tee -a "$out/tests-lanes.log"; check "silo_cuda-lib (tests-lanes)"

@@ -55,6 +55,8 @@ struct State {
     /// An error for a member, handed over at its next call.
     failed: Vec<Option<DemError>>,
     timing: Timing,
+    /// When the last advance ended.
+    batch_end: Option<Instant>,
 }
 
 /// Where an ensemble's wall time went, from its members' start: stepping (the group's advances,
@@ -73,6 +75,12 @@ pub struct Timing {
     pub advances: u64,
     /// Steps advanced in all.
     pub steps: u64,
+    /// Sum, over every member's next request after an advance, of the time from the end of
+    /// that advance to the request [s]: the points' host work between batches (observing,
+    /// tables, hooks, checkpoints) plus their wake-up.
+    pub member_back_s: f64,
+    /// Requests counted in `member_back_s`.
+    pub member_backs: u64,
 }
 
 impl Timing {
@@ -85,13 +93,15 @@ impl Timing {
     pub fn summary(&self) -> String {
         let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
         format!(
-            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average)",
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average; a point asked for its next batch {:.2} ms after an advance on average, the last {:.2} ms)",
             pct(self.stepping_s),
             self.wall_s,
             pct(self.observing_s),
             pct(self.between_s()),
             self.advances,
-            self.steps as f64 / self.advances.max(1) as f64
+            self.steps as f64 / self.advances.max(1) as f64,
+            1e3 * self.member_back_s / self.member_backs.max(1) as f64,
+            1e3 * self.between_s() / self.advances.max(1) as f64
         )
     }
 }
@@ -134,6 +144,7 @@ impl Lockstep {
                 live: vec![true; n],
                 failed: (0..n).map(|_| None).collect(),
                 timing: Timing::default(),
+                batch_end: None,
             }),
             turn: Condvar::new(),
             born: Instant::now(),
@@ -243,6 +254,10 @@ impl Backend for Member {
         }
         let me = self.silo;
         let mut st = self.shared.lock()?;
+        if let Some(t) = st.batch_end {
+            st.timing.member_back_s += t.elapsed().as_secs_f64();
+            st.timing.member_backs += 1;
+        }
         st.want[me] = steps;
         loop {
             if let Some(e) = st.failed[me].take() {
@@ -273,6 +288,7 @@ impl Backend for Member {
                 st.timing.stepping_s += t.elapsed().as_secs_f64();
                 st.timing.advances += 1;
                 st.timing.steps += m;
+                st.batch_end = Some(Instant::now());
                 let n = st.want.len();
                 for k in 0..n {
                     if st.live[k] {
