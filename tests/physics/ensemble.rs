@@ -145,26 +145,75 @@ fn ensemble_points_end_as_they_end_alone() {
     }
 }
 
-/// A point that blows up (its base driven up into the grains at 1e6 cm/s, 0.7 cm a step) fails alone: it gets
-/// its error, leaves the group, and the other points finish exactly as they do alone.
+/// A point that blows up (its base driven up into the grains at 2e4 cm/s, 0.014 cm a step: a
+/// grain is squeezed out of the silo during the lowering) fails alone: it
+/// gets its error after the samples it took before, leaves the group, and the other points
+/// finish exactly as they do alone.
 #[test]
 fn a_failing_point_does_not_stop_the_others() {
     let mut plans = points();
     if let StageKind::Lower(l) = &mut plans[1].stages[2].kind {
-        l.base_velocity = 1e6;
+        l.base_velocity = 2e4;
     }
     let (models, starts) = models_and_starts(&plans);
     for kind in backend_kinds() {
         let results = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
             let mut sink = MemorySink::default();
-            run(plan, m, &mut sink, &mut (), &mut ()).map(|_| sink)
+            let r = run(plan, m, &mut sink, &mut (), &mut ());
+            (sink, r)
         });
-        let err = results[1].as_ref().expect_err("point 1 must fail");
+        let err = results[1].1.as_ref().expect_err("point 1 must fail");
         eprintln!("{kind}: point 1 failed with: {err}");
+        // The failing point keeps every sample taken before its failure, as alone (its
+        // wall forces are sampled inside the group's advances, not at wake-ups).
+        let mut sink = MemorySink::default();
+        let mut b = alone(kind, models[1], &starts[1]);
+        let alone_err = run(&plans[1], b.as_mut(), &mut sink, &mut (), &mut ())
+            .expect_err("point 1 fails alone too");
+        assert_eq!(
+            results[1].0.samples, sink.samples,
+            "{kind}: the failing point's samples"
+        );
+        assert_eq!(err.to_string(), alone_err.to_string(), "{kind}: its error");
+        assert!(
+            sink.samples.iter().filter(|(s, _, _)| s == "lower").count() > 0,
+            "{kind}: it sampled the lowering before failing: {err}"
+        );
         for k in [0, 2] {
             let (sink, _, _) = run_alone(&plans[k], alone(kind, models[k], &starts[k]).as_mut());
-            let got = results[k].as_ref().expect("the other points complete");
-            assert_eq!(got.samples, sink.samples, "{kind} point {k}");
+            assert!(results[k].1.is_ok(), "{kind} point {k} completes");
+            assert_eq!(results[k].0.samples, sink.samples, "{kind} point {k}");
         }
+    }
+}
+
+/// The wall forces of a point in an ensemble are sampled inside the group's advances: the
+/// points' threads are woken only at their other events (stress field and ψ6 every 1 000 steps,
+/// the settle checks, stage ends), far fewer times than the group advances, and the samples
+/// are those of the point alone (`ensemble_points_end_as_they_end_alone`).
+#[test]
+fn wall_force_samples_do_not_wake_the_points() {
+    let plans = points();
+    let (models, starts) = models_and_starts(&plans);
+    for kind in backend_kinds() {
+        let members = Lockstep::members(group(kind, &models, &starts));
+        let timing = members[0].timing();
+        std::thread::scope(|s| {
+            for (mut m, plan) in members.into_iter().zip(&plans) {
+                s.spawn(move || {
+                    run(plan, &mut m, &mut MemorySink::default(), &mut (), &mut ()).unwrap()
+                });
+            }
+        });
+        let t = timing.timing().unwrap();
+        eprintln!("{kind}: {}", t.summary());
+        // Lowering 0.02 s = 3 000 steps (dt = 1e-4/15 s): forces every 300, the rest every 1 000.
+        assert!(t.batches > 0 && t.advances > 0, "{kind}: {t:?}");
+        assert!(
+            2 * t.batches <= t.advances,
+            "{kind}: {} batches for {} advances: the wall-force samples woke the points",
+            t.batches,
+            t.advances
+        );
     }
 }

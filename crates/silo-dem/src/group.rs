@@ -9,7 +9,7 @@
 //! leaves (its silo is switched off). Every silo's trajectory depends only on its own steps,
 //! never on how they are batched, so each point ends bitwise where it ends alone.
 
-use crate::backend::Backend;
+use crate::backend::{Backend, Sampling};
 use crate::error::{DemError, Result};
 use crate::measure::{Observation, ObserveRequest};
 use crate::state::{BaseMotion, Snapshot};
@@ -44,6 +44,10 @@ pub trait Group: Send {
     fn base(&self, silo: usize) -> BaseMotion;
     /// Sets one silo's base velocity from the current step on [cm/s].
     fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()>;
+    /// The longest advance a point's driver asks for ([`Backend::max_batch`]).
+    fn max_batch(&self) -> u64 {
+        crate::backend::MAX_BATCH
+    }
 }
 
 struct State {
@@ -57,6 +61,19 @@ struct State {
     timing: Timing,
     /// When the last advance ended.
     batch_end: Option<Instant>,
+    /// Each member's next sample during its advance, if any.
+    sampling: Vec<Option<Pending>>,
+    /// Each member's samples taken during its advance, handed over when it is woken.
+    taken: Vec<Vec<Observation>>,
+}
+
+/// A member's next sample during an advance.
+struct Pending {
+    /// Steps from now to the sample.
+    next: u64,
+    /// Steps between samples.
+    every: u64,
+    req: ObserveRequest,
 }
 
 /// Where an ensemble's wall time went, from its members' start: stepping (the group's advances,
@@ -71,8 +88,10 @@ pub struct Timing {
     pub observing_s: f64,
     /// Wall time since the members were made [s].
     pub wall_s: f64,
-    /// Advances of the whole group (each a stop of every point).
+    /// Advances of the whole group.
     pub advances: u64,
+    /// Batches: the advances after which points were woken (the others only took samples).
+    pub batches: u64,
     /// Steps advanced in all.
     pub steps: u64,
     /// Sum, over every member's next request after an advance, of the time from the end of
@@ -93,15 +112,16 @@ impl Timing {
     pub fn summary(&self) -> String {
         let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
         format!(
-            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average; a point asked for its next batch {:.2} ms after an advance on average, the last {:.2} ms)",
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a point asked for its next batch {:.2} ms after a batch on average, the last {:.2} ms)",
             pct(self.stepping_s),
             self.wall_s,
             pct(self.observing_s),
             pct(self.between_s()),
             self.advances,
             self.steps as f64 / self.advances.max(1) as f64,
+            self.batches,
             1e3 * self.member_back_s / self.member_backs.max(1) as f64,
-            1e3 * self.between_s() / self.advances.max(1) as f64
+            1e3 * self.between_s() / self.batches.max(1) as f64
         )
     }
 }
@@ -137,6 +157,7 @@ impl Lockstep {
         let grains: Vec<usize> = (0..n).map(|s| group.grains(s)).collect();
         let step = group.step();
         let bases: Vec<BaseMotion> = (0..n).map(|s| group.base(s)).collect();
+        let max_batch = group.max_batch();
         let shared = Arc::new(Lockstep {
             state: Mutex::new(State {
                 group,
@@ -145,6 +166,8 @@ impl Lockstep {
                 failed: (0..n).map(|_| None).collect(),
                 timing: Timing::default(),
                 batch_end: None,
+                sampling: (0..n).map(|_| None).collect(),
+                taken: vec![Vec::new(); n],
             }),
             turn: Condvar::new(),
             born: Instant::now(),
@@ -159,9 +182,94 @@ impl Lockstep {
                 dt,
                 step,
                 base: bases[silo],
+                max_batch,
                 left: false,
             })
             .collect()
+    }
+
+    /// Advances the group while every live member waits: to the nearest of the members'
+    /// requests and samples, observing the members whose sample falls there, until some
+    /// member's request is met or a member failed. Members are woken only then, not at every
+    /// sample.
+    fn drive(st: &mut State) {
+        let n = st.want.len();
+        loop {
+            let m = (0..n)
+                .filter(|&k| st.live[k])
+                .flat_map(|k| [Some(st.want[k]), st.sampling[k].as_ref().map(|p| p.next)])
+                .flatten()
+                .min()
+                .unwrap_or(0);
+            if m == 0 {
+                return;
+            }
+            let t = Instant::now();
+            let result = st.group.advance(m);
+            st.timing.stepping_s += t.elapsed().as_secs_f64();
+            st.timing.advances += 1;
+            st.timing.steps += m;
+            for k in 0..n {
+                if st.live[k] {
+                    st.want[k] -= m;
+                    if let Some(p) = st.sampling[k].as_mut() {
+                        p.next -= m;
+                    }
+                }
+            }
+            match result {
+                Ok(failed) => {
+                    for (k, e) in failed {
+                        if k < n {
+                            let _ = st.group.deactivate(k);
+                            st.failed[k] = Some(e);
+                        }
+                    }
+                }
+                Err(e) => {
+                    // The whole group is lost: every live member gets the error.
+                    let msg = e.to_string();
+                    for k in 0..n {
+                        if st.live[k] {
+                            st.failed[k] = Some(DemError::Backend {
+                                backend: "ensemble",
+                                message: msg.clone(),
+                            });
+                        }
+                    }
+                }
+            }
+            // The samples due now, of the members still stepping.
+            for k in 0..n {
+                if !st.live[k] || st.failed[k].is_some() {
+                    continue;
+                }
+                let Some(p) = st.sampling[k].take_if(|p| p.next == 0) else {
+                    continue;
+                };
+                let t = Instant::now();
+                let o = st.group.observe(k, &p.req);
+                st.timing.observing_s += t.elapsed().as_secs_f64();
+                match o {
+                    Ok(o) => st.taken[k].push(o),
+                    Err(e) => {
+                        let _ = st.group.deactivate(k);
+                        st.failed[k] = Some(e);
+                        continue;
+                    }
+                }
+                if p.every <= st.want[k] {
+                    st.sampling[k] = Some(Pending { next: p.every, ..p });
+                }
+            }
+            st.batch_end = Some(Instant::now());
+            let released =
+                (0..n).any(|k| st.live[k] && (st.want[k] == 0 || st.failed[k].is_some()));
+            if released {
+                st.timing.batches += 1;
+                return;
+            }
+        }
     }
 
     fn lock(&self) -> Result<MutexGuard<'_, State>> {
@@ -182,6 +290,7 @@ pub struct Member {
     dt: f64,
     step: u64,
     base: BaseMotion,
+    max_batch: u64,
     left: bool,
 }
 
@@ -204,6 +313,64 @@ impl Member {
     /// This member's silo index in the group.
     pub fn silo(&self) -> usize {
         self.silo
+    }
+
+    /// Waits until every live member has asked to advance; the last to ask drives the group
+    /// (see [`Lockstep::drive`]). This member's observations land in `out`, before its error.
+    fn advance_with(
+        &mut self,
+        steps: u64,
+        sampling: Option<&Sampling>,
+        out: &mut Vec<Observation>,
+    ) -> Result<()> {
+        if self.left {
+            return Err(DemError::StateMismatch(
+                "this point has left its ensemble".into(),
+            ));
+        }
+        if steps == 0 {
+            return Ok(());
+        }
+        let me = self.silo;
+        let mut st = self.shared.lock()?;
+        if let Some(t) = st.batch_end {
+            st.timing.member_back_s += t.elapsed().as_secs_f64();
+            st.timing.member_backs += 1;
+        }
+        st.want[me] = steps;
+        st.sampling[me] = sampling.filter(|s| s.first <= steps).map(|s| Pending {
+            next: s.first.max(1),
+            every: s.every.max(1),
+            req: s.req.clone(),
+        });
+        loop {
+            if let Some(e) = st.failed[me].take() {
+                out.append(&mut st.taken[me]);
+                st.want[me] = 0;
+                st.sampling[me] = None;
+                st.live[me] = false;
+                self.left = true;
+                self.step = st.group.step();
+                drop(st);
+                self.shared.turn.notify_all();
+                return Err(e);
+            }
+            if st.want[me] == 0 {
+                out.append(&mut st.taken[me]);
+                self.step = st.group.step();
+                return Ok(());
+            }
+            let everyone_waits = st.live.iter().zip(&st.want).all(|(&l, &w)| !l || w > 0);
+            if everyone_waits {
+                Lockstep::drive(&mut st);
+                self.shared.turn.notify_all();
+            } else {
+                st = self.shared.turn.wait(st).map_err(|_| DemError::Backend {
+                    backend: "ensemble",
+                    message: "a point of the ensemble panicked".into(),
+                })?;
+            }
+        }
     }
 
     /// A handle on the ensemble's timing, to read once the members are done.
@@ -244,87 +411,18 @@ impl Backend for Member {
         Ok(())
     }
     fn advance(&mut self, steps: u64) -> Result<()> {
-        if self.left {
-            return Err(DemError::StateMismatch(
-                "this point has left its ensemble".into(),
-            ));
-        }
-        if steps == 0 {
-            return Ok(());
-        }
-        let me = self.silo;
-        let mut st = self.shared.lock()?;
-        if let Some(t) = st.batch_end {
-            st.timing.member_back_s += t.elapsed().as_secs_f64();
-            st.timing.member_backs += 1;
-        }
-        st.want[me] = steps;
-        loop {
-            if let Some(e) = st.failed[me].take() {
-                st.want[me] = 0;
-                st.live[me] = false;
-                self.left = true;
-                self.step = st.group.step();
-                drop(st);
-                self.shared.turn.notify_all();
-                return Err(e);
-            }
-            if st.want[me] == 0 {
-                self.step = st.group.step();
-                return Ok(());
-            }
-            let everyone_waits = st.live.iter().zip(&st.want).all(|(&l, &w)| !l || w > 0);
-            if everyone_waits {
-                let m = st
-                    .live
-                    .iter()
-                    .zip(&st.want)
-                    .filter(|(l, _)| **l)
-                    .map(|(_, &w)| w)
-                    .min()
-                    .unwrap_or(steps);
-                let t = Instant::now();
-                let result = st.group.advance(m);
-                st.timing.stepping_s += t.elapsed().as_secs_f64();
-                st.timing.advances += 1;
-                st.timing.steps += m;
-                st.batch_end = Some(Instant::now());
-                let n = st.want.len();
-                for k in 0..n {
-                    if st.live[k] {
-                        st.want[k] -= m;
-                    }
-                }
-                match result {
-                    Ok(failed) => {
-                        for (k, e) in failed {
-                            if k < n {
-                                let _ = st.group.deactivate(k);
-                                st.failed[k] = Some(e);
-                            }
-                        }
-                    }
-                    Err(e) => {
-                        // The whole group is lost: every live member gets the error.
-                        let msg = e.to_string();
-                        for k in 0..n {
-                            if st.live[k] {
-                                st.failed[k] = Some(DemError::Backend {
-                                    backend: "ensemble",
-                                    message: msg.clone(),
-                                });
-                            }
-                        }
-                    }
-                }
-                self.shared.turn.notify_all();
-            } else {
-                st = self.shared.turn.wait(st).map_err(|_| DemError::Backend {
-                    backend: "ensemble",
-                    message: "a point of the ensemble panicked".into(),
-                })?;
-            }
-        }
+        self.advance_with(steps, None, &mut Vec::new())
+    }
+    fn advance_sampling(
+        &mut self,
+        steps: u64,
+        sampling: &Sampling,
+        out: &mut Vec<Observation>,
+    ) -> Result<()> {
+        self.advance_with(steps, Some(sampling), out)
+    }
+    fn max_batch(&self) -> u64 {
+        self.max_batch
     }
     fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
         let mut st = self.shared.lock()?;

@@ -2,7 +2,7 @@
 //! calls hooks at named points, and hands every measurement to a sink. Knows no file format and
 //! no scripting language: those live behind the [`Sink`] and [`Hooks`] traits.
 
-use crate::backend::Backend;
+use crate::backend::{Backend, Sampling};
 use crate::error::{DemError, FailureClass, Result};
 use crate::measure::{Observation, ObserveRequest};
 use silo_plan::{HookPoint, Plan, ProbeKind, StageKind};
@@ -223,12 +223,6 @@ pub trait Progress {
 
 impl Progress for () {}
 
-/// Longest batch of steps between two looks at the interruption flag and the checkpointer
-/// [steps]. Batches are cut at probe and hook samples too; none of this changes a trajectory:
-/// a silo's state after n steps does not depend on how they were batched, and stage
-/// conditions are tested on a cadence of their own ([`silo_plan::Settle::check_every`]).
-const MAX_BATCH: u64 = 2000;
-
 /// Where a run stands between two batches: with the backend's snapshot and the sink's state,
 /// enough to continue it exactly (see [`run_from`]).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -422,13 +416,23 @@ pub fn run_from(
                 };
                 ckpt.save(&state, backend, sink)?;
             }
+            // The wall-force probes, when they share one cadence, are sampled during the
+            // advance ([`Backend::advance_sampling`]): an ensemble's point then wakes only for
+            // the other events. Same steps, same observations, same tables.
+            let scalar = |p: &&silo_plan::Probe| matches!(p.kind, ProbeKind::WallForces);
+            let sampled: Vec<&silo_plan::Probe> = stage.probes.iter().filter(scalar).collect();
+            let sample_every = sampled
+                .first()
+                .map(|p| p.every)
+                .filter(|&e| sampled.iter().all(|p| p.every == e));
+            let in_advance = |p: &silo_plan::Probe| sample_every.is_some() && scalar(&p);
             while done < limit {
                 // Next event: a probe or hook sample, a condition check, the stage end.
-                let mut next = (limit - done).min(MAX_BATCH);
+                let mut next = (limit - done).min(backend.max_batch());
                 if let Some((_, every)) = ke_below {
                     next = next.min(every - done % every);
                 }
-                for p in &stage.probes {
+                for p in stage.probes.iter().filter(|p| !in_advance(p)) {
                     next = next.min(p.every - done % p.every);
                 }
                 for &i in &hooks_here {
@@ -437,12 +441,36 @@ pub fn run_from(
                         next = next.min(h.every - done % h.every);
                     }
                 }
-                backend
-                    .advance(next)
-                    .map_err(|e| blame_hook(e, &set_by, dt))?;
-                done += next;
+                let mut taken = Vec::new();
+                let advanced = match sample_every {
+                    Some(every) => backend.advance_sampling(
+                        next,
+                        &Sampling {
+                            first: every - done % every,
+                            every,
+                            req: ObserveRequest::default(),
+                        },
+                        &mut taken,
+                    ),
+                    None => backend.advance(next),
+                };
+                // Samples taken before a failure are kept, as when they were batches of their own.
                 let mut obs_cache: Option<Observation> = None;
-                for p in stage.probes.iter().filter(|p| done.is_multiple_of(p.every)) {
+                for o in taken {
+                    for p in &sampled {
+                        base_samples.push(o.walls.base_normal / plan.silo.width);
+                        sink.sample(&stage.name, &p.kind, &o, backend)?;
+                    }
+                    obs_cache = Some(o);
+                }
+                advanced.map_err(|e| blame_hook(e, &set_by, dt))?;
+                done += next;
+                obs_cache = obs_cache.filter(|o| o.step == backend.step());
+                for p in stage
+                    .probes
+                    .iter()
+                    .filter(|p| !in_advance(p) && done.is_multiple_of(p.every))
+                {
                     let req = request(&p.kind);
                     let o = backend.observe(&req)?;
                     if matches!(p.kind, ProbeKind::WallForces) {

@@ -40,7 +40,16 @@ impl silo_dem::Group for CudaEnsemble {
     fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
         CudaEnsemble::set_base_velocity(self, silo, velocity)
     }
+    /// Ten times the CPU's: every batch wakes each point's thread, which costs milliseconds
+    /// for a large ensemble, while 20 000 steps take 0.1–0.5 s on a card (3 s for a million
+    /// grains), still prompt for an interruption.
+    fn max_batch(&self) -> u64 {
+        ENSEMBLE_MAX_BATCH
+    }
 }
+
+/// The longest batch a point of a CUDA ensemble asks for [steps].
+pub const ENSEMBLE_MAX_BATCH: u64 = 20_000;
 
 /// The CUDA backend for one silo: an ensemble of one.
 pub struct CudaBackend {
