@@ -4,9 +4,10 @@
 //!
 //! `auto` chooses by the system's size (grains of all silos): up to [`AHEAD_UP_TO`] a step is
 //! latency-bound (gathers loaded ahead); above [`LARGE_ABOVE`] bandwidth-bound (vector gathers,
-//! lazy binning, the register cap [`LARGE_MAXREG`]). Where a variable is unset, its default is
-//! the part of that choice which has passed the GPU physics tests on a card (the `*_DEFAULT`
-//! constants below). docs/performance.md has the measurements behind each.
+//! lazy binning, the register cap [`LARGE_MAXREG`]); up to [`FUSED_UP_TO`] one kernel a step.
+//! Where a variable is unset, its default is what has passed the GPU physics tests on a card
+//! and measured faster there (the `*_DEFAULT` constants below): auto, except the cooperative
+//! kernel. docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
 use crate::kernels::Gather;
@@ -39,7 +40,7 @@ pub(super) enum Switch {
     /// Always (1; the cooperative kernel where all its blocks fit on the GPU at once).
     On,
     /// For systems of at most `up_to` grains (auto): [`COOP_MAX_GRAINS`] for the cooperative
-    /// kernel, [`AHEAD_UP_TO`] for the fused one.
+    /// kernel, [`FUSED_UP_TO`] for the fused one.
     Auto {
         /// Largest system (grains, all silos) that takes the path.
         up_to: usize,
@@ -110,11 +111,8 @@ pub(super) const AHEAD_UP_TO: usize = 32_768;
 pub(super) enum GatherSetting {
     /// This way for every system.
     Fixed(Gather),
-    /// The default: ahead up to [`AHEAD_UP_TO`] grains, scalar above — the card-tested part of
-    /// auto.
-    Tested,
     /// Ahead up to [`AHEAD_UP_TO`] grains, scalar up to [`LARGE_ABOVE`], vector above (the
-    /// large systems' path with lazy binning and the register cap).
+    /// large systems' path with lazy binning and the register cap). The default.
     Auto,
 }
 
@@ -123,9 +121,9 @@ impl GatherSetting {
     pub(super) fn gather(self, grains: usize) -> Gather {
         match self {
             GatherSetting::Fixed(g) => g,
-            _ if grains <= AHEAD_UP_TO => Gather::Ahead,
+            GatherSetting::Auto if grains <= AHEAD_UP_TO => Gather::Ahead,
             GatherSetting::Auto if grains > LARGE_ABOVE => Gather::Vector,
-            _ => Gather::Scalar,
+            GatherSetting::Auto => Gather::Scalar,
         }
     }
 }
@@ -133,18 +131,23 @@ impl GatherSetting {
 /// The setting used where SILO_CUDA_COOP is unset: off until the cooperative kernel has passed
 /// the GPU tests on a card (scripts/gpu-run.sh tests-coop); then Auto.
 const COOP_DEFAULT: Switch = Switch::Off;
-/// The setting used where SILO_CUDA_FUSED is unset: off until the fused kernel has passed the
-/// GPU physics tests on a card (scripts/gpu-run.sh issue27d); then Auto if it is faster.
-const FUSED_DEFAULT: Switch = Switch::Off;
+/// Largest system (grains, all silos) stepped by one kernel a step (dem_step_fused) by default.
+/// An NVIDIA H200, 2026-12-24, best of three alternated on the same settled state: a lone
+/// 4 000-grain silo 6.61 against 7.03 µs a step with two kernels; 16 copies of it (64 000
+/// grains) 11.45 against 11.28 (slower: the rebuild's registers in the step kernel cost more
+/// than the launch it saves once the card is full). Between them it was not measured.
+pub(super) const FUSED_UP_TO: usize = 8_192;
+/// The setting used where SILO_CUDA_FUSED is unset: one kernel a step up to [`FUSED_UP_TO`]
+/// grains (the physics suite passed on it with SILO_CUDA_FUSED=1 on an H200, 2026-12-24).
+const FUSED_DEFAULT: Switch = Switch::Auto { up_to: FUSED_UP_TO };
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
-/// the paths that have passed the GPU physics tests on a card — every-step binning, no register
-/// cap, gathers ahead for small systems (19 of 19 bitwise on an H200, 2026-12-23) and scalar
-/// for the rest. The large systems' path (auto: lazy binning, 80 registers, vector gathers above
-/// [`LARGE_ABOVE`]; 1.23× at 1 024 000 grains on that H200) becomes the default once
-/// scripts/gpu-run.sh issue27's "tests-large" part has passed (the lease ended before it did).
-const BIN_DEFAULT: BinSetting = BinSetting::Every;
-const MAXREG_DEFAULT: MaxRegSetting = MaxRegSetting::Fixed(0);
-const GATHER_DEFAULT: GatherSetting = GatherSetting::Tested;
+/// auto — gathers ahead up to [`AHEAD_UP_TO`] grains, scalar above, and the large systems' path
+/// above [`LARGE_ABOVE`] (lazy binning, 80 registers, vector gathers: 1.23× at 1 024 000 grains
+/// on an H200, 2026-12-23; the physics suite passed on it, forced on every system, on an H200,
+/// 2026-12-24).
+const BIN_DEFAULT: BinSetting = BinSetting::Auto;
+const MAXREG_DEFAULT: MaxRegSetting = MaxRegSetting::Auto;
+const GATHER_DEFAULT: GatherSetting = GatherSetting::Auto;
 
 /// Reads a [`Switch`] variable `name` (None: unset, `default`); `auto` takes the path up to
 /// `up_to` grains; `values` describes 0, 1 and auto in the error for any other value.
@@ -181,9 +184,9 @@ pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
         "SILO_CUDA_FUSED",
         v,
         FUSED_DEFAULT,
-        AHEAD_UP_TO,
+        FUSED_UP_TO,
         &format!(
-            "0 (two kernels a step), 1 (one kernel a step, dem_step_fused) or auto (one kernel a step up to {AHEAD_UP_TO} grains)"
+            "0 (two kernels a step), 1 (one kernel a step, dem_step_fused) or auto (one kernel a step up to {FUSED_UP_TO} grains)"
         ),
     )
 }
@@ -292,13 +295,17 @@ mod tests {
         assert_eq!(fused_setting(Some("1")).unwrap(), Switch::On);
         assert_eq!(fused_setting(Some(" off")).unwrap(), Switch::Off);
         let fused_auto = fused_setting(Some("auto")).unwrap();
-        assert_eq!(fused_auto, Switch::Auto { up_to: AHEAD_UP_TO });
+        assert_eq!(fused_auto, Switch::Auto { up_to: FUSED_UP_TO });
+        assert_eq!(FUSED_DEFAULT, fused_auto);
+        assert_eq!(BIN_DEFAULT, BinSetting::Auto);
+        assert_eq!(MAXREG_DEFAULT, MaxRegSetting::Auto);
+        assert_eq!(GATHER_DEFAULT, GatherSetting::Auto);
         let e = fused_setting(Some("yes")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_FUSED=yes") && e.contains("auto"),
             "{e}"
         );
-        assert!(fused_auto.wanted(AHEAD_UP_TO) && !fused_auto.wanted(AHEAD_UP_TO + 1));
+        assert!(fused_auto.wanted(FUSED_UP_TO) && !fused_auto.wanted(FUSED_UP_TO + 1));
         assert!(Switch::On.wanted(usize::MAX) && !Switch::Off.wanted(1));
         assert_eq!(bin_setting(Some("")).unwrap(), BIN_DEFAULT);
         assert_eq!(bin_setting(Some("due")).unwrap(), BinSetting::Due);
@@ -336,12 +343,6 @@ mod tests {
         assert_eq!(GatherSetting::Auto.gather(AHEAD_UP_TO + 1), Gather::Scalar);
         assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE), Gather::Scalar);
         assert_eq!(GatherSetting::Auto.gather(LARGE_ABOVE + 1), Gather::Vector);
-        assert_eq!(GatherSetting::Tested.gather(AHEAD_UP_TO), Gather::Ahead);
-        assert_eq!(
-            GatherSetting::Tested.gather(AHEAD_UP_TO + 1),
-            Gather::Scalar
-        );
-        assert_eq!(GatherSetting::Tested.gather(usize::MAX), Gather::Scalar);
         assert_eq!(
             GatherSetting::Fixed(Gather::Vector).gather(1),
             Gather::Vector
