@@ -201,10 +201,11 @@ fn a_failing_point_does_not_stop_the_others() {
     }
 }
 
-/// The wall forces of a point in an ensemble are sampled inside the group's advances: the
-/// points' threads are woken only at their other events (stress field and ψ6 every 1 000 steps,
-/// the settle checks, stage ends), far fewer times than the group advances, and the samples
-/// are those of the point alone (`ensemble_points_end_as_they_end_alone`).
+/// The wall forces of a point in an ensemble are sampled, and its settle condition checked,
+/// inside the group's advances: the points' threads are woken only at their other events
+/// (stress field and ψ6 every 1 000 steps, a met condition, stage ends), far fewer times than
+/// the group advances, and the samples are those of the point alone
+/// (`ensemble_points_end_as_they_end_alone`).
 #[test]
 fn wall_force_samples_do_not_wake_the_points() {
     let plans = points();

@@ -38,28 +38,36 @@ pub trait Backend {
     }
     /// Measures from the forces of the last step (or of the current state after an upload).
     fn observe(&mut self, req: &ObserveRequest) -> Result<Observation>;
-    /// Advances `steps` steps as [`Backend::advance`] does, observing `sampling.req` after
-    /// `sampling.first` steps and every `sampling.every` steps after that (while within
-    /// `steps`), each observation appended to `out` — also those made before an error, which
-    /// is returned after them. The same steps and observations as advancing and observing in
-    /// turn (this default does exactly that); an ensemble's point ([`crate::Member`]) takes
-    /// them without waking its point's thread between samples.
+    /// Advances up to `steps` steps as [`Backend::advance`] does, observing `sampling.req` at
+    /// the offsets of its record cadence (each observation appended to `out`, also those made
+    /// before an error, which is returned after them) and of its stop checks, and ending early
+    /// at the first check whose kinetic energy is below the threshold. Returns the steps taken.
+    /// The same steps and observations as advancing and observing in turn (this default does
+    /// exactly that); an ensemble's point ([`crate::Member`]) takes them without waking its
+    /// point's thread between samples.
     fn advance_sampling(
         &mut self,
         steps: u64,
         sampling: &Sampling,
         out: &mut Vec<Observation>,
-    ) -> Result<()> {
+    ) -> Result<u64> {
         let mut done = 0;
         for at in sampling.offsets(steps) {
             self.advance(at - done)?;
             done = at;
-            out.push(self.observe(&sampling.req)?);
+            let o = self.observe(&sampling.req)?;
+            let stop = sampling.stops(at, &o);
+            if sampling.records(at) {
+                out.push(o);
+            }
+            if stop {
+                return Ok(done);
+            }
         }
         if steps > done {
             self.advance(steps - done)?;
         }
-        Ok(())
+        Ok(steps)
     }
     /// Copies the full state (grains, contact history, base) to the host.
     fn download(&self) -> Result<Snapshot>;
@@ -67,23 +75,62 @@ pub trait Backend {
     fn upload(&mut self, snapshot: &Snapshot) -> Result<()>;
 }
 
-/// Observations to take during an advance ([`Backend::advance_sampling`]).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Sampling {
-    /// Steps from the start of the advance to the first observation (≥ 1).
+/// Events at a fixed cadence within an advance: `first` steps from its start, then every
+/// `every` steps (both ≥ 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cadence {
+    /// Steps from the start of the advance to the first event.
     pub first: u64,
-    /// Steps between observations after the first (≥ 1).
+    /// Steps between events.
     pub every: u64,
-    /// What each observation measures.
-    pub req: ObserveRequest,
 }
 
-impl Sampling {
-    /// The offsets from the start of an advance of `steps` at which it observes, ascending.
-    pub fn offsets(&self, steps: u64) -> impl Iterator<Item = u64> + '_ {
+impl Cadence {
+    /// The events' offsets within an advance of `steps`, ascending.
+    pub fn offsets(self, steps: u64) -> impl Iterator<Item = u64> {
         let every = self.every.max(1);
         std::iter::successors(Some(self.first.max(1)), move |&at| at.checked_add(every))
             .take_while(move |&at| at <= steps)
+    }
+
+    /// Whether an event falls `at` steps into the advance.
+    pub fn at(self, at: u64) -> bool {
+        let (first, every) = (self.first.max(1), self.every.max(1));
+        at >= first && (at - first).is_multiple_of(every)
+    }
+}
+
+/// Observations to take during an advance ([`Backend::advance_sampling`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Sampling {
+    /// When to record an observation (appended to the advance's output).
+    pub record: Option<Cadence>,
+    /// What each observation measures (the checks' too).
+    pub req: ObserveRequest,
+    /// When to check, and the kinetic energy below which a check ends the advance [erg].
+    pub stop: Option<(Cadence, f64)>,
+}
+
+impl Sampling {
+    /// The offsets within an advance of `steps` at which it observes (to record, to check or
+    /// both), ascending, each once.
+    pub fn offsets(&self, steps: u64) -> Vec<u64> {
+        let mut v: Vec<u64> = self.record.iter().flat_map(|c| c.offsets(steps)).collect();
+        v.extend(self.stop.iter().flat_map(|(c, _)| c.offsets(steps)));
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    /// Whether the observation `at` steps into the advance is recorded.
+    pub fn records(&self, at: u64) -> bool {
+        self.record.is_some_and(|c| c.at(at))
+    }
+
+    /// Whether the observation `o`, `at` steps into the advance, ends it.
+    pub fn stops(&self, at: u64, o: &Observation) -> bool {
+        self.stop
+            .is_some_and(|(c, below)| c.at(at) && o.kinetic_energy < below)
     }
 }
 
@@ -93,16 +140,32 @@ mod tests {
 
     #[test]
     fn sampling_offsets_start_at_first_and_stay_within_the_advance() {
-        let s = |first, every| Sampling {
-            first,
-            every,
+        let c = |first, every| Cadence { first, every };
+        let v = |c: Cadence, n| c.offsets(n).collect::<Vec<_>>();
+        assert_eq!(v(c(3, 5), 20), vec![3, 8, 13, 18]);
+        assert_eq!(v(c(5, 5), 20), vec![5, 10, 15, 20]);
+        assert_eq!(v(c(21, 5), 20), Vec::<u64>::new());
+        assert_eq!(v(c(1, 1), 3), vec![1, 2, 3]);
+        assert_eq!(v(c(4, 5), 0), Vec::<u64>::new());
+        assert!(c(3, 5).at(3) && c(3, 5).at(13) && !c(3, 5).at(2) && !c(3, 5).at(5));
+        // Records every 1 000 steps from 300, checks every 2 000 from 1 300: each offset once.
+        let s = Sampling {
+            record: Some(c(300, 1000)),
             req: ObserveRequest::default(),
+            stop: Some((c(1300, 2000), 1.0)),
         };
-        let v = |s: Sampling, n| s.offsets(n).collect::<Vec<_>>();
-        assert_eq!(v(s(3, 5), 20), vec![3, 8, 13, 18]);
-        assert_eq!(v(s(5, 5), 20), vec![5, 10, 15, 20]);
-        assert_eq!(v(s(21, 5), 20), Vec::<u64>::new());
-        assert_eq!(v(s(1, 1), 3), vec![1, 2, 3]);
-        assert_eq!(v(s(4, 5), 0), Vec::<u64>::new());
+        assert_eq!(s.offsets(4000), vec![300, 1300, 2300, 3300]);
+        assert!(s.records(1300) && !s.records(1000));
+        let calm = Observation {
+            kinetic_energy: 0.5,
+            ..Default::default()
+        };
+        assert!(s.stops(1300, &calm) && !s.stops(300, &calm));
+        let only_checks = Sampling {
+            record: None,
+            ..s.clone()
+        };
+        assert_eq!(only_checks.offsets(4000), vec![1300, 3300]);
+        assert!(!only_checks.records(1300));
     }
 }

@@ -9,7 +9,7 @@
 //! leaves (its silo is switched off). Every silo's trajectory depends only on its own steps,
 //! never on how they are batched, so each point ends bitwise where it ends alone.
 
-use crate::backend::{Backend, Sampling};
+use crate::backend::{Backend, Cadence, Sampling};
 use crate::error::{DemError, Result};
 use crate::measure::{Observation, ObserveRequest};
 use crate::state::{BaseMotion, Snapshot};
@@ -67,13 +67,50 @@ struct State {
     taken: Vec<Vec<Observation>>,
 }
 
-/// A member's next sample during an advance.
+/// A member's observations still to take during its advance.
 struct Pending {
-    /// Steps from now to the sample.
-    next: u64,
-    /// Steps between samples.
-    every: u64,
+    /// Steps from now to the next recorded observation, and between them.
+    record: Option<Next>,
+    /// Steps from now to the next check, and between them; the kinetic energy below which a
+    /// check ends the member's advance [erg].
+    stop: Option<(Next, f64)>,
     req: ObserveRequest,
+}
+
+#[derive(Clone, Copy)]
+struct Next {
+    next: u64,
+    every: u64,
+}
+
+impl Next {
+    /// The first event of `c` within `steps`, if any.
+    fn of(c: Cadence, steps: u64) -> Option<Next> {
+        let next = c.first.max(1);
+        (next <= steps).then_some(Next {
+            next,
+            every: c.every.max(1),
+        })
+    }
+}
+
+impl Pending {
+    /// Steps to the next observation.
+    fn next(&self) -> Option<u64> {
+        let r = self.record.map(|r| r.next);
+        let s = self.stop.map(|(s, _)| s.next);
+        r.into_iter().chain(s).min()
+    }
+
+    /// Counts `m` steps taken.
+    fn take(&mut self, m: u64) {
+        if let Some(r) = self.record.as_mut() {
+            r.next -= m;
+        }
+        if let Some((s, _)) = self.stop.as_mut() {
+            s.next -= m;
+        }
+    }
 }
 
 /// Where an ensemble's wall time went, from its members' start: stepping (the group's advances,
@@ -197,7 +234,12 @@ impl Lockstep {
         loop {
             let m = (0..n)
                 .filter(|&k| st.live[k])
-                .flat_map(|k| [Some(st.want[k]), st.sampling[k].as_ref().map(|p| p.next)])
+                .flat_map(|k| {
+                    [
+                        Some(st.want[k]),
+                        st.sampling[k].as_ref().and_then(Pending::next),
+                    ]
+                })
                 .flatten()
                 .min()
                 .unwrap_or(0);
@@ -213,7 +255,7 @@ impl Lockstep {
                 if st.live[k] {
                     st.want[k] -= m;
                     if let Some(p) = st.sampling[k].as_mut() {
-                        p.next -= m;
+                        p.take(m);
                     }
                 }
             }
@@ -244,22 +286,40 @@ impl Lockstep {
                 if !st.live[k] || st.failed[k].is_some() {
                     continue;
                 }
-                let Some(p) = st.sampling[k].take_if(|p| p.next == 0) else {
+                let Some(mut p) = st.sampling[k].take_if(|p| p.next() == Some(0)) else {
                     continue;
                 };
                 let t = Instant::now();
                 let o = st.group.observe(k, &p.req);
                 st.timing.observing_s += t.elapsed().as_secs_f64();
-                match o {
-                    Ok(o) => st.taken[k].push(o),
+                let o = match o {
+                    Ok(o) => o,
                     Err(e) => {
                         let _ = st.group.deactivate(k);
                         st.failed[k] = Some(e);
                         continue;
                     }
+                };
+                let want = st.want[k];
+                let stops = p
+                    .stop
+                    .is_some_and(|(s, below)| s.next == 0 && o.kinetic_energy < below);
+                if p.record.is_some_and(|r| r.next == 0) {
+                    st.taken[k].push(o);
                 }
-                if p.every <= st.want[k] {
-                    st.sampling[k] = Some(Pending { next: p.every, ..p });
+                if stops {
+                    // The check ends this member's advance here.
+                    st.want[k] = 0;
+                    continue;
+                }
+                let again = |n: Next| {
+                    let next = if n.next == 0 { n.every } else { n.next };
+                    (next <= want).then_some(Next { next, ..n })
+                };
+                p.record = p.record.and_then(again);
+                p.stop = p.stop.and_then(|(s, below)| again(s).map(|s| (s, below)));
+                if p.next().is_some() {
+                    st.sampling[k] = Some(p);
                 }
             }
             st.batch_end = Some(Instant::now());
@@ -322,14 +382,14 @@ impl Member {
         steps: u64,
         sampling: Option<&Sampling>,
         out: &mut Vec<Observation>,
-    ) -> Result<()> {
+    ) -> Result<u64> {
         if self.left {
             return Err(DemError::StateMismatch(
                 "this point has left its ensemble".into(),
             ));
         }
         if steps == 0 {
-            return Ok(());
+            return Ok(0);
         }
         let me = self.silo;
         let mut st = self.shared.lock()?;
@@ -337,12 +397,17 @@ impl Member {
             st.timing.member_back_s += t.elapsed().as_secs_f64();
             st.timing.member_backs += 1;
         }
+        let start = st.group.step();
         st.want[me] = steps;
-        st.sampling[me] = sampling.filter(|s| s.first <= steps).map(|s| Pending {
-            next: s.first.max(1),
-            every: s.every.max(1),
-            req: s.req.clone(),
-        });
+        st.sampling[me] = sampling
+            .map(|s| Pending {
+                record: s.record.and_then(|c| Next::of(c, steps)),
+                stop: s
+                    .stop
+                    .and_then(|(c, below)| Next::of(c, steps).map(|n| (n, below))),
+                req: s.req.clone(),
+            })
+            .filter(|p| p.next().is_some());
         loop {
             if let Some(e) = st.failed[me].take() {
                 out.append(&mut st.taken[me]);
@@ -358,7 +423,7 @@ impl Member {
             if st.want[me] == 0 {
                 out.append(&mut st.taken[me]);
                 self.step = st.group.step();
-                return Ok(());
+                return Ok(self.step - start);
             }
             let everyone_waits = st.live.iter().zip(&st.want).all(|(&l, &w)| !l || w > 0);
             if everyone_waits {
@@ -411,14 +476,14 @@ impl Backend for Member {
         Ok(())
     }
     fn advance(&mut self, steps: u64) -> Result<()> {
-        self.advance_with(steps, None, &mut Vec::new())
+        self.advance_with(steps, None, &mut Vec::new()).map(|_| ())
     }
     fn advance_sampling(
         &mut self,
         steps: u64,
         sampling: &Sampling,
         out: &mut Vec<Observation>,
-    ) -> Result<()> {
+    ) -> Result<u64> {
         self.advance_with(steps, Some(sampling), out)
     }
     fn max_batch(&self) -> u64 {

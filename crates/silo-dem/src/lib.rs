@@ -39,7 +39,7 @@ pub mod run;
 pub mod state;
 pub mod stats;
 
-pub use backend::{Backend, Sampling};
+pub use backend::{Backend, Cadence, Sampling};
 pub use cpu::CpuBackend;
 pub use error::{Cause, DemError, FailureClass, Result, report};
 pub use group::{CpuGroup, Group, Lockstep, Member, Timing, TimingHandle};

@@ -502,7 +502,7 @@ impl ObserveRequest {
 }
 
 /// One sample of the simulation's measurable quantities.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Observation {
     /// Step of the force evaluation.
     pub step: u64,

@@ -2,7 +2,7 @@
 //! calls hooks at named points, and hands every measurement to a sink. Knows no file format and
 //! no scripting language: those live behind the [`Sink`] and [`Hooks`] traits.
 
-use crate::backend::{Backend, Sampling};
+use crate::backend::{Backend, Cadence, Sampling};
 use crate::error::{DemError, FailureClass, Result};
 use crate::measure::{Observation, ObserveRequest};
 use silo_plan::{HookPoint, Plan, ProbeKind, StageKind};
@@ -416,9 +416,10 @@ pub fn run_from(
                 };
                 ckpt.save(&state, backend, sink)?;
             }
-            // The wall-force probes, when they share one cadence, are sampled during the
-            // advance ([`Backend::advance_sampling`]): an ensemble's point then wakes only for
-            // the other events. Same steps, same observations, same tables.
+            // The wall-force probes, when they share one cadence, are sampled during the advance
+            // and the stage's condition is checked there ([`Backend::advance_sampling`]): an
+            // ensemble's point then wakes only for the other events. Same steps, same
+            // observations, same tables, the same step at which the stage ends.
             let scalar = |p: &&silo_plan::Probe| matches!(p.kind, ProbeKind::WallForces);
             let sampled: Vec<&silo_plan::Probe> = stage.probes.iter().filter(scalar).collect();
             let sample_every = sampled
@@ -427,11 +428,8 @@ pub fn run_from(
                 .filter(|&e| sampled.iter().all(|p| p.every == e));
             let in_advance = |p: &silo_plan::Probe| sample_every.is_some() && scalar(&p);
             while done < limit {
-                // Next event: a probe or hook sample, a condition check, the stage end.
+                // Next event: a probe or hook sample, the stage end (or a met condition).
                 let mut next = (limit - done).min(backend.max_batch());
-                if let Some((_, every)) = ke_below {
-                    next = next.min(every - done % every);
-                }
                 for p in stage.probes.iter().filter(|p| !in_advance(p)) {
                     next = next.min(p.every - done % p.every);
                 }
@@ -441,18 +439,22 @@ pub fn run_from(
                         next = next.min(h.every - done % h.every);
                     }
                 }
+                // The wall forces and the stage's condition, inside the advance (which ends at
+                // the first check that meets the condition).
+                let cadence = |every: u64| Cadence {
+                    first: every - done % every,
+                    every,
+                };
+                let sampling = Sampling {
+                    record: sample_every.map(cadence),
+                    req: ObserveRequest::default(),
+                    stop: ke_below.map(|(below, every)| (cadence(every), below)),
+                };
                 let mut taken = Vec::new();
-                let advanced = match sample_every {
-                    Some(every) => backend.advance_sampling(
-                        next,
-                        &Sampling {
-                            first: every - done % every,
-                            every,
-                            req: ObserveRequest::default(),
-                        },
-                        &mut taken,
-                    ),
-                    None => backend.advance(next),
+                let advanced = if sampling.record.is_some() || sampling.stop.is_some() {
+                    backend.advance_sampling(next, &sampling, &mut taken)
+                } else {
+                    backend.advance(next).map(|_| next)
                 };
                 // Samples taken before a failure are kept, as when they were batches of their own.
                 let mut obs_cache: Option<Observation> = None;
@@ -463,8 +465,7 @@ pub fn run_from(
                     }
                     obs_cache = Some(o);
                 }
-                advanced.map_err(|e| blame_hook(e, &set_by, dt))?;
-                done += next;
+                done += advanced.map_err(|e| blame_hook(e, &set_by, dt))?;
                 obs_cache = obs_cache.filter(|o| o.step == backend.step());
                 for p in stage
                     .probes
