@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -237,6 +237,46 @@ for what in "$@"; do
       fi
       rm -rf "$w"/state-*.json "$w/camp"
       tar czf "$out/issue27e.tgz" -C "$out" issue27e && rm -rf "$w" ;;
+    issue27f)
+      # The final code's checks in one lease of at most ISSUE27_SECONDS (default 440): the
+      # physics suite on the default paths (tests.log: auto, one kernel a step for these small
+      # systems), the campaign end to end by this silo and by the previous one (.gpu/silo-old;
+      # every table compared byte for byte, both timing lines), and the previous gpu-bench
+      # against this one at 4 000 and 1 024 000 grains, alternated three rounds (ab27f.json).
+      # Returned as $OUT/issue27f.tgz.
+      w="$out/issue27f"; mkdir -p "$w"
+      B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
+      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-440} ))
+      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
+      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+      t0=$(date +%s)
+      SILO_TEST_BACKENDS=cuda timeout $(bound 300) ./.gpu/physics --test-threads 8 > "$w/tests.log" 2>&1; check "issue27f physics (default paths)"
+      echo "suite: $(( $(date +%s) - t0 )) s; $(grep -E '^test result' "$w/tests.log" | tail -1)" | tee "$w/suites.txt"
+      grep -E "FAILED|panicked" "$w/tests.log" | head -6
+      if enough 140; then
+        OUT="$w" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27f campaign"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | cut -c1-400
+      fi
+      for g in "4000 20" "64000 80"; do
+        set -- $g
+        enough 50 || continue
+        timeout $(bound 60) $B --grains $1 --width $2 --settle 0.5 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27f settle $1"
+      done
+      for r in 1 2 3; do
+        for b in $O $B; do
+          for g in "4000 20 20000 1" "64000 80 2000 16"; do
+            set -- $g
+            [ -f "$w/state-$1.json" ] && [ -x $b ] || continue
+            enough 10 || continue
+            printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27f.json"
+            timeout $(bound 60) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27f.json" 2>> "$w/ab27f.log"; check "issue27f ab $b $1×$4"
+            echo "}" >> "$w/ab27f.json"
+          done
+        done
+      done
+      grep -hE "particle-steps" "$w/ab27f.log" | cut -c1-160 | tail -4
+      rm -f "$w"/state-*.json
+      tar czf "$out/issue27f.tgz" -C "$out" issue27f && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
