@@ -149,7 +149,7 @@ impl Timing {
     pub fn summary(&self) -> String {
         let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
         format!(
-            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a point asked for its next batch {:.2} ms after a batch on average, the last {:.2} ms)",
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing)",
             pct(self.stepping_s),
             self.wall_s,
             pct(self.observing_s),
@@ -639,7 +639,94 @@ mod tests {
         assert_eq!((t.advances, t.steps), (3, 120), "{t:?}");
         assert!(t.stepping_s > 0.0 && t.observing_s > 0.0, "{t:?}");
         assert!(t.stepping_s + t.observing_s <= t.wall_s + 1e-9, "{t:?}");
+        // Every advance woke both points; each asked again after the first two.
+        assert_eq!((t.batches, t.member_backs), (3, 4), "{t:?}");
         let line = t.summary();
-        assert!(line.contains("3 advances, 40 steps each"), "{line}");
+        assert!(
+            line.contains("3 advances, 40 steps each on average, in 3 batches"),
+            "{line}"
+        );
+    }
+
+    /// A point sampling inside its advance is not woken between its samples: the group advances
+    /// from sample to sample of it (and to the other point's request) and hands the samples
+    /// over at the end, the same as the point takes alone; a stop check that is met ends its
+    /// advance at that check.
+    #[test]
+    fn samples_inside_an_advance_do_not_wake_the_point() {
+        let plans: Vec<silo_plan::Plan> =
+            (0..2).map(|k| silo_plan::Plan::paper(60, 1 + k)).collect();
+        let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+        let starts: Vec<Snapshot> = plans
+            .iter()
+            .map(|p| init::initial_snapshot(p).unwrap())
+            .collect();
+        let sampling = |below: f64| Sampling {
+            record: Some(Cadence {
+                first: 7,
+                every: 10,
+            }),
+            req: ObserveRequest::default(),
+            stop: Some((
+                Cadence {
+                    first: 30,
+                    every: 30,
+                },
+                below,
+            )),
+        };
+        // Alone: a CPU backend's default advance_sampling (advance and observe in turn).
+        let mut alone = crate::CpuBackend::new(models[0], &starts[0], 1).unwrap();
+        let mut want = Vec::new();
+        assert_eq!(
+            alone
+                .advance_sampling(100, &sampling(0.0), &mut want)
+                .unwrap(),
+            100
+        );
+        assert_eq!(
+            want.iter().map(|o| o.step).collect::<Vec<_>>(),
+            (0..10)
+                .map(|k| starts[0].step + 7 + 10 * k)
+                .collect::<Vec<_>>()
+        );
+        let group = CpuGroup::new(&models, &starts, 1).unwrap();
+        let members = Lockstep::members(Box::new(group));
+        let handle = members[0].timing();
+        let got = std::thread::scope(|scope| {
+            let mut it = members.into_iter();
+            let (mut a, mut b) = (it.next().unwrap(), it.next().unwrap());
+            let h = scope.spawn(move || {
+                let mut out = Vec::new();
+                let n = a.advance_sampling(100, &sampling(0.0), &mut out).unwrap();
+                // A check that is met (any energy is below infinity) ends the advance at it.
+                let mut more = Vec::new();
+                let m = a
+                    .advance_sampling(100, &sampling(f64::INFINITY), &mut more)
+                    .unwrap();
+                a.leave();
+                (n, out, m, more)
+            });
+            scope.spawn(move || {
+                b.advance(100).unwrap();
+                b.advance(100).unwrap();
+                b.leave();
+            });
+            h.join().unwrap()
+        });
+        assert_eq!(got.0, 100);
+        assert_eq!(got.1, want, "samples inside the lockstep = alone");
+        assert_eq!(got.2, 30, "the first check met ends the advance");
+        assert_eq!(
+            got.3
+                .iter()
+                .map(|o| o.step - starts[0].step)
+                .collect::<Vec<_>>(),
+            vec![107, 117, 127]
+        );
+        let t = handle.timing().unwrap();
+        // To 7, 17, 27, 30 (a check), 37, …, 97, 100: 14 advances to the first batch's end;
+        // 7, 17, 27, 30: 4 more to the second; the other point's last 70 steps: the third.
+        assert_eq!((t.advances, t.batches), (19, 3), "{t:?}");
     }
 }
