@@ -201,13 +201,13 @@ fn a_failing_point_does_not_stop_the_others() {
     }
 }
 
-/// The wall forces of a point in an ensemble are sampled, and its settle condition checked,
-/// inside the group's advances: the points' threads are woken only at their other events
-/// (stress field and ψ6 every 1 000 steps, a met condition, stage ends), far fewer times than
-/// the group advances, and the samples are those of the point alone
-/// (`ensemble_points_end_as_they_end_alone`).
+/// The probes of a point in an ensemble (wall forces, stress field, ψ6) are sampled, and its
+/// settle condition checked, inside the group's advances: the points' threads are woken only
+/// at a met condition, a stage end or the longest batch (2 000 steps on the CPU, 20 000 on a
+/// GPU), far fewer times than the group advances (616 advances in 91 batches on the CPU), and
+/// the samples are those of the point alone (`ensemble_points_end_as_they_end_alone`).
 #[test]
-fn wall_force_samples_do_not_wake_the_points() {
+fn probe_samples_do_not_wake_the_points() {
     let plans = points();
     let (models, starts) = models_and_starts(&plans);
     for kind in backend_kinds() {
@@ -225,8 +225,8 @@ fn wall_force_samples_do_not_wake_the_points() {
         // Lowering 0.02 s = 3 000 steps (dt = 1e-4/15 s): forces every 300, the rest every 1 000.
         assert!(t.batches > 0 && t.advances > 0, "{kind}: {t:?}");
         assert!(
-            2 * t.batches <= t.advances,
-            "{kind}: {} batches for {} advances: the wall-force samples woke the points",
+            5 * t.batches <= t.advances,
+            "{kind}: {} batches for {} advances: the probes' samples woke the points",
             t.batches,
             t.advances
         );

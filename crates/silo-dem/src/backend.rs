@@ -38,29 +38,24 @@ pub trait Backend {
     }
     /// Measures from the forces of the last step (or of the current state after an upload).
     fn observe(&mut self, req: &ObserveRequest) -> Result<Observation>;
-    /// Advances up to `steps` steps as [`Backend::advance`] does, observing `sampling.req` at
-    /// the offsets of its record cadence (each observation appended to `out`, also those made
-    /// before an error, which is returned after them) and of its stop checks, and ending early
-    /// at the first check whose kinetic energy is below the threshold. Returns the steps taken.
-    /// The same steps and observations as advancing and observing in turn (this default does
-    /// exactly that); an ensemble's point ([`crate::Member`]) takes them without waking its
-    /// point's thread between samples.
+    /// Advances up to `steps` steps as [`Backend::advance`] does, taking the observations of
+    /// `sampling.record` at their cadences (each appended to `out` with its index in
+    /// `record`, also those made before an error, which is returned after them) and ending
+    /// early at the first stop check whose kinetic energy is below its threshold. Returns the
+    /// steps taken. The same steps and observations as advancing and observing in turn (this
+    /// default does exactly that); an ensemble's point ([`crate::Member`]) takes them without
+    /// waking its point's thread between samples.
     fn advance_sampling(
         &mut self,
         steps: u64,
         sampling: &Sampling,
-        out: &mut Vec<Observation>,
+        out: &mut Vec<(usize, Observation)>,
     ) -> Result<u64> {
         let mut done = 0;
         for at in sampling.offsets(steps) {
             self.advance(at - done)?;
             done = at;
-            let o = self.observe(&sampling.req)?;
-            let stop = sampling.stops(at, &o);
-            if sampling.records(at) {
-                out.push(o);
-            }
-            if stop {
+            if sampling.observe_at(at, &mut |req| self.observe(req), out)? {
                 return Ok(done);
             }
         }
@@ -93,6 +88,16 @@ impl Cadence {
             .take_while(move |&at| at <= steps)
     }
 
+    /// The first event after `at` steps into the advance.
+    pub fn next_after(self, at: u64) -> u64 {
+        let (first, every) = (self.first.max(1), self.every.max(1));
+        if at < first {
+            first
+        } else {
+            first + ((at - first) / every + 1) * every
+        }
+    }
+
     /// Whether an event falls `at` steps into the advance.
     pub fn at(self, at: u64) -> bool {
         let (first, every) = (self.first.max(1), self.every.max(1));
@@ -103,34 +108,60 @@ impl Cadence {
 /// Observations to take during an advance ([`Backend::advance_sampling`]).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Sampling {
-    /// When to record an observation (appended to the advance's output).
-    pub record: Option<Cadence>,
-    /// What each observation measures (the checks' too).
-    pub req: ObserveRequest,
+    /// Observations to record, each at its cadence (at an offset where several are due, in
+    /// this order).
+    pub record: Vec<(Cadence, ObserveRequest)>,
     /// When to check, and the kinetic energy below which a check ends the advance [erg].
     pub stop: Option<(Cadence, f64)>,
 }
 
 impl Sampling {
+    fn cadences(&self) -> impl Iterator<Item = Cadence> + '_ {
+        let stop = self.stop.iter().map(|(c, _)| *c);
+        self.record.iter().map(|(c, _)| *c).chain(stop)
+    }
+
     /// The offsets within an advance of `steps` at which it observes (to record, to check or
     /// both), ascending, each once.
     pub fn offsets(&self, steps: u64) -> Vec<u64> {
-        let mut v: Vec<u64> = self.record.iter().flat_map(|c| c.offsets(steps)).collect();
-        v.extend(self.stop.iter().flat_map(|(c, _)| c.offsets(steps)));
+        let mut v: Vec<u64> = self.cadences().flat_map(|c| c.offsets(steps)).collect();
         v.sort_unstable();
         v.dedup();
         v
     }
 
-    /// Whether the observation `at` steps into the advance is recorded.
-    pub fn records(&self, at: u64) -> bool {
-        self.record.is_some_and(|c| c.at(at))
+    /// The first offset after `at` at which it observes.
+    pub fn next_after(&self, at: u64) -> Option<u64> {
+        self.cadences().map(|c| c.next_after(at)).min()
     }
 
-    /// Whether the observation `o`, `at` steps into the advance, ends it.
-    pub fn stops(&self, at: u64, o: &Observation) -> bool {
-        self.stop
-            .is_some_and(|(c, below)| c.at(at) && o.kinetic_energy < below)
+    /// Takes the observations due `at` steps into the advance through `observe` (the recorded
+    /// ones into `out`), and says whether a check there ends it (its kinetic energy is that of
+    /// any observation of the same step: the first recorded one, else one taken for it).
+    pub fn observe_at(
+        &self,
+        at: u64,
+        observe: &mut dyn FnMut(&ObserveRequest) -> Result<Observation>,
+        out: &mut Vec<(usize, Observation)>,
+    ) -> Result<bool> {
+        let mut ke = None;
+        for (i, (c, req)) in self.record.iter().enumerate() {
+            if c.at(at) {
+                let o = observe(req)?;
+                ke.get_or_insert(o.kinetic_energy);
+                out.push((i, o));
+            }
+        }
+        match self.stop {
+            Some((c, below)) if c.at(at) => {
+                let ke = match ke {
+                    Some(ke) => ke,
+                    None => observe(&ObserveRequest::default())?.kinetic_energy,
+                };
+                Ok(ke < below)
+            }
+            _ => Ok(false),
+        }
     }
 }
 
@@ -148,24 +179,47 @@ mod tests {
         assert_eq!(v(c(1, 1), 3), vec![1, 2, 3]);
         assert_eq!(v(c(4, 5), 0), Vec::<u64>::new());
         assert!(c(3, 5).at(3) && c(3, 5).at(13) && !c(3, 5).at(2) && !c(3, 5).at(5));
-        // Records every 1 000 steps from 300, checks every 2 000 from 1 300: each offset once.
+        assert_eq!(
+            (
+                c(3, 5).next_after(0),
+                c(3, 5).next_after(3),
+                c(3, 5).next_after(7)
+            ),
+            (3, 8, 8)
+        );
+        // Records every 1 000 steps from 300 and every 2 000 from 1 300, checks every 2 000 from
+        // 1 300: each offset once, the records in their order.
         let s = Sampling {
-            record: Some(c(300, 1000)),
-            req: ObserveRequest::default(),
+            record: vec![
+                (c(300, 1000), ObserveRequest::default()),
+                (c(1300, 2000), ObserveRequest::everything()),
+            ],
             stop: Some((c(1300, 2000), 1.0)),
         };
         assert_eq!(s.offsets(4000), vec![300, 1300, 2300, 3300]);
-        assert!(s.records(1300) && !s.records(1000));
-        let calm = Observation {
-            kinetic_energy: 0.5,
-            ..Default::default()
+        assert_eq!(s.next_after(300), Some(1300));
+        let calm = |req: &ObserveRequest| {
+            Ok(Observation {
+                kinetic_energy: if req.psi6 { 0.5 } else { 0.25 },
+                ..Default::default()
+            })
         };
-        assert!(s.stops(1300, &calm) && !s.stops(300, &calm));
+        let mut out = Vec::new();
+        assert!(s.observe_at(1300, &mut |r| calm(r), &mut out).unwrap());
+        assert_eq!(out.iter().map(|(i, _)| *i).collect::<Vec<_>>(), vec![0, 1]);
+        assert!(!s.observe_at(300, &mut |r| calm(r), &mut out).unwrap());
+        assert_eq!(out.len(), 3);
         let only_checks = Sampling {
-            record: None,
+            record: vec![],
             ..s.clone()
         };
         assert_eq!(only_checks.offsets(4000), vec![1300, 3300]);
-        assert!(!only_checks.records(1300));
+        let mut none = Vec::new();
+        assert!(
+            only_checks
+                .observe_at(1300, &mut |r| calm(r), &mut none)
+                .unwrap()
+        );
+        assert!(none.is_empty());
     }
 }

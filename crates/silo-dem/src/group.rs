@@ -9,7 +9,7 @@
 //! leaves (its silo is switched off). Every silo's trajectory depends only on its own steps,
 //! never on how they are batched, so each point ends bitwise where it ends alone.
 
-use crate::backend::{Backend, Cadence, Sampling};
+use crate::backend::{Backend, Sampling};
 use crate::error::{DemError, Result};
 use crate::measure::{Observation, ObserveRequest};
 use crate::state::{BaseMotion, Snapshot};
@@ -63,53 +63,27 @@ struct State {
     batch_end: Option<Instant>,
     /// Each member's next sample during its advance, if any.
     sampling: Vec<Option<Pending>>,
-    /// Each member's samples taken during its advance, handed over when it is woken.
-    taken: Vec<Vec<Observation>>,
+    /// Each member's samples taken during its advance (with their index in its sampling's
+    /// `record`), handed over when it is woken.
+    taken: Vec<Vec<(usize, Observation)>>,
 }
 
 /// A member's observations still to take during its advance.
 struct Pending {
-    /// Steps from now to the next recorded observation, and between them.
-    record: Option<Next>,
-    /// Steps from now to the next check, and between them; the kinetic energy below which a
-    /// check ends the member's advance [erg].
-    stop: Option<(Next, f64)>,
-    req: ObserveRequest,
-}
-
-#[derive(Clone, Copy)]
-struct Next {
-    next: u64,
-    every: u64,
-}
-
-impl Next {
-    /// The first event of `c` within `steps`, if any.
-    fn of(c: Cadence, steps: u64) -> Option<Next> {
-        let next = c.first.max(1);
-        (next <= steps).then_some(Next {
-            next,
-            every: c.every.max(1),
-        })
-    }
+    sampling: Sampling,
+    /// Steps of the member's advance taken so far.
+    elapsed: u64,
+    /// Steps of its advance in all.
+    steps: u64,
 }
 
 impl Pending {
-    /// Steps to the next observation.
+    /// Steps from now to its next observation, if one falls within its advance.
     fn next(&self) -> Option<u64> {
-        let r = self.record.map(|r| r.next);
-        let s = self.stop.map(|(s, _)| s.next);
-        r.into_iter().chain(s).min()
-    }
-
-    /// Counts `m` steps taken.
-    fn take(&mut self, m: u64) {
-        if let Some(r) = self.record.as_mut() {
-            r.next -= m;
-        }
-        if let Some((s, _)) = self.stop.as_mut() {
-            s.next -= m;
-        }
+        self.sampling
+            .next_after(self.elapsed)
+            .filter(|&at| at <= self.steps)
+            .map(|at| at - self.elapsed)
     }
 }
 
@@ -255,7 +229,7 @@ impl Lockstep {
                 if st.live[k] {
                     st.want[k] -= m;
                     if let Some(p) = st.sampling[k].as_mut() {
-                        p.take(m);
+                        p.elapsed += m;
                     }
                 }
             }
@@ -286,40 +260,31 @@ impl Lockstep {
                 if !st.live[k] || st.failed[k].is_some() {
                     continue;
                 }
-                let Some(mut p) = st.sampling[k].take_if(|p| p.next() == Some(0)) else {
+                let Some(p) = st.sampling[k].take() else {
                     continue;
                 };
+                let at = p.elapsed;
+                let mut taken = std::mem::take(&mut st.taken[k]);
                 let t = Instant::now();
-                let o = st.group.observe(k, &p.req);
+                let stop = {
+                    let group = &mut st.group;
+                    p.sampling
+                        .observe_at(at, &mut |req| group.observe(k, req), &mut taken)
+                };
                 st.timing.observing_s += t.elapsed().as_secs_f64();
-                let o = match o {
-                    Ok(o) => o,
+                st.taken[k] = taken;
+                match stop {
+                    // The check ends this member's advance here.
+                    Ok(true) => st.want[k] = 0,
+                    Ok(false) => {
+                        if p.next().is_some() {
+                            st.sampling[k] = Some(p);
+                        }
+                    }
                     Err(e) => {
                         let _ = st.group.deactivate(k);
                         st.failed[k] = Some(e);
-                        continue;
                     }
-                };
-                let want = st.want[k];
-                let stops = p
-                    .stop
-                    .is_some_and(|(s, below)| s.next == 0 && o.kinetic_energy < below);
-                if p.record.is_some_and(|r| r.next == 0) {
-                    st.taken[k].push(o);
-                }
-                if stops {
-                    // The check ends this member's advance here.
-                    st.want[k] = 0;
-                    continue;
-                }
-                let again = |n: Next| {
-                    let next = if n.next == 0 { n.every } else { n.next };
-                    (next <= want).then_some(Next { next, ..n })
-                };
-                p.record = p.record.and_then(again);
-                p.stop = p.stop.and_then(|(s, below)| again(s).map(|s| (s, below)));
-                if p.next().is_some() {
-                    st.sampling[k] = Some(p);
                 }
             }
             st.batch_end = Some(Instant::now());
@@ -381,7 +346,7 @@ impl Member {
         &mut self,
         steps: u64,
         sampling: Option<&Sampling>,
-        out: &mut Vec<Observation>,
+        out: &mut Vec<(usize, Observation)>,
     ) -> Result<u64> {
         if self.left {
             return Err(DemError::StateMismatch(
@@ -401,11 +366,9 @@ impl Member {
         st.want[me] = steps;
         st.sampling[me] = sampling
             .map(|s| Pending {
-                record: s.record.and_then(|c| Next::of(c, steps)),
-                stop: s
-                    .stop
-                    .and_then(|(c, below)| Next::of(c, steps).map(|n| (n, below))),
-                req: s.req.clone(),
+                sampling: s.clone(),
+                elapsed: 0,
+                steps,
             })
             .filter(|p| p.next().is_some());
         loop {
@@ -482,7 +445,7 @@ impl Backend for Member {
         &mut self,
         steps: u64,
         sampling: &Sampling,
-        out: &mut Vec<Observation>,
+        out: &mut Vec<(usize, Observation)>,
     ) -> Result<u64> {
         self.advance_with(steps, Some(sampling), out)
     }
@@ -662,13 +625,15 @@ mod tests {
             .map(|p| init::initial_snapshot(p).unwrap())
             .collect();
         let sampling = |below: f64| Sampling {
-            record: Some(Cadence {
-                first: 7,
-                every: 10,
-            }),
-            req: ObserveRequest::default(),
+            record: vec![(
+                crate::Cadence {
+                    first: 7,
+                    every: 10,
+                },
+                ObserveRequest::default(),
+            )],
             stop: Some((
-                Cadence {
+                crate::Cadence {
                     first: 30,
                     every: 30,
                 },
@@ -685,7 +650,7 @@ mod tests {
             100
         );
         assert_eq!(
-            want.iter().map(|o| o.step).collect::<Vec<_>>(),
+            want.iter().map(|o| o.1.step).collect::<Vec<_>>(),
             (0..10)
                 .map(|k| starts[0].step + 7 + 10 * k)
                 .collect::<Vec<_>>()
@@ -720,7 +685,7 @@ mod tests {
         assert_eq!(
             got.3
                 .iter()
-                .map(|o| o.step - starts[0].step)
+                .map(|o| o.1.step - starts[0].step)
                 .collect::<Vec<_>>(),
             vec![107, 117, 127]
         );

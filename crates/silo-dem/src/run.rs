@@ -416,19 +416,16 @@ pub fn run_from(
                 };
                 ckpt.save(&state, backend, sink)?;
             }
-            // The wall-force probes, when they share one cadence, are sampled during the advance
-            // and the stage's condition is checked there ([`Backend::advance_sampling`]): an
-            // ensemble's point then wakes only for the other events. Same steps, same
+            // Every probe but snapshots (which copy the whole state) is sampled during the
+            // advance, and the stage's condition is checked there
+            // ([`Backend::advance_sampling`]): an ensemble's point then wakes only for its
+            // snapshots, hooks, a met condition and the stage end. Same steps, same
             // observations, same tables, the same step at which the stage ends.
-            let scalar = |p: &&silo_plan::Probe| matches!(p.kind, ProbeKind::WallForces);
-            let sampled: Vec<&silo_plan::Probe> = stage.probes.iter().filter(scalar).collect();
-            let sample_every = sampled
-                .first()
-                .map(|p| p.every)
-                .filter(|&e| sampled.iter().all(|p| p.every == e));
-            let in_advance = |p: &silo_plan::Probe| sample_every.is_some() && scalar(&p);
+            let in_advance = |p: &silo_plan::Probe| !matches!(p.kind, ProbeKind::Snapshot);
+            let sampled: Vec<&silo_plan::Probe> =
+                stage.probes.iter().filter(|p| in_advance(p)).collect();
             while done < limit {
-                // Next event: a probe or hook sample, the stage end (or a met condition).
+                // Next event: a snapshot or hook sample, the stage end (or a met condition).
                 let mut next = (limit - done).min(backend.max_batch());
                 for p in stage.probes.iter().filter(|p| !in_advance(p)) {
                     next = next.min(p.every - done % p.every);
@@ -439,30 +436,33 @@ pub fn run_from(
                         next = next.min(h.every - done % h.every);
                     }
                 }
-                // The wall forces and the stage's condition, inside the advance (which ends at
-                // the first check that meets the condition).
+                // The probes and the stage's condition inside the advance (which ends at the
+                // first check that meets the condition).
                 let cadence = |every: u64| Cadence {
                     first: every - done % every,
                     every,
                 };
                 let sampling = Sampling {
-                    record: sample_every.map(cadence),
-                    req: ObserveRequest::default(),
+                    record: sampled
+                        .iter()
+                        .map(|p| (cadence(p.every), request(&p.kind)))
+                        .collect(),
                     stop: ke_below.map(|(below, every)| (cadence(every), below)),
                 };
                 let mut taken = Vec::new();
-                let advanced = if sampling.record.is_some() || sampling.stop.is_some() {
-                    backend.advance_sampling(next, &sampling, &mut taken)
-                } else {
+                let advanced = if sampling.record.is_empty() && sampling.stop.is_none() {
                     backend.advance(next).map(|_| next)
+                } else {
+                    backend.advance_sampling(next, &sampling, &mut taken)
                 };
                 // Samples taken before a failure are kept, as when they were batches of their own.
                 let mut obs_cache: Option<Observation> = None;
-                for o in taken {
-                    for p in &sampled {
+                for (i, o) in taken {
+                    let p = sampled[i];
+                    if matches!(p.kind, ProbeKind::WallForces) {
                         base_samples.push(o.walls.base_normal / plan.silo.width);
-                        sink.sample(&stage.name, &p.kind, &o, backend)?;
                     }
+                    sink.sample(&stage.name, &p.kind, &o, backend)?;
                     obs_cache = Some(o);
                 }
                 done += advanced.map_err(|e| blame_hook(e, &set_by, dt))?;
@@ -472,11 +472,7 @@ pub fn run_from(
                     .iter()
                     .filter(|p| !in_advance(p) && done.is_multiple_of(p.every))
                 {
-                    let req = request(&p.kind);
-                    let o = backend.observe(&req)?;
-                    if matches!(p.kind, ProbeKind::WallForces) {
-                        base_samples.push(o.walls.base_normal / plan.silo.width);
-                    }
+                    let o = backend.observe(&request(&p.kind))?;
                     sink.sample(&stage.name, &p.kind, &o, backend)?;
                     obs_cache = Some(o);
                 }
