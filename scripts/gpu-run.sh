@@ -9,6 +9,31 @@ export SILO_REQUIRE_CUDA=1   # no GPU → the tests fail instead of skipping
 out=${OUT:-gpu-out}; mkdir -p "$out"
 fail=0
 check() { local rc=$?; if [ $rc -ne 0 ]; then echo "FAILED ($1): exit $rc" | tee -a "$out/failures.log"; fail=1; fi; }
+# A part's deadline (lease S: S seconds from now); bound T: T seconds or what is left of it (at
+# least 1); enough T: whether T seconds are left.
+lease() { deadline=$(( $(date +%s) + $1 )); }
+bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
+enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+# ab_old_new NAME DIR "grains width steps tiles"…: .gpu/gpu-bench-old against .gpu/gpu-bench on
+# the settled states DIR/state-GRAINS.json, alternated three rounds, into DIR/NAME.json (one
+# line a run) and DIR/NAME.log, while the deadline allows.
+ab_old_new() {
+  local name=$1 d=$2 r b g; shift 2
+  local systems=("$@")
+  for r in 1 2 3; do
+    for b in ./.gpu/gpu-bench-old ./.gpu/gpu-bench; do
+      for g in "${systems[@]}"; do
+        set -- $g
+        [ -f "$d/state-$1.json" ] && [ -x $b ] || continue
+        enough 25 || continue
+        printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$d/$name.json"
+        timeout $(bound 90) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$d/state-$1.json" >> "$d/$name.json" 2>> "$d/$name.log"; check "$name $b $1×$4"
+        echo "}" >> "$d/$name.json"
+      done
+    done
+  done
+  grep -hE "particle-steps" "$d/$name.log" | cut -c1-160 | tail -4
+}
 nvidia-smi -L | tee "$out/device.txt"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv >> "$out/device.txt"
 for what in "$@"; do
@@ -44,10 +69,7 @@ for what in "$@"; do
       # The new build runs with the by-size choices (auto), which become the defaults once
       # their tests below pass on a card; the old one with its defaults.
       auto=(SILO_CUDA_BIN=auto SILO_CUDA_MAXREG=auto SILO_CUDA_GATHER=auto)
-      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
-      # bound T: T seconds, or what is left before the deadline (at least 1).
-      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
-      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+      lease ${ISSUE27_SECONDS:-560}
       # The states, settled once by the staged build: grains, width [cm], settle [s].
       for g in "4000 20 0.5" "16000 40 0.5" "64000 80 1.0"; do
         set -- $g
@@ -112,9 +134,7 @@ for what in "$@"; do
       # parity and ensemble tests (tests-coop.log).
       w="$out/issue27d"; mkdir -p "$w"
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
-      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-560} ))
-      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
-      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+      lease ${ISSUE27_SECONDS:-560}
       SILO_TEST_BACKENDS=cuda timeout $(bound 220) ./.gpu/physics --test-threads 8 2>&1 | tail -30 > "$w/tests.log"; check "issue27d physics (default path)"
       grep -E "test result|FAILED|panicked" "$w/tests.log" | head -8
       if [ -x ./.gpu/physics-old ]; then
@@ -184,9 +204,7 @@ for what in "$@"; do
       # each only if it fits. Returned as $OUT/issue27e.tgz.
       w="$out/issue27e"; mkdir -p "$w"
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
-      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-570} ))
-      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
-      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+      lease ${ISSUE27_SECONDS:-570}
       t0=$(date +%s)
       SILO_TEST_BACKENDS=cuda timeout $(bound 330) ./.gpu/physics --test-threads 6 > "$w/tests.log" 2>&1 & p1=$!
       env SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector SILO_TEST_BACKENDS=cuda timeout $(bound 330) ./.gpu/physics --test-threads 5 > "$w/tests-large.log" 2>&1 & p2=$!
@@ -216,21 +234,7 @@ for what in "$@"; do
         timeout $(bound 90) $B --grains $1 --width $2 --steps $3 --copies $4 --state "$w/state-$1.json" --ab SILO_CUDA_FUSED=0,1 >> "$w/ab-fused.json" 2>> "$w/ab-fused.log"; check "issue27e --ab fused $1×$4"
       done
       grep -hE "^ab " "$w/ab-fused.log" | cut -c1-200
-      if [ -x $O ]; then
-        for r in 1 2 3; do
-          for b in $O $B; do
-            for g in "4000 20 20000 1" "64000 80 2000 16"; do
-              set -- $g
-              [ -f "$w/state-$1.json" ] || continue
-              enough 25 || continue
-              printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27e.json"
-              timeout $(bound 90) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27e.json" 2>> "$w/ab27e.log"; check "issue27e ab $b $1×$4"
-              echo "}" >> "$w/ab27e.json"
-            done
-          done
-        done
-        grep -hE "particle-steps" "$w/ab27e.log" | cut -c1-160 | tail -12
-      fi
+      ab_old_new ab27e "$w" "4000 20 20000 1" "64000 80 2000 16"
       if [ -x ./.gpu/silo-old ] && [ -d "$w/camp/silo" ] && enough 150; then
         OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS=silo-old CAMPAIGN_TIMEOUT=$(bound 240) bash "$0" campaign-ab > "$w/part-campaign-ab.txt" 2>&1; check "issue27e campaign-ab"
         grep -E "campaign" "$w/part-campaign-ab.txt" | cut -c1-300
@@ -246,9 +250,7 @@ for what in "$@"; do
       # Returned as $OUT/issue27f.tgz.
       w="$out/issue27f"; mkdir -p "$w"
       B=./.gpu/gpu-bench; O=./.gpu/gpu-bench-old
-      deadline=$(( $(date +%s) + ${ISSUE27_SECONDS:-440} ))
-      bound() { local l=$(( deadline - $(date +%s) )); [ $l -lt $1 ] && echo $(( l > 1 ? l : 1 )) || echo $1; }
-      enough() { [ $(( deadline - $(date +%s) )) -ge $1 ]; }
+      lease ${ISSUE27_SECONDS:-440}
       t0=$(date +%s)
       SILO_TEST_BACKENDS=cuda timeout $(bound 300) ./.gpu/physics --test-threads 8 > "$w/tests.log" 2>&1; check "issue27f physics (default paths)"
       echo "suite: $(( $(date +%s) - t0 )) s; $(grep -E '^test result' "$w/tests.log" | tail -1)" | tee "$w/suites.txt"
@@ -262,19 +264,7 @@ for what in "$@"; do
         enough 50 || continue
         timeout $(bound 60) $B --grains $1 --width $2 --settle 0.5 --steps 100 --state "$w/state-$1.json" > /dev/null 2>> "$w/settle.log"; check "issue27f settle $1"
       done
-      for r in 1 2 3; do
-        for b in $O $B; do
-          for g in "4000 20 20000 1" "64000 80 2000 16"; do
-            set -- $g
-            [ -f "$w/state-$1.json" ] && [ -x $b ] || continue
-            enough 10 || continue
-            printf '{"bin":"%s","round":%d,"run":' "${b##*/}" $r >> "$w/ab27f.json"
-            timeout $(bound 60) $b --grains $1 --width $2 --steps $3 --tile $4 --relax 20000 --state "$w/state-$1.json" >> "$w/ab27f.json" 2>> "$w/ab27f.log"; check "issue27f ab $b $1×$4"
-            echo "}" >> "$w/ab27f.json"
-          done
-        done
-      done
-      grep -hE "particle-steps" "$w/ab27f.log" | cut -c1-160 | tail -4
+      ab_old_new ab27f "$w" "4000 20 20000 1" "64000 80 2000 16"
       rm -f "$w"/state-*.json
       tar czf "$out/issue27f.tgz" -C "$out" issue27f && rm -rf "$w" ;;
     campaign-ab)

@@ -573,17 +573,24 @@ mod tests {
     use super::*;
     use crate::{Model, init};
 
+    /// The models and filled starts of two 60-grain paper columns (seeds 1 and 2).
+    fn two_points() -> (Vec<Model>, Vec<Snapshot>) {
+        (1..=2)
+            .map(|seed| {
+                let plan = silo_plan::Plan::paper(60, seed);
+                (
+                    Model::from_plan(&plan).unwrap(),
+                    init::initial_snapshot(&plan).unwrap(),
+                )
+            })
+            .unzip()
+    }
+
     /// The timing counts every advance of the group once (not once per member), the steps
     /// advanced, and the time spent stepping and observing, within the wall time.
     #[test]
     fn timing_counts_the_group_advances_and_observations() {
-        let plans: Vec<silo_plan::Plan> =
-            (0..2).map(|k| silo_plan::Plan::paper(60, 1 + k)).collect();
-        let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
-        let starts: Vec<Snapshot> = plans
-            .iter()
-            .map(|p| init::initial_snapshot(p).unwrap())
-            .collect();
+        let (models, starts) = two_points();
         let group = CpuGroup::new(&models, &starts, 1).unwrap();
         let members = Lockstep::members(Box::new(group));
         let handle = members[0].timing();
@@ -617,13 +624,7 @@ mod tests {
     /// advance at that check.
     #[test]
     fn samples_inside_an_advance_do_not_wake_the_point() {
-        let plans: Vec<silo_plan::Plan> =
-            (0..2).map(|k| silo_plan::Plan::paper(60, 1 + k)).collect();
-        let models: Vec<Model> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
-        let starts: Vec<Snapshot> = plans
-            .iter()
-            .map(|p| init::initial_snapshot(p).unwrap())
-            .collect();
+        let (models, starts) = two_points();
         let sampling = |below: f64| Sampling {
             record: vec![(
                 crate::Cadence {
