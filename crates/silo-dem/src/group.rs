@@ -61,7 +61,7 @@ struct State {
     timing: Timing,
     /// When the last advance ended.
     batch_end: Option<Instant>,
-    /// Each member's next sample during its advance, if any.
+    /// Each member's observations still to take during its advance, if any.
     sampling: Vec<Option<Pending>>,
     /// Each member's samples taken during its advance (with their index in its sampling's
     /// `record`), handed over when it is woken.
@@ -263,16 +263,14 @@ impl Lockstep {
                 let Some(p) = st.sampling[k].take() else {
                     continue;
                 };
-                let at = p.elapsed;
-                let mut taken = std::mem::take(&mut st.taken[k]);
                 let t = Instant::now();
-                let stop = {
-                    let group = &mut st.group;
-                    p.sampling
-                        .observe_at(at, &mut |req| group.observe(k, req), &mut taken)
-                };
+                let group = &mut st.group;
+                let stop = p.sampling.observe_at(
+                    p.elapsed,
+                    &mut |req| group.observe(k, req),
+                    &mut st.taken[k],
+                );
                 st.timing.observing_s += t.elapsed().as_secs_f64();
-                st.taken[k] = taken;
                 match stop {
                     // The check ends this member's advance here.
                     Ok(true) => st.want[k] = 0,

@@ -450,11 +450,7 @@ pub fn run_from(
                     stop: ke_below.map(|(below, every)| (cadence(every), below)),
                 };
                 let mut taken = Vec::new();
-                let advanced = if sampling.record.is_empty() && sampling.stop.is_none() {
-                    backend.advance(next).map(|_| next)
-                } else {
-                    backend.advance_sampling(next, &sampling, &mut taken)
-                };
+                let advanced = backend.advance_sampling(next, &sampling, &mut taken);
                 // Samples taken before a failure are kept, as when they were batches of their own.
                 let mut obs_cache: Option<Observation> = None;
                 for (i, o) in taken {
