@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -267,6 +267,45 @@ for what in "$@"; do
       ab_old_new ab27f "$w" "4000 20 20000 1" "64000 80 2000 16"
       rm -f "$w"/state-*.json
       tar czf "$out/issue27f.tgz" -C "$out" issue27f && rm -rf "$w" ;;
+    issue27g)
+      # The first lease of the fourth session, at most ISSUE27_SECONDS (default 540): the
+      # campaign end to end by this silo and by the previous one (.gpu/silo-old; tables compared
+      # byte for byte, both timing lines); the step kernels' register cap and gathers on an
+      # ensemble the campaign's size (24 copies of a settled 4 000-grain silo, 96 000 grains: at
+      # the compiler's 104 registers 512 threads fit a multiprocessor, 67 584 the card, so such
+      # an ensemble needs 1.4 waves; at 80, 768 a multiprocessor: one wave); one to four threads
+      # a grain on a lone 4 000-grain silo (two kernels a step, the lanes kernels' path); the
+      # physics suite on the defaults; the campaign again under SILO_CUDA_MAXREG=80 if it fits.
+      # Returned as $OUT/issue27g.tgz.
+      w="$out/issue27g"; mkdir -p "$w"
+      B=./.gpu/gpu-bench
+      lease ${ISSUE27_SECONDS:-540}
+      OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27g campaign"
+      grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | cut -c1-400
+      rm -rf "$w/camp"
+      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27g settle"; }
+      if [ -f "$w/state-4000.json" ]; then
+        for ab in "SILO_CUDA_MAXREG=0,96,80,72,64" "SILO_CUDA_GATHER=scalar,vector,ahead"; do
+          enough 40 || continue
+          timeout $(bound 120) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab "$ab" >> "$w/ab-96000.json" 2>> "$w/ab-96000.log"; check "issue27g --ab $ab"
+        done
+        grep -hE "^ab " "$w/ab-96000.log" | cut -c1-200
+        enough 30 && { SILO_CUDA_FUSED=0 timeout $(bound 90) $B --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_LANES=1,2,4 >> "$w/ab-lanes.json" 2>> "$w/ab-lanes.log"; check "issue27g --ab lanes"; }
+        grep -hE "^ab " "$w/ab-lanes.log" | cut -c1-200
+      fi
+      t0=$(date +%s)
+      if enough 200; then
+        SILO_TEST_BACKENDS=cuda timeout $(bound 300) ./.gpu/physics --test-threads 8 > "$w/tests.log" 2>&1; check "issue27g physics (default paths)"
+        echo "suite: $(( $(date +%s) - t0 )) s; $(grep -E '^test result' "$w/tests.log" | tail -1)" | tee "$w/suites.txt"
+        grep -E "FAILED|panicked" "$w/tests.log" | head -6
+      fi
+      if enough 85; then
+        mkdir -p "$w/reg80"
+        SILO_CUDA_MAXREG=80 OUT="$w/reg80" CAMPAIGN_BINS=silo CAMPAIGN_TIMEOUT=$(bound 120) bash "$0" campaign-ab > "$w/part-campaign-reg80.txt" 2>&1; check "issue27g campaign reg80"
+        grep -hE "^campaign|ensemble of 45 on" "$w/reg80/campaign.log" 2>/dev/null | cut -c1-400
+      fi
+      rm -f "$w"/state-*.json
+      tar czf "$out/issue27g.tgz" -C "$out" issue27g && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
