@@ -280,6 +280,7 @@ for what in "$@"; do
       w="$out/issue27g"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-540}
+      { command -v nsys ncu; ls -d /usr/local/cuda*/bin /opt/nvidia/nsight* 2>/dev/null; nproc; } > "$w/tools.txt" 2>&1
       OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27g campaign"
       grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | cut -c1-400
       rm -rf "$w/camp"
