@@ -274,7 +274,8 @@ for what in "$@"; do
       # ensemble the campaign's size (24 copies of a settled 4 000-grain silo, 96 000 grains: at
       # the compiler's 104 registers 512 threads fit a multiprocessor, 67 584 the card, so such
       # an ensemble needs 1.4 waves; at 80, 768 a multiprocessor: one wave); one to four threads
-      # a grain on a lone 4 000-grain silo (two kernels a step, the lanes kernels' path); the
+      # a grain on a lone 4 000-grain silo (two kernels a step, the lanes kernels' path) and block
+      # sizes on both; the
       # physics suite on the defaults; the campaign again under SILO_CUDA_MAXREG=80 if it fits.
       # Returned as $OUT/issue27g.tgz.
       w="$out/issue27g"; mkdir -p "$w"
@@ -286,12 +287,13 @@ for what in "$@"; do
       rm -rf "$w/camp"
       enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27g settle"; }
       if [ -f "$w/state-4000.json" ]; then
-        for ab in "SILO_CUDA_MAXREG=0,96,80,72,64" "SILO_CUDA_GATHER=scalar,vector,ahead"; do
+        for ab in "SILO_CUDA_MAXREG=0,96,80,72,64" "SILO_CUDA_GATHER=scalar,vector,ahead" "SILO_CUDA_BLOCK=128,64,256"; do
           enough 40 || continue
           timeout $(bound 120) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab "$ab" >> "$w/ab-96000.json" 2>> "$w/ab-96000.log"; check "issue27g --ab $ab"
         done
         grep -hE "^ab " "$w/ab-96000.log" | cut -c1-200
         enough 30 && { SILO_CUDA_FUSED=0 timeout $(bound 90) $B --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_LANES=1,2,4 >> "$w/ab-lanes.json" 2>> "$w/ab-lanes.log"; check "issue27g --ab lanes"; }
+        enough 30 && { timeout $(bound 90) $B --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_BLOCK=128,64,32 >> "$w/ab-lanes.json" 2>> "$w/ab-lanes.log"; check "issue27g --ab block"; }
         grep -hE "^ab " "$w/ab-lanes.log" | cut -c1-200
       fi
       t0=$(date +%s)
