@@ -4,43 +4,90 @@
 use super::*;
 
 impl CudaEnsemble {
-    /// Downloads one silo's full state.
+    /// Copies rows `r` (of `width` values each) of a grain-major array to the host.
+    fn rows_dtoh<T: cudarc::driver::DeviceRepr + Default + Clone>(
+        &self,
+        s: &CudaSlice<T>,
+        r: &std::ops::Range<usize>,
+        width: usize,
+    ) -> Result<Vec<T>> {
+        if r.is_empty() {
+            return Ok(Vec::new());
+        }
+        self.stream
+            .clone_dtoh(&s.slice(width * r.start..width * r.end))
+            .map_err(gpu_err)
+    }
+
+    /// Copies grains `r` of the first `planes` planes of a plane-major array (entry
+    /// `k·n·width + i·width + c` for plane k, grain i) to the host, plane after plane: the
+    /// silo's part of the lists, histories and recorded forces, not the whole ensemble's.
+    fn planes_dtoh<T: cudarc::driver::DeviceRepr + Default + Clone>(
+        &self,
+        s: &CudaSlice<T>,
+        r: &std::ops::Range<usize>,
+        planes: usize,
+        width: usize,
+    ) -> Result<Vec<T>> {
+        let mut out = Vec::with_capacity(planes * r.len() * width);
+        for k in 0..planes {
+            let at = k * self.n;
+            out.extend(self.rows_dtoh(s, &(at + r.start..at + r.end), width)?);
+        }
+        Ok(out)
+    }
+
+    /// Downloads one silo's full state (only its grains are copied).
     pub fn download(&self, silo: usize) -> Result<Snapshot> {
-        let st = &self.stream;
-        let d = |s: &CudaSlice<f64>| st.clone_dtoh(s).map_err(gpu_err);
-        let cur = d(self.current())?;
-        let (vel, acc, theta) = (d(&self.vel)?, d(&self.acc)?, d(&self.theta)?);
-        let (mass, inertia) = (d(&self.mass)?, d(&self.inertia)?);
-        let (zeta, wall) = (d(&self.zeta)?, d(&self.wall_zeta)?);
-        let ids = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
-        let len = st.clone_dtoh(&self.len).map_err(gpu_err)?;
-        let n = self.n;
         let r = self.range(silo);
+        let m = r.len();
+        let cur = self.rows_dtoh(self.current(), &r, 6)?;
+        let (vel, acc) = (
+            self.rows_dtoh(&self.vel, &r, 3)?,
+            self.rows_dtoh(&self.acc, &r, 3)?,
+        );
+        let theta = self.rows_dtoh(&self.theta, &r, 1)?;
+        let (mass, inertia) = (
+            self.rows_dtoh(&self.mass, &r, 1)?,
+            self.rows_dtoh(&self.inertia, &r, 1)?,
+        );
+        let len = self.rows_dtoh(&self.len, &r, 1)?;
+        // Only the slots some grain of the silo uses.
+        let used = len
+            .iter()
+            .map(|&l| l as usize)
+            .max()
+            .unwrap_or(0)
+            .min(SLOTS);
+        let ids = self.planes_dtoh(&self.ids, &r, used, 1)?;
+        let zeta = self.planes_dtoh(&self.zeta, &r, used, 1)?;
+        let wall = self.planes_dtoh(&self.wall_zeta, &r, 3, 1)?;
         let g0 = r.start;
         let mut g = GrainState::default();
         let mut h = ContactHistory::default();
-        for i in r.clone() {
-            g.x.push(cur[6 * i]);
-            g.z.push(cur[6 * i + 1]);
-            g.theta.push(theta[i]);
-            g.vx.push(vel[3 * i]);
-            g.vz.push(vel[3 * i + 1]);
-            g.omega.push(vel[3 * i + 2]);
-            g.ax.push(acc[3 * i]);
-            g.az.push(acc[3 * i + 1]);
-            g.alpha.push(acc[3 * i + 2]);
-            g.radius.push(cur[6 * i + 5]);
-            g.mass.push(mass[i]);
-            g.inertia.push(inertia[i]);
-            for k in 0..len[i] as usize {
-                let j = ids[k * n + i] as usize;
-                let z = zeta[k * n + i];
+        for li in 0..m {
+            let i = g0 + li;
+            g.x.push(cur[6 * li]);
+            g.z.push(cur[6 * li + 1]);
+            g.theta.push(theta[li]);
+            g.vx.push(vel[3 * li]);
+            g.vz.push(vel[3 * li + 1]);
+            g.omega.push(vel[3 * li + 2]);
+            g.ax.push(acc[3 * li]);
+            g.az.push(acc[3 * li + 1]);
+            g.alpha.push(acc[3 * li + 2]);
+            g.radius.push(cur[6 * li + 5]);
+            g.mass.push(mass[li]);
+            g.inertia.push(inertia[li]);
+            for k in 0..len[li] as usize {
+                let j = ids[k * m + li] as usize;
+                let z = zeta[k * m + li];
                 if i < j && z != 0.0 {
                     h.pairs.push(((i - g0) as u32, (j - g0) as u32, z));
                 }
             }
             for w in 0..3 {
-                let z = wall[w * n + i];
+                let z = wall[w * m + li];
                 if z != 0.0 {
                     h.walls.push(((i - g0) as u32, w as u8, z));
                 }
@@ -327,15 +374,19 @@ impl CudaEnsemble {
     pub fn observe_host(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
         let scalars = self.observe_scalars(silo)?;
         let base_z = scalars.base_z;
-        let st = &self.stream;
-        let n = self.n;
         let r = self.range(silo);
         let g0 = r.start;
-        let cur = st.clone_dtoh(self.current()).map_err(gpu_err)?;
-        let ids_all = st.clone_dtoh(&self.ids).map_err(gpu_err)?;
-        let len_all = st.clone_dtoh(&self.len).map_err(gpu_err)?;
-        let sf_all = st.clone_dtoh(&self.slot_force).map_err(gpu_err)?;
-        let wf_all = st.clone_dtoh(&self.wall_force).map_err(gpu_err)?;
+        let cur = self.rows_dtoh(self.current(), &r, 6)?;
+        let len_r = self.rows_dtoh(&self.len, &r, 1)?;
+        let used = len_r
+            .iter()
+            .map(|&l| l as usize)
+            .max()
+            .unwrap_or(0)
+            .min(SLOTS);
+        let ids_r = self.planes_dtoh(&self.ids, &r, used, 1)?;
+        let sf_r = self.planes_dtoh(&self.slot_force, &r, used, 2)?;
+        let wf_r = self.planes_dtoh(&self.wall_force, &r, 3, 2)?;
         let m = r.len();
         let mut pos = Vec::with_capacity(m);
         let mut radius = Vec::with_capacity(m);
@@ -343,18 +394,18 @@ impl CudaEnsemble {
         let mut len = vec![0u32; m];
         let mut sf = vec![[0.0; 2]; m * SLOTS];
         let mut wf = vec![[ContactForce::default(); 3]; m];
-        for (li, i) in r.clone().enumerate() {
-            pos.push([cur[6 * i], cur[6 * i + 1]]);
-            radius.push(cur[6 * i + 5]);
-            len[li] = len_all[i];
-            for k in 0..len_all[i] as usize {
-                ids[li * SLOTS + k] = ids_all[k * n + i] - g0 as u32;
-                sf[li * SLOTS + k] = [sf_all[2 * (k * n + i)], sf_all[2 * (k * n + i) + 1]];
+        for li in 0..m {
+            pos.push([cur[6 * li], cur[6 * li + 1]]);
+            radius.push(cur[6 * li + 5]);
+            len[li] = len_r[li];
+            for k in 0..len_r[li] as usize {
+                ids[li * SLOTS + k] = ids_r[k * m + li] - g0 as u32;
+                sf[li * SLOTS + k] = [sf_r[2 * (k * m + li)], sf_r[2 * (k * m + li) + 1]];
             }
             for w in 0..3 {
                 wf[li][w] = ContactForce {
-                    f_n: wf_all[2 * (w * n + i)],
-                    f_s: wf_all[2 * (w * n + i) + 1],
+                    f_n: wf_r[2 * (w * m + li)],
+                    f_s: wf_r[2 * (w * m + li) + 1],
                 };
             }
         }
