@@ -259,6 +259,30 @@ fn ensemble_point_equals_point_alone() {
     let mut ens = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
     ens.set_base_velocity(1, -2.0).unwrap();
     ens.advance(5000).unwrap();
+    // Every silo observed several ways at once (all kernels launched before any copy back):
+    // each the same as observed alone, with contacts and host-path requests among them.
+    let mut many = Vec::new();
+    for s in 0..plans.len() {
+        many.push((s, ObserveRequest::default()));
+        many.push((s, measurement_request(StressAssignment::Branch)));
+        many.push((s, measurement_request(StressAssignment::ContactPoint)));
+        many.push((
+            s,
+            ObserveRequest {
+                contacts: true,
+                ..ObserveRequest::everything()
+            },
+        ));
+    }
+    let at_once = ens.observe_many(&many);
+    for ((s, req), got) in many.iter().zip(at_once) {
+        assert_eq!(
+            got.unwrap(),
+            ens.observe(*s, req).unwrap(),
+            "silo {s}, {req:?}: observe_many differs from observe"
+        );
+    }
+    assert!(ens.observe_many(&[(plans.len(), ObserveRequest::default())])[0].is_err());
     for s in 0..plans.len() {
         let mut alone = silo_cuda::CudaBackend::new(models[s], &starts[s]).unwrap();
         let mut cpu = CpuBackend::new(models[s], &starts[s], 1).unwrap();

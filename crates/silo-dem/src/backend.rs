@@ -135,6 +135,48 @@ impl Sampling {
         self.cadences().map(|c| c.next_after(at)).min()
     }
 
+    /// The observations due `at` steps into the advance, in the order they are taken: each
+    /// recorded probe's (`Some` of its index in `record`), then, where a check falls there and
+    /// no record gives it a kinetic energy, the check's own scalars (`None`).
+    pub fn due(&self, at: u64) -> Vec<(Option<usize>, ObserveRequest)> {
+        let mut v: Vec<(Option<usize>, ObserveRequest)> = self
+            .record
+            .iter()
+            .enumerate()
+            .filter(|(_, (c, _))| c.at(at))
+            .map(|(i, (_, req))| (Some(i), req.clone()))
+            .collect();
+        if v.is_empty() && self.stop.is_some_and(|(c, _)| c.at(at)) {
+            v.push((None, ObserveRequest::default()));
+        }
+        v
+    }
+
+    /// Takes the observations of [`Sampling::due`]`(at)`, made in its order (`taken`, one per
+    /// entry, up to the first error): the recorded ones go into `out`, and the result says
+    /// whether a check there ends the advance (its kinetic energy is that of any observation of
+    /// the same step: the first). The first error is returned, after the records before it.
+    pub fn conclude(
+        &self,
+        at: u64,
+        due: &[(Option<usize>, ObserveRequest)],
+        taken: impl IntoIterator<Item = Result<Observation>>,
+        out: &mut Vec<(usize, Observation)>,
+    ) -> Result<bool> {
+        let mut ke = None;
+        for ((which, _), o) in due.iter().zip(taken) {
+            let o = o?;
+            ke.get_or_insert(o.kinetic_energy);
+            if let Some(i) = which {
+                out.push((*i, o));
+            }
+        }
+        match (self.stop, ke) {
+            (Some((c, below)), Some(ke)) if c.at(at) => Ok(ke < below),
+            _ => Ok(false),
+        }
+    }
+
     /// Takes the observations due `at` steps into the advance through `observe` (the recorded
     /// ones into `out`), and says whether a check there ends it (its kinetic energy is that of
     /// any observation of the same step: the first recorded one, else one taken for it).
@@ -144,24 +186,10 @@ impl Sampling {
         observe: &mut dyn FnMut(&ObserveRequest) -> Result<Observation>,
         out: &mut Vec<(usize, Observation)>,
     ) -> Result<bool> {
-        let mut ke = None;
-        for (i, (c, req)) in self.record.iter().enumerate() {
-            if c.at(at) {
-                let o = observe(req)?;
-                ke.get_or_insert(o.kinetic_energy);
-                out.push((i, o));
-            }
-        }
-        match self.stop {
-            Some((c, below)) if c.at(at) => {
-                let ke = match ke {
-                    Some(ke) => ke,
-                    None => observe(&ObserveRequest::default())?.kinetic_energy,
-                };
-                Ok(ke < below)
-            }
-            _ => Ok(false),
-        }
+        let due = self.due(at);
+        // Lazily: nothing after the first failed observation is taken.
+        let taken = due.iter().map(|(_, req)| observe(req));
+        self.conclude(at, &due, taken, out)
     }
 }
 

@@ -38,6 +38,14 @@ pub trait Group: Send {
     fn deactivate(&mut self, silo: usize) -> Result<()>;
     /// Measures one silo.
     fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation>;
+    /// Measures several silos (or one several ways) at the current step, one result per
+    /// request in their order; each the same as [`Group::observe`]'s. By default one after
+    /// another; a GPU ensemble launches them all before it waits for any.
+    fn observe_many(&mut self, reqs: &[(usize, ObserveRequest)]) -> Vec<Result<Observation>> {
+        reqs.iter()
+            .map(|(silo, req)| self.observe(*silo, req))
+            .collect()
+    }
     /// Copies one silo's state.
     fn download(&self, silo: usize) -> Result<Snapshot>;
     /// One silo's base motion.
@@ -255,7 +263,9 @@ impl Lockstep {
                     }
                 }
             }
-            // The samples due now, of the members still stepping.
+            // The samples due now, of the members still stepping, asked of the group at once.
+            let mut asks = Vec::new();
+            let mut reqs = Vec::new();
             for k in 0..n {
                 if !st.live[k] || st.failed[k].is_some() {
                     continue;
@@ -263,14 +273,22 @@ impl Lockstep {
                 let Some(p) = st.sampling[k].take() else {
                     continue;
                 };
-                let t = Instant::now();
-                let group = &mut st.group;
-                let stop = p.sampling.observe_at(
-                    p.elapsed,
-                    &mut |req| group.observe(k, req),
-                    &mut st.taken[k],
-                );
-                st.timing.observing_s += t.elapsed().as_secs_f64();
+                let due = p.sampling.due(p.elapsed);
+                reqs.extend(due.iter().map(|(_, req)| (k, req.clone())));
+                asks.push((k, p, due));
+            }
+            let t = Instant::now();
+            let mut results = if reqs.is_empty() {
+                Vec::new()
+            } else {
+                st.group.observe_many(&reqs)
+            }
+            .into_iter();
+            for (k, p, due) in asks {
+                let taken: Vec<_> = results.by_ref().take(due.len()).collect();
+                let stop = p
+                    .sampling
+                    .conclude(p.elapsed, &due, taken, &mut st.taken[k]);
                 match stop {
                     // The check ends this member's advance here.
                     Ok(true) => st.want[k] = 0,
@@ -285,6 +303,7 @@ impl Lockstep {
                     }
                 }
             }
+            st.timing.observing_s += t.elapsed().as_secs_f64();
             st.batch_end = Some(Instant::now());
             let released =
                 (0..n).any(|k| st.live[k] && (st.want[k] == 0 || st.failed[k].is_some()));
@@ -692,5 +711,109 @@ mod tests {
         // To 7, 17, 27, 30 (a check), 37, …, 97, 100: 14 advances to the first batch's end;
         // 7, 17, 27, 30: 4 more to the second; the other point's last 70 steps: the third.
         assert_eq!((t.advances, t.batches), (19, 3), "{t:?}");
+    }
+
+    /// A group that counts its observe_many calls and the requests of each.
+    struct Counting {
+        inner: CpuGroup,
+        calls: Arc<Mutex<Vec<usize>>>,
+    }
+
+    impl Group for Counting {
+        fn name(&self) -> &'static str {
+            self.inner.name()
+        }
+        fn device(&self) -> String {
+            self.inner.device()
+        }
+        fn silos(&self) -> usize {
+            self.inner.silos()
+        }
+        fn grains(&self, silo: usize) -> usize {
+            self.inner.grains(silo)
+        }
+        fn dt(&self) -> f64 {
+            self.inner.dt()
+        }
+        fn step(&self) -> u64 {
+            self.inner.step()
+        }
+        fn advance(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
+            self.inner.advance(steps)
+        }
+        fn deactivate(&mut self, silo: usize) -> Result<()> {
+            self.inner.deactivate(silo)
+        }
+        fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+            self.inner.observe(silo, req)
+        }
+        fn observe_many(&mut self, reqs: &[(usize, ObserveRequest)]) -> Vec<Result<Observation>> {
+            self.calls.lock().unwrap().push(reqs.len());
+            self.inner.observe_many(reqs)
+        }
+        fn download(&self, silo: usize) -> Result<Snapshot> {
+            self.inner.download(silo)
+        }
+        fn base(&self, silo: usize) -> BaseMotion {
+            self.inner.base(silo)
+        }
+        fn set_base_velocity(&mut self, silo: usize, velocity: f64) -> Result<()> {
+            self.inner.set_base_velocity(silo, velocity)
+        }
+    }
+
+    /// The samples of every point due at one step are asked of the group in one call
+    /// (`observe_many`, which a GPU ensemble launches at once), each point's several probes
+    /// included, and are those each point takes alone.
+    #[test]
+    fn samples_due_at_one_step_are_asked_of_the_group_at_once() {
+        let (models, starts) = two_points();
+        let c = |first, every| crate::Cadence { first, every };
+        let sampling = Sampling {
+            record: vec![
+                (c(10, 10), ObserveRequest::default()),
+                (c(50, 50), ObserveRequest::everything()),
+            ],
+            stop: None,
+        };
+        let alone: Vec<_> = (0..2)
+            .map(|k| {
+                let mut b = crate::CpuBackend::new(models[k], &starts[k], 1).unwrap();
+                let mut out = Vec::new();
+                b.advance_sampling(100, &sampling, &mut out).unwrap();
+                out
+            })
+            .collect();
+        let calls = Arc::new(Mutex::new(Vec::new()));
+        let group = Counting {
+            inner: CpuGroup::new(&models, &starts, 1).unwrap(),
+            calls: calls.clone(),
+        };
+        let got: Vec<_> = std::thread::scope(|scope| {
+            let hs: Vec<_> = Lockstep::members(Box::new(group))
+                .into_iter()
+                .map(|mut m| {
+                    let sampling = &sampling;
+                    scope.spawn(move || {
+                        let mut out = Vec::new();
+                        m.advance_sampling(100, sampling, &mut out).unwrap();
+                        m.leave();
+                        out
+                    })
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert_eq!(
+            got, alone,
+            "each point's samples, in the lockstep and alone"
+        );
+        assert_eq!(got[0].len(), 12);
+        // Ten sample steps: two points' wall forces at each, and their fields at 50 and 100.
+        assert_eq!(
+            *calls.lock().unwrap(),
+            vec![2, 2, 2, 2, 4, 2, 2, 2, 2, 4],
+            "one call a sample step"
+        );
     }
 }

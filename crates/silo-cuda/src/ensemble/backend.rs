@@ -31,6 +31,9 @@ impl silo_dem::Group for CudaEnsemble {
     fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
         CudaEnsemble::observe(self, silo, req)
     }
+    fn observe_many(&mut self, reqs: &[(usize, ObserveRequest)]) -> Vec<Result<Observation>> {
+        CudaEnsemble::observe_many(self, reqs)
+    }
     fn download(&self, silo: usize) -> Result<Snapshot> {
         CudaEnsemble::download(self, silo)
     }

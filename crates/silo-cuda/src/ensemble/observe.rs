@@ -3,6 +3,36 @@
 
 use super::*;
 
+/// An observation between its launches and its copies back ([`CudaEnsemble::observe_many`]).
+enum Launched {
+    /// Taken on the host path when finished.
+    Host,
+    /// The scalars, and the measurements still on the GPU.
+    Gpu {
+        o: Box<Observation>,
+        stress: Option<StressLaunched>,
+        list: Option<WallList>,
+        profile: Option<ProfileLaunched>,
+        psi6: Option<CudaSlice<f64>>,
+    },
+}
+
+/// A launched stress field: its output (σxx, σxz, σzx, σzz planes) and shape.
+struct StressLaunched {
+    out: CudaSlice<f64>,
+    nc: usize,
+    rows: usize,
+    h: f64,
+    base_z: f64,
+}
+
+/// A launched wall profile: its output (four planes of `nb` bins).
+struct ProfileLaunched {
+    out: CudaSlice<f64>,
+    nb: usize,
+    bin: f64,
+}
+
 impl CudaEnsemble {
     /// Copies rows `r` (of `width` values each) of a grain-major array to the host.
     fn rows_dtoh<T: cudarc::driver::DeviceRepr + Default + Clone>(
@@ -155,28 +185,98 @@ impl CudaEnsemble {
     /// full contact list (`req.contacts`), and stress cells finer than R_max/15, are assembled
     /// on the host from copied records ([`CudaEnsemble::observe_host`]).
     pub fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
+        let p = self.observe_launch(silo, req)?;
+        self.observe_finish(silo, req, p)
+    }
+
+    /// [`CudaEnsemble::observe`] of each request (silo, what), in their order: every request's
+    /// kernels are launched before any result is copied back, so the card waits for the host
+    /// once, not once per measurement. Each result is the same as `observe`'s.
+    pub fn observe_many(&mut self, reqs: &[(usize, ObserveRequest)]) -> Vec<Result<Observation>> {
+        let launched: Vec<Result<Launched>> = reqs
+            .iter()
+            .map(|(silo, req)| self.observe_launch(*silo, req))
+            .collect();
+        reqs.iter()
+            .zip(launched)
+            .map(|((silo, req), p)| p.and_then(|p| self.observe_finish(*silo, req, p)))
+            .collect()
+    }
+
+    /// The first half of an observation: its scalars, and the kernels of its contact-resolved
+    /// measurements launched (their results still on the GPU).
+    fn observe_launch(&mut self, silo: usize, req: &ObserveRequest) -> Result<Launched> {
+        if silo >= self.params.len() {
+            return Err(DemError::InvalidParameter {
+                name: "silo",
+                value: silo as f64,
+                reason: format!("the ensemble has {} silos", self.params.len()),
+            });
+        }
         let fine = req.stress.is_some_and(|(nc, _)| {
             let h = self.models[silo].width / nc.max(1) as f64;
             4.0 + 4.0 * self.models[silo].radius_max / h > (MAX_CUTS - 4) as f64
         });
         if req.contacts || fine || self.range(silo).is_empty() {
-            return self.observe_host(silo, req);
+            return Ok(Launched::Host);
         }
-        let mut o = self.observe_scalars(silo)?;
-        if let Some((nc, assignment)) = req.stress {
-            o.stress = Some(self.stress_on_gpu(silo, &o, nc.max(1), assignment)?);
-        }
+        let o = self.observe_scalars(silo)?;
+        let stress = match req.stress {
+            Some((nc, assignment)) => Some(self.stress_launch(silo, &o, nc.max(1), assignment)?),
+            None => None,
+        };
+        let mut list = None;
+        let mut profile = None;
         if req.wall_profile.is_some() || req.wall_contacts {
-            let list = self.wall_list(silo, o.base_z)?;
+            let l = self.wall_list(silo, o.base_z)?;
             if let Some(bin) = req.wall_profile {
-                o.wall_profile = Some(self.profile_on_gpu(&list, o.column_height, bin)?);
+                profile = Some(self.profile_launch(&l, o.column_height, bin)?);
             }
-            if req.wall_contacts {
-                o.wall_contacts = Some(self.download_wall_list(&list)?);
-            }
+            list = Some(l);
         }
-        if req.psi6 {
-            o.psi6 = Some(self.psi6_on_gpu(silo)?);
+        let psi6 = if req.psi6 {
+            Some(self.psi6_launch(silo)?)
+        } else {
+            None
+        };
+        Ok(Launched::Gpu {
+            o: Box::new(o),
+            stress,
+            list,
+            profile,
+            psi6,
+        })
+    }
+
+    /// The second half: the launched measurements' results copied back into the observation.
+    fn observe_finish(
+        &mut self,
+        silo: usize,
+        req: &ObserveRequest,
+        p: Launched,
+    ) -> Result<Observation> {
+        let Launched::Gpu {
+            o,
+            stress,
+            list,
+            profile,
+            psi6,
+        } = p
+        else {
+            return self.observe_host(silo, req);
+        };
+        let mut o = *o;
+        if let Some(s) = stress {
+            o.stress = Some(self.stress_finish(s)?);
+        }
+        if let Some(p) = profile {
+            o.wall_profile = Some(self.profile_finish(p)?);
+        }
+        if let (Some(l), true) = (&list, req.wall_contacts) {
+            o.wall_contacts = Some(self.download_wall_list(l)?);
+        }
+        if let Some(p) = psi6 {
+            o.psi6 = Some(self.psi6_finish(p)?);
         }
         Ok(o)
     }
@@ -209,13 +309,13 @@ impl CudaEnsemble {
         })
     }
 
-    pub(super) fn stress_on_gpu(
+    fn stress_launch(
         &mut self,
         silo: usize,
         o: &Observation,
         nc: usize,
         assignment: StressAssignment,
-    ) -> Result<StressField> {
+    ) -> Result<StressLaunched> {
         let width = self.models[silo].width;
         let h = width / nc as f64;
         let rows = ((o.column_height / h).ceil() as usize).max(1);
@@ -242,12 +342,23 @@ impl CudaEnsemble {
         // SAFETY: argument list matches obs_stress's signature; `out` holds 4 × cells, one
         // block per row, 256 threads (a multiple of 32, ≤ the kernel's 1024-entry list).
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
-        Ok(StressField {
-            cells_across: nc,
+        Ok(StressLaunched {
+            out,
+            nc,
             rows,
-            cell: h,
+            h,
             base_z: o.base_z,
+        })
+    }
+
+    fn stress_finish(&self, s: StressLaunched) -> Result<StressField> {
+        let v = self.stream.clone_dtoh(&s.out).map_err(gpu_err)?;
+        let cells = s.nc * s.rows;
+        Ok(StressField {
+            cells_across: s.nc,
+            rows: s.rows,
+            cell: s.h,
+            base_z: s.base_z,
             sxx: v[..cells].to_vec(),
             sxz: v[cells..2 * cells].to_vec(),
             szx: v[2 * cells..3 * cells].to_vec(),
@@ -304,12 +415,7 @@ impl CudaEnsemble {
             .collect())
     }
 
-    pub(super) fn profile_on_gpu(
-        &mut self,
-        l: &WallList,
-        height: f64,
-        bin: f64,
-    ) -> Result<WallProfile> {
+    fn profile_launch(&mut self, l: &WallList, height: f64, bin: f64) -> Result<ProfileLaunched> {
         let nb = ((height / bin).ceil() as usize).max(1);
         let out = self.stream.alloc_zeros::<f64>(4 * nb).map_err(gpu_err)?;
         let nb_i = nb as i32;
@@ -323,9 +429,14 @@ impl CudaEnsemble {
         let cfg = grid(nb, 128);
         // SAFETY: argument list matches obs_profile's signature; `out` holds 4 × nb.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
+        Ok(ProfileLaunched { out, nb, bin })
+    }
+
+    fn profile_finish(&self, p: ProfileLaunched) -> Result<WallProfile> {
+        let v = self.stream.clone_dtoh(&p.out).map_err(gpu_err)?;
+        let nb = p.nb;
         Ok(WallProfile {
-            bin,
+            bin: p.bin,
             left_normal: v[..nb].to_vec(),
             left_tangential: v[nb..2 * nb].to_vec(),
             right_normal: v[2 * nb..3 * nb].to_vec(),
@@ -333,7 +444,7 @@ impl CudaEnsemble {
         })
     }
 
-    pub(super) fn psi6_on_gpu(&mut self, silo: usize) -> Result<Psi6> {
+    fn psi6_launch(&mut self, silo: usize) -> Result<CudaSlice<f64>> {
         let r = self.range(silo);
         let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
         let part = self
@@ -355,6 +466,10 @@ impl CudaEnsemble {
         let cfg = grid(256, 256);
         // SAFETY: obs_psi6_sum(int, const double*, double*), one block of 256.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        Ok(out)
+    }
+
+    fn psi6_finish(&self, out: CudaSlice<f64>) -> Result<Psi6> {
         let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
         let count = v[2] as usize;
         Ok(Psi6 {
