@@ -8,13 +8,16 @@ enum Launched {
     /// Taken on the host path when finished.
     Host,
     /// The scalars, and the measurements still on the GPU.
-    Gpu {
-        o: Box<Observation>,
-        stress: Option<StressLaunched>,
-        list: Option<WallList>,
-        profile: Option<ProfileLaunched>,
-        psi6: Option<CudaSlice<f64>>,
-    },
+    Gpu(Box<OnGpu>),
+}
+
+/// The scalars of a launched observation, and its measurements still on the GPU.
+struct OnGpu {
+    o: Observation,
+    stress: Option<StressLaunched>,
+    list: Option<WallList>,
+    profile: Option<ProfileLaunched>,
+    psi6: Option<CudaSlice<f64>>,
 }
 
 /// A launched stress field: its output (σxx, σxz, σzx, σzz planes) and shape.
@@ -239,13 +242,13 @@ impl CudaEnsemble {
         } else {
             None
         };
-        Ok(Launched::Gpu {
-            o: Box::new(o),
+        Ok(Launched::Gpu(Box::new(OnGpu {
+            o,
             stress,
             list,
             profile,
             psi6,
-        })
+        })))
     }
 
     /// The second half: the launched measurements' results copied back into the observation.
@@ -255,17 +258,16 @@ impl CudaEnsemble {
         req: &ObserveRequest,
         p: Launched,
     ) -> Result<Observation> {
-        let Launched::Gpu {
-            o,
+        let Launched::Gpu(p) = p else {
+            return self.observe_host(silo, req);
+        };
+        let OnGpu {
+            mut o,
             stress,
             list,
             profile,
             psi6,
-        } = p
-        else {
-            return self.observe_host(silo, req);
-        };
-        let mut o = *o;
+        } = *p;
         if let Some(s) = stress {
             o.stress = Some(self.stress_finish(s)?);
         }
