@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -309,6 +309,37 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27g.tgz" -C "$out" issue27g && rm -rf "$w" ;;
+    issue27h)
+      # The second lease of the fourth session, at most ISSUE27_SECONDS (default 420): the
+      # campaign by this silo (its defaults: the one-wave register cap) and by the same silo
+      # without the cap (SILO_CUDA_MAXREG=0; tables compared byte for byte, both timing lines);
+      # auto against no cap on the 96 000-grain ensemble; the parity tests with the cap forced;
+      # Nsight Compute's DRAM bytes of four step launches at 96 000 grains if ncu is there.
+      # Returned as $OUT/issue27h.tgz.
+      w="$out/issue27h"; mkdir -p "$w"
+      B=./.gpu/gpu-bench
+      lease ${ISSUE27_SECONDS:-420}
+      printf '#!/bin/sh\nSILO_CUDA_MAXREG=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-nocap; chmod +x ./.gpu/silo-nocap
+      OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-nocap" CAMPAIGN_TIMEOUT=$(( $(bound 220) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27h campaign"
+      grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | cut -c1-400
+      rm -rf "$w/camp"
+      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27h settle"; }
+      if [ -f "$w/state-4000.json" ] && enough 40; then
+        timeout $(bound 90) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab SILO_CUDA_MAXREG=auto,0 >> "$w/ab-96000.json" 2>> "$w/ab-96000.log"; check "issue27h --ab auto,0"
+        grep -hE "^ab " "$w/ab-96000.log" | cut -c1-200
+      fi
+      if enough 90; then
+        SILO_CUDA_MAXREG=80 SILO_TEST_BACKENDS=cuda timeout $(bound 150) ./.gpu/physics parity ensemble --test-threads 8 > "$w/tests-cap.log" 2>&1; check "issue27h physics parity, ensemble (80 registers)"
+        echo "parity and ensemble tests, 80 registers: $(grep -E '^test result' "$w/tests-cap.log" | tail -1)" | tee "$w/suites.txt"
+        grep -E "FAILED|panicked" "$w/tests-cap.log" | head -6
+      fi
+      if command -v ncu > /dev/null && [ -f "$w/state-4000.json" ] && enough 70; then
+        timeout $(bound 120) ncu --profile-from-start off --launch-count 4 --kernel-name regex:dem_step --metrics dram__bytes_read.sum,dram__bytes_write.sum,gpu__time_duration.sum,sm__warps_active.avg.pct_of_peak_sustained_active \
+          $B --grains 4000 --width 20 --steps 20 --copies 24 --state "$w/state-4000.json" --profile > "$w/ncu.txt" 2>&1; check "issue27h ncu"
+        grep -E "dem_step|dram__|gpu__time|warps_active" "$w/ncu.txt" | head -24
+      fi
+      rm -f "$w"/state-*.json ./.gpu/silo-nocap
+      tar czf "$out/issue27h.tgz" -C "$out" issue27h && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
@@ -329,11 +360,14 @@ for what in "$@"; do
         grep -hE "ensemble of|stepping [0-9]+ %" "$out/campaign-$b.log" | cut -c1-250 | tee -a "$out/campaign.log"
         [ -f "$m/$b/paper_mu/run.log" ] && cp "$m/$b/paper_mu/run.log" "$out/campaign-$b-run.log"
       done
-      if [ -d "$m/silo-old" ] && [ -d "$m/silo" ]; then
-        n=0; d=0; for f in $(cd "$m/silo" && find . -name '*.parquet' | sort); do
-          n=$((n+1)); cmp -s "$m/silo/$f" "$m/silo-old/$f" || { d=$((d+1)); echo "campaign: $f differs" >> "$out/campaign.log"; }
+      # The first two builds' tables compared (silo and silo-old unless CAMPAIGN_BINS says).
+      set -- ${CAMPAIGN_BINS:-silo silo-old}; c1=${1:-silo}; c2=${2:-silo-old}
+      [ -d "$m/$c2" ] || c2=silo-old
+      if [ -d "$m/$c2" ] && [ -d "$m/$c1" ] && [ "$c1" != "$c2" ]; then
+        n=0; d=0; for f in $(cd "$m/$c1" && find . -name '*.parquet' | sort); do
+          n=$((n+1)); cmp -s "$m/$c1/$f" "$m/$c2/$f" || { d=$((d+1)); echo "campaign: $f differs" >> "$out/campaign.log"; }
         done
-        echo "campaign: $n Parquet files compared, $d differ" | tee -a "$out/campaign.log"
+        echo "campaign: $n Parquet files compared ($c1 against $c2), $d differ" | tee -a "$out/campaign.log"
         [ $d -eq 0 ] || { echo "FAILED (campaign): tables differ" | tee -a "$out/failures.log"; fail=1; }
       fi
       [ -n "${CAMPAIGN_DIR:-}" ] || rm -rf "$m" ;;
