@@ -276,7 +276,7 @@ for what in "$@"; do
       # an ensemble needs 1.4 waves; at 80, 768 a multiprocessor: one wave); one to four threads
       # a grain on a lone 4 000-grain silo (two kernels a step, the lanes kernels' path) and block
       # sizes on both; the
-      # physics suite on the defaults; the campaign again under SILO_CUDA_MAXREG=80 if it fits.
+      # physics suite on the defaults; the campaign again without the register cap (SILO_CUDA_MAXREG=0).
       # Returned as $OUT/issue27g.tgz.
       w="$out/issue27g"; mkdir -p "$w"
       B=./.gpu/gpu-bench
@@ -303,9 +303,10 @@ for what in "$@"; do
         grep -E "FAILED|panicked" "$w/tests.log" | head -6
       fi
       if enough 85; then
-        mkdir -p "$w/reg80"
-        SILO_CUDA_MAXREG=80 OUT="$w/reg80" CAMPAIGN_BINS=silo CAMPAIGN_TIMEOUT=$(bound 120) bash "$0" campaign-ab > "$w/part-campaign-reg80.txt" 2>&1; check "issue27g campaign reg80"
-        grep -hE "^campaign|ensemble of 45 on" "$w/reg80/campaign.log" 2>/dev/null | cut -c1-400
+        # This silo without the one-wave register cap (auto's choice at 94 500 grains).
+        mkdir -p "$w/nocap"
+        SILO_CUDA_MAXREG=0 OUT="$w/nocap" CAMPAIGN_BINS=silo CAMPAIGN_TIMEOUT=$(bound 120) bash "$0" campaign-ab > "$w/part-campaign-nocap.txt" 2>&1; check "issue27g campaign nocap"
+        grep -hE "^campaign|ensemble of 45 on" "$w/nocap/campaign.log" 2>/dev/null | cut -c1-400
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27g.tgz" -C "$out" issue27g && rm -rf "$w" ;;

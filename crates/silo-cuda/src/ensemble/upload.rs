@@ -67,7 +67,7 @@ impl CudaEnsemble {
         let fused = fused_setting(env("SILO_CUDA_FUSED").as_deref())
             .map_err(gpu_err)?
             .wanted(grains);
-        let variant = Variant {
+        let mut variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
         };
@@ -77,32 +77,23 @@ impl CudaEnsemble {
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.new_stream().map_err(gpu_err)?;
         let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
-        let ptx = compile_ptx_with("compute_90", variant)
-            .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), variant));
-        let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
-        let module = ctx
-            .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
-            .map_err(gpu_err)?;
-        let f = |name: &str| module.load_function(name).map_err(gpu_err);
-        let k = Kernels {
-            step: f("dem_step")?,
-            step_l2: f("dem_step_l2")?,
-            step_l4: f("dem_step_l4")?,
-            step_fused: f("dem_step_fused")?,
-            coop: f("dem_steps_coop")?,
-            bin: f("dem_bin")?,
-            bin_due: f("dem_bin_due")?,
-            build: f("dem_build")?,
-            counter: f("dem_counter")?,
-            pack: f("dem_pack")?,
-            record: f("dem_record")?,
-            reduce: f("dem_reduce")?,
-            stress: f("obs_stress")?,
-            walls: f("obs_walls")?,
-            profile: f("obs_profile")?,
-            psi6_grain: f("obs_psi6_grain")?,
-            psi6_sum: f("obs_psi6_sum")?,
-        };
+        let mut k = load_kernels(&ctx, variant, (major, minor))?;
+        if maxreg == MaxRegSetting::Auto && variant.maxreg == 0 {
+            // More grains than threads the card holds at once at the compiler's registers: cap
+            // them where that fits the whole system in one wave.
+            let sms = ctx
+                .attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
+                .map_err(gpu_err)? as usize;
+            let step = if fused { &k.step_fused } else { &k.step };
+            let per_sm = step
+                .occupancy_max_active_blocks_per_multiprocessor(block, 0, None)
+                .map_err(gpu_err)? as usize;
+            let cap = one_wave_cap(grains, sms * per_sm * block as usize);
+            if cap > 0 {
+                variant.maxreg = cap;
+                k = load_kernels(&ctx, variant, (major, minor))?;
+            }
+        }
         let device = format!(
             "{} (sm_{major}{minor}, GPU {ordinal})",
             ctx.name().map_err(gpu_err)?
@@ -319,4 +310,38 @@ impl CudaEnsemble {
             .map_err(gpu_err)?;
         Ok(())
     }
+}
+
+/// Compiles (or takes from the process's cache) the kernels of `variant` and loads them.
+fn load_kernels(
+    ctx: &Arc<CudaContext>,
+    variant: Variant,
+    (major, minor): (i32, i32),
+) -> Result<Kernels> {
+    let ptx = compile_ptx_with("compute_90", variant)
+        .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), variant));
+    let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
+    let module = ctx
+        .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
+        .map_err(gpu_err)?;
+    let f = |name: &str| module.load_function(name).map_err(gpu_err);
+    Ok(Kernels {
+        step: f("dem_step")?,
+        step_l2: f("dem_step_l2")?,
+        step_l4: f("dem_step_l4")?,
+        step_fused: f("dem_step_fused")?,
+        coop: f("dem_steps_coop")?,
+        bin: f("dem_bin")?,
+        bin_due: f("dem_bin_due")?,
+        build: f("dem_build")?,
+        counter: f("dem_counter")?,
+        pack: f("dem_pack")?,
+        record: f("dem_record")?,
+        reduce: f("dem_reduce")?,
+        stress: f("obs_stress")?,
+        walls: f("obs_walls")?,
+        profile: f("obs_profile")?,
+        psi6_grain: f("obs_psi6_grain")?,
+        psi6_sum: f("obs_psi6_sum")?,
+    })
 }
