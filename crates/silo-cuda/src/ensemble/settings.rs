@@ -85,9 +85,8 @@ impl BinSetting {
 pub(super) enum MaxRegSetting {
     /// This cap for every system (0: none).
     Fixed(u32),
-    /// [`LARGE_MAXREG`] above [`LARGE_ABOVE`] grains; below, [`WAVE_MAXREG`] where the system
-    /// needs more than one wave of threads at the compiler's registers ([`one_wave_cap`],
-    /// decided where the kernels are loaded), else none.
+    /// [`LARGE_MAXREG`] above [`LARGE_ABOVE`] grains, none below (a cap that fits the
+    /// 96 000-grain ensemble in one wave measured slower: docs/performance.md).
     Auto,
 }
 
@@ -100,19 +99,6 @@ impl MaxRegSetting {
             MaxRegSetting::Auto => 0,
         }
     }
-}
-
-/// Register cap of the step kernels of a system below [`LARGE_ABOVE`] grains that the card does
-/// not hold at once at the compiler's registers (SILO_CUDA_MAXREG=auto): the 45-point campaign's
-/// 94 500 grains at 104 registers need 1.4 waves of 67 584 threads on an H200 (132
-/// multiprocessors, 512 threads each), at 80 registers one of 101 376.
-pub(super) const WAVE_MAXREG: u32 = 80;
-
-/// The register cap `auto` adds to a system of `grains` below [`LARGE_ABOVE`] (0: none) where
-/// the card holds `resident` threads of its step kernel at once at the compiler's registers:
-/// [`WAVE_MAXREG`] when the system would need more than one wave of them.
-pub(super) fn one_wave_cap(grains: usize, resident: usize) -> u32 {
-    if grains > resident { WAVE_MAXREG } else { 0 }
 }
 
 /// Largest system (grains, all silos) whose gathers are loaded ahead by default: an NVIDIA H200,
@@ -339,9 +325,6 @@ mod tests {
         assert_eq!(MaxRegSetting::Auto.cap(LARGE_ABOVE), 0);
         assert_eq!(MaxRegSetting::Auto.cap(LARGE_ABOVE + 1), LARGE_MAXREG);
         assert_eq!(MaxRegSetting::Fixed(96).cap(1), 96);
-        assert_eq!(one_wave_cap(94_500, 67_584), WAVE_MAXREG);
-        assert_eq!(one_wave_cap(64_000, 67_584), 0);
-        assert_eq!(one_wave_cap(67_584, 67_584), 0);
         assert_eq!(gather_setting(None).unwrap(), GATHER_DEFAULT);
         assert_eq!(gather_setting(Some("auto")).unwrap(), GatherSetting::Auto);
         assert_eq!(

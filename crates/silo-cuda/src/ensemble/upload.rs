@@ -67,7 +67,7 @@ impl CudaEnsemble {
         let fused = fused_setting(env("SILO_CUDA_FUSED").as_deref())
             .map_err(gpu_err)?
             .wanted(grains);
-        let mut variant = Variant {
+        let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
         };
@@ -77,23 +77,7 @@ impl CudaEnsemble {
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.new_stream().map_err(gpu_err)?;
         let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
-        let mut k = load_kernels(&ctx, variant, (major, minor))?;
-        if maxreg == MaxRegSetting::Auto && variant.maxreg == 0 {
-            // More grains than threads the card holds at once at the compiler's registers: cap
-            // them where that fits the whole system in one wave.
-            let sms = ctx
-                .attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
-                .map_err(gpu_err)? as usize;
-            let step = if fused { &k.step_fused } else { &k.step };
-            let per_sm = step
-                .occupancy_max_active_blocks_per_multiprocessor(block, 0, None)
-                .map_err(gpu_err)? as usize;
-            let cap = one_wave_cap(grains, sms * per_sm * block as usize);
-            if cap > 0 {
-                variant.maxreg = cap;
-                k = load_kernels(&ctx, variant, (major, minor))?;
-            }
-        }
+        let k = load_kernels(&ctx, variant, (major, minor))?;
         let device = format!(
             "{} (sm_{major}{minor}, GPU {ordinal})",
             ctx.name().map_err(gpu_err)?
