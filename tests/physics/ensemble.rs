@@ -204,8 +204,10 @@ fn a_failing_point_does_not_stop_the_others() {
 /// The probes of a point in an ensemble (wall forces, stress field, ψ6) are sampled, and its
 /// settle condition checked, inside the group's advances: the points' threads are woken only
 /// at a met condition, a stage end or the longest batch (2 000 steps on the CPU, 20 000 on a
-/// GPU), far fewer times than the group advances (616 advances in 91 batches on the CPU), and
-/// the samples are those of the point alone (`ensemble_points_end_as_they_end_alone`).
+/// GPU), far fewer times than the group advances (616 advances in 77 batches on the CPU), and
+/// the samples are those of the point alone (`ensemble_points_end_as_they_end_alone`). The
+/// longest batches end at the same steps for every point (multiples of it in the run's steps,
+/// not in each stage's): 91 batches when each point counted them from its own stage start.
 #[test]
 fn probe_samples_do_not_wake_the_points() {
     let plans = points();
@@ -225,7 +227,7 @@ fn probe_samples_do_not_wake_the_points() {
         // Lowering 0.02 s = 3 000 steps (dt = 1e-4/15 s): forces every 300, the rest every 1 000.
         assert!(t.batches > 0 && t.advances > 0, "{kind}: {t:?}");
         assert!(
-            5 * t.batches <= t.advances,
+            7 * t.batches <= t.advances,
             "{kind}: {} batches for {} advances: the probes' samples woke the points",
             t.batches,
             t.advances

@@ -425,8 +425,13 @@ pub fn run_from(
             let sampled: Vec<&silo_plan::Probe> =
                 stage.probes.iter().filter(|p| in_advance(p)).collect();
             while done < limit {
-                // Next event: a snapshot or hook sample, the stage end (or a met condition).
-                let mut next = (limit - done).min(backend.max_batch());
+                // Next event: a snapshot or hook sample, the stage end (or a met condition), or
+                // the next multiple of the longest batch in the run's own steps — the same
+                // steps for every point of an ensemble, whatever step its stage began at, so
+                // that those batch ends wake all its points at once rather than each at its
+                // own phase (a trajectory does not depend on where its batches end).
+                let mb = backend.max_batch().max(1);
+                let mut next = (limit - done).min(mb - backend.step() % mb);
                 for p in stage.probes.iter().filter(|p| !in_advance(p)) {
                     next = next.min(p.every - done % p.every);
                 }
