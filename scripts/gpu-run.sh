@@ -312,34 +312,51 @@ for what in "$@"; do
       tar czf "$out/issue27g.tgz" -C "$out" issue27g && rm -rf "$w" ;;
     issue27h)
       # The second lease of the fourth session, at most ISSUE27_SECONDS (default 420): the
-      # campaign by this silo (its defaults: the one-wave register cap) and by the same silo
-      # without the cap (SILO_CUDA_MAXREG=0; tables compared byte for byte, both timing lines);
-      # auto against no cap on the 96 000-grain ensemble; the parity tests with the cap forced;
-      # Nsight Compute's DRAM bytes of four step launches at 96 000 grains if ncu is there.
-      # Returned as $OUT/issue27h.tgz.
+      # physics suite on the new defaults (4 threads a grain for small systems) with silo_cuda's
+      # own GPU tests beside it; threads a grain against size (1–16 copies of a settled
+      # 4 000-grain silo, two kernels a step) and against one kernel a step; gathers and lanes
+      # on the 96 000-grain ensemble; the campaign by this silo, by it with vector gathers and by
+      # the previous silo (tables compared byte for byte); Nsight Compute's DRAM bytes of four
+      # step launches at 96 000 grains. Returned as $OUT/issue27h.tgz.
       w="$out/issue27h"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-420}
-      printf '#!/bin/sh\nSILO_CUDA_MAXREG=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-nocap; chmod +x ./.gpu/silo-nocap
-      OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-nocap" CAMPAIGN_TIMEOUT=$(( $(bound 220) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27h campaign"
-      grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | cut -c1-400
-      rm -rf "$w/camp"
+      t0=$(date +%s)
+      SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 > "$w/tests.log" 2>&1 & p1=$!
+      timeout $(bound 240) ./.gpu/silo_cuda-lib --test-threads 4 > "$w/tests-lib.log" 2>&1 & p2=$!
+      wait $p1; check "issue27h physics (defaults)"
+      wait $p2; check "issue27h silo_cuda lib (defaults)"
+      echo "suites at once: $(( $(date +%s) - t0 )) s" | tee "$w/suites.txt"
+      for f in tests tests-lib; do echo "$f: $(grep -E '^test result' "$w/$f.log" | tail -1)"; grep -E "FAILED|panicked" "$w/$f.log" | head -4; done | tee -a "$w/suites.txt"
       enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27h settle"; }
-      if [ -f "$w/state-4000.json" ] && enough 40; then
-        timeout $(bound 90) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab SILO_CUDA_MAXREG=auto,0 >> "$w/ab-96000.json" 2>> "$w/ab-96000.log"; check "issue27h --ab auto,0"
-        grep -hE "^ab " "$w/ab-96000.log" | cut -c1-200
+      if [ -f "$w/state-4000.json" ]; then
+        enough 20 && { timeout $(bound 60) $B --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_FUSED=auto,1 >> "$w/ab-lanes.json" 2>> "$w/ab-lanes.log"; check "issue27h --ab fused"; }
+        for c in "1 20000" "2 20000" "4 10000" "8 10000" "16 5000"; do
+          set -- $c
+          enough 20 || continue
+          SILO_CUDA_FUSED=0 timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_LANES=1,2,4 >> "$w/ab-lanes.json" 2>> "$w/ab-lanes.log"; check "issue27h --ab lanes x$1"
+        done
+        for ab in "SILO_CUDA_GATHER=scalar,vector" "SILO_CUDA_LANES=1,2"; do
+          enough 30 || continue
+          timeout $(bound 90) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab "$ab" >> "$w/ab-96000.json" 2>> "$w/ab-96000.log"; check "issue27h --ab $ab"
+        done
+        grep -hE "^ab .* round 3" "$w/ab-lanes.log" "$w/ab-96000.log" | cut -c1-150
       fi
-      if enough 90; then
-        SILO_CUDA_MAXREG=80 SILO_TEST_BACKENDS=cuda timeout $(bound 150) ./.gpu/physics parity ensemble --test-threads 8 > "$w/tests-cap.log" 2>&1; check "issue27h physics parity, ensemble (80 registers)"
-        echo "parity and ensemble tests, 80 registers: $(grep -E '^test result' "$w/tests-cap.log" | tail -1)" | tee "$w/suites.txt"
-        grep -E "FAILED|panicked" "$w/tests-cap.log" | head -6
+      printf '#!/bin/sh\nSILO_CUDA_GATHER=vector exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-vector; chmod +x ./.gpu/silo-vector
+      if enough 150; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 160) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27h campaign"
       fi
-      if command -v ncu > /dev/null && [ -f "$w/state-4000.json" ] && enough 70; then
-        timeout $(bound 120) ncu --profile-from-start off --launch-count 4 --kernel-name regex:dem_step --metrics dram__bytes_read.sum,dram__bytes_write.sum,gpu__time_duration.sum,sm__warps_active.avg.pct_of_peak_sustained_active \
+      if [ -d "$w/camp/silo" ] && enough 75; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo-vector silo" CAMPAIGN_SKIP=silo CAMPAIGN_TIMEOUT=$(bound 80) bash "$0" campaign-ab > "$w/part-campaign-vector.txt" 2>&1; check "issue27h campaign vector"
+      fi
+      grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | cut -c1-400
+      rm -rf "$w/camp" ./.gpu/silo-vector
+      if command -v ncu > /dev/null && [ -f "$w/state-4000.json" ] && enough 50; then
+        timeout $(bound 100) ncu --profile-from-start off --launch-count 4 --kernel-name regex:dem_step --metrics dram__bytes_read.sum,dram__bytes_write.sum,gpu__time_duration.sum,sm__warps_active.avg.pct_of_peak_sustained_active \
           $B --grains 4000 --width 20 --steps 20 --copies 24 --state "$w/state-4000.json" --profile > "$w/ncu.txt" 2>&1; check "issue27h ncu"
         grep -E "dem_step|dram__|gpu__time|warps_active" "$w/ncu.txt" | head -24
       fi
-      rm -f "$w"/state-*.json ./.gpu/silo-nocap
+      rm -f "$w"/state-*.json
       tar czf "$out/issue27h.tgz" -C "$out" issue27h && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
@@ -347,7 +364,8 @@ for what in "$@"; do
       # previous build) when it is there: wall time each, the ensemble's own timing line
       # (stepping / observing / between batches), and every table compared byte for byte.
       # CAMPAIGN_BINS (default "silo silo-old") picks the builds, CAMPAIGN_TIMEOUT bounds each;
-      # CAMPAIGN_DIR keeps the results there (a later call with the other build compares them).
+      # CAMPAIGN_DIR keeps the results there (a later call with the other build compares them);
+      # CAMPAIGN_SKIP names builds of CAMPAIGN_BINS not to run again (their results are there).
       m=${CAMPAIGN_DIR:-$(mktemp -d)}; mkdir -p "$m"
       cargs=(examples/paper/mu.silo --backend cuda --progress never --set 'grains.friction=[0.2,0.4,0.8]'
              --set 'grains.count=[500,1000,2000,3000,4000]' --set seed=1..=3 --set force_every=1000
@@ -355,6 +373,7 @@ for what in "$@"; do
              --set 'stage.lower.duration=1 s')
       for b in ${CAMPAIGN_BINS:-silo silo-old}; do
         [ -x ./.gpu/$b ] || continue
+        [[ " ${CAMPAIGN_SKIP:-} " == *" $b "* ]] && continue
         t0=$(date +%s.%N)
         timeout ${CAMPAIGN_TIMEOUT:-280} ./.gpu/$b run "${cargs[@]}" --out "$m/$b" > "$out/campaign-$b.log" 2>&1; check "campaign $b"
         echo "campaign $b: $(awk "BEGIN{print $(date +%s.%N) - $t0}") s" | tee -a "$out/campaign.log"

@@ -4,7 +4,9 @@
 //!
 //! `auto` chooses by the system's size (grains of all silos): up to [`AHEAD_UP_TO`] a step is
 //! latency-bound (gathers loaded ahead); above [`LARGE_ABOVE`] bandwidth-bound (vector gathers,
-//! lazy binning, the register cap [`LARGE_MAXREG`]); up to [`FUSED_UP_TO`] one kernel a step.
+//! lazy binning, the register cap [`LARGE_MAXREG`]); up to [`LANES_UP_TO`] [`AUTO_LANES`]
+//! threads a grain (two kernels a step); one kernel a step up to [`FUSED_UP_TO`] where a
+//! thread a grain is asked for.
 //! Where a variable is unset, its default is what has passed the GPU physics tests on a card
 //! and measured faster there (the `*_DEFAULT` constants below): auto, except the cooperative
 //! kernel. docs/performance.md has the measurements behind each.
@@ -139,7 +141,8 @@ const COOP_DEFAULT: Switch = Switch::Off;
 /// than the launch it saves once the card is full). Between them it was not measured.
 pub(super) const FUSED_UP_TO: usize = 8_192;
 /// The setting used where SILO_CUDA_FUSED is unset: one kernel a step up to [`FUSED_UP_TO`]
-/// grains (the physics suite passed on it with SILO_CUDA_FUSED=1 on an H200, 2026-12-24).
+/// grains where a thread a grain is asked for (SILO_CUDA_LANES=1; [`fused_wanted`]; the
+/// physics suite passed on it with SILO_CUDA_FUSED=1 on an H200, 2026-12-24).
 const FUSED_DEFAULT: Switch = Switch::Auto { up_to: FUSED_UP_TO };
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
 /// auto — gathers ahead up to [`AHEAD_UP_TO`] grains, scalar above, and the large systems' path
@@ -254,15 +257,59 @@ pub(super) fn gather_setting(v: Option<&str>) -> std::result::Result<GatherSetti
     }
 }
 
-/// Reads SILO_CUDA_LANES (None: unset, 1): threads per grain of the force kernel, 1, 2 or 4.
-pub(super) fn lanes_setting(v: Option<&str>) -> std::result::Result<u32, CudaError> {
+/// Largest system (grains, all silos) stepped with [`AUTO_LANES`] threads a grain (two kernels
+/// a step) by default, in place of one kernel a step: an NVIDIA H100, 2026-12-24, best of three
+/// alternated on the same settled state, a lone 4 000-grain silo 5.84 µs a step with 4 threads a
+/// grain, 6.71 with 2, 7.09 with 1, against 6.59 with one kernel a step (docs/performance.md).
+pub(super) const LANES_UP_TO: usize = 8_192;
+/// Threads a grain of a small system under SILO_CUDA_LANES=auto.
+pub(super) const AUTO_LANES: u32 = 4;
+
+/// Threads a grain of the force kernel (SILO_CUDA_LANES: 1, 2, 4 or auto).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum LanesSetting {
+    /// This many for every system (1, 2 or 4).
+    Fixed(u32),
+    /// [`AUTO_LANES`] up to [`LANES_UP_TO`] grains, 1 above. The default.
+    Auto,
+}
+
+impl LanesSetting {
+    /// Threads a grain for an ensemble of `grains`.
+    pub(super) fn lanes(self, grains: usize) -> u32 {
+        match self {
+            LanesSetting::Fixed(l) => l,
+            LanesSetting::Auto if grains <= LANES_UP_TO => AUTO_LANES,
+            LanesSetting::Auto => 1,
+        }
+    }
+}
+
+/// The setting used where SILO_CUDA_LANES is unset (the physics suite passed on it on an H100,
+/// 2026-12-24).
+const LANES_DEFAULT: LanesSetting = LanesSetting::Auto;
+
+/// Reads SILO_CUDA_LANES (None: unset).
+pub(super) fn lanes_setting(v: Option<&str>) -> std::result::Result<LanesSetting, CudaError> {
     match v.map(str::trim) {
-        None | Some("") | Some("1") => Ok(1),
-        Some("2") => Ok(2),
-        Some("4") => Ok(4),
+        None | Some("") => Ok(LANES_DEFAULT),
+        Some("1") => Ok(LanesSetting::Fixed(1)),
+        Some("2") => Ok(LanesSetting::Fixed(2)),
+        Some("4") => Ok(LanesSetting::Fixed(4)),
+        Some("auto") => Ok(LanesSetting::Auto),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_LANES={other}: use 1 (a thread a grain), 2 or 4 (threads a grain, the list slots shared among them)"
+            "SILO_CUDA_LANES={other}: use 1 (a thread a grain), 2 or 4 (threads a grain, the list slots shared among them) or auto ({AUTO_LANES} up to {LANES_UP_TO} grains, 1 above)"
         ))),
+    }
+}
+
+/// Whether an ensemble of `grains` takes one kernel a step, under SILO_CUDA_FUSED's `fused`
+/// and with `lanes` threads a grain: the fused kernel has one thread a grain, so where both
+/// want a small system, several threads a grain (measured faster) win unless SILO_CUDA_FUSED=1.
+pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
+    match fused {
+        Switch::On => true,
+        _ => lanes == 1 && fused.wanted(grains),
     }
 }
 
@@ -348,8 +395,20 @@ mod tests {
             GatherSetting::Fixed(Gather::Vector).gather(1),
             Gather::Vector
         );
-        assert_eq!(lanes_setting(None).unwrap(), 1);
-        assert_eq!(lanes_setting(Some("4")).unwrap(), 4);
+        assert_eq!(lanes_setting(None).unwrap(), LANES_DEFAULT);
+        assert_eq!(LANES_DEFAULT, LanesSetting::Auto);
+        assert_eq!(lanes_setting(Some("4")).unwrap(), LanesSetting::Fixed(4));
+        assert_eq!(lanes_setting(Some(" 1")).unwrap(), LanesSetting::Fixed(1));
+        assert_eq!(lanes_setting(Some("auto")).unwrap(), LanesSetting::Auto);
+        assert_eq!(LanesSetting::Auto.lanes(4000), AUTO_LANES);
+        assert_eq!(LanesSetting::Auto.lanes(LANES_UP_TO + 1), 1);
+        assert_eq!(LanesSetting::Fixed(2).lanes(1_000_000), 2);
+        // Small systems: several threads a grain unless one kernel a step is asked for.
+        assert!(!fused_wanted(fused_auto, AUTO_LANES, 4000));
+        assert!(fused_wanted(fused_auto, 1, 4000));
+        assert!(fused_wanted(Switch::On, AUTO_LANES, 4000));
+        assert!(!fused_wanted(fused_auto, 1, FUSED_UP_TO + 1));
+        assert!(!fused_wanted(Switch::Off, 1, 4000));
         let e = lanes_setting(Some("3")).unwrap_err().to_string();
         assert!(e.contains("SILO_CUDA_LANES=3"), "{e}");
         for bad in ["81", "24", "256", "many"] {

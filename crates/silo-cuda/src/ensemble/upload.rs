@@ -64,9 +64,12 @@ impl CudaEnsemble {
         let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
         let lanes = lanes_setting(env("SILO_CUDA_LANES").as_deref()).map_err(gpu_err)?;
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
-        let fused = fused_setting(env("SILO_CUDA_FUSED").as_deref())
-            .map_err(gpu_err)?
-            .wanted(grains);
+        let lanes = lanes.lanes(grains);
+        let fused = fused_wanted(
+            fused_setting(env("SILO_CUDA_FUSED").as_deref()).map_err(gpu_err)?,
+            lanes,
+            grains,
+        );
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
