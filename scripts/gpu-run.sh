@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -358,6 +358,26 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27h.tgz" -C "$out" issue27h && rm -rf "$w" ;;
+    issue27i)
+      # The bare rate the campaign is held to: one 96 000-grain system (24 settled 4 000-grain
+      # columns side by side in one silo 24 × 20 cm wide, relaxed 20 000 steps) against an
+      # ensemble of the same 24 columns as 24 silos, alternated three rounds (ab27i.json).
+      # Returned as $OUT/issue27i.tgz.
+      w="$out/issue27i"; mkdir -p "$w"
+      B=./.gpu/gpu-bench
+      lease ${ISSUE27_SECONDS:-120}
+      timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27i settle"
+      for r in 1 2 3; do
+        for how in "--tile 24" "--copies 24"; do
+          enough 12 || continue
+          printf '{"how":"%s","round":%d,"run":' "$how" $r >> "$w/ab27i.json"
+          timeout $(bound 40) $B --grains 4000 --width 20 --steps 5000 $how --relax 20000 --state "$w/state-4000.json" >> "$w/ab27i.json" 2>> "$w/ab27i.log"; check "issue27i $how"
+          echo "}" >> "$w/ab27i.json"
+        done
+      done
+      grep -hE "particle-steps" "$w/ab27i.log" | cut -c1-160
+      rm -f "$w"/state-*.json
+      tar czf "$out/issue27i.tgz" -C "$out" issue27i && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the

@@ -258,10 +258,13 @@ pub(super) fn gather_setting(v: Option<&str>) -> std::result::Result<GatherSetti
 }
 
 /// Largest system (grains, all silos) stepped with [`AUTO_LANES`] threads a grain (two kernels
-/// a step) by default, in place of one kernel a step: an NVIDIA H100, 2026-12-24, best of three
-/// alternated on the same settled state, a lone 4 000-grain silo 5.84 µs a step with 4 threads a
-/// grain, 6.71 with 2, 7.09 with 1, against 6.59 with one kernel a step (docs/performance.md).
-pub(super) const LANES_UP_TO: usize = 8_192;
+/// a step) by default, in place of one kernel a step or one thread a grain. An NVIDIA H200,
+/// 2026-12-24, best of three alternated on the same settled state (docs/performance.md): a lone
+/// 4 000-grain silo 5.74 µs a step with 4 threads a grain against 6.57 with one kernel a step
+/// and 7.02 with two kernels and one thread; 2 copies (8 000 grains) 6.03 against 7.00 (one
+/// thread); 4 copies (16 000) 7.04 against 7.28; 8 copies (32 000) 11.70 against 8.42 — there
+/// four threads a grain fill the card and lose.
+pub(super) const LANES_UP_TO: usize = 16_384;
 /// Threads a grain of a small system under SILO_CUDA_LANES=auto.
 pub(super) const AUTO_LANES: u32 = 4;
 
@@ -285,8 +288,8 @@ impl LanesSetting {
     }
 }
 
-/// The setting used where SILO_CUDA_LANES is unset (the physics suite passed on it on an H100,
-/// 2026-12-24).
+/// The setting used where SILO_CUDA_LANES is unset (the physics suite and silo_cuda's GPU tests
+/// passed on it, 21/21 and 8/8, on an H200, 2026-12-24).
 const LANES_DEFAULT: LanesSetting = LanesSetting::Auto;
 
 /// Reads SILO_CUDA_LANES (None: unset).
