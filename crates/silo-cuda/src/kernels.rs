@@ -64,6 +64,59 @@ pub fn compile_ptx_with(arch: &str, variant: Variant) -> Result<String, String> 
 mod tests {
     use super::*;
 
+    /// The global loads of entry `e` (kernel `name`) whose address derives from its pointer
+    /// parameters `params` (by index): registers loaded from those parameters, then every
+    /// register an instruction computes from a tracked one, to a fixed point.
+    fn loads_through(e: &str, name: &str, params: &[usize]) -> Vec<String> {
+        let body = &e[e.find('{').expect("a body")..];
+        let ins: Vec<&str> = body
+            .lines()
+            .map(|l| l.trim().trim_end_matches(';'))
+            .filter(|l| !l.is_empty() && !l.starts_with("//"))
+            .collect();
+        let words = |l: &str| -> Vec<String> {
+            l.replace(',', " ")
+                .split_whitespace()
+                .map(|w| w.trim_matches(|c| c == '[' || c == ']').to_string())
+                .collect()
+        };
+        let mut tracked = std::collections::HashSet::new();
+        for l in &ins {
+            let w = words(l);
+            if w.len() == 3 && w[0] == "ld.param.u64" {
+                let p = w[2].strip_prefix(&format!("{name}_param_"));
+                if p.and_then(|p| p.parse::<usize>().ok())
+                    .is_some_and(|p| params.contains(&p))
+                {
+                    tracked.insert(w[1].clone());
+                }
+            }
+        }
+        loop {
+            let before = tracked.len();
+            for l in &ins {
+                let w = words(l);
+                if w.len() < 3 || w[0].starts_with("ld.") || w[0].starts_with("st.") {
+                    continue;
+                }
+                if w[1].starts_with("%rd") && w[2..].iter().any(|s| tracked.contains(s)) {
+                    tracked.insert(w[1].clone());
+                }
+            }
+            if tracked.len() == before {
+                break;
+            }
+        }
+        ins.iter()
+            .filter(|l| l.starts_with("ld.global"))
+            .filter(|l| {
+                let w = words(l);
+                w.len() >= 3 && tracked.contains(w[2].split('+').next().unwrap_or(""))
+            })
+            .map(|l| l.to_string())
+            .collect()
+    }
+
     /// The PTX of one entry, from its name to the next entry.
     fn entry_of(ptx: &str, name: &str) -> String {
         ptx.split(".entry ")
@@ -96,6 +149,8 @@ mod tests {
             "dem_step_l2",
             "dem_step_l4",
             "dem_step_fused",
+            "dem_step_fused_l2",
+            "dem_step_fused_l4",
             "dem_steps_coop",
             "dem_bin",
             "dem_bin_due",
@@ -138,6 +193,8 @@ mod tests {
             "dem_step_l2",
             "dem_step_l4",
             "dem_step_fused",
+            "dem_step_fused_l2",
+            "dem_step_fused_l4",
             "dem_build",
         ] {
             assert!(!entry(k).contains(".cg."), "{k} bypasses L1 without need");
@@ -158,6 +215,26 @@ mod tests {
             both,
             "dem_step_fused's arithmetic is not dem_build's and dem_step's"
         );
+        // The same for the lanes variants (dem_build's and dem_step_l2/_l4's together), whose
+        // lanes read the list their first lane rebuilt in the same launch: never through the
+        // read-only cache, in either gather variant (below, `loads_through`).
+        for l in [2, 4] {
+            let lanes_step = entry(&format!("dem_step_l{l}"));
+            let mut both = flops(&lanes_step);
+            both.extend(flops(&build_e));
+            both.sort_unstable();
+            both.dedup();
+            let e = entry(&format!("dem_step_fused_l{l}"));
+            assert_eq!(
+                flops(&e),
+                both,
+                "dem_step_fused_l{l}'s arithmetic is not dem_build's and dem_step_l{l}'s"
+            );
+            assert!(
+                e.contains("bar.warp.sync"),
+                "dem_step_fused_l{l} lacks its warp barrier"
+            );
+        }
         // No multiply-add anywhere but in ψ6, whose atan2 and sincos come from CUDA's math
         // library (which uses fma by design; ψ6 is compared with a tolerance, not bitwise).
         for entry in ptx.split(".entry ").skip(1) {
@@ -224,6 +301,25 @@ mod tests {
             if let Some(path) = path {
                 std::fs::write(&path, &ptx).unwrap_or_else(|e| panic!("writing {path}: {e}"));
             }
+            for k in ["dem_step_fused_l2", "dem_step_fused_l4"] {
+                let e = entry_of(&ptx, k);
+                assert!(!e.contains("fma.rn.f64"), "a multiply-add in {k}");
+                // ref_pos, ids, len, zeta: parameters 13 to 16.
+                let list = loads_through(&e, k, &[13, 14, 15, 16]);
+                assert!(!list.is_empty(), "{k}: no load of its list found");
+                assert!(
+                    list.iter().all(|l| !l.contains(".nc")),
+                    "{k} ({gather:?}) reads the list it rebuilt through the read-only cache: {list:?}"
+                );
+            }
+            // The check can fail: dem_step_l2 reads its (read-only) list through that cache.
+            let e = entry_of(&ptx, "dem_step_l2");
+            assert!(
+                loads_through(&e, "dem_step_l2", &[14, 15])
+                    .iter()
+                    .any(|l| l.contains(".nc")),
+                "dem_step_l2 ({gather:?}) has no read-only-cache load of its list"
+            );
             for k in ["dem_step", "dem_step_l2", "dem_step_l4", "dem_step_fused"] {
                 let e = entry_of(&ptx, k);
                 assert!(

@@ -64,6 +64,8 @@ struct Kernels {
     step_l2: CudaFunction,
     step_l4: CudaFunction,
     step_fused: CudaFunction,
+    step_fused_l2: CudaFunction,
+    step_fused_l4: CudaFunction,
     coop: CudaFunction,
     bin: CudaFunction,
     bin_due: CudaFunction,

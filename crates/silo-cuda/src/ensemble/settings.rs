@@ -307,8 +307,10 @@ pub(super) fn lanes_setting(v: Option<&str>) -> std::result::Result<LanesSetting
 }
 
 /// Whether an ensemble of `grains` takes one kernel a step, under SILO_CUDA_FUSED's `fused`
-/// and with `lanes` threads a grain: the fused kernel has one thread a grain, so where both
-/// want a small system, several threads a grain (measured faster) win unless SILO_CUDA_FUSED=1.
+/// and with `lanes` threads a grain: where both auto choices want a small system, several
+/// threads a grain with two kernels a step (measured faster than one kernel a step with one
+/// thread) win; SILO_CUDA_FUSED=1 takes one kernel a step with `lanes` threads a grain
+/// (`dem_step_fused_l2`/`_l4` for 2 and 4: never run on a card yet).
 pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
     match fused {
         Switch::On => true,

@@ -208,7 +208,8 @@ impl CudaEnsemble {
         }
     }
 
-    /// Launches one step of the fused kernel at offset `k` within a batch: the rebuild the
+    /// Launches one step of the fused kernel (`dem_step_fused`, or `_l2`/`_l4` with 2 or 4
+    /// threads a grain) at offset `k` within a batch: the rebuild the
     /// previous step flagged (grid `rot`) and the step, binning into grid rot + 1 and clearing
     /// grid rot + 2 (mod 3), which the previous step's rebuild read.
     pub(super) fn launch_fused(&mut self, k_in_batch: i32, record: bool) -> Result<()> {
@@ -219,7 +220,12 @@ impl CudaEnsemble {
         let cells = self.total_cells as i32;
         let dt = self.dt;
         let rec = record as i32;
-        let mut b = self.stream.launch_builder(&self.k.step_fused);
+        let (f, cfg) = match self.lanes {
+            2 => (&self.k.step_fused_l2, grid(2 * self.n, self.block)),
+            4 => (&self.k.step_fused_l4, grid(4 * self.n, self.block)),
+            _ => (&self.k.step_fused, self.cfg()),
+        };
+        let mut b = self.stream.launch_builder(f);
         self.push_step_head(&mut b, &n, &k_in_batch, &dt);
         self.push_grain_arrays(&mut b);
         b.arg(&self.cell_count[g])
@@ -235,9 +241,10 @@ impl CudaEnsemble {
             .arg(&rec)
             .arg(&self.slot_force)
             .arg(&self.wall_force);
-        // SAFETY: argument list matches dem_step_fused's signature; sizes as allocated in `new`;
-        // the three grids are distinct buffers.
-        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+        // SAFETY: argument list matches dem_step_fused's signature (dem_step_fused_l2 and _l4
+        // have the same); sizes as allocated in `new`; the three grids are distinct buffers;
+        // LANES × n threads for the lanes kernels.
+        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
         self.parity = q;
         self.rot = gn;
         Ok(())

@@ -230,7 +230,7 @@ impl CudaEnsemble {
             // The fused kernel bins at every step with one thread a grain.
             lazy_bin: bin.lazy(n) && !fused,
             variant,
-            lanes: if fused { 1 } else { lanes },
+            lanes,
         };
         if !e.fused {
             e.coop = e.coop_config(coop, coop_block)?;
@@ -317,6 +317,8 @@ fn load_kernels(
         step_l2: f("dem_step_l2")?,
         step_l4: f("dem_step_l4")?,
         step_fused: f("dem_step_fused")?,
+        step_fused_l2: f("dem_step_fused_l2")?,
+        step_fused_l4: f("dem_step_fused_l4")?,
         coop: f("dem_steps_coop")?,
         bin: f("dem_bin")?,
         bin_due: f("dem_bin_due")?,

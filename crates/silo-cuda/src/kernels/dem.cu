@@ -654,6 +654,66 @@ extern "C" __global__ void STEP_REGS dem_step_fused(
                       slot_force, wall_force);
 }
 
+// dem_step_fused with LANES threads a grain (SILO_CUDA_FUSED=1 with SILO_CUDA_LANES=2|4 or auto):
+// the rebuild of grain i (if the previous step flagged one) by the group's first lane, then the
+// forces by lanes_forces and the rest of the step by the first lane, as dem_step_l2/_l4; the
+// grids rotate as in dem_step_fused. The lanes read the list their first lane has just written:
+// __syncwarp orders those writes before the reads within the warp, and ids, len, zeta and ref_pos
+// are plain pointers here (written in this launch, so never loaded through the read-only
+// cache). Launched with LANES × n threads. The same device functions in the same order as
+// dem_build + dem_step_l2/_l4: the same bits.
+template <int LANES>
+__device__ __forceinline__ void step_fused_lanes(
+    int n, const Silo* RS silos, const int* RS silo_of, const long long* RS counter, int k_in_batch, double dt,
+    const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc, double* RS theta,
+    const double* RS inv_mass, const double* RS inv_inertia, double* ref_pos, unsigned* ids, unsigned* len,
+    double* zeta, double* RS wall_zeta, const int* RS cell_count, const int* RS cell_items, const int* RS flag,
+    int* RS cell_count_out, int* RS cell_items_out, int* RS flag_out, int* RS clear_count, int* RS clear_flag,
+    int total_cells, int* RS errors, int record, double* RS slot_force, double* RS wall_force) {
+    const int t = blockIdx.x * blockDim.x + threadIdx.x;
+    for (int c = t; c < total_cells; c += gridDim.x * blockDim.x) clear_count[c] = 0;
+    if (t == 0) *clear_flag = 0;
+    const int i = t / LANES, lane = t % LANES;
+    // Whole groups leave together (as in step_lanes), so the group's barrier and shuffles
+    // always find every lane.
+    if (i >= n) return;
+    const Silo s = silos[silo_of[i]];
+    if (!s.active) return;
+    const unsigned gmask = ((1u << LANES) - 1u) << ((threadIdx.x % 32) / LANES * LANES);
+    const long long step = *counter + k_in_batch + 1;
+    if (*flag != 0) {
+        if (lane == 0)
+            build_grain<false>(s, n, i, step - 1, dt, pred_in, cell_count, cell_items, ids, len, zeta, ref_pos,
+                               errors);
+        __syncwarp(gmask);
+    }
+    const double base_z = base_height(s, step, dt);
+    double f[3];
+    lanes_forces<LANES>(s, n, i, lane, gmask, pred_in, ids, len, zeta, wall_zeta, base_z, dt, record != 0,
+                        slot_force, wall_force, f);
+    if (lane != 0) return;
+    finish_grain<false>(s, i, step, dt, f, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
+                        cell_count_out, cell_items_out, flag_out, errors, true);
+}
+
+#define DEM_STEP_FUSED_LANES(NAME, LANES)                                                                        \
+    extern "C" __global__ void STEP_REGS NAME(                                                                  \
+        int n, const Silo* RS silos, const int* RS silo_of, const long long* RS counter, int k_in_batch,       \
+        double dt, const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc,              \
+        double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, double* ref_pos,            \
+        unsigned* ids, unsigned* len, double* zeta, double* RS wall_zeta, const int* RS cell_count,            \
+        const int* RS cell_items, const int* RS flag, int* RS cell_count_out, int* RS cell_items_out,          \
+        int* RS flag_out, int* RS clear_count, int* RS clear_flag, int total_cells, int* RS errors, int record, \
+        double* RS slot_force, double* RS wall_force) {                                                        \
+        step_fused_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta, \
+                                inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count,         \
+                                cell_items, flag, cell_count_out, cell_items_out, flag_out, clear_count,       \
+                                clear_flag, total_cells, errors, record, slot_force, wall_force);              \
+    }
+
+DEM_STEP_FUSED_LANES(dem_step_fused_l2, 2)
+DEM_STEP_FUSED_LANES(dem_step_fused_l4, 4)
+
 // A barrier across all blocks of a cooperative launch (every block resident: the host checks
 // the occupancy before it launches). bar[0] counts arrivals, bar[1] is the generation; the
 // last block to arrive resets the count and starts the next generation. The fences make every
