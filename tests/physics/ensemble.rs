@@ -203,8 +203,8 @@ fn a_failing_point_does_not_stop_the_others() {
 
 /// The probes of a point in an ensemble (wall forces, stress field, ψ6) are sampled, and its
 /// settle condition checked, inside the group's advances: the points' threads are woken only
-/// at a met condition, a stage end or the longest batch (2 000 steps on the CPU, 20 000 on a
-/// GPU), far fewer times than the group advances (616 advances in 77 batches on the CPU), and
+/// at a met condition, a stage end or the longest batch (2 000 steps on the CPU, 20 000 to
+/// 200 000 on a GPU), far fewer times than the group advances (616 advances in 77 batches on the CPU), and
 /// the samples are those of the point alone (`ensemble_points_end_as_they_end_alone`). The
 /// longest batches end at the same steps for every point (multiples of it in the run's steps,
 /// not in each stage's): 91 batches when each point counted them from its own stage start.
