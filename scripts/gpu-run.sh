@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -378,6 +378,47 @@ for what in "$@"; do
       grep -hE "particle-steps" "$w/ab27i.log" | cut -c1-160
       rm -f "$w"/state-*.json
       tar czf "$out/issue27i.tgz" -C "$out" issue27i && rm -rf "$w" ;;
+    issue27j)
+      # For the next lease, at most ISSUE27_SECONDS (default 480): the physics suite and
+      # silo_cuda's GPU tests with one kernel a step and 4 threads a grain (SILO_CUDA_FUSED=1:
+      # dem_step_fused_l4, never run on a card before); one kernel against two at 4 000, 8 000
+      # and 16 000 grains with 4 threads a grain; the bare rate of one 96 000-grain silo against
+      # 24 silos (issue27i); the campaign by this silo and by .gpu/silo-old (tables compared, both
+      # timing lines: the 2 s batches). Returned as $OUT/issue27j.tgz.
+      w="$out/issue27j"; mkdir -p "$w"
+      B=./.gpu/gpu-bench
+      lease ${ISSUE27_SECONDS:-480}
+      t0=$(date +%s)
+      SILO_CUDA_FUSED=1 SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 > "$w/tests-fused-l4.log" 2>&1 & p1=$!
+      SILO_CUDA_FUSED=1 timeout $(bound 240) ./.gpu/silo_cuda-lib --test-threads 4 > "$w/tests-lib-fused-l4.log" 2>&1 & p2=$!
+      wait $p1; check "issue27j physics (fused, 4 threads a grain)"
+      wait $p2; check "issue27j silo_cuda lib (fused, 4 threads a grain)"
+      echo "suites at once: $(( $(date +%s) - t0 )) s" | tee "$w/suites.txt"
+      for f in tests-fused-l4 tests-lib-fused-l4; do echo "$f: $(grep -E '^test result' "$w/$f.log" | tail -1)"; grep -E "FAILED|panicked" "$w/$f.log" | head -4; done | tee -a "$w/suites.txt"
+      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27j settle"; }
+      if [ -f "$w/state-4000.json" ]; then
+        for c in "1 20000" "2 20000" "4 10000"; do
+          set -- $c
+          enough 20 || continue
+          timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_FUSED=auto,1 >> "$w/ab-fused-l4.json" 2>> "$w/ab-fused-l4.log"; check "issue27j --ab fused x$1"
+        done
+        grep -hE "^ab .* round 3" "$w/ab-fused-l4.log" | cut -c1-150
+        for r in 1 2 3; do
+          for how in "--tile 24" "--copies 24"; do
+            enough 15 || continue
+            printf '{"how":"%s","round":%d,"run":' "$how" $r >> "$w/ab-bare.json"
+            timeout $(bound 40) $B --grains 4000 --width 20 --steps 5000 $how --relax 20000 --state "$w/state-4000.json" >> "$w/ab-bare.json" 2>> "$w/ab-bare.log"; check "issue27j $how"
+            echo "}" >> "$w/ab-bare.json"
+          done
+        done
+        grep -hE "particle-steps" "$w/ab-bare.log" | cut -c1-160
+      fi
+      if enough 150; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 160) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27j campaign"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-400
+      fi
+      rm -rf "$w/camp" "$w"/state-*.json
+      tar czf "$out/issue27j.tgz" -C "$out" issue27j && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
