@@ -34,6 +34,33 @@ ab_old_new() {
   done
   grep -hE "particle-steps" "$d/$name.log" | cut -c1-160 | tail -4
 }
+# suites TAG [VAR=VALUE…]: the physics suite (CUDA against the CPU) and silo_cuda's own GPU tests
+# at once on the card, under those variables, into $w/testsTAG.log and $w/tests-libTAG.log; the
+# summary appended to $w/suites.txt.
+suites() {
+  local tag=$1 t0 p1 p2 f; shift
+  t0=$(date +%s)
+  env "$@" SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 > "$w/tests$tag.log" 2>&1 & p1=$!
+  env "$@" timeout $(bound 240) ./.gpu/silo_cuda-lib --test-threads 4 > "$w/tests-lib$tag.log" 2>&1 & p2=$!
+  wait $p1; check "physics$tag $*"
+  wait $p2; check "silo_cuda lib$tag $*"
+  echo "suites at once ($*): $(( $(date +%s) - t0 )) s" | tee -a "$w/suites.txt"
+  for f in tests$tag tests-lib$tag; do echo "$f: $(grep -E '^test result' "$w/$f.log" | tail -1)"; grep -E "FAILED|panicked" "$w/$f.log" | head -4; done | tee -a "$w/suites.txt"
+}
+# bare_rate NAME: one 96 000-grain silo (24 settled 4 000-grain columns, $w/state-4000.json, side
+# by side in one silo) against 24 silos of them, alternated three rounds, into $w/NAME.json/.log.
+bare_rate() {
+  local r how
+  for r in 1 2 3; do
+    for how in "--tile 24" "--copies 24"; do
+      enough 15 || continue
+      printf '{"how":"%s","round":%d,"run":' "$how" $r >> "$w/$1.json"
+      timeout $(bound 40) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 5000 $how --relax 20000 --state "$w/state-4000.json" >> "$w/$1.json" 2>> "$w/$1.log"; check "$1 $how"
+      echo "}" >> "$w/$1.json"
+    done
+  done
+  grep -hE "particle-steps" "$w/$1.log" | cut -c1-160
+}
 nvidia-smi -L | tee "$out/device.txt"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv >> "$out/device.txt"
 for what in "$@"; do
@@ -321,13 +348,7 @@ for what in "$@"; do
       w="$out/issue27h"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-420}
-      t0=$(date +%s)
-      SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 > "$w/tests.log" 2>&1 & p1=$!
-      timeout $(bound 240) ./.gpu/silo_cuda-lib --test-threads 4 > "$w/tests-lib.log" 2>&1 & p2=$!
-      wait $p1; check "issue27h physics (defaults)"
-      wait $p2; check "issue27h silo_cuda lib (defaults)"
-      echo "suites at once: $(( $(date +%s) - t0 )) s" | tee "$w/suites.txt"
-      for f in tests tests-lib; do echo "$f: $(grep -E '^test result' "$w/$f.log" | tail -1)"; grep -E "FAILED|panicked" "$w/$f.log" | head -4; done | tee -a "$w/suites.txt"
+      suites ""
       enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27h settle"; }
       if [ -f "$w/state-4000.json" ]; then
         enough 20 && { timeout $(bound 60) $B --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_FUSED=auto,1 >> "$w/ab-lanes.json" 2>> "$w/ab-lanes.log"; check "issue27h --ab fused"; }
@@ -367,15 +388,7 @@ for what in "$@"; do
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-120}
       timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27i settle"
-      for r in 1 2 3; do
-        for how in "--tile 24" "--copies 24"; do
-          enough 12 || continue
-          printf '{"how":"%s","round":%d,"run":' "$how" $r >> "$w/ab27i.json"
-          timeout $(bound 40) $B --grains 4000 --width 20 --steps 5000 $how --relax 20000 --state "$w/state-4000.json" >> "$w/ab27i.json" 2>> "$w/ab27i.log"; check "issue27i $how"
-          echo "}" >> "$w/ab27i.json"
-        done
-      done
-      grep -hE "particle-steps" "$w/ab27i.log" | cut -c1-160
+      bare_rate ab27i
       rm -f "$w"/state-*.json
       tar czf "$out/issue27i.tgz" -C "$out" issue27i && rm -rf "$w" ;;
     issue27j)
@@ -388,13 +401,7 @@ for what in "$@"; do
       w="$out/issue27j"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-480}
-      t0=$(date +%s)
-      SILO_CUDA_FUSED=1 SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 > "$w/tests-fused-l4.log" 2>&1 & p1=$!
-      SILO_CUDA_FUSED=1 timeout $(bound 240) ./.gpu/silo_cuda-lib --test-threads 4 > "$w/tests-lib-fused-l4.log" 2>&1 & p2=$!
-      wait $p1; check "issue27j physics (fused, 4 threads a grain)"
-      wait $p2; check "issue27j silo_cuda lib (fused, 4 threads a grain)"
-      echo "suites at once: $(( $(date +%s) - t0 )) s" | tee "$w/suites.txt"
-      for f in tests-fused-l4 tests-lib-fused-l4; do echo "$f: $(grep -E '^test result' "$w/$f.log" | tail -1)"; grep -E "FAILED|panicked" "$w/$f.log" | head -4; done | tee -a "$w/suites.txt"
+      suites -fused-l4 SILO_CUDA_FUSED=1
       enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27j settle"; }
       if [ -f "$w/state-4000.json" ]; then
         for c in "1 20000" "2 20000" "4 10000"; do
@@ -403,15 +410,7 @@ for what in "$@"; do
           timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_FUSED=auto,1 >> "$w/ab-fused-l4.json" 2>> "$w/ab-fused-l4.log"; check "issue27j --ab fused x$1"
         done
         grep -hE "^ab .* round 3" "$w/ab-fused-l4.log" | cut -c1-150
-        for r in 1 2 3; do
-          for how in "--tile 24" "--copies 24"; do
-            enough 15 || continue
-            printf '{"how":"%s","round":%d,"run":' "$how" $r >> "$w/ab-bare.json"
-            timeout $(bound 40) $B --grains 4000 --width 20 --steps 5000 $how --relax 20000 --state "$w/state-4000.json" >> "$w/ab-bare.json" 2>> "$w/ab-bare.log"; check "issue27j $how"
-            echo "}" >> "$w/ab-bare.json"
-          done
-        done
-        grep -hE "particle-steps" "$w/ab-bare.log" | cut -c1-160
+        bare_rate ab-bare
       fi
       if enough 150; then
         OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 160) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27j campaign"

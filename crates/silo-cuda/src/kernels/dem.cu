@@ -438,6 +438,32 @@ __device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int la
     out[2] = tq;
 }
 
+// The lanes of grain i's group (LANES consecutive lanes of the warp).
+template <int LANES>
+__device__ __forceinline__ unsigned group_mask() {
+    return ((1u << LANES) - 1u) << ((threadIdx.x % 32) / LANES * LANES);
+}
+
+// Step `step` of grain i by its group of LANES threads (this one is `lane`): the forces by
+// lanes_forces, the rest of the step by the first lane.
+template <int LANES>
+__device__ __forceinline__ void lanes_step_grain(const Silo& s, int n, int i, int lane, unsigned gmask, long long step,
+                                                 double dt,
+                                                 const double* pred_in, double* pred_out, double* vel, double* acc,
+                                                 double* theta, const double* inv_mass, const double* inv_inertia,
+                                                 const double* ref_pos, const unsigned* ids, const unsigned* len,
+                                                 double* zeta, double* wall_zeta, int* cell_count_out,
+                                                 int* cell_items_out, int* rebuild_flag, int* errors, bool record,
+                                                 bool bin, double* slot_force, double* wall_force) {
+    const double base_z = base_height(s, step, dt);
+    double f[3];
+    lanes_forces<LANES>(s, n, i, lane, gmask, pred_in, ids, len, zeta, wall_zeta, base_z, dt, record, slot_force,
+                        wall_force, f);
+    if (lane != 0) return;
+    finish_grain<false>(s, i, step, dt, f, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
+                        cell_count_out, cell_items_out, rebuild_flag, errors, bin);
+}
+
 // dem_step with LANES threads per grain (SILO_CUDA_LANES): the forces by lanes_forces, the rest
 // of the step by the group's first lane. Launched with LANES × n threads.
 template <int LANES>
@@ -457,15 +483,11 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
-    const unsigned gmask = ((1u << LANES) - 1u) << ((threadIdx.x % 32) / LANES * LANES);
+    const unsigned gmask = group_mask<LANES>();
     const long long step = *counter + k_in_batch + 1;
-    const double base_z = base_height(s, step, dt);
-    double f[3];
-    lanes_forces<LANES>(s, n, i, lane, gmask, pred_in, ids, len, zeta, wall_zeta, base_z, dt, record != 0,
-                        slot_force, wall_force, f);
-    if (lane != 0) return;
-    finish_grain<false>(s, i, step, dt, f, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
-                        cell_count_out, cell_items_out, rebuild_flag, errors, bin != 0);
+    lanes_step_grain<LANES>(s, n, i, lane, gmask, step, dt, pred_in, pred_out, vel, acc, theta, inv_mass,
+                            inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out, cell_items_out,
+                            rebuild_flag, errors, record != 0, bin != 0, slot_force, wall_force);
 }
 
 #define DEM_STEP_LANES(NAME, LANES)                                                                              \
@@ -679,7 +701,7 @@ __device__ __forceinline__ void step_fused_lanes(
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
-    const unsigned gmask = ((1u << LANES) - 1u) << ((threadIdx.x % 32) / LANES * LANES);
+    const unsigned gmask = group_mask<LANES>();
     const long long step = *counter + k_in_batch + 1;
     if (*flag != 0) {
         if (lane == 0)
@@ -687,13 +709,9 @@ __device__ __forceinline__ void step_fused_lanes(
                                errors);
         __syncwarp(gmask);
     }
-    const double base_z = base_height(s, step, dt);
-    double f[3];
-    lanes_forces<LANES>(s, n, i, lane, gmask, pred_in, ids, len, zeta, wall_zeta, base_z, dt, record != 0,
-                        slot_force, wall_force, f);
-    if (lane != 0) return;
-    finish_grain<false>(s, i, step, dt, f, pred_in, pred_out, vel, acc, theta, inv_mass, inv_inertia, ref_pos,
-                        cell_count_out, cell_items_out, flag_out, errors, true);
+    lanes_step_grain<LANES>(s, n, i, lane, gmask, step, dt, pred_in, pred_out, vel, acc, theta, inv_mass,
+                            inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out, cell_items_out,
+                            flag_out, errors, record != 0, true, slot_force, wall_force);
 }
 
 #define DEM_STEP_FUSED_LANES(NAME, LANES)                                                                        \
