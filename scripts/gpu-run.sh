@@ -396,8 +396,9 @@ for what in "$@"; do
       # silo_cuda's GPU tests with one kernel a step and 4 threads a grain (SILO_CUDA_FUSED=1:
       # dem_step_fused_l4, never run on a card before); one kernel against two at 4 000, 8 000
       # and 16 000 grains with 4 threads a grain; the bare rate of one 96 000-grain silo against
-      # 24 silos (issue27i); the campaign by this silo and by .gpu/silo-old (tables compared, both
-      # timing lines: the 2 s batches). Returned as $OUT/issue27j.tgz.
+      # 24 silos (issue27i); the large systems' path at 96 000 grains; the campaign by this silo
+      # and by .gpu/silo-old (tables compared, both timing lines: the 2 s batches). Returned as
+      # $OUT/issue27j.tgz.
       w="$out/issue27j"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-480}
@@ -411,6 +412,11 @@ for what in "$@"; do
         done
         grep -hE "^ab .* round 3" "$w/ab-fused-l4.log" | cut -c1-150
         bare_rate ab-bare
+        # The large systems' path (lazy binning, 80 registers, vector gathers) at the campaign's
+        # size, where only its parts were timed one by one: against the defaults (auto).
+        enough 40 && { timeout $(bound 90) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab SILO_CUDA_BIN=auto,due >> "$w/ab-large-96000.json" 2>> "$w/ab-large-96000.log"; check "issue27j --ab bin (auto)"; }
+        enough 40 && { SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector timeout $(bound 90) $B --grains 4000 --width 20 --steps 5000 --copies 24 --state "$w/state-4000.json" --ab SILO_CUDA_BIN=every,due >> "$w/ab-large-96000.json" 2>> "$w/ab-large-96000.log"; check "issue27j --ab bin (large path)"; }
+        grep -hE "^ab .* round 3" "$w/ab-large-96000.log" | cut -c1-180
       fi
       if enough 150; then
         OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 160) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27j campaign"
