@@ -20,6 +20,15 @@ struct OnGpu {
     psi6: Option<CudaSlice<f64>>,
 }
 
+/// The list slots some grain uses, of lists of lengths `len`: only those are copied back.
+fn used_slots(len: &[u32]) -> usize {
+    len.iter()
+        .map(|&l| l as usize)
+        .max()
+        .unwrap_or(0)
+        .min(SLOTS)
+}
+
 /// A launched stress field: its output (σxx, σxz, σzx, σzz planes) and shape.
 struct StressLaunched {
     out: CudaSlice<f64>,
@@ -85,13 +94,7 @@ impl CudaEnsemble {
             self.rows_dtoh(&self.inertia, &r, 1)?,
         );
         let len = self.rows_dtoh(&self.len, &r, 1)?;
-        // Only the slots some grain of the silo uses.
-        let used = len
-            .iter()
-            .map(|&l| l as usize)
-            .max()
-            .unwrap_or(0)
-            .min(SLOTS);
+        let used = used_slots(&len);
         let ids = self.planes_dtoh(&self.ids, &r, used, 1)?;
         let zeta = self.planes_dtoh(&self.zeta, &r, used, 1)?;
         let wall = self.planes_dtoh(&self.wall_zeta, &r, 3, 1)?;
@@ -495,12 +498,7 @@ impl CudaEnsemble {
         let g0 = r.start;
         let cur = self.rows_dtoh(self.current(), &r, 6)?;
         let len_r = self.rows_dtoh(&self.len, &r, 1)?;
-        let used = len_r
-            .iter()
-            .map(|&l| l as usize)
-            .max()
-            .unwrap_or(0)
-            .min(SLOTS);
+        let used = used_slots(&len_r);
         let ids_r = self.planes_dtoh(&self.ids, &r, used, 1)?;
         let sf_r = self.planes_dtoh(&self.slot_force, &r, used, 2)?;
         let wf_r = self.planes_dtoh(&self.wall_force, &r, 3, 2)?;
