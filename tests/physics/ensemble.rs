@@ -174,15 +174,14 @@ fn a_failing_point_does_not_stop_the_others() {
             results[1].0.samples, sink.samples,
             "{kind}: the failing point's samples"
         );
-        // The CPU stops at the step of the failure, so its message is the same; a GPU finds an
-        // escaped grain at a list rebuild and reports a step kept in one word for every kind of
-        // error in the batch, and where the grain is at the batch's end, both of which depend
-        // on where the batches end: there only the grain and the kind of failure must agree.
+        // The CPU stops at the step of the failure, so its message is the same. A GPU keeps
+        // each silo's earliest error of each kind (its step, and the lowest grain at it), so
+        // the kind, the grain and the step agree however the batches fell; only where an
+        // escaped grain is now depends on where the batch ended (the message's parenthesis).
         if kind == "cpu" {
             assert_eq!(err.to_string(), alone_err.to_string(), "{kind}: its error");
         } else {
-            let head =
-                |e: &silo_dem::DemError| e.to_string().split(" at step").next().map(str::to_owned);
+            let head = |e: &silo_dem::DemError| e.to_string().split(" (").next().map(str::to_owned);
             assert_eq!(
                 head(err),
                 head(&alone_err),

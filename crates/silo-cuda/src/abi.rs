@@ -40,8 +40,9 @@ pub(crate) struct SiloParams {
     pub(crate) active: i32,
     /// The Coulomb-cap rule, `silo_plan::CapRule::code()`.
     pub(crate) cap: i32,
-    /// Explicit padding to the 8-byte alignment (always 0).
-    pub(crate) pad: i32,
+    /// The silo's index in its ensemble: its error records are the kernels' `errors` words
+    /// `ERR_KINDS * index ..` (and the field pads the struct to its 8-byte alignment).
+    pub(crate) index: i32,
 }
 
 // SAFETY: SiloParams is #[repr(C)], Copy, made of plain numbers, and matches `struct Silo` in

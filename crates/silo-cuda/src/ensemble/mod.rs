@@ -25,7 +25,10 @@ const GRAPH_STEPS: usize = 100;
 /// buffers (period 2) and the cell grids (period 3) are back where they started.
 const FUSED_GRAPH_STEPS: usize = 96;
 const BLOCK: u32 = 128;
-const NO_ERROR: i32 = i32::MAX;
+/// Error record words a silo, one a kind (dem.cu's ERR_KINDS: non-finite, neighbour overflow,
+/// cell overflow, escaped, too fast), and a clear word.
+const ERR_KINDS: usize = 5;
+const ERROR_CLEAR: u64 = u64::MAX;
 /// The captured step graph, movable to another thread.
 struct SendGraph(CudaGraph);
 
@@ -122,7 +125,8 @@ pub struct CudaEnsemble {
     barrier: CudaSlice<u32>,
     /// Launch shape of the cooperative kernel, when it steps this ensemble (see [`Stepping`]).
     coop: Option<LaunchConfig>,
-    errors: CudaSlice<i32>,
+    /// Error records, [`ERR_KINDS`] words a silo (see dem.cu and [`step::first_errors`]).
+    errors: CudaSlice<u64>,
     counter: CudaSlice<i64>,
     slot_force: CudaSlice<f64>,
     wall_force: CudaSlice<f64>,

@@ -5,8 +5,8 @@
 //! `auto` chooses by the system's size (grains of all silos): up to [`AHEAD_UP_TO`] a step is
 //! latency-bound (gathers loaded ahead); above [`LARGE_ABOVE`] bandwidth-bound (vector gathers,
 //! lazy binning, the register cap [`LARGE_MAXREG`]); up to [`LANES_UP_TO`] [`AUTO_LANES`]
-//! threads a grain (two kernels a step); one kernel a step up to [`FUSED_UP_TO`] where a
-//! thread a grain is asked for.
+//! threads a grain in one kernel a step ([`FUSED_LANES_UP_TO`]); one kernel a step up to
+//! [`FUSED_UP_TO`] where a thread a grain is asked for.
 //! Where a variable is unset, its default is what has passed the GPU physics tests on a card
 //! and measured faster there (the `*_DEFAULT` constants below): auto, except the cooperative
 //! kernel. docs/performance.md has the measurements behind each.
@@ -141,8 +141,10 @@ const COOP_DEFAULT: Switch = Switch::Off;
 /// than the launch it saves once the card is full). Between them it was not measured.
 pub(super) const FUSED_UP_TO: usize = 8_192;
 /// The setting used where SILO_CUDA_FUSED is unset: one kernel a step up to [`FUSED_UP_TO`]
-/// grains where a thread a grain is asked for (SILO_CUDA_LANES=1; [`fused_wanted`]; the
-/// physics suite passed on it with SILO_CUDA_FUSED=1 on an H200, 2026-12-24).
+/// grains with a thread a grain and up to [`FUSED_LANES_UP_TO`] with several
+/// ([`fused_wanted`]). The physics suite passed with SILO_CUDA_FUSED=1 on an H200, 2026-12-24,
+/// with a thread a grain, and with 4 threads a grain once errors were kept per silo (the
+/// failing-point test had told the error of a later step: scripts/gpu-run.sh issue27l).
 const FUSED_DEFAULT: Switch = Switch::Auto { up_to: FUSED_UP_TO };
 /// The settings used where SILO_CUDA_BIN, SILO_CUDA_MAXREG and SILO_CUDA_GATHER are unset:
 /// auto — gathers ahead up to [`AHEAD_UP_TO`] grains, scalar above, and the large systems' path
@@ -190,7 +192,7 @@ pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
         FUSED_DEFAULT,
         FUSED_UP_TO,
         &format!(
-            "0 (two kernels a step), 1 (one kernel a step, dem_step_fused) or auto (one kernel a step up to {FUSED_UP_TO} grains)"
+            "0 (two kernels a step), 1 (one kernel a step, dem_step_fused and its lanes variants) or auto (one kernel a step up to {FUSED_UP_TO} grains with a thread a grain, {FUSED_LANES_UP_TO} with several)"
         ),
     )
 }
@@ -306,15 +308,24 @@ pub(super) fn lanes_setting(v: Option<&str>) -> std::result::Result<LanesSetting
     }
 }
 
+/// Largest system (grains, all silos) stepped by one kernel a step with several threads a grain
+/// (`dem_step_fused_l2`/`_l4`) under SILO_CUDA_FUSED=auto. An NVIDIA H200, 2026-12-24, 4 threads
+/// a grain, best of three alternated on the same settled state (spreads ≤ 0.3 %), one kernel a
+/// step against two: 4 000 grains 5.071 against 5.722 µs a step, 8 000 5.357 against 6.012,
+/// 16 000 6.141 against 7.056, kinetic energies equal to the last digit. Above it a grain has
+/// one thread ([`LANES_UP_TO`]).
+pub(super) const FUSED_LANES_UP_TO: usize = LANES_UP_TO;
+
 /// Whether an ensemble of `grains` takes one kernel a step, under SILO_CUDA_FUSED's `fused`
-/// and with `lanes` threads a grain: where both auto choices want a small system, several
-/// threads a grain with two kernels a step (measured faster than one kernel a step with one
-/// thread) win; SILO_CUDA_FUSED=1 takes one kernel a step with `lanes` threads a grain
-/// (`dem_step_fused_l2`/`_l4` for 2 and 4: never run on a card yet).
+/// and with `lanes` threads a grain: auto takes it up to [`FUSED_UP_TO`] grains with one thread
+/// a grain and up to [`FUSED_LANES_UP_TO`] with several; 1 always (with `lanes` threads a
+/// grain), 0 never.
 pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
     match fused {
         Switch::On => true,
-        _ => lanes == 1 && fused.wanted(grains),
+        Switch::Off => false,
+        Switch::Auto { .. } if lanes > 1 => grains <= FUSED_LANES_UP_TO,
+        Switch::Auto { .. } => fused.wanted(grains),
     }
 }
 
@@ -408,8 +419,10 @@ mod tests {
         assert_eq!(LanesSetting::Auto.lanes(4000), AUTO_LANES);
         assert_eq!(LanesSetting::Auto.lanes(LANES_UP_TO + 1), 1);
         assert_eq!(LanesSetting::Fixed(2).lanes(1_000_000), 2);
-        // Small systems: several threads a grain unless one kernel a step is asked for.
-        assert!(!fused_wanted(fused_auto, AUTO_LANES, 4000));
+        // Small systems: one kernel a step, with several threads a grain up to their bound.
+        assert!(fused_wanted(fused_auto, AUTO_LANES, 4000));
+        assert!(fused_wanted(fused_auto, AUTO_LANES, FUSED_LANES_UP_TO));
+        assert!(!fused_wanted(fused_auto, 2, FUSED_LANES_UP_TO + 1));
         assert!(fused_wanted(fused_auto, 1, 4000));
         assert!(fused_wanted(Switch::On, AUTO_LANES, 4000));
         assert!(!fused_wanted(fused_auto, 1, FUSED_UP_TO + 1));

@@ -20,6 +20,7 @@ impl CudaEnsemble {
         b.arg(&n)
             .arg(&self.d_params)
             .arg(&self.silo_of)
+            .arg(&self.counter)
             .arg(&self.pred[p]);
         b.arg(&self.cell_count[p])
             .arg(&self.cell_items[p])
@@ -134,6 +135,8 @@ impl CudaEnsemble {
             b.arg(&n)
                 .arg(&self.d_params)
                 .arg(&self.silo_of)
+                .arg(&self.counter)
+                .arg(&k_in_batch)
                 .arg(&self.pred[q])
                 .arg(&self.flags[q])
                 .arg(&self.cell_count[q])
@@ -356,105 +359,84 @@ impl CudaEnsemble {
     }
 
     pub(super) fn check_errors(&mut self) -> Result<()> {
-        match self.take_error()? {
-            Some((_, e)) => Err(e),
+        // The earliest of the silos' errors (the lowest silo at a tie).
+        let first = self
+            .take_errors()?
+            .into_iter()
+            .min_by_key(|(silo, step, _)| (*step, *silo));
+        match first {
+            Some((_, _, e)) => Err(e),
             None => Ok(()),
         }
     }
 
-    /// Reads the error slots; the first error found (with its silo) is returned and the slots
-    /// are cleared, so that the other silos can go on.
-    pub(super) fn take_error(&mut self) -> Result<Option<(usize, DemError)>> {
-        let e = self.stream.clone_dtoh(&self.errors).map_err(gpu_err)?;
-        let step = e[4] as u64;
-        let mut found = None;
-        if e[0] != NO_ERROR {
-            found = Some((
-                e[0],
-                DemError::NonFinite {
-                    step,
-                    grain: self.local(e[0]),
+    /// Reads the error records: every silo with an error, in silo order, with the step and the
+    /// error of its first ([`first_errors`]); the records are cleared, so that the other silos
+    /// can go on.
+    pub(super) fn take_errors(&mut self) -> Result<Vec<(usize, u64, DemError)>> {
+        let words = self.stream.clone_dtoh(&self.errors).map_err(gpu_err)?;
+        let found = first_errors(&words);
+        if found.is_empty() {
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::with_capacity(found.len());
+        for f in found {
+            let grain = self.local(f.grain as i32);
+            let err = match f.kind {
+                ErrorKind::NonFinite => DemError::NonFinite {
+                    step: f.step,
+                    grain,
                     what: "a non-finite force or position".into(),
                 },
-            ));
-        } else if e[3] != NO_ERROR {
-            // Where the grain is now (it was caught at `step`, the batch went on).
-            let g = e[3].max(0) as usize;
-            let at = if g < self.n {
-                self.stream
-                    .clone_dtoh(&self.current().slice(6 * g..6 * g + 2))
-                    .unwrap_or_else(|_| vec![f64::NAN; 2])
-            } else {
-                vec![f64::NAN; 2]
-            };
-            found = Some((
-                e[3],
-                DemError::Escaped {
-                    step,
-                    grain: self.local(e[3]),
-                    x: at[0],
-                    z: at[1],
-                },
-            ));
-        } else if e[1] != NO_ERROR {
-            found = Some((
-                e[1],
-                DemError::NeighborOverflow {
-                    step,
-                    grain: self.local(e[1]),
+                ErrorKind::Escaped => {
+                    // Where the grain is now (it was caught at `step`; the batch went on).
+                    let g = f.grain;
+                    let at = if g < self.n {
+                        self.stream
+                            .clone_dtoh(&self.current().slice(6 * g..6 * g + 2))
+                            .unwrap_or_else(|_| vec![f64::NAN; 2])
+                    } else {
+                        vec![f64::NAN; 2]
+                    };
+                    DemError::Escaped {
+                        step: f.step,
+                        grain,
+                        x: at[0],
+                        z: at[1],
+                    }
+                }
+                ErrorKind::Neighbours => DemError::NeighborOverflow {
+                    step: f.step,
+                    grain,
                     count: SLOTS + 1,
                     max: SLOTS,
                 },
-            ));
-        } else if e[5] != NO_ERROR {
-            let silo = self.silo_of(e[5]);
-            found = Some((
-                e[5],
-                DemError::TooFast {
-                    step,
-                    grain: self.local(e[5]),
-                    skin: self.models[silo].skin,
+                ErrorKind::TooFast => DemError::TooFast {
+                    step: f.step,
+                    grain,
+                    skin: self.models[f.silo].skin,
                 },
-            ));
-        } else if e[2] != NO_ERROR {
-            found = Some((
-                e[2],
-                DemError::CellOverflow {
-                    step,
-                    grain: self.local(e[2]),
+                ErrorKind::Cell => DemError::CellOverflow {
+                    step: f.step,
+                    grain,
                     cap: CELL_CAP,
                 },
-            ));
+            };
+            out.push((f.silo, f.step, err));
         }
-        let Some((g, err)) = found else {
-            return Ok(None);
-        };
         self.stream
-            .memcpy_htod(
-                &[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR],
-                &mut self.errors,
-            )
+            .memcpy_htod(&vec![ERROR_CLEAR; words.len()], &mut self.errors)
             .map_err(gpu_err)?;
-        Ok(Some((self.silo_of(g), err)))
-    }
-
-    /// The silo of a global grain index.
-    pub(super) fn silo_of(&self, g: i32) -> usize {
-        let g = g.max(0) as usize;
-        self.params
-            .iter()
-            .rposition(|p| p.grain0 as usize <= g)
-            .unwrap_or(0)
+        Ok(out)
     }
 
     /// Advances every active silo by `steps`; a silo whose grains failed is switched off and
     /// returned with its error, the others go on.
     pub fn advance_group(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
         self.advance_steps(steps)?;
-        // One error slot per kind: a second silo failing in the same batch shows at its
-        // next step (its state stays non-finite, escaped or overlapping).
+        // Each silo keeps its own error records: every silo that failed in the batch is told.
         let mut failed = Vec::new();
-        if let Some((silo, e)) = self.take_error()? {
+        for (silo, _, e) in self.take_errors()? {
             self.deactivate(silo)?;
             failed.push((silo, e));
         }
@@ -504,6 +486,70 @@ impl CudaEnsemble {
 /// rebuild, binned into by the step, cleared for the next step).
 pub(super) fn fused_grids(rot: usize) -> (usize, usize, usize) {
     (rot % 3, (rot + 1) % 3, (rot + 2) % 3)
+}
+
+/// The kinds of error the kernels record, in their record's order (dem.cu's ERR_*).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum ErrorKind {
+    NonFinite,
+    Neighbours,
+    Cell,
+    Escaped,
+    TooFast,
+}
+
+/// Which of a silo's errors is told when several kinds share its earliest step: the CPU's
+/// order of checks (a non-finite state, an escape, a full list, too fast a grain), then the
+/// GPU's own full cell.
+const ERROR_PRIORITY: [ErrorKind; ERR_KINDS] = [
+    ErrorKind::NonFinite,
+    ErrorKind::Escaped,
+    ErrorKind::Neighbours,
+    ErrorKind::TooFast,
+    ErrorKind::Cell,
+];
+
+/// A silo's first error, decoded from its records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct FirstError {
+    pub(super) silo: usize,
+    pub(super) kind: ErrorKind,
+    pub(super) step: u64,
+    /// The grain (index over the whole ensemble).
+    pub(super) grain: usize,
+}
+
+/// Decodes the kernels' error records ([`ERR_KINDS`] words a silo, each `step << 32 | grain`
+/// of the earliest error of its kind, [`ERROR_CLEAR`] when none): for every silo with an error,
+/// in silo order, the kind with the earliest step ([`ERROR_PRIORITY`] at a tie) and the lowest
+/// grain at that step.
+pub(super) fn first_errors(words: &[u64]) -> Vec<FirstError> {
+    let kind_at = |k: usize| match k {
+        0 => ErrorKind::NonFinite,
+        1 => ErrorKind::Neighbours,
+        2 => ErrorKind::Cell,
+        3 => ErrorKind::Escaped,
+        _ => ErrorKind::TooFast,
+    };
+    words
+        .chunks(ERR_KINDS)
+        .enumerate()
+        .filter_map(|(silo, rec)| {
+            rec.iter()
+                .enumerate()
+                .filter(|(_, w)| **w != ERROR_CLEAR)
+                .min_by_key(|(k, w)| {
+                    let rank = ERROR_PRIORITY.iter().position(|p| *p == kind_at(*k));
+                    (**w >> 32, rank)
+                })
+                .map(|(k, w)| FirstError {
+                    silo,
+                    kind: kind_at(k),
+                    step: w >> 32,
+                    grain: (w & 0xffff_ffff) as usize,
+                })
+        })
+        .collect()
 }
 
 /// Where the cooperative kernel leaves the cell grids of a launch of `steps` steps begun at
@@ -658,6 +704,57 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn each_silo_tells_its_earliest_error_whatever_came_after() {
+        let w = |step: u64, grain: u64| step << 32 | grain;
+        let c = ERROR_CLEAR;
+        // Silo 0: an escape of grain 60 at step 120 821, then one of grain 37 at 120 844
+        // (kept apart by the 64-bit minimum: the earlier step wins, not the lower grain), and
+        // a full cell later still. Silo 1: nothing. Silo 2: a non-finite grain and a full list
+        // at one step (the non-finite state is told, as on the CPU); a full cell earlier.
+        let escaped = w(120_821, 60).min(w(120_844, 37));
+        let words = [
+            c,
+            c,
+            w(121_000, 5),
+            escaped,
+            c,
+            c,
+            c,
+            c,
+            c,
+            c,
+            w(9, 300),
+            w(9, 301),
+            c,
+            c,
+            c,
+        ];
+        let found = first_errors(&words);
+        assert_eq!(
+            found,
+            [
+                FirstError {
+                    silo: 0,
+                    kind: ErrorKind::Escaped,
+                    step: 120_821,
+                    grain: 60
+                },
+                FirstError {
+                    silo: 2,
+                    kind: ErrorKind::NonFinite,
+                    step: 9,
+                    grain: 300
+                },
+            ]
+        );
+        let mut late = words;
+        late[12] = w(8, 302); // a full cell before: the earliest step is told
+        assert_eq!(first_errors(&late)[1].kind, ErrorKind::Cell);
+        assert_eq!(first_errors(&late)[1].step, 8);
+        assert!(first_errors(&[c; 10]).is_empty());
     }
 
     #[test]

@@ -127,7 +127,7 @@ impl CudaEnsemble {
                 count: g.len() as i32,
                 active: 1,
                 cap: m.law.cap.code(),
-                pad: 0,
+                index: si as i32,
             });
             cells += nx * nz;
             silo_of.extend(std::iter::repeat_n(si as i32, g.len()));
@@ -203,7 +203,7 @@ impl CudaEnsemble {
             barrier: st.alloc_zeros::<u32>(2).map_err(gpu_err)?,
             coop: None,
             errors: st
-                .clone_htod(&[NO_ERROR, NO_ERROR, NO_ERROR, NO_ERROR, 0, NO_ERROR])
+                .clone_htod(&vec![ERROR_CLEAR; ERR_KINDS * params.len()])
                 .map_err(gpu_err)?,
             counter: st.clone_htod(&[step as i64]).map_err(gpu_err)?,
             slot_force: zeros_f(2 * SLOTS * n)?,
@@ -237,7 +237,9 @@ impl CudaEnsemble {
         }
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
-        e.launch_build(-1)?;
+        // Labelled as the CPU labels its upload's rebuild: at the snapshot's step (dem_build
+        // labels the rebuild of batch offset k with step counter + k + 2).
+        e.launch_build(-2)?;
         // The lists are fresh: no rebuild is pending before the first step. (The fused kernel
         // starts from grid 0 too, `rot` = 0: grid 1 was cleared by the build, grid 2 never used.)
         e.stream

@@ -27,7 +27,7 @@ struct Silo {
     double cell_w, cell_h, z_lo, skin, half_skin2;
     long long base_step0;
     int nx, nz, cell0, grain0, count, active;  // active = 0: the silo is no longer stepped
-    int cap, pad;                              // cap: silo_plan::CapRule::code(); pad: 0
+    int cap, index;                            // cap: silo_plan::CapRule::code(); index: the silo's own
 };
 static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::SiloParams differ in size");
 
@@ -50,10 +50,26 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 #define RS
 #endif
 
-// Error slots: [0] first non-finite grain, [1] neighbour overflow grain, [2] cell overflow grain,
-// [3] escaped grain, [5] grain that moved more than half the skin in one step; each INT_MAX
-// when clear. [4] step of the first error.
-#define NO_ERROR 0x7fffffff
+// Error records: ERR_KINDS words a silo (silo s's at ERR_KINDS * s.index), one a kind of error.
+// Each holds, of the errors of its kind in its silo, the earliest step and at that step the
+// lowest grain, as one 64-bit word (step << 32 | grain: one atomicMin keeps both); all ones when
+// clear. Every error is labelled with the step of the launch that finds it (a rebuild at the
+// start of step S, like the CPU's, with S), so a batch of steps S0 … S1 has found every error of
+// those steps when it ends, and what is reported does not depend on where batches end.
+typedef unsigned long long ErrorWord;
+#define ERR_KINDS 5
+#define ERR_NON_FINITE 0
+#define ERR_NEIGHBOURS 1
+#define ERR_CELL 2
+#define ERR_ESCAPED 3
+#define ERR_TOO_FAST 4
+
+// Records an error of `kind` of grain i (of silo s) at `step` (steps past 2^32 - 1 are kept as
+// 2^32 - 1).
+__device__ __forceinline__ void report_error(ErrorWord* errors, const Silo& s, int kind, long long step, int i) {
+    const ErrorWord at = step < 0 ? 0ull : (step > 0xffffffffll ? 0xffffffffull : (ErrorWord)step);
+    atomicMin(&errors[ERR_KINDS * s.index + kind], (at << 32) | (ErrorWord)(unsigned)i);
+}
 
 // Loads of data that other blocks write within one launch (predictor rows, cell grids, flags).
 // CG = false: plain loads, for the per-step kernels (a kernel boundary orders everything).
@@ -259,13 +275,14 @@ __device__ __forceinline__ int cell_of(const Silo& s, double x, double z, int* c
     return s.cell0 + iz * s.nx + ix;
 }
 
-__device__ __forceinline__ void bin_grain(const Silo& s, int i, double x, double z, int* cell_count,
-                                          int* cell_items, int* errors) {
+// Bins grain i's centre (x, z) into the grid; `step` labels a full cell.
+__device__ __forceinline__ void bin_grain(const Silo& s, int i, long long step, double x, double z, int* cell_count,
+                                          int* cell_items, ErrorWord* errors) {
     int cx, cz;
     int c = cell_of(s, x, z, &cx, &cz);
     int at = atomicAdd(&cell_count[c], 1);
     if (at < CELL_CAP) cell_items[c * CELL_CAP + at] = i;
-    else atomicMin(&errors[2], i);
+    else report_error(errors, s, ERR_CELL, step, i);
 }
 
 // The rest of a step of grain i once its force and torque f are known (mirrors the end of
@@ -276,7 +293,7 @@ __device__ __forceinline__ void finish_grain(const Silo& s, int i, long long ste
                                              const double* pred_in, double* pred_out, double* vel, double* acc,
                                              double* theta, const double* inv_mass, const double* inv_inertia,
                                              const double* ref_pos, int* cell_count_out, int* cell_items_out,
-                                             int* rebuild_flag, int* errors, bool bin) {
+                                             int* rebuild_flag, ErrorWord* errors, bool bin) {
     double im = inv_mass[i];
     double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * inv_inertia[i]};
     double v[3] = {vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]};
@@ -307,10 +324,10 @@ __device__ __forceinline__ void finish_grain(const Silo& s, int i, long long ste
     if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
         if (d2 > s.half_skin2) *rebuild_flag = 1;
         double sx = x - r0, sz = z - r1;
-        if (sx * sx + sz * sz > s.half_skin2 && atomicMin(&errors[5], i) == NO_ERROR) errors[4] = (int)step;
-        if (bin) bin_grain(s, i, x, z, cell_count_out, cell_items_out, errors);
+        if (sx * sx + sz * sz > s.half_skin2) report_error(errors, s, ERR_TOO_FAST, step, i);
+        if (bin) bin_grain(s, i, step, x, z, cell_count_out, cell_items_out, errors);
     } else {
-        if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
+        report_error(errors, s, ERR_NON_FINITE, step, i);
     }
 }
 
@@ -323,7 +340,7 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
                                            double* theta, const double* inv_mass, const double* inv_inertia,
                                            const double* ref_pos, const unsigned* ids, const unsigned* len,
                                            double* zeta, double* wall_zeta, int* cell_count_out,
-                                           int* cell_items_out, int* rebuild_flag, int* errors, bool record,
+                                           int* cell_items_out, int* rebuild_flag, ErrorWord* errors, bool record,
                                            bool bin, double* slot_force, double* wall_force) {
     double base_z = base_height(s, step, dt);
     double f[3];
@@ -453,7 +470,7 @@ __device__ __forceinline__ void lanes_step_grain(const Silo& s, int n, int i, in
                                                  double* theta, const double* inv_mass, const double* inv_inertia,
                                                  const double* ref_pos, const unsigned* ids, const unsigned* len,
                                                  double* zeta, double* wall_zeta, int* cell_count_out,
-                                                 int* cell_items_out, int* rebuild_flag, int* errors, bool record,
+                                                 int* cell_items_out, int* rebuild_flag, ErrorWord* errors, bool record,
                                                  bool bin, double* slot_force, double* wall_force) {
     const double base_z = base_height(s, step, dt);
     double f[3];
@@ -474,7 +491,7 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
                                            const double* RS inv_inertia, const double* RS ref_pos,
                                            const unsigned* RS ids, const unsigned* RS len, double* RS zeta,
                                            double* RS wall_zeta, int* RS cell_count_out, int* RS cell_items_out,
-                                           int* RS rebuild_flag, int* RS errors, int record, int bin,
+                                           int* RS rebuild_flag, ErrorWord* RS errors, int record, int bin,
                                            double* RS slot_force, double* RS wall_force) {
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
     const int i = t / LANES, lane = t % LANES;
@@ -496,7 +513,7 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
         double dt, const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc,              \
         double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, const double* RS ref_pos,   \
         const unsigned* RS ids, const unsigned* RS len, double* RS zeta, double* RS wall_zeta,                 \
-        int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, int* RS errors, int record,      \
+        int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record,      \
         int bin, double* RS slot_force, double* RS wall_force) {                                               \
         step_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta,      \
                           inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out,           \
@@ -518,7 +535,7 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
                                     double* RS theta, const double* RS inv_mass, const double* RS inv_inertia,
                                     const double* RS ref_pos, const unsigned* RS ids, const unsigned* RS len,
                                     double* RS zeta, double* RS wall_zeta, int* RS cell_count_out,
-                                    int* RS cell_items_out, int* RS rebuild_flag, int* RS errors, int record, int bin,
+                                    int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record, int bin,
                                     double* RS slot_force, double* RS wall_force) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
@@ -534,25 +551,27 @@ DEM_STEP_LANES(dem_step_l2, 2)
 DEM_STEP_LANES(dem_step_l4, 4)
 
 // Bins the centres in `pred` (used after an upload).
-extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of, const double* pred,
-                                   int* cell_count, int* cell_items, int* errors) {
+extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                   const double* pred, int* cell_count, int* cell_items, ErrorWord* errors) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
-    bin_grain(s, i, pred[6 * (size_t)i], pred[6 * (size_t)i + 1], cell_count, cell_items, errors);
+    bin_grain(s, i, *counter, pred[6 * (size_t)i], pred[6 * (size_t)i + 1], cell_count, cell_items, errors);
 }
 
 // Bins the centres in `pred` when `flag` is set (lazy binning: between dem_step, which set the
 // flag, and dem_build, which reads the grid; the grid was cleared by the previous dem_build).
 // Grains with a non-finite centre are not binned (dem_step reported them).
-extern "C" __global__ void dem_bin_due(int n, const Silo* silos, const int* silo_of, const double* pred,
-                                       const int* flag, int* cell_count, int* cell_items, int* errors) {
+// `counter` + `k_in_batch` + 1 is the step that flagged the rebuild (labels a full cell).
+extern "C" __global__ void dem_bin_due(int n, const Silo* silos, const int* silo_of, const long long* counter,
+                                       int k_in_batch, const double* pred, const int* flag, int* cell_count,
+                                       int* cell_items, ErrorWord* errors) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (*flag == 0 || i >= n) return;
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
     double x = pred[6 * (size_t)i], z = pred[6 * (size_t)i + 1];
-    if (isfinite(x) && isfinite(z)) bin_grain(s, i, x, z, cell_count, cell_items, errors);
+    if (isfinite(x) && isfinite(z)) bin_grain(s, i, *counter + k_in_batch + 1, x, z, cell_count, cell_items, errors);
 }
 
 // Rebuilds grain i's Verlet list from the cells of `pred`'s centres (mirrors
@@ -562,16 +581,19 @@ template <bool CG>
 __device__ __forceinline__ void build_grain(const Silo& s, int n, int i, long long step, double dt,
                                             const double* pred, const int* cell_count, const int* cell_items,
                                             unsigned* ids, unsigned* len, double* zeta, double* ref_pos,
-                                            int* errors) {
+                                            ErrorWord* errors) {
     const double* p = pred + 6 * (size_t)i;
     double px = ldd<CG>(p), pz = ldd<CG>(p + 1), ri = ldd<CG>(p + 5);
-    double base_z = base_height(s, step, dt);
+    // The rebuild happens at the start of step `step` + 1: the escape test takes the base there,
+    // and errors are labelled with it (as silo_dem::cpu::CpuBackend::step_once does).
+    const long long at = step + 1;
+    double base_z = base_height(s, at, dt);
     if (!(isfinite(px) && isfinite(pz))) {
-        if (atomicMin(&errors[0], i) == NO_ERROR) errors[4] = (int)step;
+        report_error(errors, s, ERR_NON_FINITE, at, i);
         return;
     }
     if (px < -ri || px > s.width + ri || pz < base_z - ri) {
-        if (atomicMin(&errors[3], i) == NO_ERROR) errors[4] = (int)step;
+        report_error(errors, s, ERR_ESCAPED, at, i);
         return;
     }
     unsigned old_ids[SLOTS];
@@ -610,7 +632,7 @@ __device__ __forceinline__ void build_grain(const Silo& s, int n, int i, long lo
         }
     }
     if (count > SLOTS) {
-        if (atomicMin(&errors[1], i) == NO_ERROR) errors[4] = (int)step;
+        report_error(errors, s, ERR_NEIGHBOURS, at, i);
         count = SLOTS;
     }
     for (unsigned k = 0; k < count; ++k) {
@@ -634,7 +656,7 @@ extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, cons
                                      const double* RS pred, const int* RS cell_count, const int* RS cell_items,
                                      int* RS other_cell_count, int total_cells, const int* RS flag,
                                      int* RS other_flag, unsigned* RS ids, unsigned* RS len, double* RS zeta,
-                                     double* RS ref_pos, int* RS errors) {
+                                     double* RS ref_pos, ErrorWord* RS errors) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
     if (i == 0) *other_flag = 0;
@@ -660,7 +682,7 @@ extern "C" __global__ void STEP_REGS dem_step_fused(
     const double* RS inv_mass, const double* RS inv_inertia, double* RS ref_pos, unsigned* RS ids,
     unsigned* RS len, double* RS zeta, double* RS wall_zeta, const int* RS cell_count, const int* RS cell_items,
     const int* RS flag, int* RS cell_count_out, int* RS cell_items_out, int* RS flag_out, int* RS clear_count,
-    int* RS clear_flag, int total_cells, int* RS errors, int record, double* RS slot_force,
+    int* RS clear_flag, int total_cells, ErrorWord* RS errors, int record, double* RS slot_force,
     double* RS wall_force) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) clear_count[c] = 0;
@@ -691,7 +713,7 @@ __device__ __forceinline__ void step_fused_lanes(
     const double* RS inv_mass, const double* RS inv_inertia, double* ref_pos, unsigned* ids, unsigned* len,
     double* zeta, double* RS wall_zeta, const int* RS cell_count, const int* RS cell_items, const int* RS flag,
     int* RS cell_count_out, int* RS cell_items_out, int* RS flag_out, int* RS clear_count, int* RS clear_flag,
-    int total_cells, int* RS errors, int record, double* RS slot_force, double* RS wall_force) {
+    int total_cells, ErrorWord* RS errors, int record, double* RS slot_force, double* RS wall_force) {
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = t; c < total_cells; c += gridDim.x * blockDim.x) clear_count[c] = 0;
     if (t == 0) *clear_flag = 0;
@@ -721,7 +743,7 @@ __device__ __forceinline__ void step_fused_lanes(
         double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, double* ref_pos,            \
         unsigned* ids, unsigned* len, double* zeta, double* RS wall_zeta, const int* RS cell_count,            \
         const int* RS cell_items, const int* RS flag, int* RS cell_count_out, int* RS cell_items_out,          \
-        int* RS flag_out, int* RS clear_count, int* RS clear_flag, int total_cells, int* RS errors, int record, \
+        int* RS flag_out, int* RS clear_count, int* RS clear_flag, int total_cells, ErrorWord* RS errors, int record, \
         double* RS slot_force, double* RS wall_force) {                                                        \
         step_fused_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta, \
                                 inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count,         \
@@ -778,7 +800,7 @@ extern "C" __global__ void dem_steps_coop(int n, int steps, const Silo* silos, c
                                           const double* inv_inertia, double* ref_pos, unsigned* ids,
                                           unsigned* len, double* zeta, double* wall_zeta, int* cc0, int* ci0,
                                           int* cc1, int* ci1, int* cc2, int* ci2, int total_cells, int* f0,
-                                          int* f1, int* f2, unsigned* bar, int* errors, double* slot_force,
+                                          int* f1, int* f2, unsigned* bar, ErrorWord* errors, double* slot_force,
                                           double* wall_force) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     int threads = gridDim.x * blockDim.x;
