@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27k] [issue27l] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -402,7 +402,7 @@ for what in "$@"; do
       w="$out/issue27j"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-480}
-      # ISSUE27J_SUITES=0: without the suites (issue27k runs them).
+      # ISSUE27J_SUITES=0: without the suites (issue27l runs them on the defaults).
       [ "${ISSUE27J_SUITES:-1}" = 1 ] && suites -fused-l4 SILO_CUDA_FUSED=1
       enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27j settle"; }
       if [ -f "$w/state-4000.json" ]; then
@@ -425,40 +425,6 @@ for what in "$@"; do
       fi
       rm -rf "$w/camp" "$w"/state-*.json
       tar czf "$out/issue27j.tgz" -C "$out" issue27j && rm -rf "$w" ;;
-    issue27k)
-      # The cluster kernels (dem_steps_cluster8/16, never run on a card before) and the fused
-      # lanes kernels, at most ISSUE27_SECONDS (default 420): benches first (one cluster against
-      # the default path at 4 000, 8 000 and 16 000 grains; 8 against 16 blocks; one kernel a
-      # step against two with 4 threads a grain), then the physics suite and silo_cuda's GPU
-      # tests on each (SILO_CUDA_CLUSTER=1, SILO_CUDA_FUSED=1). Returned as $OUT/issue27k.tgz.
-      w="$out/issue27k"; mkdir -p "$w"
-      B=./.gpu/gpu-bench
-      lease ${ISSUE27_SECONDS:-420}
-      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27k settle"; }
-      if [ -f "$w/state-4000.json" ]; then
-        for c in "1 20000" "2 20000" "4 10000"; do
-          set -- $c
-          enough 20 || continue
-          timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_CLUSTER=0,1 >> "$w/ab-cluster.json" 2>> "$w/ab-cluster.log"; check "issue27k --ab cluster x$1"
-        done
-        enough 20 && { SILO_CUDA_CLUSTER=1 timeout $(bound 60) $B --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_CLUSTER_SIZE=8,16 >> "$w/ab-cluster-size.json" 2>> "$w/ab-cluster-size.log"; check "issue27k --ab cluster size"; }
-        grep -hE "^ab .* round 3|path" "$w/ab-cluster.log" "$w/ab-cluster-size.log" | cut -c1-200 | tail -12
-        for c in "1 20000" "2 20000" "4 10000"; do
-          set -- $c
-          enough 20 || continue
-          timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_FUSED=auto,1 >> "$w/ab-fused-l4.json" 2>> "$w/ab-fused-l4.log"; check "issue27k --ab fused x$1"
-        done
-        grep -hE "^ab .* round 3" "$w/ab-fused-l4.log" | cut -c1-150
-      fi
-      # The cluster's suites only where its bench ran (a hung cluster would eat the lease).
-      if grep -q "SILO_CUDA_CLUSTER=1 round 1" "$w/ab-cluster.log" 2>/dev/null; then
-        enough 100 && suites -cluster SILO_CUDA_CLUSTER=1
-      else
-        echo "the cluster bench did not run: its suites skipped" | tee -a "$w/suites.txt"
-      fi
-      enough 100 && suites -fused-l4 SILO_CUDA_FUSED=1
-      rm -f "$w"/state-*.json
-      tar czf "$out/issue27k.tgz" -C "$out" issue27k && rm -rf "$w" ;;
     issue27l)
       # For the next lease, at most ISSUE27_SECONDS (default 530), most valuable first: the physics
       # suite and silo_cuda's GPU tests on the new defaults (one kernel a step with 4 threads a
