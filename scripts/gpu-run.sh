@@ -429,7 +429,7 @@ for what in "$@"; do
       # For the next lease, at most ISSUE27_SECONDS (default 530), most valuable first: the physics
       # suite and silo_cuda's GPU tests on the new defaults (one kernel a step with 4 threads a
       # grain for small systems, errors kept per silo) and with two kernels a step
-      # (SILO_CUDA_FUSED=0, the path of 16 385 … 131 072 grains); one kernel against two at 4 000
+      # (SILO_CUDA_FUSED=0, the path of 16 385 … 81 920 grains); one kernel against two at 4 000
       # grains; the campaign by this silo and by .gpu/silo-old (tables compared; 2 s batches); the
       # bare rate of one 96 000-grain silo against 24 silos; the large systems' path at 96 000
       # grains. Returned as $OUT/issue27l.tgz.

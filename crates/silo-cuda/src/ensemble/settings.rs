@@ -19,12 +19,16 @@ use crate::kernels::Gather;
 pub(super) const COOP_MAX_GRAINS: usize = 32_768;
 /// Above this many grains (all silos) a system is "large": its centres are binned only when a
 /// rebuild is due (SILO_CUDA_BIN=auto), its step kernels capped at [`LARGE_MAXREG`] registers
-/// (SILO_CUDA_MAXREG=auto) and its gathers plain (SILO_CUDA_GATHER=auto). There the binning's
-/// atomics and scattered stores are a noticeable share of a step's memory traffic and most
-/// steps rebuild nothing, and more resident warps hide more of the gathers' latency; below it
-/// the third kernel node a step (dem_bin_due) costs more than it saves (64 000 grains on an
-/// H200: 10.72 µs lazy against 10.27–10.41 every step).
-pub(super) const LARGE_ABOVE: usize = 131_072;
+/// (SILO_CUDA_MAXREG=auto) and its gathers 16-byte vectors (SILO_CUDA_GATHER=auto). There the
+/// binning's atomics and scattered stores are a noticeable share of a step's memory traffic and
+/// most steps rebuild nothing, and more resident warps hide more of the gathers' latency; below
+/// it the third kernel node a step (dem_bin_due) costs more than it saves. Measured on an H200:
+/// 64 000 grains 10.72 µs lazy against 10.27–10.41 every step (2026-12-22); 24 silos of 4 000
+/// (96 000 grains, the campaign's size) 15.74 µs on the whole path against 17.66 on the
+/// defaults below it (lazy binning alone 17.23, 80 registers and vector gathers alone 16.22;
+/// best of three, spreads ≤ 0.6 %, equal kinetic energies; 2026-12-24). Between the two sizes
+/// nothing was measured: the bound is their middle.
+pub(super) const LARGE_ABOVE: usize = 81_920;
 /// Register cap of the step kernels of a large system (SILO_CUDA_MAXREG=auto): 1 024 000 grains
 /// on an H200, lazy binning: 163.2 µs a step uncapped, 148.0 at 96, 146.5 at 80, 168.8 at 64.
 pub(super) const LARGE_MAXREG: u32 = 80;
