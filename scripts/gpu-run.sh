@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -455,6 +455,32 @@ for what in "$@"; do
       fi
       rm -rf "$w/camp" "$w"/state-*.json
       tar czf "$out/issue27l.tgz" -C "$out" issue27l && rm -rf "$w" ;;
+    issue27m)
+      # For the next lease, at most ISSUE27_SECONDS (default 530), most valuable first: the physics
+      # suite and silo_cuda's GPU tests on the large systems' path forced on every system (lazy
+      # binning, 80 registers, vector gathers: the campaign's path since LARGE_ABOVE = 81 920, not
+      # run on a card since the per-silo error records); the campaign by this silo and by
+      # .gpu/silo-old (build 3134faf, the campaign below the large path: tables compared, both
+      # timing lines); the bare rate of one 96 000-grain silo against 24 silos (both on the large
+      # path now); 1 024 000 grains on the defaults (16 tiled 64 000-grain columns). Returned as
+      # $OUT/issue27m.tgz.
+      w="$out/issue27m"; mkdir -p "$w"
+      B=./.gpu/gpu-bench
+      lease ${ISSUE27_SECONDS:-530}
+      suites -large SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector
+      if enough 150; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27m campaign"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-400
+      fi
+      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27m settle 4000"; }
+      [ -f "$w/state-4000.json" ] && bare_rate ab-bare
+      if enough 150; then
+        timeout $(bound 120) $B --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27m settle 64000"
+        [ -f "$w/state-64000.json" ] && enough 40 && { timeout $(bound 90) $B --grains 64000 --width 80 --steps 2000 --tile 16 --relax 20000 --state "$w/state-64000.json" >> "$w/bench-1m.json" 2>> "$w/bench-1m.log"; check "issue27m 1 024 000"; }
+        grep -hE "particle-steps" "$w/bench-1m.log" | cut -c1-160
+      fi
+      rm -rf "$w/camp" "$w"/state-*.json
+      tar czf "$out/issue27m.tgz" -C "$out" issue27m && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the
