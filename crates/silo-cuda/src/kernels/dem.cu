@@ -513,8 +513,8 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
         double dt, const double* RS pred_in, double* RS pred_out, double* RS vel, double* RS acc,              \
         double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, const double* RS ref_pos,   \
         const unsigned* RS ids, const unsigned* RS len, double* RS zeta, double* RS wall_zeta,                 \
-        int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record,      \
-        int bin, double* RS slot_force, double* RS wall_force) {                                               \
+        int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors,            \
+        int record, int bin, double* RS slot_force, double* RS wall_force) {                                   \
         step_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta,      \
                           inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out,           \
                           cell_items_out, rebuild_flag, errors, record, bin, slot_force, wall_force);          \
@@ -535,8 +535,8 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
                                     double* RS theta, const double* RS inv_mass, const double* RS inv_inertia,
                                     const double* RS ref_pos, const unsigned* RS ids, const unsigned* RS len,
                                     double* RS zeta, double* RS wall_zeta, int* RS cell_count_out,
-                                    int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record, int bin,
-                                    double* RS slot_force, double* RS wall_force) {
+                                    int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record,
+                                    int bin, double* RS slot_force, double* RS wall_force) {
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
@@ -743,8 +743,8 @@ __device__ __forceinline__ void step_fused_lanes(
         double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, double* ref_pos,            \
         unsigned* ids, unsigned* len, double* zeta, double* RS wall_zeta, const int* RS cell_count,            \
         const int* RS cell_items, const int* RS flag, int* RS cell_count_out, int* RS cell_items_out,          \
-        int* RS flag_out, int* RS clear_count, int* RS clear_flag, int total_cells, ErrorWord* RS errors, int record, \
-        double* RS slot_force, double* RS wall_force) {                                                        \
+        int* RS flag_out, int* RS clear_count, int* RS clear_flag, int total_cells, ErrorWord* RS errors,      \
+        int record, double* RS slot_force, double* RS wall_force) {                                            \
         step_fused_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta, \
                                 inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count,         \
                                 cell_items, flag, cell_count_out, cell_items_out, flag_out, clear_count,       \
