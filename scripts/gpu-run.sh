@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -481,6 +481,31 @@ for what in "$@"; do
       fi
       rm -rf "$w/camp" "$w"/state-*.json
       tar czf "$out/issue27m.tgz" -C "$out" issue27m && rm -rf "$w" ;;
+    issue27n)
+      # Programmatic dependent launch of the one-kernel-a-step kernels (SILO_CUDA_PDL=1, never
+      # run on a card), at most ISSUE27_SECONDS (default 300): against the defaults at 4 000,
+      # 8 000 and 16 000 grains (kinetic energies must agree to the last digit), then the physics
+      # suite and silo_cuda's GPU tests under it. Returned as $OUT/issue27n.tgz.
+      w="$out/issue27n"; mkdir -p "$w"
+      B=./.gpu/gpu-bench
+      lease ${ISSUE27_SECONDS:-300}
+      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27n settle"; }
+      if [ -f "$w/state-4000.json" ]; then
+        for c in "1 20000" "2 20000" "4 10000"; do
+          set -- $c
+          enough 20 || continue
+          timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_PDL=0,1 >> "$w/ab-pdl.json" 2>> "$w/ab-pdl.log"; check "issue27n --ab pdl x$1"
+        done
+        grep -hE "^ab .* round 3" "$w/ab-pdl.log" | cut -c1-150
+      fi
+      # The suites only where the bench ran (a launch the driver refuses would show there first).
+      if grep -q "SILO_CUDA_PDL=1 round 1" "$w/ab-pdl.log" 2>/dev/null; then
+        enough 100 && suites -pdl SILO_CUDA_PDL=1
+      else
+        echo "the PDL bench did not run: its suites skipped" | tee -a "$w/suites.txt"
+      fi
+      rm -f "$w"/state-*.json
+      tar czf "$out/issue27n.tgz" -C "$out" issue27n && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the

@@ -65,6 +65,10 @@ pub enum Gather {
     Ahead,
 }
 
+/// Parameters of `dem_step_fused` (and of `_l2`/`_l4`), which a programmatic dependent launch
+/// passes by hand (ensemble/step.rs `launch_fused_pdl`); the PTX test checks the count.
+pub(crate) const FUSED_PARAMS: usize = 31;
+
 /// How the step kernels are built (a compilation of the module each; the arithmetic is the same
 /// in every one, only registers and the order and width of loads differ).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -73,6 +77,9 @@ pub struct Variant {
     pub maxreg: u32,
     /// How `dem_step` gathers.
     pub gather: Gather,
+    /// Whether the one-kernel-a-step kernels wait for the previous kernel of the stream
+    /// themselves (`griddepcontrol`, for programmatic dependent launch: SILO_CUDA_PDL).
+    pub pdl: bool,
 }
 
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
@@ -86,5 +93,6 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DSTEP_MAXNREG={}", v.maxreg),
         format!("-DSTEP_VECTOR={}", (v.gather != Gather::Scalar) as u32),
         format!("-DGATHER_AHEAD={}", (v.gather == Gather::Ahead) as u32),
+        format!("-DSTEP_PDL={}", v.pdl as u32),
     ]
 }

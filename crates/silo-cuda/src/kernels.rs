@@ -250,11 +250,61 @@ mod tests {
             !ptx.contains(".maxnreg"),
             "a register cap without SILO_CUDA_MAXREG"
         );
+        // The fused kernels take FUSED_PARAMS parameters (launch_fused_pdl passes them by hand).
+        for k in ["dem_step_fused", "dem_step_fused_l2", "dem_step_fused_l4"] {
+            let e = entry(k);
+            let last = crate::abi::FUSED_PARAMS - 1;
+            assert!(
+                e.contains(&format!("{k}_param_{last}"))
+                    && !e.contains(&format!("{k}_param_{}", last + 1)),
+                "{k} does not take {} parameters",
+                crate::abi::FUSED_PARAMS
+            );
+        }
+        // Programmatic dependent launch (SILO_CUDA_PDL): compiled in only when asked for; then
+        // every fused kernel waits for the previous kernel before its first memory access, and
+        // its arithmetic is unchanged.
+        assert!(
+            !ptx.contains("griddepcontrol"),
+            "griddepcontrol without SILO_CUDA_PDL"
+        );
+        let pdl = compile_ptx_with(
+            "compute_90",
+            Variant {
+                pdl: true,
+                ..Variant::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        for k in ["dem_step_fused", "dem_step_fused_l2", "dem_step_fused_l4"] {
+            let e = entry_of(&pdl, k);
+            let wait = e
+                .find("griddepcontrol.wait")
+                .unwrap_or_else(|| panic!("{k}: no wait"));
+            assert!(
+                e.contains("griddepcontrol.launch_dependents"),
+                "{k}: no trigger"
+            );
+            let first_access = ["ld.global", "st.global", "atom.global", "red.global"]
+                .iter()
+                .filter_map(|op| e.find(op))
+                .min()
+                .unwrap_or(usize::MAX);
+            assert!(wait < first_access, "{k} touches memory before it waits");
+            assert_eq!(flops(&e), flops(&entry(k)), "{k}'s arithmetic changed");
+        }
+        for k in ["dem_step", "dem_build", "dem_step_l4", "dem_counter"] {
+            assert!(
+                !entry_of(&pdl, k).contains("griddepcontrol"),
+                "{k} waits without need"
+            );
+        }
         let capped = compile_ptx_with(
             "compute_90",
             Variant {
                 maxreg: 80,
                 gather: Gather::Scalar,
+                pdl: false,
             },
         )
         .unwrap_or_else(|e| panic!("{e}"));
@@ -296,8 +346,15 @@ mod tests {
             (Gather::Vector, None),
             (Gather::Ahead, std::env::var("SILO_PTX_AHEAD_OUT").ok()),
         ] {
-            let ptx = compile_ptx_with("compute_90", Variant { maxreg: 0, gather })
-                .unwrap_or_else(|e| panic!("{e}"));
+            let ptx = compile_ptx_with(
+                "compute_90",
+                Variant {
+                    maxreg: 0,
+                    gather,
+                    pdl: false,
+                },
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
             if let Some(path) = path {
                 std::fs::write(&path, &ptx).unwrap_or_else(|e| panic!("writing {path}: {e}"));
             }

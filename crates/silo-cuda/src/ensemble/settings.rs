@@ -188,6 +188,23 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
     )
 }
 
+/// The setting used where SILO_CUDA_PDL is unset: off until programmatic dependent launch has
+/// passed the GPU tests on a card and measured faster there.
+const PDL_DEFAULT: bool = false;
+
+/// Reads SILO_CUDA_PDL's value (None: unset): whether one-kernel-a-step launches are
+/// programmatic dependent launches (the next step's blocks scheduled while the last runs).
+pub(super) fn pdl_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(PDL_DEFAULT),
+        Some("0") | Some("off") => Ok(false),
+        Some("1") | Some("on") => Ok(true),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_PDL={other}: use 0 (each step kernel launched when the last has ended) or 1 (programmatic dependent launch of the one-kernel-a-step kernels, sm_90)"
+        ))),
+    }
+}
+
 /// Reads SILO_CUDA_FUSED's value (None: unset).
 pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     switch_setting(
@@ -380,6 +397,13 @@ mod tests {
         assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);
         assert!(bin_setting(Some("lazy")).is_err());
         assert!(coop_auto.wanted(COOP_MAX_GRAINS) && !coop_auto.wanted(COOP_MAX_GRAINS + 1));
+        assert_eq!(pdl_setting(None).unwrap(), PDL_DEFAULT);
+        assert!(pdl_setting(Some(" 1")).unwrap() && !pdl_setting(Some("0")).unwrap());
+        let e = pdl_setting(Some("yes")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_PDL=yes") && e.contains("sm_90"),
+            "{e}"
+        );
         assert!(BinSetting::Auto.lazy(LARGE_ABOVE + 1) && !BinSetting::Auto.lazy(LARGE_ABOVE));
         assert!(BinSetting::Due.lazy(1) && !BinSetting::Every.lazy(usize::MAX));
         assert_eq!(maxreg_setting(None).unwrap(), MAXREG_DEFAULT);

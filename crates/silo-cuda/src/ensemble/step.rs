@@ -244,13 +244,109 @@ impl CudaEnsemble {
             .arg(&rec)
             .arg(&self.slot_force)
             .arg(&self.wall_force);
-        // SAFETY: argument list matches dem_step_fused's signature (dem_step_fused_l2 and _l4
-        // have the same); sizes as allocated in `new`; the three grids are distinct buffers;
-        // LANES × n threads for the lanes kernels.
-        unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        if self.variant.pdl {
+            drop(b);
+            self.launch_fused_pdl(f, cfg, k_in_batch, record, (g, gn, gc))?;
+        } else {
+            // SAFETY: argument list matches dem_step_fused's signature (dem_step_fused_l2 and _l4
+            // have the same); sizes as allocated in `new`; the three grids are distinct buffers;
+            // LANES × n threads for the lanes kernels.
+            unsafe { b.launch(cfg) }.map_err(gpu_err)?;
+        }
         self.parity = q;
         self.rot = gn;
         Ok(())
+    }
+
+    /// `launch_fused`'s launch as a programmatic dependent launch (SILO_CUDA_PDL=1;
+    /// `cuLaunchKernelEx` with CU_LAUNCH_ATTRIBUTE_PROGRAMMATIC_STREAM_SERIALIZATION, which
+    /// cudarc's builder cannot set): the same arguments in the same order, each in an 8-byte cell
+    /// (device pointers, ints, long longs and doubles; little-endian, so an int's bytes start its
+    /// cell), the kernel compiled with STEP_PDL (it waits for the previous kernel itself).
+    fn launch_fused_pdl(
+        &self,
+        f: &cudarc::driver::CudaFunction,
+        cfg: LaunchConfig,
+        k_in_batch: i32,
+        record: bool,
+        (g, gn, gc): (usize, usize, usize),
+    ) -> Result<()> {
+        use cudarc::driver::DevicePtr;
+        let st = &self.stream;
+        let mut cells: Vec<u64> = Vec::with_capacity(40);
+        let int = |v: i32| v as u32 as u64;
+        let p = self.parity;
+        cells.push(int(self.n as i32));
+        cells.push(self.d_params.device_ptr(st).0);
+        cells.push(self.silo_of.device_ptr(st).0);
+        cells.push(self.counter.device_ptr(st).0);
+        cells.push(int(k_in_batch));
+        cells.push(self.dt.to_bits());
+        // As push_grain_arrays: the predictors and per-grain arrays, then lists and histories.
+        for a in [
+            &self.pred[p],
+            &self.pred[1 - p],
+            &self.vel,
+            &self.acc,
+            &self.theta,
+            &self.inv_mass,
+            &self.inv_inertia,
+            &self.ref_pos,
+        ] {
+            cells.push(a.device_ptr(st).0);
+        }
+        cells.push(self.ids.device_ptr(st).0);
+        cells.push(self.len.device_ptr(st).0);
+        cells.push(self.zeta.device_ptr(st).0);
+        cells.push(self.wall_zeta.device_ptr(st).0);
+        cells.push(self.cell_count[g].device_ptr(st).0);
+        cells.push(self.cell_items[g].device_ptr(st).0);
+        cells.push(self.flags[g].device_ptr(st).0);
+        cells.push(self.cell_count[gn].device_ptr(st).0);
+        cells.push(self.cell_items[gn].device_ptr(st).0);
+        cells.push(self.flags[gn].device_ptr(st).0);
+        cells.push(self.cell_count[gc].device_ptr(st).0);
+        cells.push(self.flags[gc].device_ptr(st).0);
+        cells.push(int(self.total_cells as i32));
+        cells.push(self.errors.device_ptr(st).0);
+        cells.push(int(record as i32));
+        cells.push(self.slot_force.device_ptr(st).0);
+        cells.push(self.wall_force.device_ptr(st).0);
+        debug_assert_eq!(cells.len(), crate::abi::FUSED_PARAMS);
+        let mut params: Vec<*mut std::ffi::c_void> = cells
+            .iter_mut()
+            .map(|c| c as *mut u64 as *mut std::ffi::c_void)
+            .collect();
+        // SAFETY: the attribute union is plain data; the field set is the one the id names.
+        let mut attr: sys::CUlaunchAttribute = unsafe { std::mem::zeroed() };
+        attr.id = sys::CUlaunchAttributeID::CU_LAUNCH_ATTRIBUTE_PROGRAMMATIC_STREAM_SERIALIZATION;
+        attr.value.programmaticStreamSerializationAllowed = 1;
+        let config = sys::CUlaunchConfig {
+            gridDimX: cfg.grid_dim.0,
+            gridDimY: 1,
+            gridDimZ: 1,
+            blockDimX: cfg.block_dim.0,
+            blockDimY: 1,
+            blockDimZ: 1,
+            sharedMemBytes: 0,
+            hStream: st.cu_stream(),
+            attrs: &mut attr,
+            numAttrs: 1,
+        };
+        // SAFETY: `params` holds one pointer per parameter of dem_step_fused (dem_step_fused_l2
+        // and _l4 have the same list), each to a live cell of the parameter's size or more, in
+        // the signature's order; the buffers are those `launch_fused` passes; `cells` and `attr`
+        // outlive the call, which copies them.
+        unsafe {
+            sys::cuLaunchKernelEx(
+                &config,
+                f.cu_function(),
+                params.as_mut_ptr(),
+                std::ptr::null_mut(),
+            )
+        }
+        .result()
+        .map_err(gpu_err)
     }
 
     pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {

@@ -70,9 +70,12 @@ impl CudaEnsemble {
             lanes,
             grains,
         );
+        let pdl = pdl_setting(env("SILO_CUDA_PDL").as_deref()).map_err(gpu_err)?;
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
+            // Only the one-kernel-a-step launches are programmatic.
+            pdl: pdl && fused,
         };
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not

@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -69,6 +69,19 @@ typedef unsigned long long ErrorWord;
 __device__ __forceinline__ void report_error(ErrorWord* errors, const Silo& s, int kind, long long step, int i) {
     const ErrorWord at = step < 0 ? 0ull : (step > 0xffffffffll ? 0xffffffffull : (ErrorWord)step);
     atomicMin(&errors[ERR_KINDS * s.index + kind], (at << 32) | (ErrorWord)(unsigned)i);
+}
+
+// STEP_PDL (SILO_CUDA_PDL, -D from the Rust side): programmatic dependent launch of the
+// one-kernel-a-step kernels (sm_90). Such a launch may start while the previous kernel of the
+// stream is still running; griddepcontrol.wait holds every thread, before it touches memory, until
+// that kernel has completed and its writes are visible, and launch_dependents then lets the next
+// step's blocks be scheduled while this one runs (they wait in turn). Only when the kernels start
+// changes, never what they read: the same bits. 0: neither instruction is compiled in.
+__device__ __forceinline__ void pdl_enter() {
+#if STEP_PDL && defined(__CUDA_ARCH__) && __CUDA_ARCH__ >= 900
+    asm volatile("griddepcontrol.wait;" ::: "memory");
+    asm volatile("griddepcontrol.launch_dependents;" ::: "memory");
+#endif
 }
 
 // Loads of data that other blocks write within one launch (predictor rows, cell grids, flags).
@@ -684,6 +697,7 @@ extern "C" __global__ void STEP_REGS dem_step_fused(
     const int* RS flag, int* RS cell_count_out, int* RS cell_items_out, int* RS flag_out, int* RS clear_count,
     int* RS clear_flag, int total_cells, ErrorWord* RS errors, int record, double* RS slot_force,
     double* RS wall_force) {
+    pdl_enter();
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) clear_count[c] = 0;
     if (i == 0) *clear_flag = 0;
@@ -714,6 +728,7 @@ __device__ __forceinline__ void step_fused_lanes(
     double* zeta, double* RS wall_zeta, const int* RS cell_count, const int* RS cell_items, const int* RS flag,
     int* RS cell_count_out, int* RS cell_items_out, int* RS flag_out, int* RS clear_count, int* RS clear_flag,
     int total_cells, ErrorWord* RS errors, int record, double* RS slot_force, double* RS wall_force) {
+    pdl_enter();
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = t; c < total_cells; c += gridDim.x * blockDim.x) clear_count[c] = 0;
     if (t == 0) *clear_flag = 0;
