@@ -482,16 +482,17 @@ for what in "$@"; do
       rm -rf "$w/camp" "$w"/state-*.json
       tar czf "$out/issue27m.tgz" -C "$out" issue27m && rm -rf "$w" ;;
     issue27n)
-      # Programmatic dependent launch of the one-kernel-a-step kernels (SILO_CUDA_PDL=1, never
-      # run on a card), at most ISSUE27_SECONDS (default 300): against the defaults at 4 000,
-      # 8 000 and 16 000 grains (kinetic energies must agree to the last digit), then the physics
-      # suite and silo_cuda's GPU tests under it. Returned as $OUT/issue27n.tgz.
+      # Programmatic dependent launch of the per-step kernels (SILO_CUDA_PDL=1, never run on a
+      # card), at most ISSUE27_SECONDS (default 300): against the defaults at 4 000, 8 000 and
+      # 16 000 grains (one kernel a step) and at 24 × 4 000 (the campaign's size: the large path,
+      # three kernels a step), kinetic energies to agree to the last digit; then the physics suite
+      # and silo_cuda's GPU tests under it. Returned as $OUT/issue27n.tgz.
       w="$out/issue27n"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-300}
       enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27n settle"; }
       if [ -f "$w/state-4000.json" ]; then
-        for c in "1 20000" "2 20000" "4 10000"; do
+        for c in "1 20000" "2 20000" "4 10000" "24 5000"; do
           set -- $c
           enough 20 || continue
           timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_PDL=0,1 >> "$w/ab-pdl.json" 2>> "$w/ab-pdl.log"; check "issue27n --ab pdl x$1"

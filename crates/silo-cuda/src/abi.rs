@@ -65,10 +65,6 @@ pub enum Gather {
     Ahead,
 }
 
-/// Parameters of `dem_step_fused` (and of `_l2`/`_l4`), which a programmatic dependent launch
-/// passes by hand (ensemble/step.rs `launch_fused_pdl`); the PTX test checks the count.
-pub(crate) const FUSED_PARAMS: usize = 31;
-
 /// How the step kernels are built (a compilation of the module each; the arithmetic is the same
 /// in every one, only registers and the order and width of loads differ).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -77,8 +73,8 @@ pub struct Variant {
     pub maxreg: u32,
     /// How `dem_step` gathers.
     pub gather: Gather,
-    /// Whether the one-kernel-a-step kernels wait for the previous kernel of the stream
-    /// themselves (`griddepcontrol`, for programmatic dependent launch: SILO_CUDA_PDL).
+    /// Whether the per-step kernels wait for the previous kernel of the stream themselves
+    /// (`griddepcontrol`, for programmatic dependent launch: SILO_CUDA_PDL).
     pub pdl: bool,
 }
 

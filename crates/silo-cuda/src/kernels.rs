@@ -250,20 +250,9 @@ mod tests {
             !ptx.contains(".maxnreg"),
             "a register cap without SILO_CUDA_MAXREG"
         );
-        // The fused kernels take FUSED_PARAMS parameters (launch_fused_pdl passes them by hand).
-        for k in ["dem_step_fused", "dem_step_fused_l2", "dem_step_fused_l4"] {
-            let e = entry(k);
-            let last = crate::abi::FUSED_PARAMS - 1;
-            assert!(
-                e.contains(&format!("{k}_param_{last}"))
-                    && !e.contains(&format!("{k}_param_{}", last + 1)),
-                "{k} does not take {} parameters",
-                crate::abi::FUSED_PARAMS
-            );
-        }
         // Programmatic dependent launch (SILO_CUDA_PDL): compiled in only when asked for; then
-        // every fused kernel waits for the previous kernel before its first memory access, and
-        // its arithmetic is unchanged.
+        // every per-step kernel waits for the previous kernel before its first memory access,
+        // and its arithmetic is unchanged; no other kernel waits.
         assert!(
             !ptx.contains("griddepcontrol"),
             "griddepcontrol without SILO_CUDA_PDL"
@@ -276,7 +265,16 @@ mod tests {
             },
         )
         .unwrap_or_else(|e| panic!("{e}"));
-        for k in ["dem_step_fused", "dem_step_fused_l2", "dem_step_fused_l4"] {
+        for k in [
+            "dem_build",
+            "dem_step",
+            "dem_step_l2",
+            "dem_step_l4",
+            "dem_bin_due",
+            "dem_step_fused",
+            "dem_step_fused_l2",
+            "dem_step_fused_l4",
+        ] {
             let e = entry_of(&pdl, k);
             let wait = e
                 .find("griddepcontrol.wait")
@@ -293,7 +291,14 @@ mod tests {
             assert!(wait < first_access, "{k} touches memory before it waits");
             assert_eq!(flops(&e), flops(&entry(k)), "{k}'s arithmetic changed");
         }
-        for k in ["dem_step", "dem_build", "dem_step_l4", "dem_counter"] {
+        for k in [
+            "dem_bin",
+            "dem_counter",
+            "dem_steps_coop",
+            "dem_record",
+            "dem_reduce",
+            "obs_stress",
+        ] {
             assert!(
                 !entry_of(&pdl, k).contains("griddepcontrol"),
                 "{k} waits without need"

@@ -192,15 +192,15 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
 /// passed the GPU tests on a card and measured faster there.
 const PDL_DEFAULT: bool = false;
 
-/// Reads SILO_CUDA_PDL's value (None: unset): whether one-kernel-a-step launches are
-/// programmatic dependent launches (the next step's blocks scheduled while the last runs).
+/// Reads SILO_CUDA_PDL's value (None: unset): whether the per-step kernels' launches are
+/// programmatic dependent launches (the next kernel's blocks scheduled while the last runs).
 pub(super) fn pdl_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
     match v.map(str::trim) {
         None | Some("") => Ok(PDL_DEFAULT),
         Some("0") | Some("off") => Ok(false),
         Some("1") | Some("on") => Ok(true),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PDL={other}: use 0 (each step kernel launched when the last has ended) or 1 (programmatic dependent launch of the one-kernel-a-step kernels, sm_90)"
+            "SILO_CUDA_PDL={other}: use 0 (each step kernel launched when the last has ended) or 1 (programmatic dependent launch of the per-step kernels, sm_90)"
         ))),
     }
 }

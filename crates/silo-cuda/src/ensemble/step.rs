@@ -1,7 +1,136 @@
-//! Stepping: the kernels of one step, the captured CUDA graph, batches, error words, base motion
-//! and switching silos off.
+//! Stepping: the kernels of one step, the captured CUDA graph, batches, error records, base
+//! motion and switching silos off.
 
 use super::*;
+use cudarc::driver::{DevicePtr, LaunchArgs};
+
+/// A kernel's argument list as it is built, in the kernel's order: cudarc's launch builder
+/// (plain launches) or [`RawArgs`] (programmatic dependent launches, which the builder cannot
+/// make). The step kernels' lists are written once, against this, for both.
+pub(super) trait KernelArgs<'a> {
+    /// A device buffer.
+    fn buf<T>(&mut self, s: &'a CudaSlice<T>) -> &mut Self;
+    /// A scalar (int, long long or double).
+    fn val<T: Scalar>(&mut self, v: &'a T) -> &mut Self;
+}
+
+/// A kernel scalar as an 8-byte cell of a raw argument list (little-endian: an int's bytes
+/// start its cell, as the driver reads them).
+pub(super) trait Scalar: cudarc::driver::DeviceRepr {
+    fn cell(&self) -> u64;
+}
+impl Scalar for i32 {
+    fn cell(&self) -> u64 {
+        *self as u32 as u64
+    }
+}
+impl Scalar for i64 {
+    fn cell(&self) -> u64 {
+        *self as u64
+    }
+}
+impl Scalar for f64 {
+    fn cell(&self) -> u64 {
+        self.to_bits()
+    }
+}
+
+impl<'a> KernelArgs<'a> for LaunchArgs<'a> {
+    fn buf<T>(&mut self, s: &'a CudaSlice<T>) -> &mut Self {
+        self.arg(s)
+    }
+    fn val<T: Scalar>(&mut self, v: &'a T) -> &mut Self {
+        self.arg(v)
+    }
+}
+
+/// A raw argument list for `cuLaunchKernelEx`: each argument's value in an 8-byte cell
+/// (device pointers, ints, long longs and doubles all fit).
+pub(super) struct RawArgs<'a> {
+    stream: &'a CudaStream,
+    cells: Vec<u64>,
+}
+
+impl<'a> KernelArgs<'a> for RawArgs<'a> {
+    fn buf<T>(&mut self, s: &'a CudaSlice<T>) -> &mut Self {
+        self.cells.push(s.device_ptr(self.stream).0);
+        self
+    }
+    fn val<T: Scalar>(&mut self, v: &'a T) -> &mut Self {
+        self.cells.push(v.cell());
+        self
+    }
+}
+
+impl<'a> RawArgs<'a> {
+    pub(super) fn new(stream: &'a CudaStream) -> Self {
+        RawArgs {
+            stream,
+            cells: Vec::with_capacity(40),
+        }
+    }
+
+    /// Launches `f` on `cfg` as a programmatic dependent launch
+    /// (CU_LAUNCH_ATTRIBUTE_PROGRAMMATIC_STREAM_SERIALIZATION): it may start while the stream's
+    /// previous kernel runs, so `f` must wait for it itself (the step kernels compiled with
+    /// STEP_PDL do, at their top).
+    ///
+    /// # Safety
+    /// The cells must be `f`'s parameters, in order, with buffers large enough for it.
+    pub(super) unsafe fn launch_pdl(mut self, f: &CudaFunction, cfg: LaunchConfig) -> Result<()> {
+        let mut params: Vec<*mut std::ffi::c_void> = self
+            .cells
+            .iter_mut()
+            .map(|c| c as *mut u64 as *mut std::ffi::c_void)
+            .collect();
+        // SAFETY: the attribute union is plain data; the field set is the one the id names.
+        let mut attr: sys::CUlaunchAttribute = unsafe { std::mem::zeroed() };
+        attr.id = sys::CUlaunchAttributeID::CU_LAUNCH_ATTRIBUTE_PROGRAMMATIC_STREAM_SERIALIZATION;
+        attr.value.programmaticStreamSerializationAllowed = 1;
+        let config = sys::CUlaunchConfig {
+            gridDimX: cfg.grid_dim.0,
+            gridDimY: cfg.grid_dim.1,
+            gridDimZ: cfg.grid_dim.2,
+            blockDimX: cfg.block_dim.0,
+            blockDimY: cfg.block_dim.1,
+            blockDimZ: cfg.block_dim.2,
+            sharedMemBytes: cfg.shared_mem_bytes,
+            hStream: self.stream.cu_stream(),
+            attrs: &mut attr,
+            numAttrs: 1,
+        };
+        // SAFETY: `params` points at one live cell per parameter (the caller's promise), and
+        // `self.cells` and `attr` outlive the call, which copies what they hold.
+        unsafe {
+            sys::cuLaunchKernelEx(
+                &config,
+                f.cu_function(),
+                params.as_mut_ptr(),
+                std::ptr::null_mut(),
+            )
+        }
+        .result()
+        .map_err(gpu_err)
+    }
+}
+
+/// Launches kernel `$f` on `$cfg` of ensemble `$e`, its arguments pushed by `$e.$push(args,
+/// …)`: as a programmatic dependent launch where SILO_CUDA_PDL compiled the step kernels for it
+/// (`Variant::pdl`), else through cudarc's builder. Unsafe as a kernel launch is: `$push` must
+/// push `$f`'s parameters in order, with buffers large enough for `$cfg`.
+macro_rules! launch_step_kernel {
+    ($e:expr, $f:expr, $cfg:expr, $push:ident ( $($arg:expr),* )) => {{
+        if $e.variant.pdl {
+            let mut a = RawArgs::new(&$e.stream);
+            $e.$push(&mut a, $($arg),*);
+            a.launch_pdl($f, $cfg)
+        } else {
+            let mut b = $e.stream.launch_builder($f);
+            $e.$push(&mut b, $($arg),*);
+            b.launch($cfg).map(|_| ()).map_err(gpu_err)
+        }
+    }};
+}
 
 impl CudaEnsemble {
     /// The buffer holding the current centres and radii: the predictor the last step read.
@@ -33,38 +162,38 @@ impl CudaEnsemble {
     /// Pushes the scalars and per-silo arrays dem_build, dem_step (and its lanes variants) and
     /// dem_step_fused take first: grains, silo constants, silo of each grain, the step counter,
     /// the offset within the batch, dt.
-    fn push_step_head<'a>(
+    fn push_step_head<'a, A: KernelArgs<'a>>(
         &'a self,
-        b: &mut cudarc::driver::LaunchArgs<'a>,
+        b: &mut A,
         n: &'a i32,
         k_in_batch: &'a i32,
         dt: &'a f64,
     ) {
-        b.arg(n)
-            .arg(&self.d_params)
-            .arg(&self.silo_of)
-            .arg(&self.counter)
-            .arg(k_in_batch)
-            .arg(dt);
+        b.val(n)
+            .buf(&self.d_params)
+            .buf(&self.silo_of)
+            .buf(&self.counter)
+            .val(k_in_batch)
+            .val(dt);
     }
 
     /// Pushes the per-grain arrays every step kernel takes after its scalars, in their order:
     /// predictor in (current parity) and out, velocities, accelerations, θ, inverse masses and
     /// inertias, reference positions, then the lists and histories (ids, len, ζ, wall ζ).
-    fn push_grain_arrays<'a>(&'a self, b: &mut cudarc::driver::LaunchArgs<'a>) {
+    fn push_grain_arrays<'a, A: KernelArgs<'a>>(&'a self, b: &mut A) {
         let p = self.parity;
-        b.arg(&self.pred[p])
-            .arg(&self.pred[1 - p])
-            .arg(&self.vel)
-            .arg(&self.acc)
-            .arg(&self.theta)
-            .arg(&self.inv_mass)
-            .arg(&self.inv_inertia)
-            .arg(&self.ref_pos);
-        b.arg(&self.ids)
-            .arg(&self.len)
-            .arg(&self.zeta)
-            .arg(&self.wall_zeta);
+        b.buf(&self.pred[p])
+            .buf(&self.pred[1 - p])
+            .buf(&self.vel)
+            .buf(&self.acc)
+            .buf(&self.theta)
+            .buf(&self.inv_mass)
+            .buf(&self.inv_inertia)
+            .buf(&self.ref_pos);
+        b.buf(&self.ids)
+            .buf(&self.len)
+            .buf(&self.zeta)
+            .buf(&self.wall_zeta);
     }
 
     /// Launches dem_build for the predictor buffer of the current parity: rebuilds the lists
@@ -73,27 +202,43 @@ impl CudaEnsemble {
     /// happens (-1: the counter's own step).
     pub(super) fn launch_build(&mut self, k_in_batch: i32) -> Result<()> {
         let n = self.n as i32;
-        let p = self.parity;
-        let q = 1 - p;
         let cells = self.total_cells as i32;
         let dt = self.dt;
-        let mut b = self.stream.launch_builder(&self.k.build);
-        self.push_step_head(&mut b, &n, &k_in_batch, &dt);
-        b.arg(&self.pred[p])
-            .arg(&self.cell_count[p])
-            .arg(&self.cell_items[p])
-            .arg(&self.cell_count[q])
-            .arg(&cells);
-        b.arg(&self.flags[p])
-            .arg(&self.flags[q])
-            .arg(&self.ids)
-            .arg(&self.len)
-            .arg(&self.zeta)
-            .arg(&self.ref_pos);
-        b.arg(&self.errors);
-        // SAFETY: argument list matches dem_build's signature; sizes as allocated in `new`.
-        unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
-        Ok(())
+        // SAFETY: build_args pushes dem_build's signature; sizes as allocated in `new`.
+        unsafe {
+            launch_step_kernel!(
+                self,
+                &self.k.build,
+                self.cfg(),
+                build_args(&n, &k_in_batch, &dt, &cells)
+            )
+        }
+    }
+
+    /// dem_build's arguments (`launch_build`).
+    fn build_args<'a, A: KernelArgs<'a>>(
+        &'a self,
+        b: &mut A,
+        n: &'a i32,
+        k_in_batch: &'a i32,
+        dt: &'a f64,
+        cells: &'a i32,
+    ) {
+        let p = self.parity;
+        let q = 1 - p;
+        self.push_step_head(b, n, k_in_batch, dt);
+        b.buf(&self.pred[p])
+            .buf(&self.cell_count[p])
+            .buf(&self.cell_items[p])
+            .buf(&self.cell_count[q])
+            .val(cells);
+        b.buf(&self.flags[p])
+            .buf(&self.flags[q])
+            .buf(&self.ids)
+            .buf(&self.len)
+            .buf(&self.zeta)
+            .buf(&self.ref_pos);
+        b.buf(&self.errors);
     }
 
     /// Launches one step at offset `k` within a batch: dem_build (the rebuild the previous step
@@ -105,48 +250,68 @@ impl CudaEnsemble {
         // The rebuild after the last completed step, counter + k.
         self.launch_build(k_in_batch - 1)?;
         let n = self.n as i32;
-        let p = self.parity;
-        let q = 1 - p;
+        let q = 1 - self.parity;
         let dt = self.dt;
         let rec = record as i32;
         let bin = (!self.lazy_bin) as i32;
-        {
-            let (f, cfg) = match self.lanes {
-                2 => (&self.k.step_l2, grid(2 * self.n, self.block)),
-                4 => (&self.k.step_l4, grid(4 * self.n, self.block)),
-                _ => (&self.k.step, self.cfg()),
-            };
-            let mut b = self.stream.launch_builder(f);
-            self.push_step_head(&mut b, &n, &k_in_batch, &dt);
-            self.push_grain_arrays(&mut b);
-            b.arg(&self.cell_count[q]).arg(&self.cell_items[q]);
-            b.arg(&self.flags[q])
-                .arg(&self.errors)
-                .arg(&rec)
-                .arg(&bin)
-                .arg(&self.slot_force)
-                .arg(&self.wall_force);
-            // SAFETY: argument list matches dem_step's signature (dem_step_l2 and _l4 have the
-            // same); sizes as allocated in `new`; LANES × n threads for the lanes kernels.
-            unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        }
+        let (f, cfg) = match self.lanes {
+            2 => (&self.k.step_l2, grid(2 * self.n, self.block)),
+            4 => (&self.k.step_l4, grid(4 * self.n, self.block)),
+            _ => (&self.k.step, self.cfg()),
+        };
+        // SAFETY: step_args pushes dem_step's signature (dem_step_l2 and _l4 have the same);
+        // sizes as allocated in `new`; LANES × n threads for the lanes kernels.
+        unsafe { launch_step_kernel!(self, f, cfg, step_args(&n, &k_in_batch, &dt, &rec, &bin)) }?;
         if self.lazy_bin {
-            let mut b = self.stream.launch_builder(&self.k.bin_due);
-            b.arg(&n)
-                .arg(&self.d_params)
-                .arg(&self.silo_of)
-                .arg(&self.counter)
-                .arg(&k_in_batch)
-                .arg(&self.pred[q])
-                .arg(&self.flags[q])
-                .arg(&self.cell_count[q])
-                .arg(&self.cell_items[q])
-                .arg(&self.errors);
-            // SAFETY: argument list matches dem_bin_due's signature; sizes as allocated in `new`.
-            unsafe { b.launch(self.cfg()) }.map_err(gpu_err)?;
+            // SAFETY: bin_due_args pushes dem_bin_due's signature; sizes as allocated in `new`.
+            unsafe {
+                launch_step_kernel!(
+                    self,
+                    &self.k.bin_due,
+                    self.cfg(),
+                    bin_due_args(&n, &k_in_batch)
+                )
+            }?;
         }
         self.parity = q;
         Ok(())
+    }
+
+    /// dem_step's arguments (`launch_step`; dem_step_l2 and _l4 take the same).
+    fn step_args<'a, A: KernelArgs<'a>>(
+        &'a self,
+        b: &mut A,
+        n: &'a i32,
+        k_in_batch: &'a i32,
+        dt: &'a f64,
+        rec: &'a i32,
+        bin: &'a i32,
+    ) {
+        let q = 1 - self.parity;
+        self.push_step_head(b, n, k_in_batch, dt);
+        self.push_grain_arrays(b);
+        b.buf(&self.cell_count[q]).buf(&self.cell_items[q]);
+        b.buf(&self.flags[q])
+            .buf(&self.errors)
+            .val(rec)
+            .val(bin)
+            .buf(&self.slot_force)
+            .buf(&self.wall_force);
+    }
+
+    /// dem_bin_due's arguments (`launch_step`, lazy binning), before the parity flips.
+    fn bin_due_args<'a, A: KernelArgs<'a>>(&'a self, b: &mut A, n: &'a i32, k_in_batch: &'a i32) {
+        let q = 1 - self.parity;
+        b.val(n)
+            .buf(&self.d_params)
+            .buf(&self.silo_of)
+            .buf(&self.counter)
+            .val(k_in_batch)
+            .buf(&self.pred[q])
+            .buf(&self.flags[q])
+            .buf(&self.cell_count[q])
+            .buf(&self.cell_items[q])
+            .buf(&self.errors);
     }
 
     /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cooperative kernel; false (nothing
@@ -217,8 +382,7 @@ impl CudaEnsemble {
     /// grid rot + 2 (mod 3), which the previous step's rebuild read.
     pub(super) fn launch_fused(&mut self, k_in_batch: i32, record: bool) -> Result<()> {
         let n = self.n as i32;
-        let p = self.parity;
-        let q = 1 - p;
+        let q = 1 - self.parity;
         let (g, gn, gc) = fused_grids(self.rot);
         let cells = self.total_cells as i32;
         let dt = self.dt;
@@ -228,125 +392,50 @@ impl CudaEnsemble {
             4 => (&self.k.step_fused_l4, grid(4 * self.n, self.block)),
             _ => (&self.k.step_fused, self.cfg()),
         };
-        let mut b = self.stream.launch_builder(f);
-        self.push_step_head(&mut b, &n, &k_in_batch, &dt);
-        self.push_grain_arrays(&mut b);
-        b.arg(&self.cell_count[g])
-            .arg(&self.cell_items[g])
-            .arg(&self.flags[g])
-            .arg(&self.cell_count[gn])
-            .arg(&self.cell_items[gn])
-            .arg(&self.flags[gn])
-            .arg(&self.cell_count[gc])
-            .arg(&self.flags[gc])
-            .arg(&cells);
-        b.arg(&self.errors)
-            .arg(&rec)
-            .arg(&self.slot_force)
-            .arg(&self.wall_force);
-        if self.variant.pdl {
-            drop(b);
-            self.launch_fused_pdl(f, cfg, k_in_batch, record, (g, gn, gc))?;
-        } else {
-            // SAFETY: argument list matches dem_step_fused's signature (dem_step_fused_l2 and _l4
-            // have the same); sizes as allocated in `new`; the three grids are distinct buffers;
-            // LANES × n threads for the lanes kernels.
-            unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        }
+        // SAFETY: fused_args pushes dem_step_fused's signature (dem_step_fused_l2 and _l4 have
+        // the same); sizes as allocated in `new`; the three grids are distinct buffers; LANES × n
+        // threads for the lanes kernels.
+        unsafe {
+            launch_step_kernel!(
+                self,
+                f,
+                cfg,
+                fused_args(&n, &k_in_batch, &dt, (g, gn, gc), &cells, &rec)
+            )
+        }?;
         self.parity = q;
         self.rot = gn;
         Ok(())
     }
 
-    /// `launch_fused`'s launch as a programmatic dependent launch (SILO_CUDA_PDL=1;
-    /// `cuLaunchKernelEx` with CU_LAUNCH_ATTRIBUTE_PROGRAMMATIC_STREAM_SERIALIZATION, which
-    /// cudarc's builder cannot set): the same arguments in the same order, each in an 8-byte cell
-    /// (device pointers, ints, long longs and doubles; little-endian, so an int's bytes start its
-    /// cell), the kernel compiled with STEP_PDL (it waits for the previous kernel itself).
-    fn launch_fused_pdl(
-        &self,
-        f: &cudarc::driver::CudaFunction,
-        cfg: LaunchConfig,
-        k_in_batch: i32,
-        record: bool,
+    /// dem_step_fused's arguments (`launch_fused`; `_l2` and `_l4` take the same): the head,
+    /// the grain arrays, grids g (rebuilt from), gn (binned into) and gc (cleared), and the rest.
+    #[allow(clippy::too_many_arguments)]
+    fn fused_args<'a, A: KernelArgs<'a>>(
+        &'a self,
+        b: &mut A,
+        n: &'a i32,
+        k_in_batch: &'a i32,
+        dt: &'a f64,
         (g, gn, gc): (usize, usize, usize),
-    ) -> Result<()> {
-        use cudarc::driver::DevicePtr;
-        let st = &self.stream;
-        let mut cells: Vec<u64> = Vec::with_capacity(40);
-        let int = |v: i32| v as u32 as u64;
-        let p = self.parity;
-        cells.push(int(self.n as i32));
-        cells.push(self.d_params.device_ptr(st).0);
-        cells.push(self.silo_of.device_ptr(st).0);
-        cells.push(self.counter.device_ptr(st).0);
-        cells.push(int(k_in_batch));
-        cells.push(self.dt.to_bits());
-        // As push_grain_arrays: the predictors and per-grain arrays, then lists and histories.
-        for a in [
-            &self.pred[p],
-            &self.pred[1 - p],
-            &self.vel,
-            &self.acc,
-            &self.theta,
-            &self.inv_mass,
-            &self.inv_inertia,
-            &self.ref_pos,
-        ] {
-            cells.push(a.device_ptr(st).0);
-        }
-        cells.push(self.ids.device_ptr(st).0);
-        cells.push(self.len.device_ptr(st).0);
-        cells.push(self.zeta.device_ptr(st).0);
-        cells.push(self.wall_zeta.device_ptr(st).0);
-        cells.push(self.cell_count[g].device_ptr(st).0);
-        cells.push(self.cell_items[g].device_ptr(st).0);
-        cells.push(self.flags[g].device_ptr(st).0);
-        cells.push(self.cell_count[gn].device_ptr(st).0);
-        cells.push(self.cell_items[gn].device_ptr(st).0);
-        cells.push(self.flags[gn].device_ptr(st).0);
-        cells.push(self.cell_count[gc].device_ptr(st).0);
-        cells.push(self.flags[gc].device_ptr(st).0);
-        cells.push(int(self.total_cells as i32));
-        cells.push(self.errors.device_ptr(st).0);
-        cells.push(int(record as i32));
-        cells.push(self.slot_force.device_ptr(st).0);
-        cells.push(self.wall_force.device_ptr(st).0);
-        debug_assert_eq!(cells.len(), crate::abi::FUSED_PARAMS);
-        let mut params: Vec<*mut std::ffi::c_void> = cells
-            .iter_mut()
-            .map(|c| c as *mut u64 as *mut std::ffi::c_void)
-            .collect();
-        // SAFETY: the attribute union is plain data; the field set is the one the id names.
-        let mut attr: sys::CUlaunchAttribute = unsafe { std::mem::zeroed() };
-        attr.id = sys::CUlaunchAttributeID::CU_LAUNCH_ATTRIBUTE_PROGRAMMATIC_STREAM_SERIALIZATION;
-        attr.value.programmaticStreamSerializationAllowed = 1;
-        let config = sys::CUlaunchConfig {
-            gridDimX: cfg.grid_dim.0,
-            gridDimY: 1,
-            gridDimZ: 1,
-            blockDimX: cfg.block_dim.0,
-            blockDimY: 1,
-            blockDimZ: 1,
-            sharedMemBytes: 0,
-            hStream: st.cu_stream(),
-            attrs: &mut attr,
-            numAttrs: 1,
-        };
-        // SAFETY: `params` holds one pointer per parameter of dem_step_fused (dem_step_fused_l2
-        // and _l4 have the same list), each to a live cell of the parameter's size or more, in
-        // the signature's order; the buffers are those `launch_fused` passes; `cells` and `attr`
-        // outlive the call, which copies them.
-        unsafe {
-            sys::cuLaunchKernelEx(
-                &config,
-                f.cu_function(),
-                params.as_mut_ptr(),
-                std::ptr::null_mut(),
-            )
-        }
-        .result()
-        .map_err(gpu_err)
+        cells: &'a i32,
+        rec: &'a i32,
+    ) {
+        self.push_step_head(b, n, k_in_batch, dt);
+        self.push_grain_arrays(b);
+        b.buf(&self.cell_count[g])
+            .buf(&self.cell_items[g])
+            .buf(&self.flags[g])
+            .buf(&self.cell_count[gn])
+            .buf(&self.cell_items[gn])
+            .buf(&self.flags[gn])
+            .buf(&self.cell_count[gc])
+            .buf(&self.flags[gc])
+            .val(cells);
+        b.buf(&self.errors)
+            .val(rec)
+            .buf(&self.slot_force)
+            .buf(&self.wall_force);
     }
 
     pub(super) fn launch_counter(&mut self, add: i64) -> Result<()> {

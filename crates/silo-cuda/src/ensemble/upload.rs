@@ -74,8 +74,7 @@ impl CudaEnsemble {
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
-            // Only the one-kernel-a-step launches are programmatic.
-            pdl: pdl && fused,
+            pdl,
         };
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not

@@ -71,9 +71,10 @@ __device__ __forceinline__ void report_error(ErrorWord* errors, const Silo& s, i
     atomicMin(&errors[ERR_KINDS * s.index + kind], (at << 32) | (ErrorWord)(unsigned)i);
 }
 
-// STEP_PDL (SILO_CUDA_PDL, -D from the Rust side): programmatic dependent launch of the
-// one-kernel-a-step kernels (sm_90). Such a launch may start while the previous kernel of the
-// stream is still running; griddepcontrol.wait holds every thread, before it touches memory, until
+// STEP_PDL (SILO_CUDA_PDL, -D from the Rust side): programmatic dependent launch of the per-step
+// kernels (dem_build, dem_step and its lanes variants, dem_bin_due, dem_step_fused and its
+// variants; sm_90). Such a launch may start while the previous kernel of the stream is still
+// running; griddepcontrol.wait holds every thread, before it touches memory, until
 // that kernel has completed and its writes are visible, and launch_dependents then lets the next
 // step's blocks be scheduled while this one runs (they wait in turn). Only when the kernels start
 // changes, never what they read: the same bits. 0: neither instruction is compiled in.
@@ -506,6 +507,7 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
                                            double* RS wall_zeta, int* RS cell_count_out, int* RS cell_items_out,
                                            int* RS rebuild_flag, ErrorWord* RS errors, int record, int bin,
                                            double* RS slot_force, double* RS wall_force) {
+    pdl_enter();
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
     const int i = t / LANES, lane = t % LANES;
     // Whole groups leave together (blockDim is a multiple of 32, so a group never straddles a
@@ -550,6 +552,7 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
                                     double* RS zeta, double* RS wall_zeta, int* RS cell_count_out,
                                     int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record,
                                     int bin, double* RS slot_force, double* RS wall_force) {
+    pdl_enter();
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (i >= n) return;
     const Silo s = silos[silo_of[i]];
@@ -579,6 +582,7 @@ extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of,
 extern "C" __global__ void dem_bin_due(int n, const Silo* silos, const int* silo_of, const long long* counter,
                                        int k_in_batch, const double* pred, const int* flag, int* cell_count,
                                        int* cell_items, ErrorWord* errors) {
+    pdl_enter();
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     if (*flag == 0 || i >= n) return;
     const Silo s = silos[silo_of[i]];
@@ -670,6 +674,7 @@ extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, cons
                                      int* RS other_cell_count, int total_cells, const int* RS flag,
                                      int* RS other_flag, unsigned* RS ids, unsigned* RS len, double* RS zeta,
                                      double* RS ref_pos, ErrorWord* RS errors) {
+    pdl_enter();
     int i = blockIdx.x * blockDim.x + threadIdx.x;
     for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
     if (i == 0) *other_flag = 0;
