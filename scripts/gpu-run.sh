@@ -61,6 +61,21 @@ bare_rate() {
   done
   grep -hE "particle-steps" "$w/$1.log" | cut -c1-160
 }
+# settle_4000 TAG: one settled 4 000-grain column (the benches' state) into $w/state-4000.json.
+settle_4000() {
+  enough 60 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "$1 settle"; }
+}
+# ab_copies NAME VAR=A,B "COPIES STEPS"…: gpu-bench --ab on that many copies of the settled
+# 4 000-grain state, each while the deadline allows, into $w/NAME.json and $w/NAME.log.
+ab_copies() {
+  local name=$1 ab=$2 c; shift 2
+  for c in "$@"; do
+    set -- $c
+    enough 20 || continue
+    timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab $ab >> "$w/$name.json" 2>> "$w/$name.log"; check "$name ×$1"
+  done
+  grep -hE "^ab .* round 3" "$w/$name.log" | cut -c1-150
+}
 nvidia-smi -L | tee "$out/device.txt"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv >> "$out/device.txt"
 for what in "$@"; do
@@ -472,7 +487,7 @@ for what in "$@"; do
         OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27m campaign"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-400
       fi
-      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27m settle 4000"; }
+      settle_4000 issue27m
       [ -f "$w/state-4000.json" ] && bare_rate ab-bare
       if enough 150; then
         timeout $(bound 120) $B --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27m settle 64000"
@@ -488,17 +503,9 @@ for what in "$@"; do
       # three kernels a step), kinetic energies to agree to the last digit; then the physics suite
       # and silo_cuda's GPU tests under it. Returned as $OUT/issue27n.tgz.
       w="$out/issue27n"; mkdir -p "$w"
-      B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-300}
-      enough 60 && { timeout $(bound 60) $B --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "issue27n settle"; }
-      if [ -f "$w/state-4000.json" ]; then
-        for c in "1 20000" "2 20000" "4 10000" "24 5000"; do
-          set -- $c
-          enough 20 || continue
-          timeout $(bound 60) $B --grains 4000 --width 20 --steps $2 --copies $1 --state "$w/state-4000.json" --ab SILO_CUDA_PDL=0,1 >> "$w/ab-pdl.json" 2>> "$w/ab-pdl.log"; check "issue27n --ab pdl x$1"
-        done
-        grep -hE "^ab .* round 3" "$w/ab-pdl.log" | cut -c1-150
-      fi
+      settle_4000 issue27n
+      [ -f "$w/state-4000.json" ] && ab_copies ab-pdl SILO_CUDA_PDL=0,1 "1 20000" "2 20000" "4 10000" "24 5000"
       # The suites only where the bench ran (a launch the driver refuses would show there first).
       if grep -q "SILO_CUDA_PDL=1 round 1" "$w/ab-pdl.log" 2>/dev/null; then
         enough 100 && suites -pdl SILO_CUDA_PDL=1
