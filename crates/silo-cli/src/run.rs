@@ -73,7 +73,9 @@ pub struct RunArgs {
     /// arrays and launches; each point keeps its own stages, probes, hooks and outputs, and
     /// its results are bitwise those it has alone). 0: automatic — on CUDA, all points
     /// that share a time step, up to 4 million grains a group; on the CPU, one at a time.
-    /// 1: one point at a time. Points resumed from a checkpoint run one at a time.
+    /// K: at most K points a group. 1: one point at a time. On CUDA no group holds more
+    /// grains than 80 % of a GPU's free memory holds. Points resumed from a checkpoint run
+    /// one at a time.
     #[arg(long, default_value_t = 0)]
     pub ensemble: usize,
     /// Override a key, `let`, stage setting or sweep axis (repeatable), e.g.

@@ -43,6 +43,38 @@ impl From<CudaError> for silo_dem::DemError {
     }
 }
 
+/// Device memory a CUDA ensemble takes per grain [bytes], an upper estimate for sizing
+/// ensembles to a card (`silo run` groups no more grains than fit 80 % of a card's free
+/// memory): the per-grain arrays of `CudaEnsemble::new` ([`ENSEMBLE_ARRAY_BYTES_PER_GRAIN`]),
+/// its three cell grids at up to three cells a grain (a column filled from above its packed
+/// height, or a short wide one, whose grid keeps rows of margin) and the wall-contact and ψ6
+/// buffers of one observation of every silo at once (3 × (4 + 3 × 8) + 5 × 8 B). With 12 list
+/// slots and 8 grains a cell: 664 + 324 + 124 = 1 112 B. The GPU test
+/// `an_ensemble_takes_no_more_memory_than_its_estimate` checks it against the driver's free
+/// memory.
+pub const ENSEMBLE_BYTES_PER_GRAIN: usize =
+    ENSEMBLE_ARRAY_BYTES_PER_GRAIN + 3 * 3 * (4 + 4 * abi::CELL_CAP) + 3 * (4 + 3 * 8) + 5 * 8;
+
+/// The per-grain arrays of a CUDA ensemble [bytes]: 40 + 3 × SLOTS doubles (two predictors,
+/// scratch, velocities, accelerations, θ, masses, inertias and their inverses, reference
+/// positions, wall ζ, wall forces; ζ and the two slot forces of each list slot) and 2 + SLOTS
+/// 32-bit words (silo, list length, partner ids).
+pub const ENSEMBLE_ARRAY_BYTES_PER_GRAIN: usize =
+    (40 + 3 * silo_dem::neighbor::SLOTS) * 8 + (2 + silo_dem::neighbor::SLOTS) * 4;
+
+/// Free and total memory of device `ordinal` [bytes], as the driver reports them with its
+/// primary context open (the context's own memory already taken). Never panics.
+pub fn device_memory(ordinal: usize) -> Result<(usize, usize), String> {
+    // SAFETY: only probes whether the driver library can be loaded.
+    if !unsafe { cudarc::driver::sys::is_culib_present() } {
+        return Err("no CUDA driver (libcuda) found on this machine".into());
+    }
+    let ctx = cudarc::driver::CudaContext::new(ordinal)
+        .map_err(|e| format!("cannot open GPU {ordinal}: {e}"))?;
+    ctx.mem_get_info()
+        .map_err(|e| format!("cannot query GPU {ordinal}'s memory: {e}"))
+}
+
 /// Whether a CUDA driver and at least one device are present (never panics).
 pub fn device_available() -> Result<String, String> {
     // SAFETY: only probes whether the driver library can be loaded.
@@ -70,4 +102,18 @@ pub fn device_count() -> Result<usize, String> {
     cudarc::driver::CudaContext::device_count()
         .map(|n| n.max(0) as usize)
         .map_err(|e| format!("the CUDA driver reports no usable device: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The figures docs/outputs.md and the constants' comments quote (12 list slots, 8 grains a
+    /// cell): 664 B of per-grain arrays, 1 112 B in all.
+    #[test]
+    fn the_memory_estimate_is_the_documented_sum() {
+        assert_eq!((silo_dem::neighbor::SLOTS, abi::CELL_CAP), (12, 8));
+        assert_eq!(ENSEMBLE_ARRAY_BYTES_PER_GRAIN, 664);
+        assert_eq!(ENSEMBLE_BYTES_PER_GRAIN, 1_112);
+    }
 }

@@ -156,6 +156,9 @@ pub(crate) struct Job<'a> {
     pub gpu: bool,
     /// The GPU ordinals the points spread over (`[0]` on the CPU: no device).
     pub devices: Vec<usize>,
+    /// Most grains one ensemble group may hold: what the cards' memory allows
+    /// (`crate::ensemble::memory_group_grains`; `usize::MAX` on the CPU).
+    pub group_grains: usize,
 }
 
 /// Runs one point alone, on GPU `device` where it goes to CUDA; `bar`: whether it drives the

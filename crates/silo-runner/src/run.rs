@@ -1,7 +1,7 @@
 //! [`run_experiment`]: every sweep point of a checked file, stage after stage, into Parquet.
 
 use crate::devices::{Work, share_out};
-use crate::ensemble::ensemble_groups;
+use crate::ensemble::{AUTO_GROUP_GRAINS, ensemble_groups, memory_group_grains};
 use crate::error::{PointError, RunError};
 use crate::execute::{Job, run_group, run_point};
 use crate::layout::point_dir;
@@ -179,11 +179,17 @@ pub fn run_experiment(
     {
         return Err(RunError::TooLarge(msg));
     }
+    let group_grains = if gpu {
+        gpu_group_grains(&ctx, &devices)
+    } else {
+        usize::MAX
+    };
     let job = Job {
         file: &file,
         opts: &opts,
         gpu,
         devices,
+        group_grains,
     };
     let mut outcome = SweepOutcome {
         experiments: Vec::new(),
@@ -302,7 +308,14 @@ fn run_one(ctx: &Ctx, job: &Job, e: &silo_lang::Lowered) -> Result<ExperimentOut
     };
     // With resume, a point with a checkpoint continues alone; fresh ones may group.
     let fresh = |k: usize| !(opts.resume && dir_of(k).join("checkpoint.json").exists());
-    let groups = ensemble_groups(&e.plans, &points, opts.ensemble, job.gpu, &fresh);
+    let groups = ensemble_groups(
+        &e.plans,
+        &points,
+        opts.ensemble,
+        job.gpu,
+        job.group_grains,
+        &fresh,
+    );
     let devices = &job.devices;
     let several = devices.len() > 1;
     let costs: Vec<u64> = groups
@@ -432,3 +445,39 @@ fn run_one(ctx: &Ctx, job: &Job, e: &silo_lang::Lowered) -> Result<ExperimentOut
         summary,
     })
 }
+
+/// The most grains an ensemble group may hold on `devices` (their free memory, asked of the
+/// driver once, before anything runs); says so in the run log where that is fewer than
+/// [`AUTO_GROUP_GRAINS`], and where a card would not say.
+fn gpu_group_grains(ctx: &Ctx, devices: &[usize]) -> usize {
+    let mut free = std::collections::BTreeMap::new();
+    for &d in devices {
+        if free.contains_key(&d) {
+            continue;
+        }
+        let mem = silo_cuda::device_memory(d);
+        if let Err(why) = &mem {
+            ctx.say(&format!(
+                "warning: {why}; its ensembles are not sized to its memory"
+            ));
+        }
+        free.insert(d, mem.ok().map(|(f, _)| f));
+    }
+    let per_grain = silo_cuda::ENSEMBLE_BYTES_PER_GRAIN;
+    let cap = memory_group_grains(devices, &|d| free.get(&d).copied().flatten(), per_grain);
+    if cap < AUTO_GROUP_GRAINS {
+        let shown: Vec<String> = free
+            .iter()
+            .filter_map(|(d, f)| f.map(|f| format!("GPU {d} {:.1} GiB", f as f64 / GIB)))
+            .collect();
+        ctx.say(&format!(
+            "  ensembles of at most {cap} grains: free memory {} ({:.0} % of a card's share, {per_grain} B a grain)",
+            shown.join(", "),
+            100.0 * crate::ensemble::MEMORY_SHARE
+        ));
+    }
+    cap
+}
+
+/// Bytes in a GiB.
+const GIB: f64 = (1u64 << 30) as f64;
