@@ -474,18 +474,22 @@ for what in "$@"; do
       # For the next lease, at most ISSUE27_SECONDS (default 530), most valuable first: the physics
       # suite and silo_cuda's GPU tests on the large systems' path forced on every system (lazy
       # binning, 80 registers, vector gathers: the campaign's path since LARGE_ABOVE = 81 920, not
-      # run on a card since the per-silo error records); the campaign by this silo and by
-      # .gpu/silo-old (build 3134faf, the campaign below the large path: tables compared, both
-      # timing lines); the bare rate of one 96 000-grain silo against 24 silos (both on the large
-      # path now); 1 024 000 grains on the defaults (16 tiled 64 000-grain columns). Returned as
+      # run on a card since the per-silo error records); the campaign by this silo, by
+      # .gpu/silo-old (build 3134faf: the campaign below the large path, checkpoints written in
+      # the point's own thread; tables compared, timing lines) and by this silo with the path
+      # below the large one forced (silo-small: the checkpoints' background writes alone); the
+      # bare rate of one 96 000-grain silo against 24 silos (both on the large path now);
+      # 1 024 000 grains on the defaults (16 tiled 64 000-grain columns). Returned as
       # $OUT/issue27m.tgz.
       w="$out/issue27m"; mkdir -p "$w"
       B=./.gpu/gpu-bench
       lease ${ISSUE27_SECONDS:-530}
       suites -large SILO_CUDA_BIN=due SILO_CUDA_MAXREG=80 SILO_CUDA_GATHER=vector
-      if enough 150; then
-        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27m campaign"
+      if enough 200; then
+        printf '#!/bin/sh\nSILO_CUDA_BIN=every SILO_CUDA_MAXREG=0 SILO_CUDA_GATHER=scalar exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-small; chmod +x ./.gpu/silo-small
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old silo-small" CAMPAIGN_TIMEOUT=$(( $(bound 300) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27m campaign"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-400
+        rm -f ./.gpu/silo-small
       fi
       settle_4000 issue27m
       [ -f "$w/state-4000.json" ] && bare_rate ab-bare

@@ -307,13 +307,7 @@ fn execute(
             .insert("resumed_from_step".into(), start_step.into());
     }
     let every = job.opts.checkpoint_every;
-    let mut ckpt = Ckpt {
-        path: prep.ckpt_path,
-        plan: prep.plan_json,
-        every,
-        next: backend.step() + every,
-        saved_at: None,
-    };
+    let mut ckpt = Ckpt::new(prep.ckpt_path, prep.plan_json, every, backend.step());
     let mut hooks = silo_script::RhaiHooks::new(plan).map_err(|e| e.to_string())?;
     let started = crate::now();
     let wall = Instant::now();
@@ -352,6 +346,13 @@ fn execute(
         &mut ckpt,
         prep.resume.map(|r| r.0),
     );
+    // The last checkpoint's write, finished before the point is reported (it failed the point
+    // if it failed, as a write in the run's own thread would have).
+    let written = ckpt.finish();
+    let result = match (result, written) {
+        (Ok(_), Err(e)) => Err(e),
+        (r, _) => r,
+    };
     if ensemble.is_none_or(|(k, _)| k == 0) {
         ctx.reporter.point_stepped();
     }

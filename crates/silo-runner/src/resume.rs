@@ -61,13 +61,65 @@ pub fn resume_target(dir: &Path) -> Result<ResumeTarget, String> {
 }
 
 /// Writes `checkpoint.json` (plan, driver state, full backend snapshot, sink state) atomically.
+///
+/// The state is taken (downloaded, encoded) when the checkpoint is due; the file is written and
+/// synced to disk by a thread of its own while the run goes on, because the sync waits on the
+/// disk for milliseconds and, in an ensemble, every point waits for the slowest. One write is in
+/// flight at a time, in order: the next checkpoint, a failure record and [`Ckpt::finish`] wait
+/// for it first, and take its error if it failed. Until a write has renamed its file into place
+/// the previous checkpoint is the one on disk, whole, so a crash meanwhile resumes from that.
 pub(crate) struct Ckpt {
     pub path: PathBuf,
     pub plan: serde_json::Value,
     pub every: u64,
     pub next: u64,
-    /// Step of the last checkpoint this run saved.
+    /// Step of the last checkpoint this run saved (written and synced).
     pub saved_at: Option<u64>,
+    /// The write in flight and the step of its state.
+    pub writing: Option<(
+        u64,
+        std::thread::JoinHandle<Result<(), silo_io::OutputError>>,
+    )>,
+}
+
+impl Ckpt {
+    /// A checkpointer writing to `path` every `every` steps from step `step` (0: only where the
+    /// driver asks, at stage starts, interruptions and the end).
+    pub(crate) fn new(path: PathBuf, plan: serde_json::Value, every: u64, step: u64) -> Ckpt {
+        Ckpt {
+            path,
+            plan,
+            every,
+            next: step + every,
+            saved_at: None,
+            writing: None,
+        }
+    }
+
+    /// Waits for the write in flight, if any: its error, if it failed.
+    pub(crate) fn finish(&mut self) -> silo_dem::Result<()> {
+        let Some((step, handle)) = self.writing.take() else {
+            return Ok(());
+        };
+        match handle.join() {
+            Ok(Ok(())) => {
+                self.saved_at = Some(step);
+                Ok(())
+            }
+            Ok(Err(e)) => Err(ckpt_err(e)),
+            Err(_) => Err(ckpt_err(std::io::Error::other(format!(
+                "the thread writing {} stopped before it finished",
+                self.path.display()
+            )))),
+        }
+    }
+}
+
+impl Drop for Ckpt {
+    /// A write still in flight is finished, never cut off by the process's end.
+    fn drop(&mut self) {
+        let _ = self.finish();
+    }
 }
 
 impl Checkpointer for Ckpt {
@@ -80,6 +132,7 @@ impl Checkpointer for Ckpt {
         backend: &dyn Backend,
         sink: &dyn Sink,
     ) -> silo_dem::Result<()> {
+        self.finish()?;
         let j = serde_json::json!({
             "version": 1,
             "plan": self.plan,
@@ -88,9 +141,13 @@ impl Checkpointer for Ckpt {
             "sink": sink.save_state()?,
         });
         let bytes = serde_json::to_vec(&j).map_err(ckpt_err)?;
-        write_atomic(&self.path, &bytes).map_err(ckpt_err)?;
+        let path = self.path.clone();
+        let handle = std::thread::Builder::new()
+            .name("checkpoint".into())
+            .spawn(move || write_atomic(&path, &bytes))
+            .map_err(ckpt_err)?;
+        self.writing = Some((backend.step(), handle));
         self.next = backend.step() + self.every;
-        self.saved_at = Some(backend.step());
         Ok(())
     }
     fn at_stage_start(&self) -> bool {
@@ -102,12 +159,16 @@ impl Checkpointer for Ckpt {
         backend: &dyn Backend,
     ) -> silo_dem::Result<()> {
         // checkpoint.json is the last good state; beside it, the state the error left, to
-        // inspect (which grain, where), never to resume from.
+        // inspect (which grain, where), never to resume from. The write in flight first: its
+        // step is the last good one only once it is on disk; if it failed, the record says so
+        // (the run's own error stays the one reported).
+        let flushed = self.finish();
         let path = self.path.with_file_name("failure.json");
         let j = serde_json::json!({
             "error": error.to_string(),
             "step": backend.step(),
             "last_good_checkpoint_step": self.saved_at,
+            "last_checkpoint_write_error": flushed.err().map(|e| e.to_string()),
             "snapshot": backend.download().ok(),
         });
         let bytes = serde_json::to_vec(&j).map_err(ckpt_err)?;
@@ -313,5 +374,74 @@ mod tests {
         assert_eq!(clamped["contact"]["cap"], "clamp");
         let d = plan_difference(&new, &clamped).unwrap();
         assert!(d.starts_with("contact.cap"), "{d}");
+    }
+
+    /// A checkpoint is handed to a thread of its own: `save` returns with the write in flight,
+    /// `finish` waits for it and only then counts its step as saved; the file is the whole
+    /// state. A write that cannot be made (its folder is a file) is told by `finish`, by the
+    /// next `save` (which writes nothing over it), and in `failure.json`, which keeps the
+    /// run's own error and the last step that was saved.
+    #[test]
+    fn checkpoints_are_written_behind_the_run_and_their_errors_kept() {
+        let d = tempfile::tempdir().unwrap();
+        let plan = Plan::paper(20, 1);
+        let start = init::initial_snapshot(&plan).unwrap();
+        let backend =
+            silo_dem::CpuBackend::new(Model::from_plan(&plan).unwrap(), &start, 1).unwrap();
+        let sink = silo_dem::run::MemorySink::default();
+        let state = |stage| RunState {
+            stage,
+            done: 0,
+            base_samples: vec![],
+        };
+        let path = d.path().join("checkpoint.json");
+        let mut c = Ckpt::new(path.clone(), serde_json::json!({"p": 1}), 100, 0);
+        assert!(!c.due(99) && c.due(100));
+        c.save(&state(1), &backend, &sink).unwrap();
+        assert!(c.writing.is_some() && c.saved_at.is_none());
+        c.finish().unwrap();
+        assert_eq!(c.saved_at, Some(0));
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        assert_eq!(
+            (j["state"]["stage"].as_u64(), j["plan"]["p"].as_u64()),
+            (Some(1), Some(1))
+        );
+        assert_eq!(j["snapshot"]["grains"]["x"].as_array().unwrap().len(), 20);
+        // Two saves in a row: the second waits for the first; the file is the second's.
+        c.save(&state(2), &backend, &sink).unwrap();
+        c.save(&state(3), &backend, &sink).unwrap();
+        drop(c); // finishes the write in flight
+        let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        assert_eq!(j["state"]["stage"].as_u64(), Some(3));
+
+        let file = d.path().join("a-file");
+        std::fs::write(&file, b"x").unwrap();
+        let mut bad = Ckpt::new(file.join("checkpoint.json"), serde_json::json!({}), 0, 0);
+        bad.save(&state(1), &backend, &sink).unwrap(); // handed off
+        let e = bad.finish().unwrap_err().to_string();
+        assert!(e.contains("a-file"), "{e}");
+        assert!(bad.saved_at.is_none());
+        bad.save(&state(1), &backend, &sink).unwrap();
+        let e = bad
+            .save(&state(2), &backend, &sink)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a-file"), "{e}");
+        // The failure record beside a good checkpoint: the run's error, the last saved step,
+        // the write's error.
+        let mut c = Ckpt::new(path.clone(), serde_json::json!({}), 0, 0);
+        c.save(&state(1), &backend, &sink).unwrap();
+        let err = silo_dem::DemError::Checkpoint(silo_dem::Cause::new(std::io::Error::other(
+            "the run's own error",
+        )));
+        c.failed(&err, &backend).unwrap();
+        let f: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path().join("failure.json")).unwrap()).unwrap();
+        assert!(
+            f["error"].as_str().unwrap().contains("the run's own error"),
+            "{f}"
+        );
+        assert_eq!(f["last_good_checkpoint_step"].as_u64(), Some(0));
+        assert!(f["last_checkpoint_write_error"].is_null(), "{f}");
     }
 }
