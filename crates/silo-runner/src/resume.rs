@@ -1,5 +1,6 @@
-//! Checkpoints and resume: `checkpoint.json` written atomically during a run, read back by
-//! `--resume` only for the very plan it was written for.
+//! Checkpoints and resume: `checkpoint.json` written atomically during a run (synced by a
+//! thread of its own, behind the run), read back by `--resume` only for the very plan it was
+//! written for.
 
 use crate::manifest::{MANIFEST, Manifest};
 use crate::report::Ctx;
