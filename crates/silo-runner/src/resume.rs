@@ -77,10 +77,20 @@ pub(crate) struct Ckpt {
     /// Step of the last checkpoint this run saved (written and synced).
     pub saved_at: Option<u64>,
     /// The write in flight and the step of its state.
-    pub writing: Option<(
-        u64,
-        std::thread::JoinHandle<Result<(), silo_io::OutputError>>,
-    )>,
+    pub writing: Option<(u64, std::thread::JoinHandle<silo_dem::Result<()>>)>,
+}
+
+/// What `checkpoint.json` holds, encoded straight from the run's values rather than through a
+/// `serde_json::Value` tree of the whole state (its top-level keys in the order the map-built
+/// file had them; read back through the same types, so the order inside does not matter).
+#[derive(serde::Serialize)]
+struct CheckpointFile<'a> {
+    plan: &'a serde_json::Value,
+    /// The sink's state, as the sink encoded it (a JSON string inside the file).
+    sink: &'a str,
+    snapshot: &'a Snapshot,
+    state: &'a RunState,
+    version: u32,
 }
 
 impl Ckpt {
@@ -107,7 +117,7 @@ impl Ckpt {
                 self.saved_at = Some(step);
                 Ok(())
             }
-            Ok(Err(e)) => Err(ckpt_err(e)),
+            Ok(Err(e)) => Err(e),
             Err(_) => Err(ckpt_err(std::io::Error::other(format!(
                 "the thread writing {} stopped before it finished",
                 self.path.display()
@@ -134,18 +144,24 @@ impl Checkpointer for Ckpt {
         sink: &dyn Sink,
     ) -> silo_dem::Result<()> {
         self.finish()?;
-        let j = serde_json::json!({
-            "version": 1,
-            "plan": self.plan,
-            "state": state,
-            "snapshot": backend.download()?,
-            "sink": sink.save_state()?,
-        });
-        let bytes = serde_json::to_vec(&j).map_err(ckpt_err)?;
-        let path = self.path.clone();
+        // The state at this step, taken here; encoded, written and synced behind the run.
+        let snapshot = backend.download()?;
+        let sink_state = sink.save_state()?;
+        let (state, plan, path) = (state.clone(), self.plan.clone(), self.path.clone());
+        let write = move || {
+            let file = CheckpointFile {
+                plan: &plan,
+                sink: &sink_state,
+                snapshot: &snapshot,
+                state: &state,
+                version: 1,
+            };
+            let bytes = serde_json::to_vec(&file).map_err(ckpt_err)?;
+            write_atomic(&path, &bytes).map_err(ckpt_err)
+        };
         let handle = std::thread::Builder::new()
             .name("checkpoint".into())
-            .spawn(move || write_atomic(&path, &bytes))
+            .spawn(write)
             .map_err(ckpt_err)?;
         self.writing = Some((backend.step(), handle));
         self.next = backend.step() + self.every;
