@@ -234,58 +234,35 @@ fn probe_samples_do_not_wake_the_points() {
     }
 }
 
-/// The memory a CUDA ensemble takes (the driver's free memory before and after it is built,
-/// and after one observation of every silo at once, whose buffers a memory pool may keep)
-/// stays under `silo_cuda::ENSEMBLE_BYTES_PER_GRAIN`
-/// a grain, the estimate `silo run` sizes its ensemble groups with, plus 64 MiB for the
-/// allocator's granularity and the kernels' modules. 48 silos of 4 000 grains (192 000) make
-/// the estimate (≈ 204 MiB) large against that slack; the ensemble must also take at least
-/// half its per-grain arrays, or the driver's figure measured nothing. GPU only.
+/// What a CUDA ensemble allocates for its own arrays (`CudaEnsemble::device_bytes`, which names
+/// every field of the ensemble) stays under the per-grain arrays and cell grids of the estimate
+/// `silo run` sizes its ensemble groups with (`silo_cuda::ENSEMBLE_BYTES_PER_GRAIN`; the rest of
+/// it is an observation's buffers), plus 1 KiB a silo for its constants and records, and takes
+/// at least the arrays: 48 paper columns of 4 000 grains as filled (a lattice above the packed
+/// height), and 48 of 200 (few rows, the grid's margin a larger share). The driver's free memory
+/// is not used: the suite's other tests share the card meanwhile. GPU only.
 #[test]
 fn an_ensemble_takes_no_more_memory_than_its_estimate() {
     if !backend_kinds().contains(&"cuda") {
         return;
     }
-    let plans: Vec<Plan> = (0..48).map(|k| column_plan(4_000, 20.0, 0.5, k)).collect();
-    let (models, starts) = models_and_starts(&plans);
-    let n: usize = starts.iter().map(|s| s.grains.len()).sum();
-    let free = || silo_cuda::device_memory(0).unwrap().0 as f64;
-    let before = free();
-    let mut e = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
-    let built = before - free();
-    let request = silo_dem::measure::ObserveRequest {
-        stress: None,
-        wall_profile: None,
-        wall_contacts: true,
-        psi6: true,
-        contacts: false,
-    };
-    let every: Vec<_> = (0..plans.len()).map(|s| (s, request.clone())).collect();
-    for o in Group::observe_many(&mut e, &every) {
-        o.unwrap();
+    for count in [4_000, 200] {
+        let plans: Vec<Plan> = (0..48).map(|k| column_plan(count, 20.0, 0.5, k)).collect();
+        let (models, starts) = models_and_starts(&plans);
+        let n: usize = starts.iter().map(|s| s.grains.len()).sum();
+        let e = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
+        let bytes = e.device_bytes();
+        let per_grain =
+            silo_cuda::ENSEMBLE_ARRAY_BYTES_PER_GRAIN + silo_cuda::ENSEMBLE_GRID_BYTES_PER_GRAIN;
+        let bound = n * per_grain + 1024 * plans.len();
+        eprintln!(
+            "48 × {count} grains: {bytes} B = {:.0} B a grain (bound {per_grain} + 1 KiB a silo)",
+            bytes as f64 / n as f64
+        );
+        assert!(bytes <= bound, "{bytes} B over the estimate {bound} B");
+        assert!(
+            bytes >= n * silo_cuda::ENSEMBLE_ARRAY_BYTES_PER_GRAIN,
+            "{bytes} B, under the per-grain arrays alone: device_bytes misses buffers"
+        );
     }
-    let observed = before - free();
-    let estimate = (n * silo_cuda::ENSEMBLE_BYTES_PER_GRAIN) as f64;
-    let slack = 64.0 * (1 << 20) as f64;
-    let mib = |b: f64| b / (1 << 20) as f64;
-    eprintln!(
-        "{n} grains: built {:.1} MiB, after an observation {:.1} MiB, estimate {:.1} MiB",
-        mib(built),
-        mib(observed),
-        mib(estimate)
-    );
-    assert!(
-        built.max(observed) <= estimate + slack,
-        "the ensemble took {:.1} MiB, over the estimate {:.1} MiB + {:.0}",
-        mib(built.max(observed)),
-        mib(estimate),
-        mib(slack)
-    );
-    let arrays = (n * silo_cuda::ENSEMBLE_ARRAY_BYTES_PER_GRAIN) as f64;
-    assert!(
-        built >= 0.5 * arrays,
-        "built {:.1} MiB, under half the per-grain arrays ({:.1} MiB): the driver's free memory measured nothing",
-        mib(built),
-        mib(arrays)
-    );
 }

@@ -45,15 +45,14 @@ impl From<CudaError> for silo_dem::DemError {
 
 /// Device memory a CUDA ensemble takes per grain [bytes], an upper estimate for sizing
 /// ensembles to a card (`silo run` groups no more grains than fit 80 % of a card's free
-/// memory): the per-grain arrays of `CudaEnsemble::new` ([`ENSEMBLE_ARRAY_BYTES_PER_GRAIN`]),
-/// its three cell grids at up to three cells a grain (a column filled from above its packed
-/// height, or a short wide one, whose grid keeps rows of margin) and the wall-contact and ψ6
-/// buffers of one observation of every silo at once (3 × (4 + 3 × 8) + 5 × 8 B). With 12 list
-/// slots and 8 grains a cell: 664 + 324 + 124 = 1 112 B. The GPU test
-/// `an_ensemble_takes_no_more_memory_than_its_estimate` checks it against the driver's free
-/// memory.
-pub const ENSEMBLE_BYTES_PER_GRAIN: usize =
-    ENSEMBLE_ARRAY_BYTES_PER_GRAIN + 3 * 3 * (4 + 4 * abi::CELL_CAP) + 3 * (4 + 3 * 8) + 5 * 8;
+/// memory): the per-grain arrays ([`ENSEMBLE_ARRAY_BYTES_PER_GRAIN`]), the cell grids
+/// ([`ENSEMBLE_GRID_BYTES_PER_GRAIN`]) and one observation's buffers
+/// ([`ENSEMBLE_OBSERVE_BYTES_PER_GRAIN`]): 664 + 324 + 124 = 1 112 B with 12 list slots and 8
+/// grains a cell. The GPU test `an_ensemble_takes_no_more_memory_than_its_estimate` checks the
+/// first two against what an ensemble allocates ([`CudaEnsemble::device_bytes`]).
+pub const ENSEMBLE_BYTES_PER_GRAIN: usize = ENSEMBLE_ARRAY_BYTES_PER_GRAIN
+    + ENSEMBLE_GRID_BYTES_PER_GRAIN
+    + ENSEMBLE_OBSERVE_BYTES_PER_GRAIN;
 
 /// The per-grain arrays of a CUDA ensemble [bytes]: 40 + 3 × SLOTS doubles (two predictors,
 /// scratch, velocities, accelerations, θ, masses, inertias and their inverses, reference
@@ -61,6 +60,17 @@ pub const ENSEMBLE_BYTES_PER_GRAIN: usize =
 /// 32-bit words (silo, list length, partner ids).
 pub const ENSEMBLE_ARRAY_BYTES_PER_GRAIN: usize =
     (40 + 3 * silo_dem::neighbor::SLOTS) * 8 + (2 + silo_dem::neighbor::SLOTS) * 4;
+
+/// The three cell grids (a count and CELL_CAP items a cell, 32-bit) at up to three cells a
+/// grain [bytes]: a silo's grid spans its grains' heights at upload plus twelve rows of margin,
+/// so a column filled from a lattice above its packed height, or a short one, has more cells
+/// than grains (the paper's silos, 100 grains or more in 20 cm, stay under three; very few
+/// grains in a wide silo can take more, which the 20 % of free memory left aside covers).
+pub const ENSEMBLE_GRID_BYTES_PER_GRAIN: usize = 3 * 3 * (4 + 4 * abi::CELL_CAP);
+
+/// One observation of every silo at once [bytes a grain]: the wall-contact list (three
+/// entries a grain: wall, position, normal and tangential force) and ψ6's partial sums (five).
+pub const ENSEMBLE_OBSERVE_BYTES_PER_GRAIN: usize = 3 * (4 + 3 * 8) + 5 * 8;
 
 /// Free and total memory of device `ordinal` [bytes], as the driver reports them with its
 /// primary context open (the context's own memory already taken). Never panics.

@@ -201,6 +201,100 @@ impl CudaEnsemble {
         self.params.len()
     }
 
+    /// Bytes of device memory the ensemble's own arrays hold (what `silo run` sizes ensembles
+    /// with, `crate::ENSEMBLE_BYTES_PER_GRAIN`, is checked against it). Every field is named,
+    /// so a field added to the ensemble does not compile here until it is counted or set aside.
+    pub fn device_bytes(&self) -> usize {
+        let CudaEnsemble {
+            ctx: _,
+            stream: _,
+            k: _,
+            device: _,
+            ordinal: _,
+            n: _,
+            dt: _,
+            models: _,
+            bases: _,
+            params: _,
+            d_params,
+            silo_of,
+            pred,
+            scratch,
+            vel,
+            acc,
+            theta,
+            inv_mass,
+            inv_inertia,
+            mass,
+            inertia,
+            ref_pos,
+            ids,
+            len,
+            zeta,
+            wall_zeta,
+            cell_count,
+            cell_items,
+            total_cells: _,
+            flags,
+            barrier,
+            coop: _,
+            errors,
+            counter,
+            slot_force,
+            wall_force,
+            sums,
+            parity: _,
+            step: _,
+            stale: _,
+            sums_cache: _,
+            graphs: _,
+            fused: _,
+            rot: _,
+            block: _,
+            lazy_bin: _,
+            variant: _,
+            lanes: _,
+        } = self;
+        let f64s = [
+            &pred[0],
+            &pred[1],
+            scratch,
+            vel,
+            acc,
+            theta,
+            inv_mass,
+            inv_inertia,
+            mass,
+            inertia,
+            ref_pos,
+            zeta,
+            wall_zeta,
+            slot_force,
+            wall_force,
+            sums,
+        ];
+        let i32s = [
+            silo_of,
+            &cell_count[0],
+            &cell_count[1],
+            &cell_count[2],
+            &cell_items[0],
+            &cell_items[1],
+            &cell_items[2],
+            &flags[0],
+            &flags[1],
+            &flags[2],
+        ];
+        f64s.iter().map(|b| b.num_bytes()).sum::<usize>()
+            + i32s.iter().map(|b| b.num_bytes()).sum::<usize>()
+            + d_params.num_bytes()
+            + ids.num_bytes()
+            + len.num_bytes()
+            + barrier.num_bytes()
+            + errors.num_bytes()
+            + counter.num_bytes()
+    }
+
     /// GPU name.
     pub fn device(&self) -> &str {
         &self.device
