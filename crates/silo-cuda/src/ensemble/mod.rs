@@ -255,44 +255,35 @@ impl CudaEnsemble {
             variant: _,
             lanes: _,
         } = self;
-        let f64s = [
-            &pred[0],
-            &pred[1],
-            scratch,
-            vel,
-            acc,
-            theta,
-            inv_mass,
-            inv_inertia,
-            mass,
-            inertia,
-            ref_pos,
-            zeta,
-            wall_zeta,
-            slot_force,
-            wall_force,
-            sums,
-        ];
-        let i32s = [
-            silo_of,
-            &cell_count[0],
-            &cell_count[1],
-            &cell_count[2],
-            &cell_items[0],
-            &cell_items[1],
-            &cell_items[2],
-            &flags[0],
-            &flags[1],
-            &flags[2],
-        ];
-        f64s.iter().map(|b| b.num_bytes()).sum::<usize>()
-            + i32s.iter().map(|b| b.num_bytes()).sum::<usize>()
-            + d_params.num_bytes()
-            + ids.num_bytes()
-            + len.num_bytes()
-            + barrier.num_bytes()
-            + errors.num_bytes()
-            + counter.num_bytes()
+        [
+            d_params.num_bytes(),
+            silo_of.num_bytes(),
+            pred.iter().map(CudaSlice::num_bytes).sum(),
+            scratch.num_bytes(),
+            vel.num_bytes(),
+            acc.num_bytes(),
+            theta.num_bytes(),
+            inv_mass.num_bytes(),
+            inv_inertia.num_bytes(),
+            mass.num_bytes(),
+            inertia.num_bytes(),
+            ref_pos.num_bytes(),
+            ids.num_bytes(),
+            len.num_bytes(),
+            zeta.num_bytes(),
+            wall_zeta.num_bytes(),
+            cell_count.iter().map(CudaSlice::num_bytes).sum(),
+            cell_items.iter().map(CudaSlice::num_bytes).sum(),
+            flags.iter().map(CudaSlice::num_bytes).sum(),
+            barrier.num_bytes(),
+            errors.num_bytes(),
+            counter.num_bytes(),
+            slot_force.num_bytes(),
+            wall_force.num_bytes(),
+            sums.num_bytes(),
+        ]
+        .iter()
+        .sum()
     }
 
     /// GPU name.
