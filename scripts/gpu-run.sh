@@ -504,17 +504,46 @@ for what in "$@"; do
       # Programmatic dependent launch of the per-step kernels (SILO_CUDA_PDL=1, never run on a
       # card), at most ISSUE27_SECONDS (default 300): against the defaults at 4 000, 8 000 and
       # 16 000 grains (one kernel a step) and at 24 × 4 000 (the campaign's size: the large path,
-      # three kernels a step), kinetic energies to agree to the last digit; then the physics suite
-      # and silo_cuda's GPU tests under it. Returned as $OUT/issue27n.tgz.
+      # three kernels a step), kinetic energies to agree to the last digit; the hoisted loads
+      # (SILO_CUDA_HOIST=1, never run on a card) the same way at 4 000 … 16 000 grains; then the
+      # physics suite and silo_cuda's GPU tests under both; then Nsight Compute's DRAM bytes at
+      # 1 024 000 grains on the defaults. Returned as $OUT/issue27n.tgz.
       w="$out/issue27n"; mkdir -p "$w"
       lease ${ISSUE27_SECONDS:-300}
       settle_4000 issue27n
       [ -f "$w/state-4000.json" ] && ab_copies ab-pdl SILO_CUDA_PDL=0,1 "1 20000" "2 20000" "4 10000" "24 5000"
-      # The suites only where the bench ran (a launch the driver refuses would show there first).
-      if grep -q "SILO_CUDA_PDL=1 round 1" "$w/ab-pdl.log" 2>/dev/null; then
+      # The hoisted loads of the small systems' kernels (SILO_CUDA_HOIST=1, never run on a card),
+      # alone and with PDL.
+      [ -f "$w/state-4000.json" ] && ab_copies ab-hoist SILO_CUDA_HOIST=0,1 "1 20000" "2 20000" "4 10000"
+      [ -f "$w/state-4000.json" ] && SILO_CUDA_PDL=1 ab_copies ab-hoist-pdl SILO_CUDA_HOIST=0,1 "1 20000"
+      # The suites under both where both benches ran (a launch the driver refuses would show there
+      # first); under each alone if that fails and time is left.
+      p=0; h=0
+      grep -q "SILO_CUDA_PDL=1 round 1" "$w/ab-pdl.log" 2>/dev/null && p=1
+      grep -q "SILO_CUDA_HOIST=1 round 1" "$w/ab-hoist.log" 2>/dev/null && h=1
+      if [ $p = 1 ] && [ $h = 1 ]; then
+        enough 100 && suites -pdl-hoist SILO_CUDA_PDL=1 SILO_CUDA_HOIST=1
+        if grep -qE "FAILED|panicked" "$w/tests-pdl-hoist.log" "$w/tests-lib-pdl-hoist.log" 2>/dev/null; then
+          enough 200 && suites -hoist SILO_CUDA_HOIST=1
+        fi
+      elif [ $h = 1 ]; then
+        enough 100 && suites -hoist SILO_CUDA_HOIST=1
+      elif [ $p = 1 ]; then
         enough 100 && suites -pdl SILO_CUDA_PDL=1
       else
-        echo "the PDL bench did not run: its suites skipped" | tee -a "$w/suites.txt"
+        echo "neither bench ran: the suites skipped" | tee -a "$w/suites.txt"
+      fi
+      # Nsight Compute on the 1 024 000-grain system on the defaults (16 tiled settled 64 000-grain
+      # columns): DRAM bytes of each per-step kernel over 3 steps, beside the byte floor.
+      N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+      if [ -n "$N" ] && enough 200; then
+        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27n settle 64000"
+        [ -f "$w/state-64000.json" ] && enough 60 && { timeout $(bound 150) "$N" --clock-control none --profile-from-start off --launch-count 9 --kernel-name regex:dem_ \
+          --metrics dram__bytes_read.sum,dram__bytes_write.sum,lts__t_bytes.sum,gpu__time_duration.sum,sm__warps_active.avg.pct_of_peak_sustained_active \
+          ./.gpu/gpu-bench --grains 64000 --width 80 --steps 20 --tile 16 --relax 2000 --state "$w/state-64000.json" --profile > "$w/ncu-1m.txt" 2>&1; check "issue27n ncu 1m"; }
+        grep -E "dem_[a-z_0-9]+|dram__|lts__t_bytes|gpu__time|warps_active|==ERR" "$w/ncu-1m.txt" | cut -c1-160 | head -60
+      else
+        echo "ncu: not run (not found or no time left)" | tee -a "$w/suites.txt"
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27n.tgz" -C "$out" issue27n && rm -rf "$w" ;;

@@ -76,6 +76,9 @@ pub struct Variant {
     /// Whether the per-step kernels wait for the previous kernel of the stream themselves
     /// (`griddepcontrol`, for programmatic dependent launch: SILO_CUDA_PDL).
     pub pdl: bool,
+    /// Whether the one-kernel-a-step kernels with several threads a grain issue every load that
+    /// no other load decides at their top (SILO_CUDA_HOIST): fewer round trips to memory a step.
+    pub hoist: bool,
 }
 
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
@@ -90,5 +93,6 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DSTEP_VECTOR={}", (v.gather != Gather::Scalar) as u32),
         format!("-DGATHER_AHEAD={}", (v.gather == Gather::Ahead) as u32),
         format!("-DSTEP_PDL={}", v.pdl as u32),
+        format!("-DSTEP_HOIST={}", v.hoist as u32),
     ]
 }

@@ -111,7 +111,10 @@ mod tests {
             .filter(|l| l.starts_with("ld.global"))
             .filter(|l| {
                 let w = words(l);
-                w.len() >= 3 && tracked.contains(w[2].split('+').next().unwrap_or(""))
+                // the address is a load's last operand (after one register, or a {…} vector)
+                w.len() >= 3
+                    && w.last()
+                        .is_some_and(|a| tracked.contains(a.split('+').next().unwrap_or("")))
             })
             .map(|l| l.to_string())
             .collect()
@@ -309,7 +312,7 @@ mod tests {
             Variant {
                 maxreg: 80,
                 gather: Gather::Scalar,
-                pdl: false,
+                ..Variant::default()
             },
         )
         .unwrap_or_else(|e| panic!("{e}"));
@@ -356,7 +359,7 @@ mod tests {
                 Variant {
                     maxreg: 0,
                     gather,
-                    pdl: false,
+                    ..Variant::default()
                 },
             )
             .unwrap_or_else(|e| panic!("{e}"));
@@ -398,6 +401,70 @@ mod tests {
                     "{gather:?} changed {k}'s arithmetic"
                 );
             }
+        }
+        // SILO_CUDA_HOIST: the one-kernel-a-step kernels with several threads a grain issue the
+        // grain's own row and every partner row of its lane's slots (loads through pred_in,
+        // parameter 6) before the silo's parameters (through silos, parameter 1), where without
+        // it the parameters come first; their arithmetic and every other kernel are unchanged,
+        // and the list they rebuild is still never read through the read-only cache.
+        let small = |hoist| {
+            compile_ptx_with(
+                "compute_90",
+                Variant {
+                    gather: Gather::Ahead,
+                    hoist,
+                    ..Variant::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("{e}"))
+        };
+        let (plain, hoisted) = (small(false), small(true));
+        let rows_before_params = |e: &str, k: &str| {
+            let rows = loads_through(e, k, &[6]);
+            let params = loads_through(e, k, &[1]);
+            let lines = e.lines().map(|l| l.trim().trim_end_matches(';'));
+            lines
+                .take_while(|l| !params.iter().any(|p| p == l))
+                .filter(|l| rows.iter().any(|r| r == l))
+                .count()
+        };
+        for (k, lanes) in [("dem_step_fused_l2", 2), ("dem_step_fused_l4", 4)] {
+            let (p, h) = (entry_of(&plain, k), entry_of(&hoisted, k));
+            assert_eq!(rows_before_params(&p, k), 0, "{k} without SILO_CUDA_HOIST");
+            let rows = 3 * (1 + silo_dem::neighbor::SLOTS / lanes);
+            assert!(
+                rows_before_params(&h, k) >= rows,
+                "{k} hoisted: {} row loads before the silo's parameters, {rows} expected",
+                rows_before_params(&h, k)
+            );
+            assert_eq!(
+                flops(&h),
+                flops(&p),
+                "SILO_CUDA_HOIST changed {k}'s arithmetic"
+            );
+            assert!(!h.contains("fma.rn.f64"), "a multiply-add in {k} hoisted");
+            let list = loads_through(&h, k, &[13, 14, 15, 16]);
+            assert!(
+                !list.is_empty() && list.iter().all(|l| !l.contains(".nc")),
+                "{k} hoisted reads the list it rebuilt through the read-only cache: {list:?}"
+            );
+        }
+        let body = |ptx: &str, k: &str| {
+            let e = entry_of(ptx, k);
+            e[e.find('{').expect("a body")..].to_string()
+        };
+        for k in [
+            "dem_step",
+            "dem_step_l4",
+            "dem_step_fused",
+            "dem_build",
+            "dem_bin_due",
+        ] {
+            assert_eq!(
+                body(&hoisted, k),
+                body(&plain, k),
+                "SILO_CUDA_HOIST changed {k}"
+            );
         }
     }
 }

@@ -394,6 +394,10 @@ impl CudaEnsemble {
             format!(", {} threads a grain", self.lanes)
         } else {
             String::new()
+        } + if self.variant.hoist {
+            ", loads hoisted"
+        } else {
+            ""
         }
     }
 

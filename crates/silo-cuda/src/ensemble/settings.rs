@@ -205,6 +205,25 @@ pub(super) fn pdl_setting(v: Option<&str>) -> std::result::Result<bool, CudaErro
     }
 }
 
+/// The setting used where SILO_CUDA_HOIST is unset: off until the hoisted loads have passed
+/// the GPU tests on a card and measured faster there.
+const HOIST_DEFAULT: bool = false;
+
+/// Reads SILO_CUDA_HOIST's value (None: unset): whether the one-kernel-a-step kernels with
+/// several threads a grain (`dem_step_fused_l2`/`_l4`) issue all their independent loads at once
+/// at their top (the list, the grain's own row and state, then the partner rows with the silo's
+/// parameters) rather than where each value is first used.
+pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(HOIST_DEFAULT),
+        Some("0") | Some("off") => Ok(false),
+        Some("1") | Some("on") => Ok(true),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_HOIST={other}: use 0 (each load where its value is first used) or 1 (the small systems' one-kernel-a-step kernels issue their independent loads at once)"
+        ))),
+    }
+}
+
 /// Reads SILO_CUDA_FUSED's value (None: unset).
 pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     switch_setting(
@@ -397,6 +416,13 @@ mod tests {
         assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);
         assert!(bin_setting(Some("lazy")).is_err());
         assert!(coop_auto.wanted(COOP_MAX_GRAINS) && !coop_auto.wanted(COOP_MAX_GRAINS + 1));
+        assert_eq!(hoist_setting(None).unwrap(), HOIST_DEFAULT);
+        assert!(hoist_setting(Some("on ")).unwrap() && !hoist_setting(Some("0")).unwrap());
+        let e = hoist_setting(Some("2")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_HOIST=2") && e.contains("use 0"),
+            "{e}"
+        );
         assert_eq!(pdl_setting(None).unwrap(), PDL_DEFAULT);
         assert!(pdl_setting(Some(" 1")).unwrap() && !pdl_setting(Some("0")).unwrap());
         let e = pdl_setting(Some("yes")).unwrap_err().to_string();

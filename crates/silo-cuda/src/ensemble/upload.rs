@@ -71,10 +71,12 @@ impl CudaEnsemble {
             grains,
         );
         let pdl = pdl_setting(env("SILO_CUDA_PDL").as_deref()).map_err(gpu_err)?;
+        let hoist = hoist_setting(env("SILO_CUDA_HOIST").as_deref()).map_err(gpu_err)?;
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
             pdl,
+            hoist,
         };
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not

@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -299,29 +299,45 @@ __device__ __forceinline__ void bin_grain(const Silo& s, int i, long long step, 
     else report_error(errors, s, ERR_CELL, step, i);
 }
 
+// finish_grain's reads of grain i other than its force, made when finish_core asks for each
+// (finish_grain) or made earlier and held (FinishHeld, SILO_CUDA_HOIST): only when the loads
+// are issued differs, never the values or the arithmetic.
+template <bool CG>
+struct FinishLoads {
+    int i;
+    const double *pred_in, *vel, *acc, *theta, *inv_mass, *inv_inertia, *ref_pos;
+    __device__ __forceinline__ double im() const { return inv_mass[i]; }
+    __device__ __forceinline__ double ii() const { return inv_inertia[i]; }
+    __device__ __forceinline__ double v(int d) const { return vel[3 * i + d]; }
+    __device__ __forceinline__ double a(int d) const { return acc[3 * i + d]; }
+    __device__ __forceinline__ double th() const { return theta[i]; }
+    // the predictor row's x, z and R (its fields 0, 1 and 5)
+    __device__ __forceinline__ double row(int f) const { return ldd<CG>(pred_in + 6 * (size_t)i + f); }
+    __device__ __forceinline__ double ref(int d) const { return ref_pos[2 * i + d]; }
+};
+
 // The rest of a step of grain i once its force and torque f are known (mirrors the end of
 // silo_dem::cpu::CpuBackend::fused_pass): corrector, then the predictor of the following step
-// into pred_out, which is also binned into the next cell grid when `bin`.
-template <bool CG>
-__device__ __forceinline__ void finish_grain(const Silo& s, int i, long long step, double dt, const double f[3],
-                                             const double* pred_in, double* pred_out, double* vel, double* acc,
-                                             double* theta, const double* inv_mass, const double* inv_inertia,
-                                             const double* ref_pos, int* cell_count_out, int* cell_items_out,
-                                             int* rebuild_flag, ErrorWord* errors, bool bin) {
-    double im = inv_mass[i];
-    double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * inv_inertia[i]};
-    double v[3] = {vel[3 * i], vel[3 * i + 1], vel[3 * i + 2]};
-    double a[3] = {acc[3 * i], acc[3 * i + 1], acc[3 * i + 2]};
+// into pred_out, which is also binned into the next cell grid when `bin`. `in` gives what is
+// read of grain i (FinishLoads, FinishHeld).
+template <typename In>
+__device__ __forceinline__ void finish_core(const Silo& s, int i, long long step, double dt, const double f[3],
+                                            const In& in, double* pred_out, double* vel, double* acc,
+                                            double* theta, int* cell_count_out, int* cell_items_out,
+                                            int* rebuild_flag, ErrorWord* errors, bool bin) {
+    double im = in.im();
+    double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * in.ii()};
+    double v[3] = {in.v(0), in.v(1), in.v(2)};
+    double a[3] = {in.a(0), in.a(1), in.a(2)};
     // silo_dem::integrator::predict (θ) and ::correct
-    theta[i] = predict_r(theta[i], v[2], a[2], dt);
+    theta[i] = predict_r(in.th(), v[2], a[2], dt);
     for (int d = 0; d < 3; ++d) {
         v[d] = correct_v(v[d], a[d], a_new[d], dt);
         a[d] = a_new[d];
         vel[3 * i + d] = v[d];
         acc[3 * i + d] = a[d];
     }
-    const double* r = pred_in + 6 * (size_t)i;
-    double r0 = ldd<CG>(r), r1 = ldd<CG>(r + 1), r5 = ldd<CG>(r + 5);
+    double r0 = in.row(0), r1 = in.row(1), r5 = in.row(5);
     double x = predict_r(r0, v[0], a[0], dt);
     double vx = predict_v(v[0], a[0], dt);
     double z = predict_r(r1, v[1], a[1], dt);
@@ -333,7 +349,7 @@ __device__ __forceinline__ void finish_grain(const Silo& s, int i, long long ste
     o[3] = vz;
     o[4] = predict_v(v[2], a[2], dt);
     o[5] = r5;
-    double dx = x - ref_pos[2 * i], dz = z - ref_pos[2 * i + 1];
+    double dx = x - in.ref(0), dz = z - in.ref(1);
     double d2 = dx * dx + dz * dz;
     if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
         if (d2 > s.half_skin2) *rebuild_flag = 1;
@@ -344,6 +360,46 @@ __device__ __forceinline__ void finish_grain(const Silo& s, int i, long long ste
         report_error(errors, s, ERR_NON_FINITE, step, i);
     }
 }
+
+// finish_core with grain i's reads made where it makes them.
+template <bool CG>
+__device__ __forceinline__ void finish_grain(const Silo& s, int i, long long step, double dt, const double f[3],
+                                             const double* pred_in, double* pred_out, double* vel, double* acc,
+                                             double* theta, const double* inv_mass, const double* inv_inertia,
+                                             const double* ref_pos, int* cell_count_out, int* cell_items_out,
+                                             int* rebuild_flag, ErrorWord* errors, bool bin) {
+    const FinishLoads<CG> in{i, pred_in, vel, acc, theta, inv_mass, inv_inertia, ref_pos};
+    finish_core(s, i, step, dt, f, in, pred_out, vel, acc, theta, cell_count_out, cell_items_out, rebuild_flag,
+                errors, bin);
+}
+
+#if STEP_HOIST
+// finish_core's reads of grain i made ahead (SILO_CUDA_HOIST): at the top of the step kernel,
+// with the grain's own row, so that they are in flight with the list's loads.
+struct FinishHeld {
+    double im_, ii_, v_[3], a_[3], th_, row_[3], ref_[2];
+    __device__ __forceinline__ void load(int i, const Row& me, const double* vel, const double* acc,
+                                         const double* theta, const double* inv_mass, const double* inv_inertia,
+                                         const double* ref_pos) {
+        im_ = inv_mass[i];
+        ii_ = inv_inertia[i];
+        for (int d = 0; d < 3; ++d) { v_[d] = vel[3 * i + d]; a_[d] = acc[3 * i + d]; }
+        th_ = theta[i];
+        row_[0] = me.x;
+        row_[1] = me.z;
+        row_[2] = me.r;
+        ref_[0] = ref_pos[2 * i];
+        ref_[1] = ref_pos[2 * i + 1];
+    }
+    __device__ __forceinline__ double im() const { return im_; }
+    __device__ __forceinline__ double ii() const { return ii_; }
+    __device__ __forceinline__ double v(int d) const { return v_[d]; }
+    __device__ __forceinline__ double a(int d) const { return a_[d]; }
+    __device__ __forceinline__ double th() const { return th_; }
+    __device__ __forceinline__ double row(int f) const { return f == 0 ? row_[0] : (f == 1 ? row_[1] : row_[2]); }
+    __device__ __forceinline__ double ref(int d) const { return ref_[d]; }
+};
+#endif
 
 // One step of eq. 8 for grain i (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
 // (r(t+dt), v_p), corrector, then the predictor of the following step into pred_out, which is
@@ -364,84 +420,67 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
                      cell_count_out, cell_items_out, rebuild_flag, errors, bin);
 }
 
-// grain_forces with LANES threads per grain (a group of LANES consecutive lanes of one warp;
-// `lane` its rank): slot k is evaluated by lane k % LANES, wall w by lane w % LANES, all at
-// once; then every lane of the group adds the contributions in grain_forces' order (slots in
-// ascending order, then left wall, right wall, base), passed round the group by warp shuffles,
-// and only those of real contacts, as grain_forces does. The same operations on the same
-// values in the same order: the same bits. Each slot's and wall's history and records are
-// written by the lane that evaluated it.
-template <int LANES>
-__device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int lane, unsigned gmask,
-                                             const double* pred, const unsigned* ids, const unsigned* len,
-                                             double* zeta, double* wall_zeta, double base_z, double dt_hist,
-                                             bool record, double* slot_force, double* wall_force, double* out) {
-    constexpr int R = (SLOTS + LANES - 1) / LANES;
-    const Row me = ldrow<false>(pred + 6 * (size_t)i);
-    const double px = me.x, pz = me.z, vx = me.vx, vz = me.vz, w = me.w, ri = me.r;
-    const unsigned l = len[i];
-    double cx[R], cz[R], ct[R];
-    bool hit[R];
-#pragma unroll
-    for (int r = 0; r < R; ++r) {
-        const unsigned k = (unsigned)(r * LANES + lane);
-        hit[r] = false;
-        cx[r] = cz[r] = ct[r] = 0.0;
-        if (k < l) {
-            const size_t slot = (size_t)k * n + i;
-            const Row q = ldrow<false>(pred + 6 * (size_t)ids[slot]);
-            const double z_old = zeta[slot];
-            double z = z_old;
-            double f_n, f_s, nx, nz;
-            if (grain_contact(s, dt_hist, q.x - px, q.z - pz, vx - q.vx, vz - q.vz, w, q.w, ri, q.r, &z, &f_n,
-                              &f_s, &nx, &nz)) {
-                cx[r] = -f_n * nx - f_s * nz;
-                cz[r] = -f_n * nz + f_s * nx;
-                ct[r] = ri * f_s;
-                hit[r] = true;
-                if (record) { slot_force[2 * slot] = cx[r]; slot_force[2 * slot + 1] = cz[r]; }
-            } else {
-                z = 0.0;
-                if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
-            }
-            if (z != z_old) zeta[slot] = z;
-        }
+// One list slot of grain i (its `k`-th, ζ `z_old`, partner row q), evaluated by the lane of
+// lanes_forces that holds it: the contact's force and torque into (cx, cz, ct) and `hit` when
+// the grains touch, ζ and the slot's record written as grain_forces writes them.
+__device__ __forceinline__ void lane_slot(const Silo& s, int n, int i, unsigned k, const Row& me, const Row& q,
+                                          double z_old, double dt_hist, bool record, double* zeta,
+                                          double* slot_force, double* cx, double* cz, double* ct, bool* hit) {
+    const size_t slot = (size_t)k * n + i;
+    double z = z_old;
+    double f_n, f_s, nx, nz;
+    if (grain_contact(s, dt_hist, q.x - me.x, q.z - me.z, me.vx - q.vx, me.vz - q.vz, me.w, q.w, me.r, q.r, &z,
+                      &f_n, &f_s, &nx, &nz)) {
+        *cx = -f_n * nx - f_s * nz;
+        *cz = -f_n * nz + f_s * nx;
+        *ct = me.r * f_s;
+        *hit = true;
+        if (record) { slot_force[2 * slot] = *cx; slot_force[2 * slot + 1] = *cz; }
+    } else {
+        z = 0.0;
+        if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
     }
-    // Walls, as in grain_forces, wall k by lane k % LANES.
-    constexpr int RW = (3 + LANES - 1) / LANES;
-    double wxs[RW], wzs[RW], wts[RW];
-    bool whit[RW];
-#pragma unroll
-    for (int r = 0; r < RW; ++r) {
-        const int k = r * LANES + lane;
-        whit[r] = false;
-        wxs[r] = wzs[r] = wts[r] = 0.0;
-        if (k < 3) {
-            const size_t slot = (size_t)k * n + i;
-            // grain_forces' gaps[k], vns[k], vts[k], selected (k is not known at compile time)
-            const double gap = k == 0 ? px : (k == 1 ? s.width - px : pz - base_z);
-            const double vn = k == 0 ? -vx : (k == 1 ? vx : -(vz - s.base_v));
-            const double vt = k == 0 ? -vz : (k == 1 ? vz : vx);
-            double f_n = 0.0, f_s = 0.0;
-            if (gap >= ri + s.skin) {
-                if (record) { wall_force[2 * slot] = 0.0; wall_force[2 * slot + 1] = 0.0; }
-            } else {
-                const double z_wall = wall_zeta[slot];
-                double z = z_wall;
-                if (wall_contact(s, dt_hist, gap, vn, vt, w, ri, &z, &f_n, &f_s)) {
-                    wxs[r] = k == 0 ? f_n : (k == 1 ? -f_n : f_s);
-                    wzs[r] = k == 0 ? -f_s : (k == 1 ? f_s : f_n);
-                    wts[r] = ri * f_s;
-                    whit[r] = true;
-                } else {
-                    z = 0.0;
-                }
-                if (z != z_wall) wall_zeta[slot] = z;
-                if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
-            }
+    if (z != z_old) zeta[slot] = z;
+}
+
+// Wall k (0 left, 1 right, 2 base) of grain i, evaluated by the lane of lanes_forces that holds
+// it, as grain_forces does; `z_wall` is loaded by `load` only when the grain is within a skin of
+// the wall (grain_forces' skip), so that its latency is the caller's choice.
+template <typename LoadZ>
+__device__ __forceinline__ void lane_wall(const Silo& s, int n, int i, int k, const Row& me, double base_z,
+                                          double dt_hist, bool record, double* wall_zeta, double* wall_force,
+                                          LoadZ load, double* wx, double* wz, double* wt, bool* hit) {
+    const size_t slot = (size_t)k * n + i;
+    // grain_forces' gaps[k], vns[k], vts[k], selected (k is not known at compile time)
+    const double gap = k == 0 ? me.x : (k == 1 ? s.width - me.x : me.z - base_z);
+    const double vn = k == 0 ? -me.vx : (k == 1 ? me.vx : -(me.vz - s.base_v));
+    const double vt = k == 0 ? -me.vz : (k == 1 ? me.vz : me.vx);
+    double f_n = 0.0, f_s = 0.0;
+    if (gap >= me.r + s.skin) {
+        if (record) { wall_force[2 * slot] = 0.0; wall_force[2 * slot + 1] = 0.0; }
+    } else {
+        const double z_wall = load();
+        double z = z_wall;
+        if (wall_contact(s, dt_hist, gap, vn, vt, me.w, me.r, &z, &f_n, &f_s)) {
+            *wx = k == 0 ? f_n : (k == 1 ? -f_n : f_s);
+            *wz = k == 0 ? -f_s : (k == 1 ? f_s : f_n);
+            *wt = me.r * f_s;
+            *hit = true;
+        } else {
+            z = 0.0;
         }
+        if (z != z_wall) wall_zeta[slot] = z;
+        if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
     }
-    // The sums, in grain_forces' order, by every lane of the group.
+}
+
+// The sums of lanes_forces, in grain_forces' order (slots ascending, then left wall, right
+// wall, base), by every lane of the group, of real contacts only.
+template <int LANES, int R, int RW>
+__device__ __forceinline__ void lanes_sum(unsigned gmask, unsigned l, const double (&cx)[R], const double (&cz)[R],
+                                          const double (&ct)[R], const bool (&hit)[R], const double (&wxs)[RW],
+                                          const double (&wzs)[RW], const double (&wts)[RW], const bool (&whit)[RW],
+                                          double* out) {
     double fx = 0.0, fz = 0.0, tq = 0.0;
 #pragma unroll
     for (int r = 0; r < R; ++r) {
@@ -468,6 +507,132 @@ __device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int la
     out[1] = fz;
     out[2] = tq;
 }
+
+// grain_forces with LANES threads per grain (a group of LANES consecutive lanes of one warp;
+// `lane` its rank): slot k is evaluated by lane k % LANES, wall w by lane w % LANES, all at
+// once; then every lane of the group adds the contributions in grain_forces' order (slots in
+// ascending order, then left wall, right wall, base), passed round the group by warp shuffles,
+// and only those of real contacts, as grain_forces does. The same operations on the same
+// values in the same order: the same bits. Each slot's and wall's history and records are
+// written by the lane that evaluated it.
+template <int LANES>
+__device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int lane, unsigned gmask,
+                                             const double* pred, const unsigned* ids, const unsigned* len,
+                                             double* zeta, double* wall_zeta, double base_z, double dt_hist,
+                                             bool record, double* slot_force, double* wall_force, double* out) {
+    constexpr int R = (SLOTS + LANES - 1) / LANES;
+    const Row me = ldrow<false>(pred + 6 * (size_t)i);
+    const unsigned l = len[i];
+    double cx[R], cz[R], ct[R];
+    bool hit[R];
+#pragma unroll
+    for (int r = 0; r < R; ++r) {
+        const unsigned k = (unsigned)(r * LANES + lane);
+        hit[r] = false;
+        cx[r] = cz[r] = ct[r] = 0.0;
+        if (k < l) {
+            const size_t slot = (size_t)k * n + i;
+            const Row q = ldrow<false>(pred + 6 * (size_t)ids[slot]);
+            lane_slot(s, n, i, k, me, q, zeta[slot], dt_hist, record, zeta, slot_force, &cx[r], &cz[r], &ct[r],
+                      &hit[r]);
+        }
+    }
+    // Walls, as in grain_forces, wall k by lane k % LANES.
+    constexpr int RW = (3 + LANES - 1) / LANES;
+    double wxs[RW], wzs[RW], wts[RW];
+    bool whit[RW];
+#pragma unroll
+    for (int r = 0; r < RW; ++r) {
+        const int k = r * LANES + lane;
+        whit[r] = false;
+        wxs[r] = wzs[r] = wts[r] = 0.0;
+        if (k < 3)
+            lane_wall(s, n, i, k, me, base_z, dt_hist, record, wall_zeta, wall_force,
+                      [&] { return wall_zeta[(size_t)k * n + i]; }, &wxs[r], &wzs[r], &wts[r], &whit[r]);
+    }
+    lanes_sum<LANES>(gmask, l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
+}
+
+#if STEP_HOIST
+// What grain i's group reads of its list in a step (SILO_CUDA_HOIST): the length, the ids and ζ
+// of this lane's slots and the ζ of this lane's wall, each loaded whether used or not (every
+// slot lies within the SLOTS × n arrays), so that all of them are in flight at once at the
+// kernel's top, together with the grain's own row, instead of one slot after another; then
+// (load_partners) the partner rows of the lane's slots within the list. A rebuild writes the
+// list, and all of it is loaded again after it.
+template <int LANES>
+struct GroupList {
+    static constexpr int R = (SLOTS + LANES - 1) / LANES;
+    static constexpr int RW = (3 + LANES - 1) / LANES;
+    unsigned l;
+    unsigned id[R];
+    double z[R];
+    double zw[RW];
+    Row q[R];
+};
+
+template <int LANES>
+__device__ __forceinline__ void load_group_list(int n, int i, int lane, const unsigned* ids, const unsigned* len,
+                                                const double* zeta, const double* wall_zeta,
+                                                GroupList<LANES>& g) {
+    g.l = len[i];
+#pragma unroll
+    for (int r = 0; r < GroupList<LANES>::R; ++r) {
+        const unsigned k = (unsigned)(r * LANES + lane);
+        const size_t slot = (size_t)(k < SLOTS ? k : 0) * n + i;
+        g.id[r] = ids[slot];
+        g.z[r] = zeta[slot];
+    }
+#pragma unroll
+    for (int r = 0; r < GroupList<LANES>::RW; ++r) {
+        const int k = r * LANES + lane;
+        g.zw[r] = wall_zeta[(size_t)(k < 3 ? k : 0) * n + i];
+    }
+}
+
+// The partner rows of the lane's slots within the list that load_group_list loaded (ids of a
+// list are always grains of the ensemble, so these loads may be made before the silo's
+// parameters are known).
+template <int LANES>
+__device__ __forceinline__ void load_partners(int lane, const double* pred, GroupList<LANES>& g) {
+#pragma unroll
+    for (int r = 0; r < GroupList<LANES>::R; ++r)
+        if ((unsigned)(r * LANES + lane) < g.l) g.q[r] = ldrow<false>(pred + 6 * (size_t)g.id[r]);
+}
+
+// lanes_forces on what load_group_list and load_partners loaded. The same evaluation in the
+// same order: the same bits.
+template <int LANES>
+__device__ __forceinline__ void lanes_forces_hoisted(const Silo& s, int n, int i, int lane, unsigned gmask,
+                                                     const Row& me, const GroupList<LANES>& g, double* zeta, double* wall_zeta, double base_z,
+                                                     double dt_hist, bool record, double* slot_force,
+                                                     double* wall_force, double* out) {
+    constexpr int R = GroupList<LANES>::R, RW = GroupList<LANES>::RW;
+    double cx[R], cz[R], ct[R];
+    bool hit[R];
+#pragma unroll
+    for (int r = 0; r < R; ++r) {
+        const unsigned k = (unsigned)(r * LANES + lane);
+        hit[r] = false;
+        cx[r] = cz[r] = ct[r] = 0.0;
+        if (k < g.l)
+            lane_slot(s, n, i, k, me, g.q[r], g.z[r], dt_hist, record, zeta, slot_force, &cx[r], &cz[r], &ct[r],
+                      &hit[r]);
+    }
+    double wxs[RW], wzs[RW], wts[RW];
+    bool whit[RW];
+#pragma unroll
+    for (int r = 0; r < RW; ++r) {
+        const int k = r * LANES + lane;
+        whit[r] = false;
+        wxs[r] = wzs[r] = wts[r] = 0.0;
+        if (k < 3)
+            lane_wall(s, n, i, k, me, base_z, dt_hist, record, wall_zeta, wall_force, [&] { return g.zw[r]; },
+                      &wxs[r], &wzs[r], &wts[r], &whit[r]);
+    }
+    lanes_sum<LANES>(gmask, g.l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
+}
+#endif
 
 // The lanes of grain i's group (LANES consecutive lanes of the warp).
 template <int LANES>
@@ -741,6 +906,43 @@ __device__ __forceinline__ void step_fused_lanes(
     // Whole groups leave together (as in step_lanes), so the group's barrier and shuffles
     // always find every lane.
     if (i >= n) return;
+#if STEP_HOIST
+    // Every load of the step that no other load decides is issued here, at once: the silo's
+    // index, the step counter and rebuild flag, the grain's own row, its list (length, ids, ζ,
+    // the walls' ζ) and what its corrector reads; then the partner rows with the silo's
+    // parameters; then the arithmetic: two round trips to memory before the binning's atomic
+    // instead of about ten. A rebuild writes the list and the reference position, so they are
+    // loaded again after it. The same values and the same arithmetic: the same bits.
+    const int si = silo_of[i];
+    const long long at = *counter;
+    const int rebuild = *flag;
+    const Row me = ldrow<false>(pred_in + 6 * (size_t)i);
+    GroupList<LANES> g;
+    load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, g);
+    load_partners<LANES>(lane, pred_in, g);
+    FinishHeld h;
+    if (lane == 0) h.load(i, me, vel, acc, theta, inv_mass, inv_inertia, ref_pos);
+    const Silo s = silos[si];
+    if (!s.active) return;
+    const unsigned gmask = group_mask<LANES>();
+    const long long step = at + k_in_batch + 1;
+    if (rebuild != 0) {
+        if (lane == 0)
+            build_grain<false>(s, n, i, step - 1, dt, pred_in, cell_count, cell_items, ids, len, zeta, ref_pos,
+                               errors);
+        __syncwarp(gmask);
+        load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, g);
+        load_partners<LANES>(lane, pred_in, g);
+        if (lane == 0) { h.ref_[0] = ref_pos[2 * i]; h.ref_[1] = ref_pos[2 * i + 1]; }
+    }
+    const double base_z = base_height(s, step, dt);
+    double f[3];
+    lanes_forces_hoisted<LANES>(s, n, i, lane, gmask, me, g, zeta, wall_zeta, base_z, dt, record != 0,
+                                slot_force, wall_force, f);
+    if (lane != 0) return;
+    finish_core(s, i, step, dt, f, h, pred_out, vel, acc, theta, cell_count_out, cell_items_out, flag_out, errors,
+                true);
+#else
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
     const unsigned gmask = group_mask<LANES>();
@@ -754,6 +956,7 @@ __device__ __forceinline__ void step_fused_lanes(
     lanes_step_grain<LANES>(s, n, i, lane, gmask, step, dt, pred_in, pred_out, vel, acc, theta, inv_mass,
                             inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out, cell_items_out,
                             flag_out, errors, record != 0, true, slot_force, wall_force);
+#endif
 }
 
 #define DEM_STEP_FUSED_LANES(NAME, LANES)                                                                        \
