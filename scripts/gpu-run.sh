@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -547,6 +547,29 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27n.tgz" -C "$out" issue27n && rm -rf "$w" ;;
+    issue27o)
+      # The final code's small-system defaults (hoisted loads and PDL up to 8 192 grains) against
+      # the previous ones (SILO_CUDA_HOIST=0 SILO_CUDA_PDL=0) at 4 000 and 8 000 grains; two
+      # threads a grain against four with both on, at 4 000 and 16 000; the physics suite and
+      # silo_cuda's GPU tests on the defaults; Nsight Compute's kernel time of the lone 4 000-grain
+      # silo's step, at most ISSUE27_SECONDS (default 330). Returned as $OUT/issue27o.tgz.
+      w="$out/issue27o"; mkdir -p "$w"
+      lease ${ISSUE27_SECONDS:-330}
+      settle_4000 issue27o
+      if [ -f "$w/state-4000.json" ]; then
+        ab_copies ab-final SILO_CUDA_HOIST+SILO_CUDA_PDL=0+0,auto+auto "1 20000" "2 20000"
+        SILO_CUDA_HOIST=1 SILO_CUDA_PDL=1 ab_copies ab-lanes SILO_CUDA_LANES=4,2 "1 20000" "4 10000"
+      fi
+      enough 120 && suites -default
+      N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+      if [ -n "$N" ] && [ -f "$w/state-4000.json" ] && enough 40; then
+        timeout $(bound 60) "$N" --clock-control none --profile-from-start off --launch-count 6 --kernel-name regex:dem_step \
+          --metrics gpu__time_duration.sum,dram__bytes_read.sum,lts__t_bytes.sum,sm__warps_active.avg.pct_of_peak_sustained_active,launch__registers_per_thread \
+          ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20 --state "$w/state-4000.json" --profile > "$w/ncu-4000.txt" 2>&1; check "issue27o ncu 4000"
+        grep -E "dem_[a-z_0-9]+ \(|gpu__time|registers|warps_active" "$w/ncu-4000.txt" | cut -c1-120 | head -12
+      fi
+      rm -f "$w"/state-*.json
+      tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the

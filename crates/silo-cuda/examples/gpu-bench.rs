@@ -51,8 +51,9 @@ struct Args {
     observe: bool,
     /// After settling (and tiling), time the same state under each value of one environment
     /// variable read when an ensemble is built, alternated over three rounds, e.g.
-    /// `--ab SILO_CUDA_COOP=0,1` or `--ab SILO_CUDA_BIN=every,due` (cuda, one silo): one JSON
-    /// line per run; equal kinetic energies at the end mean the same trajectory.
+    /// `--ab SILO_CUDA_COOP=0,1` or `--ab SILO_CUDA_BIN=every,due` (cuda, one silo), or of several
+    /// set together, `--ab SILO_CUDA_HOIST+SILO_CUDA_PDL=0+0,auto+auto`: one JSON line per run;
+    /// equal kinetic energies at the end mean the same trajectory.
     #[arg(long)]
     ab: Option<String>,
     /// Collect profiler data over the timed steps alone (cuda): for
@@ -207,6 +208,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(ab) = &a.ab {
             let (var, values) = ab.split_once('=').ok_or("--ab wants NAME=V1,V2,...")?;
+            // NAME1+NAME2=A1+A2,B1+B2: several variables set together in each round.
+            let names: Vec<&str> = var.split('+').collect();
+            let settings = |v: &str| -> Result<Vec<(&str, String)>, String> {
+                let vals: Vec<&str> = v.split('+').collect();
+                if vals.len() != names.len() {
+                    return Err(format!(
+                        "--ab {ab}: {v} has {} values for {} variables",
+                        vals.len(),
+                        names.len()
+                    ));
+                }
+                Ok(names
+                    .iter()
+                    .copied()
+                    .zip(vals.iter().map(|x| x.to_string()))
+                    .collect())
+            };
+            for v in values.split(',') {
+                settings(v)?;
+            }
             let snap = e.download(0)?;
             let model = wide_model(snap.grains.len())?;
             let models = vec![model; a.copies];
@@ -214,8 +235,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             drop(e);
             for round in 1..=3 {
                 for v in values.split(',') {
-                    // SAFETY: single-threaded here; the variable is read by CudaEnsemble::new.
-                    unsafe { std::env::set_var(var, v) };
+                    for (name, value) in settings(v)? {
+                        // SAFETY: single-threaded here; the variable is read by CudaEnsemble::new.
+                        unsafe { std::env::set_var(name, value) };
+                    }
                     let mut e = silo_cuda::CudaEnsemble::new(&models, &snaps)?;
                     e.advance(1000)?;
                     e.synchronize()?;

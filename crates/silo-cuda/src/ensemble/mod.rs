@@ -398,6 +398,10 @@ impl CudaEnsemble {
             ", loads hoisted"
         } else {
             ""
+        } + if self.variant.pdl {
+            ", dependent launches"
+        } else {
+            ""
         }
     }
 

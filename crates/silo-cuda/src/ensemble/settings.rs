@@ -188,40 +188,53 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
     )
 }
 
-/// The setting used where SILO_CUDA_PDL is unset: off until programmatic dependent launch has
-/// passed the GPU tests on a card and measured faster there.
-const PDL_DEFAULT: bool = false;
+/// Largest system (grains, all silos) whose per-step kernels are programmatic dependent
+/// launches and whose one-kernel-a-step kernels hoist their loads, under SILO_CUDA_PDL=auto and
+/// SILO_CUDA_HOIST=auto. An NVIDIA H200, 2026-12-24, best of three alternated on the same settled
+/// state, kinetic energies equal to the last digit (docs/performance.md, "seventh session"):
+/// hoisted loads 4 000 grains 4.175 against 5.238 µs a step, 8 000 4.740 against 5.478, but
+/// 16 000 8.434 against 6.294 (more registers a thread: the 64 000 threads no longer fit the card
+/// at once); PDL with hoisted loads at 4 000 grains 3.893 against 4.175, PDL alone 5.136 against
+/// 5.237 at 4 000, even at 8 000 and 16 000, and 16.83 against 15.71 at 96 000 (the large
+/// systems' three kernels a step).
+pub(super) const HOIST_UP_TO: usize = 8_192;
+
+/// The setting used where SILO_CUDA_PDL is unset (the physics suite and silo_cuda's GPU tests
+/// passed under PDL on every system, 22/22 and 11/11 on an H200, 2026-12-24).
+const PDL_DEFAULT: Switch = Switch::Auto { up_to: HOIST_UP_TO };
 
 /// Reads SILO_CUDA_PDL's value (None: unset): whether the per-step kernels' launches are
 /// programmatic dependent launches (the next kernel's blocks scheduled while the last runs).
-pub(super) fn pdl_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(PDL_DEFAULT),
-        Some("0") | Some("off") => Ok(false),
-        Some("1") | Some("on") => Ok(true),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PDL={other}: use 0 (each step kernel launched when the last has ended) or 1 (programmatic dependent launch of the per-step kernels, sm_90)"
-        ))),
-    }
+pub(super) fn pdl_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    switch_setting(
+        "SILO_CUDA_PDL",
+        v,
+        PDL_DEFAULT,
+        HOIST_UP_TO,
+        &format!(
+            "0 (each step kernel launched when the last has ended), 1 (programmatic dependent launch of the per-step kernels, sm_90) or auto (for systems of at most {HOIST_UP_TO} grains)"
+        ),
+    )
 }
 
-/// The setting used where SILO_CUDA_HOIST is unset: off until the hoisted loads have passed
-/// the GPU tests on a card and measured faster there.
-const HOIST_DEFAULT: bool = false;
+/// The setting used where SILO_CUDA_HOIST is unset (the physics suite and silo_cuda's GPU tests
+/// passed with hoisted loads on every system, 22/22 and 11/11 on an H200, 2026-12-24).
+const HOIST_DEFAULT: Switch = Switch::Auto { up_to: HOIST_UP_TO };
 
 /// Reads SILO_CUDA_HOIST's value (None: unset): whether the one-kernel-a-step kernels with
 /// several threads a grain (`dem_step_fused_l2`/`_l4`) issue all their independent loads at once
 /// at their top (the list, the grain's own row and state, then the partner rows with the silo's
 /// parameters) rather than where each value is first used.
-pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(HOIST_DEFAULT),
-        Some("0") | Some("off") => Ok(false),
-        Some("1") | Some("on") => Ok(true),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_HOIST={other}: use 0 (each load where its value is first used) or 1 (the small systems' one-kernel-a-step kernels issue their independent loads at once)"
-        ))),
-    }
+pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    switch_setting(
+        "SILO_CUDA_HOIST",
+        v,
+        HOIST_DEFAULT,
+        HOIST_UP_TO,
+        &format!(
+            "0 (each load where its value is first used), 1 (the small systems' one-kernel-a-step kernels issue their independent loads at once) or auto (for systems of at most {HOIST_UP_TO} grains)"
+        ),
+    )
 }
 
 /// Reads SILO_CUDA_FUSED's value (None: unset).
@@ -416,15 +429,18 @@ mod tests {
         assert_eq!(bin_setting(Some("every")).unwrap(), BinSetting::Every);
         assert!(bin_setting(Some("lazy")).is_err());
         assert!(coop_auto.wanted(COOP_MAX_GRAINS) && !coop_auto.wanted(COOP_MAX_GRAINS + 1));
-        assert_eq!(hoist_setting(None).unwrap(), HOIST_DEFAULT);
-        assert!(hoist_setting(Some("on ")).unwrap() && !hoist_setting(Some("0")).unwrap());
+        for read in [hoist_setting, pdl_setting] {
+            assert_eq!(read(None).unwrap(), Switch::Auto { up_to: HOIST_UP_TO });
+            assert_eq!(read(Some("on ")).unwrap(), Switch::On);
+            assert_eq!(read(Some("0")).unwrap(), Switch::Off);
+            let auto = read(Some("auto")).unwrap();
+            assert!(auto.wanted(HOIST_UP_TO) && !auto.wanted(HOIST_UP_TO + 1));
+        }
         let e = hoist_setting(Some("2")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_HOIST=2") && e.contains("use 0"),
             "{e}"
         );
-        assert_eq!(pdl_setting(None).unwrap(), PDL_DEFAULT);
-        assert!(pdl_setting(Some(" 1")).unwrap() && !pdl_setting(Some("0")).unwrap());
         let e = pdl_setting(Some("yes")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_PDL=yes") && e.contains("sm_90"),

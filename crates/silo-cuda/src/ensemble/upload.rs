@@ -70,8 +70,12 @@ impl CudaEnsemble {
             lanes,
             grains,
         );
-        let pdl = pdl_setting(env("SILO_CUDA_PDL").as_deref()).map_err(gpu_err)?;
-        let hoist = hoist_setting(env("SILO_CUDA_HOIST").as_deref()).map_err(gpu_err)?;
+        let pdl = pdl_setting(env("SILO_CUDA_PDL").as_deref())
+            .map_err(gpu_err)?
+            .wanted(grains);
+        let hoist = hoist_setting(env("SILO_CUDA_HOIST").as_deref())
+            .map_err(gpu_err)?
+            .wanted(grains);
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
