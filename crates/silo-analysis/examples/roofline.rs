@@ -3,27 +3,48 @@
 //! a graph) and the memory traffic of a grain-step at the card's bandwidth.
 //!
 //!     cargo run -p silo-analysis --example roofline -- docs/performance/gpu_rates.csv docs/performance/roofline.png
+//!     cargo run -p silo-analysis --example roofline -- docs/performance/gpu_rates_h200.csv docs/performance/roofline_h200.png "NVIDIA H200" 4.8 3.89
 //!
 //! The CSV (lines starting with `#` are comments) has columns grains, us_per_step,
 //! particle_steps_per_second, version, system; each version (e.g. the kernels before and after
-//! a change) is drawn as its own series. Constants of the bound (docs/performance.md, "The byte
-//! floor"): 340 B per grain-step, 3.35 TB/s (H100 SXM HBM3), and the latency floor of a step
-//! replayed from a graph (7.6 µs, two kernels).
+//! a change) is drawn as its own series, and rows whose version starts with `target` as the
+//! targets. Constants of the bound (docs/performance.md, "The byte floor"): 340 B per
+//! grain-step, and by default an H100 SXM's 3.35 TB/s and the latency floor of a step replayed
+//! from a graph (7.6 µs, two kernels); the optional arguments name another card, its bandwidth
+//! [TB/s] and its latency floor [µs].
 
 use silo_analysis::chart::{Format, Series, Style, Xy, draw_xy, render};
 use std::path::PathBuf;
 
 /// Bytes a grain-step must move [B].
 const BYTES_PER_GRAIN_STEP: f64 = 340.0;
-/// Memory bandwidth of the card [B/s].
+/// Memory bandwidth of the default card [B/s].
 const BANDWIDTH: f64 = 3.35e12;
-/// Time of a step that moves almost nothing: two kernels replayed from a graph [s].
+/// Time of a step that moves almost nothing on the default card: two kernels replayed from a
+/// graph [s].
 const LATENCY: f64 = 7.6e-6;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [csv, png] = args.as_slice() else {
-        return Err("usage: roofline RATES.csv OUT.png".into());
+    let usage = "usage: roofline RATES.csv OUT.png [CARD BANDWIDTH_TB/s LATENCY_µs]";
+    let (csv, png, card, bandwidth, latency) = match args.as_slice() {
+        [csv, png] => (csv, png, "H100 80GB HBM3".to_string(), BANDWIDTH, LATENCY),
+        [csv, png, card, bw, lat] => {
+            let num = |v: &str, what: &str| -> Result<f64, String> {
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite() && *x > 0.0)
+                    .ok_or_else(|| format!("{what} `{v}` is not a positive number ({usage})"))
+            };
+            (
+                csv,
+                png,
+                card.clone(),
+                num(bw, "BANDWIDTH_TB/s")? * 1e12,
+                num(lat, "LATENCY_µs")? * 1e-6,
+            )
+        }
+        _ => return Err(usage.into()),
     };
     let text = std::fs::read_to_string(csv).map_err(|e| format!("{csv}: {e}"))?;
     let mut measured = Vec::new();
@@ -48,37 +69,41 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if measured.is_empty() {
         return Err(format!("{csv}: no rows").into());
     }
+    let (targets, measured): (Vec<_>, Vec<_>) = measured
+        .into_iter()
+        .partition(|m| m.2.starts_with("target"));
+    let target_name = targets.first().map(|t| t.2.clone()).unwrap_or_default();
     let mut versions: Vec<String> = Vec::new();
     for m in &measured {
         if !versions.contains(&m.2) {
             versions.push(m.2.clone());
         }
     }
-    let bound = |n: f64| n / LATENCY.max(BYTES_PER_GRAIN_STEP * n / BANDWIDTH);
+    let bound = |n: f64| n / latency.max(BYTES_PER_GRAIN_STEP * n / bandwidth);
     let (lo, hi) = (1e3f64, 4e6f64);
     let curve: Vec<(f64, f64, f64)> = (0..=60)
         .map(|k| lo * (hi / lo).powf(k as f64 / 60.0))
         .map(|n| (n, bound(n), f64::NAN))
         .collect();
     let xy = Xy {
-        title: "CUDA backend, H100 80GB HBM3: achieved vs floors".into(),
+        title: format!("CUDA backend, {card}: achieved vs floors"),
         x_label: "grains stepped together".into(),
         y_label: "particle-steps / s".into(),
         series: [
             Series {
                 name: format!(
                     "floor: max({} µs, {} B x N / {:.2} TB/s) per step",
-                    LATENCY * 1e6,
+                    latency * 1e6,
                     BYTES_PER_GRAIN_STEP,
-                    BANDWIDTH / 1e12
+                    bandwidth / 1e12
                 ),
                 pts: curve,
                 style: Style::Dashed,
                 color: 7,
             },
             Series {
-                name: "targets (issue 15): 1e9 at 4 000, 6.5e9 at 1 024 000".into(),
-                pts: vec![(4000.0, 1e9, f64::NAN), (1_024_000.0, 6.5e9, f64::NAN)],
+                name: target_name,
+                pts: targets.iter().map(|t| (t.0, t.1, f64::NAN)).collect(),
                 style: Style::Points,
                 color: 1,
             },
