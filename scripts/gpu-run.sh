@@ -549,8 +549,9 @@ for what in "$@"; do
       tar czf "$out/issue27n.tgz" -C "$out" issue27n && rm -rf "$w" ;;
     issue27o)
       # The final code's small-system defaults (hoisted loads and PDL up to 8 192 grains) against
-      # the previous ones (SILO_CUDA_HOIST=0 SILO_CUDA_PDL=0) at 4 000 and 8 000 grains; two
-      # threads a grain against four with both on, at 4 000 and 16 000; the physics suite and
+      # the previous ones (SILO_CUDA_HOIST=0 SILO_CUDA_PDL=0) at 4 000 and 8 000 grains; dem_build
+      # and dem_bin_due on a grid of the card's size (SILO_CUDA_STRIDE=1) at 24 × 4 000; two
+      # threads a grain against four with both on, at 4 000; the physics suite and
       # silo_cuda's GPU tests on the defaults; Nsight Compute's kernel time of the lone 4 000-grain
       # silo's step, at most ISSUE27_SECONDS (default 330). Returned as $OUT/issue27o.tgz.
       w="$out/issue27o"; mkdir -p "$w"
@@ -558,7 +559,8 @@ for what in "$@"; do
       settle_4000 issue27o
       if [ -f "$w/state-4000.json" ]; then
         ab_copies ab-final SILO_CUDA_HOIST+SILO_CUDA_PDL=0+0,auto+auto "1 20000" "2 20000"
-        SILO_CUDA_HOIST=1 SILO_CUDA_PDL=1 ab_copies ab-lanes SILO_CUDA_LANES=4,2 "1 20000" "4 10000"
+        ab_copies ab-stride SILO_CUDA_STRIDE=0,1 "24 5000"
+        SILO_CUDA_HOIST=1 SILO_CUDA_PDL=1 ab_copies ab-lanes SILO_CUDA_LANES=4,2 "1 20000"
       fi
       enough 120 && suites -default
       N=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)

@@ -158,6 +158,10 @@ pub struct CudaEnsemble {
     variant: Variant,
     /// Threads per grain of the force kernel (1: dem_step; 2, 4: dem_step_l2, _l4).
     lanes: u32,
+    /// The launch shape of the kernels that work only when a flag is set (`dem_build`,
+    /// `dem_bin_due`): a thread a grain, or under SILO_CUDA_STRIDE as many blocks as the card
+    /// holds at once, striding over the grains.
+    flagged_cfg: LaunchConfig,
 }
 
 /// How an ensemble's steps are launched.
@@ -254,6 +258,7 @@ impl CudaEnsemble {
             lazy_bin: _,
             variant: _,
             lanes: _,
+            flagged_cfg: _,
         } = self;
         [
             d_params.num_bytes(),
@@ -400,6 +405,10 @@ impl CudaEnsemble {
             ""
         } + if self.variant.pdl {
             ", dependent launches"
+        } else {
+            ""
+        } + if self.flagged_cfg.grid_dim.0 < self.cfg().grid_dim.0 {
+            ", strided flag kernels"
         } else {
             ""
         }

@@ -237,6 +237,19 @@ pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
     )
 }
 
+/// Reads SILO_CUDA_STRIDE's value (None: unset): whether `dem_build` and `dem_bin_due` run on
+/// as many blocks as the card holds at once, striding over the grains, rather than on a thread
+/// a grain (off until it has passed the GPU tests on a card and measured faster there).
+pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("0") | Some("off") => Ok(false),
+        Some("1") | Some("on") => Ok(true),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_STRIDE={other}: use 0 (dem_build and dem_bin_due on a thread a grain) or 1 (on a grid of the card's size, striding over the grains)"
+        ))),
+    }
+}
+
 /// Reads SILO_CUDA_FUSED's value (None: unset).
 pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     switch_setting(
@@ -436,6 +449,8 @@ mod tests {
             let auto = read(Some("auto")).unwrap();
             assert!(auto.wanted(HOIST_UP_TO) && !auto.wanted(HOIST_UP_TO + 1));
         }
+        assert!(!stride_setting(None).unwrap() && stride_setting(Some("1")).unwrap());
+        assert!(stride_setting(Some("x")).is_err());
         let e = hoist_setting(Some("2")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_HOIST=2") && e.contains("use 0"),

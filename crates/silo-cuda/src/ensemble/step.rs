@@ -209,7 +209,7 @@ impl CudaEnsemble {
             launch_step_kernel!(
                 self,
                 &self.k.build,
-                self.cfg(),
+                self.flagged_cfg,
                 build_args(&n, &k_in_batch, &dt, &cells)
             )
         }
@@ -268,7 +268,7 @@ impl CudaEnsemble {
                 launch_step_kernel!(
                     self,
                     &self.k.bin_due,
-                    self.cfg(),
+                    self.flagged_cfg,
                     bin_due_args(&n, &k_in_batch)
                 )
             }?;

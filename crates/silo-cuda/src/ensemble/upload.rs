@@ -239,7 +239,11 @@ impl CudaEnsemble {
             lazy_bin: bin.lazy(n) && !fused,
             variant,
             lanes,
+            flagged_cfg: grid(n, block),
         };
+        if stride_setting(env("SILO_CUDA_STRIDE").as_deref()).map_err(gpu_err)? {
+            e.flagged_cfg = e.strided_config()?;
+        }
         if !e.fused {
             e.coop = e.coop_config(coop, coop_block)?;
         }
@@ -256,6 +260,26 @@ impl CudaEnsemble {
         e.check_errors()?;
         e.load_history(snapshots)?;
         Ok(e)
+    }
+
+    /// `dem_build` and `dem_bin_due` on at most as many blocks as the card holds at once
+    /// (SILO_CUDA_STRIDE): the fewer of a thread a grain and the card's multiprocessors times the
+    /// blocks of the more demanding of the two that fit on one.
+    fn strided_config(&self) -> Result<LaunchConfig> {
+        let sms = self
+            .ctx
+            .attribute(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)
+            .map_err(gpu_err)? as u32;
+        let mut per_sm = u32::MAX;
+        for f in [&self.k.build, &self.k.bin_due] {
+            per_sm = per_sm.min(
+                f.occupancy_max_active_blocks_per_multiprocessor(self.block, 0, None)
+                    .map_err(gpu_err)?,
+            );
+        }
+        let mut cfg = grid(self.n, self.block);
+        cfg.grid_dim.0 = cfg.grid_dim.0.min((sms * per_sm.max(1)).max(1));
+        Ok(cfg)
     }
 
     /// The cooperative kernel's launch shape (`threads` a block), where `setting` wants it for

@@ -744,16 +744,21 @@ extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of,
 // flag, and dem_build, which reads the grid; the grid was cleared by the previous dem_build).
 // Grains with a non-finite centre are not binned (dem_step reported them).
 // `counter` + `k_in_batch` + 1 is the step that flagged the rebuild (labels a full cell).
+// (dem_bin_due and dem_build stride over the grains: on a grid of a thread a grain each thread
+// takes one, on a smaller one (SILO_CUDA_STRIDE) several, so that a step with nothing due costs
+// the launch of a few blocks rather than of one per 128 grains. Each grain's work is the same.)
 extern "C" __global__ void dem_bin_due(int n, const Silo* silos, const int* silo_of, const long long* counter,
                                        int k_in_batch, const double* pred, const int* flag, int* cell_count,
                                        int* cell_items, ErrorWord* errors) {
     pdl_enter();
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (*flag == 0 || i >= n) return;
-    const Silo s = silos[silo_of[i]];
-    if (!s.active) return;
-    double x = pred[6 * (size_t)i], z = pred[6 * (size_t)i + 1];
-    if (isfinite(x) && isfinite(z)) bin_grain(s, i, *counter + k_in_batch + 1, x, z, cell_count, cell_items, errors);
+    if (*flag == 0) return;
+    const long long step = *counter + k_in_batch + 1;
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < n; i += gridDim.x * blockDim.x) {
+        const Silo s = silos[silo_of[i]];
+        if (!s.active) continue;
+        double x = pred[6 * (size_t)i], z = pred[6 * (size_t)i + 1];
+        if (isfinite(x) && isfinite(z)) bin_grain(s, i, step, x, z, cell_count, cell_items, errors);
+    }
 }
 
 // Rebuilds grain i's Verlet list from the cells of `pred`'s centres (mirrors
@@ -840,14 +845,16 @@ extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, cons
                                      int* RS other_flag, unsigned* RS ids, unsigned* RS len, double* RS zeta,
                                      double* RS ref_pos, ErrorWord* RS errors) {
     pdl_enter();
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    for (int c = i; c < total_cells; c += gridDim.x * blockDim.x) other_cell_count[c] = 0;
-    if (i == 0) *other_flag = 0;
-    if (*flag == 0 || i >= n) return;
-    const Silo s = silos[silo_of[i]];
-    if (!s.active) return;
-    long long step = *counter + k_in_batch + 1;
-    build_grain<false>(s, n, i, step, dt, pred, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
+    const int t = blockIdx.x * blockDim.x + threadIdx.x, stride = gridDim.x * blockDim.x;
+    for (int c = t; c < total_cells; c += stride) other_cell_count[c] = 0;
+    if (t == 0) *other_flag = 0;
+    if (*flag == 0) return;
+    const long long step = *counter + k_in_batch + 1;
+    for (int i = t; i < n; i += stride) {
+        const Silo s = silos[silo_of[i]];
+        if (!s.active) continue;
+        build_grain<false>(s, n, i, step, dt, pred, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
+    }
 }
 
 // dem_build and dem_step of one step in one launch (SILO_CUDA_FUSED): one graph node a step
