@@ -3,7 +3,7 @@
 //! a graph) and the memory traffic of a grain-step at the card's bandwidth.
 //!
 //!     cargo run -p silo-analysis --example roofline -- docs/performance/gpu_rates.csv docs/performance/roofline.png
-//!     cargo run -p silo-analysis --example roofline -- docs/performance/gpu_rates_h200.csv docs/performance/roofline_h200.png "NVIDIA H200" 4.8 3.89
+//!     cargo run -p silo-analysis --example roofline -- docs/performance/gpu_rates_h200.csv docs/performance/roofline_h200.png "NVIDIA H200" 4.8 3.88
 //!
 //! The CSV (lines starting with `#` are comments) has columns grains, us_per_step,
 //! particle_steps_per_second, version, system; each version (e.g. the kernels before and after

@@ -196,7 +196,8 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
 /// 16 000 8.434 against 6.294 (more registers a thread: the 64 000 threads no longer fit the card
 /// at once); PDL with hoisted loads at 4 000 grains 3.893 against 4.175, PDL alone 5.136 against
 /// 5.237 at 4 000, even at 8 000 and 16 000, and 16.83 against 15.71 at 96 000 (the large
-/// systems' three kernels a step).
+/// systems' three kernels a step). Both together against neither, on the final code: 4 000
+/// grains 3.880 against 5.178 µs, 8 000 4.480 against 5.458.
 pub(super) const HOIST_UP_TO: usize = 8_192;
 
 /// The setting used where SILO_CUDA_PDL is unset (the physics suite and silo_cuda's GPU tests
@@ -239,7 +240,9 @@ pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
 
 /// Reads SILO_CUDA_STRIDE's value (None: unset): whether `dem_build` and `dem_bin_due` run on
 /// as many blocks as the card holds at once, striding over the grains, rather than on a thread
-/// a grain (off until it has passed the GPU tests on a card and measured faster there).
+/// a grain. Off by default: on an NVIDIA H200, 2026-12-24, 24 × 4 000 grains took 15.83–15.88 µs
+/// a step with it against 15.66–15.77 without (not yet timed at 1 024 000 grains, nor run
+/// through the GPU tests).
 pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
     match v.map(str::trim) {
         None | Some("") | Some("0") | Some("off") => Ok(false),
