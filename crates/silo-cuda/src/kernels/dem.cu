@@ -474,6 +474,24 @@ __device__ __forceinline__ void lane_wall(const Silo& s, int n, int i, int k, co
     }
 }
 
+// The walls of lanes_forces, wall k by lane k % LANES (its r-th): each lane's results into
+// (wxs, wzs, wts, whit)[r]; `zw(r, k)` gives the ζ of the lane's r-th wall, k, when it is needed.
+template <int LANES, int RW, typename ZetaOf>
+__device__ __forceinline__ void lanes_walls(const Silo& s, int n, int i, int lane, const Row& me, double base_z,
+                                            double dt_hist, bool record, double* wall_zeta, double* wall_force,
+                                            ZetaOf zw, double (&wxs)[RW], double (&wzs)[RW], double (&wts)[RW],
+                                            bool (&whit)[RW]) {
+#pragma unroll
+    for (int r = 0; r < RW; ++r) {
+        const int k = r * LANES + lane;
+        whit[r] = false;
+        wxs[r] = wzs[r] = wts[r] = 0.0;
+        if (k < 3)
+            lane_wall(s, n, i, k, me, base_z, dt_hist, record, wall_zeta, wall_force, [&] { return zw(r, k); },
+                      &wxs[r], &wzs[r], &wts[r], &whit[r]);
+    }
+}
+
 // The sums of lanes_forces, in grain_forces' order (slots ascending, then left wall, right
 // wall, base), by every lane of the group, of real contacts only.
 template <int LANES, int R, int RW>
@@ -541,15 +559,8 @@ __device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int la
     constexpr int RW = (3 + LANES - 1) / LANES;
     double wxs[RW], wzs[RW], wts[RW];
     bool whit[RW];
-#pragma unroll
-    for (int r = 0; r < RW; ++r) {
-        const int k = r * LANES + lane;
-        whit[r] = false;
-        wxs[r] = wzs[r] = wts[r] = 0.0;
-        if (k < 3)
-            lane_wall(s, n, i, k, me, base_z, dt_hist, record, wall_zeta, wall_force,
-                      [&] { return wall_zeta[(size_t)k * n + i]; }, &wxs[r], &wzs[r], &wts[r], &whit[r]);
-    }
+    lanes_walls<LANES>(s, n, i, lane, me, base_z, dt_hist, record, wall_zeta, wall_force,
+                       [&](int, int k) { return wall_zeta[(size_t)k * n + i]; }, wxs, wzs, wts, whit);
     lanes_sum<LANES>(gmask, l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
 }
 
@@ -604,9 +615,9 @@ __device__ __forceinline__ void load_partners(int lane, const double* pred, Grou
 // same order: the same bits.
 template <int LANES>
 __device__ __forceinline__ void lanes_forces_hoisted(const Silo& s, int n, int i, int lane, unsigned gmask,
-                                                     const Row& me, const GroupList<LANES>& g, double* zeta, double* wall_zeta, double base_z,
-                                                     double dt_hist, bool record, double* slot_force,
-                                                     double* wall_force, double* out) {
+                                                     const Row& me, const GroupList<LANES>& g, double* zeta,
+                                                     double* wall_zeta, double base_z, double dt_hist, bool record,
+                                                     double* slot_force, double* wall_force, double* out) {
     constexpr int R = GroupList<LANES>::R, RW = GroupList<LANES>::RW;
     double cx[R], cz[R], ct[R];
     bool hit[R];
@@ -621,15 +632,8 @@ __device__ __forceinline__ void lanes_forces_hoisted(const Silo& s, int n, int i
     }
     double wxs[RW], wzs[RW], wts[RW];
     bool whit[RW];
-#pragma unroll
-    for (int r = 0; r < RW; ++r) {
-        const int k = r * LANES + lane;
-        whit[r] = false;
-        wxs[r] = wzs[r] = wts[r] = 0.0;
-        if (k < 3)
-            lane_wall(s, n, i, k, me, base_z, dt_hist, record, wall_zeta, wall_force, [&] { return g.zw[r]; },
-                      &wxs[r], &wzs[r], &wts[r], &whit[r]);
-    }
+    lanes_walls<LANES>(s, n, i, lane, me, base_z, dt_hist, record, wall_zeta, wall_force,
+                       [&](int r, int) { return g.zw[r]; }, wxs, wzs, wts, whit);
     lanes_sum<LANES>(gmask, g.l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
 }
 #endif
