@@ -76,6 +76,7 @@ impl CudaEnsemble {
         let hoist = hoist_setting(env("SILO_CUDA_HOIST").as_deref())
             .map_err(gpu_err)?
             .wanted(grains);
+        let stride = stride_setting(env("SILO_CUDA_STRIDE").as_deref()).map_err(gpu_err)?;
         let variant = Variant {
             maxreg: maxreg.cap(grains),
             gather: gather.gather(grains),
@@ -241,7 +242,7 @@ impl CudaEnsemble {
             lanes,
             flagged_cfg: grid(n, block),
         };
-        if stride_setting(env("SILO_CUDA_STRIDE").as_deref()).map_err(gpu_err)? {
+        if stride {
             e.flagged_cfg = e.strided_config()?;
         }
         if !e.fused {
