@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -572,6 +572,45 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27p)
+      # The sweep's group compacted as its points leave (SILO_CUDA_COMPACT, new, never run on a
+      # card), at most ISSUE27_SECONDS (default 560): the 45-point campaign by this silo on the
+      # default (auto: rebuilt once a quarter of the grains have left), with compaction off
+      # (silo-keep) and at every point's end (silo-always), one run each, every table compared
+      # with silo-keep's; the physics suite (its ensemble tests now also on the group compacted
+      # at every end) with silo_cuda's GPU tests and the runner's GPU test; then a second round of
+      # the campaign, off then auto, while time is left. Returned as $OUT/issue27p.tgz.
+      w="$out/issue27p"; mkdir -p "$w"
+      lease ${ISSUE27_SECONDS:-560}
+      printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+      printf '#!/bin/sh\nSILO_CUDA_COMPACT=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-always; chmod +x ./.gpu/silo-always
+      compare_tables() {
+        local n=0 d=0 f
+        for f in $(cd "$1" && find . -name '*.parquet' | sort); do
+          n=$((n+1)); cmp -s "$1/$f" "$2/$f" || { d=$((d+1)); echo "campaign: $f differs ($1 / $2)" >> "$w/campaign.log"; }
+        done
+        echo "campaign: $n Parquet files compared (${1##*/} against ${2##*/}), $d differ" | tee -a "$w/campaign.log"
+        [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of ${1##*/} and ${2##*/}" | tee -a "$out/failures.log"; fail=1; }
+      }
+      if enough 200; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-keep silo-always" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27p campaign"
+        [ -d "$w/camp/silo-always" ] && compare_tables "$w/camp/silo-always" "$w/camp/silo-keep"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-500
+      fi
+      enough 150 && suites -default
+      if [ -x ./.gpu/runner ] && enough 60; then
+        timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
+        grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
+      fi
+      grep -hE "compactions" "$w/tests-default.log" | cut -c1-200 | head -8
+      if enough 130; then
+        mv "$w/campaign.log" "$w/campaign-round1.log"
+        for f in "$w"/campaign-silo*.log; do mv "$f" "${f%.log}-round1.log"; done
+        OUT="$w" CAMPAIGN_DIR="$w/camp2" CAMPAIGN_BINS="silo-keep silo" CAMPAIGN_TIMEOUT=$(( $(bound 130) / 2 )) bash "$0" campaign-ab > "$w/part-campaign2.txt" 2>&1; check "issue27p campaign round 2"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | grep -v point_ | cut -c1-500
+      fi
+      rm -rf "$w/camp" "$w/camp2" ./.gpu/silo-keep ./.gpu/silo-always
+      tar czf "$out/issue27p.tgz" -C "$out" issue27p && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500
       # grains, every probe, all Parquet), by the staged silo and by .gpu/silo-old (the

@@ -80,12 +80,32 @@ fn models_and_starts(plans: &[Plan]) -> (Vec<Model>, Vec<Snapshot>) {
         .unzip()
 }
 
-/// The group of `kind` holding one silo per (model, start).
+/// The group of `kind` holding one silo per (model, start): "cuda" is the ensemble itself,
+/// "cuda-compact" the group `silo run` uses, rebuilt without each point's silo at the first
+/// advance after it left (SILO_CUDA_COMPACT=1).
 fn group(kind: &str, models: &[Model], starts: &[Snapshot]) -> Box<dyn Group> {
     match kind {
         "cpu" => Box::new(CpuGroup::new(models, starts, 1).unwrap()),
+        "cuda-compact" => Box::new(
+            silo_cuda::CudaGroup::with_compaction(
+                models,
+                starts,
+                0,
+                silo_cuda::Compaction::Always,
+            )
+            .unwrap(),
+        ),
         _ => Box::new(silo_cuda::CudaEnsemble::new(models, starts).unwrap()),
     }
+}
+
+/// The kinds of group: the backends', and where the GPU is, the compacted CUDA group too.
+fn group_kinds() -> Vec<&'static str> {
+    let mut kinds = backend_kinds();
+    if kinds.contains(&"cuda") {
+        kinds.push("cuda-compact");
+    }
+    kinds
 }
 
 /// A backend of `kind` holding one point alone.
@@ -97,29 +117,32 @@ fn alone(kind: &str, model: Model, start: &Snapshot) -> Box<dyn Backend> {
 }
 
 /// Runs `f` for every point at once, each on its own thread with its member of one group.
+/// Also returns the group's timing (its compactions among it).
 fn in_lockstep<T: Send>(
     group: Box<dyn Group>,
     plans: &[Plan],
     f: impl Fn(&Plan, &mut silo_dem::Member) -> T + Sync,
-) -> Vec<T> {
+) -> (Vec<T>, silo_dem::Timing) {
     let members = Lockstep::members(group);
+    let timing = members[0].timing();
     let f = &f;
-    std::thread::scope(|s| {
+    let out = std::thread::scope(|s| {
         let handles: Vec<_> = members
             .into_iter()
             .zip(plans)
             .map(|(mut m, plan)| s.spawn(move || f(plan, &mut m)))
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
-    })
+    });
+    (out, timing.timing().unwrap())
 }
 
 #[test]
 fn ensemble_points_end_as_they_end_alone() {
     let plans = points();
     let (models, starts) = models_and_starts(&plans);
-    for kind in backend_kinds() {
-        let together = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
+    for kind in group_kinds() {
+        let (together, timing) = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
             run_alone(plan, m)
         });
         let mut steps = Vec::new();
@@ -141,7 +164,15 @@ fn ensemble_points_end_as_they_end_alone() {
         }
         // The settle stages ended at different steps, so the lockstep had to split batches.
         assert!(steps.windows(2).any(|w| w[0] != w[1]), "{kind}: {steps:?}");
-        eprintln!("{kind}: 3 points in lockstep = alone, bitwise; steps {steps:?}");
+        // The points ended at different steps, so the compacted group was rebuilt without the
+        // first to end while the others went on.
+        if kind == "cuda-compact" {
+            assert!(timing.compactions >= 1, "{kind}: {timing:?}");
+        }
+        eprintln!(
+            "{kind}: 3 points in lockstep = alone, bitwise; steps {steps:?}; {} compactions",
+            timing.compactions
+        );
     }
 }
 
@@ -156,12 +187,13 @@ fn a_failing_point_does_not_stop_the_others() {
         l.base_velocity = 2e4;
     }
     let (models, starts) = models_and_starts(&plans);
-    for kind in backend_kinds() {
-        let results = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
+    for kind in group_kinds() {
+        let (results, timing) = in_lockstep(group(kind, &models, &starts), &plans, |plan, m| {
             let mut sink = MemorySink::default();
             let r = run(plan, m, &mut sink, &mut (), &mut ());
             (sink, r)
         });
+        eprintln!("{kind}: {} compactions", timing.compactions);
         let err = results[1].1.as_ref().expect_err("point 1 must fail");
         eprintln!("{kind}: point 1 failed with: {err}");
         // The failing point keeps every sample taken before its failure, as alone (its

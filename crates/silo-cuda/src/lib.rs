@@ -14,7 +14,7 @@ mod ensemble;
 mod kernels;
 pub mod parity;
 
-pub use ensemble::{CudaBackend, CudaEnsemble, Stepping};
+pub use ensemble::{Compaction, CudaBackend, CudaEnsemble, CudaGroup, Stepping};
 pub use kernels::{Gather, KERNEL_SOURCE, Variant, compile_ptx, compile_ptx_with, nvrtc_available};
 
 /// What can go wrong on the GPU. Travels through the engine as `DemError::Device`, whole.

@@ -36,6 +36,17 @@ pub trait Group: Send {
     fn advance(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>>;
     /// Stops stepping a silo (finished or failed); it is never stepped again.
     fn deactivate(&mut self, silo: usize) -> Result<()>;
+    /// The silo's point has left: it is never stepped, observed nor downloaded again, so the
+    /// group may free what it holds (a GPU ensemble drops it from its arrays). By default
+    /// [`Group::deactivate`].
+    fn release(&mut self, silo: usize) -> Result<()> {
+        self.deactivate(silo)
+    }
+    /// How often the group rebuilt itself without the silos released so far, and the wall time
+    /// that took [s] (counted in its advances' time). None by default.
+    fn compactions(&self) -> (u64, f64) {
+        (0, 0.0)
+    }
     /// Measures one silo.
     fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation>;
     /// Measures several silos (or one several ways) at the current step, one result per
@@ -119,6 +130,11 @@ pub struct Timing {
     pub member_back_s: f64,
     /// Requests counted in `member_back_s`.
     pub member_backs: u64,
+    /// Times the group rebuilt itself without the silos of the points that had left
+    /// ([`Group::compactions`]).
+    pub compactions: u64,
+    /// Wall time of those rebuilds, part of `stepping_s` [s].
+    pub compacting_s: f64,
 }
 
 impl Timing {
@@ -131,7 +147,7 @@ impl Timing {
     pub fn summary(&self) -> String {
         let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
         format!(
-            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing)",
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing){}",
             pct(self.stepping_s),
             self.wall_s,
             pct(self.observing_s),
@@ -140,7 +156,15 @@ impl Timing {
             self.steps as f64 / self.advances.max(1) as f64,
             self.batches,
             1e3 * self.member_back_s / self.member_backs.max(1) as f64,
-            1e3 * self.between_s() / self.batches.max(1) as f64
+            1e3 * self.between_s() / self.batches.max(1) as f64,
+            if self.compactions > 0 {
+                format!(
+                    "; compacted {} times without the points that had left ({:.2} s of the stepping)",
+                    self.compactions, self.compacting_s
+                )
+            } else {
+                String::new()
+            }
         )
     }
 }
@@ -160,8 +184,11 @@ impl TimingHandle {
     /// The ensemble's timing so far (None if a member panicked holding it).
     pub fn timing(&self) -> Option<Timing> {
         let st = self.0.state.lock().ok()?;
+        let (compactions, compacting_s) = st.group.compactions();
         Some(Timing {
             wall_s: self.0.born.elapsed().as_secs_f64(),
+            compactions,
+            compacting_s,
             ..st.timing
         })
     }
@@ -347,7 +374,7 @@ impl Member {
         if let Ok(mut st) = self.shared.state.lock() {
             st.live[self.silo] = false;
             st.want[self.silo] = 0;
-            let _ = st.group.deactivate(self.silo);
+            let _ = st.group.release(self.silo);
         }
         self.shared.turn.notify_all();
     }

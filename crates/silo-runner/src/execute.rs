@@ -219,7 +219,7 @@ pub(crate) fn run_group(
             .map(|g| Box::new(g) as Box<dyn Group>)
             .map_err(|e| PointError::dem(&e, e.to_string()))
     } else {
-        silo_cuda::CudaEnsemble::on_device(&models, &starts, device)
+        silo_cuda::CudaGroup::on_device(&models, &starts, device)
             .map(|g| Box::new(g) as Box<dyn Group>)
             .map_err(|e| {
                 PointError::dem(&e, format!("{e} (use --backend cpu to run without a GPU)"))

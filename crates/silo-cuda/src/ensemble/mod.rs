@@ -62,7 +62,10 @@ fn gpu_err(e: impl Into<CudaError>) -> DemError {
     e.into().into()
 }
 
+/// The kernels of one module, compiled for `variant`.
+#[derive(Clone)]
 struct Kernels {
+    variant: Variant,
     step: CudaFunction,
     step_l2: CudaFunction,
     step_l4: CudaFunction,
@@ -422,9 +425,12 @@ impl CudaEnsemble {
 }
 
 mod backend;
+mod compact;
 mod observe;
 mod settings;
 mod step;
 mod upload;
 
 pub use backend::CudaBackend;
+pub use compact::CudaGroup;
+pub use settings::Compaction;

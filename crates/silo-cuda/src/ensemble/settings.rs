@@ -12,7 +12,7 @@
 //! kernel. docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
-use crate::kernels::Gather;
+use crate::kernels::{Gather, Variant};
 
 /// Largest system (grains, all silos) stepped by the cooperative kernel unless SILO_CUDA_COOP=1:
 /// below it a step is latency-bound and one launch per advance beats two graph nodes per step.
@@ -398,6 +398,110 @@ pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
     }
 }
 
+/// When an ensemble of a sweep drops the silos whose points have left it (SILO_CUDA_COMPACT; see
+/// `CudaGroup`): a finished silo's threads still start at every launch and keep the grid at the
+/// ensemble's first size (and its launch path, chosen by size), so the last points of a campaign
+/// ran at the full ensemble's step time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Compaction {
+    /// Never (0): the ensemble keeps its first layout to the end.
+    Never,
+    /// At the first advance after any point has left (1; for tests: every rebuild path taken).
+    Always,
+    /// Once the points that left hold at least [`COMPACT_SHARE`] of the grains the ensemble
+    /// steps (auto, the default).
+    Auto,
+}
+
+/// The share of an ensemble's grains whose points have left at which `Compaction::Auto` rebuilds
+/// it without them. Modelled on the 45-point campaign (issue 27m's finishing steps, the bare
+/// step times of docs/performance.md by size, 30–100 ms a rebuild): 47.1 s of stepping without,
+/// 42.2–42.7 s at a quarter (8 rebuilds), 42.3–45.4 s at every point's end (44).
+pub(super) const COMPACT_SHARE: f64 = 0.25;
+
+impl Compaction {
+    /// Whether an ensemble stepping `stepped` grains, of which `left` belong to points that left,
+    /// is rebuilt without them.
+    pub(super) fn due(self, left: usize, stepped: usize) -> bool {
+        left > 0
+            && match self {
+                Compaction::Never => false,
+                Compaction::Always => true,
+                Compaction::Auto => left as f64 >= COMPACT_SHARE * stepped as f64,
+            }
+    }
+}
+
+/// Reads SILO_CUDA_COMPACT (None: unset, auto).
+pub(super) fn compact_setting(v: Option<&str>) -> std::result::Result<Compaction, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("auto") => Ok(Compaction::Auto),
+        Some("0") | Some("off") => Ok(Compaction::Never),
+        Some("1") | Some("on") => Ok(Compaction::Always),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_COMPACT={other}: use 0 (an ensemble keeps every silo to its end), 1 (rebuilt without the silos of the points that left, at the next advance) or auto (once they hold a quarter of its grains)"
+        ))),
+    }
+}
+
+/// Every tuning variable, read once (an error names the variable and its values) and then applied
+/// to each size an ensemble takes: when it is built, and again when it is compacted.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Tuning {
+    pub(super) block: u32,
+    pub(super) coop_block: u32,
+    pub(super) coop: Switch,
+    pub(super) bin: BinSetting,
+    pub(super) maxreg: MaxRegSetting,
+    pub(super) gather: GatherSetting,
+    pub(super) lanes: LanesSetting,
+    pub(super) fused: Switch,
+    pub(super) pdl: Switch,
+    pub(super) hoist: Switch,
+    pub(super) stride: bool,
+    pub(super) compact: Compaction,
+}
+
+impl Tuning {
+    /// The values of the SILO_CUDA_* variables of this process.
+    pub(super) fn read() -> std::result::Result<Tuning, CudaError> {
+        Ok(Tuning {
+            block: block_setting(
+                "SILO_CUDA_BLOCK",
+                env("SILO_CUDA_BLOCK").as_deref(),
+                super::BLOCK,
+                &[32, 64, 128, 256, 512],
+            )?,
+            coop_block: block_setting(
+                "SILO_CUDA_COOP_BLOCK",
+                env("SILO_CUDA_COOP_BLOCK").as_deref(),
+                COOP_BLOCK,
+                &[32, 64, 128, 256],
+            )?,
+            coop: coop_setting(env("SILO_CUDA_COOP").as_deref())?,
+            bin: bin_setting(env("SILO_CUDA_BIN").as_deref())?,
+            maxreg: maxreg_setting(env("SILO_CUDA_MAXREG").as_deref())?,
+            gather: gather_setting(env("SILO_CUDA_GATHER").as_deref())?,
+            lanes: lanes_setting(env("SILO_CUDA_LANES").as_deref())?,
+            fused: fused_setting(env("SILO_CUDA_FUSED").as_deref())?,
+            pdl: pdl_setting(env("SILO_CUDA_PDL").as_deref())?,
+            hoist: hoist_setting(env("SILO_CUDA_HOIST").as_deref())?,
+            stride: stride_setting(env("SILO_CUDA_STRIDE").as_deref())?,
+            compact: compact_setting(env("SILO_CUDA_COMPACT").as_deref())?,
+        })
+    }
+
+    /// How the step kernels of an ensemble of `grains` (all silos) are compiled.
+    pub(super) fn variant(&self, grains: usize) -> Variant {
+        Variant {
+            maxreg: self.maxreg.cap(grains),
+            gather: self.gather.gather(grains),
+            pdl: self.pdl.wanted(grains),
+            hoist: self.hoist.wanted(grains),
+        }
+    }
+}
+
 /// An environment variable's value, if it is set.
 pub(super) fn env(name: &str) -> Option<String> {
     std::env::var(name).ok()
@@ -521,6 +625,18 @@ mod tests {
             let e = maxreg_setting(Some(bad)).unwrap_err().to_string();
             assert!(e.contains(&format!("SILO_CUDA_MAXREG={bad}")), "{e}");
         }
+        assert_eq!(compact_setting(None).unwrap(), Compaction::Auto);
+        assert_eq!(compact_setting(Some(" 1")).unwrap(), Compaction::Always);
+        assert_eq!(compact_setting(Some("off")).unwrap(), Compaction::Never);
+        let e = compact_setting(Some("yes")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_COMPACT=yes") && e.contains("auto"),
+            "{e}"
+        );
+        // Nothing left: never; a quarter of the stepped grains left: auto compacts.
+        assert!(!Compaction::Always.due(0, 100));
+        assert!(Compaction::Always.due(1, 100) && !Compaction::Never.due(100, 100));
+        assert!(Compaction::Auto.due(25, 100) && !Compaction::Auto.due(24, 100));
         assert_eq!(block_setting("B", None, 64, &[32, 64]).unwrap(), 64);
         assert_eq!(block_setting("B", Some("32"), 64, &[32, 64]).unwrap(), 32);
         let e = block_setting("SILO_CUDA_BLOCK", Some("100"), 64, &[32, 64])

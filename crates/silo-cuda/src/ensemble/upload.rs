@@ -28,68 +28,47 @@ impl CudaEnsemble {
                 "there is no GPU {ordinal}: {count} visible (numbered from 0)"
             ))));
         }
-        if models.is_empty() || models.len() != snapshots.len() {
-            return Err(DemError::StateMismatch(
-                "an ensemble needs one model per snapshot".into(),
-            ));
-        }
-        let dt = models[0].dt;
-        let step = snapshots[0].step;
-        for (m, s) in models.iter().zip(snapshots) {
-            if m.dt != dt || s.step != step {
-                return Err(DemError::StateMismatch(
-                    "all silos of an ensemble must share dt and the step count".into(),
-                ));
-            }
-            s.check_upload(m.radius_max)?;
-        }
+        check_silos(models, snapshots)?;
         // The tuning variables, read (and refused when wrong) before anything is allocated.
-        let block = block_setting(
-            "SILO_CUDA_BLOCK",
-            env("SILO_CUDA_BLOCK").as_deref(),
-            BLOCK,
-            &[32, 64, 128, 256, 512],
-        )
-        .map_err(gpu_err)?;
-        let coop_block = block_setting(
-            "SILO_CUDA_COOP_BLOCK",
-            env("SILO_CUDA_COOP_BLOCK").as_deref(),
-            COOP_BLOCK,
-            &[32, 64, 128, 256],
-        )
-        .map_err(gpu_err)?;
-        let coop = coop_setting(env("SILO_CUDA_COOP").as_deref()).map_err(gpu_err)?;
-        let bin = bin_setting(env("SILO_CUDA_BIN").as_deref()).map_err(gpu_err)?;
-        let maxreg = maxreg_setting(env("SILO_CUDA_MAXREG").as_deref()).map_err(gpu_err)?;
-        let gather = gather_setting(env("SILO_CUDA_GATHER").as_deref()).map_err(gpu_err)?;
-        let lanes = lanes_setting(env("SILO_CUDA_LANES").as_deref()).map_err(gpu_err)?;
+        let tuning = Tuning::read().map_err(gpu_err)?;
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
-        let lanes = lanes.lanes(grains);
-        let fused = fused_wanted(
-            fused_setting(env("SILO_CUDA_FUSED").as_deref()).map_err(gpu_err)?,
-            lanes,
-            grains,
-        );
-        let pdl = pdl_setting(env("SILO_CUDA_PDL").as_deref())
-            .map_err(gpu_err)?
-            .wanted(grains);
-        let hoist = hoist_setting(env("SILO_CUDA_HOIST").as_deref())
-            .map_err(gpu_err)?
-            .wanted(grains);
-        let stride = stride_setting(env("SILO_CUDA_STRIDE").as_deref()).map_err(gpu_err)?;
-        let variant = Variant {
-            maxreg: maxreg.cap(grains),
-            gather: gather.gather(grains),
-            pdl,
-            hoist,
-        };
+        let variant = tuning.variant(grains);
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
         unsafe { ctx.disable_event_tracking() };
+        let k = load_kernels(&ctx, variant)?;
+        Self::assemble(models, snapshots, ordinal, ctx, k, &tuning)
+    }
+
+    /// Lays out and uploads the silos on context `ctx` of GPU `ordinal`, stepped by kernels `k`
+    /// (compiled for `tuning.variant` of their grains), with every launch choice `tuning` makes for
+    /// their size: the ensemble's construction, and its compaction (`CudaGroup`), which hands
+    /// over the context and kernels it already has.
+    pub(super) fn assemble(
+        models: &[Model],
+        snapshots: &[Snapshot],
+        ordinal: usize,
+        ctx: Arc<CudaContext>,
+        k: Kernels,
+        tuning: &Tuning,
+    ) -> Result<CudaEnsemble> {
+        check_silos(models, snapshots)?;
+        let dt = models[0].dt;
+        let step = snapshots[0].step;
+        let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
+        let variant = tuning.variant(grains);
+        if k.variant != variant {
+            return Err(gpu_err(CudaError::Compile(format!(
+                "the kernels handed over were compiled for {:?}, an ensemble of {grains} grains takes {variant:?}",
+                k.variant
+            ))));
+        }
+        let block = tuning.block;
+        let lanes = tuning.lanes.lanes(grains);
+        let fused = fused_wanted(tuning.fused, lanes, grains);
         let stream = ctx.new_stream().map_err(gpu_err)?;
         let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
-        let k = load_kernels(&ctx, variant, (major, minor))?;
         let device = format!(
             "{} (sm_{major}{minor}, GPU {ordinal})",
             ctx.name().map_err(gpu_err)?
@@ -237,16 +216,16 @@ impl CudaEnsemble {
             rot: 0,
             block,
             // The fused kernel bins at every step with one thread a grain.
-            lazy_bin: bin.lazy(n) && !fused,
+            lazy_bin: tuning.bin.lazy(n) && !fused,
             variant,
             lanes,
             flagged_cfg: grid(n, block),
         };
-        if stride {
+        if tuning.stride {
             e.flagged_cfg = e.strided_config()?;
         }
         if !e.fused {
-            e.coop = e.coop_config(coop, coop_block)?;
+            e.coop = e.coop_config(tuning.coop, tuning.coop_block)?;
         }
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
@@ -334,12 +313,29 @@ impl CudaEnsemble {
     }
 }
 
-/// Compiles (or takes from the process's cache) the kernels of `variant` and loads them.
-fn load_kernels(
-    ctx: &Arc<CudaContext>,
-    variant: Variant,
-    (major, minor): (i32, i32),
-) -> Result<Kernels> {
+/// One model per snapshot, all at the same step with the same dt, each snapshot fit to upload.
+fn check_silos(models: &[Model], snapshots: &[Snapshot]) -> Result<()> {
+    if models.is_empty() || models.len() != snapshots.len() {
+        return Err(DemError::StateMismatch(
+            "an ensemble needs one model per snapshot".into(),
+        ));
+    }
+    let (dt, step) = (models[0].dt, snapshots[0].step);
+    for (m, s) in models.iter().zip(snapshots) {
+        if m.dt != dt || s.step != step {
+            return Err(DemError::StateMismatch(
+                "all silos of an ensemble must share dt and the step count".into(),
+            ));
+        }
+        s.check_upload(m.radius_max)?;
+    }
+    Ok(())
+}
+
+/// Compiles (or takes from the process's cache) the kernels of `variant` for the card of `ctx`
+/// and loads them into `ctx`.
+pub(super) fn load_kernels(ctx: &Arc<CudaContext>, variant: Variant) -> Result<Kernels> {
+    let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
     let ptx = compile_ptx_with("compute_90", variant)
         .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), variant));
     let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
@@ -348,6 +344,7 @@ fn load_kernels(
         .map_err(gpu_err)?;
     let f = |name: &str| module.load_function(name).map_err(gpu_err);
     Ok(Kernels {
+        variant,
         step: f("dem_step")?,
         step_l2: f("dem_step_l2")?,
         step_l4: f("dem_step_l4")?,
