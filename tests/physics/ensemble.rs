@@ -87,13 +87,8 @@ fn group(kind: &str, models: &[Model], starts: &[Snapshot]) -> Box<dyn Group> {
     match kind {
         "cpu" => Box::new(CpuGroup::new(models, starts, 1).unwrap()),
         "cuda-compact" => Box::new(
-            silo_cuda::CudaGroup::with_compaction(
-                models,
-                starts,
-                0,
-                silo_cuda::Compaction::Always,
-            )
-            .unwrap(),
+            silo_cuda::CudaGroup::with_compaction(models, starts, 0, silo_cuda::Compaction::Always)
+                .unwrap(),
         ),
         _ => Box::new(silo_cuda::CudaEnsemble::new(models, starts).unwrap()),
     }

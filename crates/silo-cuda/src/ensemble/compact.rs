@@ -1,9 +1,9 @@
 //! The group of a sweep's points on one GPU, rebuilt without the silos of the points that left:
 //! [`CudaGroup`].
 
-use super::*;
 use super::backend::ensemble_max_batch;
 use super::upload::load_kernels;
+use super::*;
 use std::sync::Mutex;
 use std::time::Instant;
 
