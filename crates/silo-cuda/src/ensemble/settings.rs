@@ -432,10 +432,14 @@ impl Compaction {
     }
 }
 
-/// Reads SILO_CUDA_COMPACT (None: unset, auto).
+/// The setting used where SILO_CUDA_COMPACT is unset.
+pub(super) const COMPACT_DEFAULT: Compaction = Compaction::Auto;
+
+/// Reads SILO_CUDA_COMPACT (None: unset, [`COMPACT_DEFAULT`]).
 pub(super) fn compact_setting(v: Option<&str>) -> std::result::Result<Compaction, CudaError> {
     match v.map(str::trim) {
-        None | Some("") | Some("auto") => Ok(Compaction::Auto),
+        None | Some("") => Ok(COMPACT_DEFAULT),
+        Some("auto") => Ok(Compaction::Auto),
         Some("0") | Some("off") => Ok(Compaction::Never),
         Some("1") | Some("on") => Ok(Compaction::Always),
         Some(other) => Err(CudaError::Setting(format!(
@@ -625,7 +629,8 @@ mod tests {
             let e = maxreg_setting(Some(bad)).unwrap_err().to_string();
             assert!(e.contains(&format!("SILO_CUDA_MAXREG={bad}")), "{e}");
         }
-        assert_eq!(compact_setting(None).unwrap(), Compaction::Auto);
+        assert_eq!(compact_setting(None).unwrap(), COMPACT_DEFAULT);
+        assert_eq!(compact_setting(Some("auto")).unwrap(), Compaction::Auto);
         assert_eq!(compact_setting(Some(" 1")).unwrap(), Compaction::Always);
         assert_eq!(compact_setting(Some("off")).unwrap(), Compaction::Never);
         let e = compact_setting(Some("yes")).unwrap_err().to_string();
