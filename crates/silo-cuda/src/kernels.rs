@@ -60,6 +60,63 @@ pub fn compile_ptx_with(arch: &str, variant: Variant) -> Result<String, String> 
     Ok(src)
 }
 
+/// Compiles [`KERNEL_SOURCE`] for `variant` to machine code (a CUBIN) for the card `arch` (e.g.
+/// "sm_90"), with the options of [`compile_ptx_with`] (no multiply–add contracted, IEEE division
+/// and square root: the same arithmetic). A PTX module is compiled by the driver when it is
+/// loaded, and the driver holds the context meanwhile (seconds for this source on a machine whose
+/// compute cache is cold, every other call on the context waiting); a CUBIN loads at once. Not
+/// cached. Errors carry NVRTC's log.
+pub fn compile_cubin_with(arch: &str, variant: Variant) -> Result<Vec<u8>, String> {
+    use cudarc::nvrtc::{result, sys};
+    if !nvrtc_available() {
+        return Err("libnvrtc is not available".into());
+    }
+    let options: Vec<String> = [
+        vec![
+            "--prec-sqrt=true".to_string(),
+            "--prec-div=true".into(),
+            "--fmad=false".into(),
+            format!("--gpu-architecture={arch}"),
+            "--std=c++17".into(),
+        ],
+        crate::abi::nvrtc_defines(variant),
+    ]
+    .concat();
+    let src = std::ffi::CString::new(KERNEL_SOURCE).map_err(|e| e.to_string())?;
+    let prog = result::create_program(&src, Some(c"dem.cu")).map_err(|e| format!("{e:?}"))?;
+    // SAFETY: `prog` was created just above and is destroyed once, at the end; the buffers
+    // handed to NVRTC are as long as the sizes it reported.
+    let out = unsafe {
+        match result::compile_program(prog, &options) {
+            Err(e) => {
+                let log = result::get_program_log(prog)
+                    .map(|l| {
+                        std::ffi::CStr::from_ptr(l.as_ptr())
+                            .to_string_lossy()
+                            .into_owned()
+                    })
+                    .unwrap_or_default();
+                Err(format!("NVRTC failed for {arch}: {e:?}: {log}"))
+            }
+            Ok(()) => {
+                let mut size = 0usize;
+                sys::nvrtcGetCUBINSize(prog, &mut size)
+                    .result()
+                    .and_then(|_| {
+                        let mut bin = vec![0u8; size];
+                        sys::nvrtcGetCUBIN(prog, bin.as_mut_ptr().cast())
+                            .result()
+                            .map(|_| bin)
+                    })
+                    .map_err(|e| format!("NVRTC gave no CUBIN for {arch}: {e:?}"))
+            }
+        }
+    };
+    // SAFETY: created above, not destroyed before.
+    let _ = unsafe { result::destroy_program(prog) };
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -131,6 +188,33 @@ mod tests {
     /// Every kernel compiles to PTX for sm_90 through the backend's own code path. Skipped
     /// where libnvrtc is absent, unless SILO_REQUIRE_NVRTC=1 (CI sets it, having installed
     /// the nvidia-cuda-nvrtc wheel).
+    /// The CUBIN a compacted ensemble's preloaded kernels come from: NVRTC makes machine code
+    /// for sm_90 (an ELF image) for the small systems' variant, without a GPU.
+    #[test]
+    fn kernels_compile_to_a_cubin_for_sm90() {
+        if !nvrtc_available() {
+            assert!(
+                std::env::var("SILO_REQUIRE_NVRTC").as_deref() != Ok("1"),
+                "SILO_REQUIRE_NVRTC=1 but libnvrtc is missing"
+            );
+            eprintln!("skipped: libnvrtc not available");
+            return;
+        }
+        let v = Variant {
+            pdl: true,
+            hoist: true,
+            ..Variant::default()
+        };
+        let bin = compile_cubin_with("sm_90", v).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            bin.len() > 10_000 && bin.starts_with(b"\x7fELF"),
+            "{} bytes",
+            bin.len()
+        );
+        let e = compile_cubin_with("sm_1", v).unwrap_err();
+        assert!(e.contains("sm_1"), "{e}");
+    }
+
     #[test]
     fn kernels_compile_for_sm90() {
         if !nvrtc_available() {

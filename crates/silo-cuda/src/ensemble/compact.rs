@@ -2,7 +2,7 @@
 //! [`CudaGroup`].
 
 use super::backend::ensemble_max_batch;
-use super::upload::load_kernels;
+use super::upload::{load_kernels, load_kernels_cubin};
 use super::*;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -100,7 +100,11 @@ impl CudaGroup {
     /// Compiles and loads, on a thread of its own, the kernels of every variant a smaller
     /// ensemble of these silos takes (at most a few: the variant changes only at the size bounds
     /// of settings.rs), so that a compaction does not wait seconds for NVRTC and the driver.
-    /// A failure here only means the compaction loads them itself.
+    /// They are compiled to machine code (a CUBIN) by NVRTC there: a PTX module loaded beside a
+    /// running ensemble held its context while the driver compiled it, and on a card whose
+    /// compute cache was cold the ensemble's observations waited for it (an H100, 2026-12-24: the
+    /// campaign's observing 11.0 s against 2.3). A failure here only means the compaction loads
+    /// them itself.
     fn preload(&self) {
         let smallest = self.grains.iter().copied().min().unwrap_or(1).max(1);
         let mut variants: Vec<Variant> = Vec::new();
@@ -118,7 +122,7 @@ impl CudaGroup {
             .name("silo-cuda-preload".into())
             .spawn(move || {
                 for v in variants {
-                    if let Ok(k) = load_kernels(&ctx, v)
+                    if let Ok(k) = load_kernels_cubin(&ctx, v)
                         && let Ok(mut s) = spare.lock()
                     {
                         s.push(k);

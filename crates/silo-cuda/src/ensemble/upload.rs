@@ -339,9 +339,27 @@ pub(super) fn load_kernels(ctx: &Arc<CudaContext>, variant: Variant) -> Result<K
     let ptx = compile_ptx_with("compute_90", variant)
         .or_else(|_| compile_ptx_with(&format!("compute_{major}{minor}"), variant));
     let ptx = ptx.map_err(|m| gpu_err(CudaError::Compile(m)))?;
-    let module = ctx
-        .load_module(cudarc::nvrtc::Ptx::from_src(ptx))
-        .map_err(gpu_err)?;
+    load_module(ctx, variant, cudarc::nvrtc::Ptx::from_src(ptx))
+}
+
+/// The kernels of `variant` compiled by NVRTC to machine code for the card of `ctx`
+/// ([`crate::kernels::compile_cubin_with`]), loaded into `ctx`: what a compaction's kernels are
+/// preloaded from, on a thread of their own, without the driver holding the context for seconds
+/// to compile PTX.
+pub(super) fn load_kernels_cubin(ctx: &Arc<CudaContext>, variant: Variant) -> Result<Kernels> {
+    let (major, minor) = ctx.compute_capability().map_err(gpu_err)?;
+    let bin = crate::kernels::compile_cubin_with(&format!("sm_{major}{minor}"), variant)
+        .map_err(|m| gpu_err(CudaError::Compile(m)))?;
+    load_module(ctx, variant, cudarc::nvrtc::Ptx::from_binary(bin))
+}
+
+/// Loads a module of every kernel, compiled for `variant`, into `ctx`.
+fn load_module(
+    ctx: &Arc<CudaContext>,
+    variant: Variant,
+    code: cudarc::nvrtc::Ptx,
+) -> Result<Kernels> {
+    let module = ctx.load_module(code).map_err(gpu_err)?;
     let f = |name: &str| module.load_function(name).map_err(gpu_err);
     Ok(Kernels {
         variant,
