@@ -573,16 +573,20 @@ for what in "$@"; do
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
     issue27p)
-      # The sweep's group compacted as its points leave (SILO_CUDA_COMPACT, new, never run on a
-      # card), at most ISSUE27_SECONDS (default 560): the 45-point campaign by this silo on the
-      # default (auto: rebuilt once a quarter of the grains have left), with compaction off
-      # (silo-keep) and at every point's end (silo-always), one run each, every table compared
-      # with silo-keep's; the physics suite (its ensemble tests now also on the group compacted
-      # at every end) with silo_cuda's GPU tests and the runner's GPU test; then a second round of
-      # the campaign, off then auto, while time is left. Returned as $OUT/issue27p.tgz.
+      # The sweep's group compacted as its points leave (SILO_CUDA_COMPACT; first run on an H100
+      # 2026-12-24 with PTX preloads, docs/performance/issue27p_h100/), at most ISSUE27_SECONDS
+      # (default 560): the 45-point campaign with auto (silo-auto: rebuilt once a quarter of the
+      # grains have left; run first, on a fresh machine's cold compute cache, to see the CUBIN
+      # preloads cost the ensemble nothing), with compaction off (silo-keep, the default) and at
+      # every point's end (silo-always), one run each, every table compared with silo-keep's; the
+      # physics suite (its ensemble tests also on the group compacted at every end) with
+      # silo_cuda's GPU tests and the runner's GPU test, under SILO_CUDA_COMPACT=auto; then a
+      # second round of the campaign, off then auto, while time is left. Returned as
+      # $OUT/issue27p.tgz.
       w="$out/issue27p"; mkdir -p "$w"
       lease ${ISSUE27_SECONDS:-560}
       printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+      printf '#!/bin/sh\nSILO_CUDA_COMPACT=auto exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-auto; chmod +x ./.gpu/silo-auto
       printf '#!/bin/sh\nSILO_CUDA_COMPACT=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-always; chmod +x ./.gpu/silo-always
       compare_tables() {
         local n=0 d=0 f
@@ -593,23 +597,23 @@ for what in "$@"; do
         [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of ${1##*/} and ${2##*/}" | tee -a "$out/failures.log"; fail=1; }
       }
       if enough 200; then
-        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-keep silo-always" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27p campaign"
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo-auto silo-keep silo-always" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27p campaign"
         [ -d "$w/camp/silo-always" ] && compare_tables "$w/camp/silo-always" "$w/camp/silo-keep"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-500
       fi
-      enough 150 && suites -default
+      enough 150 && suites -auto SILO_CUDA_COMPACT=auto
       if [ -x ./.gpu/runner ] && enough 60; then
-        timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
+        SILO_CUDA_COMPACT=auto timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
         grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
       fi
-      grep -hE "compactions" "$w/tests-default.log" | cut -c1-200 | head -8
+      grep -hE "compactions" "$w/tests-auto.log" | cut -c1-200 | head -8
       if enough 130; then
         mv "$w/campaign.log" "$w/campaign-round1.log"
         for f in "$w"/campaign-silo*.log; do mv "$f" "${f%.log}-round1.log"; done
-        OUT="$w" CAMPAIGN_DIR="$w/camp2" CAMPAIGN_BINS="silo-keep silo" CAMPAIGN_TIMEOUT=$(( $(bound 130) / 2 )) bash "$0" campaign-ab > "$w/part-campaign2.txt" 2>&1; check "issue27p campaign round 2"
+        OUT="$w" CAMPAIGN_DIR="$w/camp2" CAMPAIGN_BINS="silo-keep silo-auto" CAMPAIGN_TIMEOUT=$(( $(bound 130) / 2 )) bash "$0" campaign-ab > "$w/part-campaign2.txt" 2>&1; check "issue27p campaign round 2"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | grep -v point_ | cut -c1-500
       fi
-      rm -rf "$w/camp" "$w/camp2" ./.gpu/silo-keep ./.gpu/silo-always
+      rm -rf "$w/camp" "$w/camp2" ./.gpu/silo-keep ./.gpu/silo-auto ./.gpu/silo-always
       tar czf "$out/issue27p.tgz" -C "$out" issue27p && rm -rf "$w" ;;
     campaign-ab)
       # A reproduction ensemble end to end (protocol A of the μ series: 45 points, 94 500

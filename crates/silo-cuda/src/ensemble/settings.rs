@@ -404,12 +404,13 @@ pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
 /// ran at the full ensemble's step time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Compaction {
-    /// Never (0): the ensemble keeps its first layout to the end.
+    /// Never (0, the default: [`COMPACT_DEFAULT`]): the ensemble keeps its first layout to the
+    /// end.
     Never,
     /// At the first advance after any point has left (1; for tests: every rebuild path taken).
     Always,
     /// Once the points that left hold at least [`COMPACT_SHARE`] of the grains the ensemble
-    /// steps (auto, the default).
+    /// steps (auto).
     Auto,
 }
 
@@ -432,8 +433,14 @@ impl Compaction {
     }
 }
 
-/// The setting used where SILO_CUDA_COMPACT is unset.
-pub(super) const COMPACT_DEFAULT: Compaction = Compaction::Auto;
+/// The setting used where SILO_CUDA_COMPACT is unset: never, for now. On an NVIDIA H100,
+/// 2026-12-24 (docs/performance.md, "eighth session"), auto passed the physics suite and the
+/// campaign's 316 tables came out byte-identical under 0, 1 and auto; the campaign's ensemble took
+/// 55.6 s under auto against 57.8 s under 0 once the driver's compute cache was warm, but 66.2 s on
+/// the fresh machine's first run, its observations waiting while the driver compiled the
+/// preloaded PTX. The preload now compiles CUBINs instead, which was not yet run on a card: until
+/// it is (suites and the campaign, cold and warm), compaction stays opt-in.
+pub(super) const COMPACT_DEFAULT: Compaction = Compaction::Never;
 
 /// Reads SILO_CUDA_COMPACT (None: unset, [`COMPACT_DEFAULT`]).
 pub(super) fn compact_setting(v: Option<&str>) -> std::result::Result<Compaction, CudaError> {
