@@ -185,19 +185,26 @@ mod tests {
             .to_string()
     }
 
-    /// Every kernel compiles to PTX for sm_90 through the backend's own code path. Skipped
-    /// where libnvrtc is absent, unless SILO_REQUIRE_NVRTC=1 (CI sets it, having installed
-    /// the nvidia-cuda-nvrtc wheel).
+    /// Whether libnvrtc is here; where it is absent the test is skipped (with a line saying so),
+    /// unless SILO_REQUIRE_NVRTC=1 (CI sets it, having installed the nvidia-cuda-nvrtc wheel),
+    /// which fails it.
+    fn nvrtc_here() -> bool {
+        if nvrtc_available() {
+            return true;
+        }
+        assert!(
+            std::env::var("SILO_REQUIRE_NVRTC").as_deref() != Ok("1"),
+            "SILO_REQUIRE_NVRTC=1 but libnvrtc is missing"
+        );
+        eprintln!("skipped: libnvrtc not available");
+        false
+    }
+
     /// The CUBIN a compacted ensemble's preloaded kernels come from: NVRTC makes machine code
     /// for sm_90 (an ELF image) for the small systems' variant, without a GPU.
     #[test]
     fn kernels_compile_to_a_cubin_for_sm90() {
-        if !nvrtc_available() {
-            assert!(
-                std::env::var("SILO_REQUIRE_NVRTC").as_deref() != Ok("1"),
-                "SILO_REQUIRE_NVRTC=1 but libnvrtc is missing"
-            );
-            eprintln!("skipped: libnvrtc not available");
+        if !nvrtc_here() {
             return;
         }
         let v = Variant {
@@ -215,14 +222,10 @@ mod tests {
         assert!(e.contains("sm_1"), "{e}");
     }
 
+    /// Every kernel compiles to PTX for sm_90 through the backend's own code path.
     #[test]
     fn kernels_compile_for_sm90() {
-        if !nvrtc_available() {
-            assert!(
-                std::env::var("SILO_REQUIRE_NVRTC").as_deref() != Ok("1"),
-                "SILO_REQUIRE_NVRTC=1 but libnvrtc is missing"
-            );
-            eprintln!("skipped: libnvrtc not available");
+        if !nvrtc_here() {
             return;
         }
         let ptx = compile_ptx("compute_90").unwrap_or_else(|e| panic!("{e}"));
