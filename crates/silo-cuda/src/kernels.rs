@@ -42,14 +42,7 @@ pub fn compile_ptx_with(arch: &str, variant: Variant) -> Result<String, String> 
         return Ok(ptx.clone());
     }
     let opts = CompileOptions {
-        fmad: Some(false),
-        prec_div: Some(true),
-        prec_sqrt: Some(true),
-        options: [
-            vec![format!("--gpu-architecture={arch}"), "--std=c++17".into()],
-            crate::abi::nvrtc_defines(variant),
-        ]
-        .concat(),
+        options: nvrtc_options(arch, variant),
         name: Some("dem.cu".into()),
         ..Default::default()
     };
@@ -60,18 +53,11 @@ pub fn compile_ptx_with(arch: &str, variant: Variant) -> Result<String, String> 
     Ok(src)
 }
 
-/// Compiles [`KERNEL_SOURCE`] for `variant` to machine code (a CUBIN) for the card `arch` (e.g.
-/// "sm_90"), with the options of [`compile_ptx_with`] (no multiply–add contracted, IEEE division
-/// and square root: the same arithmetic). A PTX module is compiled by the driver when it is
-/// loaded, and the driver holds the context meanwhile (seconds for this source on a machine whose
-/// compute cache is cold, every other call on the context waiting); a CUBIN loads at once. Not
-/// cached. Errors carry NVRTC's log.
-pub fn compile_cubin_with(arch: &str, variant: Variant) -> Result<Vec<u8>, String> {
-    use cudarc::nvrtc::{result, sys};
-    if !nvrtc_available() {
-        return Err("libnvrtc is not available".into());
-    }
-    let options: Vec<String> = [
+/// NVRTC's options for [`KERNEL_SOURCE`], PTX or CUBIN alike: IEEE square root and division, no
+/// multiply–add contracted (the CPU's arithmetic, operation for operation), the target `arch`,
+/// C++17, and the shared constants and `variant` as `-D` options.
+fn nvrtc_options(arch: &str, variant: Variant) -> Vec<String> {
+    [
         vec![
             "--prec-sqrt=true".to_string(),
             "--prec-div=true".into(),
@@ -81,7 +67,20 @@ pub fn compile_cubin_with(arch: &str, variant: Variant) -> Result<Vec<u8>, Strin
         ],
         crate::abi::nvrtc_defines(variant),
     ]
-    .concat();
+    .concat()
+}
+
+/// Compiles [`KERNEL_SOURCE`] for `variant` to machine code (a CUBIN) for the card `arch` (e.g.
+/// "sm_90"), with the options of [`compile_ptx_with`] (`nvrtc_options`: the same arithmetic). A PTX module is compiled by the driver when it is
+/// loaded, and the driver holds the context meanwhile (seconds for this source on a machine whose
+/// compute cache is cold, every other call on the context waiting); a CUBIN loads at once. Not
+/// cached. Errors carry NVRTC's log.
+pub fn compile_cubin_with(arch: &str, variant: Variant) -> Result<Vec<u8>, String> {
+    use cudarc::nvrtc::{result, sys};
+    if !nvrtc_available() {
+        return Err("libnvrtc is not available".into());
+    }
+    let options = nvrtc_options(arch, variant);
     let src = std::ffi::CString::new(KERNEL_SOURCE).map_err(|e| e.to_string())?;
     let prog = result::create_program(&src, Some(c"dem.cu")).map_err(|e| format!("{e:?}"))?;
     // SAFETY: `prog` was created just above and is destroyed once, at the end; the buffers

@@ -54,7 +54,7 @@ impl CudaGroup {
         ordinal: usize,
     ) -> Result<CudaGroup> {
         let tuning = Tuning::read().map_err(gpu_err)?;
-        Self::with_compaction(models, snapshots, ordinal, tuning.compact)
+        Self::tuned(models, snapshots, ordinal, tuning.compact, tuning)
     }
 
     /// The same, compacted as `policy` says (tests: [`Compaction::Always`] takes the rebuild at
@@ -66,7 +66,18 @@ impl CudaGroup {
         policy: Compaction,
     ) -> Result<CudaGroup> {
         let tuning = Tuning::read().map_err(gpu_err)?;
-        let e = CudaEnsemble::on_device(models, snapshots, ordinal)?;
+        Self::tuned(models, snapshots, ordinal, policy, tuning)
+    }
+
+    fn tuned(
+        models: &[Model],
+        snapshots: &[Snapshot],
+        ordinal: usize,
+        policy: Compaction,
+        tuning: Tuning,
+    ) -> Result<CudaGroup> {
+        CudaEnsemble::checked(models, snapshots, ordinal)?;
+        let e = CudaEnsemble::open(models, snapshots, ordinal, &tuning)?;
         let g = CudaGroup {
             tuning,
             policy,

@@ -16,6 +16,15 @@ impl CudaEnsemble {
         snapshots: &[Snapshot],
         ordinal: usize,
     ) -> Result<CudaEnsemble> {
+        Self::checked(models, snapshots, ordinal)?;
+        // The tuning variables, read (and refused when wrong) before anything is allocated.
+        let tuning = Tuning::read().map_err(gpu_err)?;
+        Self::open(models, snapshots, ordinal, &tuning)
+    }
+
+    /// Whether GPU `ordinal` is there and the silos can be uploaded together (one model per
+    /// snapshot, the same dt and step, each snapshot fit to upload), before a context is opened.
+    pub(super) fn checked(models: &[Model], snapshots: &[Snapshot], ordinal: usize) -> Result<()> {
         // Counting the devices opens no context (device_available would open GPU 0's).
         let count = crate::device_count().map_err(|m| gpu_err(CudaError::NoDevice(m)))?;
         if count == 0 {
@@ -28,23 +37,31 @@ impl CudaEnsemble {
                 "there is no GPU {ordinal}: {count} visible (numbered from 0)"
             ))));
         }
-        check_silos(models, snapshots)?;
-        // The tuning variables, read (and refused when wrong) before anything is allocated.
-        let tuning = Tuning::read().map_err(gpu_err)?;
+        check_silos(models, snapshots)
+    }
+
+    /// Opens GPU `ordinal`'s context, loads the kernels of the silos' size and uploads them, as
+    /// `tuning` says; the silos were [`CudaEnsemble::checked`].
+    pub(super) fn open(
+        models: &[Model],
+        snapshots: &[Snapshot],
+        ordinal: usize,
+        tuning: &Tuning,
+    ) -> Result<CudaEnsemble> {
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
-        let variant = tuning.variant(grains);
         let ctx = CudaContext::new(ordinal).map_err(gpu_err)?;
         // SAFETY: one stream does all the work, so cudarc's cross-stream event tracking is not
         // needed; it must be off for stream capture (CRATES.md).
         unsafe { ctx.disable_event_tracking() };
-        let k = load_kernels(&ctx, variant)?;
-        Self::assemble(models, snapshots, ordinal, ctx, k, &tuning)
+        let k = load_kernels(&ctx, tuning.variant(grains))?;
+        Self::assemble(models, snapshots, ordinal, ctx, k, tuning)
     }
 
     /// Lays out and uploads the silos on context `ctx` of GPU `ordinal`, stepped by kernels `k`
     /// (compiled for `tuning.variant` of their grains), with every launch choice `tuning` makes for
     /// their size: the ensemble's construction, and its compaction (`CudaGroup`), which hands
-    /// over the context and kernels it already has.
+    /// over the context and kernels it already has. The silos were checked by the caller
+    /// ([`CudaEnsemble::checked`]; a compaction's are the ensemble's own, downloaded).
     pub(super) fn assemble(
         models: &[Model],
         snapshots: &[Snapshot],
@@ -53,7 +70,6 @@ impl CudaEnsemble {
         k: Kernels,
         tuning: &Tuning,
     ) -> Result<CudaEnsemble> {
-        check_silos(models, snapshots)?;
         let dt = models[0].dt;
         let step = snapshots[0].step;
         let grains: usize = snapshots.iter().map(|s| s.grains.len()).sum();
