@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -572,6 +572,103 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27s)
+      # SILO_CUDA_STRIDE by size, to choose where it is the default (1.04x at 1 024 000 grains on
+      # an H100, issue27r; 0.99x at 24 x 4 000 on an H200): 0 against 1 at 64 000 grains and at 2,
+      # 4, 8 and 16 tiled settled 64 000-grain columns, alternated, best of 3; the physics suite
+      # and silo_cuda's GPU tests with SILO_CUDA_STRIDE=1 forced on every system. At most
+      # ISSUE27_SECONDS (default 400). Returned as $OUT/issue27s.tgz.
+      w="$out/issue27s"; mkdir -p "$w"
+      lease ${ISSUE27_SECONDS:-400}
+      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+      enough 200 && suites -stride SILO_CUDA_STRIDE=1
+      if enough 60; then
+        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27s settle 64000"
+        for t in 1 2 4 8 16; do
+          [ -f "$w/state-64000.json" ] && enough 30 || continue
+          timeout $(bound 90) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_STRIDE=0,1 >> "$w/stride.json" 2>> "$w/stride.log"; check "issue27s stride x$t"
+        done
+        grep -hE "particle-steps" "$w/stride.log" | cut -c1-130
+      fi
+      rm -f "$w/state-64000.json"
+      tar czf "$out/issue27s.tgz" -C "$out" issue27s && rm -rf "$w" ;;
+    issue27r)
+      # After issue27q (whose physics suite caught a test that downloads an ensemble member's
+      # state after its run: a member now leaves at its run's end only where `silo run` asks),
+      # at most ISSUE27_SECONDS (default 560): the physics suite with silo_cuda's GPU tests and
+      # the runner's GPU test on the defaults; a third round of the campaign (silo-keep,
+      # silo-old, silo; every table compared with silo-old's); SILO_CUDA_STRIDE=0,1 at 1 024 000
+      # grains (16 tiled settled 64 000-grain columns), alternated, best of 3. Returned as
+      # $OUT/issue27r.tgz.
+      w="$out/issue27r"; mkdir -p "$w"
+      lease ${ISSUE27_SECONDS:-560}
+      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+      printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+      enough 200 && suites -default
+      if [ -x ./.gpu/runner ] && enough 60; then
+        timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
+        grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
+      fi
+      if enough 200; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo-keep silo-old silo" CAMPAIGN_TIMEOUT=$(( $(bound 200) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27r campaign"
+        for b in silo; do
+          [ -d "$w/camp/$b" ] || continue
+          n=0; d=0; for f in $(cd "$w/camp/$b" && find . -name '*.parquet' | sort); do n=$((n+1)); cmp -s "$w/camp/$b/$f" "$w/camp/silo-old/$f" || d=$((d+1)); done
+          echo "campaign: $n Parquet files compared ($b against silo-old), $d differ" | tee -a "$w/campaign.log"
+          [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of $b" | tee -a "$out/failures.log"; fail=1; }
+        done
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
+      fi
+      if enough 150; then
+        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27r settle 64000"
+        [ -f "$w/state-64000.json" ] && enough 30 && { timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile 16 --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_STRIDE=0,1 >> "$w/stride-1m.json" 2>> "$w/stride-1m.log"; check "issue27r stride 1m"; }
+        grep -hE "particle-steps" "$w/stride-1m.log" | cut -c1-160
+      fi
+      rm -rf "$w/camp" "$w/state-64000.json" ./.gpu/silo-keep
+      tar czf "$out/issue27r.tgz" -C "$out" issue27r && rm -rf "$w" ;;
+    issue27q)
+      # The campaign's host work off the lockstep (a point leaves its ensemble once it has read
+      # its last state, before it writes its files; the tables' periodic rewrite behind the
+      # run) and compaction on by default (SILO_CUDA_COMPACT=auto, its CUBIN preloads first run
+      # on a card), at most ISSUE27_SECONDS (default 560): the 45-point campaign by this build
+      # (silo, first: a fresh machine's cold compute cache), by .gpu/silo-old (31c1e32: neither)
+      # and by this build with compaction off (silo-keep: the host changes alone), every table
+      # compared with silo-old's; the physics suite with silo_cuda's GPU tests and the runner's
+      # GPU test on the defaults; the bare rate of one 96 000-grain silo (the 0.8x bound of
+      # issue 27); a second round of the campaign (silo-old, silo) while time is left.
+      # Returned as $OUT/issue27q.tgz.
+      w="$out/issue27q"; mkdir -p "$w"
+      lease ${ISSUE27_SECONDS:-560}
+      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+      printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+      same_tables() {
+        local n=0 d=0 f
+        for f in $(cd "$1" && find . -name '*.parquet' | sort); do
+          n=$((n+1)); cmp -s "$1/$f" "$2/$f" || { d=$((d+1)); echo "campaign: $f differs ($1 / $2)" >> "$w/campaign.log"; }
+        done
+        echo "campaign: $n Parquet files compared (${1##*/} against ${2##*/}), $d differ" | tee -a "$w/campaign.log"
+        [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of ${1##*/} and ${2##*/}" | tee -a "$out/failures.log"; fail=1; }
+      }
+      if enough 200; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old silo-keep" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27q campaign"
+        [ -d "$w/camp/silo-keep" ] && same_tables "$w/camp/silo-keep" "$w/camp/silo-old"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
+      fi
+      enough 150 && suites -default
+      if [ -x ./.gpu/runner ] && enough 60; then
+        timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
+        grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
+      fi
+      grep -hE "compactions" "$w/tests-default.log" | cut -c1-200 | head -4
+      if enough 110; then settle_4000 issue27q; [ -f "$w/state-4000.json" ] && bare_rate bare; fi
+      if enough 125; then
+        mv "$w/campaign.log" "$w/campaign-round1.log"
+        for f in "$w"/campaign-silo*.log; do mv "$f" "${f%.log}-round1.log"; done
+        OUT="$w" CAMPAIGN_DIR="$w/camp2" CAMPAIGN_BINS="silo-old silo" CAMPAIGN_TIMEOUT=$(( $(bound 125) / 2 )) bash "$0" campaign-ab > "$w/part-campaign2.txt" 2>&1; check "issue27q campaign round 2"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | grep -v point_ | cut -c1-560
+      fi
+      rm -rf "$w/camp" "$w/camp2" "$w/state-4000.json" ./.gpu/silo-keep
+      tar czf "$out/issue27q.tgz" -C "$out" issue27q && rm -rf "$w" ;;
     issue27p)
       # The sweep's group compacted as its points leave (SILO_CUDA_COMPACT; first run on an H100
       # 2026-12-24 with PTX preloads, docs/performance/issue27p_h100/), at most ISSUE27_SECONDS

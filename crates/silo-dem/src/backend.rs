@@ -68,6 +68,12 @@ pub trait Backend {
     fn download(&self) -> Result<Snapshot>;
     /// Replaces the full state; the run continues bitwise as from the downloaded one.
     fn upload(&mut self, snapshot: &Snapshot) -> Result<()>;
+    /// The run is done with this backend: it is never stepped, observed nor downloaded again
+    /// (only its name, device, grains, step, time and base are still asked by the run). A point
+    /// of an ensemble may leave its group here ([`crate::group::Member::leave_on_release`]), so
+    /// the others step on while it writes its summary, tables and last checkpoint. By default
+    /// nothing: the state stays readable.
+    fn release(&mut self) {}
 }
 
 /// Events at a fixed cadence within an advance: `first` steps from its start, then every

@@ -230,6 +230,8 @@ impl Lockstep {
                 base: bases[silo],
                 max_batch,
                 left: false,
+                released: false,
+                leave_on_release: false,
             })
             .collect()
     }
@@ -360,16 +362,24 @@ pub struct Member {
     step: u64,
     base: BaseMotion,
     max_batch: u64,
+    /// No longer stepped: it left, or its silo failed (still read for its failure record).
     left: bool,
+    /// Its silo released ([`Member::leave`]): never read again.
+    released: bool,
+    /// Whether [`Backend::release`] leaves the group ([`Member::leave_on_release`]).
+    leave_on_release: bool,
 }
 
 impl Member {
-    /// Leaves the group: the silo is no longer stepped and the others stop waiting for it.
+    /// Leaves the group: the silo is no longer stepped nor read, the others stop waiting for
+    /// it, and the group may free it ([`Group::release`]; also a failed point's silo, which
+    /// stayed readable for its failure record until now).
     pub fn leave(&mut self) {
-        if self.left {
+        if self.released {
             return;
         }
         self.left = true;
+        self.released = true;
         // A poisoned lock means another member panicked; its members fail on their own.
         if let Ok(mut st) = self.shared.state.lock() {
             st.live[self.silo] = false;
@@ -377,6 +387,25 @@ impl Member {
             let _ = st.group.release(self.silo);
         }
         self.shared.turn.notify_all();
+    }
+
+    /// Whether the run's [`Backend::release`] (at its end, once it has read its last state)
+    /// leaves the group, so that the other points no longer wait for this one while it writes
+    /// its files; its silo cannot be read after that. `silo run` asks for it; by default the
+    /// silo stays readable (e.g. its final state downloaded after [`crate::run::run`]) until
+    /// [`Member::leave`] or the member's drop.
+    pub fn leave_on_release(&mut self, yes: bool) {
+        self.leave_on_release = yes;
+    }
+
+    /// An error once the silo is released: it holds nothing to read or change.
+    fn held(&self) -> Result<()> {
+        if self.released {
+            return Err(DemError::StateMismatch(
+                "this point has left its ensemble; its silo is no longer held".into(),
+            ));
+        }
+        Ok(())
     }
 
     /// This member's silo index in the group.
@@ -477,6 +506,7 @@ impl Backend for Member {
         self.base
     }
     fn set_base_velocity(&mut self, velocity: f64) -> Result<()> {
+        self.held()?;
         let mut st = self.shared.lock()?;
         st.group.set_base_velocity(self.silo, velocity)?;
         self.base = st.group.base(self.silo);
@@ -497,6 +527,7 @@ impl Backend for Member {
         self.max_batch
     }
     fn observe(&mut self, req: &ObserveRequest) -> Result<Observation> {
+        self.held()?;
         let mut st = self.shared.lock()?;
         let t = Instant::now();
         let o = st.group.observe(self.silo, req);
@@ -504,6 +535,7 @@ impl Backend for Member {
         o
     }
     fn download(&self) -> Result<Snapshot> {
+        self.held()?;
         let mut st = self.shared.lock()?;
         let t = Instant::now();
         let d = st.group.download(self.silo);
@@ -514,6 +546,14 @@ impl Backend for Member {
         Err(DemError::StateMismatch(
             "a point of an ensemble cannot be replaced; run it alone to resume it".into(),
         ))
+    }
+    /// Leaves the group ([`Member::leave`]) where [`Member::leave_on_release`] asked for it:
+    /// the other points step on while this one writes its summary, tables and last checkpoint.
+    /// Otherwise nothing: the silo stays readable until the member leaves or is dropped.
+    fn release(&mut self) {
+        if self.leave_on_release {
+            self.leave();
+        }
     }
 }
 
@@ -744,6 +784,21 @@ mod tests {
     struct Counting {
         inner: CpuGroup,
         calls: Arc<Mutex<Vec<usize>>>,
+        /// The silos released, in order.
+        released: Arc<Mutex<Vec<usize>>>,
+        /// A silo whose every advance fails.
+        fails: Option<usize>,
+    }
+
+    impl Counting {
+        fn new(inner: CpuGroup) -> Counting {
+            Counting {
+                inner,
+                calls: Default::default(),
+                released: Default::default(),
+                fails: None,
+            }
+        }
     }
 
     impl Group for Counting {
@@ -766,9 +821,17 @@ mod tests {
             self.inner.step()
         }
         fn advance(&mut self, steps: u64) -> Result<Vec<(usize, DemError)>> {
-            self.inner.advance(steps)
+            let mut failed = self.inner.advance(steps)?;
+            if let Some(k) = self.fails.filter(|&k| self.inner.active[k]) {
+                failed.push((k, DemError::StateMismatch("made to fail".into())));
+            }
+            Ok(failed)
         }
         fn deactivate(&mut self, silo: usize) -> Result<()> {
+            self.inner.deactivate(silo)
+        }
+        fn release(&mut self, silo: usize) -> Result<()> {
+            self.released.lock().unwrap().push(silo);
             self.inner.deactivate(silo)
         }
         fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
@@ -811,11 +874,8 @@ mod tests {
                 out
             })
             .collect();
-        let calls = Arc::new(Mutex::new(Vec::new()));
-        let group = Counting {
-            inner: CpuGroup::new(&models, &starts, 1).unwrap(),
-            calls: calls.clone(),
-        };
+        let group = Counting::new(CpuGroup::new(&models, &starts, 1).unwrap());
+        let calls = group.calls.clone();
         let got: Vec<_> = std::thread::scope(|scope| {
             let hs: Vec<_> = Lockstep::members(Box::new(group))
                 .into_iter()
@@ -841,6 +901,88 @@ mod tests {
             *calls.lock().unwrap(),
             vec![2, 2, 2, 2, 4, 2, 2, 2, 2, 4],
             "one call a sample step"
+        );
+    }
+
+    /// A point that releases its backend (its run's end, before its files are written) leaves
+    /// the lockstep there: the others step on without waiting for it, its silo is released
+    /// once, and nothing more is read from it.
+    #[test]
+    fn a_released_point_no_longer_holds_the_others() {
+        let (models, starts) = two_points();
+        let group = Counting::new(CpuGroup::new(&models, &starts, 1).unwrap());
+        let released = group.released.clone();
+        let mut members = Lockstep::members(Box::new(group)).into_iter();
+        let (mut a, mut b) = (members.next().unwrap(), members.next().unwrap());
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::scope(|scope| {
+            scope.spawn(move || {
+                a.advance(40).unwrap();
+                // By default the run's release keeps the silo readable.
+                a.release();
+                assert!(a.download().is_ok());
+                a.leave_on_release(true);
+                a.release();
+                // Still what the run reports after its end; its silo no longer to be read.
+                assert_eq!(a.step(), 40);
+                let e = a.observe(&ObserveRequest::default()).unwrap_err();
+                assert!(e.to_string().contains("left its ensemble"), "{e}");
+                assert!(a.download().is_err() && a.set_base_velocity(0.0).is_err());
+                // The member still held (as while a point writes its files), the other point
+                // goes on to its end.
+                let other = rx.recv_timeout(std::time::Duration::from_secs(20));
+                drop(a);
+                assert_eq!(
+                    other,
+                    Ok(120),
+                    "the other point waited for the released one"
+                );
+            });
+            scope.spawn(move || {
+                for _ in 0..3 {
+                    b.advance(40).unwrap();
+                }
+                tx.send(b.step()).unwrap();
+            });
+        });
+        assert_eq!(
+            *released.lock().unwrap(),
+            vec![0, 1],
+            "each silo released once"
+        );
+    }
+
+    /// A failed point's silo stays readable (its failure record) until its point leaves, and is
+    /// released then.
+    #[test]
+    fn a_failed_point_is_released_when_it_leaves() {
+        let (models, starts) = two_points();
+        let mut group = Counting::new(CpuGroup::new(&models, &starts, 1).unwrap());
+        group.fails = Some(0);
+        let released = group.released.clone();
+        let mut members = Lockstep::members(Box::new(group));
+        let mut b = members.pop().unwrap();
+        let mut a = members.pop().unwrap();
+        std::thread::scope(|scope| {
+            scope.spawn(|| {
+                assert!(a.advance(40).is_err(), "made to fail");
+                assert!(a.download().is_ok(), "read for its failure record");
+                assert!(released.lock().unwrap().is_empty());
+                a.leave();
+                a.leave();
+            });
+            scope.spawn(|| {
+                b.advance(40).unwrap();
+                b.advance(40).unwrap();
+                b.leave();
+            });
+        });
+        let mut r = released.lock().unwrap().clone();
+        r.sort();
+        assert_eq!(
+            r,
+            vec![0, 1],
+            "the failed silo released when its point left, once"
         );
     }
 }

@@ -25,7 +25,8 @@ pub trait Sink {
     fn event(&mut self, _stage: &str, _step: u64, _name: &str, _value: f64) -> Result<()> {
         Ok(())
     }
-    /// The run ended (normally or not); flush everything.
+    /// The run ended (normally or not); flush everything. The backend is released by now
+    /// ([`Backend::release`]): its step and time are still there, its state is not.
     fn finish(&mut self, _summary: &Summary, _backend: &dyn Backend) -> Result<()> {
         Ok(())
     }
@@ -242,7 +243,27 @@ pub trait Checkpointer {
         false
     }
     /// Saves one. Called only between batches, where continuing means advancing.
-    fn save(&mut self, _state: &RunState, _backend: &dyn Backend, _sink: &dyn Sink) -> Result<()> {
+    fn save(&mut self, state: &RunState, backend: &dyn Backend, sink: &dyn Sink) -> Result<()> {
+        if self.wants_saves() {
+            self.save_snapshot(state, backend.download()?, sink)
+        } else {
+            Ok(())
+        }
+    }
+    /// Whether [`Checkpointer::save`] keeps anything (so that it is worth a download). Default:
+    /// no.
+    fn wants_saves(&self) -> bool {
+        false
+    }
+    /// Saves one of `snapshot`, the backend's state downloaded at this step (the run's end,
+    /// whose state is downloaded for the summary and its backend released before the files are
+    /// written).
+    fn save_snapshot(
+        &mut self,
+        _state: &RunState,
+        _snapshot: crate::state::Snapshot,
+        _sink: &dyn Sink,
+    ) -> Result<()> {
         Ok(())
     }
     /// Whether a checkpoint is wanted when a stage begins (after its start hooks), so that a
@@ -547,6 +568,9 @@ pub fn run_from(
     };
     let blocked = crate::stats::block_sem(tail);
     let end = backend.download()?;
+    // Nothing more is read from the backend: an ensemble's point of `silo run` leaves its group
+    // here, so the others step on while this one writes its files.
+    backend.release();
     let mass = end.grains.total_mass();
     let height = crate::measure::envelope_height(&end.grains, plan.silo.width, o.base_z);
     let summary = Summary {
@@ -577,7 +601,7 @@ pub fn run_from(
             done: 0,
             base_samples: vec![],
         };
-        ckpt.save(&state, backend, sink)?;
+        ckpt.save_snapshot(&state, end, sink)?;
     }
     result.map(|_| summary)
 }

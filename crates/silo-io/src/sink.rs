@@ -62,6 +62,8 @@ pub struct ParquetSink {
     stress_geom: BTreeMap<String, (f64, f64)>,
     last_flush: Instant,
     flush_every: Duration,
+    /// The periodic write in flight ([`ParquetSink::flush_behind`]), if any.
+    writing: Option<std::thread::JoinHandle<std::result::Result<(), OutputError>>>,
     snapshots: u64,
     /// Extra manifest fields (backend, device, times…), filled by the caller.
     pub manifest: serde_json::Map<String, serde_json::Value>,
@@ -164,6 +166,7 @@ impl ParquetSink {
             stress_geom: BTreeMap::new(),
             last_flush: Instant::now(),
             flush_every: Duration::from_secs(10),
+            writing: None,
             snapshots: 0,
             manifest,
         })
@@ -174,9 +177,10 @@ impl ParquetSink {
         &self.dir
     }
 
-    /// Writes every table and the manifest now (atomically).
+    /// Writes every table and the manifest now (atomically), after the periodic write in
+    /// flight, if any (whose error, if it failed, this one reports).
     pub fn flush(&mut self, status: &RunStatus) -> Result<()> {
-        let written = self.write_tables();
+        let written = self.wait_behind().and_then(|_| self.write_tables());
         // A table that cannot be written fails the run; the manifest (small) still says so.
         let status = match &written {
             Err(e) if !status.is_failed() => RunStatus::Failed(silo_dem::report(e)),
@@ -193,6 +197,70 @@ impl ParquetSink {
         self.last_flush = Instant::now();
         written?;
         Ok(manifest?)
+    }
+
+    /// The periodic rewrite of a running point's tables and manifest, written and synced by a
+    /// thread of its own while the run goes on: syncing a file waits on the disk for
+    /// milliseconds, and in an ensemble every point waits for the slowest. The tables are
+    /// copied here, as they are now; one such write is in flight at a time, and the next
+    /// write, [`ParquetSink::flush`] and the sink's drop wait for it first (the next write or
+    /// flush returns its error, failing the run there). Each file is replaced atomically, so a
+    /// crash meanwhile leaves every table whole, as of this write or the one before.
+    pub fn flush_behind(&mut self) -> Result<()> {
+        self.wait_behind()?;
+        let tables = self.tables_now()?;
+        let mut manifest = self.manifest.clone();
+        manifest.insert("status".into(), RunStatus::Running.to_string().into());
+        let dir = self.dir.clone();
+        let write = move || -> std::result::Result<(), OutputError> {
+            for t in &tables {
+                let bytes = t.to_parquet()?;
+                write_atomic(&dir.join(format!("{}.parquet", t.name())), &bytes)?;
+            }
+            let m = serde_json::to_vec_pretty(&manifest).map_err(|source| OutputError::Json {
+                what: "manifest",
+                source,
+            })?;
+            write_atomic(&dir.join("manifest.json"), &m)
+        };
+        let handle = std::thread::Builder::new()
+            .name("tables".into())
+            .spawn(write)
+            .map_err(|source| OutputError::Write {
+                path: self.dir.clone(),
+                bytes: 0,
+                source,
+            })?;
+        self.writing = Some(handle);
+        self.last_flush = Instant::now();
+        Ok(())
+    }
+
+    /// Waits for the periodic write in flight, if any: its error, if it failed.
+    fn wait_behind(&mut self) -> std::result::Result<(), OutputError> {
+        match self.writing.take().map(|h| h.join()) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(e))) => Err(e),
+            Some(Err(_)) => Err(OutputError::Write {
+                path: self.dir.clone(),
+                bytes: 0,
+                source: std::io::Error::other(
+                    "the thread writing the tables stopped before it finished",
+                ),
+            }),
+        }
+    }
+
+    /// Every table as it is now (the four appended ones copied, the two averaged ones built).
+    fn tables_now(&self) -> std::result::Result<[Table; 6], OutputError> {
+        Ok([
+            self.forces.clone(),
+            self.wall_contacts.clone(),
+            self.order.clone(),
+            self.events.clone(),
+            self.profile_table()?,
+            self.stress_table()?,
+        ])
     }
 
     fn write_tables(&self) -> std::result::Result<(), OutputError> {
@@ -304,6 +372,13 @@ impl ParquetSink {
         self.stress_geom = st.stress_geom.into_iter().collect();
         self.snapshots = st.snapshots;
         Ok(())
+    }
+}
+
+impl Drop for ParquetSink {
+    /// A periodic write still in flight is finished, never cut off by the process's end.
+    fn drop(&mut self) {
+        let _ = self.wait_behind();
     }
 }
 
@@ -443,7 +518,7 @@ impl Sink for ParquetSink {
             ProbeKind::Snapshot => self.snapshot(o, backend)?,
         }
         if self.last_flush.elapsed() >= self.flush_every {
-            self.flush(&RunStatus::Running)?;
+            self.flush_behind()?;
         }
         Ok(())
     }
@@ -481,5 +556,97 @@ impl Sink for ParquetSink {
         let flushed = self.flush(&status);
         written?;
         flushed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use silo_dem::{CpuBackend, Model, ObserveRequest, init};
+
+    fn folder(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("silo-io-sink-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// A sink for a 60-grain paper column with a few samples of every averaged and appended
+    /// table taken.
+    fn sampled(dir: &Path) -> ParquetSink {
+        let plan = Plan::paper(60, 1);
+        let mut b = CpuBackend::new(
+            Model::from_plan(&plan).unwrap(),
+            &init::initial_snapshot(&plan).unwrap(),
+            1,
+        )
+        .unwrap();
+        let mut sink = ParquetSink::new(dir, &plan).unwrap();
+        let probes = [
+            ProbeKind::WallForces,
+            ProbeKind::WallProfile { bin: 1.0 },
+            ProbeKind::StressField {
+                cells_across: 4,
+                assignment: Default::default(),
+            },
+            ProbeKind::WallForceDistribution,
+            ProbeKind::Psi6,
+        ];
+        for _ in 0..3 {
+            b.advance(50).unwrap();
+            let o = b.observe(&ObserveRequest::everything()).unwrap();
+            for p in &probes {
+                sink.sample("settle", p, &o, &b).unwrap();
+            }
+        }
+        sink
+    }
+
+    /// The periodic write behind the run writes the same files, byte for byte, as a write made
+    /// at once, and is finished by the sink's drop.
+    #[test]
+    fn tables_written_behind_the_run_are_those_written_at_once() {
+        let (behind, now) = (folder("behind"), folder("now"));
+        let mut a = sampled(&behind);
+        a.flush_behind().unwrap();
+        drop(a);
+        let mut b = sampled(&now);
+        b.flush(&RunStatus::Running).unwrap();
+        let names = [
+            "forces",
+            "wall_forces",
+            "order",
+            "events",
+            "wall_profile",
+            "stress_field",
+        ];
+        for f in names
+            .iter()
+            .map(|n| format!("{n}.parquet"))
+            .chain(["manifest.json".into()])
+        {
+            let (x, y) = (std::fs::read(behind.join(&f)), std::fs::read(now.join(&f)));
+            assert!(
+                x.as_ref().is_ok_and(|x| !x.is_empty()),
+                "{f} written behind"
+            );
+            assert_eq!(x.unwrap(), y.unwrap(), "{f}");
+        }
+        let _ = std::fs::remove_dir_all(&behind);
+        let _ = std::fs::remove_dir_all(&now);
+    }
+
+    /// A write behind the run that fails fails the next flush, which names the file.
+    #[test]
+    fn a_failed_write_behind_fails_the_next_flush() {
+        let d = folder("fails");
+        let mut sink = sampled(&d);
+        // The folder replaced by a file: nothing can be written into it.
+        std::fs::remove_dir_all(&d).unwrap();
+        std::fs::write(&d, b"not a folder").unwrap();
+        sink.flush_behind().unwrap();
+        let e = sink.flush(&RunStatus::Running).unwrap_err().to_string();
+        assert!(e.contains("forces.parquet"), "{e}");
+        drop(sink);
+        let _ = std::fs::remove_file(&d);
     }
 }

@@ -251,6 +251,9 @@ pub(crate) fn run_group(
             .map(|(k, (mut member, prep))| {
                 let (plan, dir) = (plans[k], &dirs[k]);
                 let progress = PointProgress::new(ctx, plan, dir, k > 0 || !bar);
+                // Its files are written after it has read its last state: the others do not
+                // wait for those writes.
+                member.leave_on_release(true);
                 scope.spawn(move || {
                     let r = execute(
                         ctx,

@@ -137,15 +137,18 @@ impl Checkpointer for Ckpt {
     fn due(&mut self, step: u64) -> bool {
         self.every > 0 && step >= self.next
     }
-    fn save(
+    fn wants_saves(&self) -> bool {
+        true
+    }
+    fn save_snapshot(
         &mut self,
         state: &RunState,
-        backend: &dyn Backend,
+        snapshot: Snapshot,
         sink: &dyn Sink,
     ) -> silo_dem::Result<()> {
         self.finish()?;
         // The state at this step, taken here; encoded, written and synced behind the run.
-        let snapshot = backend.download()?;
+        let step = snapshot.step;
         let sink_state = sink.save_state()?;
         let (state, plan, path) = (state.clone(), self.plan.clone(), self.path.clone());
         let write = move || {
@@ -163,8 +166,8 @@ impl Checkpointer for Ckpt {
             .name("checkpoint".into())
             .spawn(write)
             .map_err(ckpt_err)?;
-        self.writing = Some((backend.step(), handle));
-        self.next = backend.step() + self.every;
+        self.writing = Some((step, handle));
+        self.next = step + self.every;
         Ok(())
     }
     fn at_stage_start(&self) -> bool {

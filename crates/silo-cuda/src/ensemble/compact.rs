@@ -47,7 +47,7 @@ pub struct CudaGroup {
 
 impl CudaGroup {
     /// The silos of `snapshots` (one per model) as one ensemble on GPU `ordinal`, compacted as
-    /// SILO_CUDA_COMPACT says (never where unset, for now: settings.rs's `COMPACT_DEFAULT`).
+    /// SILO_CUDA_COMPACT says (auto where unset: settings.rs's `COMPACT_DEFAULT`).
     pub fn on_device(
         models: &[Model],
         snapshots: &[Snapshot],

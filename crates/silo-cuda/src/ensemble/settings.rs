@@ -51,6 +51,12 @@ pub(super) enum Switch {
         /// Largest system (grains, all silos) that takes the path.
         up_to: usize,
     },
+    /// For systems of at least `from` grains (auto, for a path that wins on large systems:
+    /// [`STRIDE_FROM`]).
+    From {
+        /// Smallest system (grains, all silos) that takes the path.
+        from: usize,
+    },
 }
 
 impl Switch {
@@ -60,6 +66,7 @@ impl Switch {
             Switch::Off => false,
             Switch::On => true,
             Switch::Auto { up_to } => grains <= up_to,
+            Switch::From { from } => grains >= from,
         }
     }
 }
@@ -238,17 +245,33 @@ pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
     )
 }
 
+/// Smallest system (grains, all silos) whose `dem_build` and `dem_bin_due` run on a grid of the
+/// card's size, striding over the grains, under SILO_CUDA_STRIDE=auto (the default). On an NVIDIA
+/// H100, 2026-12-24, tiled settled 64 000-grain columns, best of three alternated, spreads ≤ 0.7 %,
+/// kinetic energies equal to the last digit (docs/performance.md, "ninth session"): 64 000 grains
+/// even (12.50–12.65 µs a step with it against 12.56–12.65), 128 000 28.80–28.82 against
+/// 28.98–29.01 (1.006×), 256 000 53.92–53.95 against 55.30–55.31 (1.025×), 512 000 102.84–102.86
+/// against 106.45–106.46 (1.035×), 1 024 000 199.38–199.39 against 207.44–207.46 (1.040×); on an
+/// H200 24 × 4 000 grains (the campaign's size) 15.83–15.88 against 15.66–15.77 (0.99×). The
+/// physics suite and silo_cuda's GPU tests passed with it forced on every system (22/22, 12/12,
+/// H100, 2026-12-24).
+pub(super) const STRIDE_FROM: usize = 128_000;
+
+/// The setting used where SILO_CUDA_STRIDE is unset: auto, from [`STRIDE_FROM`] grains.
+const STRIDE_DEFAULT: Switch = Switch::From { from: STRIDE_FROM };
+
 /// Reads SILO_CUDA_STRIDE's value (None: unset): whether `dem_build` and `dem_bin_due` run on
 /// as many blocks as the card holds at once, striding over the grains, rather than on a thread
-/// a grain. Off by default: on an NVIDIA H200, 2026-12-24, 24 × 4 000 grains took 15.83–15.88 µs
-/// a step with it against 15.66–15.77 without (not yet timed at 1 024 000 grains, nor run
-/// through the GPU tests).
-pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+/// a grain (the two kernels that, with no rebuild or binning due, only read a flag: at a million
+/// grains they launched 8 000 blocks each to do so).
+pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     match v.map(str::trim) {
-        None | Some("") | Some("0") | Some("off") => Ok(false),
-        Some("1") | Some("on") => Ok(true),
+        None | Some("") => Ok(STRIDE_DEFAULT),
+        Some("0") | Some("off") => Ok(Switch::Off),
+        Some("1") | Some("on") => Ok(Switch::On),
+        Some("auto") => Ok(Switch::From { from: STRIDE_FROM }),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_STRIDE={other}: use 0 (dem_build and dem_bin_due on a thread a grain) or 1 (on a grid of the card's size, striding over the grains)"
+            "SILO_CUDA_STRIDE={other}: use 0 (dem_build and dem_bin_due on a thread a grain), 1 (on a grid of the card's size, striding over the grains) or auto (striding from {STRIDE_FROM} grains)"
         ))),
     }
 }
@@ -394,7 +417,7 @@ pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
         Switch::On => true,
         Switch::Off => false,
         Switch::Auto { .. } if lanes > 1 => grains <= FUSED_LANES_UP_TO,
-        Switch::Auto { .. } => fused.wanted(grains),
+        Switch::Auto { .. } | Switch::From { .. } => fused.wanted(grains),
     }
 }
 
@@ -404,13 +427,12 @@ pub(super) fn fused_wanted(fused: Switch, lanes: u32, grains: usize) -> bool {
 /// ran at the full ensemble's step time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Compaction {
-    /// Never (0, the default: [`COMPACT_DEFAULT`]): the ensemble keeps its first layout to the
-    /// end.
+    /// Never (0): the ensemble keeps its first layout to the end.
     Never,
     /// At the first advance after any point has left (1; for tests: every rebuild path taken).
     Always,
     /// Once the points that left hold at least [`COMPACT_SHARE`] of the grains the ensemble
-    /// steps (auto).
+    /// steps (auto, the default: [`COMPACT_DEFAULT`]).
     Auto,
 }
 
@@ -433,14 +455,13 @@ impl Compaction {
     }
 }
 
-/// The setting used where SILO_CUDA_COMPACT is unset: never, for now. On an NVIDIA H100,
-/// 2026-12-24 (docs/performance.md, "eighth session"), auto passed the physics suite and the
-/// campaign's 316 tables came out byte-identical under 0, 1 and auto; the campaign's ensemble took
-/// 55.6 s under auto against 57.8 s under 0 once the driver's compute cache was warm, but 66.2 s on
-/// the fresh machine's first run, its observations waiting while the driver compiled the
-/// preloaded PTX. The preload now compiles CUBINs instead, which was not yet run on a card: until
-/// it is (suites and the campaign, cold and warm), compaction stays opt-in.
-pub(super) const COMPACT_DEFAULT: Compaction = Compaction::Never;
+/// The setting used where SILO_CUDA_COMPACT is unset: auto. On an NVIDIA H100, 2026-12-24
+/// (docs/performance.md, "eighth session"), auto passed the physics suite and the campaign's 316
+/// tables came out byte-identical under 0, 1 and auto; the campaign's ensemble took 55.6 s under
+/// auto against 57.8 s under 0 with the driver's compute cache warm, but 66.2 s on a fresh
+/// machine, its observations waiting while the driver compiled the preloaded PTX; the preload
+/// now loads CUBINs that NVRTC compiled on its own thread (run on a card: "ninth session").
+pub(super) const COMPACT_DEFAULT: Compaction = Compaction::Auto;
 
 /// Reads SILO_CUDA_COMPACT (None: unset, [`COMPACT_DEFAULT`]).
 pub(super) fn compact_setting(v: Option<&str>) -> std::result::Result<Compaction, CudaError> {
@@ -469,7 +490,7 @@ pub(super) struct Tuning {
     pub(super) fused: Switch,
     pub(super) pdl: Switch,
     pub(super) hoist: Switch,
-    pub(super) stride: bool,
+    pub(super) stride: Switch,
     pub(super) compact: Compaction,
 }
 
@@ -567,7 +588,12 @@ mod tests {
             let auto = read(Some("auto")).unwrap();
             assert!(auto.wanted(HOIST_UP_TO) && !auto.wanted(HOIST_UP_TO + 1));
         }
-        assert!(!stride_setting(None).unwrap() && stride_setting(Some("1")).unwrap());
+        let stride = stride_setting(None).unwrap();
+        assert_eq!(stride, STRIDE_DEFAULT);
+        assert!(!stride.wanted(96_000) && stride.wanted(STRIDE_FROM) && stride.wanted(1_024_000));
+        assert_eq!(stride_setting(Some("auto")).unwrap(), STRIDE_DEFAULT);
+        assert!(stride_setting(Some("1")).unwrap().wanted(1));
+        assert!(!stride_setting(Some("off")).unwrap().wanted(10_000_000));
         assert!(stride_setting(Some("x")).is_err());
         let e = hoist_setting(Some("2")).unwrap_err().to_string();
         assert!(

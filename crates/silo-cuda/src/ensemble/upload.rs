@@ -237,7 +237,7 @@ impl CudaEnsemble {
             lanes,
             flagged_cfg: grid(n, block),
         };
-        if tuning.stride {
+        if tuning.stride.wanted(n) {
             e.flagged_cfg = e.strided_config()?;
         }
         if !e.fused {
