@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -572,6 +572,24 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27t)
+      # The final code of the ninth session: a switched-off silo (a failed point's) reads the
+      # same state at its own step whichever position buffer the others leave current (new
+      # test ensemble::a_switched_off_silo_reads_the_same_however_the_others_step), with the
+      # strided flag kernels from 128 000 grains by default: the physics suite and silo_cuda's
+      # GPU tests on the defaults; the campaign by this build and .gpu/silo-old, every table
+      # compared. At most ISSUE27_SECONDS (default 420). Returned as $OUT/issue27t.tgz.
+      w="$out/issue27t"; mkdir -p "$w"
+      lease ${ISSUE27_SECONDS:-420}
+      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+      enough 200 && suites -default
+      grep -hE "a_switched_off" "$w/tests-default.log" | head -3
+      if enough 130; then
+        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 130) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27t campaign"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
+      fi
+      rm -rf "$w/camp"
+      tar czf "$out/issue27t.tgz" -C "$out" issue27t && rm -rf "$w" ;;
     issue27s)
       # SILO_CUDA_STRIDE by size, to choose where it is the default (1.04x at 1 024 000 grains on
       # an H100, issue27r; 0.99x at 24 x 4 000 on an H200): 0 against 1 at 64 000 grains and at 2,

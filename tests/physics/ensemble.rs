@@ -293,3 +293,34 @@ fn an_ensemble_takes_no_more_memory_than_its_estimate() {
         );
     }
 }
+
+/// A silo switched off (a failed point's, still read for its failure record and summary) reads
+/// the same state, labelled with the step at which it stopped, however far and by however many
+/// steps the others go on (on the GPU the others' steps swap the position buffers).
+#[test]
+fn a_switched_off_silo_reads_the_same_however_the_others_step() {
+    let plans = points();
+    let (models, starts) = models_and_starts(&plans);
+    let everything = silo_dem::ObserveRequest::everything();
+    for kind in group_kinds() {
+        let mut g = group(kind, &models, &starts);
+        g.advance(100).unwrap();
+        g.deactivate(1).unwrap();
+        let first = (g.download(1).unwrap(), g.observe(1, &everything).unwrap());
+        assert_eq!(first.0.step, starts[1].step + 100, "{kind}");
+        assert_eq!(first.1.step, starts[1].step + 100, "{kind}");
+        for steps in [1, 2, 1] {
+            g.advance(steps).unwrap();
+            let again = (g.download(1).unwrap(), g.observe(1, &everything).unwrap());
+            assert!(
+                again == first,
+                "{kind}: silo 1 read differently after {steps} more steps of the others"
+            );
+        }
+        assert_eq!(
+            g.step(),
+            starts[0].step + 104,
+            "{kind}: the others stepped on"
+        );
+    }
+}

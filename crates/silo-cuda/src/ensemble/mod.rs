@@ -139,6 +139,9 @@ pub struct CudaEnsemble {
     /// Per silo: whether the recorded forces are not those of its current state (after an
     /// upload or a base-velocity change, until its next step or observation).
     stale: Vec<bool>,
+    /// Per silo: the step at which it was switched off ([`CudaEnsemble::deactivate`]), if it
+    /// was: its state's step from then on, however far the others step.
+    stopped: Vec<Option<u64>>,
     /// `dem_reduce`'s per-silo sums of the current recorded forces (one reduction serves
     /// every silo's observation of a batch); cleared whenever the state or the base changes.
     sums_cache: Option<Vec<f64>>,
@@ -253,6 +256,7 @@ impl CudaEnsemble {
             parity: _,
             step: _,
             stale: _,
+            stopped: _,
             sums_cache: _,
             graphs: _,
             fused: _,

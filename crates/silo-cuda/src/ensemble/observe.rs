@@ -129,9 +129,10 @@ impl CudaEnsemble {
                 }
             }
         }
+        let step = self.silo_step(silo);
         Ok(Snapshot {
-            step: self.step,
-            time: self.step as f64 * self.dt,
+            step,
+            time: step as f64 * self.dt,
             base: self.bases[silo],
             grains: g,
             history: h,
@@ -289,12 +290,13 @@ impl CudaEnsemble {
     /// The scalars of an observation (forces, energy, height), reduced on the GPU.
     pub(super) fn observe_scalars(&mut self, silo: usize) -> Result<Observation> {
         self.ensure_recorded(silo)?;
-        let base_z = self.bases[silo].height(self.step, self.dt);
+        let step = self.silo_step(silo);
+        let base_z = self.bases[silo].height(step, self.dt);
         let sums = self.reduce()?;
         let s = &sums[8 * silo..8 * silo + 8];
         Ok(Observation {
-            step: self.step,
-            time: self.step as f64 * self.dt,
+            step,
+            time: step as f64 * self.dt,
             base_z,
             walls: WallForces {
                 left_normal: s[0],

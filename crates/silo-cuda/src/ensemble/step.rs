@@ -636,7 +636,26 @@ impl CudaEnsemble {
         self.params[silo].active = 0;
         self.stream
             .memcpy_htod(&self.params, &mut self.d_params)
-            .map_err(gpu_err)
+            .map_err(gpu_err)?;
+        // Its rows of the current position buffer copied into the other, so that it reads the
+        // same (a failed point's record, its summary) whichever buffer the others' steps leave
+        // current; and its step kept.
+        let r = self.range(silo);
+        let (lo, hi) = (6 * r.start, 6 * r.end);
+        let [a, b] = &mut self.pred;
+        let (src, dst) = if self.parity == 0 { (b, a) } else { (a, b) };
+        if hi > lo {
+            self.stream
+                .memcpy_dtod(&src.slice(lo..hi), &mut dst.slice_mut(lo..hi))
+                .map_err(gpu_err)?;
+        }
+        self.stopped[silo] = Some(self.step);
+        Ok(())
+    }
+
+    /// The step of a silo's state: the ensemble's, or the one at which it was switched off.
+    pub(super) fn silo_step(&self, silo: usize) -> u64 {
+        self.stopped[silo].unwrap_or(self.step)
     }
 
     /// Sets a silo's base velocity from the current step on.

@@ -226,6 +226,7 @@ impl CudaEnsemble {
             parity: 0,
             step,
             stale: vec![true; snapshots.len()],
+            stopped: vec![None; snapshots.len()],
             sums_cache: None,
             graphs: [None, None, None],
             fused,
