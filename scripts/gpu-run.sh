@@ -61,6 +61,43 @@ bare_rate() {
   done
   grep -hE "particle-steps" "$w/$1.log" | cut -c1-160
 }
+# device_info: the card, its driver and clocks into $w/device.txt.
+device_info() {
+  nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+}
+# keep_build: .gpu/silo-keep, the staged silo with compaction off (SILO_CUDA_COMPACT=0).
+keep_build() {
+  printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+}
+# runner_test: the runner's GPU test (several_gpus) into $w/tests-runner.log, while time allows.
+runner_test() {
+  if [ -x ./.gpu/runner ] && enough 60; then
+    timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
+    grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
+  fi
+}
+# same_tables A B: every Parquet file under campaign folder A compared with B's, byte for byte,
+# into $w/campaign.log; a failure if none was found or any differs.
+same_tables() {
+  local n=0 d=0 f
+  for f in $(cd "$1" && find . -name '*.parquet' | sort); do
+    n=$((n+1)); cmp -s "$1/$f" "$2/$f" || { d=$((d+1)); echo "campaign: $f differs ($1 / $2)" >> "$w/campaign.log"; }
+  done
+  echo "campaign: $n Parquet files compared (${1##*/} against ${2##*/}), $d differ" | tee -a "$w/campaign.log"
+  [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of ${1##*/} and ${2##*/}" | tee -a "$out/failures.log"; fail=1; }
+}
+# begin_part NAME SECONDS: a part's folder $w = $out/NAME, its deadline, and its card.
+begin_part() {
+  w="$out/$1"; mkdir -p "$w"
+  lease $2
+  device_info
+}
+# campaign_round DIR "BUILDS" SECONDS: the campaign by each build into $w/DIR (campaign-ab),
+# the builds sharing SECONDS (or what is left of them), the log in $w/part-DIR.txt.
+campaign_round() {
+  local k=$(echo $2 | wc -w)
+  OUT="$w" CAMPAIGN_DIR="$w/$1" CAMPAIGN_BINS="$2" CAMPAIGN_TIMEOUT=$(( $(bound $3) / k )) bash "$0" campaign-ab > "$w/part-$1.txt" 2>&1; check "campaign round $1"
+}
 # settle_4000 TAG: one settled 4 000-grain column (the benches' state) into $w/state-4000.json.
 settle_4000() {
   enough 60 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "$1 settle"; }
@@ -579,13 +616,11 @@ for what in "$@"; do
       # strided flag kernels from 128 000 grains by default: the physics suite and silo_cuda's
       # GPU tests on the defaults; the campaign by this build and .gpu/silo-old, every table
       # compared. At most ISSUE27_SECONDS (default 420). Returned as $OUT/issue27t.tgz.
-      w="$out/issue27t"; mkdir -p "$w"
-      lease ${ISSUE27_SECONDS:-420}
-      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+      begin_part issue27t ${ISSUE27_SECONDS:-420}
       enough 200 && suites -default
       grep -hE "a_switched_off" "$w/tests-default.log" | head -3
       if enough 130; then
-        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old" CAMPAIGN_TIMEOUT=$(( $(bound 130) / 2 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27t campaign"
+        campaign_round camp "silo silo-old" 130
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
       fi
       rm -rf "$w/camp"
@@ -596,9 +631,7 @@ for what in "$@"; do
       # 4, 8 and 16 tiled settled 64 000-grain columns, alternated, best of 3; the physics suite
       # and silo_cuda's GPU tests with SILO_CUDA_STRIDE=1 forced on every system. At most
       # ISSUE27_SECONDS (default 400). Returned as $OUT/issue27s.tgz.
-      w="$out/issue27s"; mkdir -p "$w"
-      lease ${ISSUE27_SECONDS:-400}
-      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+      begin_part issue27s ${ISSUE27_SECONDS:-400}
       enough 200 && suites -stride SILO_CUDA_STRIDE=1
       if enough 60; then
         timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27s settle 64000"
@@ -618,23 +651,13 @@ for what in "$@"; do
       # silo-old, silo; every table compared with silo-old's); SILO_CUDA_STRIDE=0,1 at 1 024 000
       # grains (16 tiled settled 64 000-grain columns), alternated, best of 3. Returned as
       # $OUT/issue27r.tgz.
-      w="$out/issue27r"; mkdir -p "$w"
-      lease ${ISSUE27_SECONDS:-560}
-      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
-      printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+      begin_part issue27r ${ISSUE27_SECONDS:-560}
+      keep_build
       enough 200 && suites -default
-      if [ -x ./.gpu/runner ] && enough 60; then
-        timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
-        grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
-      fi
+      runner_test
       if enough 200; then
-        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo-keep silo-old silo" CAMPAIGN_TIMEOUT=$(( $(bound 200) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27r campaign"
-        for b in silo; do
-          [ -d "$w/camp/$b" ] || continue
-          n=0; d=0; for f in $(cd "$w/camp/$b" && find . -name '*.parquet' | sort); do n=$((n+1)); cmp -s "$w/camp/$b/$f" "$w/camp/silo-old/$f" || d=$((d+1)); done
-          echo "campaign: $n Parquet files compared ($b against silo-old), $d differ" | tee -a "$w/campaign.log"
-          [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of $b" | tee -a "$out/failures.log"; fail=1; }
-        done
+        campaign_round camp "silo-keep silo-old silo" 200
+        [ -d "$w/camp/silo" ] && same_tables "$w/camp/silo" "$w/camp/silo-old"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
       fi
       if enough 150; then
@@ -655,34 +678,21 @@ for what in "$@"; do
       # GPU test on the defaults; the bare rate of one 96 000-grain silo (the 0.8x bound of
       # issue 27); a second round of the campaign (silo-old, silo) while time is left.
       # Returned as $OUT/issue27q.tgz.
-      w="$out/issue27q"; mkdir -p "$w"
-      lease ${ISSUE27_SECONDS:-560}
-      nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
-      printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
-      same_tables() {
-        local n=0 d=0 f
-        for f in $(cd "$1" && find . -name '*.parquet' | sort); do
-          n=$((n+1)); cmp -s "$1/$f" "$2/$f" || { d=$((d+1)); echo "campaign: $f differs ($1 / $2)" >> "$w/campaign.log"; }
-        done
-        echo "campaign: $n Parquet files compared (${1##*/} against ${2##*/}), $d differ" | tee -a "$w/campaign.log"
-        [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of ${1##*/} and ${2##*/}" | tee -a "$out/failures.log"; fail=1; }
-      }
+      begin_part issue27q ${ISSUE27_SECONDS:-560}
+      keep_build
       if enough 200; then
-        OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo silo-old silo-keep" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27q campaign"
+        campaign_round camp "silo silo-old silo-keep" 240
         [ -d "$w/camp/silo-keep" ] && same_tables "$w/camp/silo-keep" "$w/camp/silo-old"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
       fi
       enough 150 && suites -default
-      if [ -x ./.gpu/runner ] && enough 60; then
-        timeout $(bound 120) ./.gpu/runner several_gpus > "$w/tests-runner.log" 2>&1; check "runner several_gpus"
-        grep -E "^test result" "$w/tests-runner.log" | tee -a "$w/suites.txt"
-      fi
+      runner_test
       grep -hE "compactions" "$w/tests-default.log" | cut -c1-200 | head -4
       if enough 110; then settle_4000 issue27q; [ -f "$w/state-4000.json" ] && bare_rate bare; fi
       if enough 125; then
         mv "$w/campaign.log" "$w/campaign-round1.log"
         for f in "$w"/campaign-silo*.log; do mv "$f" "${f%.log}-round1.log"; done
-        OUT="$w" CAMPAIGN_DIR="$w/camp2" CAMPAIGN_BINS="silo-old silo" CAMPAIGN_TIMEOUT=$(( $(bound 125) / 2 )) bash "$0" campaign-ab > "$w/part-campaign2.txt" 2>&1; check "issue27q campaign round 2"
+        campaign_round camp2 "silo-old silo" 125
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" 2>/dev/null | grep -v point_ | cut -c1-560
       fi
       rm -rf "$w/camp" "$w/camp2" "$w/state-4000.json" ./.gpu/silo-keep
@@ -700,20 +710,12 @@ for what in "$@"; do
       # $OUT/issue27p.tgz.
       w="$out/issue27p"; mkdir -p "$w"
       lease ${ISSUE27_SECONDS:-560}
-      printf '#!/bin/sh\nSILO_CUDA_COMPACT=0 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-keep; chmod +x ./.gpu/silo-keep
+      keep_build
       printf '#!/bin/sh\nSILO_CUDA_COMPACT=auto exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-auto; chmod +x ./.gpu/silo-auto
       printf '#!/bin/sh\nSILO_CUDA_COMPACT=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-always; chmod +x ./.gpu/silo-always
-      compare_tables() {
-        local n=0 d=0 f
-        for f in $(cd "$1" && find . -name '*.parquet' | sort); do
-          n=$((n+1)); cmp -s "$1/$f" "$2/$f" || { d=$((d+1)); echo "campaign: $f differs ($1 / $2)" >> "$w/campaign.log"; }
-        done
-        echo "campaign: $n Parquet files compared (${1##*/} against ${2##*/}), $d differ" | tee -a "$w/campaign.log"
-        [ $n -gt 0 ] && [ $d -eq 0 ] || { echo "FAILED (campaign): tables of ${1##*/} and ${2##*/}" | tee -a "$out/failures.log"; fail=1; }
-      }
       if enough 200; then
         OUT="$w" CAMPAIGN_DIR="$w/camp" CAMPAIGN_BINS="silo-auto silo-keep silo-always" CAMPAIGN_TIMEOUT=$(( $(bound 240) / 3 )) bash "$0" campaign-ab > "$w/part-campaign.txt" 2>&1; check "issue27p campaign"
-        [ -d "$w/camp/silo-always" ] && compare_tables "$w/camp/silo-always" "$w/camp/silo-keep"
+        [ -d "$w/camp/silo-always" ] && same_tables "$w/camp/silo-always" "$w/camp/silo-keep"
         grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-500
       fi
       enough 150 && suites -auto SILO_CUDA_COMPACT=auto
