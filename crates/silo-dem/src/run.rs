@@ -243,21 +243,12 @@ pub trait Checkpointer {
         false
     }
     /// Saves one. Called only between batches, where continuing means advancing.
-    fn save(&mut self, state: &RunState, backend: &dyn Backend, sink: &dyn Sink) -> Result<()> {
-        if self.wants_saves() {
-            self.save_snapshot(state, backend.download()?, sink)
-        } else {
-            Ok(())
-        }
+    fn save(&mut self, _state: &RunState, _backend: &dyn Backend, _sink: &dyn Sink) -> Result<()> {
+        Ok(())
     }
-    /// Whether [`Checkpointer::save`] keeps anything (so that it is worth a download). Default:
-    /// no.
-    fn wants_saves(&self) -> bool {
-        false
-    }
-    /// Saves one of `snapshot`, the backend's state downloaded at this step (the run's end,
-    /// whose state is downloaded for the summary and its backend released before the files are
-    /// written).
+    /// [`Checkpointer::save`] of `snapshot`, the backend's state already downloaded at this
+    /// step (the run's end, whose state is downloaded for the summary and its backend released
+    /// before the files are written).
     fn save_snapshot(
         &mut self,
         _state: &RunState,

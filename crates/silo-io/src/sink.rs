@@ -188,12 +188,7 @@ impl ParquetSink {
         };
         self.manifest
             .insert("status".into(), status.to_string().into());
-        let manifest = serde_json::to_vec_pretty(&self.manifest)
-            .map_err(|source| OutputError::Json {
-                what: "manifest",
-                source,
-            })
-            .and_then(|m| write_atomic(&self.dir.join("manifest.json"), &m));
+        let manifest = write_manifest(&self.dir, &self.manifest);
         self.last_flush = Instant::now();
         written?;
         Ok(manifest?)
@@ -213,15 +208,8 @@ impl ParquetSink {
         manifest.insert("status".into(), RunStatus::Running.to_string().into());
         let dir = self.dir.clone();
         let write = move || -> std::result::Result<(), OutputError> {
-            for t in &tables {
-                let bytes = t.to_parquet()?;
-                write_atomic(&dir.join(format!("{}.parquet", t.name())), &bytes)?;
-            }
-            let m = serde_json::to_vec_pretty(&manifest).map_err(|source| OutputError::Json {
-                what: "manifest",
-                source,
-            })?;
-            write_atomic(&dir.join("manifest.json"), &m)
+            write_parquet(&dir, &tables)?;
+            write_manifest(&dir, &manifest)
         };
         let handle = std::thread::Builder::new()
             .name("tables".into())
@@ -264,20 +252,18 @@ impl ParquetSink {
     }
 
     fn write_tables(&self) -> std::result::Result<(), OutputError> {
-        let profile = self.profile_table()?;
-        let stress = self.stress_table()?;
-        for t in [
-            &self.forces,
-            &self.wall_contacts,
-            &self.order,
-            &self.events,
-            &profile,
-            &stress,
-        ] {
-            let bytes = t.to_parquet()?;
-            write_atomic(&self.dir.join(format!("{}.parquet", t.name())), &bytes)?;
-        }
-        Ok(())
+        let (profile, stress) = (self.profile_table()?, self.stress_table()?);
+        write_parquet(
+            &self.dir,
+            [
+                &self.forces,
+                &self.wall_contacts,
+                &self.order,
+                &self.events,
+                &profile,
+                &stress,
+            ],
+        )
     }
 
     fn profile_table(&self) -> std::result::Result<Table, OutputError> {
@@ -373,6 +359,29 @@ impl ParquetSink {
         self.snapshots = st.snapshots;
         Ok(())
     }
+}
+
+/// Each table as `dir/NAME.parquet`, atomically.
+fn write_parquet<'a>(
+    dir: &Path,
+    tables: impl IntoIterator<Item = &'a Table>,
+) -> std::result::Result<(), OutputError> {
+    for t in tables {
+        write_atomic(&dir.join(format!("{}.parquet", t.name())), &t.to_parquet()?)?;
+    }
+    Ok(())
+}
+
+/// The manifest as `dir/manifest.json`, atomically.
+fn write_manifest(
+    dir: &Path,
+    manifest: &serde_json::Map<String, serde_json::Value>,
+) -> std::result::Result<(), OutputError> {
+    let m = serde_json::to_vec_pretty(manifest).map_err(|source| OutputError::Json {
+        what: "manifest",
+        source,
+    })?;
+    write_atomic(&dir.join("manifest.json"), &m)
 }
 
 impl Drop for ParquetSink {

@@ -137,8 +137,13 @@ impl Checkpointer for Ckpt {
     fn due(&mut self, step: u64) -> bool {
         self.every > 0 && step >= self.next
     }
-    fn wants_saves(&self) -> bool {
-        true
+    fn save(
+        &mut self,
+        state: &RunState,
+        backend: &dyn Backend,
+        sink: &dyn Sink,
+    ) -> silo_dem::Result<()> {
+        self.save_snapshot(state, backend.download()?, sink)
     }
     fn save_snapshot(
         &mut self,
