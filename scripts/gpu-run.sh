@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -36,11 +36,11 @@ ab_old_new() {
 }
 # suites TAG [VAR=VALUE…]: the physics suite (CUDA against the CPU) and silo_cuda's own GPU tests
 # at once on the card, under those variables, into $w/testsTAG.log and $w/tests-libTAG.log; the
-# summary appended to $w/suites.txt.
+# summary appended to $w/suites.txt. PHYSICS_ARGS (default none): the physics tests' filter.
 suites() {
   local tag=$1 t0 p1 p2 f; shift
   t0=$(date +%s)
-  env "$@" SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 > "$w/tests$tag.log" 2>&1 & p1=$!
+  env "$@" SILO_TEST_BACKENDS=cuda timeout $(bound 240) ./.gpu/physics --test-threads 8 ${PHYSICS_ARGS:-} > "$w/tests$tag.log" 2>&1 & p1=$!
   env "$@" timeout $(bound 240) ./.gpu/silo_cuda-lib --test-threads 4 > "$w/tests-lib$tag.log" 2>&1 & p2=$!
   wait $p1; check "physics$tag $*"
   wait $p2; check "silo_cuda lib$tag $*"
@@ -64,6 +64,11 @@ bare_rate() {
 # device_info: the card, its driver and clocks into $w/device.txt.
 device_info() {
   nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv > "$w/device.txt" 2>&1
+}
+# one_build: .gpu/silo-one, the staged silo with every observation on one stream
+# (SILO_CUDA_OBSERVE_STREAMS=1).
+one_build() {
+  printf '#!/bin/sh\nSILO_CUDA_OBSERVE_STREAMS=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-one; chmod +x ./.gpu/silo-one
 }
 # keep_build: .gpu/silo-keep, the staged silo with compaction off (SILO_CUDA_COMPACT=0).
 keep_build() {
@@ -609,6 +614,24 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27u)
+      # The tenth session's observation batch: one buffer of doubles and one of ints for every
+      # measurement of a sample step, two copies back, the measurements' kernels on
+      # SILO_CUDA_OBSERVE_STREAMS side streams (default 8). The physics tests of parity:: (the
+      # measurements against the host path and the CPU, observe_many against observe) with
+      # silo_cuda's GPU tests; then the campaign by this build, by .gpu/silo-old (here: the ninth
+      # session's final build) and by this build on one stream (silo-one), every table compared
+      # with silo-old's. At most ISSUE27_SECONDS (default 230). Returned as $OUT/issue27u.tgz.
+      begin_part issue27u ${ISSUE27_SECONDS:-230}
+      enough 60 && PHYSICS_ARGS="parity::" suites -parity
+      one_build
+      if enough 150; then
+        campaign_round camp "silo silo-old silo-one" $(bound 200)
+        [ -d "$w/camp/silo-one" ] && [ -d "$w/camp/silo-old" ] && same_tables "$w/camp/silo-one" "$w/camp/silo-old"
+        grep -hE "^campaign|ensemble of 45 on" "$w/campaign.log" "$w"/campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-560
+      fi
+      rm -rf "$w/camp"
+      tar czf "$out/issue27u.tgz" -C "$out" issue27u && rm -rf "$w" ;;
     issue27t)
       # The final code of the ninth session: a switched-off silo (a failed point's) reads the
       # same state at its own step whichever position buffer the others leave current (new

@@ -40,15 +40,6 @@ struct SendGraph(CudaGraph);
 // thread before each launch.
 unsafe impl Send for SendGraph {}
 
-/// A silo's wall contacts on the GPU (obs_walls' output).
-struct WallList {
-    wall: CudaSlice<i32>,
-    pos: CudaSlice<f64>,
-    normal: CudaSlice<f64>,
-    tangential: CudaSlice<f64>,
-    count: CudaSlice<i32>,
-}
-
 /// Enough blocks of `block` threads for `threads` threads (at least one block).
 fn grid(threads: usize, block: u32) -> LaunchConfig {
     LaunchConfig {
@@ -168,6 +159,11 @@ pub struct CudaEnsemble {
     /// `dem_bin_due`): a thread a grain, or under SILO_CUDA_STRIDE as many blocks as the card
     /// holds at once, striding over the grains.
     flagged_cfg: LaunchConfig,
+    /// Streams an observation batch spreads its measurements over (SILO_CUDA_OBSERVE_STREAMS;
+    /// 1: the ensemble's own stream).
+    observe_streams: usize,
+    /// Those side streams, created at the first batch that needs them.
+    side: Vec<Arc<CudaStream>>,
 }
 
 /// How an ensemble's steps are launched.
@@ -266,6 +262,8 @@ impl CudaEnsemble {
             variant: _,
             lanes: _,
             flagged_cfg: _,
+            observe_streams: _,
+            side: _,
         } = self;
         [
             d_params.num_bytes(),

@@ -3,21 +3,182 @@
 
 use super::*;
 
-/// An observation between its launches and its copies back ([`CudaEnsemble::observe_many`]).
-enum Launched {
-    /// Taken on the host path when finished.
+/// Where a value of an observation batch lies in the batch's device buffers: in the part
+/// copied back (`out`) or in the scratch part after it, which stays on the GPU.
+#[derive(Debug, Clone)]
+struct At {
+    out: bool,
+    range: std::ops::Range<usize>,
+}
+
+/// One element type's buffer of an observation batch: the lengths of its copied part and its
+/// scratch part, as the batch's requests take them.
+#[derive(Debug, Default)]
+struct Pool {
+    out: usize,
+    tmp: usize,
+}
+
+impl Pool {
+    /// `len` values in the copied part (`out`) or the scratch part.
+    fn take(&mut self, len: usize, out: bool) -> At {
+        let n = if out { &mut self.out } else { &mut self.tmp };
+        let range = *n..*n + len;
+        *n += len;
+        At { out, range }
+    }
+
+    /// The index range of `at` in the buffer (the scratch part follows the copied one).
+    fn index(&self, at: &At) -> std::ops::Range<usize> {
+        let o = if at.out { 0 } else { self.out };
+        o + at.range.start..o + at.range.end
+    }
+
+    fn len(&self) -> usize {
+        self.out + self.tmp
+    }
+}
+
+/// A silo's wall contacts as `obs_walls` writes them: up to `cap` entries and their count.
+#[derive(Debug, Clone)]
+struct WallsAt {
+    wall: At,
+    pos: At,
+    normal: At,
+    tangential: At,
+    count: At,
+}
+
+/// A planned stress field: its output (σxx, σxz, σzx, σzz planes) and shape.
+#[derive(Debug, Clone)]
+struct StressAt {
+    out: At,
+    nc: usize,
+    rows: usize,
+    h: f64,
+    base_z: f64,
+    branch: bool,
+}
+
+/// A planned wall profile: its output (four planes of `nb` bins).
+#[derive(Debug, Clone)]
+struct ProfileAt {
+    out: At,
+    nb: usize,
+    bin: f64,
+}
+
+/// A planned ψ6: the per-grain parts (scratch) and the five sums.
+#[derive(Debug, Clone)]
+struct Psi6At {
+    part: At,
+    out: At,
+}
+
+/// One request of an observation batch ([`CudaEnsemble::observe_many`]): taken on the host
+/// path, or its scalars read and its measurements placed in the batch's buffers.
+enum Planned {
+    /// Taken on the host path (the full contact list, fine stress cells, an empty silo).
     Host,
-    /// The scalars, and the measurements still on the GPU.
+    /// The scalars, and where the measurements go.
     Gpu(Box<OnGpu>),
 }
 
-/// The scalars of a launched observation, and its measurements still on the GPU.
+/// The scalars of a planned observation, and where its measurements lie.
 struct OnGpu {
+    silo: usize,
     o: Observation,
-    stress: Option<StressLaunched>,
-    list: Option<WallList>,
-    profile: Option<ProfileLaunched>,
-    psi6: Option<CudaSlice<f64>>,
+    stress: Option<StressAt>,
+    walls: Option<WallsAt>,
+    profile: Option<ProfileAt>,
+    psi6: Option<Psi6At>,
+}
+
+/// An observation batch's buffers on the GPU: doubles and ints, each with its copied part
+/// first.
+struct Buffers {
+    f: CudaSlice<f64>,
+    i: CudaSlice<i32>,
+    fp: Pool,
+    ip: Pool,
+}
+
+impl Buffers {
+    fn f(&self, at: &At) -> cudarc::driver::CudaView<'_, f64> {
+        self.f.slice(self.fp.index(at))
+    }
+    fn i(&self, at: &At) -> cudarc::driver::CudaView<'_, i32> {
+        self.i.slice(self.ip.index(at))
+    }
+}
+
+/// A planned observation completed from the batch's copied values (`host`: the doubles and
+/// ints of the buffers' copied parts).
+fn finish(g: OnGpu, req: &ObserveRequest, host: Option<&(Vec<f64>, Vec<i32>)>) -> Observation {
+    let OnGpu {
+        silo: _,
+        mut o,
+        stress,
+        walls,
+        profile,
+        psi6,
+    } = g;
+    let (f, i): (&[f64], &[i32]) = host.map_or((&[], &[]), |(f, i)| (f, i));
+    // Copied values lie at their `range` (the copied part starts each buffer).
+    let fv = |at: &At| &f[at.range.clone()];
+    if let Some(s) = stress {
+        let v = fv(&s.out);
+        let cells = s.nc * s.rows;
+        o.stress = Some(StressField {
+            cells_across: s.nc,
+            rows: s.rows,
+            cell: s.h,
+            base_z: s.base_z,
+            sxx: v[..cells].to_vec(),
+            sxz: v[cells..2 * cells].to_vec(),
+            szx: v[2 * cells..3 * cells].to_vec(),
+            szz: v[3 * cells..].to_vec(),
+        });
+    }
+    if let Some(p) = profile {
+        let (v, nb) = (fv(&p.out), p.nb);
+        o.wall_profile = Some(WallProfile {
+            bin: p.bin,
+            left_normal: v[..nb].to_vec(),
+            left_tangential: v[nb..2 * nb].to_vec(),
+            right_normal: v[2 * nb..3 * nb].to_vec(),
+            right_tangential: v[3 * nb..].to_vec(),
+        });
+    }
+    if let (Some(w), true) = (walls, req.wall_contacts) {
+        let count = (i[w.count.range.start].max(0) as usize).min(w.wall.range.len());
+        let (wall, pos) = (&i[w.wall.range.clone()], fv(&w.pos));
+        let (normal, tangential) = (fv(&w.normal), fv(&w.tangential));
+        o.wall_contacts = Some(
+            (0..count)
+                .map(|k| WallContact {
+                    wall: wall[k] as u8,
+                    position: pos[k],
+                    normal: normal[k],
+                    tangential: tangential[k],
+                })
+                .collect(),
+        );
+    }
+    if let Some(p) = psi6 {
+        let v = fv(&p.out);
+        let count = v[2] as usize;
+        o.psi6 = Some(Psi6 {
+            global: if count > 0 {
+                v[0].hypot(v[1]) / count as f64
+            } else {
+                0.0
+            },
+            local: if v[4] > 0.0 { v[3] / v[4] } else { 0.0 },
+            contacts: count,
+        });
+    }
+    o
 }
 
 /// The list slots some grain uses, of lists of lengths `len`: only those are copied back.
@@ -27,22 +188,6 @@ fn used_slots(len: &[u32]) -> usize {
         .max()
         .unwrap_or(0)
         .min(SLOTS)
-}
-
-/// A launched stress field: its output (σxx, σxz, σzx, σzz planes) and shape.
-struct StressLaunched {
-    out: CudaSlice<f64>,
-    nc: usize,
-    rows: usize,
-    h: f64,
-    base_z: f64,
-}
-
-/// A launched wall profile: its output (four planes of `nb` bins).
-struct ProfileLaunched {
-    out: CudaSlice<f64>,
-    nb: usize,
-    bin: f64,
 }
 
 impl CudaEnsemble {
@@ -192,27 +337,62 @@ impl CudaEnsemble {
     /// full contact list (`req.contacts`), and stress cells finer than R_max/15, are assembled
     /// on the host from copied records ([`CudaEnsemble::observe_host`]).
     pub fn observe(&mut self, silo: usize, req: &ObserveRequest) -> Result<Observation> {
-        let p = self.observe_launch(silo, req)?;
-        self.observe_finish(silo, req, p)
+        let mut got = self.observe_many(&[(silo, req.clone())]);
+        got.pop().unwrap_or_else(|| {
+            Err(DemError::Backend {
+                backend: "cuda",
+                message: "an observation returned no result".into(),
+            })
+        })
     }
 
-    /// [`CudaEnsemble::observe`] of each request (silo, what), in their order: every request's
-    /// kernels are launched before any result is copied back, so the card waits for the host
-    /// once, not once per measurement. Each result is the same as `observe`'s.
+    /// [`CudaEnsemble::observe`] of each request (silo, what), in their order, as one batch:
+    /// the scalars of every silo from one reduction; the measurements' outputs placed in one
+    /// buffer of doubles and one of ints (two allocations for the whole batch); their kernels
+    /// launched on up to `observe_streams` streams at once (a lone silo's measurement kernels
+    /// are small grids: a few dozen blocks for a stress field), every one before any result is
+    /// copied back; then the outputs copied back in two copies, so the host waits for the card
+    /// once. Each result is the same as that request observed alone, bit for bit.
     pub fn observe_many(&mut self, reqs: &[(usize, ObserveRequest)]) -> Vec<Result<Observation>> {
-        let launched: Vec<Result<Launched>> = reqs
+        let mut fp = Pool::default();
+        let mut ip = Pool::default();
+        let planned: Vec<Result<Planned>> = reqs
             .iter()
-            .map(|(silo, req)| self.observe_launch(*silo, req))
+            .map(|(silo, req)| self.observe_plan(*silo, req, &mut fp, &mut ip))
             .collect();
+        let host = match self.observe_run(&planned, fp, ip) {
+            Ok(h) => h,
+            Err(e) => {
+                let msg = e.to_string();
+                return reqs
+                    .iter()
+                    .map(|_| {
+                        Err(DemError::Backend {
+                            backend: "cuda",
+                            message: msg.clone(),
+                        })
+                    })
+                    .collect();
+            }
+        };
         reqs.iter()
-            .zip(launched)
-            .map(|((silo, req), p)| p.and_then(|p| self.observe_finish(*silo, req, p)))
+            .zip(planned)
+            .map(|((silo, req), p)| match p? {
+                Planned::Host => self.observe_host(*silo, req),
+                Planned::Gpu(g) => Ok(finish(*g, req, host.as_ref())),
+            })
             .collect()
     }
 
-    /// The first half of an observation: its scalars, and the kernels of its contact-resolved
-    /// measurements launched (their results still on the GPU).
-    fn observe_launch(&mut self, silo: usize, req: &ObserveRequest) -> Result<Launched> {
+    /// The first pass over a request: its scalars, and its measurements' places in the batch's
+    /// pools (nothing launched but the scalars' reduction, which every request shares).
+    fn observe_plan(
+        &mut self,
+        silo: usize,
+        req: &ObserveRequest,
+        fp: &mut Pool,
+        ip: &mut Pool,
+    ) -> Result<Planned> {
         if silo >= self.params.len() {
             return Err(DemError::InvalidParameter {
                 name: "silo",
@@ -224,67 +404,124 @@ impl CudaEnsemble {
             let h = self.models[silo].width / nc.max(1) as f64;
             4.0 + 4.0 * self.models[silo].radius_max / h > (MAX_CUTS - 4) as f64
         });
-        if req.contacts || fine || self.range(silo).is_empty() {
-            return Ok(Launched::Host);
+        let m = self.range(silo).len();
+        if req.contacts || fine || m == 0 {
+            return Ok(Planned::Host);
         }
         let o = self.observe_scalars(silo)?;
-        let stress = match req.stress {
-            Some((nc, assignment)) => Some(self.stress_launch(silo, &o, nc.max(1), assignment)?),
-            None => None,
-        };
-        let mut list = None;
-        let mut profile = None;
-        if req.wall_profile.is_some() || req.wall_contacts {
-            let l = self.wall_list(silo, o.base_z)?;
-            if let Some(bin) = req.wall_profile {
-                profile = Some(self.profile_launch(&l, o.column_height, bin)?);
+        let stress = req.stress.map(|(nc, assignment)| {
+            let nc = nc.max(1);
+            let h = self.models[silo].width / nc as f64;
+            let rows = ((o.column_height / h).ceil() as usize).max(1);
+            StressAt {
+                out: fp.take(4 * nc * rows, true),
+                nc,
+                rows,
+                h,
+                base_z: o.base_z,
+                branch: matches!(assignment, StressAssignment::Branch),
             }
-            list = Some(l);
-        }
-        let psi6 = if req.psi6 {
-            Some(self.psi6_launch(silo)?)
-        } else {
-            None
-        };
-        Ok(Launched::Gpu(Box::new(OnGpu {
+        });
+        // The wall list is copied back only where the contacts are asked for; a profile
+        // alone reads it on the GPU.
+        let walls = (req.wall_profile.is_some() || req.wall_contacts).then(|| {
+            let (cap, out) = (3 * m, req.wall_contacts);
+            WallsAt {
+                wall: ip.take(cap, out),
+                pos: fp.take(cap, out),
+                normal: fp.take(cap, out),
+                tangential: fp.take(cap, out),
+                count: ip.take(1, out),
+            }
+        });
+        let profile = req.wall_profile.map(|bin| {
+            let nb = ((o.column_height / bin).ceil() as usize).max(1);
+            ProfileAt {
+                out: fp.take(4 * nb, true),
+                nb,
+                bin,
+            }
+        });
+        let psi6 = req.psi6.then(|| Psi6At {
+            part: fp.take(5 * m, false),
+            out: fp.take(5, true),
+        });
+        Ok(Planned::Gpu(Box::new(OnGpu {
+            silo,
             o,
             stress,
-            list,
+            walls,
             profile,
             psi6,
         })))
     }
 
-    /// The second half: the launched measurements' results copied back into the observation.
-    fn observe_finish(
+    /// The second pass: the batch's two buffers allocated (zeroed), every planned measurement's
+    /// kernels launched, and the copied parts brought back (None: nothing was planned).
+    fn observe_run(
         &mut self,
-        silo: usize,
-        req: &ObserveRequest,
-        p: Launched,
-    ) -> Result<Observation> {
-        let Launched::Gpu(p) = p else {
-            return self.observe_host(silo, req);
+        planned: &[Result<Planned>],
+        fp: Pool,
+        ip: Pool,
+    ) -> Result<Option<(Vec<f64>, Vec<i32>)>> {
+        if fp.len() == 0 && ip.len() == 0 {
+            return Ok(None);
+        }
+        let b = Buffers {
+            f: self
+                .stream
+                .alloc_zeros::<f64>(fp.len().max(1))
+                .map_err(gpu_err)?,
+            i: self
+                .stream
+                .alloc_zeros::<i32>(ip.len().max(1))
+                .map_err(gpu_err)?,
+            fp,
+            ip,
         };
-        let OnGpu {
-            mut o,
-            stress,
-            list,
-            profile,
-            psi6,
-        } = *p;
-        if let Some(s) = stress {
-            o.stress = Some(self.stress_finish(s)?);
+        // Each measurement a chain of kernels on one stream, the chains spread over the
+        // streams round the table; the side streams start after the buffers are zeroed, and
+        // the ensemble's stream waits for every one of them before it copies back.
+        let streams = self.observe_streams()?;
+        let mut next = 0usize;
+        let mut pick = || {
+            let s = streams[next % streams.len()].clone();
+            next += 1;
+            s
+        };
+        for p in planned {
+            let Ok(Planned::Gpu(g)) = p else { continue };
+            let silo = g.silo;
+            if let Some(s) = &g.stress {
+                self.stress_launch(&pick(), &b, silo, s)?;
+            }
+            if let Some(w) = &g.walls {
+                let st = pick();
+                self.walls_launch(&st, &b, silo, g.o.base_z, w)?;
+                if let Some(pr) = &g.profile {
+                    self.profile_launch(&st, &b, w, pr)?;
+                }
+            }
+            if let Some(ps) = &g.psi6 {
+                self.psi6_launch(&pick(), &b, silo, ps)?;
+            }
         }
-        if let Some(p) = profile {
-            o.wall_profile = Some(self.profile_finish(p)?);
+        for s in streams
+            .iter()
+            .take(next)
+            .filter(|s| !Arc::ptr_eq(s, &self.stream))
+        {
+            self.stream.join(s).map_err(gpu_err)?;
         }
-        if let (Some(l), true) = (&list, req.wall_contacts) {
-            o.wall_contacts = Some(self.download_wall_list(l)?);
-        }
-        if let Some(p) = psi6 {
-            o.psi6 = Some(self.psi6_finish(p)?);
-        }
-        Ok(o)
+        let f = match b.fp.out {
+            0 => Vec::new(),
+            k => self.stream.clone_dtoh(&b.f.slice(..k)).map_err(gpu_err)?,
+        };
+        let i = match b.ip.out {
+            0 => Vec::new(),
+            k => self.stream.clone_dtoh(&b.i.slice(..k)).map_err(gpu_err)?,
+        };
+        Ok(Some((f, i)))
     }
 
     /// The scalars of an observation (forces, energy, height), reduced on the GPU.
@@ -316,150 +553,121 @@ impl CudaEnsemble {
         })
     }
 
+    /// The streams an observation batch's measurements are launched on: the ensemble's own
+    /// (`observe_streams` = 1), or that many side streams, each made to wait for the work
+    /// queued so far on the ensemble's stream (created once, at the first batch).
+    fn observe_streams(&mut self) -> Result<Vec<Arc<CudaStream>>> {
+        if self.observe_streams <= 1 {
+            return Ok(vec![self.stream.clone()]);
+        }
+        while self.side.len() < self.observe_streams {
+            let s = self.stream.fork().map_err(gpu_err)?;
+            self.side.push(s);
+        }
+        let ready = self.stream.record_event(None).map_err(gpu_err)?;
+        for s in &self.side {
+            s.wait(&ready).map_err(gpu_err)?;
+        }
+        Ok(self.side.clone())
+    }
+
     fn stress_launch(
-        &mut self,
+        &self,
+        st: &Arc<CudaStream>,
+        bufs: &Buffers,
         silo: usize,
-        o: &Observation,
-        nc: usize,
-        assignment: StressAssignment,
-    ) -> Result<StressLaunched> {
+        s: &StressAt,
+    ) -> Result<()> {
         let width = self.models[silo].width;
-        let h = width / nc as f64;
-        let rows = ((o.column_height / h).ceil() as usize).max(1);
-        let cells = nc * rows;
-        let out = self.stream.alloc_zeros::<f64>(4 * cells).map_err(gpu_err)?;
         let r = self.range(silo);
         let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
-        let (nc_i, rows_i) = (nc as i32, rows as i32);
-        let branch = matches!(assignment, StressAssignment::Branch) as i32;
+        let (nc, rows) = (s.nc as i32, s.rows as i32);
+        let branch = s.branch as i32;
         let reach = 2.0 * self.models[silo].radius_max;
-        let mut b = self.stream.launch_builder(&self.k.stress);
+        let out = bufs.f(&s.out);
+        let mut b = st.launch_builder(&self.k.stress);
         b.arg(&g0).arg(&m).arg(&n).arg(self.current());
         b.arg(&self.ids)
             .arg(&self.len)
             .arg(&self.slot_force)
             .arg(&self.wall_force);
-        b.arg(&width).arg(&o.base_z).arg(&h).arg(&nc_i).arg(&rows_i);
+        b.arg(&width).arg(&s.base_z).arg(&s.h).arg(&nc).arg(&rows);
         b.arg(&branch).arg(&reach).arg(&out);
         let cfg = LaunchConfig {
-            grid_dim: (rows as u32, 1, 1),
+            grid_dim: (s.rows as u32, 1, 1),
             block_dim: (256, 1, 1),
             shared_mem_bytes: 0,
         };
-        // SAFETY: argument list matches obs_stress's signature; `out` holds 4 × cells, one
-        // block per row, 256 threads (a multiple of 32, ≤ the kernel's 1024-entry list).
+        // SAFETY: argument list matches obs_stress's signature; `out` holds 4 × nc × rows
+        // zeroed doubles, one block per row, 256 threads (a multiple of 32, ≤ the kernel's
+        // 1024-entry list). The state it reads was written before `st` was made to wait.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        Ok(StressLaunched {
-            out,
-            nc,
-            rows,
-            h,
-            base_z: o.base_z,
-        })
-    }
-
-    fn stress_finish(&self, s: StressLaunched) -> Result<StressField> {
-        let v = self.stream.clone_dtoh(&s.out).map_err(gpu_err)?;
-        let cells = s.nc * s.rows;
-        Ok(StressField {
-            cells_across: s.nc,
-            rows: s.rows,
-            cell: s.h,
-            base_z: s.base_z,
-            sxx: v[..cells].to_vec(),
-            sxz: v[cells..2 * cells].to_vec(),
-            szx: v[2 * cells..3 * cells].to_vec(),
-            szz: v[3 * cells..].to_vec(),
-        })
+        Ok(())
     }
 
     /// The silo's wall contacts, compacted on the GPU in (grain, wall) order.
-    pub(super) fn wall_list(&mut self, silo: usize, base_z: f64) -> Result<WallList> {
+    fn walls_launch(
+        &self,
+        st: &Arc<CudaStream>,
+        bufs: &Buffers,
+        silo: usize,
+        base_z: f64,
+        w: &WallsAt,
+    ) -> Result<()> {
         let r = self.range(silo);
-        let cap = 3 * r.len();
-        let st = &self.stream;
-        let l = WallList {
-            wall: st.alloc_zeros::<i32>(cap).map_err(gpu_err)?,
-            pos: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
-            normal: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
-            tangential: st.alloc_zeros::<f64>(cap).map_err(gpu_err)?,
-            count: st.alloc_zeros::<i32>(1).map_err(gpu_err)?,
-        };
         let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
-        let mut b = self.stream.launch_builder(&self.k.walls);
+        let (wall, count) = (bufs.i(&w.wall), bufs.i(&w.count));
+        let (pos, normal, tangential) = (bufs.f(&w.pos), bufs.f(&w.normal), bufs.f(&w.tangential));
+        let mut b = st.launch_builder(&self.k.walls);
         b.arg(&g0).arg(&m).arg(&n).arg(self.current());
         b.arg(&self.wall_force).arg(&base_z);
-        b.arg(&l.wall)
-            .arg(&l.pos)
-            .arg(&l.normal)
-            .arg(&l.tangential)
-            .arg(&l.count);
+        b.arg(&wall)
+            .arg(&pos)
+            .arg(&normal)
+            .arg(&tangential)
+            .arg(&count);
         let cfg = grid(1024, 1024);
         // SAFETY: argument list matches obs_walls's signature; the lists hold 3m entries.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        Ok(l)
+        Ok(())
     }
 
-    pub(super) fn download_wall_list(&self, l: &WallList) -> Result<Vec<WallContact>> {
-        let st = &self.stream;
-        let count = st.clone_dtoh(&l.count).map_err(gpu_err)?[0] as usize;
-        if count == 0 {
-            return Ok(Vec::new());
-        }
-        let wall = st.clone_dtoh(&l.wall.slice(..count)).map_err(gpu_err)?;
-        let pos = st.clone_dtoh(&l.pos.slice(..count)).map_err(gpu_err)?;
-        let normal = st.clone_dtoh(&l.normal.slice(..count)).map_err(gpu_err)?;
-        let tangential = st
-            .clone_dtoh(&l.tangential.slice(..count))
-            .map_err(gpu_err)?;
-        Ok((0..count)
-            .map(|k| WallContact {
-                wall: wall[k] as u8,
-                position: pos[k],
-                normal: normal[k],
-                tangential: tangential[k],
-            })
-            .collect())
-    }
-
-    fn profile_launch(&mut self, l: &WallList, height: f64, bin: f64) -> Result<ProfileLaunched> {
-        let nb = ((height / bin).ceil() as usize).max(1);
-        let out = self.stream.alloc_zeros::<f64>(4 * nb).map_err(gpu_err)?;
-        let nb_i = nb as i32;
-        let mut b = self.stream.launch_builder(&self.k.profile);
-        b.arg(&l.count)
-            .arg(&l.wall)
-            .arg(&l.pos)
-            .arg(&l.normal)
-            .arg(&l.tangential);
-        b.arg(&bin).arg(&nb_i).arg(&out);
-        let cfg = grid(nb, 128);
+    /// The wall profile from the wall list `w` (on the same stream, after it).
+    fn profile_launch(
+        &self,
+        st: &Arc<CudaStream>,
+        bufs: &Buffers,
+        w: &WallsAt,
+        p: &ProfileAt,
+    ) -> Result<()> {
+        let nb = p.nb as i32;
+        let (wall, count) = (bufs.i(&w.wall), bufs.i(&w.count));
+        let (pos, normal, tangential) = (bufs.f(&w.pos), bufs.f(&w.normal), bufs.f(&w.tangential));
+        let out = bufs.f(&p.out);
+        let mut b = st.launch_builder(&self.k.profile);
+        b.arg(&count)
+            .arg(&wall)
+            .arg(&pos)
+            .arg(&normal)
+            .arg(&tangential);
+        b.arg(&p.bin).arg(&nb).arg(&out);
+        let cfg = grid(p.nb, 128);
         // SAFETY: argument list matches obs_profile's signature; `out` holds 4 × nb.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        Ok(ProfileLaunched { out, nb, bin })
+        Ok(())
     }
 
-    fn profile_finish(&self, p: ProfileLaunched) -> Result<WallProfile> {
-        let v = self.stream.clone_dtoh(&p.out).map_err(gpu_err)?;
-        let nb = p.nb;
-        Ok(WallProfile {
-            bin: p.bin,
-            left_normal: v[..nb].to_vec(),
-            left_tangential: v[nb..2 * nb].to_vec(),
-            right_normal: v[2 * nb..3 * nb].to_vec(),
-            right_tangential: v[3 * nb..].to_vec(),
-        })
-    }
-
-    fn psi6_launch(&mut self, silo: usize) -> Result<CudaSlice<f64>> {
+    fn psi6_launch(
+        &self,
+        st: &Arc<CudaStream>,
+        bufs: &Buffers,
+        silo: usize,
+        p: &Psi6At,
+    ) -> Result<()> {
         let r = self.range(silo);
         let (g0, m, n) = (r.start as i32, r.len() as i32, self.n as i32);
-        let part = self
-            .stream
-            .alloc_zeros::<f64>(5 * r.len())
-            .map_err(gpu_err)?;
-        let out = self.stream.alloc_zeros::<f64>(5).map_err(gpu_err)?;
-        let mut b = self.stream.launch_builder(&self.k.psi6_grain);
+        let (part, out) = (bufs.f(&p.part), bufs.f(&p.out));
+        let mut b = st.launch_builder(&self.k.psi6_grain);
         b.arg(&g0).arg(&m).arg(&n).arg(self.current());
         b.arg(&self.ids)
             .arg(&self.len)
@@ -468,26 +676,12 @@ impl CudaEnsemble {
         let cfg = grid(m as usize, 128);
         // SAFETY: argument list matches obs_psi6_grain's signature; `part` holds 5m.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        let mut b = self.stream.launch_builder(&self.k.psi6_sum);
+        let mut b = st.launch_builder(&self.k.psi6_sum);
         b.arg(&m).arg(&part).arg(&out);
         let cfg = grid(256, 256);
-        // SAFETY: obs_psi6_sum(int, const double*, double*), one block of 256.
+        // SAFETY: obs_psi6_sum(int, const double*, double*), one block of 256; `out` holds 5.
         unsafe { b.launch(cfg) }.map_err(gpu_err)?;
-        Ok(out)
-    }
-
-    fn psi6_finish(&self, out: CudaSlice<f64>) -> Result<Psi6> {
-        let v = self.stream.clone_dtoh(&out).map_err(gpu_err)?;
-        let count = v[2] as usize;
-        Ok(Psi6 {
-            global: if count > 0 {
-                v[0].hypot(v[1]) / count as f64
-            } else {
-                0.0
-            },
-            local: if v[4] > 0.0 { v[3] / v[4] } else { 0.0 },
-            contacts: count,
-        })
+        Ok(())
     }
 
     /// Observes one silo from its contact records copied to the host and silo-dem's
@@ -572,5 +766,151 @@ impl CudaEnsemble {
         let sums = self.stream.clone_dtoh(&self.sums).map_err(gpu_err)?;
         self.sums_cache = Some(sums.clone());
         Ok(sums)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A batch's pools put every copied value before the scratch, each request's values where
+    /// it took them, and `finish` reads each measurement back from its own place.
+    #[test]
+    fn a_batch_reads_each_measurement_from_its_own_place() {
+        let (mut fp, mut ip) = (Pool::default(), Pool::default());
+        // Request 1: a stress field of 2 × 1 cells, a profile alone (its wall list scratch),
+        // ψ6. Request 2: wall contacts (copied) of a silo of 2 grains.
+        let s1 = StressAt {
+            out: fp.take(8, true),
+            nc: 2,
+            rows: 1,
+            h: 0.5,
+            base_z: 1.0,
+            branch: true,
+        };
+        let w1 = WallsAt {
+            wall: ip.take(6, false),
+            pos: fp.take(6, false),
+            normal: fp.take(6, false),
+            tangential: fp.take(6, false),
+            count: ip.take(1, false),
+        };
+        let p1 = ProfileAt {
+            out: fp.take(4, true),
+            nb: 1,
+            bin: 1.0,
+        };
+        let q1 = Psi6At {
+            part: fp.take(10, false),
+            out: fp.take(5, true),
+        };
+        let w2 = WallsAt {
+            wall: ip.take(6, true),
+            pos: fp.take(6, true),
+            normal: fp.take(6, true),
+            tangential: fp.take(6, true),
+            count: ip.take(1, true),
+        };
+        assert_eq!((fp.out, fp.tmp, ip.out, ip.tmp), (35, 28, 7, 7));
+        // Copied values first, in the order taken; scratch after all of them.
+        assert_eq!(fp.index(&s1.out), 0..8);
+        assert_eq!(fp.index(&p1.out), 8..12);
+        assert_eq!(fp.index(&q1.out), 12..17);
+        assert_eq!(fp.index(&w2.pos), 17..23);
+        assert_eq!(fp.index(&w1.pos), 35..41);
+        assert_eq!(fp.index(&q1.part), 53..63);
+        assert_eq!(ip.index(&w1.wall), 7..13);
+        assert_eq!(ip.index(&w2.count), 6..7);
+        assert_eq!(fp.len(), 63);
+
+        // The copied parts as the GPU would return them: value k is k (doubles); two wall
+        // contacts of request 2 (walls 2 and 0).
+        let f: Vec<f64> = (0..fp.out).map(|k| k as f64).collect();
+        let mut i = vec![0i32; ip.out];
+        i[0] = 2;
+        i[6] = 2;
+        let host = (f, i);
+        let scalars = Observation {
+            step: 7,
+            column_height: 0.5,
+            ..Default::default()
+        };
+        let all = ObserveRequest {
+            stress: Some((2, StressAssignment::Branch)),
+            wall_profile: Some(1.0),
+            wall_contacts: false,
+            psi6: true,
+            contacts: false,
+        };
+        let o = finish(
+            OnGpu {
+                silo: 0,
+                o: scalars.clone(),
+                stress: Some(s1),
+                walls: Some(w1),
+                profile: Some(p1),
+                psi6: Some(q1),
+            },
+            &all,
+            Some(&host),
+        );
+        let st = o.stress.unwrap();
+        assert_eq!(
+            (st.cells_across, st.rows, st.cell, st.base_z),
+            (2, 1, 0.5, 1.0)
+        );
+        assert_eq!(
+            (st.sxx, st.sxz, st.szx, st.szz),
+            (
+                vec![0.0, 1.0],
+                vec![2.0, 3.0],
+                vec![4.0, 5.0],
+                vec![6.0, 7.0]
+            )
+        );
+        let pr = o.wall_profile.unwrap();
+        assert_eq!(
+            (
+                pr.left_normal,
+                pr.left_tangential,
+                pr.right_normal,
+                pr.right_tangential
+            ),
+            (vec![8.0], vec![9.0], vec![10.0], vec![11.0])
+        );
+        // ψ6 from (Σcos, Σsin, pairs, Σlocal, grains) = (12, 13, 14, 15, 16).
+        let q = o.psi6.unwrap();
+        assert_eq!(q.contacts, 14);
+        assert_eq!(q.global, 12f64.hypot(13.0) / 14.0);
+        assert_eq!(q.local, 15.0 / 16.0);
+        assert!(o.wall_contacts.is_none(), "the contacts were not asked for");
+        assert_eq!(o.step, 7);
+
+        let contacts = ObserveRequest {
+            wall_contacts: true,
+            ..Default::default()
+        };
+        let o = finish(
+            OnGpu {
+                silo: 1,
+                o: scalars,
+                stress: None,
+                walls: Some(w2),
+                profile: None,
+                psi6: None,
+            },
+            &contacts,
+            Some(&host),
+        );
+        let wc = o.wall_contacts.unwrap();
+        assert_eq!(wc.len(), 2);
+        assert_eq!(
+            (wc[0].wall, wc[0].position, wc[0].normal, wc[0].tangential),
+            (2, 17.0, 23.0, 29.0)
+        );
+        assert_eq!(
+            (wc[1].wall, wc[1].position, wc[1].normal, wc[1].tangential),
+            (0, 18.0, 24.0, 30.0)
+        );
     }
 }

@@ -276,6 +276,29 @@ pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, Cud
     }
 }
 
+/// Streams an observation batch spreads its measurements' kernels over where
+/// SILO_CUDA_OBSERVE_STREAMS is unset. A campaign's field sample observes every point at once,
+/// and one silo's measurement kernels are small grids (a stress field of 20 cells across: one
+/// block a row, a few dozen blocks), which one stream runs one after another on a card of 132
+/// multiprocessors. Eight was chosen, not measured (docs/performance.md, "tenth session").
+pub(super) const OBSERVE_STREAMS_DEFAULT: usize = 8;
+/// Most streams an observation batch may use.
+pub(super) const OBSERVE_STREAMS_MAX: usize = 32;
+
+/// Reads SILO_CUDA_OBSERVE_STREAMS (None: unset): 1 (every measurement on the ensemble's own
+/// stream, in turn) up to [`OBSERVE_STREAMS_MAX`].
+pub(super) fn observe_streams_setting(v: Option<&str>) -> std::result::Result<usize, CudaError> {
+    let Some(v) = v.map(str::trim).filter(|v| !v.is_empty()) else {
+        return Ok(OBSERVE_STREAMS_DEFAULT);
+    };
+    match v.parse::<usize>() {
+        Ok(k) if (1..=OBSERVE_STREAMS_MAX).contains(&k) => Ok(k),
+        _ => Err(CudaError::Setting(format!(
+            "SILO_CUDA_OBSERVE_STREAMS={v}: use a number of streams from 1 (every measurement of an observation batch on the ensemble's own stream, one after another) to {OBSERVE_STREAMS_MAX}"
+        ))),
+    }
+}
+
 /// Reads SILO_CUDA_FUSED's value (None: unset).
 pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     switch_setting(
@@ -492,6 +515,7 @@ pub(super) struct Tuning {
     pub(super) hoist: Switch,
     pub(super) stride: Switch,
     pub(super) compact: Compaction,
+    pub(super) observe_streams: usize,
 }
 
 impl Tuning {
@@ -520,6 +544,7 @@ impl Tuning {
             hoist: hoist_setting(env("SILO_CUDA_HOIST").as_deref())?,
             stride: stride_setting(env("SILO_CUDA_STRIDE").as_deref())?,
             compact: compact_setting(env("SILO_CUDA_COMPACT").as_deref())?,
+            observe_streams: observe_streams_setting(env("SILO_CUDA_OBSERVE_STREAMS").as_deref())?,
         })
     }
 
@@ -675,6 +700,19 @@ mod tests {
         assert!(!Compaction::Always.due(0, 100));
         assert!(Compaction::Always.due(1, 100) && !Compaction::Never.due(100, 100));
         assert!(Compaction::Auto.due(25, 100) && !Compaction::Auto.due(24, 100));
+        assert_eq!(
+            observe_streams_setting(None).unwrap(),
+            OBSERVE_STREAMS_DEFAULT
+        );
+        assert_eq!(observe_streams_setting(Some(" 1 ")).unwrap(), 1);
+        assert_eq!(observe_streams_setting(Some("32")).unwrap(), 32);
+        for bad in ["0", "33", "-1", "eight"] {
+            let e = observe_streams_setting(Some(bad)).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("SILO_CUDA_OBSERVE_STREAMS={bad}")) && e.contains("32"),
+                "{e}"
+            );
+        }
         assert_eq!(block_setting("B", None, 64, &[32, 64]).unwrap(), 64);
         assert_eq!(block_setting("B", Some("32"), 64, &[32, 64]).unwrap(), 32);
         let e = block_setting("SILO_CUDA_BLOCK", Some("100"), 64, &[32, 64])

@@ -237,6 +237,8 @@ impl CudaEnsemble {
             variant,
             lanes,
             flagged_cfg: grid(n, block),
+            observe_streams: tuning.observe_streams,
+            side: Vec::new(),
         };
         if tuning.stride.wanted(n) {
             e.flagged_cfg = e.strided_config()?;
