@@ -116,6 +116,12 @@ pub struct Timing {
     pub stepping_s: f64,
     /// Time inside observations and downloads [s].
     pub observing_s: f64,
+    /// Of `observing_s`, the time of the samples the group took between its advances (one
+    /// [`Group::observe_many`] a sample step, every point's samples due there) [s]; the rest
+    /// is the members' own observations and downloads (hooks, snapshots, checkpoints).
+    pub sampling_s: f64,
+    /// Sample steps taken by the group (its `observe_many` calls).
+    pub sample_steps: u64,
     /// Wall time since the members were made [s].
     pub wall_s: f64,
     /// Advances of the whole group.
@@ -147,10 +153,14 @@ impl Timing {
     pub fn summary(&self) -> String {
         let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
         format!(
-            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} %, between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing){}",
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} % ({:.2} s: {} sample steps at {:.2} ms, {:.2} s the points' own observations and downloads), between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing){}",
             pct(self.stepping_s),
             self.wall_s,
             pct(self.observing_s),
+            self.observing_s,
+            self.sample_steps,
+            1e3 * self.sampling_s / self.sample_steps.max(1) as f64,
+            (self.observing_s - self.sampling_s).max(0.0),
             pct(self.between_s()),
             self.advances,
             self.steps as f64 / self.advances.max(1) as f64,
@@ -310,7 +320,10 @@ impl Lockstep {
             let mut results = if reqs.is_empty() {
                 Vec::new()
             } else {
-                st.group.observe_many(&reqs)
+                let r = st.group.observe_many(&reqs);
+                st.timing.sampling_s += t.elapsed().as_secs_f64();
+                st.timing.sample_steps += 1;
+                r
             }
             .into_iter();
             for (k, p, due) in asks {
@@ -876,8 +889,10 @@ mod tests {
             .collect();
         let group = Counting::new(CpuGroup::new(&models, &starts, 1).unwrap());
         let calls = group.calls.clone();
+        let members = Lockstep::members(Box::new(group));
+        let handle = members[0].timing();
         let got: Vec<_> = std::thread::scope(|scope| {
-            let hs: Vec<_> = Lockstep::members(Box::new(group))
+            let hs: Vec<_> = members
                 .into_iter()
                 .map(|mut m| {
                     let sampling = &sampling;
@@ -902,6 +917,12 @@ mod tests {
             vec![2, 2, 2, 2, 4, 2, 2, 2, 2, 4],
             "one call a sample step"
         );
+        // The timing counts those ten sample steps, their time within the observing.
+        let t = handle.timing().unwrap();
+        assert_eq!(t.sample_steps, 10, "{t:?}");
+        assert!(t.sampling_s > 0.0 && t.sampling_s <= t.observing_s, "{t:?}");
+        let line = t.summary();
+        assert!(line.contains(": 10 sample steps at "), "{line}");
     }
 
     /// A point that releases its backend (its run's end, before its files are written) leaves

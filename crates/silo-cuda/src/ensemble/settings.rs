@@ -280,7 +280,10 @@ pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, Cud
 /// SILO_CUDA_OBSERVE_STREAMS is unset. A campaign's field sample observes every point at once,
 /// and one silo's measurement kernels are small grids (a stress field of 20 cells across: one
 /// block a row, a few dozen blocks), which one stream runs one after another on a card of 132
-/// multiprocessors. Eight was chosen, not measured (docs/performance.md, "tenth session").
+/// multiprocessors. Eight was chosen, not established: on an NVIDIA H100, 2026-12-25, the
+/// campaign's tables were byte-identical with 8 and 1 and to the previous build's, observing
+/// 4 % of the ensemble's wall with 8 against 5 % with 1 (whole percents), the walls within the
+/// lease's spread (docs/performance.md, "tenth session").
 pub(super) const OBSERVE_STREAMS_DEFAULT: usize = 8;
 /// Most streams an observation batch may use.
 pub(super) const OBSERVE_STREAMS_MAX: usize = 32;
