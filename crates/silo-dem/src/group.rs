@@ -122,6 +122,16 @@ pub struct Timing {
     pub sampling_s: f64,
     /// Sample steps taken by the group (its `observe_many` calls).
     pub sample_steps: u64,
+    /// Of those, the ones where some sample asked for more than the scalars (a stress field, a
+    /// wall profile or contacts, ψ6, contacts), and their time, part of `sampling_s` [s].
+    pub field_steps: u64,
+    /// The time of the `field_steps` [s].
+    pub field_s: f64,
+    /// The members' own downloads (checkpoints, snapshots, final states), and their time, part
+    /// of `observing_s` [s].
+    pub downloads: u64,
+    /// The time of the `downloads` [s].
+    pub download_s: f64,
     /// Wall time since the members were made [s].
     pub wall_s: f64,
     /// Advances of the whole group.
@@ -153,14 +163,18 @@ impl Timing {
     pub fn summary(&self) -> String {
         let pct = |x: f64| 100.0 * x / self.wall_s.max(1e-9);
         format!(
-            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} % ({:.2} s: {} sample steps at {:.2} ms, {:.2} s the points' own observations and downloads), between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing){}",
+            "stepping {:.0} % of {:.1} s of wall time, observing {:.0} % ({:.2} s: {} sample steps at {:.2} ms, {} of them with fields at {:.2} ms; {} downloads at {:.2} ms; {:.2} s the points' other observations), between batches {:.0} % ({} advances, {:.0} steps each on average, in {} batches; a woken point asked for its next batch {:.2} ms later on average, its own observations included; {:.2} ms a batch neither stepping nor observing){}",
             pct(self.stepping_s),
             self.wall_s,
             pct(self.observing_s),
             self.observing_s,
             self.sample_steps,
             1e3 * self.sampling_s / self.sample_steps.max(1) as f64,
-            (self.observing_s - self.sampling_s).max(0.0),
+            self.field_steps,
+            1e3 * self.field_s / self.field_steps.max(1) as f64,
+            self.downloads,
+            1e3 * self.download_s / self.downloads.max(1) as f64,
+            (self.observing_s - self.sampling_s - self.download_s).max(0.0),
             pct(self.between_s()),
             self.advances,
             self.steps as f64 / self.advances.max(1) as f64,
@@ -321,8 +335,13 @@ impl Lockstep {
                 Vec::new()
             } else {
                 let r = st.group.observe_many(&reqs);
-                st.timing.sampling_s += t.elapsed().as_secs_f64();
+                let dt = t.elapsed().as_secs_f64();
+                st.timing.sampling_s += dt;
                 st.timing.sample_steps += 1;
+                if reqs.iter().any(|(_, q)| *q != ObserveRequest::default()) {
+                    st.timing.field_steps += 1;
+                    st.timing.field_s += dt;
+                }
                 r
             }
             .into_iter();
@@ -552,7 +571,10 @@ impl Backend for Member {
         let mut st = self.shared.lock()?;
         let t = Instant::now();
         let d = st.group.download(self.silo);
-        st.timing.observing_s += t.elapsed().as_secs_f64();
+        let dt = t.elapsed().as_secs_f64();
+        st.timing.observing_s += dt;
+        st.timing.downloads += 1;
+        st.timing.download_s += dt;
         d
     }
     fn upload(&mut self, _snapshot: &Snapshot) -> Result<()> {
@@ -698,6 +720,7 @@ mod tests {
                         m.advance(40).unwrap();
                         m.observe(&Default::default()).unwrap();
                     }
+                    m.download().unwrap();
                     m.leave();
                 });
             }
@@ -708,6 +731,9 @@ mod tests {
         assert!(t.stepping_s + t.observing_s <= t.wall_s + 1e-9, "{t:?}");
         // Every advance woke both points; each asked again after the first two.
         assert_eq!((t.batches, t.member_backs), (3, 4), "{t:?}");
+        // Each point's download counted, within the observing.
+        assert_eq!(t.downloads, 2, "{t:?}");
+        assert!(t.download_s > 0.0 && t.download_s <= t.observing_s, "{t:?}");
         let line = t.summary();
         assert!(
             line.contains("3 advances, 40 steps each on average, in 3 batches"),
@@ -919,10 +945,15 @@ mod tests {
         );
         // The timing counts those ten sample steps, their time within the observing.
         let t = handle.timing().unwrap();
-        assert_eq!(t.sample_steps, 10, "{t:?}");
+        assert_eq!((t.sample_steps, t.field_steps), (10, 2), "{t:?}");
         assert!(t.sampling_s > 0.0 && t.sampling_s <= t.observing_s, "{t:?}");
+        assert!(t.field_s > 0.0 && t.field_s <= t.sampling_s, "{t:?}");
+        assert_eq!(t.downloads, 0, "{t:?}");
         let line = t.summary();
-        assert!(line.contains(": 10 sample steps at "), "{line}");
+        assert!(
+            line.contains(": 10 sample steps at ") && line.contains(", 2 of them with fields at "),
+            "{line}"
+        );
     }
 
     /// A point that releases its backend (its run's end, before its files are written) leaves
