@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -69,6 +69,11 @@ device_info() {
 # (SILO_CUDA_OBSERVE_STREAMS=1).
 one_build() {
   printf '#!/bin/sh\nSILO_CUDA_OBSERVE_STREAMS=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-one; chmod +x ./.gpu/silo-one
+}
+# packed_build: .gpu/silo-packed, the staged silo with downloads gathered on the GPU
+# (SILO_CUDA_DOWNLOAD=packed).
+packed_build() {
+  printf '#!/bin/sh\nSILO_CUDA_DOWNLOAD=packed exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-packed; chmod +x ./.gpu/silo-packed
 }
 # keep_build: .gpu/silo-keep, the staged silo with compaction off (SILO_CUDA_COMPACT=0).
 keep_build() {
@@ -614,6 +619,33 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27v)
+      # For the session after the tenth: where a campaign's observing goes (the timing line now
+      # splits it: sample steps, those with fields, downloads, the rest) and whether packed
+      # downloads (SILO_CUDA_DOWNLOAD=packed: a silo's rows gathered on the GPU, two copies back
+      # instead of about 30) win. The physics suite and silo_cuda's GPU tests with packed
+      # downloads forced (new test parity::a_download_is_the_same_packed_or_plane_by_plane);
+      # then the campaign by this build, silo-packed and silo-one (one observation stream), then
+      # this build again, every table compared with this build's. At most ISSUE27_SECONDS
+      # (default 480). Returned as $OUT/issue27v.tgz.
+      begin_part issue27v ${ISSUE27_SECONDS:-480}
+      enough 200 && suites -packed SILO_CUDA_DOWNLOAD=packed
+      packed_build; one_build
+      if enough 170; then
+        campaign_round camp "silo silo-packed silo-one" $(bound 200)
+        for b in silo-packed silo-one; do
+          [ -d "$w/camp/$b" ] && [ -d "$w/camp/silo" ] && same_tables "$w/camp/$b" "$w/camp/silo"
+        done
+      fi
+      if enough 70; then
+        # The first run's logs kept aside (campaign-ab writes the same names).
+        for f in campaign-silo.log campaign-silo-run.log; do [ -f "$w/$f" ] && mv "$w/$f" "$w/first-$f"; done
+        OUT="$w" CAMPAIGN_DIR="$w/camp2" CAMPAIGN_BINS="silo" CAMPAIGN_TIMEOUT=$(bound 70) bash "$0" campaign-ab > "$w/part-camp2.txt" 2>&1; check "campaign again"
+        for f in campaign-silo.log campaign-silo-run.log; do [ -f "$w/$f" ] && mv "$w/$f" "$w/again-$f"; [ -f "$w/first-$f" ] && mv "$w/first-$f" "$w/$f"; done
+      fi
+      grep -HE "ensemble of 45 on" "$w"/*campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-760; grep -hE "^campaign" "$w/campaign.log"
+      rm -rf "$w/camp" "$w/camp2"
+      tar czf "$out/issue27v.tgz" -C "$out" issue27v && rm -rf "$w" ;;
     issue27u)
       # The tenth session's observation batch: one buffer of doubles and one of ints for every
       # measurement of a sample step, two copies back, the measurements' kernels on

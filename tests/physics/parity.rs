@@ -309,3 +309,40 @@ fn ensemble_point_equals_point_alone() {
         );
     }
 }
+
+/// A download gathered on the GPU first (SILO_CUDA_DOWNLOAD=packed) reads the same snapshot,
+/// bit for bit, as one copied array by array and plane by plane — for every silo of an
+/// ensemble, a switched-off one included — and that snapshot is the CPU's.
+#[test]
+fn a_download_is_the_same_packed_or_plane_by_plane() {
+    if let Err(why) = cuda_device() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let plans: Vec<_> = [(300, 1), (500, 2), (400, 3)]
+        .iter()
+        .map(|&(n, seed)| falling_column(n, seed))
+        .collect();
+    let models: Vec<_> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+    let starts: Vec<_> = plans
+        .iter()
+        .map(|p| init::initial_snapshot(p).unwrap())
+        .collect();
+    let mut ens = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
+    ens.advance(3000).unwrap();
+    ens.deactivate(1).unwrap();
+    ens.advance(1001).unwrap();
+    for s in 0..plans.len() {
+        let planes = ens.download_with(s, false).unwrap();
+        let packed = ens.download_with(s, true).unwrap();
+        assert!(
+            !planes.history.pairs.is_empty(),
+            "silo {s}: a settling column has contacts"
+        );
+        assert_eq!(packed, planes, "silo {s}: packed against plane by plane");
+        let mut cpu = CpuBackend::new(models[s], &starts[s], 1).unwrap();
+        cpu.advance(if s == 1 { 3000 } else { 4001 }).unwrap();
+        assert_eq!(packed, cpu.download().unwrap(), "silo {s}: GPU against CPU");
+    }
+    assert!(ens.download_with(plans.len(), true).is_err());
+}

@@ -164,6 +164,8 @@ pub struct CudaEnsemble {
     observe_streams: usize,
     /// Those side streams, created at the first batch that needs them.
     side: Vec<Arc<CudaStream>>,
+    /// Whether a download gathers the silo's rows on the GPU first (SILO_CUDA_DOWNLOAD=packed).
+    packed_download: bool,
 }
 
 /// How an ensemble's steps are launched.
@@ -264,6 +266,7 @@ impl CudaEnsemble {
             flagged_cfg: _,
             observe_streams: _,
             side: _,
+            packed_download: _,
         } = self;
         [
             d_params.num_bytes(),

@@ -190,6 +190,103 @@ fn used_slots(len: &[u32]) -> usize {
         .min(SLOTS)
 }
 
+/// A silo's rows as copied back for a download: grain-major arrays of its `m` grains, and
+/// plane-major ones (`ids`, `zeta`: its used list slots; `wall`: three walls) of `m` a plane.
+#[derive(Clone, Copy)]
+struct Rows<'a> {
+    cur: &'a [f64],
+    vel: &'a [f64],
+    acc: &'a [f64],
+    theta: &'a [f64],
+    mass: &'a [f64],
+    inertia: &'a [f64],
+    len: &'a [u32],
+    ids: &'a [u32],
+    zeta: &'a [f64],
+    wall: &'a [f64],
+}
+
+/// Ranges of device arrays to be gathered on the GPU into one staging buffer, one after
+/// another, and copied back in one copy ([`CudaEnsemble::download`] under
+/// SILO_CUDA_DOWNLOAD=packed).
+struct Gather<'a, T> {
+    parts: Vec<(&'a CudaSlice<T>, std::ops::Range<usize>)>,
+    len: usize,
+}
+
+impl<T> Default for Gather<'_, T> {
+    fn default() -> Self {
+        Gather {
+            parts: Vec::new(),
+            len: 0,
+        }
+    }
+}
+
+impl<'a, T> Gather<'a, T>
+where
+    T: cudarc::driver::DeviceRepr + cudarc::driver::ValidAsZeroBits + Default + Clone,
+{
+    /// `s[range]`; where it will lie in the copied-back values.
+    fn add(
+        &mut self,
+        s: &'a CudaSlice<T>,
+        range: std::ops::Range<usize>,
+    ) -> std::ops::Range<usize> {
+        let at = self.len..self.len + range.len();
+        self.len += range.len();
+        if !range.is_empty() {
+            self.parts.push((s, range));
+        }
+        at
+    }
+
+    /// Rows `r` (of `width` values each) of a grain-major array (as `rows_dtoh` copies them).
+    fn rows(
+        &mut self,
+        s: &'a CudaSlice<T>,
+        r: &std::ops::Range<usize>,
+        width: usize,
+    ) -> std::ops::Range<usize> {
+        self.add(s, width * r.start..width * r.end)
+    }
+
+    /// Grains `r` of the first `planes` planes of a plane-major array of `n` grains a plane,
+    /// plane after plane (as `planes_dtoh` copies them).
+    fn planes(
+        &mut self,
+        s: &'a CudaSlice<T>,
+        r: &std::ops::Range<usize>,
+        planes: usize,
+        width: usize,
+        n: usize,
+    ) -> std::ops::Range<usize> {
+        let start = self.len;
+        for k in 0..planes {
+            let at = k * n;
+            self.rows(s, &(at + r.start..at + r.end), width);
+        }
+        start..self.len
+    }
+
+    /// The gathered values: device-to-device copies into a staging buffer, then one copy back.
+    fn fetch(self, stream: &Arc<CudaStream>) -> Result<Vec<T>> {
+        if self.len == 0 {
+            return Ok(Vec::new());
+        }
+        let mut staging = stream.alloc_zeros::<T>(self.len).map_err(gpu_err)?;
+        let mut at = 0;
+        for (s, range) in self.parts {
+            let k = range.len();
+            stream
+                .memcpy_dtod(&s.slice(range), &mut staging.slice_mut(at..at + k))
+                .map_err(gpu_err)?;
+            at += k;
+        }
+        stream.clone_dtoh(&staging).map_err(gpu_err)
+    }
+}
+
 impl CudaEnsemble {
     /// Copies rows `r` (of `width` values each) of a grain-major array to the host.
     fn rows_dtoh<T: cudarc::driver::DeviceRepr + Default + Clone>(
@@ -224,10 +321,58 @@ impl CudaEnsemble {
         Ok(out)
     }
 
-    /// Downloads one silo's full state (only its grains are copied).
+    /// Downloads one silo's full state (only its grains are copied, and only the list slots
+    /// they use). Its list lengths first; then the rest either array by array and plane by plane
+    /// (about 30 copies, each waiting for the card), or under SILO_CUDA_DOWNLOAD=packed gathered
+    /// on the GPU into two staging buffers (device-to-device copies, queued without waiting)
+    /// and copied back in two copies. The same values either way.
     pub fn download(&self, silo: usize) -> Result<Snapshot> {
+        self.download_with(silo, self.packed_download)
+    }
+
+    /// [`CudaEnsemble::download`] gathered on the GPU first (`packed`) or not, whatever
+    /// SILO_CUDA_DOWNLOAD says (the two are tested against each other).
+    pub fn download_with(&self, silo: usize, packed: bool) -> Result<Snapshot> {
+        if silo >= self.params.len() {
+            return Err(DemError::InvalidParameter {
+                name: "silo",
+                value: silo as f64,
+                reason: format!("the ensemble has {} silos", self.params.len()),
+            });
+        }
         let r = self.range(silo);
-        let m = r.len();
+        let len = self.rows_dtoh(&self.len, &r, 1)?;
+        let used = used_slots(&len);
+        if packed {
+            let (mut gf, mut gu) = (Gather::default(), Gather::default());
+            let at = [
+                gf.rows(self.current(), &r, 6),
+                gf.rows(&self.vel, &r, 3),
+                gf.rows(&self.acc, &r, 3),
+                gf.rows(&self.theta, &r, 1),
+                gf.rows(&self.mass, &r, 1),
+                gf.rows(&self.inertia, &r, 1),
+                gf.planes(&self.zeta, &r, used, 1, self.n),
+                gf.planes(&self.wall_zeta, &r, 3, 1, self.n),
+            ];
+            let ids_at = gu.planes(&self.ids, &r, used, 1, self.n);
+            let f = gf.fetch(&self.stream)?;
+            let u = gu.fetch(&self.stream)?;
+            let [cur, vel, acc, theta, mass, inertia, zeta, wall] = at.map(|a| &f[a]);
+            let rows = Rows {
+                cur,
+                vel,
+                acc,
+                theta,
+                mass,
+                inertia,
+                len: &len,
+                ids: &u[ids_at],
+                zeta,
+                wall,
+            };
+            return Ok(self.snapshot_of(silo, &rows));
+        }
         let cur = self.rows_dtoh(self.current(), &r, 6)?;
         let (vel, acc) = (
             self.rows_dtoh(&self.vel, &r, 3)?,
@@ -238,16 +383,42 @@ impl CudaEnsemble {
             self.rows_dtoh(&self.mass, &r, 1)?,
             self.rows_dtoh(&self.inertia, &r, 1)?,
         );
-        let len = self.rows_dtoh(&self.len, &r, 1)?;
-        let used = used_slots(&len);
         let ids = self.planes_dtoh(&self.ids, &r, used, 1)?;
         let zeta = self.planes_dtoh(&self.zeta, &r, used, 1)?;
         let wall = self.planes_dtoh(&self.wall_zeta, &r, 3, 1)?;
-        let g0 = r.start;
+        let rows = Rows {
+            cur: &cur,
+            vel: &vel,
+            acc: &acc,
+            theta: &theta,
+            mass: &mass,
+            inertia: &inertia,
+            len: &len,
+            ids: &ids,
+            zeta: &zeta,
+            wall: &wall,
+        };
+        Ok(self.snapshot_of(silo, &rows))
+    }
+
+    /// A silo's snapshot from its copied rows.
+    fn snapshot_of(&self, silo: usize, rows: &Rows) -> Snapshot {
+        let Rows {
+            cur,
+            vel,
+            acc,
+            theta,
+            mass,
+            inertia,
+            len,
+            ids,
+            zeta,
+            wall,
+        } = *rows;
+        let m = len.len();
         let mut g = GrainState::default();
         let mut h = ContactHistory::default();
         for li in 0..m {
-            let i = g0 + li;
             g.x.push(cur[6 * li]);
             g.z.push(cur[6 * li + 1]);
             g.theta.push(theta[li]);
@@ -260,6 +431,10 @@ impl CudaEnsemble {
             g.radius.push(cur[6 * li + 5]);
             g.mass.push(mass[li]);
             g.inertia.push(inertia[li]);
+        }
+        let g0 = self.range(silo).start;
+        for li in 0..m {
+            let i = g0 + li;
             for k in 0..len[li] as usize {
                 let j = ids[k * m + li] as usize;
                 let z = zeta[k * m + li];
@@ -275,13 +450,13 @@ impl CudaEnsemble {
             }
         }
         let step = self.silo_step(silo);
-        Ok(Snapshot {
+        Snapshot {
             step,
             time: step as f64 * self.dt,
             base: self.bases[silo],
             grains: g,
             history: h,
-        })
+        }
     }
 
     /// Records the contact forces of a silo's current state if the last step did not (after

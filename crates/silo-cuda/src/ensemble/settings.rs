@@ -302,6 +302,25 @@ pub(super) fn observe_streams_setting(v: Option<&str>) -> std::result::Result<us
     }
 }
 
+/// Whether a download gathers a silo's rows on the GPU and copies them back at once where
+/// SILO_CUDA_DOWNLOAD is unset: not until it has passed the GPU physics tests on a card (every
+/// checkpoint, snapshot and final state is a download) and measured faster there.
+const PACKED_DOWNLOAD_DEFAULT: bool = false;
+
+/// Reads SILO_CUDA_DOWNLOAD (None: unset): `planes` (each array, and each list plane, copied
+/// back on its own) or `packed` (gathered on the GPU into two staging buffers, two copies
+/// back); whether it is `packed`.
+pub(super) fn download_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(PACKED_DOWNLOAD_DEFAULT),
+        Some("planes") => Ok(false),
+        Some("packed") => Ok(true),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_DOWNLOAD={other}: use planes (a download copies each array and list plane back on its own) or packed (gathered on the GPU, two copies back)"
+        ))),
+    }
+}
+
 /// Reads SILO_CUDA_FUSED's value (None: unset).
 pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     switch_setting(
@@ -519,6 +538,7 @@ pub(super) struct Tuning {
     pub(super) stride: Switch,
     pub(super) compact: Compaction,
     pub(super) observe_streams: usize,
+    pub(super) packed_download: bool,
 }
 
 impl Tuning {
@@ -548,6 +568,7 @@ impl Tuning {
             stride: stride_setting(env("SILO_CUDA_STRIDE").as_deref())?,
             compact: compact_setting(env("SILO_CUDA_COMPACT").as_deref())?,
             observe_streams: observe_streams_setting(env("SILO_CUDA_OBSERVE_STREAMS").as_deref())?,
+            packed_download: download_setting(env("SILO_CUDA_DOWNLOAD").as_deref())?,
         })
     }
 
@@ -716,6 +737,14 @@ mod tests {
                 "{e}"
             );
         }
+        assert_eq!(download_setting(None).unwrap(), PACKED_DOWNLOAD_DEFAULT);
+        assert!(download_setting(Some(" packed")).unwrap());
+        assert!(!download_setting(Some("planes")).unwrap());
+        let e = download_setting(Some("fast")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_DOWNLOAD=fast") && e.contains("packed"),
+            "{e}"
+        );
         assert_eq!(block_setting("B", None, 64, &[32, 64]).unwrap(), 64);
         assert_eq!(block_setting("B", Some("32"), 64, &[32, 64]).unwrap(), 32);
         let e = block_setting("SILO_CUDA_BLOCK", Some("100"), 64, &[32, 64])

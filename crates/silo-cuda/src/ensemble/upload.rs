@@ -239,6 +239,7 @@ impl CudaEnsemble {
             flagged_cfg: grid(n, block),
             observe_streams: tuning.observe_streams,
             side: Vec::new(),
+            packed_download: tuning.packed_download,
         };
         if tuning.stride.wanted(n) {
             e.flagged_cfg = e.strided_config()?;
