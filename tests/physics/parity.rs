@@ -234,6 +234,19 @@ fn measurements_agree(cpu: &mut CpuBackend, gpu: &mut silo_cuda::CudaBackend, id
     }
 }
 
+/// The models and initial states of `plans`, and one CUDA ensemble of them.
+fn ensemble_of(
+    plans: &[silo_plan::Plan],
+) -> (Vec<Model>, Vec<silo_dem::Snapshot>, silo_cuda::CudaEnsemble) {
+    let models: Vec<_> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
+    let starts: Vec<_> = plans
+        .iter()
+        .map(|p| init::initial_snapshot(p).unwrap())
+        .collect();
+    let ens = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
+    (models, starts, ens)
+}
+
 /// Silos stepped together in one ensemble end where each ends alone, bitwise.
 #[test]
 fn ensemble_point_equals_point_alone() {
@@ -251,12 +264,7 @@ fn ensemble_point_equals_point_alone() {
             p
         })
         .collect();
-    let models: Vec<_> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
-    let starts: Vec<_> = plans
-        .iter()
-        .map(|p| init::initial_snapshot(p).unwrap())
-        .collect();
-    let mut ens = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
+    let (models, starts, mut ens) = ensemble_of(&plans);
     ens.set_base_velocity(1, -2.0).unwrap();
     ens.advance(5000).unwrap();
     // Every silo observed several ways at once (all kernels launched before any copy back):
@@ -323,12 +331,7 @@ fn a_download_is_the_same_packed_or_plane_by_plane() {
         .iter()
         .map(|&(n, seed)| falling_column(n, seed))
         .collect();
-    let models: Vec<_> = plans.iter().map(|p| Model::from_plan(p).unwrap()).collect();
-    let starts: Vec<_> = plans
-        .iter()
-        .map(|p| init::initial_snapshot(p).unwrap())
-        .collect();
-    let mut ens = silo_cuda::CudaEnsemble::new(&models, &starts).unwrap();
+    let (models, starts, mut ens) = ensemble_of(&plans);
     ens.advance(3000).unwrap();
     ens.deactivate(1).unwrap();
     ens.advance(1001).unwrap();

@@ -206,6 +206,26 @@ struct Rows<'a> {
     wall: &'a [f64],
 }
 
+impl<'a> Rows<'a> {
+    /// The rows from the doubles (cur, vel, acc, theta, mass, inertia, zeta, wall), the list
+    /// lengths and the ids.
+    fn of(f: [&'a [f64]; 8], len: &'a [u32], ids: &'a [u32]) -> Rows<'a> {
+        let [cur, vel, acc, theta, mass, inertia, zeta, wall] = f;
+        Rows {
+            cur,
+            vel,
+            acc,
+            theta,
+            mass,
+            inertia,
+            len,
+            ids,
+            zeta,
+            wall,
+        }
+    }
+}
+
 /// Ranges of device arrays to be gathered on the GPU into one staging buffer, one after
 /// another, and copied back in one copy ([`CudaEnsemble::download`] under
 /// SILO_CUDA_DOWNLOAD=packed).
@@ -358,19 +378,7 @@ impl CudaEnsemble {
             let ids_at = gu.planes(&self.ids, &r, used, 1, self.n);
             let f = gf.fetch(&self.stream)?;
             let u = gu.fetch(&self.stream)?;
-            let [cur, vel, acc, theta, mass, inertia, zeta, wall] = at.map(|a| &f[a]);
-            let rows = Rows {
-                cur,
-                vel,
-                acc,
-                theta,
-                mass,
-                inertia,
-                len: &len,
-                ids: &u[ids_at],
-                zeta,
-                wall,
-            };
+            let rows = Rows::of(at.map(|a| &f[a]), &len, &u[ids_at]);
             return Ok(self.snapshot_of(silo, &rows));
         }
         let cur = self.rows_dtoh(self.current(), &r, 6)?;
@@ -386,35 +394,15 @@ impl CudaEnsemble {
         let ids = self.planes_dtoh(&self.ids, &r, used, 1)?;
         let zeta = self.planes_dtoh(&self.zeta, &r, used, 1)?;
         let wall = self.planes_dtoh(&self.wall_zeta, &r, 3, 1)?;
-        let rows = Rows {
-            cur: &cur,
-            vel: &vel,
-            acc: &acc,
-            theta: &theta,
-            mass: &mass,
-            inertia: &inertia,
-            len: &len,
-            ids: &ids,
-            zeta: &zeta,
-            wall: &wall,
-        };
-        Ok(self.snapshot_of(silo, &rows))
+        let f = [&cur, &vel, &acc, &theta, &mass, &inertia, &zeta, &wall].map(|v| v.as_slice());
+        Ok(self.snapshot_of(silo, &Rows::of(f, &len, &ids)))
     }
 
     /// A silo's snapshot from its copied rows.
     fn snapshot_of(&self, silo: usize, rows: &Rows) -> Snapshot {
-        let Rows {
-            cur,
-            vel,
-            acc,
-            theta,
-            mass,
-            inertia,
-            len,
-            ids,
-            zeta,
-            wall,
-        } = *rows;
+        let (cur, vel, acc, theta) = (rows.cur, rows.vel, rows.acc, rows.theta);
+        let (mass, inertia, len) = (rows.mass, rows.inertia, rows.len);
+        let (ids, zeta, wall) = (rows.ids, rows.zeta, rows.wall);
         let m = len.len();
         let mut g = GrainState::default();
         let mut h = ContactHistory::default();
