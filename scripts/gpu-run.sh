@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -645,7 +645,25 @@ for what in "$@"; do
       fi
       grep -HE "ensemble of 45 on" "$w"/*campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-760; grep -hE "^campaign" "$w/campaign.log"
       rm -rf "$w/camp" "$w/camp2"
+      enough 100 && OUT="$w" NSYS_SECONDS=$(bound 100) bash "$0" nsys-campaign > "$w/part-nsys.txt" 2>&1
       tar czf "$out/issue27v.tgz" -C "$out" issue27v && rm -rf "$w" ;;
+    nsys-campaign)
+      # Nsight Systems (if the machine has it) over a smaller campaign of the same protocol
+      # (12 points: μ = 0.4, 0.8; N = 2 000, 4 000; seeds 1–3): every kernel's, copy's and CUDA
+      # call's count and total time, to tell where observing goes (the sample steps' reduce and
+      # copies, field measurements, downloads) beside the step kernels. Into $OUT/nsys-*.txt.
+      if ! command -v nsys > /dev/null; then echo "nsys-campaign: SKIPPED (no nsys here)"; exit 0; fi
+      m=$(mktemp -d)
+      timeout ${NSYS_SECONDS:-100} nsys profile --trace=cuda --sample=none --cpuctxsw=none -o "$m/prof" \
+        ./.gpu/silo run examples/paper/mu.silo --backend cuda --progress never --set 'grains.friction=[0.4,0.8]' \
+        --set 'grains.count=[2000,4000]' --set seed=1..=3 --set force_every=1000 --set field_every=20000 \
+        --set 'stage.settle.until=kinetic_energy < 1e-6 J or time > 2 s' --set 'stage.lower.duration=1 s' \
+        --out "$m/run" > "$out/nsys-run.log" 2>&1; check "nsys profile"
+      grep -hE "ensemble of" "$m/run/paper_mu/run.log" 2>/dev/null | cut -c1-760 | tee -a "$out/nsys-run.log"
+      for r in cuda_gpu_kern_sum cuda_gpu_mem_time_sum cuda_api_sum; do
+        [ -f "$m/prof.nsys-rep" ] && timeout 60 nsys stats --report $r --format csv -o "$out/nsys-$r" "$m/prof.nsys-rep" > /dev/null 2>&1
+      done
+      ls "$out"/nsys-* 2>/dev/null; rm -rf "$m" ;;
     issue27u)
       # The tenth session's observation batch: one buffer of doubles and one of ints for every
       # measurement of a sample step, two copies back, the measurements' kernels on
