@@ -206,29 +206,10 @@ struct Rows<'a> {
     wall: &'a [f64],
 }
 
-impl<'a> Rows<'a> {
-    /// The rows from the doubles (cur, vel, acc, theta, mass, inertia, zeta, wall), the list
-    /// lengths and the ids.
-    fn of(f: [&'a [f64]; 8], len: &'a [u32], ids: &'a [u32]) -> Rows<'a> {
-        let [cur, vel, acc, theta, mass, inertia, zeta, wall] = f;
-        Rows {
-            cur,
-            vel,
-            acc,
-            theta,
-            mass,
-            inertia,
-            len,
-            ids,
-            zeta,
-            wall,
-        }
-    }
-}
-
-/// Ranges of device arrays to be gathered on the GPU into one staging buffer, one after
-/// another, and copied back in one copy ([`CudaEnsemble::download`] under
-/// SILO_CUDA_DOWNLOAD=packed).
+/// Ranges of device arrays to be copied back one after another into one host vector: each
+/// range on its own (a copy each, every one waiting for the card), or gathered on the GPU into
+/// one staging buffer first and copied back at once ([`Gather::fetch`]'s `packed`; a
+/// download's under SILO_CUDA_DOWNLOAD=packed).
 struct Gather<'a, T> {
     parts: Vec<(&'a CudaSlice<T>, std::ops::Range<usize>)>,
     len: usize,
@@ -261,7 +242,7 @@ where
         at
     }
 
-    /// Rows `r` (of `width` values each) of a grain-major array (as `rows_dtoh` copies them).
+    /// Rows `r` (of `width` values each) of a grain-major array.
     fn rows(
         &mut self,
         s: &'a CudaSlice<T>,
@@ -271,8 +252,9 @@ where
         self.add(s, width * r.start..width * r.end)
     }
 
-    /// Grains `r` of the first `planes` planes of a plane-major array of `n` grains a plane,
-    /// plane after plane (as `planes_dtoh` copies them).
+    /// Grains `r` of the first `planes` planes of a plane-major array of `n` grains a plane
+    /// (entry `k·n·width + i·width + c` for plane k, grain i), plane after plane: the silo's
+    /// part of the lists, histories and recorded forces, not the whole ensemble's.
     fn planes(
         &mut self,
         s: &'a CudaSlice<T>,
@@ -289,10 +271,24 @@ where
         start..self.len
     }
 
-    /// The gathered values: device-to-device copies into a staging buffer, then one copy back.
-    fn fetch(self, stream: &Arc<CudaStream>) -> Result<Vec<T>> {
+    /// The values of every range, in the order added: each range copied into its place
+    /// (`packed` false), or all gathered by device-to-device copies into a staging buffer and
+    /// copied back in one copy.
+    fn fetch(self, stream: &Arc<CudaStream>, packed: bool) -> Result<Vec<T>> {
         if self.len == 0 {
             return Ok(Vec::new());
+        }
+        if !packed {
+            let mut out = vec![T::default(); self.len];
+            let mut at = 0;
+            for (s, range) in self.parts {
+                let k = range.len();
+                stream
+                    .memcpy_dtoh(&s.slice(range), &mut out[at..at + k])
+                    .map_err(gpu_err)?;
+                at += k;
+            }
+            return Ok(out);
         }
         let mut staging = stream.alloc_zeros::<T>(self.len).map_err(gpu_err)?;
         let mut at = 0;
@@ -309,36 +305,35 @@ where
 
 impl CudaEnsemble {
     /// Copies rows `r` (of `width` values each) of a grain-major array to the host.
-    fn rows_dtoh<T: cudarc::driver::DeviceRepr + Default + Clone>(
+    fn rows_dtoh<T>(
         &self,
         s: &CudaSlice<T>,
         r: &std::ops::Range<usize>,
         width: usize,
-    ) -> Result<Vec<T>> {
-        if r.is_empty() {
-            return Ok(Vec::new());
-        }
-        self.stream
-            .clone_dtoh(&s.slice(width * r.start..width * r.end))
-            .map_err(gpu_err)
+    ) -> Result<Vec<T>>
+    where
+        T: cudarc::driver::DeviceRepr + cudarc::driver::ValidAsZeroBits + Default + Clone,
+    {
+        let mut g = Gather::default();
+        g.rows(s, r, width);
+        g.fetch(&self.stream, false)
     }
 
-    /// Copies grains `r` of the first `planes` planes of a plane-major array (entry
-    /// `k·n·width + i·width + c` for plane k, grain i) to the host, plane after plane: the
-    /// silo's part of the lists, histories and recorded forces, not the whole ensemble's.
-    fn planes_dtoh<T: cudarc::driver::DeviceRepr + Default + Clone>(
+    /// Copies grains `r` of the first `planes` planes of a plane-major array to the host, plane
+    /// after plane ([`Gather::planes`]).
+    fn planes_dtoh<T>(
         &self,
         s: &CudaSlice<T>,
         r: &std::ops::Range<usize>,
         planes: usize,
         width: usize,
-    ) -> Result<Vec<T>> {
-        let mut out = Vec::with_capacity(planes * r.len() * width);
-        for k in 0..planes {
-            let at = k * self.n;
-            out.extend(self.rows_dtoh(s, &(at + r.start..at + r.end), width)?);
-        }
-        Ok(out)
+    ) -> Result<Vec<T>>
+    where
+        T: cudarc::driver::DeviceRepr + cudarc::driver::ValidAsZeroBits + Default + Clone,
+    {
+        let mut g = Gather::default();
+        g.planes(s, r, planes, width, self.n);
+        g.fetch(&self.stream, false)
     }
 
     /// Downloads one silo's full state (only its grains are copied, and only the list slots
@@ -363,39 +358,34 @@ impl CudaEnsemble {
         let r = self.range(silo);
         let len = self.rows_dtoh(&self.len, &r, 1)?;
         let used = used_slots(&len);
-        if packed {
-            let (mut gf, mut gu) = (Gather::default(), Gather::default());
-            let at = [
-                gf.rows(self.current(), &r, 6),
-                gf.rows(&self.vel, &r, 3),
-                gf.rows(&self.acc, &r, 3),
-                gf.rows(&self.theta, &r, 1),
-                gf.rows(&self.mass, &r, 1),
-                gf.rows(&self.inertia, &r, 1),
-                gf.planes(&self.zeta, &r, used, 1, self.n),
-                gf.planes(&self.wall_zeta, &r, 3, 1, self.n),
-            ];
-            let ids_at = gu.planes(&self.ids, &r, used, 1, self.n);
-            let f = gf.fetch(&self.stream)?;
-            let u = gu.fetch(&self.stream)?;
-            let rows = Rows::of(at.map(|a| &f[a]), &len, &u[ids_at]);
-            return Ok(self.snapshot_of(silo, &rows));
-        }
-        let cur = self.rows_dtoh(self.current(), &r, 6)?;
-        let (vel, acc) = (
-            self.rows_dtoh(&self.vel, &r, 3)?,
-            self.rows_dtoh(&self.acc, &r, 3)?,
-        );
-        let theta = self.rows_dtoh(&self.theta, &r, 1)?;
-        let (mass, inertia) = (
-            self.rows_dtoh(&self.mass, &r, 1)?,
-            self.rows_dtoh(&self.inertia, &r, 1)?,
-        );
-        let ids = self.planes_dtoh(&self.ids, &r, used, 1)?;
-        let zeta = self.planes_dtoh(&self.zeta, &r, used, 1)?;
-        let wall = self.planes_dtoh(&self.wall_zeta, &r, 3, 1)?;
-        let f = [&cur, &vel, &acc, &theta, &mass, &inertia, &zeta, &wall].map(|v| v.as_slice());
-        Ok(self.snapshot_of(silo, &Rows::of(f, &len, &ids)))
+        let (mut gf, mut gu) = (Gather::default(), Gather::default());
+        let at = [
+            gf.rows(self.current(), &r, 6),
+            gf.rows(&self.vel, &r, 3),
+            gf.rows(&self.acc, &r, 3),
+            gf.rows(&self.theta, &r, 1),
+            gf.rows(&self.mass, &r, 1),
+            gf.rows(&self.inertia, &r, 1),
+            gf.planes(&self.zeta, &r, used, 1, self.n),
+            gf.planes(&self.wall_zeta, &r, 3, 1, self.n),
+        ];
+        let ids_at = gu.planes(&self.ids, &r, used, 1, self.n);
+        let f = gf.fetch(&self.stream, packed)?;
+        let u = gu.fetch(&self.stream, packed)?;
+        let [cur, vel, acc, theta, mass, inertia, zeta, wall] = at.map(|a| &f[a]);
+        let rows = Rows {
+            cur,
+            vel,
+            acc,
+            theta,
+            mass,
+            inertia,
+            len: &len,
+            ids: &u[ids_at],
+            zeta,
+            wall,
+        };
+        Ok(self.snapshot_of(silo, &rows))
     }
 
     /// A silo's snapshot from its copied rows.
