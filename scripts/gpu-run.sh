@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -74,6 +74,11 @@ one_build() {
 # (SILO_CUDA_DOWNLOAD=packed).
 packed_build() {
   printf '#!/bin/sh\nSILO_CUDA_DOWNLOAD=packed exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-packed; chmod +x ./.gpu/silo-packed
+}
+# order_build: .gpu/silo-order, the staged silo with the step kernels in schedule order
+# (SILO_CUDA_ORDER=1).
+order_build() {
+  printf '#!/bin/sh\nSILO_CUDA_ORDER=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-order; chmod +x ./.gpu/silo-order
 }
 # keep_build: .gpu/silo-keep, the staged silo with compaction off (SILO_CUDA_COMPACT=0).
 keep_build() {
@@ -619,6 +624,38 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27w)
+      # The eleventh session's schedule order (SILO_CUDA_ORDER=1: dem_step and dem_build take
+      # each block's grains from a tile of neighbouring cells, so partner rows come from the
+      # block's own L1): 0 against 1 alternated, best of 3, at 1 024 000 grains (16 tiled
+      # settled 64 000-grain columns), 256 000 (4), 64 000 (1) and the campaign's size (24 tiled
+      # 4 000-grain columns in one silo; 24 silos of them); the physics suite and silo_cuda's GPU
+      # tests with it forced on every system; then the campaign by this build and silo-order,
+      # every table compared. At most ISSUE27_SECONDS (default 560). Returned as $OUT/issue27w.tgz.
+      begin_part issue27w ${ISSUE27_SECONDS:-560}
+      if enough 120; then
+        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27w settle 64000"
+        for t in 16 4 1; do
+          [ -f "$w/state-64000.json" ] && enough 40 || continue
+          timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_ORDER=0,1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order x$t"
+        done
+        rm -f "$w/state-64000.json"
+      fi
+      settle_4000 issue27w
+      if [ -f "$w/state-4000.json" ] && enough 40; then
+        timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 5000 --tile 24 --relax 20000 --state "$w/state-4000.json" --ab SILO_CUDA_ORDER=0,1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order 4000x24 tiles"
+        ab_copies order-copies SILO_CUDA_ORDER=0,1 "24 5000"
+      fi
+      grep -hE "^ab .* round 3|tiled" "$w/order.log" | cut -c1-170
+      enough 200 && suites -order SILO_CUDA_ORDER=1
+      order_build
+      if enough 130; then
+        campaign_round camp "silo silo-order" $(bound 150)
+        [ -d "$w/camp/silo-order" ] && [ -d "$w/camp/silo" ] && same_tables "$w/camp/silo-order" "$w/camp/silo"
+      fi
+      grep -HE "ensemble of 45 on" "$w"/*campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-760; grep -hE "^campaign" "$w/campaign.log" 2>/dev/null
+      rm -rf "$w/camp"
+      tar czf "$out/issue27w.tgz" -C "$out" issue27w && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

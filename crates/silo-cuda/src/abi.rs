@@ -79,6 +79,10 @@ pub struct Variant {
     /// Whether the one-kernel-a-step kernels with several threads a grain issue every load that
     /// no other load decides at their top (SILO_CUDA_HOIST): fewer round trips to memory a step.
     pub hoist: bool,
+    /// Whether `dem_step` (and its lanes variants) and `dem_build` take their grains in the
+    /// ensemble's schedule order, a thread a grain of a tile of neighbouring cells, rather than
+    /// in index order (SILO_CUDA_ORDER): partner rows from the block's own L1.
+    pub order: bool,
 }
 
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
@@ -94,5 +98,6 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DGATHER_AHEAD={}", (v.gather == Gather::Ahead) as u32),
         format!("-DSTEP_PDL={}", v.pdl as u32),
         format!("-DSTEP_HOIST={}", v.hoist as u32),
+        format!("-DSTEP_ORDER={}", v.order as u32),
     ]
 }

@@ -552,5 +552,56 @@ mod tests {
                 "SILO_CUDA_HOIST changed {k}"
             );
         }
+        // SILO_CUDA_ORDER: dem_step, its lanes variants and dem_build (on the large systems'
+        // path: vector gathers, 80 registers) take their grain from the schedule order (their
+        // last parameter) and do the same arithmetic; without it they never read that
+        // parameter (the control), and no other kernel changes.
+        let large = |order| {
+            compile_ptx_with(
+                "compute_90",
+                Variant {
+                    maxreg: 80,
+                    gather: Gather::Vector,
+                    order,
+                    ..Variant::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("{e}"))
+        };
+        let (by_index, in_order) = (large(false), large(true));
+        for (k, order_param) in [
+            ("dem_step", 26),
+            ("dem_step_l2", 26),
+            ("dem_step_l4", 26),
+            ("dem_build", 18),
+        ] {
+            let (i, o) = (entry_of(&by_index, k), entry_of(&in_order, k));
+            assert!(
+                loads_through(&i, k, &[order_param]).is_empty(),
+                "{k} reads the schedule order without SILO_CUDA_ORDER"
+            );
+            assert!(
+                !loads_through(&o, k, &[order_param]).is_empty(),
+                "{k} does not read the schedule order under SILO_CUDA_ORDER"
+            );
+            assert_eq!(
+                flops(&o),
+                flops(&i),
+                "SILO_CUDA_ORDER changed {k}'s arithmetic"
+            );
+            assert!(!o.contains("fma.rn.f64"), "a multiply-add in {k} in order");
+        }
+        for k in [
+            "dem_step_fused",
+            "dem_step_fused_l4",
+            "dem_bin_due",
+            "dem_steps_coop",
+        ] {
+            assert_eq!(
+                body(&in_order, k),
+                body(&by_index, k),
+                "SILO_CUDA_ORDER changed {k}"
+            );
+        }
     }
 }

@@ -276,6 +276,30 @@ pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, Cud
     }
 }
 
+/// Smallest system (grains, all silos) whose `dem_step` and `dem_build` take their grains in
+/// schedule order (tiles of neighbouring cells, ensemble/order.rs) under SILO_CUDA_ORDER=auto:
+/// the large systems' path, where the partner gathers from L2 bound the step (Nsight at
+/// 1 024 000 grains: 815 B of L2 traffic a grain-step against 367 B from DRAM).
+pub(super) const ORDER_FROM: usize = LARGE_ABOVE + 1;
+
+/// The setting used where SILO_CUDA_ORDER is unset: index order, until schedule order has
+/// passed the GPU physics tests on a card and measured faster there.
+const ORDER_DEFAULT: Switch = Switch::Off;
+
+/// Reads SILO_CUDA_ORDER's value (None: unset): whether the step kernels take a grain a thread
+/// in index order or in the schedule order made at upload.
+pub(super) fn order_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(ORDER_DEFAULT),
+        Some("0") | Some("off") => Ok(Switch::Off),
+        Some("1") | Some("on") => Ok(Switch::On),
+        Some("auto") => Ok(Switch::From { from: ORDER_FROM }),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_ORDER={other}: use 0 (dem_step and dem_build take grain t in thread t), 1 (in schedule order: each block a tile of neighbouring grains) or auto (schedule order from {ORDER_FROM} grains)"
+        ))),
+    }
+}
+
 /// Streams an observation batch spreads its measurements' kernels over where
 /// SILO_CUDA_OBSERVE_STREAMS is unset. A campaign's field sample observes every point at once,
 /// and one silo's measurement kernels are small grids (a stress field of 20 cells across: one
@@ -536,6 +560,7 @@ pub(super) struct Tuning {
     pub(super) pdl: Switch,
     pub(super) hoist: Switch,
     pub(super) stride: Switch,
+    pub(super) order: Switch,
     pub(super) compact: Compaction,
     pub(super) observe_streams: usize,
     pub(super) packed_download: bool,
@@ -566,6 +591,7 @@ impl Tuning {
             pdl: pdl_setting(env("SILO_CUDA_PDL").as_deref())?,
             hoist: hoist_setting(env("SILO_CUDA_HOIST").as_deref())?,
             stride: stride_setting(env("SILO_CUDA_STRIDE").as_deref())?,
+            order: order_setting(env("SILO_CUDA_ORDER").as_deref())?,
             compact: compact_setting(env("SILO_CUDA_COMPACT").as_deref())?,
             observe_streams: observe_streams_setting(env("SILO_CUDA_OBSERVE_STREAMS").as_deref())?,
             packed_download: download_setting(env("SILO_CUDA_DOWNLOAD").as_deref())?,
@@ -579,6 +605,7 @@ impl Tuning {
             gather: self.gather.gather(grains),
             pdl: self.pdl.wanted(grains),
             hoist: self.hoist.wanted(grains),
+            order: self.order.wanted(grains),
         }
     }
 }
@@ -644,6 +671,16 @@ mod tests {
         assert!(stride_setting(Some("1")).unwrap().wanted(1));
         assert!(!stride_setting(Some("off")).unwrap().wanted(10_000_000));
         assert!(stride_setting(Some("x")).is_err());
+        assert_eq!(order_setting(None).unwrap(), ORDER_DEFAULT);
+        assert!(!order_setting(Some("0")).unwrap().wanted(10_000_000));
+        assert!(order_setting(Some(" on")).unwrap().wanted(1));
+        let auto = order_setting(Some("auto")).unwrap();
+        assert!(!auto.wanted(LARGE_ABOVE) && auto.wanted(ORDER_FROM));
+        let e = order_setting(Some("tiles")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_ORDER=tiles") && e.contains("use 0"),
+            "{e}"
+        );
         let e = hoist_setting(Some("2")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_HOIST=2") && e.contains("use 0"),

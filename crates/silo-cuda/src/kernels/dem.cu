@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST) || !defined(STEP_ORDER)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -48,6 +48,19 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 #define RS __restrict__
 #else
 #define RS
+#endif
+
+// STEP_ORDER (SILO_CUDA_ORDER, -D from the Rust side): the thread -> grain map of dem_step (and
+// its lanes variants) and dem_build. 0: thread t steps grain t. 1: thread t steps grain
+// order[t], a permutation the host makes at upload (ensemble/order.rs: each silo's grains in
+// tiles of neighbouring cells, about a block's worth each), so that a block's grains are
+// neighbours of each other and their partner rows come from its own multiprocessor's L1 rather
+// than from L2. Which thread does a grain's work changes, never the work: the same bits (the
+// lists are sorted by index whatever order the cells were filled in).
+#if STEP_ORDER
+#define GRAIN_OF(t) ((int)order[(t)])
+#else
+#define GRAIN_OF(t) (t)
 #endif
 
 // Error records: ERR_KINDS words a silo (silo s's at ERR_KINDS * s.index), one a kind of error.
@@ -675,13 +688,15 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
                                            const unsigned* RS ids, const unsigned* RS len, double* RS zeta,
                                            double* RS wall_zeta, int* RS cell_count_out, int* RS cell_items_out,
                                            int* RS rebuild_flag, ErrorWord* RS errors, int record, int bin,
-                                           double* RS slot_force, double* RS wall_force) {
+                                           double* RS slot_force, double* RS wall_force,
+                                           const unsigned* RS order) {
     pdl_enter();
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
-    const int i = t / LANES, lane = t % LANES;
+    const int g = t / LANES, lane = t % LANES;
     // Whole groups leave together (blockDim is a multiple of 32, so a group never straddles a
     // warp), so the shuffles' groups are always complete.
-    if (i >= n) return;
+    if (g >= n) return;
+    const int i = GRAIN_OF(g);
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
     const unsigned gmask = group_mask<LANES>();
@@ -698,10 +713,10 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
         double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, const double* RS ref_pos,   \
         const unsigned* RS ids, const unsigned* RS len, double* RS zeta, double* RS wall_zeta,                 \
         int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors,            \
-        int record, int bin, double* RS slot_force, double* RS wall_force) {                                   \
+        int record, int bin, double* RS slot_force, double* RS wall_force, const unsigned* RS order) {         \
         step_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta,      \
                           inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out,           \
-                          cell_items_out, rebuild_flag, errors, record, bin, slot_force, wall_force);          \
+                          cell_items_out, rebuild_flag, errors, record, bin, slot_force, wall_force, order);   \
     }
 
 // One step for every grain; `step` = counter + k + 1 is the step being completed. bin = 0
@@ -720,10 +735,12 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
                                     const double* RS ref_pos, const unsigned* RS ids, const unsigned* RS len,
                                     double* RS zeta, double* RS wall_zeta, int* RS cell_count_out,
                                     int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record,
-                                    int bin, double* RS slot_force, double* RS wall_force) {
+                                    int bin, double* RS slot_force, double* RS wall_force,
+                                    const unsigned* RS order) {
     pdl_enter();
-    int i = blockIdx.x * blockDim.x + threadIdx.x;
-    if (i >= n) return;
+    const int t = blockIdx.x * blockDim.x + threadIdx.x;
+    if (t >= n) return;
+    const int i = GRAIN_OF(t);
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
     long long step = *counter + k_in_batch + 1;
@@ -847,14 +864,15 @@ extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, cons
                                      const double* RS pred, const int* RS cell_count, const int* RS cell_items,
                                      int* RS other_cell_count, int total_cells, const int* RS flag,
                                      int* RS other_flag, unsigned* RS ids, unsigned* RS len, double* RS zeta,
-                                     double* RS ref_pos, ErrorWord* RS errors) {
+                                     double* RS ref_pos, ErrorWord* RS errors, const unsigned* RS order) {
     pdl_enter();
     const int t = blockIdx.x * blockDim.x + threadIdx.x, stride = gridDim.x * blockDim.x;
     for (int c = t; c < total_cells; c += stride) other_cell_count[c] = 0;
     if (t == 0) *other_flag = 0;
     if (*flag == 0) return;
     const long long step = *counter + k_in_batch + 1;
-    for (int i = t; i < n; i += stride) {
+    for (int u = t; u < n; u += stride) {
+        const int i = GRAIN_OF(u);
         const Silo s = silos[silo_of[i]];
         if (!s.active) continue;
         build_grain<false>(s, n, i, step, dt, pred, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
