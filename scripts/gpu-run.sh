@@ -75,10 +75,10 @@ one_build() {
 packed_build() {
   printf '#!/bin/sh\nSILO_CUDA_DOWNLOAD=packed exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-packed; chmod +x ./.gpu/silo-packed
 }
-# order_build: .gpu/silo-order, the staged silo with the step kernels in schedule order
-# (SILO_CUDA_ORDER=1).
+# order_build: .gpu/silo-order, the staged silo with the step kernels in schedule order and
+# dem_step's prefetches (SILO_CUDA_ORDER=1 SILO_CUDA_PREFETCH=1).
 order_build() {
-  printf '#!/bin/sh\nSILO_CUDA_ORDER=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-order; chmod +x ./.gpu/silo-order
+  printf '#!/bin/sh\nSILO_CUDA_ORDER=1 SILO_CUDA_PREFETCH=1 exec "$(dirname "$0")/silo" "$@"\n' > ./.gpu/silo-order; chmod +x ./.gpu/silo-order
 }
 # keep_build: .gpu/silo-keep, the staged silo with compaction off (SILO_CUDA_COMPACT=0).
 keep_build() {
@@ -627,27 +627,29 @@ for what in "$@"; do
     issue27w)
       # The eleventh session's schedule order (SILO_CUDA_ORDER=1: dem_step and dem_build take
       # each block's grains from a tile of neighbouring cells, so partner rows come from the
-      # block's own L1): 0 against 1 alternated, best of 3, at 1 024 000 grains (16 tiled
-      # settled 64 000-grain columns), 256 000 (4), 64 000 (1) and the campaign's size (24 tiled
-      # 4 000-grain columns in one silo; 24 silos of them); the physics suite and silo_cuda's GPU
-      # tests with it forced on every system; then the campaign by this build and silo-order,
-      # every table compared. At most ISSUE27_SECONDS (default 560). Returned as $OUT/issue27w.tgz.
+      # block's own L1) and dem_step's prefetches (SILO_CUDA_PREFETCH=1: its first list slots into
+      # L1, its own state into L2): the four combinations alternated, best of 3, at 1 024 000
+      # grains (16 tiled settled 64 000-grain columns), 256 000 (4), 64 000 (1) and the
+      # campaign's size (24 tiled 4 000-grain columns in one silo; 24 silos of them); the physics
+      # suite and silo_cuda's GPU tests with both forced on every system; then the campaign by
+      # this build and silo-order (both on), every table compared. At most ISSUE27_SECONDS
+      # (default 560). Returned as $OUT/issue27w.tgz.
       begin_part issue27w ${ISSUE27_SECONDS:-560}
       if enough 120; then
         timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27w settle 64000"
         for t in 16 4 1; do
           [ -f "$w/state-64000.json" ] && enough 40 || continue
-          timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_ORDER=0,1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order x$t"
+          timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_ORDER+SILO_CUDA_PREFETCH=0+0,1+0,0+1,1+1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order x$t"
         done
         rm -f "$w/state-64000.json"
       fi
       settle_4000 issue27w
       if [ -f "$w/state-4000.json" ] && enough 40; then
-        timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 5000 --tile 24 --relax 20000 --state "$w/state-4000.json" --ab SILO_CUDA_ORDER=0,1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order 4000x24 tiles"
-        ab_copies order-copies SILO_CUDA_ORDER=0,1 "24 5000"
+        timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 5000 --tile 24 --relax 20000 --state "$w/state-4000.json" --ab SILO_CUDA_ORDER+SILO_CUDA_PREFETCH=0+0,1+0,0+1,1+1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order 4000x24 tiles"
+        ab_copies order-copies SILO_CUDA_ORDER+SILO_CUDA_PREFETCH=0+0,1+0,0+1,1+1 "24 5000"
       fi
       grep -hE "^ab .* round 3|tiled" "$w/order.log" | cut -c1-170
-      enough 200 && suites -order SILO_CUDA_ORDER=1
+      enough 200 && suites -order SILO_CUDA_ORDER=1 SILO_CUDA_PREFETCH=1
       order_build
       if enough 130; then
         campaign_round camp "silo silo-order" $(bound 150)

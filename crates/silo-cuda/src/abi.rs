@@ -83,6 +83,9 @@ pub struct Variant {
     /// ensemble's schedule order, a thread a grain of a tile of neighbouring cells, rather than
     /// in index order (SILO_CUDA_ORDER): partner rows from the block's own L1.
     pub order: bool,
+    /// Whether `dem_step` asks at its top for the lines of its first list slots (into L1) and
+    /// of its own state (into L2) that it reads later (SILO_CUDA_PREFETCH).
+    pub prefetch: bool,
 }
 
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
@@ -99,5 +102,6 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DSTEP_PDL={}", v.pdl as u32),
         format!("-DSTEP_HOIST={}", v.hoist as u32),
         format!("-DSTEP_ORDER={}", v.order as u32),
+        format!("-DSTEP_PREFETCH={}", v.prefetch as u32),
     ]
 }

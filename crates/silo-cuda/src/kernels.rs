@@ -603,5 +603,46 @@ mod tests {
                 "SILO_CUDA_ORDER changed {k}"
             );
         }
+        // SILO_CUDA_PREFETCH: dem_step (large path) prefetches its first five list slots' ids and
+        // ζ into L1 and six lines of its own state into L2, with the same arithmetic; no kernel
+        // prefetches without it, and no other kernel changes.
+        assert!(
+            !ptx.contains("prefetch.global"),
+            "a prefetch without SILO_CUDA_PREFETCH"
+        );
+        let prefetched = compile_ptx_with(
+            "compute_90",
+            Variant {
+                maxreg: 80,
+                gather: Gather::Vector,
+                prefetch: true,
+                ..Variant::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let (p, i) = (
+            entry_of(&prefetched, "dem_step"),
+            entry_of(&by_index, "dem_step"),
+        );
+        assert_eq!(
+            (
+                p.matches("prefetch.global.L1").count(),
+                p.matches("prefetch.global.L2").count()
+            ),
+            (10, 6),
+            "dem_step's prefetches"
+        );
+        assert_eq!(
+            flops(&p),
+            flops(&i),
+            "SILO_CUDA_PREFETCH changed dem_step's arithmetic"
+        );
+        for k in ["dem_step_l4", "dem_step_fused", "dem_build", "dem_bin_due"] {
+            assert_eq!(
+                body(&prefetched, k),
+                body(&by_index, k),
+                "SILO_CUDA_PREFETCH changed {k}"
+            );
+        }
     }
 }

@@ -300,6 +300,24 @@ pub(super) fn order_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
     }
 }
 
+/// The setting used where SILO_CUDA_PREFETCH is unset: no prefetches, until they have passed the
+/// GPU physics tests on a card and measured faster there.
+const PREFETCH_DEFAULT: Switch = Switch::Off;
+
+/// Reads SILO_CUDA_PREFETCH's value (None: unset): whether `dem_step` prefetches its first list
+/// slots and its own state at its top; auto: on the large systems' path (from [`ORDER_FROM`]).
+pub(super) fn prefetch_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(PREFETCH_DEFAULT),
+        Some("0") | Some("off") => Ok(Switch::Off),
+        Some("1") | Some("on") => Ok(Switch::On),
+        Some("auto") => Ok(Switch::From { from: ORDER_FROM }),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_PREFETCH={other}: use 0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top) or auto (from {ORDER_FROM} grains)"
+        ))),
+    }
+}
+
 /// Streams an observation batch spreads its measurements' kernels over where
 /// SILO_CUDA_OBSERVE_STREAMS is unset. A campaign's field sample observes every point at once,
 /// and one silo's measurement kernels are small grids (a stress field of 20 cells across: one
@@ -561,6 +579,7 @@ pub(super) struct Tuning {
     pub(super) hoist: Switch,
     pub(super) stride: Switch,
     pub(super) order: Switch,
+    pub(super) prefetch: Switch,
     pub(super) compact: Compaction,
     pub(super) observe_streams: usize,
     pub(super) packed_download: bool,
@@ -592,6 +611,7 @@ impl Tuning {
             hoist: hoist_setting(env("SILO_CUDA_HOIST").as_deref())?,
             stride: stride_setting(env("SILO_CUDA_STRIDE").as_deref())?,
             order: order_setting(env("SILO_CUDA_ORDER").as_deref())?,
+            prefetch: prefetch_setting(env("SILO_CUDA_PREFETCH").as_deref())?,
             compact: compact_setting(env("SILO_CUDA_COMPACT").as_deref())?,
             observe_streams: observe_streams_setting(env("SILO_CUDA_OBSERVE_STREAMS").as_deref())?,
             packed_download: download_setting(env("SILO_CUDA_DOWNLOAD").as_deref())?,
@@ -606,6 +626,7 @@ impl Tuning {
             pdl: self.pdl.wanted(grains),
             hoist: self.hoist.wanted(grains),
             order: self.order.wanted(grains),
+            prefetch: self.prefetch.wanted(grains),
         }
     }
 }
@@ -676,6 +697,11 @@ mod tests {
         assert!(order_setting(Some(" on")).unwrap().wanted(1));
         let auto = order_setting(Some("auto")).unwrap();
         assert!(!auto.wanted(LARGE_ABOVE) && auto.wanted(ORDER_FROM));
+        assert_eq!(prefetch_setting(None).unwrap(), PREFETCH_DEFAULT);
+        assert!(prefetch_setting(Some("1")).unwrap().wanted(1));
+        let auto = prefetch_setting(Some("auto")).unwrap();
+        assert!(!auto.wanted(LARGE_ABOVE) && auto.wanted(ORDER_FROM));
+        assert!(prefetch_setting(Some("L1")).is_err());
         let e = order_setting(Some("tiles")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_ORDER=tiles") && e.contains("use 0"),

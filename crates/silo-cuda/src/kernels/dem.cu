@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST) || !defined(STEP_ORDER)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST) || !defined(STEP_ORDER) || !defined(STEP_PREFETCH)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -62,6 +62,24 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 #else
 #define GRAIN_OF(t) (t)
 #endif
+
+// STEP_PREFETCH (SILO_CUDA_PREFETCH, -D from the Rust side): dem_step, at its top, asks for the
+// lines it will read later without waiting for them: its first PREFETCH_SLOTS list slots' ids
+// and ζ into L1 (slot-major, a line a slot a warp; each slot's id is the first of the slot's two
+// dependent loads), and its own velocity, acceleration, θ, 1/m, 1/I and reference position into
+// L2 (read after the force loop). A prefetch holds no register and changes no value: the same
+// bits, only where the later loads find their lines.
+#define PREFETCH_SLOTS 5
+__device__ __forceinline__ void prefetch_l1(const void* p) {
+#if defined(__CUDA_ARCH__)
+    asm volatile("prefetch.global.L1 [%0];" ::"l"(p));
+#endif
+}
+__device__ __forceinline__ void prefetch_l2(const void* p) {
+#if defined(__CUDA_ARCH__)
+    asm volatile("prefetch.global.L2 [%0];" ::"l"(p));
+#endif
+}
 
 // Error records: ERR_KINDS words a silo (silo s's at ERR_KINDS * s.index), one a kind of error.
 // Each holds, of the errors of its kind in its silo, the earliest step and at that step the
@@ -741,6 +759,18 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
     if (t >= n) return;
     const int i = GRAIN_OF(t);
+#if STEP_PREFETCH
+    for (int k = 0; k < PREFETCH_SLOTS; ++k) {
+        prefetch_l1(ids + (size_t)k * n + i);
+        prefetch_l1(zeta + (size_t)k * n + i);
+    }
+    prefetch_l2(vel + 3 * (size_t)i);
+    prefetch_l2(acc + 3 * (size_t)i);
+    prefetch_l2(theta + i);
+    prefetch_l2(inv_mass + i);
+    prefetch_l2(inv_inertia + i);
+    prefetch_l2(ref_pos + 2 * (size_t)i);
+#endif
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
     long long step = *counter + k_in_batch + 1;
