@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -624,7 +624,28 @@ for what in "$@"; do
       fi
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
+    issue27x)
+      # After issue27w (SILO_CUDA_ORDER slower everywhere, removed; SILO_CUDA_PREFETCH=1 1.11x at
+      # 1 024 000 grains, now auto from 256 000): levels 0, 1 and 2 (2: the first slots' partner
+      # rows prefetched too) alternated, best of 3, at 1 024 000, 512 000 and 256 000 grains
+      # (tiled settled 64 000-grain columns); the physics suite and silo_cuda's GPU tests with
+      # level 2 forced on every system. At most ISSUE27_SECONDS (default 400). Returned as
+      # $OUT/issue27x.tgz.
+      begin_part issue27x ${ISSUE27_SECONDS:-400}
+      if enough 120; then
+        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27x settle 64000"
+        for t in 16 8 4; do
+          [ -f "$w/state-64000.json" ] && enough 40 || continue
+          timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_PREFETCH=0,1,2 >> "$w/prefetch.json" 2>> "$w/prefetch.log"; check "issue27x prefetch x$t"
+        done
+        rm -f "$w/state-64000.json"
+      fi
+      grep -hE "^ab .* round 3|tiled" "$w/prefetch.log" | cut -c1-170
+      enough 150 && suites -prefetch2 SILO_CUDA_PREFETCH=2
+      tar czf "$out/issue27x.tgz" -C "$out" issue27x && rm -rf "$w" ;;
     issue27w)
+      # (Run once, on the build of commit 62b0d81 or so; SILO_CUDA_ORDER has since been removed,
+      # so on a later build its combinations time PREFETCH alone.)
       # The eleventh session's schedule order (SILO_CUDA_ORDER=1: dem_step and dem_build take
       # each block's grains from a tile of neighbouring cells, so partner rows come from the
       # block's own L1) and dem_step's prefetches (SILO_CUDA_PREFETCH=1: its first list slots into

@@ -552,97 +552,65 @@ mod tests {
                 "SILO_CUDA_HOIST changed {k}"
             );
         }
-        // SILO_CUDA_ORDER: dem_step, its lanes variants and dem_build (on the large systems'
-        // path: vector gathers, 80 registers) take their grain from the schedule order (their
-        // last parameter) and do the same arithmetic; without it they never read that
-        // parameter (the control), and no other kernel changes.
-        let large = |order| {
-            compile_ptx_with(
-                "compute_90",
-                Variant {
-                    maxreg: 80,
-                    gather: Gather::Vector,
-                    order,
-                    ..Variant::default()
-                },
-            )
-            .unwrap_or_else(|e| panic!("{e}"))
-        };
-        let (by_index, in_order) = (large(false), large(true));
-        for (k, order_param) in [
-            ("dem_step", 26),
-            ("dem_step_l2", 26),
-            ("dem_step_l4", 26),
-            ("dem_build", 18),
-        ] {
-            let (i, o) = (entry_of(&by_index, k), entry_of(&in_order, k));
-            assert!(
-                loads_through(&i, k, &[order_param]).is_empty(),
-                "{k} reads the schedule order without SILO_CUDA_ORDER"
-            );
-            assert!(
-                !loads_through(&o, k, &[order_param]).is_empty(),
-                "{k} does not read the schedule order under SILO_CUDA_ORDER"
-            );
-            assert_eq!(
-                flops(&o),
-                flops(&i),
-                "SILO_CUDA_ORDER changed {k}'s arithmetic"
-            );
-            assert!(!o.contains("fma.rn.f64"), "a multiply-add in {k} in order");
-        }
-        for k in [
-            "dem_step_fused",
-            "dem_step_fused_l4",
-            "dem_bin_due",
-            "dem_steps_coop",
-        ] {
-            assert_eq!(
-                body(&in_order, k),
-                body(&by_index, k),
-                "SILO_CUDA_ORDER changed {k}"
-            );
-        }
-        // SILO_CUDA_PREFETCH: dem_step (large path) prefetches its first five list slots' ids and
-        // ζ into L1 and six lines of its own state into L2, with the same arithmetic; no kernel
+        // SILO_CUDA_PREFETCH: dem_step (on the large systems' path: vector gathers, 80 registers)
+        // prefetches its first five list slots' ids and ζ into L1 and six lines of its own state
+        // into L2 (level 1), and at level 2 also two lines of each of those slots' partner rows
+        // (ten prefetches more, in the list's loop), with the same arithmetic; no kernel
         // prefetches without it, and no other kernel changes.
         assert!(
             !ptx.contains("prefetch.global"),
             "a prefetch without SILO_CUDA_PREFETCH"
         );
-        let prefetched = compile_ptx_with(
-            "compute_90",
-            Variant {
-                maxreg: 80,
-                gather: Gather::Vector,
-                prefetch: true,
-                ..Variant::default()
-            },
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
-        let (p, i) = (
-            entry_of(&prefetched, "dem_step"),
-            entry_of(&by_index, "dem_step"),
+        let large = |prefetch| {
+            compile_ptx_with(
+                "compute_90",
+                Variant {
+                    maxreg: 80,
+                    gather: Gather::Vector,
+                    prefetch,
+                    ..Variant::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("{e}"))
+        };
+        let none = large(0);
+        let step0 = entry_of(&none, "dem_step");
+        assert!(
+            !step0.contains("prefetch.global"),
+            "dem_step prefetches at level 0"
         );
-        assert_eq!(
-            (
+        for (level, l1) in [(1u8, 10usize), (2, 12)] {
+            let ptx = large(level);
+            let p = entry_of(&ptx, "dem_step");
+            let counts = (
                 p.matches("prefetch.global.L1").count(),
-                p.matches("prefetch.global.L2").count()
-            ),
-            (10, 6),
-            "dem_step's prefetches"
-        );
-        assert_eq!(
-            flops(&p),
-            flops(&i),
-            "SILO_CUDA_PREFETCH changed dem_step's arithmetic"
-        );
-        for k in ["dem_step_l4", "dem_step_fused", "dem_build", "dem_bin_due"] {
-            assert_eq!(
-                body(&prefetched, k),
-                body(&by_index, k),
-                "SILO_CUDA_PREFETCH changed {k}"
+                p.matches("prefetch.global.L2").count(),
             );
+            // level 2's rows are prefetched in a loop over the slots (two a slot in its body)
+            assert!(
+                counts.0 >= l1 && counts.1 == 6,
+                "dem_step's prefetches at level {level}: {counts:?}"
+            );
+            if level == 2 {
+                let rows = loads_through(&p, "dem_step", &[14]);
+                assert!(rows.len() >= 2, "level 2 reads no ids at its top: {rows:?}");
+            }
+            assert_eq!(
+                flops(&p),
+                flops(&step0),
+                "SILO_CUDA_PREFETCH={level} changed dem_step's arithmetic"
+            );
+            assert!(
+                !p.contains("fma.rn.f64"),
+                "a multiply-add in dem_step prefetching"
+            );
+            for k in ["dem_step_l4", "dem_step_fused", "dem_build", "dem_bin_due"] {
+                assert_eq!(
+                    body(&ptx, k),
+                    body(&none, k),
+                    "SILO_CUDA_PREFETCH={level} changed {k}"
+                );
+            }
         }
     }
 }

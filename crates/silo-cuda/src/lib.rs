@@ -47,7 +47,7 @@ impl From<CudaError> for silo_dem::DemError {
 /// ensembles to a card (`silo run` groups no more grains than fit 80 % of a card's free
 /// memory): the per-grain arrays ([`ENSEMBLE_ARRAY_BYTES_PER_GRAIN`]), the cell grids
 /// ([`ENSEMBLE_GRID_BYTES_PER_GRAIN`]) and one observation's buffers
-/// ([`ENSEMBLE_OBSERVE_BYTES_PER_GRAIN`]): 668 + 324 + 124 = 1 116 B with 12 list slots and 8
+/// ([`ENSEMBLE_OBSERVE_BYTES_PER_GRAIN`]): 664 + 324 + 124 = 1 112 B with 12 list slots and 8
 /// grains a cell. The GPU test `an_ensemble_takes_no_more_memory_than_its_estimate` checks the
 /// first two against what an ensemble allocates ([`CudaEnsemble::device_bytes`]).
 pub const ENSEMBLE_BYTES_PER_GRAIN: usize = ENSEMBLE_ARRAY_BYTES_PER_GRAIN
@@ -56,10 +56,10 @@ pub const ENSEMBLE_BYTES_PER_GRAIN: usize = ENSEMBLE_ARRAY_BYTES_PER_GRAIN
 
 /// The per-grain arrays of a CUDA ensemble [bytes]: 40 + 3 × SLOTS doubles (two predictors,
 /// scratch, velocities, accelerations, θ, masses, inertias and their inverses, reference
-/// positions, wall ζ, wall forces; ζ and the two slot forces of each list slot) and 3 + SLOTS
-/// 32-bit words (silo, list length, schedule order, partner ids).
+/// positions, wall ζ, wall forces; ζ and the two slot forces of each list slot) and 2 + SLOTS
+/// 32-bit words (silo, list length, partner ids).
 pub const ENSEMBLE_ARRAY_BYTES_PER_GRAIN: usize =
-    (40 + 3 * silo_dem::neighbor::SLOTS) * 8 + (3 + silo_dem::neighbor::SLOTS) * 4;
+    (40 + 3 * silo_dem::neighbor::SLOTS) * 8 + (2 + silo_dem::neighbor::SLOTS) * 4;
 
 /// The three cell grids (a count and CELL_CAP items a cell, 32-bit) at up to three cells a
 /// grain [bytes]: a silo's grid spans its grains' heights at upload plus twelve rows of margin,
@@ -119,11 +119,11 @@ mod tests {
     use super::*;
 
     /// The figures docs/outputs.md and the constants' comments quote (12 list slots, 8 grains a
-    /// cell): 668 B of per-grain arrays, 1 116 B in all.
+    /// cell): 664 B of per-grain arrays, 1 112 B in all.
     #[test]
     fn the_memory_estimate_is_the_documented_sum() {
         assert_eq!((silo_dem::neighbor::SLOTS, abi::CELL_CAP), (12, 8));
-        assert_eq!(ENSEMBLE_ARRAY_BYTES_PER_GRAIN, 668);
-        assert_eq!(ENSEMBLE_BYTES_PER_GRAIN, 1_116);
+        assert_eq!(ENSEMBLE_ARRAY_BYTES_PER_GRAIN, 664);
+        assert_eq!(ENSEMBLE_BYTES_PER_GRAIN, 1_112);
     }
 }

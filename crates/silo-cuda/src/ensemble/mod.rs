@@ -105,9 +105,6 @@ pub struct CudaEnsemble {
     mass: CudaSlice<f64>,
     inertia: CudaSlice<f64>,
     ref_pos: CudaSlice<f64>,
-    /// The schedule order (order.rs): the grain each thread of dem_step and dem_build takes,
-    /// where the kernels were compiled to read it (`variant.order`); else one unread word.
-    order: CudaSlice<u32>,
     ids: CudaSlice<u32>,
     len: CudaSlice<u32>,
     zeta: CudaSlice<f64>,
@@ -239,7 +236,6 @@ impl CudaEnsemble {
             mass,
             inertia,
             ref_pos,
-            order,
             ids,
             len,
             zeta,
@@ -285,7 +281,6 @@ impl CudaEnsemble {
             mass.num_bytes(),
             inertia.num_bytes(),
             ref_pos.num_bytes(),
-            order.num_bytes(),
             ids.num_bytes(),
             len.num_bytes(),
             zeta.num_bytes(),
@@ -437,7 +432,6 @@ impl CudaEnsemble {
 mod backend;
 mod compact;
 mod observe;
-mod order;
 mod settings;
 mod step;
 mod upload;

@@ -276,44 +276,61 @@ pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, Cud
     }
 }
 
-/// Smallest system (grains, all silos) whose `dem_step` and `dem_build` take their grains in
-/// schedule order (tiles of neighbouring cells, ensemble/order.rs) under SILO_CUDA_ORDER=auto:
-/// the large systems' path, where the partner gathers from L2 bound the step (Nsight at
-/// 1 024 000 grains: 815 B of L2 traffic a grain-step against 367 B from DRAM).
-pub(super) const ORDER_FROM: usize = LARGE_ABOVE + 1;
+/// Smallest system (grains, all silos) whose `dem_step` prefetches (level 1) under
+/// SILO_CUDA_PREFETCH=auto, the default. On an NVIDIA H200, 2026-12-25, tiled settled 64 000-grain
+/// columns (24 tiled 4 000-grain columns for 96 000; 24 silos of 4 000), best of three
+/// alternated, spreads ≤ 0.1 %, kinetic energies equal to the last digit in every pair
+/// (docs/performance.md, "eleventh session"): 1 024 000 grains 143.65 µs a step against 160.21
+/// (1.115×), 512 000 78.55 against 84.07 (1.070×), 256 000 44.77 against 45.87 (1.025×), but
+/// 128 000 26.40 against 24.66 (0.934×), 96 000 15.89 against 14.91 (0.94×), 24 × 4 000 17.19
+/// against 15.73 (0.92×), 64 000 12.50 against 12.12 (0.97×). The physics suite and silo_cuda's
+/// GPU tests passed with it forced on every system (24/24, 16/16, H200, 2026-12-25).
+pub(super) const PREFETCH_FROM: usize = 256_000;
 
-/// The setting used where SILO_CUDA_ORDER is unset: index order, until schedule order has
-/// passed the GPU physics tests on a card and measured faster there.
-const ORDER_DEFAULT: Switch = Switch::Off;
+/// SILO_CUDA_PREFETCH, read: on which systems `dem_step` prefetches, and what (the level:
+/// 1 its first list slots and its own state, 2 also the partner rows of those slots).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct PrefetchSetting {
+    pub(super) when: Switch,
+    pub(super) level: u8,
+}
 
-/// Reads SILO_CUDA_ORDER's value (None: unset): whether the step kernels take a grain a thread
-/// in index order or in the schedule order made at upload.
-pub(super) fn order_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(ORDER_DEFAULT),
-        Some("0") | Some("off") => Ok(Switch::Off),
-        Some("1") | Some("on") => Ok(Switch::On),
-        Some("auto") => Ok(Switch::From { from: ORDER_FROM }),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_ORDER={other}: use 0 (dem_step and dem_build take grain t in thread t), 1 (in schedule order: each block a tile of neighbouring grains) or auto (schedule order from {ORDER_FROM} grains)"
-        ))),
+impl PrefetchSetting {
+    /// The level compiled for a system of `grains` (0: no prefetch).
+    pub(super) fn level(&self, grains: usize) -> u8 {
+        if self.when.wanted(grains) {
+            self.level
+        } else {
+            0
+        }
     }
 }
 
-/// The setting used where SILO_CUDA_PREFETCH is unset: no prefetches, until they have passed the
-/// GPU physics tests on a card and measured faster there.
-const PREFETCH_DEFAULT: Switch = Switch::Off;
+/// The setting used where SILO_CUDA_PREFETCH is unset: auto.
+const PREFETCH_DEFAULT: PrefetchSetting = PrefetchSetting {
+    when: Switch::From {
+        from: PREFETCH_FROM,
+    },
+    level: 1,
+};
 
-/// Reads SILO_CUDA_PREFETCH's value (None: unset): whether `dem_step` prefetches its first list
-/// slots and its own state at its top; auto: on the large systems' path (from [`ORDER_FROM`]).
-pub(super) fn prefetch_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+/// Reads SILO_CUDA_PREFETCH's value (None: unset): 0, 1, 2 or auto (1 from [`PREFETCH_FROM`]
+/// grains).
+pub(super) fn prefetch_setting(v: Option<&str>) -> std::result::Result<PrefetchSetting, CudaError> {
+    let on = |level| PrefetchSetting {
+        when: Switch::On,
+        level,
+    };
     match v.map(str::trim) {
-        None | Some("") => Ok(PREFETCH_DEFAULT),
-        Some("0") | Some("off") => Ok(Switch::Off),
-        Some("1") | Some("on") => Ok(Switch::On),
-        Some("auto") => Ok(Switch::From { from: ORDER_FROM }),
+        None | Some("") | Some("auto") => Ok(PREFETCH_DEFAULT),
+        Some("0") | Some("off") => Ok(PrefetchSetting {
+            when: Switch::Off,
+            level: 0,
+        }),
+        Some("1") | Some("on") => Ok(on(1)),
+        Some("2") => Ok(on(2)),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PREFETCH={other}: use 0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top) or auto (from {ORDER_FROM} grains)"
+            "SILO_CUDA_PREFETCH={other}: use 0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top), 2 (and the partner rows of those slots) or auto (1 from {PREFETCH_FROM} grains)"
         ))),
     }
 }
@@ -578,8 +595,7 @@ pub(super) struct Tuning {
     pub(super) pdl: Switch,
     pub(super) hoist: Switch,
     pub(super) stride: Switch,
-    pub(super) order: Switch,
-    pub(super) prefetch: Switch,
+    pub(super) prefetch: PrefetchSetting,
     pub(super) compact: Compaction,
     pub(super) observe_streams: usize,
     pub(super) packed_download: bool,
@@ -610,7 +626,6 @@ impl Tuning {
             pdl: pdl_setting(env("SILO_CUDA_PDL").as_deref())?,
             hoist: hoist_setting(env("SILO_CUDA_HOIST").as_deref())?,
             stride: stride_setting(env("SILO_CUDA_STRIDE").as_deref())?,
-            order: order_setting(env("SILO_CUDA_ORDER").as_deref())?,
             prefetch: prefetch_setting(env("SILO_CUDA_PREFETCH").as_deref())?,
             compact: compact_setting(env("SILO_CUDA_COMPACT").as_deref())?,
             observe_streams: observe_streams_setting(env("SILO_CUDA_OBSERVE_STREAMS").as_deref())?,
@@ -625,8 +640,7 @@ impl Tuning {
             gather: self.gather.gather(grains),
             pdl: self.pdl.wanted(grains),
             hoist: self.hoist.wanted(grains),
-            order: self.order.wanted(grains),
-            prefetch: self.prefetch.wanted(grains),
+            prefetch: self.prefetch.level(grains),
         }
     }
 }
@@ -692,19 +706,15 @@ mod tests {
         assert!(stride_setting(Some("1")).unwrap().wanted(1));
         assert!(!stride_setting(Some("off")).unwrap().wanted(10_000_000));
         assert!(stride_setting(Some("x")).is_err());
-        assert_eq!(order_setting(None).unwrap(), ORDER_DEFAULT);
-        assert!(!order_setting(Some("0")).unwrap().wanted(10_000_000));
-        assert!(order_setting(Some(" on")).unwrap().wanted(1));
-        let auto = order_setting(Some("auto")).unwrap();
-        assert!(!auto.wanted(LARGE_ABOVE) && auto.wanted(ORDER_FROM));
-        assert_eq!(prefetch_setting(None).unwrap(), PREFETCH_DEFAULT);
-        assert!(prefetch_setting(Some("1")).unwrap().wanted(1));
-        let auto = prefetch_setting(Some("auto")).unwrap();
-        assert!(!auto.wanted(LARGE_ABOVE) && auto.wanted(ORDER_FROM));
-        assert!(prefetch_setting(Some("L1")).is_err());
-        let e = order_setting(Some("tiles")).unwrap_err().to_string();
+        let auto = prefetch_setting(None).unwrap();
+        assert_eq!(auto, prefetch_setting(Some("auto")).unwrap());
+        assert_eq!((auto.level(128_000), auto.level(PREFETCH_FROM)), (0, 1));
+        assert_eq!(prefetch_setting(Some("0")).unwrap().level(10_000_000), 0);
+        assert_eq!(prefetch_setting(Some(" 1")).unwrap().level(1), 1);
+        assert_eq!(prefetch_setting(Some("2")).unwrap().level(1), 2);
+        let e = prefetch_setting(Some("L1")).unwrap_err().to_string();
         assert!(
-            e.contains("SILO_CUDA_ORDER=tiles") && e.contains("use 0"),
+            e.contains("SILO_CUDA_PREFETCH=L1") && e.contains("use 0"),
             "{e}"
         );
         let e = hoist_setting(Some("2")).unwrap_err().to_string();

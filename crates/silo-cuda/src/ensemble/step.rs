@@ -238,7 +238,7 @@ impl CudaEnsemble {
             .buf(&self.len)
             .buf(&self.zeta)
             .buf(&self.ref_pos);
-        b.buf(&self.errors).buf(&self.order);
+        b.buf(&self.errors);
     }
 
     /// Launches one step at offset `k` within a batch: dem_build (the rebuild the previous step
@@ -296,8 +296,7 @@ impl CudaEnsemble {
             .val(rec)
             .val(bin)
             .buf(&self.slot_force)
-            .buf(&self.wall_force)
-            .buf(&self.order);
+            .buf(&self.wall_force);
     }
 
     /// dem_bin_due's arguments (`launch_step`, lazy binning), before the parity flips.

@@ -1,7 +1,6 @@
 //! Layout and upload: the ensemble's device arrays built from one snapshot per silo (validated
 //! as the CPU backend's upload), and the contact history placed in the list slots.
 
-use super::order::{TILE_GRAINS, schedule_order};
 use super::*;
 
 impl CudaEnsemble {
@@ -189,12 +188,6 @@ impl CudaEnsemble {
             mass: up(&mass)?,
             inertia: up(&inertia)?,
             ref_pos: zeros_f(2 * n)?,
-            order: if variant.order {
-                st.clone_htod(&schedule_order(&params, &pos, TILE_GRAINS))
-            } else {
-                st.alloc_zeros::<u32>(1)
-            }
-            .map_err(gpu_err)?,
             ids: st.alloc_zeros::<u32>(SLOTS * n).map_err(gpu_err)?,
             len: st.alloc_zeros::<u32>(n).map_err(gpu_err)?,
             zeta: zeros_f(SLOTS * n)?,

@@ -16,7 +16,7 @@
 
 // SLOTS, CELL_CAP, MAX_CUTS and SILO_PARAMS_SIZE come from the Rust side as -D options
 // (kernels.rs: silo_dem::neighbor::SLOTS and silo-cuda's constants), so the two cannot drift.
-#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST) || !defined(STEP_ORDER) || !defined(STEP_PREFETCH)
+#if !defined(SLOTS) || !defined(CELL_CAP) || !defined(MAX_CUTS) || !defined(SILO_PARAMS_SIZE) || !defined(GATHER_AHEAD) || !defined(STEP_VECTOR) || !defined(STEP_PDL) || !defined(STEP_HOIST) || !defined(STEP_PREFETCH)
 #error "compile through silo_cuda::kernels::compile_ptx, which passes the shared constants"
 #endif
 
@@ -50,25 +50,13 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 #define RS
 #endif
 
-// STEP_ORDER (SILO_CUDA_ORDER, -D from the Rust side): the thread -> grain map of dem_step (and
-// its lanes variants) and dem_build. 0: thread t steps grain t. 1: thread t steps grain
-// order[t], a permutation the host makes at upload (ensemble/order.rs: each silo's grains in
-// tiles of neighbouring cells, about a block's worth each), so that a block's grains are
-// neighbours of each other and their partner rows come from its own multiprocessor's L1 rather
-// than from L2. Which thread does a grain's work changes, never the work: the same bits (the
-// lists are sorted by index whatever order the cells were filled in).
-#if STEP_ORDER
-#define GRAIN_OF(t) ((int)order[(t)])
-#else
-#define GRAIN_OF(t) (t)
-#endif
-
 // STEP_PREFETCH (SILO_CUDA_PREFETCH, -D from the Rust side): dem_step, at its top, asks for the
 // lines it will read later without waiting for them: its first PREFETCH_SLOTS list slots' ids
 // and ζ into L1 (slot-major, a line a slot a warp; each slot's id is the first of the slot's two
 // dependent loads), and its own velocity, acceleration, θ, 1/m, 1/I and reference position into
-// L2 (read after the force loop). A prefetch holds no register and changes no value: the same
-// bits, only where the later loads find their lines.
+// L2 (read after the force loop); at 2, also the partner rows of those slots into L1, once their
+// ids have come (one round trip at the top instead of one a slot). A prefetch holds no register
+// and changes no value: the same bits, only where the later loads find their lines.
 #define PREFETCH_SLOTS 5
 __device__ __forceinline__ void prefetch_l1(const void* p) {
 #if defined(__CUDA_ARCH__)
@@ -706,15 +694,13 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
                                            const unsigned* RS ids, const unsigned* RS len, double* RS zeta,
                                            double* RS wall_zeta, int* RS cell_count_out, int* RS cell_items_out,
                                            int* RS rebuild_flag, ErrorWord* RS errors, int record, int bin,
-                                           double* RS slot_force, double* RS wall_force,
-                                           const unsigned* RS order) {
+                                           double* RS slot_force, double* RS wall_force) {
     pdl_enter();
     const int t = blockIdx.x * blockDim.x + threadIdx.x;
-    const int g = t / LANES, lane = t % LANES;
+    const int i = t / LANES, lane = t % LANES;
     // Whole groups leave together (blockDim is a multiple of 32, so a group never straddles a
     // warp), so the shuffles' groups are always complete.
-    if (g >= n) return;
-    const int i = GRAIN_OF(g);
+    if (i >= n) return;
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
     const unsigned gmask = group_mask<LANES>();
@@ -731,10 +717,10 @@ __device__ __forceinline__ void step_lanes(int n, const Silo* RS silos, const in
         double* RS theta, const double* RS inv_mass, const double* RS inv_inertia, const double* RS ref_pos,   \
         const unsigned* RS ids, const unsigned* RS len, double* RS zeta, double* RS wall_zeta,                 \
         int* RS cell_count_out, int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors,            \
-        int record, int bin, double* RS slot_force, double* RS wall_force, const unsigned* RS order) {         \
+        int record, int bin, double* RS slot_force, double* RS wall_force) {                                   \
         step_lanes<LANES>(n, silos, silo_of, counter, k_in_batch, dt, pred_in, pred_out, vel, acc, theta,      \
                           inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cell_count_out,           \
-                          cell_items_out, rebuild_flag, errors, record, bin, slot_force, wall_force, order);   \
+                          cell_items_out, rebuild_flag, errors, record, bin, slot_force, wall_force);          \
     }
 
 // One step for every grain; `step` = counter + k + 1 is the step being completed. bin = 0
@@ -753,12 +739,10 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
                                     const double* RS ref_pos, const unsigned* RS ids, const unsigned* RS len,
                                     double* RS zeta, double* RS wall_zeta, int* RS cell_count_out,
                                     int* RS cell_items_out, int* RS rebuild_flag, ErrorWord* RS errors, int record,
-                                    int bin, double* RS slot_force, double* RS wall_force,
-                                    const unsigned* RS order) {
+                                    int bin, double* RS slot_force, double* RS wall_force) {
     pdl_enter();
-    const int t = blockIdx.x * blockDim.x + threadIdx.x;
-    if (t >= n) return;
-    const int i = GRAIN_OF(t);
+    int i = blockIdx.x * blockDim.x + threadIdx.x;
+    if (i >= n) return;
 #if STEP_PREFETCH
     for (int k = 0; k < PREFETCH_SLOTS; ++k) {
         prefetch_l1(ids + (size_t)k * n + i);
@@ -770,6 +754,17 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
     prefetch_l2(inv_mass + i);
     prefetch_l2(inv_inertia + i);
     prefetch_l2(ref_pos + 2 * (size_t)i);
+#endif
+#if STEP_PREFETCH >= 2
+    {
+        // and the rows of the partners of those slots, once their ids are in
+        const unsigned l = len[i];
+        for (unsigned k = 0; k < PREFETCH_SLOTS && k < l; ++k) {
+            const double* q = pred_in + 6 * (size_t)ids[(size_t)k * n + i];
+            prefetch_l1(q);
+            prefetch_l1(q + 5);
+        }
+    }
 #endif
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
@@ -894,15 +889,14 @@ extern "C" __global__ void STEP_REGS dem_build(int n, const Silo* RS silos, cons
                                      const double* RS pred, const int* RS cell_count, const int* RS cell_items,
                                      int* RS other_cell_count, int total_cells, const int* RS flag,
                                      int* RS other_flag, unsigned* RS ids, unsigned* RS len, double* RS zeta,
-                                     double* RS ref_pos, ErrorWord* RS errors, const unsigned* RS order) {
+                                     double* RS ref_pos, ErrorWord* RS errors) {
     pdl_enter();
     const int t = blockIdx.x * blockDim.x + threadIdx.x, stride = gridDim.x * blockDim.x;
     for (int c = t; c < total_cells; c += stride) other_cell_count[c] = 0;
     if (t == 0) *other_flag = 0;
     if (*flag == 0) return;
     const long long step = *counter + k_in_batch + 1;
-    for (int u = t; u < n; u += stride) {
-        const int i = GRAIN_OF(u);
+    for (int i = t; i < n; i += stride) {
         const Silo s = silos[silo_of[i]];
         if (!s.active) continue;
         build_grain<false>(s, n, i, step, dt, pred, cell_count, cell_items, ids, len, zeta, ref_pos, errors);
