@@ -92,7 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         series: [
             Series {
                 name: format!(
-                    "floor: max({} µs, {} B x N / {:.2} TB/s) per step",
+                    "floor: max({:.2} µs, {} B x N / {:.2} TB/s) per step",
                     latency * 1e6,
                     BYTES_PER_GRAIN_STEP,
                     bandwidth / 1e12

@@ -79,10 +79,10 @@ pub struct Variant {
     /// Whether the one-kernel-a-step kernels with several threads a grain issue every load that
     /// no other load decides at their top (SILO_CUDA_HOIST): fewer round trips to memory a step.
     pub hoist: bool,
-    /// What `dem_step` asks for at its top, without waiting, of the lines it reads later
-    /// (SILO_CUDA_PREFETCH): 0 nothing; 1 its first list slots' ids and ζ (into L1) and its own
-    /// state (into L2); 2 also the partner rows of those slots (into L1).
-    pub prefetch: u8,
+    /// Whether `dem_step` asks at its top, without waiting, for the lines of its first list
+    /// slots' ids and ζ (into L1) and of its own state (into L2) that it reads later
+    /// (SILO_CUDA_PREFETCH).
+    pub prefetch: bool,
 }
 
 /// The `-D` options of every kernel compilation: the constants both sides rely on, from their
@@ -98,6 +98,6 @@ pub(crate) fn nvrtc_defines(v: Variant) -> Vec<String> {
         format!("-DGATHER_AHEAD={}", (v.gather == Gather::Ahead) as u32),
         format!("-DSTEP_PDL={}", v.pdl as u32),
         format!("-DSTEP_HOIST={}", v.hoist as u32),
-        format!("-DSTEP_PREFETCH={}", v.prefetch),
+        format!("-DSTEP_PREFETCH={}", v.prefetch as u32),
     ]
 }

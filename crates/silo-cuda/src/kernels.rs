@@ -554,9 +554,8 @@ mod tests {
         }
         // SILO_CUDA_PREFETCH: dem_step (on the large systems' path: vector gathers, 80 registers)
         // prefetches its first five list slots' ids and ζ into L1 and six lines of its own state
-        // into L2 (level 1), and at level 2 also two lines of each of those slots' partner rows
-        // (ten prefetches more, in the list's loop), with the same arithmetic; no kernel
-        // prefetches without it, and no other kernel changes.
+        // into L2, with the same arithmetic; no kernel prefetches without it, and no other
+        // kernel changes.
         assert!(
             !ptx.contains("prefetch.global"),
             "a prefetch without SILO_CUDA_PREFETCH"
@@ -573,44 +572,38 @@ mod tests {
             )
             .unwrap_or_else(|e| panic!("{e}"))
         };
-        let none = large(0);
-        let step0 = entry_of(&none, "dem_step");
-        assert!(
-            !step0.contains("prefetch.global"),
-            "dem_step prefetches at level 0"
+        let (none, prefetched) = (large(false), large(true));
+        let (p, i) = (
+            entry_of(&prefetched, "dem_step"),
+            entry_of(&none, "dem_step"),
         );
-        for (level, l1) in [(1u8, 10usize), (2, 12)] {
-            let ptx = large(level);
-            let p = entry_of(&ptx, "dem_step");
-            let counts = (
+        assert!(
+            !i.contains("prefetch.global"),
+            "dem_step prefetches without it"
+        );
+        assert_eq!(
+            (
                 p.matches("prefetch.global.L1").count(),
-                p.matches("prefetch.global.L2").count(),
-            );
-            // level 2's rows are prefetched in a loop over the slots (two a slot in its body)
-            assert!(
-                counts.0 >= l1 && counts.1 == 6,
-                "dem_step's prefetches at level {level}: {counts:?}"
-            );
-            if level == 2 {
-                let rows = loads_through(&p, "dem_step", &[14]);
-                assert!(rows.len() >= 2, "level 2 reads no ids at its top: {rows:?}");
-            }
+                p.matches("prefetch.global.L2").count()
+            ),
+            (10, 6),
+            "dem_step's prefetches"
+        );
+        assert_eq!(
+            flops(&p),
+            flops(&i),
+            "SILO_CUDA_PREFETCH changed dem_step's arithmetic"
+        );
+        assert!(
+            !p.contains("fma.rn.f64"),
+            "a multiply-add in dem_step prefetching"
+        );
+        for k in ["dem_step_l4", "dem_step_fused", "dem_build", "dem_bin_due"] {
             assert_eq!(
-                flops(&p),
-                flops(&step0),
-                "SILO_CUDA_PREFETCH={level} changed dem_step's arithmetic"
+                body(&prefetched, k),
+                body(&none, k),
+                "SILO_CUDA_PREFETCH changed {k}"
             );
-            assert!(
-                !p.contains("fma.rn.f64"),
-                "a multiply-add in dem_step prefetching"
-            );
-            for k in ["dem_step_l4", "dem_step_fused", "dem_build", "dem_bin_due"] {
-                assert_eq!(
-                    body(&ptx, k),
-                    body(&none, k),
-                    "SILO_CUDA_PREFETCH={level} changed {k}"
-                );
-            }
         }
     }
 }

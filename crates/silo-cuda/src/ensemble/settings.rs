@@ -276,61 +276,32 @@ pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, Cud
     }
 }
 
-/// Smallest system (grains, all silos) whose `dem_step` prefetches (level 1) under
-/// SILO_CUDA_PREFETCH=auto, the default. On an NVIDIA H200, 2026-12-25, tiled settled 64 000-grain
-/// columns (24 tiled 4 000-grain columns for 96 000; 24 silos of 4 000), best of three
-/// alternated, spreads ≤ 0.1 %, kinetic energies equal to the last digit in every pair
-/// (docs/performance.md, "eleventh session"): 1 024 000 grains 143.65 µs a step against 160.21
-/// (1.115×), 512 000 78.55 against 84.07 (1.070×), 256 000 44.77 against 45.87 (1.025×), but
-/// 128 000 26.40 against 24.66 (0.934×), 96 000 15.89 against 14.91 (0.94×), 24 × 4 000 17.19
-/// against 15.73 (0.92×), 64 000 12.50 against 12.12 (0.97×). The physics suite and silo_cuda's
-/// GPU tests passed with it forced on every system (24/24, 16/16, H200, 2026-12-25).
+/// Smallest system (grains, all silos) whose `dem_step` prefetches under SILO_CUDA_PREFETCH=auto,
+/// the default. On two NVIDIA H200s, 2026-12-25, tiled settled 64 000-grain columns (24 tiled
+/// 4 000-grain columns for 96 000; 24 silos of 4 000), best of three alternated, spreads ≤ 0.9 %,
+/// kinetic energies equal to the last digit in every pair (docs/performance.md, "eleventh
+/// session"): 1 024 000 grains 143.65 µs a step against 160.21 (1.115×; 143.05 against 157.68,
+/// 1.102×, on the second card), 512 000 78.55 against 84.06 (1.070×; 78.29 against 82.66),
+/// 256 000 44.77 against 45.87 (1.025×; 44.65 against 45.19), but 128 000 26.40 against 24.66
+/// (0.934×), 96 000 15.89 against 14.91 (0.94×), 24 × 4 000 17.18 against 15.72 (0.92×), 64 000
+/// 12.44 against 12.03 (0.97×). The physics suite and silo_cuda's GPU tests passed with it forced
+/// on every system (24/24, 16/16).
 pub(super) const PREFETCH_FROM: usize = 256_000;
 
-/// SILO_CUDA_PREFETCH, read: on which systems `dem_step` prefetches, and what (the level:
-/// 1 its first list slots and its own state, 2 also the partner rows of those slots).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) struct PrefetchSetting {
-    pub(super) when: Switch,
-    pub(super) level: u8,
-}
-
-impl PrefetchSetting {
-    /// The level compiled for a system of `grains` (0: no prefetch).
-    pub(super) fn level(&self, grains: usize) -> u8 {
-        if self.when.wanted(grains) {
-            self.level
-        } else {
-            0
-        }
-    }
-}
-
-/// The setting used where SILO_CUDA_PREFETCH is unset: auto.
-const PREFETCH_DEFAULT: PrefetchSetting = PrefetchSetting {
-    when: Switch::From {
-        from: PREFETCH_FROM,
-    },
-    level: 1,
+/// The setting used where SILO_CUDA_PREFETCH is unset: auto, from [`PREFETCH_FROM`] grains.
+const PREFETCH_DEFAULT: Switch = Switch::From {
+    from: PREFETCH_FROM,
 };
 
-/// Reads SILO_CUDA_PREFETCH's value (None: unset): 0, 1, 2 or auto (1 from [`PREFETCH_FROM`]
-/// grains).
-pub(super) fn prefetch_setting(v: Option<&str>) -> std::result::Result<PrefetchSetting, CudaError> {
-    let on = |level| PrefetchSetting {
-        when: Switch::On,
-        level,
-    };
+/// Reads SILO_CUDA_PREFETCH's value (None: unset): whether `dem_step` prefetches its first list
+/// slots and its own state at its top.
+pub(super) fn prefetch_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
     match v.map(str::trim) {
         None | Some("") | Some("auto") => Ok(PREFETCH_DEFAULT),
-        Some("0") | Some("off") => Ok(PrefetchSetting {
-            when: Switch::Off,
-            level: 0,
-        }),
-        Some("1") | Some("on") => Ok(on(1)),
-        Some("2") => Ok(on(2)),
+        Some("0") | Some("off") => Ok(Switch::Off),
+        Some("1") | Some("on") => Ok(Switch::On),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PREFETCH={other}: use 0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top), 2 (and the partner rows of those slots) or auto (1 from {PREFETCH_FROM} grains)"
+            "SILO_CUDA_PREFETCH={other}: use 0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top) or auto (from {PREFETCH_FROM} grains)"
         ))),
     }
 }
@@ -595,7 +566,7 @@ pub(super) struct Tuning {
     pub(super) pdl: Switch,
     pub(super) hoist: Switch,
     pub(super) stride: Switch,
-    pub(super) prefetch: PrefetchSetting,
+    pub(super) prefetch: Switch,
     pub(super) compact: Compaction,
     pub(super) observe_streams: usize,
     pub(super) packed_download: bool,
@@ -640,7 +611,7 @@ impl Tuning {
             gather: self.gather.gather(grains),
             pdl: self.pdl.wanted(grains),
             hoist: self.hoist.wanted(grains),
-            prefetch: self.prefetch.level(grains),
+            prefetch: self.prefetch.wanted(grains),
         }
     }
 }
@@ -708,13 +679,12 @@ mod tests {
         assert!(stride_setting(Some("x")).is_err());
         let auto = prefetch_setting(None).unwrap();
         assert_eq!(auto, prefetch_setting(Some("auto")).unwrap());
-        assert_eq!((auto.level(128_000), auto.level(PREFETCH_FROM)), (0, 1));
-        assert_eq!(prefetch_setting(Some("0")).unwrap().level(10_000_000), 0);
-        assert_eq!(prefetch_setting(Some(" 1")).unwrap().level(1), 1);
-        assert_eq!(prefetch_setting(Some("2")).unwrap().level(1), 2);
-        let e = prefetch_setting(Some("L1")).unwrap_err().to_string();
+        assert!(!auto.wanted(128_000) && auto.wanted(PREFETCH_FROM));
+        assert!(!prefetch_setting(Some("0")).unwrap().wanted(10_000_000));
+        assert!(prefetch_setting(Some(" 1")).unwrap().wanted(1));
+        let e = prefetch_setting(Some("2")).unwrap_err().to_string();
         assert!(
-            e.contains("SILO_CUDA_PREFETCH=L1") && e.contains("use 0"),
+            e.contains("SILO_CUDA_PREFETCH=2") && e.contains("use 0"),
             "{e}"
         );
         let e = hoist_setting(Some("2")).unwrap_err().to_string();

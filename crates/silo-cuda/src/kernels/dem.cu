@@ -54,9 +54,9 @@ static_assert(sizeof(Silo) == SILO_PARAMS_SIZE, "struct Silo and silo_cuda::Silo
 // lines it will read later without waiting for them: its first PREFETCH_SLOTS list slots' ids
 // and ζ into L1 (slot-major, a line a slot a warp; each slot's id is the first of the slot's two
 // dependent loads), and its own velocity, acceleration, θ, 1/m, 1/I and reference position into
-// L2 (read after the force loop); at 2, also the partner rows of those slots into L1, once their
-// ids have come (one round trip at the top instead of one a slot). A prefetch holds no register
-// and changes no value: the same bits, only where the later loads find their lines.
+// L2 (read after the force loop). A prefetch holds no register and changes no value: the same
+// bits, only where the later loads find their lines. (Prefetching the partner rows of those
+// slots as well, once their ids had come, measured slower: docs/performance.md.)
 #define PREFETCH_SLOTS 5
 __device__ __forceinline__ void prefetch_l1(const void* p) {
 #if defined(__CUDA_ARCH__)
@@ -754,17 +754,6 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
     prefetch_l2(inv_mass + i);
     prefetch_l2(inv_inertia + i);
     prefetch_l2(ref_pos + 2 * (size_t)i);
-#endif
-#if STEP_PREFETCH >= 2
-    {
-        // and the rows of the partners of those slots, once their ids are in
-        const unsigned l = len[i];
-        for (unsigned k = 0; k < PREFETCH_SLOTS && k < l; ++k) {
-            const double* q = pred_in + 6 * (size_t)ids[(size_t)k * n + i];
-            prefetch_l1(q);
-            prefetch_l1(q + 5);
-        }
-    }
 #endif
     const Silo s = silos[silo_of[i]];
     if (!s.active) return;
