@@ -625,6 +625,8 @@ for what in "$@"; do
       rm -f "$w"/state-*.json
       tar czf "$out/issue27o.tgz" -C "$out" issue27o && rm -rf "$w" ;;
     issue27x)
+      # (Run once, on 942bbf1; level 2 measured slower and has since been removed, so on a later
+      # build SILO_CUDA_PREFETCH=2 is refused and this part fails.)
       # After issue27w (SILO_CUDA_ORDER slower everywhere, removed; SILO_CUDA_PREFETCH=1 1.11x at
       # 1 024 000 grains, now auto from 256 000): levels 0, 1 and 2 (2: the first slots' partner
       # rows prefetched too) alternated, best of 3, at 1 024 000, 512 000 and 256 000 grains
