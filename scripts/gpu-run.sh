@@ -117,6 +117,19 @@ campaign_round() {
 settle_4000() {
   enough 60 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --settle 0.5 --steps 100 --state "$w/state-4000.json" > /dev/null 2>> "$w/settle.log"; check "$1 settle"; }
 }
+# ab_tiled NAME VAR=A,B TILES…: one settled 64 000-grain column, then gpu-bench --ab on each
+# number of tiled copies of it in one silo (2 000 steps after 20 000 of relaxation), while the
+# deadline allows, into $w/NAME.json and $w/NAME.log.
+ab_tiled() {
+  local name=$1 ab=$2 t; shift 2
+  enough 120 || return 0
+  timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "$name settle 64000"
+  for t in "$@"; do
+    [ -f "$w/state-64000.json" ] && enough 40 || continue
+    timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab $ab >> "$w/$name.json" 2>> "$w/$name.log"; check "$name x$t"
+  done
+  rm -f "$w/state-64000.json"
+}
 # ab_copies NAME VAR=A,B "COPIES STEPS"…: gpu-bench --ab on that many copies of the settled
 # 4 000-grain state, each while the deadline allows, into $w/NAME.json and $w/NAME.log.
 ab_copies() {
@@ -634,14 +647,7 @@ for what in "$@"; do
       # level 2 forced on every system. At most ISSUE27_SECONDS (default 400). Returned as
       # $OUT/issue27x.tgz.
       begin_part issue27x ${ISSUE27_SECONDS:-400}
-      if enough 120; then
-        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27x settle 64000"
-        for t in 16 8 4; do
-          [ -f "$w/state-64000.json" ] && enough 40 || continue
-          timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_PREFETCH=0,1,2 >> "$w/prefetch.json" 2>> "$w/prefetch.log"; check "issue27x prefetch x$t"
-        done
-        rm -f "$w/state-64000.json"
-      fi
+      ab_tiled prefetch SILO_CUDA_PREFETCH=0,1,2 16 8 4
       grep -hE "^ab .* round 3|tiled" "$w/prefetch.log" | cut -c1-170
       enough 150 && suites -prefetch2 SILO_CUDA_PREFETCH=2
       tar czf "$out/issue27x.tgz" -C "$out" issue27x && rm -rf "$w" ;;
@@ -658,14 +664,7 @@ for what in "$@"; do
       # this build and silo-order (both on), every table compared. At most ISSUE27_SECONDS
       # (default 560). Returned as $OUT/issue27w.tgz.
       begin_part issue27w ${ISSUE27_SECONDS:-560}
-      if enough 120; then
-        timeout $(bound 120) ./.gpu/gpu-bench --grains 64000 --width 80 --settle 1.0 --steps 100 --state "$w/state-64000.json" > /dev/null 2>> "$w/settle.log"; check "issue27w settle 64000"
-        for t in 16 4 1; do
-          [ -f "$w/state-64000.json" ] && enough 40 || continue
-          timeout $(bound 100) ./.gpu/gpu-bench --grains 64000 --width 80 --steps 2000 --tile $t --relax 20000 --state "$w/state-64000.json" --ab SILO_CUDA_ORDER+SILO_CUDA_PREFETCH=0+0,1+0,0+1,1+1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order x$t"
-        done
-        rm -f "$w/state-64000.json"
-      fi
+      ab_tiled order SILO_CUDA_ORDER+SILO_CUDA_PREFETCH=0+0,1+0,0+1,1+1 16 4 1
       settle_4000 issue27w
       if [ -f "$w/state-4000.json" ] && enough 40; then
         timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 5000 --tile 24 --relax 20000 --state "$w/state-4000.json" --ab SILO_CUDA_ORDER+SILO_CUDA_PREFETCH=0+0,1+0,0+1,1+1 >> "$w/order.json" 2>> "$w/order.log"; check "issue27w order 4000x24 tiles"
