@@ -1019,7 +1019,11 @@ mod tests {
             scope.spawn(|| {
                 assert!(a.advance(40).is_err(), "made to fail");
                 assert!(a.download().is_ok(), "read for its failure record");
-                assert!(released.lock().unwrap().is_empty());
+                // (the other point may have left, and released its silo, meanwhile)
+                assert!(
+                    !released.lock().unwrap().contains(&0),
+                    "the failed silo released before its point left"
+                );
                 a.leave();
                 a.leave();
             });
