@@ -166,20 +166,20 @@ const BIN_DEFAULT: BinSetting = BinSetting::Auto;
 const MAXREG_DEFAULT: MaxRegSetting = MaxRegSetting::Auto;
 const GATHER_DEFAULT: GatherSetting = GatherSetting::Auto;
 
-/// Reads a [`Switch`] variable `name` (None: unset, `default`); `auto` takes the path up to
-/// `up_to` grains; `values` describes 0, 1 and auto in the error for any other value.
+/// Reads a [`Switch`] variable `name` (None: unset, `default`); `auto` is what `auto` takes
+/// (up to or from a size); `values` describes 0, 1 and auto in the error for any other value.
 fn switch_setting(
     name: &str,
     v: Option<&str>,
     default: Switch,
-    up_to: usize,
+    auto: Switch,
     values: &str,
 ) -> std::result::Result<Switch, CudaError> {
     match v.map(str::trim) {
         None | Some("") => Ok(default),
         Some("0") | Some("off") => Ok(Switch::Off),
         Some("1") | Some("on") => Ok(Switch::On),
-        Some("auto") => Ok(Switch::Auto { up_to }),
+        Some("auto") => Ok(auto),
         Some(other) => Err(CudaError::Setting(format!("{name}={other}: use {values}"))),
     }
 }
@@ -190,7 +190,9 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
         "SILO_CUDA_COOP",
         v,
         COOP_DEFAULT,
-        COOP_MAX_GRAINS,
+        Switch::Auto {
+            up_to: COOP_MAX_GRAINS,
+        },
         "0 (never the cooperative kernel), 1 (whenever it fits) or auto (small systems)",
     )
 }
@@ -218,7 +220,7 @@ pub(super) fn pdl_setting(v: Option<&str>) -> std::result::Result<Switch, CudaEr
         "SILO_CUDA_PDL",
         v,
         PDL_DEFAULT,
-        HOIST_UP_TO,
+        Switch::Auto { up_to: HOIST_UP_TO },
         &format!(
             "0 (each step kernel launched when the last has ended), 1 (programmatic dependent launch of the per-step kernels, sm_90) or auto (for systems of at most {HOIST_UP_TO} grains)"
         ),
@@ -238,7 +240,7 @@ pub(super) fn hoist_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
         "SILO_CUDA_HOIST",
         v,
         HOIST_DEFAULT,
-        HOIST_UP_TO,
+        Switch::Auto { up_to: HOIST_UP_TO },
         &format!(
             "0 (each load where its value is first used), 1 (the small systems' one-kernel-a-step kernels issue their independent loads at once) or auto (for systems of at most {HOIST_UP_TO} grains)"
         ),
@@ -265,15 +267,15 @@ const STRIDE_DEFAULT: Switch = Switch::From { from: STRIDE_FROM };
 /// a grain (the two kernels that, with no rebuild or binning due, only read a flag: at a million
 /// grains they launched 8 000 blocks each to do so).
 pub(super) fn stride_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") => Ok(STRIDE_DEFAULT),
-        Some("0") | Some("off") => Ok(Switch::Off),
-        Some("1") | Some("on") => Ok(Switch::On),
-        Some("auto") => Ok(Switch::From { from: STRIDE_FROM }),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_STRIDE={other}: use 0 (dem_build and dem_bin_due on a thread a grain), 1 (on a grid of the card's size, striding over the grains) or auto (striding from {STRIDE_FROM} grains)"
-        ))),
-    }
+    switch_setting(
+        "SILO_CUDA_STRIDE",
+        v,
+        STRIDE_DEFAULT,
+        Switch::From { from: STRIDE_FROM },
+        &format!(
+            "0 (dem_build and dem_bin_due on a thread a grain), 1 (on a grid of the card's size, striding over the grains) or auto (striding from {STRIDE_FROM} grains)"
+        ),
+    )
 }
 
 /// Smallest system (grains, all silos) whose `dem_step` prefetches under SILO_CUDA_PREFETCH=auto,
@@ -296,14 +298,15 @@ const PREFETCH_DEFAULT: Switch = Switch::From {
 /// Reads SILO_CUDA_PREFETCH's value (None: unset): whether `dem_step` prefetches its first list
 /// slots and its own state at its top.
 pub(super) fn prefetch_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") | Some("auto") => Ok(PREFETCH_DEFAULT),
-        Some("0") | Some("off") => Ok(Switch::Off),
-        Some("1") | Some("on") => Ok(Switch::On),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PREFETCH={other}: use 0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top) or auto (from {PREFETCH_FROM} grains)"
-        ))),
-    }
+    switch_setting(
+        "SILO_CUDA_PREFETCH",
+        v,
+        PREFETCH_DEFAULT,
+        PREFETCH_DEFAULT,
+        &format!(
+            "0 (dem_step loads each line when it needs it), 1 (dem_step prefetches its first list slots and its own state at its top) or auto (from {PREFETCH_FROM} grains)"
+        ),
+    )
 }
 
 /// Streams an observation batch spreads its measurements' kernels over where
@@ -357,7 +360,7 @@ pub(super) fn fused_setting(v: Option<&str>) -> std::result::Result<Switch, Cuda
         "SILO_CUDA_FUSED",
         v,
         FUSED_DEFAULT,
-        FUSED_UP_TO,
+        Switch::Auto { up_to: FUSED_UP_TO },
         &format!(
             "0 (two kernels a step), 1 (one kernel a step, dem_step_fused and its lanes variants) or auto (one kernel a step up to {FUSED_UP_TO} grains with a thread a grain, {FUSED_LANES_UP_TO} with several)"
         ),
