@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -680,6 +680,24 @@ for what in "$@"; do
       grep -HE "ensemble of 45 on" "$w"/*campaign-*-run.log 2>/dev/null | grep -v point_ | cut -c1-760; grep -hE "^campaign" "$w/campaign.log" 2>/dev/null
       rm -rf "$w/camp"
       tar czf "$out/issue27w.tgz" -C "$out" issue27w && rm -rf "$w" ;;
+    issue27y)
+      # The twelfth session's persistent kernel (SILO_CUDA_PERSIST=1: dem_steps_persist_l4, many
+      # steps of the small systems' one-kernel-a-step kernel in one cooperative launch, a grid
+      # barrier a step): gpu-bench --ab against a launch a step on the lone settled 4 000-grain
+      # column, 2 copies (8 000 grains) and 4 copies (16 000: too many to be resident, so the
+      # same path both ways, the control); its block size; then the physics suite and
+      # silo_cuda's GPU tests with it forced on every system; then the lone silo again by
+      # blocks. At most ISSUE27_SECONDS (default 480). Returned as $OUT/issue27y.tgz.
+      begin_part issue27y ${ISSUE27_SECONDS:-480}
+      settle_4000 issue27y
+      if [ -f "$w/state-4000.json" ]; then
+        enough 40 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_PERSIST=0,1 >> "$w/persist.json" 2>> "$w/persist.log"; check "issue27y persist 4000"; }
+        ab_copies persist-copies SILO_CUDA_PERSIST=0,1 "2 20000" "4 5000"
+        enough 40 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_PERSIST+SILO_CUDA_PERSIST_BLOCK=1+64,1+128,1+256,1+32 >> "$w/persist-block.json" 2>> "$w/persist-block.log"; check "issue27y persist blocks"; }
+        grep -hE "^ab .* round 3" "$w/persist.log" "$w/persist-block.log" | cut -c1-200
+      fi
+      enough 200 && suites -persist SILO_CUDA_PERSIST=1
+      tar czf "$out/issue27y.tgz" -C "$out" issue27y && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

@@ -605,5 +605,45 @@ mod tests {
                 "SILO_CUDA_PREFETCH changed {k}"
             );
         }
+        // SILO_CUDA_PERSIST: dem_steps_persist_l2/_l4 step with the hoisted one-kernel-a-step
+        // kernels' arithmetic (the same kinds of floating-point instruction, none contracted);
+        // they read nothing through the read-only cache (every array but 1/m and 1/I is written
+        // in the launch), every load of a predictor row (pred_a, pred_b: parameters 6 and 7) goes
+        // through L2 only (rows other blocks wrote since the last barrier), and the barrier's
+        // arrival is a release at GPU scope. The control: the one-kernel-a-step kernel, which
+        // reads rows written by the previous launch, loads them through L1.
+        for (k, fused) in [
+            ("dem_steps_persist_l2", "dem_step_fused_l2"),
+            ("dem_steps_persist_l4", "dem_step_fused_l4"),
+        ] {
+            let (e, f) = (entry_of(&hoisted, k), entry_of(&hoisted, fused));
+            assert_eq!(flops(&e), flops(&f), "{k}'s arithmetic is not {fused}'s");
+            assert!(!e.contains("fma.rn.f64"), "a multiply-add in {k}");
+            assert!(
+                !e.contains("ld.global.nc"),
+                "{k} reads through the read-only cache"
+            );
+            let rows = loads_through(&e, k, &[6, 7]);
+            assert!(rows.len() >= 6, "{k}: {} row loads found", rows.len());
+            assert!(
+                rows.iter().all(|l| l.starts_with("ld.global.cg")),
+                "{k} loads a predictor row through L1: {rows:?}"
+            );
+            assert!(
+                e.contains("red.release.gpu.global.add.u32"),
+                "{k}'s barrier arrival is not a release"
+            );
+            assert!(
+                loads_through(&f, fused, &[6])
+                    .iter()
+                    .any(|l| !l.starts_with("ld.global.cg")),
+                "{fused} (the control) loads its rows through L2 only"
+            );
+            assert_eq!(
+                entry_of(&plain, k),
+                entry_of(&hoisted, k),
+                "SILO_CUDA_HOIST changed {k}"
+            );
+        }
     }
 }

@@ -64,6 +64,8 @@ struct Kernels {
     step_fused_l2: CudaFunction,
     step_fused_l4: CudaFunction,
     coop: CudaFunction,
+    persist_l2: CudaFunction,
+    persist_l4: CudaFunction,
     bin: CudaFunction,
     bin_due: CudaFunction,
     build: CudaFunction,
@@ -115,10 +117,14 @@ pub struct CudaEnsemble {
     cell_items: [CudaSlice<i32>; 3],
     total_cells: usize,
     flags: [CudaSlice<i32>; 3],
-    /// The cooperative kernel's grid barrier (arrivals, generation).
+    /// The cooperative kernels' grid barrier (`dem_steps_coop`: arrivals, generation;
+    /// `dem_steps_persist_*`: arrivals over the launch).
     barrier: CudaSlice<u32>,
     /// Launch shape of the cooperative kernel, when it steps this ensemble (see [`Stepping`]).
     coop: Option<LaunchConfig>,
+    /// Launch shape of the persistent kernel (`dem_steps_persist_l2`/`_l4`), when it steps this
+    /// ensemble (SILO_CUDA_PERSIST; see [`Stepping::Persistent`]).
+    persist: Option<LaunchConfig>,
     /// Error records, [`ERR_KINDS`] words a silo (see dem.cu and [`step::first_errors`]).
     errors: CudaSlice<u64>,
     counter: CudaSlice<i64>,
@@ -186,6 +192,15 @@ pub enum Stepping {
         /// Threads a block.
         threads: u32,
     },
+    /// Many steps of the one-kernel-a-step kernel with several threads a grain in one
+    /// cooperative launch (`dem_steps_persist_l2`/`_l4`, up to 20 000 steps; SILO_CUDA_PERSIST),
+    /// a grid barrier a step in place of a launch. `blocks` × `threads` threads.
+    Persistent {
+        /// Blocks in the launch (all resident at once).
+        blocks: u32,
+        /// Threads a block.
+        threads: u32,
+    },
 }
 
 impl std::fmt::Display for Stepping {
@@ -199,6 +214,10 @@ impl std::fmt::Display for Stepping {
                     "cooperative ({blocks} blocks × {threads} threads, one launch an advance)"
                 )
             }
+            Stepping::Persistent { blocks, threads } => write!(
+                f,
+                "persistent ({blocks} blocks × {threads} threads, one kernel a step, many steps a launch)"
+            ),
         }
     }
 }
@@ -246,6 +265,7 @@ impl CudaEnsemble {
             flags,
             barrier,
             coop: _,
+            persist: _,
             errors,
             counter,
             slot_force,
@@ -353,6 +373,12 @@ impl CudaEnsemble {
 
     /// How the steps are launched (diagnostics).
     pub fn stepping(&self) -> Stepping {
+        if let Some(c) = self.persist {
+            return Stepping::Persistent {
+                blocks: c.grid_dim.0,
+                threads: c.block_dim.0,
+            };
+        }
         match self.coop {
             Some(c) => Stepping::Cooperative {
                 blocks: c.grid_dim.0,
@@ -368,7 +394,7 @@ impl CudaEnsemble {
     /// the launch path its numbers came from.
     pub(super) fn device_and_stepping(&self) -> String {
         let mut s = self.device.clone();
-        if self.coop.is_some() || self.fused {
+        if self.coop.is_some() || self.fused || self.persist.is_some() {
             s += &format!("; {}", self.stepping());
         }
         if self.lazy_bin {

@@ -197,6 +197,33 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
     )
 }
 
+/// Largest system (grains, all silos) stepped by the persistent kernel (`dem_steps_persist_l2`/
+/// `_l4`: many steps of the one-kernel-a-step kernel in one cooperative launch, a grid barrier a
+/// step) under SILO_CUDA_PERSIST=auto: the one-kernel-a-step path with several threads a grain
+/// and hoisted loads ([`HOIST_UP_TO`]); larger systems do not fit the card at once anyway.
+pub(super) const PERSIST_UP_TO: usize = HOIST_UP_TO;
+/// Threads per block of the persistent kernel (SILO_CUDA_PERSIST_BLOCK overrides, for tuning).
+pub(super) const PERSIST_BLOCK: u32 = 128;
+/// The setting used where SILO_CUDA_PERSIST is unset: off until the persistent kernel has passed
+/// the GPU physics suite on a card and measured faster there.
+const PERSIST_DEFAULT: Switch = Switch::Off;
+
+/// Reads SILO_CUDA_PERSIST's value (None: unset): whether a small system on the one-kernel-a-step
+/// path with several threads a grain steps many steps a launch (the persistent kernel).
+pub(super) fn persist_setting(v: Option<&str>) -> std::result::Result<Switch, CudaError> {
+    switch_setting(
+        "SILO_CUDA_PERSIST",
+        v,
+        PERSIST_DEFAULT,
+        Switch::Auto {
+            up_to: PERSIST_UP_TO,
+        },
+        &format!(
+            "0 (a launch a step), 1 (many steps a launch, a grid barrier a step, wherever the one-kernel-a-step path with several threads a grain is taken and all its blocks fit on the card) or auto (for systems of at most {PERSIST_UP_TO} grains)"
+        ),
+    )
+}
+
 /// Largest system (grains, all silos) whose per-step kernels are programmatic dependent
 /// launches and whose one-kernel-a-step kernels hoist their loads, under SILO_CUDA_PDL=auto and
 /// SILO_CUDA_HOIST=auto. An NVIDIA H200, 2026-12-24, best of three alternated on the same settled
@@ -380,7 +407,8 @@ pub(super) fn bin_setting(v: Option<&str>) -> std::result::Result<BinSetting, Cu
     }
 }
 
-/// Reads a block size variable (SILO_CUDA_BLOCK, SILO_CUDA_COOP_BLOCK; None: unset).
+/// Reads a block size variable (SILO_CUDA_BLOCK, SILO_CUDA_COOP_BLOCK, SILO_CUDA_PERSIST_BLOCK;
+/// None: unset).
 pub(super) fn block_setting(
     name: &str,
     v: Option<&str>,
@@ -561,6 +589,8 @@ pub(super) struct Tuning {
     pub(super) block: u32,
     pub(super) coop_block: u32,
     pub(super) coop: Switch,
+    pub(super) persist: Switch,
+    pub(super) persist_block: u32,
     pub(super) bin: BinSetting,
     pub(super) maxreg: MaxRegSetting,
     pub(super) gather: GatherSetting,
@@ -592,6 +622,13 @@ impl Tuning {
                 &[32, 64, 128, 256],
             )?,
             coop: coop_setting(env("SILO_CUDA_COOP").as_deref())?,
+            persist: persist_setting(env("SILO_CUDA_PERSIST").as_deref())?,
+            persist_block: block_setting(
+                "SILO_CUDA_PERSIST_BLOCK",
+                env("SILO_CUDA_PERSIST_BLOCK").as_deref(),
+                PERSIST_BLOCK,
+                &[32, 64, 128, 256, 512],
+            )?,
             bin: bin_setting(env("SILO_CUDA_BIN").as_deref())?,
             maxreg: maxreg_setting(env("SILO_CUDA_MAXREG").as_deref())?,
             gather: gather_setting(env("SILO_CUDA_GATHER").as_deref())?,
@@ -643,6 +680,15 @@ mod tests {
         let e = coop_setting(Some("yes")).unwrap_err().to_string();
         assert!(
             e.contains("SILO_CUDA_COOP=yes") && e.contains("auto"),
+            "{e}"
+        );
+        assert_eq!(persist_setting(None).unwrap(), PERSIST_DEFAULT);
+        assert_eq!(persist_setting(Some("1")).unwrap(), Switch::On);
+        let persist_auto = persist_setting(Some("auto")).unwrap();
+        assert!(persist_auto.wanted(PERSIST_UP_TO) && !persist_auto.wanted(PERSIST_UP_TO + 1));
+        let e = persist_setting(Some("2")).unwrap_err().to_string();
+        assert!(
+            e.contains("SILO_CUDA_PERSIST=2") && e.contains("auto"),
             "{e}"
         );
         assert_eq!(fused_setting(None).unwrap(), FUSED_DEFAULT);

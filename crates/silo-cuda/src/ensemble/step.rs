@@ -376,6 +376,61 @@ impl CudaEnsemble {
         }
     }
 
+    /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the persistent kernel (`dem_steps_persist_l2`
+    /// or `_l4`), as `steps` launches of the fused kernel from grid `rot` would step them; false
+    /// (nothing launched) where the driver finds the grid too large to be resident at once. The
+    /// last step records the contact forces.
+    pub(super) fn launch_persist(&mut self, cfg: LaunchConfig, steps: u64) -> Result<bool> {
+        // The kernel's barrier counts arrivals from zero over the launch.
+        self.stream
+            .memset_zeros(&mut self.barrier)
+            .map_err(gpu_err)?;
+        let n = self.n as i32;
+        let steps_i = steps as i32;
+        let (g, gn, gc) = fused_grids(self.rot);
+        let cells = self.total_cells as i32;
+        let dt = self.dt;
+        let rec = 1i32;
+        let f = if self.lanes == 2 {
+            &self.k.persist_l2
+        } else {
+            &self.k.persist_l4
+        };
+        let mut b = self.stream.launch_builder(f);
+        b.arg(&n)
+            .arg(&steps_i)
+            .arg(&self.d_params)
+            .arg(&self.silo_of)
+            .arg(&self.counter)
+            .arg(&dt);
+        // pred_a (read by the first step) = pred[parity], pred_b, the other grain arrays.
+        self.push_grain_arrays(&mut b);
+        for q in [g, gn, gc] {
+            b.arg(&self.cell_count[q])
+                .arg(&self.cell_items[q])
+                .arg(&self.flags[q]);
+        }
+        b.arg(&cells)
+            .arg(&self.barrier)
+            .arg(&self.errors)
+            .arg(&rec)
+            .arg(&self.slot_force)
+            .arg(&self.wall_force);
+        // SAFETY: the argument list matches dem_steps_persist_l2/_l4's signature; sizes as
+        // allocated in `new`; the three grids are distinct buffers; `cfg` has `lanes` threads a
+        // grain in blocks that all fit on the GPU at once (persist_config checked the
+        // occupancy), as the kernel's grid barrier requires.
+        match unsafe { b.launch_cooperative(cfg) } {
+            Ok(_) => {
+                self.parity ^= (steps & 1) as usize;
+                self.rot = (self.rot + steps as usize) % 3;
+                Ok(true)
+            }
+            Err(e) if e.0 == sys::CUresult::CUDA_ERROR_COOPERATIVE_LAUNCH_TOO_LARGE => Ok(false),
+            Err(e) => Err(gpu_err(e)),
+        }
+    }
+
     /// Launches one step of the fused kernel (`dem_step_fused`, or `_l2`/`_l4` with 2 or 4
     /// threads a grain) at offset `k` within a batch: the rebuild the
     /// previous step flagged (grid `rot`) and the step, binning into grid rot + 1 and clearing
@@ -490,6 +545,18 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
+            if let Some(cfg) = self.persist {
+                let k = left.min(COOP_STEPS);
+                if !self.launch_persist(cfg, k)? {
+                    // Another context holds part of the GPU: one launch a step instead.
+                    self.persist = None;
+                    continue;
+                }
+                self.launch_counter(k as i64)?;
+                left -= k;
+                self.step += k;
+                continue;
+            }
             if let Some(cfg) = self.coop {
                 let k = left.min(COOP_STEPS);
                 if !self.launch_coop(cfg, k)? {

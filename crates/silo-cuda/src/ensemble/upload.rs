@@ -206,6 +206,7 @@ impl CudaEnsemble {
             ],
             barrier: st.alloc_zeros::<u32>(2).map_err(gpu_err)?,
             coop: None,
+            persist: None,
             errors: st
                 .clone_htod(&vec![ERROR_CLEAR; ERR_KINDS * params.len()])
                 .map_err(gpu_err)?,
@@ -246,6 +247,8 @@ impl CudaEnsemble {
         }
         if !e.fused {
             e.coop = e.coop_config(tuning.coop, tuning.coop_block)?;
+        } else if e.lanes > 1 {
+            e.persist = e.persist_config(tuning.persist, tuning.persist_block)?;
         }
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
@@ -288,17 +291,40 @@ impl CudaEnsemble {
         if !setting.wanted(self.n) {
             return Ok(None);
         }
+        self.resident_config(&self.k.coop, self.n, threads)
+    }
+
+    /// The persistent kernel's launch shape (`lanes` threads a grain, `threads` a block), where
+    /// `setting` wants it for this ensemble and every block fits on the GPU at once.
+    fn persist_config(&self, setting: Switch, threads: u32) -> Result<Option<LaunchConfig>> {
+        if !setting.wanted(self.n) {
+            return Ok(None);
+        }
+        let f = match self.lanes {
+            2 => &self.k.persist_l2,
+            4 => &self.k.persist_l4,
+            _ => return Ok(None),
+        };
+        self.resident_config(f, self.lanes as usize * self.n, threads)
+    }
+
+    /// A launch of `f` over `total` threads, `threads` a block, if the device launches
+    /// cooperatively and every block fits on it at once (what a grid barrier requires).
+    fn resident_config(
+        &self,
+        f: &cudarc::driver::CudaFunction,
+        total: usize,
+        threads: u32,
+    ) -> Result<Option<LaunchConfig>> {
         let attr = |a| self.ctx.attribute(a).map_err(gpu_err);
         if attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_COOPERATIVE_LAUNCH)? == 0 {
             return Ok(None);
         }
         let sms = attr(sys::CUdevice_attribute::CU_DEVICE_ATTRIBUTE_MULTIPROCESSOR_COUNT)? as u32;
-        let per_sm = self
-            .k
-            .coop
+        let per_sm = f
             .occupancy_max_active_blocks_per_multiprocessor(threads, 0, None)
             .map_err(gpu_err)?;
-        let cfg = grid(self.n, threads);
+        let cfg = grid(total, threads);
         Ok((cfg.grid_dim.0 <= per_sm * sms).then_some(cfg))
     }
 
@@ -390,6 +416,8 @@ fn load_module(
         step_fused_l2: f("dem_step_fused_l2")?,
         step_fused_l4: f("dem_step_fused_l4")?,
         coop: f("dem_steps_coop")?,
+        persist_l2: f("dem_steps_persist_l2")?,
+        persist_l4: f("dem_steps_persist_l4")?,
         bin: f("dem_bin")?,
         bin_due: f("dem_bin_due")?,
         build: f("dem_build")?,

@@ -392,9 +392,9 @@ __device__ __forceinline__ void finish_grain(const Silo& s, int i, long long ste
                 errors, bin);
 }
 
-#if STEP_HOIST
-// finish_core's reads of grain i made ahead (SILO_CUDA_HOIST): at the top of the step kernel,
-// with the grain's own row, so that they are in flight with the list's loads.
+// finish_core's reads of grain i made ahead (SILO_CUDA_HOIST, and always in dem_steps_persist_l2
+// and _l4): at the top of the step kernel, with the grain's own row, so that they are in flight
+// with the list's loads.
 struct FinishHeld {
     double im_, ii_, v_[3], a_[3], th_, row_[3], ref_[2];
     __device__ __forceinline__ void load(int i, const Row& me, const double* vel, const double* acc,
@@ -418,7 +418,6 @@ struct FinishHeld {
     __device__ __forceinline__ double row(int f) const { return f == 0 ? row_[0] : (f == 1 ? row_[1] : row_[2]); }
     __device__ __forceinline__ double ref(int d) const { return ref_[d]; }
 };
-#endif
 
 // One step of eq. 8 for grain i (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
 // (r(t+dt), v_p), corrector, then the predictor of the following step into pred_out, which is
@@ -583,8 +582,7 @@ __device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int la
     lanes_sum<LANES>(gmask, l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
 }
 
-#if STEP_HOIST
-// What grain i's group reads of its list in a step (SILO_CUDA_HOIST): the length, the ids and ζ
+// What grain i's group reads of its list in a step (SILO_CUDA_HOIST; dem_steps_persist_l2/_l4): the length, the ids and ζ
 // of this lane's slots and the ζ of this lane's wall, each loaded whether used or not (every
 // slot lies within the SLOTS × n arrays), so that all of them are in flight at once at the
 // kernel's top, together with the grain's own row, instead of one slot after another; then
@@ -623,11 +621,13 @@ __device__ __forceinline__ void load_group_list(int n, int i, int lane, const un
 // The partner rows of the lane's slots within the list that load_group_list loaded (ids of a
 // list are always grains of the ensemble, so these loads may be made before the silo's
 // parameters are known).
-template <int LANES>
+// CG: through L2 only (dem_steps_persist_*, where the rows were written by other blocks of the
+// same launch).
+template <int LANES, bool CG = false>
 __device__ __forceinline__ void load_partners(int lane, const double* pred, GroupList<LANES>& g) {
 #pragma unroll
     for (int r = 0; r < GroupList<LANES>::R; ++r)
-        if ((unsigned)(r * LANES + lane) < g.l) g.q[r] = ldrow<false>(pred + 6 * (size_t)g.id[r]);
+        if ((unsigned)(r * LANES + lane) < g.l) g.q[r] = ldrow<CG>(pred + 6 * (size_t)g.id[r]);
 }
 
 // lanes_forces on what load_group_list and load_partners loaded. The same evaluation in the
@@ -655,7 +655,6 @@ __device__ __forceinline__ void lanes_forces_hoisted(const Silo& s, int n, int i
                        [&](int r, int) { return g.zw[r]; }, wxs, wzs, wts, whit);
     lanes_sum<LANES>(gmask, g.l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
 }
-#endif
 
 // The lanes of grain i's group (LANES consecutive lanes of the warp).
 template <int LANES>
@@ -1095,6 +1094,112 @@ extern "C" __global__ void dem_steps_coop(int n, int steps, const Silo* silos, c
         grid_barrier(bar);
     }
 }
+
+// A barrier across all blocks of a cooperative launch that costs one arrival a block: bar[0]
+// counts arrivals over the whole launch (the host zeroes it before each launch) and the `k`-th
+// barrier waits until k × gridDim.x blocks have arrived. The arrival is a release and the wait an
+// acquire at GPU scope, on the first thread of each block; the block barriers before and after
+// pass the ordering on to its other threads. No reset and no generation word: one round trip to
+// L2 to arrive (fire and forget) and polls until the last block's arrival is seen.
+__device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
+    __syncthreads();
+    if (threadIdx.x == 0) {
+#if defined(__CUDA_ARCH__)
+        asm volatile("red.release.gpu.global.add.u32 [%0], 1;" ::"l"(bar) : "memory");
+#endif
+        const unsigned want = k * gridDim.x;
+        while (ld_acquire(bar) < want) {}
+    }
+    __syncthreads();
+}
+
+// `steps` steps of dem_step_fused_l2/_l4 (SILO_CUDA_LANES threads a grain) in one cooperative
+// launch (SILO_CUDA_PERSIST), one grid barrier (grid_barrier_count) a step in place of a kernel
+// boundary: for small systems, whose step is a few round trips to memory plus a launch. Step j
+// is what the fused kernel's launch j would do, with its loads hoisted (SILO_CUDA_HOIST's order:
+// the list, the grain's own row and state, then the partner rows): the rebuild the step before
+// flagged (grid (rot + j) % 3, passed as cc0/ci0/f0 with rot already applied by the host), the
+// step, binning into grid j + 1 and clearing grid j + 2; the predictor rows alternate between
+// pred_a (read at even j) and pred_b. What other blocks write in this launch (predictor rows,
+// cell grids, flags) is read through L2 only (ld.global.cg); the grain's own list, history and
+// state are written only by its own group, in its own block, so plain loads see them. The same
+// device functions in the same order as the fused kernels: the same bits. Contact forces are
+// recorded at the last step when `record`. Every thread of the grid reaches every barrier
+// (threads beyond the system's grains, and silos no longer active, step nothing).
+template <int LANES>
+__device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo* silos, const int* silo_of,
+                                                    const long long* counter, double dt, double* pred_a,
+                                                    double* pred_b, double* vel, double* acc, double* theta,
+                                                    const double* inv_mass, const double* inv_inertia,
+                                                    double* ref_pos, unsigned* ids, unsigned* len, double* zeta,
+                                                    double* wall_zeta, int* cc0, int* ci0, int* f0, int* cc1,
+                                                    int* ci1, int* f1, int* cc2, int* ci2, int* f2,
+                                                    int total_cells, unsigned* bar, ErrorWord* errors, int record,
+                                                    double* slot_force, double* wall_force) {
+    const int t = blockIdx.x * blockDim.x + threadIdx.x;
+    const int threads = gridDim.x * blockDim.x;
+    const int i = t / LANES, lane = t % LANES;
+    int* cc[3] = {cc0, cc1, cc2};
+    int* ci[3] = {ci0, ci1, ci2};
+    int* fl[3] = {f0, f1, f2};
+    bool on = false;
+    Silo s;
+    if (i < n) {
+        s = silos[silo_of[i]];
+        on = s.active != 0;
+    }
+    const unsigned gmask = group_mask<LANES>();
+    const long long c0 = *counter;
+    for (int j = 0; j < steps; ++j) {
+        const double* pin = (j & 1) ? pred_b : pred_a;
+        double* pout = (j & 1) ? pred_a : pred_b;
+        const int g = j % 3, gn = (j + 1) % 3, gc = (j + 2) % 3;
+        for (int c = t; c < total_cells; c += threads) cc[gc][c] = 0;
+        if (t == 0) *fl[gc] = 0;
+        if (on) {
+            const int rebuild = ldi<true>(fl[g]);
+            const Row me = ldrow<true>(pin + 6 * (size_t)i);
+            GroupList<LANES> gl;
+            load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, gl);
+            load_partners<LANES, true>(lane, pin, gl);
+            FinishHeld h;
+            if (lane == 0) h.load(i, me, vel, acc, theta, inv_mass, inv_inertia, ref_pos);
+            const long long step = c0 + j + 1;
+            if (rebuild != 0) {
+                if (lane == 0)
+                    build_grain<true>(s, n, i, step - 1, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
+                __syncwarp(gmask);
+                load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, gl);
+                load_partners<LANES, true>(lane, pin, gl);
+                if (lane == 0) { h.ref_[0] = ref_pos[2 * i]; h.ref_[1] = ref_pos[2 * i + 1]; }
+            }
+            const double base_z = base_height(s, step, dt);
+            double f[3];
+            lanes_forces_hoisted<LANES>(s, n, i, lane, gmask, me, gl, zeta, wall_zeta, base_z, dt,
+                                        record != 0 && j == steps - 1, slot_force, wall_force, f);
+            if (lane == 0)
+                finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors, true);
+        }
+        grid_barrier_count(bar, (unsigned)j + 1);
+    }
+}
+
+#define DEM_STEPS_PERSIST(NAME, LANES)                                                                           \
+    extern "C" __global__ void NAME(                                                                            \
+        int n, int steps, const Silo* silos, const int* silo_of, const long long* counter, double dt,          \
+        double* pred_a, double* pred_b, double* vel, double* acc, double* theta, const double* inv_mass,       \
+        const double* inv_inertia, double* ref_pos, unsigned* ids, unsigned* len, double* zeta,                \
+        double* wall_zeta, int* cc0, int* ci0, int* f0, int* cc1, int* ci1, int* f1, int* cc2, int* ci2,       \
+        int* f2, int total_cells, unsigned* bar, ErrorWord* errors, int record, double* slot_force,            \
+        double* wall_force) {                                                                                  \
+        steps_persist_lanes<LANES>(n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc, theta,     \
+                                   inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cc0, ci0, f0,    \
+                                   cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, record, slot_force,   \
+                                   wall_force);                                                                \
+    }
+
+DEM_STEPS_PERSIST(dem_steps_persist_l2, 2)
+DEM_STEPS_PERSIST(dem_steps_persist_l4, 4)
 
 // Adds `add` to the step counter (the last node of a captured batch).
 extern "C" __global__ void dem_counter(long long* counter, long long add) {
