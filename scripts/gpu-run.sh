@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -698,6 +698,24 @@ for what in "$@"; do
       fi
       enough 200 && suites -persist SILO_CUDA_PERSIST=1
       tar czf "$out/issue27y.tgz" -C "$out" issue27y && rm -rf "$w" ;;
+    issue27z)
+      # The persistent kernel keeping each grain's own state in registers across steps
+      # (SILO_CUDA_PERSIST_CARRY=1, the default of SILO_CUDA_PERSIST=1) against it loading that
+      # state every step (=0, issue27y's kernel) and against a launch a step (SILO_CUDA_PERSIST=0):
+      # gpu-bench --ab on the lone settled 4 000-grain column and 2 copies of it; then the physics
+      # suite and silo_cuda's GPU tests with the carrying kernel forced on every system. At most
+      # ISSUE27_SECONDS (default 420). Returned as $OUT/issue27z.tgz.
+      begin_part issue27z ${ISSUE27_SECONDS:-420}
+      settle_4000 issue27z
+      if [ -f "$w/state-4000.json" ]; then
+        ab=SILO_CUDA_PERSIST+SILO_CUDA_PERSIST_CARRY=0+1,1+0,1+1
+        enough 40 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab $ab >> "$w/carry.json" 2>> "$w/carry.log"; check "issue27z carry 4000"; }
+        ab_copies carry-copies $ab "2 20000"
+        grep -hE "^ab .* round 3" "$w/carry.log" | cut -c1-200
+      fi
+      enough 200 && suites -carry SILO_CUDA_PERSIST=1
+      rm -f "$w/state-4000.json"
+      tar czf "$out/issue27z.tgz" -C "$out" issue27z && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

@@ -66,6 +66,8 @@ struct Kernels {
     coop: CudaFunction,
     persist_l2: CudaFunction,
     persist_l4: CudaFunction,
+    reload_l2: CudaFunction,
+    reload_l4: CudaFunction,
     bin: CudaFunction,
     bin_due: CudaFunction,
     build: CudaFunction,
@@ -125,6 +127,10 @@ pub struct CudaEnsemble {
     /// Launch shape of the persistent kernel (`dem_steps_persist_l2`/`_l4`), when it steps this
     /// ensemble (SILO_CUDA_PERSIST; see [`Stepping::Persistent`]).
     persist: Option<LaunchConfig>,
+    /// Whether the persistent kernel keeps each grain's own state in registers from step to
+    /// step (`dem_steps_persist_*`) rather than loading it again (`dem_steps_reload_*`;
+    /// SILO_CUDA_PERSIST_CARRY).
+    persist_carry: bool,
     /// Error records, [`ERR_KINDS`] words a silo (see dem.cu and [`step::first_errors`]).
     errors: CudaSlice<u64>,
     counter: CudaSlice<i64>,
@@ -266,6 +272,7 @@ impl CudaEnsemble {
             barrier,
             coop: _,
             persist: _,
+            persist_carry: _,
             errors,
             counter,
             slot_force,

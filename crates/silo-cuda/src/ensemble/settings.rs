@@ -224,6 +224,18 @@ pub(super) fn persist_setting(v: Option<&str>) -> std::result::Result<Switch, Cu
     )
 }
 
+/// Reads SILO_CUDA_PERSIST_CARRY (None: unset, 1): whether the persistent kernel keeps each
+/// grain's own state in registers from step to step (1) or loads it again every step (0).
+pub(super) fn carry_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("1") | Some("on") => Ok(true),
+        Some("0") | Some("off") => Ok(false),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_PERSIST_CARRY={other}: use 1 (the persistent kernel keeps each grain's own state in registers from step to step) or 0 (it loads it again at every step)"
+        ))),
+    }
+}
+
 /// Largest system (grains, all silos) whose per-step kernels are programmatic dependent
 /// launches and whose one-kernel-a-step kernels hoist their loads, under SILO_CUDA_PDL=auto and
 /// SILO_CUDA_HOIST=auto. An NVIDIA H200, 2026-12-24, best of three alternated on the same settled
@@ -591,6 +603,7 @@ pub(super) struct Tuning {
     pub(super) coop: Switch,
     pub(super) persist: Switch,
     pub(super) persist_block: u32,
+    pub(super) persist_carry: bool,
     pub(super) bin: BinSetting,
     pub(super) maxreg: MaxRegSetting,
     pub(super) gather: GatherSetting,
@@ -629,6 +642,7 @@ impl Tuning {
                 PERSIST_BLOCK,
                 &[32, 64, 128, 256, 512],
             )?,
+            persist_carry: carry_setting(env("SILO_CUDA_PERSIST_CARRY").as_deref())?,
             bin: bin_setting(env("SILO_CUDA_BIN").as_deref())?,
             maxreg: maxreg_setting(env("SILO_CUDA_MAXREG").as_deref())?,
             gather: gather_setting(env("SILO_CUDA_GATHER").as_deref())?,
@@ -690,6 +704,13 @@ mod tests {
         assert!(
             e.contains("SILO_CUDA_PERSIST=2") && e.contains("auto"),
             "{e}"
+        );
+        assert!(carry_setting(None).unwrap() && !carry_setting(Some("0")).unwrap());
+        assert!(
+            carry_setting(Some("yes"))
+                .unwrap_err()
+                .to_string()
+                .contains("SILO_CUDA_PERSIST_CARRY=yes")
         );
         assert_eq!(fused_setting(None).unwrap(), FUSED_DEFAULT);
         assert_eq!(fused_setting(Some("1")).unwrap(), Switch::On);

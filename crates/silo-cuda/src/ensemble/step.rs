@@ -391,11 +391,9 @@ impl CudaEnsemble {
         let cells = self.total_cells as i32;
         let dt = self.dt;
         let rec = 1i32;
-        let f = if self.lanes == 2 {
-            &self.k.persist_l2
-        } else {
-            &self.k.persist_l4
-        };
+        let f = self
+            .persist_kernel()
+            .expect("persist_config chose a kernel for these lanes");
         let mut b = self.stream.launch_builder(f);
         b.arg(&n)
             .arg(&steps_i)

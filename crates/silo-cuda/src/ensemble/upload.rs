@@ -207,6 +207,7 @@ impl CudaEnsemble {
             barrier: st.alloc_zeros::<u32>(2).map_err(gpu_err)?,
             coop: None,
             persist: None,
+            persist_carry: tuning.persist_carry,
             errors: st
                 .clone_htod(&vec![ERROR_CLEAR; ERR_KINDS * params.len()])
                 .map_err(gpu_err)?,
@@ -300,12 +301,23 @@ impl CudaEnsemble {
         if !setting.wanted(self.n) {
             return Ok(None);
         }
-        let f = match self.lanes {
-            2 => &self.k.persist_l2,
-            4 => &self.k.persist_l4,
-            _ => return Ok(None),
+        let f = match self.persist_kernel() {
+            Some(f) => f,
+            None => return Ok(None),
         };
         self.resident_config(f, self.lanes as usize * self.n, threads)
+    }
+
+    /// The persistent kernel for this ensemble's threads a grain and SILO_CUDA_PERSIST_CARRY
+    /// (none with a thread a grain).
+    pub(super) fn persist_kernel(&self) -> Option<&cudarc::driver::CudaFunction> {
+        match (self.lanes, self.persist_carry) {
+            (2, true) => Some(&self.k.persist_l2),
+            (4, true) => Some(&self.k.persist_l4),
+            (2, false) => Some(&self.k.reload_l2),
+            (4, false) => Some(&self.k.reload_l4),
+            _ => None,
+        }
     }
 
     /// A launch of `f` over `total` threads, `threads` a block, if the device launches
@@ -418,6 +430,8 @@ fn load_module(
         coop: f("dem_steps_coop")?,
         persist_l2: f("dem_steps_persist_l2")?,
         persist_l4: f("dem_steps_persist_l4")?,
+        reload_l2: f("dem_steps_reload_l2")?,
+        reload_l4: f("dem_steps_reload_l4")?,
         bin: f("dem_bin")?,
         bin_due: f("dem_bin_due")?,
         build: f("dem_build")?,

@@ -333,6 +333,7 @@ struct FinishLoads {
     // the predictor row's x, z and R (its fields 0, 1 and 5)
     __device__ __forceinline__ double row(int f) const { return ldd<CG>(pred_in + 6 * (size_t)i + f); }
     __device__ __forceinline__ double ref(int d) const { return ref_pos[2 * i + d]; }
+    __device__ __forceinline__ void keep(const double*, const double*, double, const Row&) const {}
 };
 
 // The rest of a step of grain i once its force and torque f are known (mirrors the end of
@@ -349,7 +350,8 @@ __device__ __forceinline__ void finish_core(const Silo& s, int i, long long step
     double v[3] = {in.v(0), in.v(1), in.v(2)};
     double a[3] = {in.a(0), in.a(1), in.a(2)};
     // silo_dem::integrator::predict (θ) and ::correct
-    theta[i] = predict_r(in.th(), v[2], a[2], dt);
+    const double th_new = predict_r(in.th(), v[2], a[2], dt);
+    theta[i] = th_new;
     for (int d = 0; d < 3; ++d) {
         v[d] = correct_v(v[d], a[d], a_new[d], dt);
         a[d] = a_new[d];
@@ -366,8 +368,10 @@ __device__ __forceinline__ void finish_core(const Silo& s, int i, long long step
     o[1] = z;
     o[2] = vx;
     o[3] = vz;
-    o[4] = predict_v(v[2], a[2], dt);
+    const double w_next = predict_v(v[2], a[2], dt);
+    o[4] = w_next;
     o[5] = r5;
+    in.keep(v, a, th_new, Row{x, z, vx, vz, w_next, r5});
     double dx = x - in.ref(0), dz = z - in.ref(1);
     double d2 = dx * dx + dz * dz;
     if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
@@ -394,9 +398,13 @@ __device__ __forceinline__ void finish_grain(const Silo& s, int i, long long ste
 
 // finish_core's reads of grain i made ahead (SILO_CUDA_HOIST, and always in dem_steps_persist_l2
 // and _l4): at the top of the step kernel, with the grain's own row, so that they are in flight
-// with the list's loads.
+// with the list's loads. `keep` (finish_core, at its end) replaces them with the step's results,
+// which are the next step's reads of grain i, and holds the predictor row it wrote in `next`:
+// dem_steps_persist_* carries them across steps (the fused kernels never read them again, so the
+// compiler drops it there).
 struct FinishHeld {
-    double im_, ii_, v_[3], a_[3], th_, row_[3], ref_[2];
+    mutable double im_, ii_, v_[3], a_[3], th_, row_[3], ref_[2];
+    mutable Row next;
     __device__ __forceinline__ void load(int i, const Row& me, const double* vel, const double* acc,
                                          const double* theta, const double* inv_mass, const double* inv_inertia,
                                          const double* ref_pos) {
@@ -417,6 +425,14 @@ struct FinishHeld {
     __device__ __forceinline__ double th() const { return th_; }
     __device__ __forceinline__ double row(int f) const { return f == 0 ? row_[0] : (f == 1 ? row_[1] : row_[2]); }
     __device__ __forceinline__ double ref(int d) const { return ref_[d]; }
+    __device__ __forceinline__ void keep(const double* v, const double* a, double th, const Row& row) const {
+        for (int d = 0; d < 3; ++d) { v_[d] = v[d]; a_[d] = a[d]; }
+        th_ = th;
+        row_[0] = row.x;
+        row_[1] = row.z;
+        row_[2] = row.r;
+        next = row;
+    }
 };
 
 // One step of eq. 8 for grain i (mirrors silo_dem::cpu::CpuBackend::fused_pass): forces at
@@ -441,7 +457,7 @@ __device__ __forceinline__ void step_grain(const Silo& s, int n, int i, long lon
 // One list slot of grain i (its `k`-th, ζ `z_old`, partner row q), evaluated by the lane of
 // lanes_forces that holds it: the contact's force and torque into (cx, cz, ct) and `hit` when
 // the grains touch, ζ and the slot's record written as grain_forces writes them.
-__device__ __forceinline__ void lane_slot(const Silo& s, int n, int i, unsigned k, const Row& me, const Row& q,
+__device__ __forceinline__ double lane_slot(const Silo& s, int n, int i, unsigned k, const Row& me, const Row& q,
                                           double z_old, double dt_hist, bool record, double* zeta,
                                           double* slot_force, double* cx, double* cz, double* ct, bool* hit) {
     const size_t slot = (size_t)k * n + i;
@@ -459,15 +475,18 @@ __device__ __forceinline__ void lane_slot(const Silo& s, int n, int i, unsigned 
         if (record) { slot_force[2 * slot] = 0.0; slot_force[2 * slot + 1] = 0.0; }
     }
     if (z != z_old) zeta[slot] = z;
+    return z;
 }
 
 // Wall k (0 left, 1 right, 2 base) of grain i, evaluated by the lane of lanes_forces that holds
 // it, as grain_forces does; `z_wall` is loaded by `load` only when the grain is within a skin of
-// the wall (grain_forces' skip), so that its latency is the caller's choice.
+// the wall (grain_forces' skip), so that its latency is the caller's choice; the ζ it leaves in
+// wall_zeta goes to *z_kept too (untouched when skipped: wall_zeta is not written then either).
 template <typename LoadZ>
 __device__ __forceinline__ void lane_wall(const Silo& s, int n, int i, int k, const Row& me, double base_z,
                                           double dt_hist, bool record, double* wall_zeta, double* wall_force,
-                                          LoadZ load, double* wx, double* wz, double* wt, bool* hit) {
+                                          LoadZ load, double* wx, double* wz, double* wt, bool* hit,
+                                          double* z_kept) {
     const size_t slot = (size_t)k * n + i;
     // grain_forces' gaps[k], vns[k], vts[k], selected (k is not known at compile time)
     const double gap = k == 0 ? me.x : (k == 1 ? s.width - me.x : me.z - base_z);
@@ -488,17 +507,19 @@ __device__ __forceinline__ void lane_wall(const Silo& s, int n, int i, int k, co
             z = 0.0;
         }
         if (z != z_wall) wall_zeta[slot] = z;
+        *z_kept = z;
         if (record) { wall_force[2 * slot] = f_n; wall_force[2 * slot + 1] = f_s; }
     }
 }
 
 // The walls of lanes_forces, wall k by lane k % LANES (its r-th): each lane's results into
-// (wxs, wzs, wts, whit)[r]; `zw(r, k)` gives the ζ of the lane's r-th wall, k, when it is needed.
+// (wxs, wzs, wts, whit)[r]; `zw(r, k)` gives the ζ of the lane's r-th wall, k, when it is needed;
+// the ζ each evaluated wall leaves goes to kept[r] (lane_wall's z_kept).
 template <int LANES, int RW, typename ZetaOf>
 __device__ __forceinline__ void lanes_walls(const Silo& s, int n, int i, int lane, const Row& me, double base_z,
                                             double dt_hist, bool record, double* wall_zeta, double* wall_force,
                                             ZetaOf zw, double (&wxs)[RW], double (&wzs)[RW], double (&wts)[RW],
-                                            bool (&whit)[RW]) {
+                                            bool (&whit)[RW], double (&kept)[RW]) {
 #pragma unroll
     for (int r = 0; r < RW; ++r) {
         const int k = r * LANES + lane;
@@ -506,7 +527,7 @@ __device__ __forceinline__ void lanes_walls(const Silo& s, int n, int i, int lan
         wxs[r] = wzs[r] = wts[r] = 0.0;
         if (k < 3)
             lane_wall(s, n, i, k, me, base_z, dt_hist, record, wall_zeta, wall_force, [&] { return zw(r, k); },
-                      &wxs[r], &wzs[r], &wts[r], &whit[r]);
+                      &wxs[r], &wzs[r], &wts[r], &whit[r], &kept[r]);
     }
 }
 
@@ -575,10 +596,10 @@ __device__ __forceinline__ void lanes_forces(const Silo& s, int n, int i, int la
     }
     // Walls, as in grain_forces, wall k by lane k % LANES.
     constexpr int RW = (3 + LANES - 1) / LANES;
-    double wxs[RW], wzs[RW], wts[RW];
+    double wxs[RW], wzs[RW], wts[RW], unused[RW];
     bool whit[RW];
     lanes_walls<LANES>(s, n, i, lane, me, base_z, dt_hist, record, wall_zeta, wall_force,
-                       [&](int, int k) { return wall_zeta[(size_t)k * n + i]; }, wxs, wzs, wts, whit);
+                       [&](int, int k) { return wall_zeta[(size_t)k * n + i]; }, wxs, wzs, wts, whit, unused);
     lanes_sum<LANES>(gmask, l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
 }
 
@@ -631,10 +652,11 @@ __device__ __forceinline__ void load_partners(int lane, const double* pred, Grou
 }
 
 // lanes_forces on what load_group_list and load_partners loaded. The same evaluation in the
-// same order: the same bits.
+// same order: the same bits. The ζ of each slot and wall it evaluates is left in g (what it wrote
+// to zeta and wall_zeta, so that g is the list's state for the next step: dem_steps_persist_*).
 template <int LANES>
 __device__ __forceinline__ void lanes_forces_hoisted(const Silo& s, int n, int i, int lane, unsigned gmask,
-                                                     const Row& me, const GroupList<LANES>& g, double* zeta,
+                                                     const Row& me, GroupList<LANES>& g, double* zeta,
                                                      double* wall_zeta, double base_z, double dt_hist, bool record,
                                                      double* slot_force, double* wall_force, double* out) {
     constexpr int R = GroupList<LANES>::R, RW = GroupList<LANES>::RW;
@@ -646,13 +668,13 @@ __device__ __forceinline__ void lanes_forces_hoisted(const Silo& s, int n, int i
         hit[r] = false;
         cx[r] = cz[r] = ct[r] = 0.0;
         if (k < g.l)
-            lane_slot(s, n, i, k, me, g.q[r], g.z[r], dt_hist, record, zeta, slot_force, &cx[r], &cz[r], &ct[r],
-                      &hit[r]);
+            g.z[r] = lane_slot(s, n, i, k, me, g.q[r], g.z[r], dt_hist, record, zeta, slot_force, &cx[r], &cz[r],
+                               &ct[r], &hit[r]);
     }
     double wxs[RW], wzs[RW], wts[RW];
     bool whit[RW];
     lanes_walls<LANES>(s, n, i, lane, me, base_z, dt_hist, record, wall_zeta, wall_force,
-                       [&](int r, int) { return g.zw[r]; }, wxs, wzs, wts, whit);
+                       [&](int r, int) { return g.zw[r]; }, wxs, wzs, wts, whit, g.zw);
     lanes_sum<LANES>(gmask, g.l, cx, cz, ct, hit, wxs, wzs, wts, whit, out);
 }
 
@@ -1126,7 +1148,16 @@ __device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
 // device functions in the same order as the fused kernels: the same bits. Contact forces are
 // recorded at the last step when `record`. Every thread of the grid reaches every barrier
 // (threads beyond the system's grains, and silos no longer active, step nothing).
-template <int LANES>
+//
+// CARRY (dem_steps_persist_*; SILO_CUDA_PERSIST_CARRY=1, the default): what a step reads of its
+// own grain — its list (length, ids, ζ, the walls' ζ), its predictor row, velocity,
+// acceleration, θ, reference position — is what its own group wrote at the step before, so it is
+// kept in registers from step to step (FinishHeld::keep, lanes_forces_hoisted's ζ, the row passed
+// from the group's first lane by shuffles) instead of loaded again: after the first step a step
+// loads only its rebuild flag and its partners' rows (and, after a rebuild, the new list). The
+// same values: the same bits. Without it (dem_steps_reload_*) every step loads them as the fused
+// kernel does.
+template <int LANES, bool CARRY>
 __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo* silos, const int* silo_of,
                                                     const long long* counter, double dt, double* pred_a,
                                                     double* pred_b, double* vel, double* acc, double* theta,
@@ -1150,6 +1181,9 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
     }
     const unsigned gmask = group_mask<LANES>();
     const long long c0 = *counter;
+    Row me;
+    GroupList<LANES> gl;
+    FinishHeld h;
     for (int j = 0; j < steps; ++j) {
         const double* pin = (j & 1) ? pred_b : pred_a;
         double* pout = (j & 1) ? pred_a : pred_b;
@@ -1158,12 +1192,14 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
         if (t == 0) *fl[gc] = 0;
         if (on) {
             const int rebuild = ldi<true>(fl[g]);
-            const Row me = ldrow<true>(pin + 6 * (size_t)i);
-            GroupList<LANES> gl;
-            load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, gl);
-            load_partners<LANES, true>(lane, pin, gl);
-            FinishHeld h;
-            if (lane == 0) h.load(i, me, vel, acc, theta, inv_mass, inv_inertia, ref_pos);
+            if (!CARRY || j == 0) {
+                me = ldrow<true>(pin + 6 * (size_t)i);
+                load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, gl);
+                load_partners<LANES, true>(lane, pin, gl);
+                if (lane == 0) h.load(i, me, vel, acc, theta, inv_mass, inv_inertia, ref_pos);
+            } else {
+                load_partners<LANES, true>(lane, pin, gl);
+            }
             const long long step = c0 + j + 1;
             if (rebuild != 0) {
                 if (lane == 0)
@@ -1179,27 +1215,38 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
                                         record != 0 && j == steps - 1, slot_force, wall_force, f);
             if (lane == 0)
                 finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors, true);
+            if (CARRY) {
+                // The row the first lane wrote to pout: the next step's own row of every lane.
+                me.x = __shfl_sync(gmask, h.next.x, 0, LANES);
+                me.z = __shfl_sync(gmask, h.next.z, 0, LANES);
+                me.vx = __shfl_sync(gmask, h.next.vx, 0, LANES);
+                me.vz = __shfl_sync(gmask, h.next.vz, 0, LANES);
+                me.w = __shfl_sync(gmask, h.next.w, 0, LANES);
+                me.r = __shfl_sync(gmask, h.next.r, 0, LANES);
+            }
         }
         grid_barrier_count(bar, (unsigned)j + 1);
     }
 }
 
-#define DEM_STEPS_PERSIST(NAME, LANES)                                                                           \
-    extern "C" __global__ void NAME(                                                                            \
-        int n, int steps, const Silo* silos, const int* silo_of, const long long* counter, double dt,          \
-        double* pred_a, double* pred_b, double* vel, double* acc, double* theta, const double* inv_mass,       \
-        const double* inv_inertia, double* ref_pos, unsigned* ids, unsigned* len, double* zeta,                \
-        double* wall_zeta, int* cc0, int* ci0, int* f0, int* cc1, int* ci1, int* f1, int* cc2, int* ci2,       \
-        int* f2, int total_cells, unsigned* bar, ErrorWord* errors, int record, double* slot_force,            \
-        double* wall_force) {                                                                                  \
-        steps_persist_lanes<LANES>(n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc, theta,     \
-                                   inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cc0, ci0, f0,    \
-                                   cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, record, slot_force,   \
-                                   wall_force);                                                                \
+#define DEM_STEPS_PERSIST(NAME, LANES, CARRY)                                                                       \
+    extern "C" __global__ void NAME(                                                                                \
+        int n, int steps, const Silo* silos, const int* silo_of, const long long* counter, double dt,               \
+        double* pred_a, double* pred_b, double* vel, double* acc, double* theta, const double* inv_mass,            \
+        const double* inv_inertia, double* ref_pos, unsigned* ids, unsigned* len, double* zeta,                     \
+        double* wall_zeta, int* cc0, int* ci0, int* f0, int* cc1, int* ci1, int* f1, int* cc2, int* ci2,            \
+        int* f2, int total_cells, unsigned* bar, ErrorWord* errors, int record, double* slot_force,                 \
+        double* wall_force) {                                                                                       \
+        steps_persist_lanes<LANES, CARRY>(n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc, theta,   \
+                                   inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cc0, ci0, f0,         \
+                                   cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, record, slot_force,        \
+                                   wall_force);                                                                     \
     }
 
-DEM_STEPS_PERSIST(dem_steps_persist_l2, 2)
-DEM_STEPS_PERSIST(dem_steps_persist_l4, 4)
+DEM_STEPS_PERSIST(dem_steps_persist_l2, 2, true)
+DEM_STEPS_PERSIST(dem_steps_persist_l4, 4, true)
+DEM_STEPS_PERSIST(dem_steps_reload_l2, 2, false)
+DEM_STEPS_PERSIST(dem_steps_reload_l4, 4, false)
 
 // Adds `add` to the step counter (the last node of a captured batch).
 extern "C" __global__ void dem_counter(long long* counter, long long add) {
