@@ -700,15 +700,16 @@ for what in "$@"; do
       tar czf "$out/issue27y.tgz" -C "$out" issue27y && rm -rf "$w" ;;
     issue27z)
       # The persistent kernel keeping each grain's own state in registers across steps
-      # (SILO_CUDA_PERSIST_CARRY=1, the default of SILO_CUDA_PERSIST=1) against it loading that
-      # state every step (=0, issue27y's kernel) and against a launch a step (SILO_CUDA_PERSIST=0):
+      # (SILO_CUDA_PERSIST_CARRY=1, the default of SILO_CUDA_PERSIST=1), binning at every step or
+      # only when a rebuild is due (SILO_CUDA_PERSIST_BIN=every, due: the default), against it
+      # loading that state every step (CARRY=0, issue27y's kernel) and a launch a step (PERSIST=0):
       # gpu-bench --ab on the lone settled 4 000-grain column and 2 copies of it; then the physics
-      # suite and silo_cuda's GPU tests with the carrying kernel forced on every system. At most
+      # suite and silo_cuda's GPU tests with the default persistent kernel forced on every system. At most
       # ISSUE27_SECONDS (default 420). Returned as $OUT/issue27z.tgz.
       begin_part issue27z ${ISSUE27_SECONDS:-420}
       settle_4000 issue27z
       if [ -f "$w/state-4000.json" ]; then
-        ab=SILO_CUDA_PERSIST+SILO_CUDA_PERSIST_CARRY=0+1,1+0,1+1
+        ab=SILO_CUDA_PERSIST+SILO_CUDA_PERSIST_CARRY+SILO_CUDA_PERSIST_BIN=0+1+due,1+0+every,1+1+every,1+1+due
         enough 40 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab $ab >> "$w/carry.json" 2>> "$w/carry.log"; check "issue27z carry 4000"; }
         ab_copies carry-copies $ab "2 20000"
         grep -hE "^ab .* round 3" "$w/carry.log" | cut -c1-200

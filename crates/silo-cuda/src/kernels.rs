@@ -615,6 +615,8 @@ mod tests {
         for (k, fused) in [
             ("dem_steps_persist_l2", "dem_step_fused_l2"),
             ("dem_steps_persist_l4", "dem_step_fused_l4"),
+            ("dem_steps_persist_every_l2", "dem_step_fused_l2"),
+            ("dem_steps_persist_every_l4", "dem_step_fused_l4"),
             ("dem_steps_reload_l2", "dem_step_fused_l2"),
             ("dem_steps_reload_l4", "dem_step_fused_l4"),
         ] {

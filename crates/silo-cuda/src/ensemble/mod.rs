@@ -66,6 +66,8 @@ struct Kernels {
     coop: CudaFunction,
     persist_l2: CudaFunction,
     persist_l4: CudaFunction,
+    persist_every_l2: CudaFunction,
+    persist_every_l4: CudaFunction,
     reload_l2: CudaFunction,
     reload_l4: CudaFunction,
     bin: CudaFunction,
@@ -131,6 +133,10 @@ pub struct CudaEnsemble {
     /// step (`dem_steps_persist_*`) rather than loading it again (`dem_steps_reload_*`;
     /// SILO_CUDA_PERSIST_CARRY).
     persist_carry: bool,
+    /// Whether the persistent kernel (carrying) bins the centres only when a rebuild is due
+    /// (`dem_steps_persist_*`) rather than at every step (`dem_steps_persist_every_*`;
+    /// SILO_CUDA_PERSIST_BIN).
+    persist_lazy: bool,
     /// Error records, [`ERR_KINDS`] words a silo (see dem.cu and [`step::first_errors`]).
     errors: CudaSlice<u64>,
     counter: CudaSlice<i64>,
@@ -273,6 +279,7 @@ impl CudaEnsemble {
             coop: _,
             persist: _,
             persist_carry: _,
+            persist_lazy: _,
             errors,
             counter,
             slot_force,

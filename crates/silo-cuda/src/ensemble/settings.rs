@@ -236,6 +236,18 @@ pub(super) fn carry_setting(v: Option<&str>) -> std::result::Result<bool, CudaEr
     }
 }
 
+/// Reads SILO_CUDA_PERSIST_BIN (None: unset, due): whether the persistent kernel (carrying) bins
+/// the centres only when a rebuild is due (true) or at every step (false).
+pub(super) fn persist_bin_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("due") => Ok(true),
+        Some("every") => Ok(false),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_PERSIST_BIN={other}: use due (the persistent kernel bins the centres only when a rebuild is due) or every (at every step)"
+        ))),
+    }
+}
+
 /// Largest system (grains, all silos) whose per-step kernels are programmatic dependent
 /// launches and whose one-kernel-a-step kernels hoist their loads, under SILO_CUDA_PDL=auto and
 /// SILO_CUDA_HOIST=auto. An NVIDIA H200, 2026-12-24, best of three alternated on the same settled
@@ -604,6 +616,7 @@ pub(super) struct Tuning {
     pub(super) persist: Switch,
     pub(super) persist_block: u32,
     pub(super) persist_carry: bool,
+    pub(super) persist_lazy: bool,
     pub(super) bin: BinSetting,
     pub(super) maxreg: MaxRegSetting,
     pub(super) gather: GatherSetting,
@@ -643,6 +656,7 @@ impl Tuning {
                 &[32, 64, 128, 256, 512],
             )?,
             persist_carry: carry_setting(env("SILO_CUDA_PERSIST_CARRY").as_deref())?,
+            persist_lazy: persist_bin_setting(env("SILO_CUDA_PERSIST_BIN").as_deref())?,
             bin: bin_setting(env("SILO_CUDA_BIN").as_deref())?,
             maxreg: maxreg_setting(env("SILO_CUDA_MAXREG").as_deref())?,
             gather: gather_setting(env("SILO_CUDA_GATHER").as_deref())?,
@@ -711,6 +725,13 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("SILO_CUDA_PERSIST_CARRY=yes")
+        );
+        assert!(persist_bin_setting(None).unwrap() && !persist_bin_setting(Some("every")).unwrap());
+        assert!(
+            persist_bin_setting(Some("lazy"))
+                .unwrap_err()
+                .to_string()
+                .contains("SILO_CUDA_PERSIST_BIN=lazy")
         );
         assert_eq!(fused_setting(None).unwrap(), FUSED_DEFAULT);
         assert_eq!(fused_setting(Some("1")).unwrap(), Switch::On);

@@ -208,6 +208,7 @@ impl CudaEnsemble {
             coop: None,
             persist: None,
             persist_carry: tuning.persist_carry,
+            persist_lazy: tuning.persist_lazy,
             errors: st
                 .clone_htod(&vec![ERROR_CLEAR; ERR_KINDS * params.len()])
                 .map_err(gpu_err)?,
@@ -308,14 +309,17 @@ impl CudaEnsemble {
         self.resident_config(f, self.lanes as usize * self.n, threads)
     }
 
-    /// The persistent kernel for this ensemble's threads a grain and SILO_CUDA_PERSIST_CARRY
-    /// (none with a thread a grain).
+    /// The persistent kernel for this ensemble's threads a grain, SILO_CUDA_PERSIST_CARRY and
+    /// SILO_CUDA_PERSIST_BIN (none with a thread a grain; without carrying it bins every step).
     pub(super) fn persist_kernel(&self) -> Option<&cudarc::driver::CudaFunction> {
-        match (self.lanes, self.persist_carry) {
-            (2, true) => Some(&self.k.persist_l2),
-            (4, true) => Some(&self.k.persist_l4),
-            (2, false) => Some(&self.k.reload_l2),
-            (4, false) => Some(&self.k.reload_l4),
+        let k = &self.k;
+        match (self.lanes, self.persist_carry, self.persist_lazy) {
+            (2, true, true) => Some(&k.persist_l2),
+            (4, true, true) => Some(&k.persist_l4),
+            (2, true, false) => Some(&k.persist_every_l2),
+            (4, true, false) => Some(&k.persist_every_l4),
+            (2, false, _) => Some(&k.reload_l2),
+            (4, false, _) => Some(&k.reload_l4),
             _ => None,
         }
     }
@@ -430,6 +434,8 @@ fn load_module(
         coop: f("dem_steps_coop")?,
         persist_l2: f("dem_steps_persist_l2")?,
         persist_l4: f("dem_steps_persist_l4")?,
+        persist_every_l2: f("dem_steps_persist_every_l2")?,
+        persist_every_l4: f("dem_steps_persist_every_l4")?,
         reload_l2: f("dem_steps_reload_l2")?,
         reload_l4: f("dem_steps_reload_l4")?,
         bin: f("dem_bin")?,

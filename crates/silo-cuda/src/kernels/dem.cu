@@ -1157,7 +1157,19 @@ __device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
 // loads only its rebuild flag and its partners' rows (and, after a rebuild, the new list). The
 // same values: the same bits. Without it (dem_steps_reload_*) every step loads them as the fused
 // kernel does.
-template <int LANES, bool CARRY>
+//
+// LAZY (with CARRY; dem_steps_persist_*, SILO_CUDA_PERSIST_BIN=due, the default): the centres
+// are binned only when a rebuild is due and at the launch's last step, instead of at every
+// step — the binning's atomic is a round trip to L2 in every step's chain. A step whose rebuild
+// flag is set (the same value in every thread: written before the last barrier, cleared only
+// after the next) first bins the centres it starts from into grid j % 3 (clear: cleared at step
+// j − 2 and not binned into since; grid 1 is clear at the launch's start), labelled with the
+// previous step as the fused kernel's binning labels them, then passes one more grid barrier,
+// then rebuilds from it as the fused kernel would from its own binning. The last step bins into
+// grid j + 1 as the fused kernel does, so the launch leaves the grids as `steps` fused launches
+// leave them. The lists are built from a cell's grains in ascending order whatever order the
+// atomics put them in: the same bits. (dem_steps_persist_every_* bins at every step.)
+template <int LANES, bool CARRY, bool LAZY>
 __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo* silos, const int* silo_of,
                                                     const long long* counter, double dt, double* pred_a,
                                                     double* pred_b, double* vel, double* acc, double* theta,
@@ -1181,17 +1193,24 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
     }
     const unsigned gmask = group_mask<LANES>();
     const long long c0 = *counter;
+    static_assert(CARRY || !LAZY, "lazy binning bins the carried centres");
     Row me;
     GroupList<LANES> gl;
     FinishHeld h;
+    unsigned barriers = 0;
     for (int j = 0; j < steps; ++j) {
         const double* pin = (j & 1) ? pred_b : pred_a;
         double* pout = (j & 1) ? pred_a : pred_b;
         const int g = j % 3, gn = (j + 1) % 3, gc = (j + 2) % 3;
         for (int c = t; c < total_cells; c += threads) cc[gc][c] = 0;
         if (t == 0) *fl[gc] = 0;
+        const int rebuild = (on || LAZY) ? ldi<true>(fl[g]) : 0;
+        if (LAZY && j > 0 && rebuild != 0) {
+            if (on && lane == 0 && isfinite(me.x) && isfinite(me.z))
+                bin_grain(s, i, c0 + j, me.x, me.z, cc[g], ci[g], errors);
+            grid_barrier_count(bar, ++barriers);
+        }
         if (on) {
-            const int rebuild = ldi<true>(fl[g]);
             if (!CARRY || j == 0) {
                 me = ldrow<true>(pin + 6 * (size_t)i);
                 load_group_list<LANES>(n, i, lane, ids, len, zeta, wall_zeta, gl);
@@ -1214,7 +1233,8 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
             lanes_forces_hoisted<LANES>(s, n, i, lane, gmask, me, gl, zeta, wall_zeta, base_z, dt,
                                         record != 0 && j == steps - 1, slot_force, wall_force, f);
             if (lane == 0)
-                finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors, true);
+                finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors,
+                            !LAZY || j == steps - 1);
             if (CARRY) {
                 // The row the first lane wrote to pout: the next step's own row of every lane.
                 me.x = __shfl_sync(gmask, h.next.x, 0, LANES);
@@ -1225,11 +1245,11 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
                 me.r = __shfl_sync(gmask, h.next.r, 0, LANES);
             }
         }
-        grid_barrier_count(bar, (unsigned)j + 1);
+        grid_barrier_count(bar, ++barriers);
     }
 }
 
-#define DEM_STEPS_PERSIST(NAME, LANES, CARRY)                                                                       \
+#define DEM_STEPS_PERSIST(NAME, LANES, CARRY, LAZY)                                                                 \
     extern "C" __global__ void NAME(                                                                                \
         int n, int steps, const Silo* silos, const int* silo_of, const long long* counter, double dt,               \
         double* pred_a, double* pred_b, double* vel, double* acc, double* theta, const double* inv_mass,            \
@@ -1237,16 +1257,18 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
         double* wall_zeta, int* cc0, int* ci0, int* f0, int* cc1, int* ci1, int* f1, int* cc2, int* ci2,            \
         int* f2, int total_cells, unsigned* bar, ErrorWord* errors, int record, double* slot_force,                 \
         double* wall_force) {                                                                                       \
-        steps_persist_lanes<LANES, CARRY>(n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc, theta,   \
-                                   inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta, cc0, ci0, f0,         \
-                                   cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, record, slot_force,        \
-                                   wall_force);                                                                     \
+        steps_persist_lanes<LANES, CARRY, LAZY>(n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc,   \
+                                                theta, inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta,   \
+                                                cc0, ci0, f0, cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, \
+                                                record, slot_force, wall_force);                                    \
     }
 
-DEM_STEPS_PERSIST(dem_steps_persist_l2, 2, true)
-DEM_STEPS_PERSIST(dem_steps_persist_l4, 4, true)
-DEM_STEPS_PERSIST(dem_steps_reload_l2, 2, false)
-DEM_STEPS_PERSIST(dem_steps_reload_l4, 4, false)
+DEM_STEPS_PERSIST(dem_steps_persist_l2, 2, true, true)
+DEM_STEPS_PERSIST(dem_steps_persist_l4, 4, true, true)
+DEM_STEPS_PERSIST(dem_steps_persist_every_l2, 2, true, false)
+DEM_STEPS_PERSIST(dem_steps_persist_every_l4, 4, true, false)
+DEM_STEPS_PERSIST(dem_steps_reload_l2, 2, false, false)
+DEM_STEPS_PERSIST(dem_steps_reload_l4, 4, false, false)
 
 // Adds `add` to the step counter (the last node of a captured batch).
 extern "C" __global__ void dem_counter(long long* counter, long long add) {
