@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -717,6 +717,24 @@ for what in "$@"; do
       enough 200 && suites -carry SILO_CUDA_PERSIST=1
       rm -f "$w/state-4000.json"
       tar czf "$out/issue27z.tgz" -C "$out" issue27z && rm -rf "$w" ;;
+    issue27z2)
+      # issue27z's default persistent kernel (carrying, binning when due) with a full cell
+      # reported at the rebuild that meets it (the lowest grain of the cell: the same in an
+      # ensemble as alone, which issue27z's a_failing_point_does_not_stop_the_others caught), now
+      # the default up to 8 192 grains: the physics suite and silo_cuda's GPU tests with
+      # SILO_CUDA_PERSIST=1 forced on every system, then gpu-bench --ab SILO_CUDA_PERSIST=0,auto on
+      # the lone settled 4 000-grain column and 2 copies. At most ISSUE27_SECONDS (default 330).
+      # Returned as $OUT/issue27z2.tgz.
+      begin_part issue27z2 ${ISSUE27_SECONDS:-330}
+      suites -persist SILO_CUDA_PERSIST=1
+      settle_4000 issue27z2
+      if [ -f "$w/state-4000.json" ]; then
+        enough 40 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_PERSIST=0,auto >> "$w/persist.json" 2>> "$w/persist.log"; check "issue27z2 persist 4000"; }
+        ab_copies persist-copies SILO_CUDA_PERSIST=0,auto "2 20000"
+        grep -hE "^ab .* round 3" "$w/persist.log" | cut -c1-200
+      fi
+      rm -f "$w/state-4000.json"
+      tar czf "$out/issue27z2.tgz" -C "$out" issue27z2 && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

@@ -318,6 +318,15 @@ __device__ __forceinline__ void bin_grain(const Silo& s, int i, long long step, 
     else report_error(errors, s, ERR_CELL, step, i);
 }
 
+// bin_grain without the full cell's report (dem_steps_persist_*, whose rebuild reports a full cell
+// itself: persist_cell_check).
+__device__ __forceinline__ void bin_quiet(const Silo& s, int i, double x, double z, int* cell_count, int* cell_items) {
+    int cx, cz;
+    int c = cell_of(s, x, z, &cx, &cz);
+    int at = atomicAdd(&cell_count[c], 1);
+    if (at < CELL_CAP) cell_items[c * CELL_CAP + at] = i;
+}
+
 // finish_grain's reads of grain i other than its force, made when finish_core asks for each
 // (finish_grain) or made earlier and held (FinishHeld, SILO_CUDA_HOIST): only when the loads
 // are issued differs, never the values or the arithmetic.
@@ -1163,12 +1172,19 @@ __device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
 // step — the binning's atomic is a round trip to L2 in every step's chain. A step whose rebuild
 // flag is set (the same value in every thread: written before the last barrier, cleared only
 // after the next) first bins the centres it starts from into grid j % 3 (clear: cleared at step
-// j − 2 and not binned into since; grid 1 is clear at the launch's start), labelled with the
-// previous step as the fused kernel's binning labels them, then passes one more grid barrier,
-// then rebuilds from it as the fused kernel would from its own binning. The last step bins into
+// j − 2 and not binned into since; grid 1 is clear at the launch's start), then passes one more
+// grid barrier, then rebuilds from it as the fused kernel would from its own binning. The last step bins into
 // grid j + 1 as the fused kernel does, so the launch leaves the grids as `steps` fused launches
 // leave them. The lists are built from a cell's grains in ascending order whatever order the
 // atomics put them in: the same bits. (dem_steps_persist_every_* bins at every step.)
+//
+// A full cell (more than CELL_CAP grains): which grains the atomics leave out of it depends on
+// their order, so bin_grain's report (the lowest grain left out) could name another grain in a
+// silo stepped alone than in an ensemble, and a report at the launch's last step would depend
+// on where launches end. So the lazy kernel bins quietly (bin_quiet) and reports at each
+// rebuild instead: every grain whose own cell in the grid it rebuilds from holds more than
+// CELL_CAP reports itself, labelled with the step whose centres were binned — the lowest grain
+// of any full cell, at the first rebuild that meets one, whatever the order and the batches.
 template <int LANES, bool CARRY, bool LAZY>
 __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo* silos, const int* silo_of,
                                                     const long long* counter, double dt, double* pred_a,
@@ -1206,8 +1222,7 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
         if (t == 0) *fl[gc] = 0;
         const int rebuild = (on || LAZY) ? ldi<true>(fl[g]) : 0;
         if (LAZY && j > 0 && rebuild != 0) {
-            if (on && lane == 0 && isfinite(me.x) && isfinite(me.z))
-                bin_grain(s, i, c0 + j, me.x, me.z, cc[g], ci[g], errors);
+            if (on && lane == 0 && isfinite(me.x) && isfinite(me.z)) bin_quiet(s, i, me.x, me.z, cc[g], ci[g]);
             grid_barrier_count(bar, ++barriers);
         }
         if (on) {
@@ -1221,6 +1236,11 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
             }
             const long long step = c0 + j + 1;
             if (rebuild != 0) {
+                if (lane == 0 && LAZY && isfinite(me.x) && isfinite(me.z)) {
+                    int cx, cz;
+                    if (ldi<true>(cc[g] + cell_of(s, me.x, me.z, &cx, &cz)) > CELL_CAP)
+                        report_error(errors, s, ERR_CELL, step - 1, i);
+                }
                 if (lane == 0)
                     build_grain<true>(s, n, i, step - 1, dt, pin, cc[g], ci[g], ids, len, zeta, ref_pos, errors);
                 __syncwarp(gmask);
@@ -1233,8 +1253,9 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
             lanes_forces_hoisted<LANES>(s, n, i, lane, gmask, me, gl, zeta, wall_zeta, base_z, dt,
                                         record != 0 && j == steps - 1, slot_force, wall_force, f);
             if (lane == 0)
-                finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors,
-                            !LAZY || j == steps - 1);
+                finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors, !LAZY);
+            if (LAZY && j == steps - 1 && lane == 0 && isfinite(h.next.x) && isfinite(h.next.z))
+                bin_quiet(s, i, h.next.x, h.next.z, cc[gn], ci[gn]);
             if (CARRY) {
                 // The row the first lane wrote to pout: the next step's own row of every lane.
                 me.x = __shfl_sync(gmask, h.next.x, 0, LANES);
