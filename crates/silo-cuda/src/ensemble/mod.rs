@@ -411,8 +411,11 @@ impl CudaEnsemble {
         if self.coop.is_some() || self.fused || self.persist.is_some() {
             s += &format!("; {}", self.stepping());
         }
-        if self.lazy_bin {
+        if self.bins_lazily() {
             s += "; lazy binning";
+        }
+        if self.persist.is_some() && !self.persist_carry {
+            s += "; state reloaded every step";
         }
         if self.variant.maxreg > 0 {
             s += &format!("; {} registers", self.variant.maxreg);
@@ -423,13 +426,19 @@ impl CudaEnsemble {
         s
     }
 
+    /// Whether the centres are binned only when a rebuild is due: on the graph path (`lazy_bin`)
+    /// or by the persistent kernel (SILO_CUDA_PERSIST_BIN=due, with its state carried).
+    fn bins_lazily(&self) -> bool {
+        self.lazy_bin || (self.persist.is_some() && self.persist_carry && self.persist_lazy)
+    }
+
     /// The launch path and the step kernels' variant in one line (benchmarks' diagnostics):
     /// e.g. `graph (two kernels a step), lazy binning, 80 registers, vector gathers`.
     pub fn path(&self) -> String {
         format!(
             "{}, {}, {}, {} gathers",
             self.stepping(),
-            if self.lazy_bin {
+            if self.bins_lazily() {
                 "lazy binning"
             } else {
                 "binning every step"
