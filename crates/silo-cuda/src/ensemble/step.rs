@@ -927,6 +927,75 @@ mod tests {
         assert!(FUSED_GRAPH_STEPS.is_multiple_of(6));
     }
 
+    /// Fused launches (one step each) and persistent launches (`launch_persist`: k steps of
+    /// dem_steps_persist_*, binning every step or only when a rebuild is due), mixed, with
+    /// rebuild flags at arbitrary steps, from the upload's state (grid 0 binned, 1 and 2 clear):
+    /// a rebuild always reads a grid binned with the centres it starts from, binning is always
+    /// into a clear grid, and every launch leaves grid `rot` binned with the current centres and
+    /// grid rot + 1 clear, as the next launch of either kind expects. The model follows the
+    /// kernels' code step by step (dem.cu, steps_persist_lanes).
+    #[test]
+    fn fused_and_persistent_launches_follow_one_another() {
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        enum G {
+            Clear,
+            /// Binned with the centres of this step.
+            Binned(u64),
+            /// Not clear and not needed (read by a rebuild, or binned with old centres).
+            Dirty,
+        }
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for _trial in 0..200 {
+            let mut grids = [G::Binned(0), G::Clear, G::Clear];
+            let (mut rot, mut cur) = (0usize, 0u64);
+            for launch in 0..12 {
+                let kind = next() % 3; // 0 fused, 1 persistent binning every step, 2 lazy
+                let steps = if kind == 0 { 1 } else { 1 + next() % 7 };
+                let view: [usize; 3] = [rot, (rot + 1) % 3, (rot + 2) % 3];
+                for j in 0..steps as usize {
+                    let flag = next() % 3 == 0;
+                    let (g, gn, gc) = if kind == 0 {
+                        fused_grids(rot)
+                    } else {
+                        (view[j % 3], view[(j + 1) % 3], view[(j + 2) % 3])
+                    };
+                    let at = format!("launch {launch} (kind {kind}) step {j}");
+                    grids[gc] = G::Clear;
+                    let lazy = kind == 2;
+                    if lazy && j > 0 && flag {
+                        assert_eq!(grids[g], G::Clear, "{at}: lazy binning into a used grid");
+                        grids[g] = G::Binned(cur);
+                    }
+                    if flag {
+                        assert_eq!(grids[g], G::Binned(cur), "{at}: a rebuild from old centres");
+                    }
+                    if !lazy || j == 0 || flag {
+                        grids[g] = G::Dirty;
+                    }
+                    cur += 1;
+                    if !lazy || j + 1 == steps as usize {
+                        assert_eq!(grids[gn], G::Clear, "{at}: binning into a used grid");
+                        grids[gn] = G::Binned(cur);
+                    }
+                    if kind == 0 {
+                        rot = gn;
+                    }
+                }
+                if kind != 0 {
+                    rot = (rot + steps as usize) % 3;
+                }
+                assert_eq!(grids[rot], G::Binned(cur), "after launch {launch}");
+                assert_eq!(grids[(rot + 1) % 3], G::Clear, "after launch {launch}");
+            }
+        }
+    }
+
     /// The per-step launches (`launch_step`: dem_build at parity p reads slot p and clears
     /// slot 1 − p, then dem_step bins into slot 1 − p; slot p is left as the rebuild read it)
     /// and cooperative launches (`launch_coop`: slot 1 − p cleared, the kernel, then
