@@ -204,15 +204,15 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
 pub(super) const PERSIST_UP_TO: usize = HOIST_UP_TO;
 /// Threads per block of the persistent kernel (SILO_CUDA_PERSIST_BLOCK overrides, for tuning).
 pub(super) const PERSIST_BLOCK: u32 = 128;
-/// The setting used where SILO_CUDA_PERSIST is unset: auto. On an NVIDIA H100, 2026-12-25, best of
-/// three alternated on the same settled state, kinetic energies equal to the last digit
-/// (docs/performance.md, "twelfth session"): a lone 4 000-grain silo 3.428 µs a step against
-/// 3.934 on the one-kernel-a-step graph (1.15×), 2 × 4 000 4.158 against 4.516 (1.09×); the
-/// physics suite and silo_cuda's GPU tests passed with SILO_CUDA_PERSIST=1 on every system
-/// (scripts/gpu-run.sh issue27z2).
-const PERSIST_DEFAULT: Switch = Switch::Auto {
-    up_to: PERSIST_UP_TO,
-};
+/// The setting used where SILO_CUDA_PERSIST is unset: off, until the final kernel has passed the
+/// GPU physics suite on a card (scripts/gpu-run.sh issue27z2); then auto. On an NVIDIA H100,
+/// 2026-12-25, best of three alternated on the same settled state, kinetic energies equal to the
+/// last digit (docs/performance.md, "twelfth session"): a lone 4 000-grain silo 3.428 µs a step
+/// against 3.934 on the one-kernel-a-step graph (1.15×), 2 × 4 000 4.158 against 4.516 (1.09×).
+/// Forced on every system, the physics suite passed 24 of 24 on the kernel that reloads its state
+/// every step, and 23 of 24 on this one before its full-cell report was made independent of the
+/// atomics' order (the change has not run on a card).
+const PERSIST_DEFAULT: Switch = Switch::Off;
 
 /// Reads SILO_CUDA_PERSIST's value (None: unset): whether a small system on the one-kernel-a-step
 /// path with several threads a grain steps many steps a launch (the persistent kernel).
