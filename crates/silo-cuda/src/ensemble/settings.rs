@@ -9,7 +9,7 @@
 //! [`FUSED_UP_TO`] where a thread a grain is asked for.
 //! Where a variable is unset, its default is what has passed the GPU physics tests on a card
 //! and measured faster there (the `*_DEFAULT` constants below): auto, except the cooperative
-//! kernel. docs/performance.md has the measurements behind each.
+//! and persistent kernels (SILO_CUDA_COOP, SILO_CUDA_PERSIST: off). docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
 use crate::kernels::{Gather, Variant};

@@ -314,8 +314,9 @@ impl CudaEnsemble {
             .buf(&self.errors);
     }
 
-    /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cooperative kernel; false (nothing
-    /// launched) where the driver finds the grid too large to be resident at once.
+    /// Launches `steps` steps (≤ [`COOP_STEPS`]) of the cooperative kernel and moves the grids
+    /// and the parity to where the per-step kernels look; false (nothing launched) where the
+    /// driver finds the grid too large to be resident at once.
     pub(super) fn launch_coop(&mut self, cfg: LaunchConfig, steps: u64) -> Result<bool> {
         // The kernel's first step bins into grid 1 (slot 1 − parity), which a per-step launch
         // leaves as its rebuild read it: clear it (and its flag) first.
@@ -361,7 +362,7 @@ impl CudaEnsemble {
             Ok(_) => {
                 // The launch left the rebuild its last step flagged pending in grid steps % 3:
                 // rename the three grids (and flags) to the per-step kernels' places.
-                let (from, _) = coop_renaming(p, steps);
+                let (from, parity) = coop_renaming(p, steps);
                 if from != [0, 1, 2] {
                     rename(&mut self.cell_count, from);
                     rename(&mut self.cell_items, from);
@@ -369,6 +370,7 @@ impl CudaEnsemble {
                     // The captured graphs hold the old buffers.
                     self.graphs = [None, None, None];
                 }
+                self.parity = parity;
                 Ok(true)
             }
             Err(e) if e.0 == sys::CUresult::CUDA_ERROR_COOPERATIVE_LAUNCH_TOO_LARGE => Ok(false),
@@ -543,29 +545,32 @@ impl CudaEnsemble {
     pub(super) fn advance_steps(&mut self, steps: u64) -> Result<()> {
         let mut left = steps;
         while left > 0 {
-            if let Some(cfg) = self.persist {
+            // A cooperative launch of up to COOP_STEPS steps: the persistent kernel, else the
+            // cooperative one, where this ensemble takes either.
+            let cooperative = match (self.persist, self.coop) {
+                (Some(cfg), _) => Some((cfg, true)),
+                (None, Some(cfg)) => Some((cfg, false)),
+                (None, None) => None,
+            };
+            if let Some((cfg, persist)) = cooperative {
                 let k = left.min(COOP_STEPS);
-                if !self.launch_persist(cfg, k)? {
-                    // Another context holds part of the GPU: one launch a step instead.
-                    self.persist = None;
-                    continue;
-                }
-                self.launch_counter(k as i64)?;
-                left -= k;
-                self.step += k;
-                continue;
-            }
-            if let Some(cfg) = self.coop {
-                let k = left.min(COOP_STEPS);
-                if !self.launch_coop(cfg, k)? {
+                let launched = if persist {
+                    self.launch_persist(cfg, k)?
+                } else {
+                    self.launch_coop(cfg, k)?
+                };
+                if !launched {
                     // Another context holds part of the GPU: step with the graph instead.
-                    self.coop = None;
+                    if persist {
+                        self.persist = None;
+                    } else {
+                        self.coop = None;
+                    }
                     continue;
                 }
                 self.launch_counter(k as i64)?;
                 left -= k;
                 self.step += k;
-                self.parity ^= (k & 1) as usize;
                 continue;
             }
             let (batch, fused) = if self.fused {
