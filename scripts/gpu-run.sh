@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -735,6 +735,25 @@ for what in "$@"; do
       fi
       rm -f "$w/state-4000.json"
       tar czf "$out/issue27z2.tgz" -C "$out" issue27z2 && rm -rf "$w" ;;
+    issue27z3)
+      # The thirteenth session's persistent kernel: the rebuild flag carried by the grid barrier
+      # (SILO_CUDA_PERSIST_SYNC=vote) and each grain's own state written at the launch's end
+      # only (SILO_CUDA_PERSIST_DEFER=1), both the defaults under SILO_CUDA_PERSIST=1; the
+      # physics suite and silo_cuda's GPU tests with SILO_CUDA_PERSIST=1 forced on every system
+      # (also the full-cell report at the rebuild, issue27z2's, never run), then on the lone
+      # settled 4 000-grain column the graph against the four persistent forms (flag/vote ×
+      # every step/deferred) and 2 copies graph against persistent. At most ISSUE27_SECONDS
+      # (default 420). Returned as $OUT/issue27z3.tgz.
+      begin_part issue27z3 ${ISSUE27_SECONDS:-420}
+      suites -persist SILO_CUDA_PERSIST=1
+      settle_4000 issue27z3
+      if [ -f "$w/state-4000.json" ]; then
+        enough 60 && { timeout $(bound 90) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_PERSIST+SILO_CUDA_PERSIST_SYNC+SILO_CUDA_PERSIST_DEFER=0+vote+1,1+flag+0,1+vote+0,1+flag+1,1+vote+1 >> "$w/persist.json" 2>> "$w/persist.log"; check "issue27z3 persist 4000"; }
+        ab_copies persist-copies SILO_CUDA_PERSIST=0,1 "2 20000"
+        grep -hE "^ab .* round 3" "$w/persist.log" | cut -c1-200
+      fi
+      rm -f "$w/state-4000.json"
+      tar czf "$out/issue27z3.tgz" -C "$out" issue27z3 && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

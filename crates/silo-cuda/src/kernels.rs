@@ -612,9 +612,17 @@ mod tests {
         // through L2 only (rows other blocks wrote since the last barrier), and the barrier's
         // arrival is a release at GPU scope. The control: the one-kernel-a-step kernel, which
         // reads rows written by the previous launch, loads them through L1.
+        // The kernels whose barrier carries the rebuild vote (SILO_CUDA_PERSIST_SYNC=vote)
+        // reduce it over the block (__syncthreads_or) and arrive with one 64-bit add.
         for (k, fused) in [
             ("dem_steps_persist_l2", "dem_step_fused_l2"),
             ("dem_steps_persist_l4", "dem_step_fused_l4"),
+            ("dem_steps_persist_flag_l2", "dem_step_fused_l2"),
+            ("dem_steps_persist_flag_l4", "dem_step_fused_l4"),
+            ("dem_steps_persist_vote_l2", "dem_step_fused_l2"),
+            ("dem_steps_persist_vote_l4", "dem_step_fused_l4"),
+            ("dem_steps_persist_defer_l2", "dem_step_fused_l2"),
+            ("dem_steps_persist_defer_l4", "dem_step_fused_l4"),
             ("dem_steps_persist_every_l2", "dem_step_fused_l2"),
             ("dem_steps_persist_every_l4", "dem_step_fused_l4"),
             ("dem_steps_reload_l2", "dem_step_fused_l2"),
@@ -633,9 +641,20 @@ mod tests {
                 rows.iter().all(|l| l.starts_with("ld.global.cg")),
                 "{k} loads a predictor row through L1: {rows:?}"
             );
+            let votes = k.contains("persist_l") || k.contains("persist_vote");
+            let arrival = if votes {
+                "red.release.gpu.global.add.u64"
+            } else {
+                "red.release.gpu.global.add.u32"
+            };
             assert!(
-                e.contains("red.release.gpu.global.add.u32"),
-                "{k}'s barrier arrival is not a release"
+                e.contains(arrival),
+                "{k}'s barrier arrival is not a release ({arrival})"
+            );
+            assert_eq!(
+                e.contains("bar.red.or.pred"),
+                votes,
+                "{k}: a block's vote (__syncthreads_or) where there should be none, or none where there should"
             );
             assert!(
                 loads_through(&f, fused, &[6])

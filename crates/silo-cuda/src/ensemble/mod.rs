@@ -66,6 +66,12 @@ struct Kernels {
     coop: CudaFunction,
     persist_l2: CudaFunction,
     persist_l4: CudaFunction,
+    persist_flag_l2: CudaFunction,
+    persist_flag_l4: CudaFunction,
+    persist_vote_l2: CudaFunction,
+    persist_vote_l4: CudaFunction,
+    persist_defer_l2: CudaFunction,
+    persist_defer_l4: CudaFunction,
     persist_every_l2: CudaFunction,
     persist_every_l4: CudaFunction,
     reload_l2: CudaFunction,
@@ -122,7 +128,8 @@ pub struct CudaEnsemble {
     total_cells: usize,
     flags: [CudaSlice<i32>; 3],
     /// The cooperative kernels' grid barrier (`dem_steps_coop`: arrivals, generation;
-    /// `dem_steps_persist_*`: arrivals over the launch).
+    /// `dem_steps_persist_*`: arrivals over the launch, in the first 32 bits, or two 64-bit words
+    /// of arrivals and rebuild votes, SILO_CUDA_PERSIST_SYNC=vote).
     barrier: CudaSlice<u32>,
     /// Launch shape of the cooperative kernel, when it steps this ensemble (see [`Stepping`]).
     coop: Option<LaunchConfig>,
@@ -137,6 +144,12 @@ pub struct CudaEnsemble {
     /// (`dem_steps_persist_*`) rather than at every step (`dem_steps_persist_every_*`;
     /// SILO_CUDA_PERSIST_BIN).
     persist_lazy: bool,
+    /// Whether the lazy persistent kernel's grid barrier carries the rebuild flag
+    /// (SILO_CUDA_PERSIST_SYNC=vote) rather than each step loading it.
+    persist_vote: bool,
+    /// Whether the lazy persistent kernel writes each grain's velocity, acceleration and θ at its
+    /// last step only (SILO_CUDA_PERSIST_DEFER).
+    persist_defer: bool,
     /// Error records, [`ERR_KINDS`] words a silo (see dem.cu and [`step::first_errors`]).
     errors: CudaSlice<u64>,
     counter: CudaSlice<i64>,
@@ -280,6 +293,8 @@ impl CudaEnsemble {
             persist: _,
             persist_carry: _,
             persist_lazy: _,
+            persist_vote: _,
+            persist_defer: _,
             errors,
             counter,
             slot_force,
@@ -416,6 +431,14 @@ impl CudaEnsemble {
         }
         if self.persist.is_some() && !self.persist_carry {
             s += "; state reloaded every step";
+        }
+        if self.persist.is_some() && self.persist_carry && self.persist_lazy {
+            if !self.persist_vote {
+                s += "; rebuild flag loaded";
+            }
+            if !self.persist_defer {
+                s += "; own state written every step";
+            }
         }
         if self.variant.maxreg > 0 {
             s += &format!("; {} registers", self.variant.maxreg);

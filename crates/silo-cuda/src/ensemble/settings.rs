@@ -254,6 +254,31 @@ pub(super) fn persist_bin_setting(v: Option<&str>) -> std::result::Result<bool, 
     }
 }
 
+/// Reads SILO_CUDA_PERSIST_SYNC (None: unset, vote): whether the lazy persistent kernel learns of
+/// a rebuild from its grid barrier (true: each block votes as it arrives) or by loading the
+/// rebuild flag after it (false).
+pub(super) fn persist_sync_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("vote") => Ok(true),
+        Some("flag") => Ok(false),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_PERSIST_SYNC={other}: use vote (the persistent kernel's grid barrier carries the rebuild flag) or flag (each step loads the flag after the barrier)"
+        ))),
+    }
+}
+
+/// Reads SILO_CUDA_PERSIST_DEFER (None: unset, 1): whether the lazy persistent kernel writes each
+/// grain's velocity, acceleration and θ at its last step only (1) or at every step (0).
+pub(super) fn persist_defer_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") | Some("1") | Some("on") => Ok(true),
+        Some("0") | Some("off") => Ok(false),
+        Some(other) => Err(CudaError::Setting(format!(
+            "SILO_CUDA_PERSIST_DEFER={other}: use 1 (the persistent kernel writes each grain's velocity, acceleration and rotation at its last step only) or 0 (at every step)"
+        ))),
+    }
+}
+
 /// Largest system (grains, all silos) whose per-step kernels are programmatic dependent
 /// launches and whose one-kernel-a-step kernels hoist their loads, under SILO_CUDA_PDL=auto and
 /// SILO_CUDA_HOIST=auto. An NVIDIA H200, 2026-12-24, best of three alternated on the same settled
@@ -623,6 +648,8 @@ pub(super) struct Tuning {
     pub(super) persist_block: u32,
     pub(super) persist_carry: bool,
     pub(super) persist_lazy: bool,
+    pub(super) persist_vote: bool,
+    pub(super) persist_defer: bool,
     pub(super) bin: BinSetting,
     pub(super) maxreg: MaxRegSetting,
     pub(super) gather: GatherSetting,
@@ -663,6 +690,8 @@ impl Tuning {
             )?,
             persist_carry: carry_setting(env("SILO_CUDA_PERSIST_CARRY").as_deref())?,
             persist_lazy: persist_bin_setting(env("SILO_CUDA_PERSIST_BIN").as_deref())?,
+            persist_vote: persist_sync_setting(env("SILO_CUDA_PERSIST_SYNC").as_deref())?,
+            persist_defer: persist_defer_setting(env("SILO_CUDA_PERSIST_DEFER").as_deref())?,
             bin: bin_setting(env("SILO_CUDA_BIN").as_deref())?,
             maxreg: maxreg_setting(env("SILO_CUDA_MAXREG").as_deref())?,
             gather: gather_setting(env("SILO_CUDA_GATHER").as_deref())?,
@@ -738,6 +767,20 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("SILO_CUDA_PERSIST_BIN=lazy")
+        );
+        assert!(persist_sync_setting(None).unwrap() && !persist_sync_setting(Some("flag")).unwrap());
+        assert!(
+            persist_sync_setting(Some("load"))
+                .unwrap_err()
+                .to_string()
+                .contains("SILO_CUDA_PERSIST_SYNC=load")
+        );
+        assert!(persist_defer_setting(None).unwrap() && !persist_defer_setting(Some("0")).unwrap());
+        assert!(
+            persist_defer_setting(Some("later"))
+                .unwrap_err()
+                .to_string()
+                .contains("SILO_CUDA_PERSIST_DEFER=later")
         );
         assert_eq!(fused_setting(None).unwrap(), FUSED_DEFAULT);
         assert_eq!(fused_setting(Some("1")).unwrap(), Switch::On);

@@ -204,11 +204,14 @@ impl CudaEnsemble {
                 zeros_i(1)?,
                 zeros_i(1)?,
             ],
-            barrier: st.alloc_zeros::<u32>(2).map_err(gpu_err)?,
+            // Two 64-bit words (the voting barrier's; the counting one uses the first 32 bits).
+            barrier: st.alloc_zeros::<u32>(4).map_err(gpu_err)?,
             coop: None,
             persist: None,
             persist_carry: tuning.persist_carry,
             persist_lazy: tuning.persist_lazy,
+            persist_vote: tuning.persist_vote,
+            persist_defer: tuning.persist_defer,
             errors: st
                 .clone_htod(&vec![ERROR_CLEAR; ERR_KINDS * params.len()])
                 .map_err(gpu_err)?,
@@ -313,9 +316,20 @@ impl CudaEnsemble {
     /// SILO_CUDA_PERSIST_BIN (none with a thread a grain; without carrying it bins every step).
     pub(super) fn persist_kernel(&self) -> Option<&cudarc::driver::CudaFunction> {
         let k = &self.k;
+        let lazy = (self.persist_vote, self.persist_defer);
         match (self.lanes, self.persist_carry, self.persist_lazy) {
-            (2, true, true) => Some(&k.persist_l2),
-            (4, true, true) => Some(&k.persist_l4),
+            (2, true, true) => Some(match lazy {
+                (true, true) => &k.persist_l2,
+                (false, false) => &k.persist_flag_l2,
+                (true, false) => &k.persist_vote_l2,
+                (false, true) => &k.persist_defer_l2,
+            }),
+            (4, true, true) => Some(match lazy {
+                (true, true) => &k.persist_l4,
+                (false, false) => &k.persist_flag_l4,
+                (true, false) => &k.persist_vote_l4,
+                (false, true) => &k.persist_defer_l4,
+            }),
             (2, true, false) => Some(&k.persist_every_l2),
             (4, true, false) => Some(&k.persist_every_l4),
             (2, false, _) => Some(&k.reload_l2),
@@ -434,6 +448,12 @@ fn load_module(
         coop: f("dem_steps_coop")?,
         persist_l2: f("dem_steps_persist_l2")?,
         persist_l4: f("dem_steps_persist_l4")?,
+        persist_flag_l2: f("dem_steps_persist_flag_l2")?,
+        persist_flag_l4: f("dem_steps_persist_flag_l4")?,
+        persist_vote_l2: f("dem_steps_persist_vote_l2")?,
+        persist_vote_l4: f("dem_steps_persist_vote_l4")?,
+        persist_defer_l2: f("dem_steps_persist_defer_l2")?,
+        persist_defer_l4: f("dem_steps_persist_defer_l4")?,
         persist_every_l2: f("dem_steps_persist_every_l2")?,
         persist_every_l4: f("dem_steps_persist_every_l4")?,
         reload_l2: f("dem_steps_reload_l2")?,

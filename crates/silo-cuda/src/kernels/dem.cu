@@ -348,24 +348,29 @@ struct FinishLoads {
 // The rest of a step of grain i once its force and torque f are known (mirrors the end of
 // silo_dem::cpu::CpuBackend::fused_pass): corrector, then the predictor of the following step
 // into pred_out, which is also binned into the next cell grid when `bin`. `in` gives what is
-// read of grain i (FinishLoads, FinishHeld).
+// read of grain i (FinishLoads, FinishHeld). Returns whether it flagged a rebuild (set
+// *rebuild_flag). `store_own` false: grain i's velocity, acceleration and θ are left unwritten
+// (dem_steps_persist_* with DEFER, which carries them and writes them at its last step).
 template <typename In>
-__device__ __forceinline__ void finish_core(const Silo& s, int i, long long step, double dt, const double f[3],
+__device__ __forceinline__ bool finish_core(const Silo& s, int i, long long step, double dt, const double f[3],
                                             const In& in, double* pred_out, double* vel, double* acc,
                                             double* theta, int* cell_count_out, int* cell_items_out,
-                                            int* rebuild_flag, ErrorWord* errors, bool bin) {
+                                            int* rebuild_flag, ErrorWord* errors, bool bin,
+                                            bool store_own = true) {
     double im = in.im();
     double a_new[3] = {f[0] * im, f[1] * im - s.gravity, f[2] * in.ii()};
     double v[3] = {in.v(0), in.v(1), in.v(2)};
     double a[3] = {in.a(0), in.a(1), in.a(2)};
     // silo_dem::integrator::predict (θ) and ::correct
     const double th_new = predict_r(in.th(), v[2], a[2], dt);
-    theta[i] = th_new;
+    if (store_own) theta[i] = th_new;
     for (int d = 0; d < 3; ++d) {
         v[d] = correct_v(v[d], a[d], a_new[d], dt);
         a[d] = a_new[d];
-        vel[3 * i + d] = v[d];
-        acc[3 * i + d] = a[d];
+        if (store_own) {
+            vel[3 * i + d] = v[d];
+            acc[3 * i + d] = a[d];
+        }
     }
     double r0 = in.row(0), r1 = in.row(1), r5 = in.row(5);
     double x = predict_r(r0, v[0], a[0], dt);
@@ -383,14 +388,19 @@ __device__ __forceinline__ void finish_core(const Silo& s, int i, long long step
     in.keep(v, a, th_new, Row{x, z, vx, vz, w_next, r5});
     double dx = x - in.ref(0), dz = z - in.ref(1);
     double d2 = dx * dx + dz * dz;
+    bool flagged = false;
     if (isfinite(d2) && isfinite(a_new[2]) && isfinite(vz)) {
-        if (d2 > s.half_skin2) *rebuild_flag = 1;
+        if (d2 > s.half_skin2) {
+            *rebuild_flag = 1;
+            flagged = true;
+        }
         double sx = x - r0, sz = z - r1;
         if (sx * sx + sz * sz > s.half_skin2) report_error(errors, s, ERR_TOO_FAST, step, i);
         if (bin) bin_grain(s, i, step, x, z, cell_count_out, cell_items_out, errors);
     } else {
         report_error(errors, s, ERR_NON_FINITE, step, i);
     }
+    return flagged;
 }
 
 // finish_core with grain i's reads made where it makes them.
@@ -1144,6 +1154,45 @@ __device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
     __syncthreads();
 }
 
+__device__ __forceinline__ unsigned long long ld_acquire_u64(const unsigned long long* p) {
+    unsigned long long v;
+    asm volatile("ld.acquire.gpu.global.u64 %0, [%1];" : "=l"(v) : "l"(p) : "memory");
+    return v;
+}
+
+// grid_barrier_count that also carries a vote: whether any thread of any block arrived with
+// `flagged` set — the persistent kernel's rebuild flag (SILO_CUDA_PERSIST_SYNC=vote), which so
+// reaches every block with the barrier instead of by a load from L2 after it, one round trip
+// off every step's chain. bar is two 64-bit words, the `k`-th barrier on word k % 2: each block
+// adds 1 (an arrival, low 32 bits) plus 2^32 if any of its threads is flagged (a vote, high 32
+// bits) with one reduction (__syncthreads_or) and one release add; thread 0 polls until the
+// word holds every arrival of its barriers so far — (k + k % 2) / 2 × gridDim.x — and the
+// barrier's vote is whether the votes it holds grew since that word's barrier before
+// (`seen`, thread 0's). The word's value then is exact: no block can arrive at barrier k + 2
+// before every block has arrived at k + 1, after its read of barrier k. Both halves stay below
+// 2^32: at most 2 barriers a step, COOP_STEPS steps a launch, the blocks that fit on a card.
+__device__ __forceinline__ bool grid_barrier_vote(unsigned* bar, unsigned k, bool flagged, unsigned (&seen)[2]) {
+    __shared__ int vote;
+    const int any = __syncthreads_or(flagged ? 1 : 0);
+    if (threadIdx.x == 0) {
+        unsigned long long* w = reinterpret_cast<unsigned long long*>(bar) + (k & 1);
+#if defined(__CUDA_ARCH__)
+        const unsigned long long add = 1ull | ((unsigned long long)(any != 0) << 32);
+        asm volatile("red.release.gpu.global.add.u64 [%0], %1;" ::"l"(w), "l"(add) : "memory");
+#endif
+        const unsigned want = ((k + (k & 1)) >> 1) * gridDim.x;
+        unsigned long long v;
+        do {
+            v = ld_acquire_u64(w);
+        } while ((unsigned)v < want);
+        const unsigned votes = (unsigned)(v >> 32);
+        vote = votes != seen[k & 1];
+        seen[k & 1] = votes;
+    }
+    __syncthreads();
+    return vote != 0;
+}
+
 // `steps` steps of dem_step_fused_l2/_l4 (SILO_CUDA_LANES threads a grain) in one cooperative
 // launch (SILO_CUDA_PERSIST), one grid barrier (grid_barrier_count) a step in place of a kernel
 // boundary: for small systems, whose step is a few round trips to memory plus a launch. Step j
@@ -1185,7 +1234,14 @@ __device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
 // rebuild instead: every grain whose own cell in the grid it rebuilds from holds more than
 // CELL_CAP reports itself, labelled with the step whose centres were binned — the lowest grain
 // of any full cell, at the first rebuild that meets one, whatever the order and the batches.
-template <int LANES, bool CARRY, bool LAZY>
+//
+// VOTE (with LAZY; SILO_CUDA_PERSIST_SYNC=vote, the default): after the first step the rebuild
+// flag is not loaded but comes with the barrier (grid_barrier_vote: any grain that set it in
+// the step before voted); the flag words are still written and cleared as before, so that the
+// launch leaves them as the fused launches would. DEFER (with CARRY; SILO_CUDA_PERSIST_DEFER=1,
+// the default): each grain's velocity, acceleration and θ, read by no one else and carried,
+// are written at the launch's last step only. Neither changes a value: the same bits.
+template <int LANES, bool CARRY, bool LAZY, bool VOTE = false, bool DEFER = false>
 __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo* silos, const int* silo_of,
                                                     const long long* counter, double dt, double* pred_a,
                                                     double* pred_b, double* vel, double* acc, double* theta,
@@ -1210,21 +1266,33 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
     const unsigned gmask = group_mask<LANES>();
     const long long c0 = *counter;
     static_assert(CARRY || !LAZY, "lazy binning bins the carried centres");
+    static_assert(LAZY || !VOTE, "the vote is the lazy kernel's");
+    static_assert(CARRY || !DEFER, "deferred stores are of carried state");
     Row me;
     GroupList<LANES> gl;
     FinishHeld h;
     unsigned barriers = 0;
+    unsigned seen[2] = {0u, 0u};
+    bool voted = false;  // VOTE: the rebuild flag the last barrier carried
     for (int j = 0; j < steps; ++j) {
         const double* pin = (j & 1) ? pred_b : pred_a;
         double* pout = (j & 1) ? pred_a : pred_b;
         const int g = j % 3, gn = (j + 1) % 3, gc = (j + 2) % 3;
         for (int c = t; c < total_cells; c += threads) cc[gc][c] = 0;
         if (t == 0) *fl[gc] = 0;
-        const int rebuild = (on || LAZY) ? ldi<true>(fl[g]) : 0;
+        int rebuild;
+        if (VOTE && j > 0)
+            rebuild = voted ? 1 : 0;
+        else
+            rebuild = (on || LAZY) ? ldi<true>(fl[g]) : 0;
         if (LAZY && j > 0 && rebuild != 0) {
             if (on && lane == 0 && isfinite(me.x) && isfinite(me.z)) bin_quiet(s, i, me.x, me.z, cc[g], ci[g]);
-            grid_barrier_count(bar, ++barriers);
+            if (VOTE)
+                grid_barrier_vote(bar, ++barriers, false, seen);
+            else
+                grid_barrier_count(bar, ++barriers);
         }
+        bool flagged = false;
         if (on) {
             if (!CARRY || j == 0) {
                 me = ldrow<true>(pin + 6 * (size_t)i);
@@ -1253,7 +1321,8 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
             lanes_forces_hoisted<LANES>(s, n, i, lane, gmask, me, gl, zeta, wall_zeta, base_z, dt,
                                         record != 0 && j == steps - 1, slot_force, wall_force, f);
             if (lane == 0)
-                finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors, !LAZY);
+                flagged = finish_core(s, i, step, dt, f, h, pout, vel, acc, theta, cc[gn], ci[gn], fl[gn], errors,
+                                      !LAZY, !DEFER || j == steps - 1);
             if (LAZY && j == steps - 1 && lane == 0 && isfinite(h.next.x) && isfinite(h.next.z))
                 bin_quiet(s, i, h.next.x, h.next.z, cc[gn], ci[gn]);
             if (CARRY) {
@@ -1266,11 +1335,14 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
                 me.r = __shfl_sync(gmask, h.next.r, 0, LANES);
             }
         }
-        grid_barrier_count(bar, ++barriers);
+        if (VOTE)
+            voted = grid_barrier_vote(bar, ++barriers, flagged, seen);
+        else
+            grid_barrier_count(bar, ++barriers);
     }
 }
 
-#define DEM_STEPS_PERSIST(NAME, LANES, CARRY, LAZY)                                                                 \
+#define DEM_STEPS_PERSIST(NAME, LANES, CARRY, LAZY, VOTE, DEFER)                                                    \
     extern "C" __global__ void NAME(                                                                                \
         int n, int steps, const Silo* silos, const int* silo_of, const long long* counter, double dt,               \
         double* pred_a, double* pred_b, double* vel, double* acc, double* theta, const double* inv_mass,            \
@@ -1278,18 +1350,28 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
         double* wall_zeta, int* cc0, int* ci0, int* f0, int* cc1, int* ci1, int* f1, int* cc2, int* ci2,            \
         int* f2, int total_cells, unsigned* bar, ErrorWord* errors, int record, double* slot_force,                 \
         double* wall_force) {                                                                                       \
-        steps_persist_lanes<LANES, CARRY, LAZY>(n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc,   \
-                                                theta, inv_mass, inv_inertia, ref_pos, ids, len, zeta, wall_zeta,   \
-                                                cc0, ci0, f0, cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, \
-                                                record, slot_force, wall_force);                                    \
+        steps_persist_lanes<LANES, CARRY, LAZY, VOTE, DEFER>(                                                       \
+            n, steps, silos, silo_of, counter, dt, pred_a, pred_b, vel, acc, theta, inv_mass, inv_inertia, ref_pos, \
+            ids, len, zeta, wall_zeta, cc0, ci0, f0, cc1, ci1, f1, cc2, ci2, f2, total_cells, bar, errors, record,  \
+            slot_force, wall_force);                                                                                \
     }
 
-DEM_STEPS_PERSIST(dem_steps_persist_l2, 2, true, true)
-DEM_STEPS_PERSIST(dem_steps_persist_l4, 4, true, true)
-DEM_STEPS_PERSIST(dem_steps_persist_every_l2, 2, true, false)
-DEM_STEPS_PERSIST(dem_steps_persist_every_l4, 4, true, false)
-DEM_STEPS_PERSIST(dem_steps_reload_l2, 2, false, false)
-DEM_STEPS_PERSIST(dem_steps_reload_l4, 4, false, false)
+// dem_steps_persist_*: carry, bin when due, the flag by vote, own state written at the end (the
+// defaults); _flag_: the flag loaded, own state written every step; _vote_ and _defer_ one of
+// the two each (SILO_CUDA_PERSIST_SYNC, SILO_CUDA_PERSIST_DEFER: for A/B); _every_: carry,
+// binning every step; _reload_: nothing carried.
+DEM_STEPS_PERSIST(dem_steps_persist_l2, 2, true, true, true, true)
+DEM_STEPS_PERSIST(dem_steps_persist_l4, 4, true, true, true, true)
+DEM_STEPS_PERSIST(dem_steps_persist_flag_l2, 2, true, true, false, false)
+DEM_STEPS_PERSIST(dem_steps_persist_flag_l4, 4, true, true, false, false)
+DEM_STEPS_PERSIST(dem_steps_persist_vote_l2, 2, true, true, true, false)
+DEM_STEPS_PERSIST(dem_steps_persist_vote_l4, 4, true, true, true, false)
+DEM_STEPS_PERSIST(dem_steps_persist_defer_l2, 2, true, true, false, true)
+DEM_STEPS_PERSIST(dem_steps_persist_defer_l4, 4, true, true, false, true)
+DEM_STEPS_PERSIST(dem_steps_persist_every_l2, 2, true, false, false, false)
+DEM_STEPS_PERSIST(dem_steps_persist_every_l4, 4, true, false, false, false)
+DEM_STEPS_PERSIST(dem_steps_reload_l2, 2, false, false, false, false)
+DEM_STEPS_PERSIST(dem_steps_reload_l4, 4, false, false, false, false)
 
 // Adds `add` to the step counter (the last node of a captured batch).
 extern "C" __global__ void dem_counter(long long* counter, long long add) {
