@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [issue27z4] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -754,6 +754,24 @@ for what in "$@"; do
       fi
       rm -f "$w/state-4000.json"
       tar czf "$out/issue27z3.tgz" -C "$out" issue27z3 && rm -rf "$w" ;;
+    issue27z4)
+      # Eight threads a grain (SILO_CUDA_LANES=8: dem_step_l8, dem_step_fused_l8,
+      # dem_steps_persist_l8): on the lone settled 4 000-grain column the graph (4 and 8
+      # threads a grain) against the persistent kernel (4 threads a grain, 128 a block; 8 threads
+      # a grain, 64/128/256 a block), 2 copies graph against persistent with 4 and 8, then the
+      # physics suite and silo_cuda's GPU tests with SILO_CUDA_PERSIST=1 SILO_CUDA_LANES=8
+      # forced on every system. At most ISSUE27_SECONDS (default 400). Returned as
+      # $OUT/issue27z4.tgz.
+      begin_part issue27z4 ${ISSUE27_SECONDS:-400}
+      settle_4000 issue27z4
+      if [ -f "$w/state-4000.json" ]; then
+        enough 60 && { timeout $(bound 120) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_PERSIST+SILO_CUDA_LANES+SILO_CUDA_PERSIST_BLOCK=0+4+128,0+8+128,1+4+128,1+8+64,1+8+128,1+8+256 >> "$w/lanes.json" 2>> "$w/lanes.log"; check "issue27z4 lanes 4000"; }
+        ab_copies lanes-copies SILO_CUDA_PERSIST+SILO_CUDA_LANES=0+4,1+4,1+8 "2 20000"
+        grep -hE "^ab .* round 3" "$w/lanes.log" | cut -c1-200
+      fi
+      rm -f "$w/state-4000.json"
+      suites -persist8 SILO_CUDA_PERSIST=1 SILO_CUDA_LANES=8
+      tar czf "$out/issue27z4.tgz" -C "$out" issue27z4 && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

@@ -240,6 +240,9 @@ mod tests {
             "dem_step_fused",
             "dem_step_fused_l2",
             "dem_step_fused_l4",
+            "dem_step_l8",
+            "dem_step_fused_l8",
+            "dem_steps_persist_l8",
             "dem_steps_coop",
             "dem_bin",
             "dem_bin_due",
@@ -514,7 +517,11 @@ mod tests {
                 .filter(|l| rows.iter().any(|r| r == l))
                 .count()
         };
-        for (k, lanes) in [("dem_step_fused_l2", 2), ("dem_step_fused_l4", 4)] {
+        for (k, lanes) in [
+            ("dem_step_fused_l2", 2),
+            ("dem_step_fused_l4", 4),
+            ("dem_step_fused_l8", 8),
+        ] {
             let (p, h) = (entry_of(&plain, k), entry_of(&hoisted, k));
             assert_eq!(rows_before_params(&p, k), 0, "{k} without SILO_CUDA_HOIST");
             let rows = 3 * (1 + silo_dem::neighbor::SLOTS / lanes);
@@ -617,6 +624,7 @@ mod tests {
         for (k, fused) in [
             ("dem_steps_persist_l2", "dem_step_fused_l2"),
             ("dem_steps_persist_l4", "dem_step_fused_l4"),
+            ("dem_steps_persist_l8", "dem_step_fused_l8"),
             ("dem_steps_persist_flag_l2", "dem_step_fused_l2"),
             ("dem_steps_persist_flag_l4", "dem_step_fused_l4"),
             ("dem_steps_persist_vote_l2", "dem_step_fused_l2"),

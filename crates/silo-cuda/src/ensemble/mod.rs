@@ -60,12 +60,15 @@ struct Kernels {
     step: CudaFunction,
     step_l2: CudaFunction,
     step_l4: CudaFunction,
+    step_l8: CudaFunction,
     step_fused: CudaFunction,
     step_fused_l2: CudaFunction,
     step_fused_l4: CudaFunction,
+    step_fused_l8: CudaFunction,
     coop: CudaFunction,
     persist_l2: CudaFunction,
     persist_l4: CudaFunction,
+    persist_l8: CudaFunction,
     persist_flag_l2: CudaFunction,
     persist_flag_l4: CudaFunction,
     persist_vote_l2: CudaFunction,
@@ -184,7 +187,7 @@ pub struct CudaEnsemble {
     lazy_bin: bool,
     /// How the step kernels were compiled (register cap, gathers; by size, see [`LARGE_ABOVE`]).
     variant: Variant,
-    /// Threads per grain of the force kernel (1: dem_step; 2, 4: dem_step_l2, _l4).
+    /// Threads per grain of the force kernel (1: dem_step; 2, 4, 8: dem_step_l2, _l4, _l8).
     lanes: u32,
     /// The launch shape of the kernels that work only when a flag is set (`dem_build`,
     /// `dem_bin_due`): a thread a grain, or under SILO_CUDA_STRIDE as many blocks as the card

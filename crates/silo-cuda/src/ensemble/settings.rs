@@ -554,9 +554,10 @@ pub(super) fn lanes_setting(v: Option<&str>) -> std::result::Result<LanesSetting
         Some("1") => Ok(LanesSetting::Fixed(1)),
         Some("2") => Ok(LanesSetting::Fixed(2)),
         Some("4") => Ok(LanesSetting::Fixed(4)),
+        Some("8") => Ok(LanesSetting::Fixed(8)),
         Some("auto") => Ok(LanesSetting::Auto),
         Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_LANES={other}: use 1 (a thread a grain), 2 or 4 (threads a grain, the list slots shared among them) or auto ({AUTO_LANES} up to {LANES_UP_TO} grains, 1 above)"
+            "SILO_CUDA_LANES={other}: use 1 (a thread a grain), 2, 4 or 8 (threads a grain, the list slots shared among them) or auto ({AUTO_LANES} up to {LANES_UP_TO} grains, 1 above)"
         ))),
     }
 }
@@ -768,7 +769,9 @@ mod tests {
                 .to_string()
                 .contains("SILO_CUDA_PERSIST_BIN=lazy")
         );
-        assert!(persist_sync_setting(None).unwrap() && !persist_sync_setting(Some("flag")).unwrap());
+        assert!(
+            persist_sync_setting(None).unwrap() && !persist_sync_setting(Some("flag")).unwrap()
+        );
         assert!(
             persist_sync_setting(Some("load"))
                 .unwrap_err()
@@ -875,6 +878,13 @@ mod tests {
         assert_eq!(lanes_setting(None).unwrap(), LANES_DEFAULT);
         assert_eq!(LANES_DEFAULT, LanesSetting::Auto);
         assert_eq!(lanes_setting(Some("4")).unwrap(), LanesSetting::Fixed(4));
+        assert_eq!(lanes_setting(Some("8")).unwrap(), LanesSetting::Fixed(8));
+        assert!(
+            lanes_setting(Some("16"))
+                .unwrap_err()
+                .to_string()
+                .contains("SILO_CUDA_LANES=16")
+        );
         assert_eq!(lanes_setting(Some(" 1")).unwrap(), LanesSetting::Fixed(1));
         assert_eq!(lanes_setting(Some("auto")).unwrap(), LanesSetting::Auto);
         assert_eq!(LanesSetting::Auto.lanes(4000), AUTO_LANES);

@@ -257,6 +257,7 @@ impl CudaEnsemble {
         let (f, cfg) = match self.lanes {
             2 => (&self.k.step_l2, grid(2 * self.n, self.block)),
             4 => (&self.k.step_l4, grid(4 * self.n, self.block)),
+            8 => (&self.k.step_l8, grid(8 * self.n, self.block)),
             _ => (&self.k.step, self.cfg()),
         };
         // SAFETY: step_args pushes dem_step's signature (dem_step_l2 and _l4 have the same);
@@ -445,6 +446,7 @@ impl CudaEnsemble {
         let (f, cfg) = match self.lanes {
             2 => (&self.k.step_fused_l2, grid(2 * self.n, self.block)),
             4 => (&self.k.step_fused_l4, grid(4 * self.n, self.block)),
+            8 => (&self.k.step_fused_l8, grid(8 * self.n, self.block)),
             _ => (&self.k.step_fused, self.cfg()),
         };
         // SAFETY: fused_args pushes dem_step_fused's signature (dem_step_fused_l2 and _l4 have

@@ -805,6 +805,7 @@ extern "C" __global__ void STEP_REGS dem_step(int n, const Silo* RS silos, const
 
 DEM_STEP_LANES(dem_step_l2, 2)
 DEM_STEP_LANES(dem_step_l4, 4)
+DEM_STEP_LANES(dem_step_l8, 8)
 
 // Bins the centres in `pred` (used after an upload).
 extern "C" __global__ void dem_bin(int n, const Silo* silos, const int* silo_of, const long long* counter,
@@ -1058,6 +1059,7 @@ __device__ __forceinline__ void step_fused_lanes(
 
 DEM_STEP_FUSED_LANES(dem_step_fused_l2, 2)
 DEM_STEP_FUSED_LANES(dem_step_fused_l4, 4)
+DEM_STEP_FUSED_LANES(dem_step_fused_l8, 8)
 
 // A barrier across all blocks of a cooperative launch (every block resident: the host checks
 // the occupancy before it launches). bar[0] counts arrivals, bar[1] is the generation; the
@@ -1359,9 +1361,11 @@ __device__ __forceinline__ void steps_persist_lanes(int n, int steps, const Silo
 // dem_steps_persist_*: carry, bin when due, the flag by vote, own state written at the end (the
 // defaults); _flag_: the flag loaded, own state written every step; _vote_ and _defer_ one of
 // the two each (SILO_CUDA_PERSIST_SYNC, SILO_CUDA_PERSIST_DEFER: for A/B); _every_: carry,
-// binning every step; _reload_: nothing carried.
+// binning every step; _reload_: nothing carried. With 8 threads a grain (SILO_CUDA_LANES=8) only
+// the default form.
 DEM_STEPS_PERSIST(dem_steps_persist_l2, 2, true, true, true, true)
 DEM_STEPS_PERSIST(dem_steps_persist_l4, 4, true, true, true, true)
+DEM_STEPS_PERSIST(dem_steps_persist_l8, 8, true, true, true, true)
 DEM_STEPS_PERSIST(dem_steps_persist_flag_l2, 2, true, true, false, false)
 DEM_STEPS_PERSIST(dem_steps_persist_flag_l4, 4, true, true, false, false)
 DEM_STEPS_PERSIST(dem_steps_persist_vote_l2, 2, true, true, true, false)
