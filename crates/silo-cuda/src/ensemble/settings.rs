@@ -8,8 +8,9 @@
 //! threads a grain in one kernel a step ([`FUSED_LANES_UP_TO`]); one kernel a step up to
 //! [`FUSED_UP_TO`] where a thread a grain is asked for.
 //! Where a variable is unset, its default is what has passed the GPU physics tests on a card
-//! and measured faster there (the `*_DEFAULT` constants below): auto, except the cooperative
-//! and persistent kernels (SILO_CUDA_COOP, SILO_CUDA_PERSIST: off). docs/performance.md has the measurements behind each.
+//! and measured faster there (the `*_DEFAULT` constants below): auto (the persistent kernel,
+//! SILO_CUDA_PERSIST, for small systems), except the cooperative kernel (SILO_CUDA_COOP: off).
+//! docs/performance.md has the measurements behind each.
 
 use crate::CudaError;
 use crate::kernels::{Gather, Variant};
@@ -204,15 +205,15 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
 pub(super) const PERSIST_UP_TO: usize = HOIST_UP_TO;
 /// Threads per block of the persistent kernel (SILO_CUDA_PERSIST_BLOCK overrides, for tuning).
 pub(super) const PERSIST_BLOCK: u32 = 128;
-/// The setting used where SILO_CUDA_PERSIST is unset: off, until the final kernel has passed the
-/// GPU physics suite on a card (scripts/gpu-run.sh issue27z2); then auto. On an NVIDIA H100,
-/// 2026-12-25, best of three alternated on the same settled state, kinetic energies equal to the
-/// last digit (docs/performance.md, "twelfth session"): a lone 4 000-grain silo 3.428 µs a step
-/// against 3.934 on the one-kernel-a-step graph (1.15×), 2 × 4 000 4.158 against 4.516 (1.09×).
-/// Forced on every system, the physics suite passed 24 of 24 on the kernel that reloads its state
-/// every step, and 23 of 24 on this one before its full-cell report was made independent of the
-/// atomics' order (the change has not run on a card).
-const PERSIST_DEFAULT: Switch = Switch::Off;
+/// The setting used where SILO_CUDA_PERSIST is unset: auto (systems of at most
+/// [`PERSIST_UP_TO`] grains). On an NVIDIA H200, 2026-12-25, best of three alternated on the same
+/// settled state, kinetic energies equal to the last digit (docs/performance.md, "thirteenth
+/// session"): a lone 4 000-grain silo 3.294 µs a step against 3.890 on the one-kernel-a-step graph
+/// (1.18×), 2 × 4 000 3.851 against 4.482 (1.16×); forced on every system, the physics suite
+/// (24 of 24) and silo_cuda's GPU tests (14 of 14) passed on this kernel (gpu-run.sh issue27z3).
+const PERSIST_DEFAULT: Switch = Switch::Auto {
+    up_to: PERSIST_UP_TO,
+};
 
 /// Reads SILO_CUDA_PERSIST's value (None: unset): whether a small system on the one-kernel-a-step
 /// path with several threads a grain steps many steps a launch (the persistent kernel).
