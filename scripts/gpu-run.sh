@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [issue27z4] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [issue27z4] [issue27z5] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -772,6 +772,23 @@ for what in "$@"; do
       rm -f "$w/state-4000.json"
       suites -persist8 SILO_CUDA_PERSIST=1 SILO_CUDA_LANES=8
       tar czf "$out/issue27z4.tgz" -C "$out" issue27z4 && rm -rf "$w" ;;
+    issue27z5)
+      # The thirteenth session's defaults: SILO_CUDA_PERSIST=auto, and under auto lanes eight
+      # threads a grain (256 a block) where the persistent kernel fits with them, else four (128):
+      # the physics suite and silo_cuda's GPU tests on the defaults, then on the lone settled
+      # 4 000-grain column and 2 copies gpu-bench --ab SILO_CUDA_PERSIST=0,auto (the graph
+      # against the defaults). At most ISSUE27_SECONDS (default 330). Returned as
+      # $OUT/issue27z5.tgz.
+      begin_part issue27z5 ${ISSUE27_SECONDS:-330}
+      suites -defaults
+      settle_4000 issue27z5
+      if [ -f "$w/state-4000.json" ]; then
+        enough 40 && { timeout $(bound 60) ./.gpu/gpu-bench --grains 4000 --width 20 --steps 20000 --state "$w/state-4000.json" --ab SILO_CUDA_PERSIST=0,auto >> "$w/defaults.json" 2>> "$w/defaults.log"; check "issue27z5 defaults 4000"; }
+        ab_copies defaults-copies SILO_CUDA_PERSIST=0,auto "2 20000"
+        grep -hE "^ab .* round 3" "$w/defaults.log" | cut -c1-220
+      fi
+      rm -f "$w/state-4000.json"
+      tar czf "$out/issue27z5.tgz" -C "$out" issue27z5 && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

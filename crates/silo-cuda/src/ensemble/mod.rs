@@ -189,6 +189,9 @@ pub struct CudaEnsemble {
     variant: Variant,
     /// Threads per grain of the force kernel (1: dem_step; 2, 4, 8: dem_step_l2, _l4, _l8).
     lanes: u32,
+    /// Threads a grain of the graph that takes over should a persistent launch be refused (the
+    /// lanes chosen by size; `lanes` may be more for the persistent kernel).
+    graph_lanes: u32,
     /// The launch shape of the kernels that work only when a flag is set (`dem_build`,
     /// `dem_bin_due`): a thread a grain, or under SILO_CUDA_STRIDE as many blocks as the card
     /// holds at once, striding over the grains.
@@ -315,6 +318,7 @@ impl CudaEnsemble {
             lazy_bin: _,
             variant: _,
             lanes: _,
+            graph_lanes: _,
             flagged_cfg: _,
             observe_streams: _,
             side: _,

@@ -203,8 +203,49 @@ pub(super) fn coop_setting(v: Option<&str>) -> std::result::Result<Switch, CudaE
 /// step) under SILO_CUDA_PERSIST=auto: the one-kernel-a-step path with several threads a grain
 /// and hoisted loads ([`HOIST_UP_TO`]); larger systems do not fit the card at once anyway.
 pub(super) const PERSIST_UP_TO: usize = HOIST_UP_TO;
-/// Threads per block of the persistent kernel (SILO_CUDA_PERSIST_BLOCK overrides, for tuning).
-pub(super) const PERSIST_BLOCK: u32 = 128;
+/// Grains a block of the persistent kernel where SILO_CUDA_PERSIST_BLOCK is unset: a block has
+/// 32 × its threads a grain (64 threads with 2 a grain, 128 with 4, 256 with 8). On an NVIDIA
+/// H200 and an H100, 2026-12-25, a lone settled 4 000-grain silo, best of three alternated
+/// (docs/performance.md, "thirteenth session"): 2 a grain, 32/64/128 threads 4.59/4.50/4.55 µs a
+/// step (H200); 4 a grain, 64/128/256 threads 3.43/3.29/3.54 (H200); 8 a grain, 64/128/256
+/// threads 3.89/3.34/3.04 (H100; 512 do not fit the card at once).
+pub(super) const PERSIST_GRAINS_A_BLOCK: u32 = 32;
+/// Threads a block of the persistent kernel with `lanes` threads a grain: SILO_CUDA_PERSIST_BLOCK
+/// where set (`setting`), else [`PERSIST_GRAINS_A_BLOCK`] grains' worth.
+pub(super) fn persist_block(setting: Option<u32>, lanes: u32) -> u32 {
+    setting.unwrap_or(PERSIST_GRAINS_A_BLOCK * lanes.max(1))
+}
+/// Threads a grain tried first by the persistent kernel under SILO_CUDA_LANES=auto: eight
+/// (`dem_steps_persist_l8`) where all its blocks fit on the card at once — on an H100 (132
+/// multiprocessors, one 256-thread block each at 225 registers a thread) up to 4 224 grains —
+/// else [`AUTO_LANES`]. On an NVIDIA H100, 2026-12-25, a lone settled 4 000-grain silo, best of
+/// three alternated, kinetic energies equal to the last digit: 3.044 µs a step against 3.349
+/// with four threads a grain (128 a block) and 3.924 on the one-kernel-a-step graph; the physics
+/// suite (24 of 24) and silo_cuda's GPU tests (14 of 14) passed with SILO_CUDA_PERSIST=1
+/// SILO_CUDA_LANES=8 forced on every system (gpu-run.sh issue27z4).
+pub(super) const PERSIST_AUTO_LANES: u32 = 8;
+
+/// The threads a grain an ensemble of `grains` tries, in order, for the persistent kernel, given
+/// SILO_CUDA_LANES (`lanes`, resolved for this size: `chosen`) and SILO_CUDA_PERSIST: under
+/// auto lanes a small system that the persistent kernel would step tries
+/// [`PERSIST_AUTO_LANES`] first, then `chosen`; otherwise `chosen` only.
+pub(super) fn persist_lanes(
+    lanes: LanesSetting,
+    persist: Switch,
+    grains: usize,
+    chosen: u32,
+) -> Vec<u32> {
+    let mut order = Vec::with_capacity(2);
+    if lanes == LanesSetting::Auto
+        && chosen > 1
+        && persist.wanted(grains)
+        && chosen != PERSIST_AUTO_LANES
+    {
+        order.push(PERSIST_AUTO_LANES);
+    }
+    order.push(chosen);
+    order
+}
 /// The setting used where SILO_CUDA_PERSIST is unset: auto (systems of at most
 /// [`PERSIST_UP_TO`] grains). On an NVIDIA H200, 2026-12-25, best of three alternated on the same
 /// settled state, kinetic energies equal to the last digit (docs/performance.md, "thirteenth
@@ -647,7 +688,8 @@ pub(super) struct Tuning {
     pub(super) coop_block: u32,
     pub(super) coop: Switch,
     pub(super) persist: Switch,
-    pub(super) persist_block: u32,
+    /// SILO_CUDA_PERSIST_BLOCK where set (None: [`persist_block`]'s rule).
+    pub(super) persist_block: Option<u32>,
     pub(super) persist_carry: bool,
     pub(super) persist_lazy: bool,
     pub(super) persist_vote: bool,
@@ -684,12 +726,15 @@ impl Tuning {
             )?,
             coop: coop_setting(env("SILO_CUDA_COOP").as_deref())?,
             persist: persist_setting(env("SILO_CUDA_PERSIST").as_deref())?,
-            persist_block: block_setting(
-                "SILO_CUDA_PERSIST_BLOCK",
-                env("SILO_CUDA_PERSIST_BLOCK").as_deref(),
-                PERSIST_BLOCK,
-                &[32, 64, 128, 256, 512],
-            )?,
+            persist_block: match env("SILO_CUDA_PERSIST_BLOCK").as_deref().map(str::trim) {
+                None | Some("") => None,
+                v => Some(block_setting(
+                    "SILO_CUDA_PERSIST_BLOCK",
+                    v,
+                    PERSIST_GRAINS_A_BLOCK,
+                    &[32, 64, 128, 256, 512],
+                )?),
+            },
             persist_carry: carry_setting(env("SILO_CUDA_PERSIST_CARRY").as_deref())?,
             persist_lazy: persist_bin_setting(env("SILO_CUDA_PERSIST_BIN").as_deref())?,
             persist_vote: persist_sync_setting(env("SILO_CUDA_PERSIST_SYNC").as_deref())?,
@@ -880,6 +925,37 @@ mod tests {
         assert_eq!(LANES_DEFAULT, LanesSetting::Auto);
         assert_eq!(lanes_setting(Some("4")).unwrap(), LanesSetting::Fixed(4));
         assert_eq!(lanes_setting(Some("8")).unwrap(), LanesSetting::Fixed(8));
+        // The persistent kernel: 32 grains a block unless set; eight threads a grain tried first
+        // under auto lanes where it would step the system, else only the lanes chosen.
+        assert_eq!(persist_block(None, 2), 64);
+        assert_eq!(persist_block(None, 4), 128);
+        assert_eq!(persist_block(None, 8), 256);
+        assert_eq!(persist_block(Some(128), 8), 128);
+        let auto = Switch::Auto {
+            up_to: PERSIST_UP_TO,
+        };
+        assert_eq!(persist_lanes(LanesSetting::Auto, auto, 4000, 4), vec![8, 4]);
+        assert_eq!(
+            persist_lanes(LanesSetting::Auto, auto, PERSIST_UP_TO + 1, 4),
+            vec![4]
+        );
+        assert_eq!(
+            persist_lanes(LanesSetting::Auto, Switch::Off, 4000, 4),
+            vec![4]
+        );
+        assert_eq!(
+            persist_lanes(LanesSetting::Auto, Switch::On, 100_000, 4),
+            vec![8, 4]
+        );
+        assert_eq!(
+            persist_lanes(LanesSetting::Fixed(4), auto, 4000, 4),
+            vec![4]
+        );
+        assert_eq!(
+            persist_lanes(LanesSetting::Fixed(2), Switch::On, 4000, 2),
+            vec![2]
+        );
+        assert_eq!(persist_lanes(LanesSetting::Auto, auto, 4000, 1), vec![1]);
         assert!(
             lanes_setting(Some("16"))
                 .unwrap_err()

@@ -565,6 +565,7 @@ impl CudaEnsemble {
                     // Another context holds part of the GPU: step with the graph instead.
                     if persist {
                         self.persist = None;
+                        self.lanes = self.graph_lanes;
                     } else {
                         self.coop = None;
                     }

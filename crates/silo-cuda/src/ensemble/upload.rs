@@ -242,6 +242,7 @@ impl CudaEnsemble {
             lazy_bin: tuning.bin.lazy(n) && !fused,
             variant,
             lanes,
+            graph_lanes: lanes,
             flagged_cfg: grid(n, block),
             observe_streams: tuning.observe_streams,
             side: Vec::new(),
@@ -253,7 +254,22 @@ impl CudaEnsemble {
         if !e.fused {
             e.coop = e.coop_config(tuning.coop, tuning.coop_block)?;
         } else if e.lanes > 1 {
-            e.persist = e.persist_config(tuning.persist, tuning.persist_block)?;
+            // The persistent kernel with the first threads a grain it fits with (eight for a
+            // small system under auto lanes, else those chosen); should a launch be refused
+            // later, the graph takes over with the lanes chosen by size.
+            let chosen = e.lanes;
+            for lanes in persist_lanes(tuning.lanes, tuning.persist, n, chosen) {
+                e.lanes = lanes;
+                e.persist =
+                    e.persist_config(tuning.persist, persist_block(tuning.persist_block, lanes))?;
+                if e.persist.is_some() {
+                    break;
+                }
+            }
+            if e.persist.is_none() {
+                e.lanes = chosen;
+            }
+            e.graph_lanes = chosen;
         }
         // Bin and build the lists at the predicted centres, then place the history.
         e.launch_bin()?;
