@@ -791,7 +791,8 @@ for what in "$@"; do
       tar czf "$out/issue27z5.tgz" -C "$out" issue27z5 && rm -rf "$w" ;;
     issue27z6)
       # The voting barrier polled with relaxed loads and one acquire fence after the last
-      # (instead of an acquire load at every poll): this build against the one before
+      # (instead of an acquire load at every poll; measured slower and removed: a build of it
+      # is needed to run this again): this build against the one before
       # (.gpu/gpu-bench-old, issue27z5's) on the lone settled 4 000-grain column and 2 tiled
       # copies, alternated three rounds, then the physics suite and silo_cuda's GPU tests on the
       # defaults. At most ISSUE27_SECONDS (default 300). Returned as $OUT/issue27z6.tgz.

@@ -659,12 +659,6 @@ mod tests {
                 e.contains(arrival),
                 "{k}'s barrier arrival is not a release ({arrival})"
             );
-            if votes {
-                assert!(
-                    e.contains("ld.relaxed.gpu.global.u64") && e.contains("fence.acq_rel.gpu"),
-                    "{k}'s barrier polls without the relaxed loads and the acquire fence"
-                );
-            }
             assert_eq!(
                 e.contains("bar.red.or.pred"),
                 votes,

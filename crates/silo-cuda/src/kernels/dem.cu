@@ -1156,9 +1156,9 @@ __device__ __forceinline__ void grid_barrier_count(unsigned* bar, unsigned k) {
     __syncthreads();
 }
 
-__device__ __forceinline__ unsigned long long ld_relaxed_u64(const unsigned long long* p) {
+__device__ __forceinline__ unsigned long long ld_acquire_u64(const unsigned long long* p) {
     unsigned long long v;
-    asm volatile("ld.relaxed.gpu.global.u64 %0, [%1];" : "=l"(v) : "l"(p) : "memory");
+    asm volatile("ld.acquire.gpu.global.u64 %0, [%1];" : "=l"(v) : "l"(p) : "memory");
     return v;
 }
 
@@ -1173,8 +1173,6 @@ __device__ __forceinline__ unsigned long long ld_relaxed_u64(const unsigned long
 // (`seen`, thread 0's). The word's value then is exact: no block can arrive at barrier k + 2
 // before every block has arrived at k + 1, after its read of barrier k. Both halves stay below
 // 2^32: at most 2 barriers a step, COOP_STEPS steps a launch, the blocks that fit on a card.
-// The polls are relaxed loads and one acquire fence follows the last (the PTX memory model's
-// acquire pattern: the same ordering as acquire loads, without a fence at every poll).
 __device__ __forceinline__ bool grid_barrier_vote(unsigned* bar, unsigned k, bool flagged, unsigned (&seen)[2]) {
     __shared__ int vote;
     const int any = __syncthreads_or(flagged ? 1 : 0);
@@ -1187,11 +1185,8 @@ __device__ __forceinline__ bool grid_barrier_vote(unsigned* bar, unsigned k, boo
         const unsigned want = ((k + (k & 1)) >> 1) * gridDim.x;
         unsigned long long v;
         do {
-            v = ld_relaxed_u64(w);
+            v = ld_acquire_u64(w);
         } while ((unsigned)v < want);
-#if defined(__CUDA_ARCH__)
-        asm volatile("fence.acq_rel.gpu;" ::: "memory");
-#endif
         const unsigned votes = (unsigned)(v >> 32);
         vote = votes != seen[k & 1];
         seen[k & 1] = votes;
