@@ -272,53 +272,70 @@ pub(super) fn persist_setting(v: Option<&str>) -> std::result::Result<Switch, Cu
     )
 }
 
+/// A two-way setting `name` whose value `v` (None or empty: unset, true) is one of `yes` (true) or
+/// `no` (false); anything else is an error that names both, with what each does (`help`: "use …").
+fn two_way_setting(
+    name: &str,
+    v: Option<&str>,
+    yes: &[&str],
+    no: &[&str],
+    help: &str,
+) -> std::result::Result<bool, CudaError> {
+    match v.map(str::trim) {
+        None | Some("") => Ok(true),
+        Some(w) if yes.contains(&w) => Ok(true),
+        Some(w) if no.contains(&w) => Ok(false),
+        Some(other) => Err(CudaError::Setting(format!("{name}={other}: {help}"))),
+    }
+}
+
 /// Reads SILO_CUDA_PERSIST_CARRY (None: unset, 1): whether the persistent kernel keeps each
 /// grain's own state in registers from step to step (1) or loads it again every step (0).
 pub(super) fn carry_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") | Some("1") | Some("on") => Ok(true),
-        Some("0") | Some("off") => Ok(false),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PERSIST_CARRY={other}: use 1 (the persistent kernel keeps each grain's own state in registers from step to step) or 0 (it loads it again at every step)"
-        ))),
-    }
+    two_way_setting(
+        "SILO_CUDA_PERSIST_CARRY",
+        v,
+        &["1", "on"],
+        &["0", "off"],
+        "use 1 (the persistent kernel keeps each grain's own state in registers from step to step) or 0 (it loads it again at every step)",
+    )
 }
 
 /// Reads SILO_CUDA_PERSIST_BIN (None: unset, due): whether the persistent kernel (carrying) bins
 /// the centres only when a rebuild is due (true) or at every step (false).
 pub(super) fn persist_bin_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") | Some("due") => Ok(true),
-        Some("every") => Ok(false),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PERSIST_BIN={other}: use due (the persistent kernel bins the centres only when a rebuild is due) or every (at every step)"
-        ))),
-    }
+    two_way_setting(
+        "SILO_CUDA_PERSIST_BIN",
+        v,
+        &["due"],
+        &["every"],
+        "use due (the persistent kernel bins the centres only when a rebuild is due) or every (at every step)",
+    )
 }
 
 /// Reads SILO_CUDA_PERSIST_SYNC (None: unset, vote): whether the lazy persistent kernel learns of
 /// a rebuild from its grid barrier (true: each block votes as it arrives) or by loading the
 /// rebuild flag after it (false).
 pub(super) fn persist_sync_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") | Some("vote") => Ok(true),
-        Some("flag") => Ok(false),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PERSIST_SYNC={other}: use vote (the persistent kernel's grid barrier carries the rebuild flag) or flag (each step loads the flag after the barrier)"
-        ))),
-    }
+    two_way_setting(
+        "SILO_CUDA_PERSIST_SYNC",
+        v,
+        &["vote"],
+        &["flag"],
+        "use vote (the persistent kernel's grid barrier carries the rebuild flag) or flag (each step loads the flag after the barrier)",
+    )
 }
 
 /// Reads SILO_CUDA_PERSIST_DEFER (None: unset, 1): whether the lazy persistent kernel writes each
 /// grain's velocity, acceleration and θ at its last step only (1) or at every step (0).
 pub(super) fn persist_defer_setting(v: Option<&str>) -> std::result::Result<bool, CudaError> {
-    match v.map(str::trim) {
-        None | Some("") | Some("1") | Some("on") => Ok(true),
-        Some("0") | Some("off") => Ok(false),
-        Some(other) => Err(CudaError::Setting(format!(
-            "SILO_CUDA_PERSIST_DEFER={other}: use 1 (the persistent kernel writes each grain's velocity, acceleration and rotation at its last step only) or 0 (at every step)"
-        ))),
-    }
+    two_way_setting(
+        "SILO_CUDA_PERSIST_DEFER",
+        v,
+        &["1", "on"],
+        &["0", "off"],
+        "use 1 (the persistent kernel writes each grain's velocity, acceleration and rotation at its last step only) or 0 (at every step)",
+    )
 }
 
 /// Largest system (grains, all silos) whose per-step kernels are programmatic dependent
