@@ -582,12 +582,13 @@ pub(super) const LANES_UP_TO: usize = 16_384;
 /// Threads a grain of a small system under SILO_CUDA_LANES=auto.
 pub(super) const AUTO_LANES: u32 = 4;
 
-/// Threads a grain of the force kernel (SILO_CUDA_LANES: 1, 2, 4 or auto).
+/// Threads a grain of the force kernel (SILO_CUDA_LANES: 1, 2, 4, 8 or auto).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum LanesSetting {
-    /// This many for every system (1, 2 or 4).
+    /// This many for every system (1, 2, 4 or 8).
     Fixed(u32),
-    /// [`AUTO_LANES`] up to [`LANES_UP_TO`] grains, 1 above. The default.
+    /// [`AUTO_LANES`] up to [`LANES_UP_TO`] grains, 1 above (the persistent kernel tries
+    /// [`PERSIST_AUTO_LANES`] first: [`persist_lanes`]). The default.
     Auto,
 }
 

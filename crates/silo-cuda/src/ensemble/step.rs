@@ -432,7 +432,7 @@ impl CudaEnsemble {
         }
     }
 
-    /// Launches one step of the fused kernel (`dem_step_fused`, or `_l2`/`_l4` with 2 or 4
+    /// Launches one step of the fused kernel (`dem_step_fused`, or `_l2`/`_l4`/`_l8` with 2, 4 or 8
     /// threads a grain) at offset `k` within a batch: the rebuild the
     /// previous step flagged (grid `rot`) and the step, binning into grid rot + 1 and clearing
     /// grid rot + 2 (mod 3), which the previous step's rebuild read.
