@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs on the GPU machine over binaries staged in .gpu/ (built here by scripts/stage-gpu.sh;
-# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [issue27z4] [issue27z5] [issue27z6] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
+# the GPU machine has no Rust). Usage: scripts/gpu-run.sh [issue27] [issue27d] [issue27e] [issue27f] [issue27g] [issue27h] [issue27i] [issue27j] [issue27l] [issue27m] [issue27n] [issue27o] [issue27p] [issue27q] [issue27r] [issue27s] [issue27t] [issue27u] [issue27v] [issue27w] [issue27x] [issue27y] [issue27z] [issue27z2] [issue27z3] [issue27z4] [issue27z5] [nsys-campaign] [campaign-ab] [issue15] [tests] [tests-large] [tests-lanes] [multi] [tests-coop] [tests-lazy] [run] [bench-small] [bench-coop] [bench-bin] [ncu] [observe] [sweep] [resume] [bench-full]
 #   bench-ab: gpu-bench vs gpu-bench-old, alternated, best of 3.
 # Writes logs and JSON lines to $OUT (or ./gpu-out).
 # Exits non-zero if any step failed, a test failed, or a comparison printed DIFFERS/differs.
@@ -789,19 +789,6 @@ for what in "$@"; do
       fi
       rm -f "$w/state-4000.json"
       tar czf "$out/issue27z5.tgz" -C "$out" issue27z5 && rm -rf "$w" ;;
-    issue27z6)
-      # The voting barrier polled with relaxed loads and one acquire fence after the last
-      # (instead of an acquire load at every poll; measured slower and removed: a build of it
-      # is needed to run this again): this build against the one before
-      # (.gpu/gpu-bench-old, issue27z5's) on the lone settled 4 000-grain column and 2 tiled
-      # copies, alternated three rounds, then the physics suite and silo_cuda's GPU tests on the
-      # defaults. At most ISSUE27_SECONDS (default 300). Returned as $OUT/issue27z6.tgz.
-      begin_part issue27z6 ${ISSUE27_SECONDS:-300}
-      settle_4000 issue27z6
-      ab_old_new relaxed "$w" "4000 20 20000 1" "4000 20 20000 2"
-      rm -f "$w/state-4000.json"
-      suites -defaults
-      tar czf "$out/issue27z6.tgz" -C "$out" issue27z6 && rm -rf "$w" ;;
     issue27v)
       # For the session after the tenth: where a campaign's observing goes (the timing line now
       # splits it: sample steps, those with fields, downloads, the rest) and whether packed

@@ -744,15 +744,18 @@ impl Tuning {
             )?,
             coop: coop_setting(env("SILO_CUDA_COOP").as_deref())?,
             persist: persist_setting(env("SILO_CUDA_PERSIST").as_deref())?,
-            persist_block: match env("SILO_CUDA_PERSIST_BLOCK").as_deref().map(str::trim) {
-                None | Some("") => None,
-                v => Some(block_setting(
-                    "SILO_CUDA_PERSIST_BLOCK",
-                    v,
-                    PERSIST_GRAINS_A_BLOCK,
-                    &[32, 64, 128, 256, 512],
-                )?),
-            },
+            // Unset: no threads a block of its own (persist_block's rule by threads a grain).
+            persist_block: env("SILO_CUDA_PERSIST_BLOCK")
+                .filter(|v| !v.trim().is_empty())
+                .map(|v| {
+                    block_setting(
+                        "SILO_CUDA_PERSIST_BLOCK",
+                        Some(&v),
+                        0,
+                        &[32, 64, 128, 256, 512],
+                    )
+                })
+                .transpose()?,
             persist_carry: carry_setting(env("SILO_CUDA_PERSIST_CARRY").as_deref())?,
             persist_lazy: persist_bin_setting(env("SILO_CUDA_PERSIST_BIN").as_deref())?,
             persist_vote: persist_sync_setting(env("SILO_CUDA_PERSIST_SYNC").as_deref())?,
